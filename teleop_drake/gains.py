@@ -1,0 +1,116 @@
+"""IDA-PBC gain presets (the free parameters f21..f24, f55..f58 of eqs. 22, 25, 27-28).
+
+A preset is a YAML file (``presets/gains/NAME.yaml``, or any path)::
+
+    name: damped
+    description: "..."
+    local:  {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
+    remote: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
+    certificate: ""
+
+Each gain is a list: one entry = scalar times identity, n entries = diagonal, n*n entries =
+row-major n x n matrix.  ``position`` is f21 (local) / f55 (remote), ``damping`` f22 / f56,
+``coupling`` f23 / f57, ``integral`` f24 / f58.
+"""
+
+
+import dataclasses as dc
+import math
+import os
+import typing
+from importlib import resources
+
+import numpy as np
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+from .errors import ConfigError
+
+GAINS_DIR = resources.files("teleop_drake") / "presets" / "gains"
+GAIN_FIELDS = ("position", "damping", "coupling", "integral")
+PAPER_NAMES = {"local": ("f21", "f22", "f23", "f24"), "remote": ("f55", "f56", "f57", "f58")}
+
+
+def as_matrix(values: typing.Sequence[float], n: int, field: str) -> np.ndarray:
+    """An n x n matrix from the list convention above (scalar, diagonal or row-major full)."""
+    values = [float(x) for x in values]
+    if not all(math.isfinite(x) for x in values):
+        raise ConfigError(field, f"entries must be finite, got {values}")
+    if len(values) == 1:
+        return values[0] * np.eye(n)
+    if len(values) == n:
+        return np.diag(values)
+    if len(values) == n * n:
+        return np.array(values).reshape(n, n)
+    raise ConfigError(field, f"needs 1, {n} or {n * n} entries for a {n}-DOF arm, got {len(values)}")
+
+
+@dc.dataclass
+class SideGains:
+    """Gains of one side: position (f21/f55), damping (f22/f56), coupling (f23/f57), integral (f24/f58)."""
+
+    position: typing.List[float] = dc.field(default_factory=lambda: [-1.0])
+    damping: typing.List[float] = dc.field(default_factory=lambda: [-50.0])
+    coupling: typing.List[float] = dc.field(default_factory=lambda: [-0.5])
+    integral: typing.List[float] = dc.field(default_factory=lambda: [-0.01])
+
+    def matrix(self, field: str, n: int, prefix: str = "gains") -> np.ndarray:
+        """The n x n matrix of one gain field."""
+        return as_matrix(getattr(self, field), n, f"{prefix}.{field}")
+
+    def matrices(self, n: int, prefix: str = "gains") -> dict:
+        """All four gains as n x n matrices, keyed by field name."""
+        return {f: self.matrix(f, n, prefix) for f in GAIN_FIELDS}
+
+
+@dc.dataclass
+class GainPreset:
+    """A named IDA-PBC gain set for both sides, with an optional certificate summary."""
+
+    name: str = "custom"
+    description: str = ""
+    local: SideGains = dc.field(default_factory=SideGains)
+    remote: SideGains = dc.field(default_factory=SideGains)
+    certificate: str = ""
+
+    def validate(self, n: int) -> None:
+        """Check every gain has a valid shape for an n-DOF arm (ConfigError naming the field)."""
+        for side in ("local", "remote"):
+            getattr(self, side).matrices(n, prefix=f"gains.{side}")
+
+    def paper_table(self) -> dict:
+        """The gains under the paper's names (f21..f24, f55..f58), as printed in Table II."""
+        table = {}
+        for side in ("local", "remote"):
+            for paper, field in zip(PAPER_NAMES[side], GAIN_FIELDS):
+                table[paper] = list(getattr(getattr(self, side), field))
+        return table
+
+
+def preset_names() -> list[str]:
+    """Names of the presets shipped with the package."""
+    return sorted(p.name[:-5] for p in GAINS_DIR.iterdir() if p.name.endswith(".yaml"))
+
+
+def resolve_preset_path(name_or_path: str) -> str:
+    """A preset name (``damped``) or a YAML path -> a file path; ConfigError if neither exists."""
+    if os.path.isfile(name_or_path):
+        return name_or_path
+    candidate = GAINS_DIR / f"{name_or_path}.yaml"
+    if candidate.is_file():
+        return str(candidate)
+    raise ConfigError("gains", f"unknown preset or file {name_or_path!r}; presets: {', '.join(preset_names())}")
+
+
+def load_gains(name_or_path: str) -> GainPreset:
+    """Load a gain preset by name or path."""
+    path = resolve_preset_path(name_or_path)
+    try:
+        return yaml_load_typed(schema=GainPreset, filename=path)
+    except RuntimeError as exc:
+        raise ConfigError("gains", f"{path}: {exc}") from None
+
+
+def save_gains(preset: GainPreset, path: str) -> None:
+    """Write a gain preset as YAML (loadable by :func:`load_gains`)."""
+    with open(path, "w") as f:
+        f.write(yaml_dump_typed(preset))
