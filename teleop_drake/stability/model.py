@@ -1,0 +1,195 @@
+"""Linear closed-loop models of the teleoperator used by the three judges.
+
+* :func:`full_dde` -- the delayed loop (38)-(39) in the paper's coordinates x = [q_l, z_l, p_l],
+  y = [q_r, z_r, p_r] (z = integral of e), linearised at rest with constant inverse inertias; it has
+  the structural zero root of errata item 6.
+* :func:`reduced_system` -- theory.md section 1: w = [d, s_l, s_r, p_l, p_r], delay integrals
+  eta_l, eta_r, delayed velocities v_l, v_r, written as zeta_dot = F xi (zeta = [w, eta], xi = [zeta, v]).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+
+import numpy as np
+
+from teleop_drake.errors import ConfigError
+
+SIDE_FIELDS = ("position", "damping", "coupling", "integral")
+
+
+@dc.dataclass(frozen=True)
+class LoopGains:
+    """Scalar IDA-PBC gains (times identity) of both sides: local (f21, f22, f23, f24), remote (f55..f58)."""
+
+    local: tuple
+    remote: tuple
+
+    def __post_init__(self):
+        for side in ("local", "remote"):
+            values = getattr(self, side)
+            if len(values) != 4:
+                raise ConfigError(f"gains.{side}", f"needs 4 gains (position, damping, coupling, integral), "
+                                  f"got {len(values)}")
+            for name, value in zip(SIDE_FIELDS, values):
+                if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value)):
+                    raise ConfigError(f"gains.{side}.{name}", f"must be a finite number, got {value!r}")
+            if values[3] == 0:
+                raise ConfigError(f"gains.{side}.integral", "must be nonzero (reduced coordinates, theory.md 1)")
+        object.__setattr__(self, "local", tuple(float(x) for x in self.local))
+        object.__setattr__(self, "remote", tuple(float(x) for x in self.remote))
+
+    @classmethod
+    def symmetric(cls, f21, f22, f23, f24) -> "LoopGains":
+        """The same four gains on both sides (as in Table II)."""
+        return cls((f21, f22, f23, f24), (f21, f22, f23, f24))
+
+    @classmethod
+    def from_preset(cls, preset, n: int = 2) -> "LoopGains":
+        """From a :class:`teleop_drake.gains.GainPreset`; every gain must be scalar times identity."""
+        sides = {}
+        for side in ("local", "remote"):
+            values = []
+            for field in SIDE_FIELDS:
+                mat = getattr(preset, side).matrix(field, n, prefix=f"gains.{side}")
+                scalar = mat[0, 0]
+                if not np.allclose(mat, scalar * np.eye(n)):
+                    raise ConfigError(f"gains.{side}.{field}",
+                                      "the stability analysis supports scalar-times-identity gains only")
+                values.append(float(scalar))
+            sides[side] = tuple(values)
+        return cls(sides["local"], sides["remote"])
+
+    def label(self) -> str:
+        """Compact text form, e.g. (-1, -50, -0.5, -0.01)."""
+        def fmt(t):
+            return "(" + ", ".join(f"{x:g}" for x in t) + ")"
+        if self.local == self.remote:
+            return fmt(self.local)
+        return f"local {fmt(self.local)} remote {fmt(self.remote)}"
+
+
+def _as_block(value, n: int, field: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(n)
+    if arr.shape != (n, n):
+        raise ConfigError(field, f"must be a scalar or a {n}x{n} matrix, got shape {arr.shape}")
+    return arr
+
+
+def full_dde(gains: LoopGains, theta_l, theta_r, beta_l=None, beta_r=None, n: int = 1):
+    """Eqs. (38)-(39) linearised at rest: X' = A0 X + A_Tl X(t - T_l) + A_Tr X(t - T_r).
+
+    State X = [q_l, z_l, p_l, q_r, z_r, p_r] (blocks of n); theta_i = M_i^-1 and beta_i (default
+    f22 / f56, Remark 1) are scalars or n x n matrices.  Returns (A0, A_Tl, A_Tr).
+    """
+    f21, f22, f23, f24 = gains.local
+    f55, f56, f57, f58 = gains.remote
+    tl = _as_block(theta_l, n, "theta_l")
+    tr = _as_block(theta_r, n, "theta_r")
+    bl = _as_block(f22 if beta_l is None else beta_l, n, "beta_l")
+    br = _as_block(f56 if beta_r is None else beta_r, n, "beta_r")
+    eye = np.eye(n)
+    d = 6 * n
+    a0 = np.zeros((d, d))
+    a_tl = np.zeros((d, d))
+    a_tr = np.zeros((d, d))
+
+    def blk(mat, i, j, value):
+        mat[i * n:(i + 1) * n, j * n:(j + 1) * n] += value
+
+    # local: q_l' = theta_l p_l, z_l' = q_l - q_r(t - T_r), p_l' = (f21 + f23) q_l - f23 q_r(t-T_r) + f24 z_l + beta_l p_l
+    blk(a0, 0, 2, tl)
+    blk(a0, 1, 0, eye)
+    blk(a_tr, 1, 3, -eye)
+    blk(a0, 2, 0, (f21 + f23) * eye)
+    blk(a_tr, 2, 3, -f23 * eye)
+    blk(a0, 2, 1, f24 * eye)
+    blk(a0, 2, 2, bl)
+    # remote
+    blk(a0, 3, 5, tr)
+    blk(a0, 4, 3, eye)
+    blk(a_tl, 4, 0, -eye)
+    blk(a0, 5, 3, (f55 + f57) * eye)
+    blk(a_tl, 5, 0, -f57 * eye)
+    blk(a0, 5, 4, f58 * eye)
+    blk(a0, 5, 5, br)
+    return a0, a_tl, a_tr
+
+
+def structural_zero_vectors(gains: LoopGains, n: int = 1) -> np.ndarray:
+    """Columns spanning the equilibrium set of errata item 6 (the structural zero root, one per joint):
+    q_l = q_r = q0, z_l = -f21/f24 q0, z_r = -f55/f58 q0, p = 0."""
+    f21, _, _, f24 = gains.local
+    f55, _, _, f58 = gains.remote
+    base = np.array([1.0, -f21 / f24, 0.0, 1.0, -f55 / f58, 0.0])
+    return np.kron(base[:, None], np.eye(n))
+
+
+# reduced coordinates (theory.md section 1)
+ZETA = ("d", "s_l", "s_r", "p_l", "p_r", "eta_l", "eta_r")
+XI = ZETA + ("v_l", "v_r")
+IDX = {name: k for k, name in enumerate(XI)}
+
+
+def reduced_system(gains: LoopGains, theta_l, theta_r, beta_l, beta_r, tdot_l, tdot_r, n: int = 1):
+    """theory.md section 1: zeta' = F xi with zeta = [d, s_l, s_r, p_l, p_r, eta_l, eta_r] and
+    xi = [zeta, v_l, v_r], v_i = q_dot_i(t - T_i).  Also returns the velocity rows q_dot_l = G_l xi,
+    q_dot_r = G_r xi.
+
+    eta_l = q_r - q_r(t - T_r) (so e_l = d + eta_l), eta_r = q_l - q_l(t - T_l) (e_r = -d + eta_r);
+    eta_l' = q_dot_r - (1 - T_r') v_r, eta_r' = q_dot_l - (1 - T_l') v_l.  theta_i and beta_i are scalars
+    or n x n matrices (the matrix case of theory.md section 3: the scalar state names are blocks of n).
+    Returns (F, G_l, G_r), F of shape (7n, 9n).
+    """
+    f21, _, f23, f24 = gains.local
+    f55, _, f57, f58 = gains.remote
+    tl = _as_block(theta_l, n, "theta_l")
+    tr = _as_block(theta_r, n, "theta_r")
+    bl = _as_block(beta_l, n, "beta_l")
+    br = _as_block(beta_r, n, "beta_r")
+    eye = np.eye(n)
+    F = np.zeros((7 * n, 9 * n))
+    g_l = np.zeros((n, 9 * n))
+    g_r = np.zeros((n, 9 * n))
+
+    def blk(row, col, value):
+        i, j = IDX[row], IDX[col]
+        F[i * n:(i + 1) * n, j * n:(j + 1) * n] += value
+
+    blk("d", "p_l", tl)
+    blk("d", "p_r", -tr)
+    blk("s_l", "p_l", f21 * tl)
+    blk("s_l", "d", f24 * eye)
+    blk("s_l", "eta_l", f24 * eye)
+    blk("s_r", "p_r", f55 * tr)
+    blk("s_r", "d", -f58 * eye)
+    blk("s_r", "eta_r", f58 * eye)
+    blk("p_l", "s_l", eye)
+    blk("p_l", "d", f23 * eye)
+    blk("p_l", "eta_l", f23 * eye)
+    blk("p_l", "p_l", bl)
+    blk("p_r", "s_r", eye)
+    blk("p_r", "d", -f57 * eye)
+    blk("p_r", "eta_r", f57 * eye)
+    blk("p_r", "p_r", br)
+    blk("eta_l", "p_r", tr)
+    blk("eta_l", "v_r", -(1 - tdot_r) * eye)
+    blk("eta_r", "p_l", tl)
+    blk("eta_r", "v_l", -(1 - tdot_l) * eye)
+    j = IDX["p_l"]
+    g_l[:, j * n:(j + 1) * n] = tl
+    j = IDX["p_r"]
+    g_r[:, j * n:(j + 1) * n] = tr
+    return F, g_l, g_r
+
+
+def selector(names, n: int = 1, basis=XI) -> np.ndarray:
+    """Rows selecting the named blocks from a vector ordered as ``basis``."""
+    rows = np.zeros((len(names) * n, len(basis) * n))
+    for r, name in enumerate(names):
+        c = basis.index(name)
+        rows[r * n:(r + 1) * n, c * n:(c + 1) * n] = np.eye(n)
+    return rows

@@ -1,0 +1,242 @@
+"""The uncertainty description, computed from the arm model (issue 3 item 1).
+
+* inverse-inertia range theta = M(q)^-1 over the joint range (paper Property 1, errata item 4),
+  from the eigenvalues of the MultibodyPlant mass matrix on a grid of configurations;
+* the mass mismatch of Section 4 (true masses within +-eps of the nominal ones) and the resulting
+  bounds delta_M, delta_C (Assumption 3, eq. 8) at the speed bound |q_dot_k| <= v_max;
+* the beta = (dC^T + f22 Mbar) M^-1 range of eq. (35) under a stated reading of delta_M (errata 10);
+* the delay bounds (h, mu) per direction (Assumption 4, eqs. 9-10);
+* the explicit vertex set: the paper's "16 concurrent LMIs" (Remark 2) are the 2^4 corners of the box
+  (theta_l, theta_r, beta_l, beta_r).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import itertools
+import math
+
+import numpy as np
+
+from teleop_drake.errors import ConfigError
+
+#: Table II / Section 4 delay bounds: h_l = 0.8, h_r = 0.79, mu_l = 0.72, mu_r = 0.75.
+PAPER_DELAYS = (0.8, 0.79, 0.72, 0.75)
+
+
+@dc.dataclass(frozen=True)
+class DelayBounds:
+    """Assumption 4 (eqs. 9-10): 0 <= T_i(t) <= h_i, |dT_i/dt| <= mu_i < 1, i = l (local->remote), r.
+
+    ``T_l`` delays the local signal on its way to the remote side (it appears in e_r), ``T_r`` the
+    remote signal (in e_l).
+    """
+
+    h_l: float = PAPER_DELAYS[0]
+    h_r: float = PAPER_DELAYS[1]
+    mu_l: float = PAPER_DELAYS[2]
+    mu_r: float = PAPER_DELAYS[3]
+
+    def __post_init__(self):
+        for name in ("h_l", "h_r"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"delays.{name}", f"must be a positive finite number, got {value!r}")
+        for name in ("mu_l", "mu_r"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value < 1):
+                raise ConfigError(f"delays.{name}", f"must lie in [0, 1), got {value!r}")
+
+    def scaled(self, factor: float) -> "DelayBounds":
+        """Same mu, both h multiplied by ``factor`` (the bisection variable of theory.md section 2)."""
+        return DelayBounds(self.h_l * factor, self.h_r * factor, self.mu_l, self.mu_r)
+
+    def with_mu(self, mu_l: float, mu_r: float) -> "DelayBounds":
+        """Same h, other rate bounds."""
+        return DelayBounds(self.h_l, self.h_r, mu_l, mu_r)
+
+
+@dc.dataclass(frozen=True)
+class UncertaintySet:
+    """Box of the parameters that vary along trajectories, computed by :func:`compute_uncertainty`.
+
+    ``lam_min``, ``lam_max``: eigenvalue range of the nominal M(q) over the joint grid;
+    ``theta_nominal``: range of the eigenvalues of M(q)^-1 for the nominal masses;
+    ``theta_uncertain``: the same over the mass box (true masses within +-``mass_fraction``);
+    ``ratio``: range of the eigenvalues of Mbar M^-1 (relative reading of delta_M, errata item 10);
+    ``delta_M``, ``delta_C``: absolute norm bounds of eq. (8) (2-norm) at |q_dot_k| <= ``v_max``.
+    """
+
+    n: int
+    lam_min: float
+    lam_max: float
+    theta_nominal: tuple
+    theta_uncertain: tuple
+    ratio: tuple
+    mass_fraction: float
+    delta_M: float
+    delta_C: float
+    v_max: float
+    source: str
+    n_configurations: int
+
+    def theta_range(self, uncertain: bool) -> tuple:
+        """(theta_min, theta_max) for the nominal or the uncertain system."""
+        return self.theta_uncertain if uncertain else self.theta_nominal
+
+    def summary(self) -> str:
+        """Human-readable description of the box (printable, issue 3 item 1)."""
+        lines = [
+            f"inertia (source: {self.source}, {self.n_configurations} configurations, n = {self.n}):",
+            f"  eig M(q) in [{self.lam_min:.6g}, {self.lam_max:.6g}]  (paper: 0.0006 I < M < 0.031 I)",
+            f"  eig M(q)^-1 nominal   in [{self.theta_nominal[0]:.6g}, {self.theta_nominal[1]:.6g}]",
+            f"  eig M(q)^-1 uncertain in [{self.theta_uncertain[0]:.6g}, {self.theta_uncertain[1]:.6g}]"
+            f"  (masses +-{100 * self.mass_fraction:.3g} %)",
+            f"  delta_M = {self.delta_M:.4g} (absolute, paper 0.0028), delta_C = {self.delta_C:.4g} "
+            f"(|q_dot_k| <= {self.v_max:g} rad/s, paper 0.0012)",
+            f"  relative reading: eig(Mbar M^-1) in [{self.ratio[0]:.5g}, {self.ratio[1]:.5g}]",
+        ]
+        return "\n".join(lines)
+
+
+def _two_link_mass_matrix(q, m1, m2, l1, l2):
+    """Closed-form M(q) of Section 4 (point masses at the link ends); used only when no plant is given."""
+    c2 = math.cos(q[1])
+    m11 = l2 ** 2 * m2 + l1 ** 2 * (m1 + m2) + 2 * l1 * l2 * m2 * c2
+    m12 = l2 ** 2 * m2 + l1 * l2 * m2 * c2
+    return np.array([[m11, m12], [m12, l2 ** 2 * m2]])
+
+
+def _joint_grid(plant, points_per_joint: int):
+    n = plant.num_positions()
+    lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
+    upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
+    axes = [np.linspace(lo, hi, points_per_joint) for lo, hi in zip(lower, upper)]
+    if n <= 3:
+        return [np.array(q) for q in itertools.product(*axes)]
+    rng = np.random.default_rng(0)
+    return [lower + (upper - lower) * rng.random(n) for _ in range(points_per_joint ** 2)]
+
+
+def compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
+                        points_per_joint: int = 37) -> UncertaintySet:
+    """Compute the box of theory.md section 2 from the arm's MultibodyPlant (issue 3 item 1).
+
+    The mass matrix of a rigid multibody system is linear in the body masses with PSD terms, so the
+    extreme eigenvalues over the mass box (each mass within +-eps) are attained at its vertices; the
+    Coriolis matrix is linear in the masses and in q_dot, so ||dC|| is maximal at vertices of the mass
+    box and of the speed box |q_dot_k| <= v_max.  Configurations: a grid over each joint's range
+    (clipped to [-pi, pi]); exact extremes for the Table I arm, whose M depends on cos q2 only.
+    """
+    if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0):
+        raise ConfigError("v_max", f"must be a positive finite number, got {v_max!r}")
+    if points_per_joint < 3:
+        raise ConfigError("points_per_joint", f"must be >= 3, got {points_per_joint!r}")
+    from teleop_drake.arm import ArmConfig, make_arm_plant, nominal_masses
+    from teleop_drake.nominal import NominalModel
+
+    arm_config = arm_config or ArmConfig()
+    eps = arm_config.mass_uncertainty if mass_fraction is None else mass_fraction
+    if not (isinstance(eps, (int, float)) and 0 <= eps < 1):
+        raise ConfigError("mass_fraction", f"must lie in [0, 1), got {eps!r}")
+    plant = make_arm_plant(arm_config)
+    n = plant.num_velocities()
+    nominal = NominalModel(plant)
+    m0 = nominal_masses(plant)
+    corners = [m0 * (1 + eps * np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=len(m0))]
+    true_models = [NominalModel(plant, masses=m) for m in corners]
+    speeds = [v_max * np.array(s) for s in itertools.product((-1.0, 1.0), repeat=n)]
+    grid = _joint_grid(plant, points_per_joint)
+
+    lam_lo, lam_hi = math.inf, 0.0
+    th_lo_u, th_hi_u = math.inf, 0.0
+    r_lo, r_hi = math.inf, 0.0
+    d_m, d_c = 0.0, 0.0
+    for q in grid:
+        mbar = nominal.mass_matrix(q)
+        ev = np.linalg.eigvalsh(mbar)
+        lam_lo, lam_hi = min(lam_lo, ev[0]), max(lam_hi, ev[-1])
+        cbars = [nominal.coriolis_matrix(q, v) for v in speeds]
+        for model in true_models:
+            m_true = model.mass_matrix(q)
+            ev_t = np.linalg.eigvalsh(m_true)
+            th_lo_u, th_hi_u = min(th_lo_u, 1 / ev_t[-1]), max(th_hi_u, 1 / ev_t[0])
+            ratio = np.linalg.eigvals(np.linalg.solve(m_true, mbar)).real
+            r_lo, r_hi = min(r_lo, ratio.min()), max(r_hi, ratio.max())
+            d_m = max(d_m, np.linalg.norm(m_true - mbar, 2))
+            for v, cbar in zip(speeds, cbars):
+                d_c = max(d_c, np.linalg.norm(model.coriolis_matrix(q, v) - cbar, 2))
+    return UncertaintySet(
+        n=n, lam_min=float(lam_lo), lam_max=float(lam_hi),
+        theta_nominal=(float(1 / lam_hi), float(1 / lam_lo)),
+        theta_uncertain=(float(th_lo_u), float(th_hi_u)),
+        ratio=(float(r_lo), float(r_hi)), mass_fraction=float(eps),
+        delta_M=float(d_m), delta_C=float(d_c), v_max=float(v_max),
+        source=f"MultibodyPlant ({arm_config.model_file or 'built-in 2-link arm'})",
+        n_configurations=len(grid))
+
+
+_CACHE: dict = {}
+
+
+def default_uncertainty() -> UncertaintySet:
+    """:func:`compute_uncertainty` for the Table I arm, cached (it takes a fraction of a second)."""
+    if "default" not in _CACHE:
+        _CACHE["default"] = compute_uncertainty()
+    return _CACHE["default"]
+
+
+def beta_bounds(f22: float, unc: UncertaintySet, uncertain: bool, reading: str = "relative") -> tuple:
+    """Interval of the scalar beta of eq. (35), beta = (dC^T + f22 Mbar) M^-1, per joint.
+
+    Nominal (Remark 1): beta = f22.  Uncertain, ``reading="relative"`` (the one used, errata 10):
+    eig(Mbar M^-1) in ``unc.ratio`` from the mass box, plus |dC^T M^-1| <= delta_C * theta_max.
+    ``reading="absolute"``: ||Mbar - M|| <= delta_M taken literally, so Mbar M^-1 = I + dM M^-1 spans
+    1 +- delta_M theta_max, which admits an indefinite Mbar (beta > 0: not certifiable).
+    The per-joint scalar treatment of the matrix beta is a stated simplification.
+    """
+    if not math.isfinite(f22):
+        raise ConfigError("gains.damping", f"must be finite, got {f22!r}")
+    if not uncertain:
+        return (float(f22), float(f22))
+    theta_max = unc.theta_uncertain[1]
+    c_term = unc.delta_C * theta_max
+    if reading == "relative":
+        lo_r, hi_r = unc.ratio
+    elif reading == "absolute":
+        lo_r, hi_r = 1 - unc.delta_M * theta_max, 1 + unc.delta_M * theta_max
+    else:
+        raise ConfigError("reading", f"must be 'relative' or 'absolute', got {reading!r}")
+    ends = [f22 * lo_r, f22 * hi_r]
+    return (float(min(ends) - c_term), float(max(ends) + c_term))
+
+
+@dc.dataclass(frozen=True)
+class Vertex:
+    """One corner of the parameter box: inverse inertias and beta of each side (eqs. 38-39)."""
+
+    theta_l: float
+    theta_r: float
+    beta_l: float
+    beta_r: float
+
+
+def enumerate_vertices(gains, unc: UncertaintySet, uncertain: bool, reading: str = "relative") -> list:
+    """The paper's 16 vertices (Remark 2): theta_l, theta_r, beta_l, beta_r each at its two bounds.
+
+    pi_x of eq. (40) depends only on (theta_l, beta_l) and pi_y of eq. (41) on (theta_r, beta_r); the
+    16 corners are the 2^4 combinations (in the nominal case beta is fixed, the corners coincide
+    pairwise).
+    """
+    th = unc.theta_range(uncertain)
+    bl = beta_bounds(gains.local[1], unc, uncertain, reading)
+    br = beta_bounds(gains.remote[1], unc, uncertain, reading)
+    return [Vertex(a, b, c, d) for a, b, c, d in itertools.product(th, th, bl, br)]
+
+
+def format_vertices(vertices) -> str:
+    """A printable table of the vertex set."""
+    lines = [f"{'#':>3} {'theta_l':>10} {'theta_r':>10} {'beta_l':>10} {'beta_r':>10}"]
+    for k, v in enumerate(vertices, 1):
+        lines.append(f"{k:>3} {v.theta_l:>10.4g} {v.theta_r:>10.4g} {v.beta_l:>10.4g} {v.beta_r:>10.4g}")
+    return "\n".join(lines)
