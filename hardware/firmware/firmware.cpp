@@ -1,0 +1,236 @@
+/*
+ * firmware.cpp -- Arduino Uno (ATmega328P, 16 MHz) firmware of one teleop_drake arm
+ * (paper Section 4.2: two DC motors, one MPU6050 IMU per link, USB serial to the host).
+ *
+ *  - every SAMPLE_PERIOD_US it reads accelerometer x, y and gyro z of each MPU6050 over I2C
+ *    (400 kHz; link 1 at address 0x68, link 2 at 0x69 with AD0 high) and sends a SAMPLE frame;
+ *  - COMMAND frames set the motor duties (per mille), saturated to the limit sent with ENABLE;
+ *  - watchdog: while enabled, no valid COMMAND for WATCHDOG_MS (100 ms) -> motors off,
+ *    STATUS(watchdog); the host must send ENABLE again;
+ *  - the AVR hardware watchdog resets the board if the loop hangs (motors off at reset);
+ *  - STATUS(boot) at start, so the host can see a reset mid-run.
+ * Frames are encoded and decoded by frame_codec.c, the same C the host test builds.
+ * Wire protocol: hardware/PROTOCOL.md.
+ */
+#include <Arduino.h>
+#include <Wire.h>
+#include <avr/wdt.h>
+
+#include "frame_codec.h"
+
+#ifndef BAUD
+#define BAUD 250000UL
+#endif
+#ifndef SAMPLE_PERIOD_US
+#define SAMPLE_PERIOD_US 2000UL /* 500 Hz */
+#endif
+#define WATCHDOG_MS 100UL
+#define N_LINKS 2
+
+/* MPU6050 registers */
+#define MPU_SMPLRT_DIV 0x19
+#define MPU_CONFIG 0x1A
+#define MPU_GYRO_CONFIG 0x1B
+#define MPU_ACCEL_CONFIG 0x1C
+#define MPU_ACCEL_XOUT_H 0x3B
+#define MPU_PWR_MGMT_1 0x6B
+
+static const uint8_t IMU_ADDR[N_LINKS] = {0x68, 0x69};
+/* H-bridge per motor: PWM pin, direction inputs A and B (Timer1 PWM on 9 and 10). */
+static const uint8_t PIN_PWM[N_LINKS] = {9, 10};
+static const uint8_t PIN_IN_A[N_LINKS] = {7, 11};
+static const uint8_t PIN_IN_B[N_LINKS] = {8, 12};
+
+static fc_decoder_t decoder;
+static uint8_t tx_seq;
+static bool enabled;
+static bool watchdog_tripped;
+static bool saturated;
+static uint8_t imu_fault_mask;
+static int16_t duty_limit = FC_DUTY_FULL_SCALE;
+static int16_t duty[N_LINKS];
+static unsigned long last_command_ms;
+static unsigned long next_sample_us;
+
+static uint8_t flags(void)
+{
+    return (uint8_t)((enabled ? FC_FLAG_ENABLED : 0) | (watchdog_tripped ? FC_FLAG_WATCHDOG : 0) |
+                     (imu_fault_mask ? FC_FLAG_IMU_FAULT : 0) | (saturated ? FC_FLAG_SATURATED : 0));
+}
+
+static void send_frame(uint8_t type, const uint8_t *payload, uint8_t len, bool droppable)
+{
+    uint8_t frame[FC_MAX_FRAME];
+    size_t n = fc_encode(frame, sizeof frame, type, tx_seq, payload, len);
+    /* a sample that does not fit the TX buffer is dropped (the host sees the seq gap),
+       so the control loop never blocks on the UART */
+    if (droppable && (size_t)Serial.availableForWrite() < n) {
+        tx_seq++;
+        return;
+    }
+    Serial.write(frame, n);
+    tx_seq++;
+}
+
+static void send_status(uint8_t code, uint16_t detail)
+{
+    uint8_t p[8];
+    p[0] = code;
+    p[1] = flags();
+    fc_put_u16(p + 2, detail);
+    fc_put_u32(p + 4, micros());
+    send_frame(FC_TYPE_STATUS, p, sizeof p, false);
+}
+
+static void motor_write(uint8_t i, int16_t d)
+{
+    uint16_t mag = (uint16_t)(d < 0 ? -d : d);
+    if (mag > FC_DUTY_FULL_SCALE) mag = FC_DUTY_FULL_SCALE;
+    digitalWrite(PIN_IN_A[i], d > 0 ? HIGH : LOW);
+    digitalWrite(PIN_IN_B[i], d < 0 ? HIGH : LOW);
+    analogWrite(PIN_PWM[i], (int)(((uint32_t)mag * 255u) / FC_DUTY_FULL_SCALE));
+}
+
+static void motors_off(void)
+{
+    uint8_t i;
+    for (i = 0; i < N_LINKS; ++i) {
+        duty[i] = 0;
+        motor_write(i, 0); /* coast: both bridge inputs low */
+    }
+}
+
+static int16_t saturate(int16_t d)
+{
+    if (d > duty_limit) {
+        saturated = true;
+        return duty_limit;
+    }
+    if (d < -duty_limit) {
+        saturated = true;
+        return (int16_t)-duty_limit;
+    }
+    return d;
+}
+
+static void on_frame(const fc_frame_t *f, void *ctx)
+{
+    uint8_t i;
+    (void)ctx;
+    if (f->type == FC_TYPE_COMMAND) {
+        if (f->payload[0] != N_LINKS) return; /* wrong arm size: ignored, watchdog keeps running */
+        last_command_ms = millis();
+        saturated = false;
+        for (i = 0; i < N_LINKS; ++i) duty[i] = saturate((int16_t)fc_get_u16(f->payload + 1 + 2 * i));
+        if (enabled) {
+            for (i = 0; i < N_LINKS; ++i) motor_write(i, duty[i]);
+        }
+    } else if (f->type == FC_TYPE_ENABLE) {
+        uint16_t limit = fc_get_u16(f->payload + 1);
+        duty_limit = (int16_t)(limit > FC_DUTY_FULL_SCALE ? FC_DUTY_FULL_SCALE : limit);
+        motors_off(); /* start from zero duty either way; commands follow */
+        enabled = f->payload[0] != 0;
+        if (enabled) {
+            watchdog_tripped = false;
+            last_command_ms = millis();
+        }
+        send_status(enabled ? FC_STATUS_ENABLED : FC_STATUS_DISABLED, (uint16_t)duty_limit);
+    }
+}
+
+static void imu_write(uint8_t addr, uint8_t reg, uint8_t value)
+{
+    Wire.beginTransmission(addr);
+    Wire.write(reg);
+    Wire.write(value);
+    Wire.endTransmission();
+}
+
+static void imu_init(uint8_t addr)
+{
+    imu_write(addr, MPU_PWR_MGMT_1, 0x01);   /* wake, clock from gyro X PLL */
+    imu_write(addr, MPU_SMPLRT_DIV, 0x00);   /* 1 kHz with the DLPF on */
+    imu_write(addr, MPU_CONFIG, 0x02);       /* DLPF 94 Hz accel / 98 Hz gyro */
+    imu_write(addr, MPU_GYRO_CONFIG, 0x10);  /* +-1000 deg/s: 32.8 LSB/(deg/s) */
+    imu_write(addr, MPU_ACCEL_CONFIG, 0x08); /* +-4 g: 8192 LSB/g */
+}
+
+/* Burst-read ACCEL_XOUT_H..GYRO_ZOUT_L (14 bytes); keep ax, ay, gz. Returns false on I2C failure. */
+static bool imu_read(uint8_t addr, int16_t *ax, int16_t *ay, int16_t *gz)
+{
+    uint8_t b[14], i;
+    Wire.beginTransmission(addr);
+    Wire.write(MPU_ACCEL_XOUT_H);
+    if (Wire.endTransmission(false) != 0) return false;
+    if (Wire.requestFrom(addr, (uint8_t)14) != 14) return false;
+    for (i = 0; i < 14; ++i) b[i] = (uint8_t)Wire.read();
+    *ax = (int16_t)(((uint16_t)b[0] << 8) | b[1]);
+    *ay = (int16_t)(((uint16_t)b[2] << 8) | b[3]);
+    *gz = (int16_t)(((uint16_t)b[12] << 8) | b[13]);
+    return true;
+}
+
+static void send_sample(void)
+{
+    uint8_t p[6 + 6 * N_LINKS], i, fault = 0;
+    fc_put_u32(p, micros());
+    p[5] = N_LINKS;
+    for (i = 0; i < N_LINKS; ++i) {
+        int16_t ax = 0, ay = 0, gz = 0;
+        if (!imu_read(IMU_ADDR[i], &ax, &ay, &gz)) fault |= (uint8_t)(1u << i);
+        fc_put_u16(p + 6 + 6 * i, (uint16_t)ax);
+        fc_put_u16(p + 8 + 6 * i, (uint16_t)ay);
+        fc_put_u16(p + 10 + 6 * i, (uint16_t)gz);
+    }
+    if (fault && fault != imu_fault_mask) {
+        imu_fault_mask = fault;
+        send_status(FC_STATUS_IMU_FAULT, fault);
+    }
+    imu_fault_mask = fault;
+    p[4] = flags();
+    send_frame(FC_TYPE_SAMPLE, p, sizeof p, true);
+}
+
+void setup(void)
+{
+    uint8_t i;
+    wdt_disable();
+    for (i = 0; i < N_LINKS; ++i) {
+        pinMode(PIN_IN_A[i], OUTPUT);
+        pinMode(PIN_IN_B[i], OUTPUT);
+        pinMode(PIN_PWM[i], OUTPUT);
+    }
+    motors_off();
+    Serial.begin(BAUD);
+    Wire.begin();
+    Wire.setClock(400000UL);
+    Wire.setWireTimeout(3000 /* us */, true); /* a stuck bus must not stall the watchdog logic */
+    for (i = 0; i < N_LINKS; ++i) imu_init(IMU_ADDR[i]);
+    fc_decoder_init(&decoder);
+    send_status(FC_STATUS_BOOT, 0);
+    next_sample_us = micros() + SAMPLE_PERIOD_US;
+    wdt_enable(WDTO_250MS);
+}
+
+void loop(void)
+{
+    uint8_t chunk[16];
+    int n;
+    wdt_reset();
+    while ((n = Serial.available()) > 0) {
+        if (n > (int)sizeof chunk) n = sizeof chunk;
+        n = (int)Serial.readBytes(chunk, (size_t)n);
+        fc_decoder_feed(&decoder, chunk, (size_t)n, on_frame, NULL);
+    }
+    if (enabled && (unsigned long)(millis() - last_command_ms) > WATCHDOG_MS) {
+        motors_off();
+        enabled = false;
+        watchdog_tripped = true;
+        send_status(FC_STATUS_WATCHDOG, (uint16_t)WATCHDOG_MS);
+    }
+    if ((long)(micros() - next_sample_us) >= 0) {
+        next_sample_us += SAMPLE_PERIOD_US;
+        if ((long)(micros() - next_sample_us) >= 0) next_sample_us = micros() + SAMPLE_PERIOD_US; /* overrun */
+        send_sample();
+    }
+}
