@@ -48,10 +48,10 @@ def as_matrix(values: typing.Sequence[float], n: int, field: str) -> np.ndarray:
 class SideGains:
     """Gains of one side: position (f21/f55), damping (f22/f56), coupling (f23/f57), integral (f24/f58)."""
 
-    position: typing.List[float] = dc.field(default_factory=lambda: [-1.0])
-    damping: typing.List[float] = dc.field(default_factory=lambda: [-50.0])
-    coupling: typing.List[float] = dc.field(default_factory=lambda: [-0.5])
-    integral: typing.List[float] = dc.field(default_factory=lambda: [-0.01])
+    position: list[float] = dc.field(default_factory=lambda: [-1.0])
+    damping: list[float] = dc.field(default_factory=lambda: [-50.0])
+    coupling: list[float] = dc.field(default_factory=lambda: [-0.5])
+    integral: list[float] = dc.field(default_factory=lambda: [-0.01])
 
     def matrix(self, field: str, n: int, prefix: str = "gains") -> np.ndarray:
         """The n x n matrix of one gain field."""

@@ -1,0 +1,131 @@
+"""Human and environment interaction forces (paper eqs. 13-14, Remark 4, Section 4.2 payload).
+
+Sign conventions are the paper's: the local arm feels +τ_h (eq. 1), the remote arm −τ_e (eq. 2),
+so a passive operator/environment satisfies eqs. (11)-(12).
+
+    τ_h = τ_h0(t) − S_l q_l − D_l q̇_l      (eq. 13; passive for τ_h0 = 0)
+    τ_e = τ_e0(t) + S_r q_r + D_r q̇_r      (eq. 14)
+
+``active: true`` flips the spring-damper signs (Remark 4's active forces).  τ0 profiles are
+piecewise-linear tables.  The payload is a point mass at the remote tip frame whose gravity
+enters τ_e through the tip Jacobian, τ_e,payload = J_vᵀ (m g ẑ).
+"""
+
+import dataclasses as dc
+import math
+import typing
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import LeafSystem
+
+from .errors import ConfigError
+from .gains import as_matrix
+
+GRAVITY = 9.81
+
+
+@dc.dataclass
+class ForceConfig:
+    """One termination.  ``times``/``values``: the τ0 table (values[k] is τ0 at times[k], one
+    entry per joint; linear in between, held outside).  ``stiffness``/``damping``: S, D in the gain
+    list convention (1 entry = scalar·I, n = diagonal, n² = full)."""
+
+    times: list[float] = dc.field(default_factory=lambda: [0.0])
+    values: list[list[float]] = dc.field(default_factory=lambda: [[0.0, 0.0]])
+    stiffness: list[float] = dc.field(default_factory=lambda: [0.0])
+    damping: list[float] = dc.field(default_factory=lambda: [0.0])
+    active: bool = False
+
+    def validate(self, n: int, prefix: str) -> None:
+        """ConfigError naming the first bad field."""
+        if len(self.times) != len(self.values) or not self.times:
+            raise ConfigError(f"{prefix}.values", f"needs one row per entry of times ({len(self.times)}), got {len(self.values)}")
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise ConfigError(f"{prefix}.times", "must be strictly increasing")
+        for k, row in enumerate(self.values):
+            if len(row) != n:
+                raise ConfigError(f"{prefix}.values[{k}]", f"needs {n} entries (one per joint), got {len(row)}")
+            if not all(math.isfinite(x) for x in row):
+                raise ConfigError(f"{prefix}.values[{k}]", "entries must be finite")
+        for name in ("stiffness", "damping"):
+            as_matrix(getattr(self, name), n, f"{prefix}.{name}")
+
+
+@dc.dataclass
+class PayloadConfig:
+    """A point mass hung at the remote arm's tip frame between t_on and t_off (Section 4.2: 80 g, 60-140 s)."""
+
+    enabled: bool = False
+    mass: float = 0.08
+    t_on: float = 60.0
+    t_off: float = 140.0
+
+    def validate(self, prefix: str = "payload") -> None:
+        if not (self.mass >= 0 and math.isfinite(self.mass)):
+            raise ConfigError(f"{prefix}.mass", f"must be >= 0, got {self.mass!r}")
+        if not self.t_off > self.t_on:
+            raise ConfigError(f"{prefix}.t_off", f"must be after t_on = {self.t_on}, got {self.t_off!r}")
+
+
+def profile_values(times, values, t) -> np.ndarray:
+    """τ0(t) from a piecewise-linear table (per joint); t scalar or array -> (n,) or (len(t), n)."""
+    times = np.asarray(times, dtype=float)
+    values = np.asarray(values, dtype=float)
+    out = np.stack([np.interp(t, times, values[:, j]) for j in range(values.shape[1])], axis=-1)
+    return out
+
+
+def spring_damper_force(q, v, S, D, sign):
+    """The spring-damper part sign·(S q + D q̇): sign = −1 for the human (eq. 13), +1 for the environment (eq. 14)."""
+    return sign * (S @ q + D @ v)
+
+
+class InteractionForce(LeafSystem):
+    """τ_h (side ``human``, eq. 13) or τ_e (side ``environment``, eq. 14) as a LeafSystem.
+
+    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention.
+    ``payload`` (environment only) needs the arm ``plant`` and its ``tip_frame``.
+    """
+
+    def __init__(self, n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
+                 plant=None, tip_frame: str = "tip"):
+        super().__init__()
+        if side not in ("human", "environment"):
+            raise ValueError(f"side must be 'human' or 'environment', got {side!r}")
+        self.n = n
+        self.times = np.asarray(cfg.times, dtype=float)
+        self.values = np.asarray(cfg.values, dtype=float)
+        self.S = as_matrix(cfg.stiffness, n, "stiffness")
+        self.D = as_matrix(cfg.damping, n, "damping")
+        self.sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
+        self.payload = payload if (payload is not None and payload.enabled and payload.mass > 0) else None
+        if self.payload is not None:
+            if side != "environment" or plant is None:
+                raise ValueError("a payload needs the environment side and the arm plant")
+            self._plant = plant
+            self._plant_context = plant.CreateDefaultContext()
+            self._tip = plant.GetFrameByName(tip_frame)
+        self._state = self.DeclareVectorInputPort("state", 2 * n)
+        self.DeclareVectorOutputPort("force", n, self._calc_force)
+
+    def tau0(self, t) -> np.ndarray:
+        """The non-passive part τ_h0(t) or τ_e0(t)."""
+        return profile_values(self.times, self.values, t)
+
+    def payload_force(self, q, t) -> np.ndarray:
+        """τ_e of the hanging mass: J_vᵀ (m g ẑ) while t_on <= t < t_off, else 0."""
+        if self.payload is None or not (self.payload.t_on <= t < self.payload.t_off):
+            return np.zeros(self.n)
+        self._plant.SetPositions(self._plant_context, q)
+        world = self._plant.world_frame()
+        J = self._plant.CalcJacobianTranslationalVelocity(
+            self._plant_context, JacobianWrtVariable.kV, self._tip, np.zeros(3), world, world)
+        return J.T @ np.array([0.0, 0.0, self.payload.mass * GRAVITY])
+
+    def _calc_force(self, context, output):
+        t = context.get_time()
+        x = self._state.Eval(context)
+        q, v = x[: self.n], x[self.n:]
+        output.SetFromVector(self.tau0(t) + spring_damper_force(q, v, self.S, self.D, self.sign)
+                             + self.payload_force(q, t))

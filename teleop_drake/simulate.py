@@ -1,0 +1,146 @@
+"""Run a teleoperation config through Drake's Simulator and collect logs and metrics.
+
+config -> :func:`build_teleop_diagram` -> Simulator (error-controlled integrator, divergence
+monitor) -> VectorLogSink logs -> :class:`SimResult` (trajectories + Table III metrics).
+"""
+
+import dataclasses as dc
+import json
+import os
+import time
+
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import EventStatus
+
+from .config import TeleopConfig, dump_config
+from .diagram import build_teleop_diagram, set_initial_conditions
+from .metrics import diverged_reason, tracking_metrics
+
+TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
+
+
+@dc.dataclass
+class SimResult:
+    """Trajectories (arrays shaped (samples, n) or (samples,)), metrics and run statistics."""
+
+    config: TeleopConfig
+    t: np.ndarray
+    q_l: np.ndarray
+    q_r: np.ndarray
+    v_l: np.ndarray
+    v_r: np.ndarray
+    tau_l: np.ndarray
+    tau_r: np.ndarray
+    tau_h: np.ndarray
+    tau_e: np.ndarray
+    T_l: np.ndarray
+    T_r: np.ndarray
+    metrics: dict
+    true_masses: dict
+    stats: dict
+
+    def arrays(self) -> dict:
+        """The trajectory arrays by their ``trajectory.npz`` key."""
+        return {k: getattr(self, k) for k in TRAJECTORY_KEYS}
+
+
+def configure_integrator(simulator: Simulator, sim_cfg) -> None:
+    """Set the integrator scheme, max step and target accuracy from SimulationConfig."""
+    ResetIntegratorFromFlags(simulator, sim_cfg.integrator, sim_cfg.max_step)
+    simulator.get_mutable_integrator().set_target_accuracy(sim_cfg.accuracy)
+
+
+def _log(systems, name, context, n):
+    logger = systems.loggers.get(name)
+    if logger is None:
+        return None
+    log = logger.FindLog(context)
+    return log.sample_times(), log.data().T
+
+
+def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
+    """Simulate one run; stops early (flagged diverged) when the state leaves the bounds.
+
+    ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
+    """
+    diagram, systems = build_teleop_diagram(config)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    set_initial_conditions(diagram, context, systems, config)
+    configure_integrator(simulator, config.simulation)
+    sim_cfg = config.simulation
+    plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
+    n = systems.n
+    failure = {"reason": ""}
+
+    def monitor(root_context):
+        xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
+        xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
+        reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+        if reason:
+            failure["reason"] = f"{reason} at t = {root_context.get_time():.3f} s"
+            return EventStatus.ReachedTermination(diagram, failure["reason"])
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    start = time.perf_counter()
+    simulator.Initialize()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+    chunk = sim_cfg.duration / 100.0
+    try:
+        while context.get_time() < sim_cfg.duration and not failure["reason"]:
+            target = min(sim_cfg.duration, context.get_time() + chunk)
+            before = context.get_time()
+            try:
+                simulator.AdvanceTo(target)
+            except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+            if bar is not None:
+                bar.update(context.get_time() - before)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - start
+    t, xl = _log(systems, "x_l", context, n)
+    _, xr = _log(systems, "x_r", context, n)
+    data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
+    for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
+        logged = _log(systems, name, context, n)
+        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
+    for name in ("T_l", "T_r"):
+        data[name] = _log(systems, name, context, n)[1][:, 0]
+    if failure["reason"]:  # drop samples past the bound so metrics stay meaningful
+        pass
+    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
+                               failure["reason"])
+    integrator = simulator.get_integrator()
+    sim_time = context.get_time()
+    stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
+             "steps": integrator.get_num_steps_taken(),
+             "derivative_evaluations": integrator.get_num_derivative_evaluations(),
+             "integrator": sim_cfg.integrator, "accuracy": sim_cfg.accuracy, "max_step": sim_cfg.max_step}
+    metrics["wall_time"] = wall
+    return SimResult(config=config, metrics=metrics, true_masses={k: v.tolist() for k, v in systems.true_masses.items()},
+                     stats=stats, **data)
+
+
+def save_run(result: SimResult, out_dir: str) -> dict:
+    """Write ``trajectory.npz``, ``metrics.json`` and ``config.yaml`` into out_dir; returns the paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {"trajectory": os.path.join(out_dir, "trajectory.npz"),
+             "metrics": os.path.join(out_dir, "metrics.json"),
+             "config": os.path.join(out_dir, "config.yaml")}
+    np.savez(paths["trajectory"], **result.arrays())
+    with open(paths["metrics"], "w") as f:
+        json.dump({**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
+                   "scenario": result.config.name, "controller": result.config.controller,
+                   "gains": result.config.gains if result.config.controller == "ida-pbc" else "pd"}, f, indent=2)
+    with open(paths["config"], "w") as f:
+        f.write(dump_config(result.config))
+    return paths
