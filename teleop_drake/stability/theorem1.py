@@ -117,14 +117,17 @@ def check_theorem1(gains: LoopGains, delays: DelayBounds | None = None, uncertai
         if t.value is not None:
             margin = float(t.value)
             q_val = 0.5 * (Q.value + Q.value.T)
-            at_sol = block22_lower_bound(q_val, c_l, n)
+            if np.linalg.eigvalsh(q_val)[0] > 1e-6:
+                at_sol = block22_lower_bound(q_val, c_l, n)
     except Exception as exc:  # never a traceback
         status = f"solver error ({type(exc).__name__})"
     reason = (f"the (2,2) block (the integral-of-error row) of pi_x is Q12 + Q12^T + Q11 + c Q22 with "
               f"c = xi_l + h_l = 1/(1-{delays.mu_l:g}) + {delays.h_l:g} = {c_l:.4g} > 1 (pi_y: c = {c_r:.4g}); "
               f"for every Q > 0 and unit u, u^T pi_22 u >= (sqrt(u^T Q11 u) - sqrt(u^T Q22 u))^2 + (c - 1) u^T Q22 u "
               f"> 0, so pi_x < 0 is impossible for every gain and every delay (errata item 5)")
-    if at_sol:
+    if not at_sol:
+        reason += "; the solver's best Q degenerates to Q -> 0 (t* ~ 0), as the argument predicts"
+    else:
         reason += (f"; at the solver's best Q: lambda_min(pi_22) = {at_sol[0]:.3g} >= (c-1) lambda_min(Q22) = "
                    f"{at_sol[1]:.3g}")
     solved_infeasible = status in ("optimal", "optimal_inaccurate") and margin <= 1e-9
