@@ -130,7 +130,7 @@ class Spectrum:
         return self.abscissa
 
 
-def dde_spectrum(A0, delayed, N: int = 48, n_keep: int = 12, zero_tol: float = 1e-7,
+def dde_spectrum(A0, delayed, N: int = 40, n_keep: int = 12, zero_tol: float = 1e-7,
                  structural_zero: bool = True, balance_scale=None) -> Spectrum:
     """Rightmost roots of x' = A0 x + sum A_k x(t - tau_k) (Chebyshev collocation + Newton, module doc).
 
@@ -162,19 +162,19 @@ def dde_spectrum(A0, delayed, N: int = 48, n_keep: int = 12, zero_tol: float = 1
             row = _lagrange_row(nodes, -tau)
             M[:d, :] += np.kron(row[None, :], A)
         M[d:, :] = np.kron(Dm[1:, :], np.eye(d))
-        vals, vecs = scipy.linalg.eig(M, check_finite=False)
+        vals = scipy.linalg.eigvals(M, check_finite=False, overwrite_a=True)
         order = np.argsort(-vals.real)
-        cand = [(vals[k], vecs[:d, k]) for k in order[: max(n_keep * 3, 3 * d)] if np.isfinite(vals[k])]
+        cand = [(vals[k], None) for k in order[: n_keep + 2 * d] if np.isfinite(vals[k])]
     scale = 1.0 + np.linalg.norm(A0, 1) + sum(np.linalg.norm(A, 1) for A, _ in delayed)
     refined, roots = 0, []
     for s0, v0 in cand:
-        s, ok, _ = newton_refine(A0, delayed, s0, v0)
+        with np.errstate(all="ignore"):
+            s, ok, _ = newton_refine(A0, delayed, s0, v0)
         if ok and abs(s - s0) <= 1e-3 * (1 + abs(s0)) + 0.05 * (1 + abs(s0)):
             refined += 1
         else:
             s = s0
-        if not any(abs(s - r) <= 1e-8 * (1 + abs(s)) for r in roots):
-            roots.append(s)
+        roots.append(s)  # no merging: multiplicities come from the discretisation
     roots = np.array(sorted(roots, key=lambda z: -z.real))
     delta0 = A0 + sum((A for A, _ in delayed), np.zeros_like(A0))
     sv = np.linalg.svd(delta0, compute_uv=False)
@@ -189,7 +189,7 @@ def dde_spectrum(A0, delayed, N: int = 48, n_keep: int = 12, zero_tol: float = 1
 
 
 def loop_spectrum(gains: LoopGains, T_l: float, T_r: float, theta_l, theta_r, beta_l=None, beta_r=None,
-                  n: int = 1, N: int = 48) -> Spectrum:
+                  n: int = 1, N: int = 40) -> Spectrum:
     """Spectrum of the linearised loop (38)-(39) (:func:`.model.full_dde`) at constant delays T_l, T_r."""
     for name, val in (("T_l", T_l), ("T_r", T_r)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
@@ -222,7 +222,7 @@ class VertexSpectra:
 
 
 def vertex_spectra(gains: LoopGains, T_l: float, T_r: float, uncertain: bool = False, unc=None,
-                   N: int = 48, reading: str = "relative") -> VertexSpectra:
+                   N: int = 40, reading: str = "relative") -> VertexSpectra:
     """Rightmost non-structural roots at each distinct vertex (theta_l, theta_r, beta_l, beta_r) of the
     box (per-joint scalar theta), for constant delays T_l, T_r."""
     start = time.perf_counter()
@@ -241,7 +241,7 @@ def vertex_spectra(gains: LoopGains, T_l: float, T_r: float, uncertain: bool = F
 
 
 def arm_spectrum(gains: LoopGains, T_l: float, T_r: float, q2: float = 0.0, arm_config=None,
-                 N: int = 48) -> Spectrum:
+                 N: int = 40) -> Spectrum:
     """Spectrum of the 2n-joint linearisation at the equilibrium q = (0, q2) of the real arm
     (theta_l = theta_r = M(q)^-1 as a full matrix from the MultibodyPlant)."""
     from teleop_drake.arm import ArmConfig, make_arm_plant
@@ -256,7 +256,7 @@ def arm_spectrum(gains: LoopGains, T_l: float, T_r: float, q2: float = 0.0, arm_
     return loop_spectrum(gains, T_l, T_r, theta, theta, n=n, N=N)
 
 
-def abscissa_grid(gains: LoopGains, T_values, uncertain: bool = False, N: int = 48, unc=None):
+def abscissa_grid(gains: LoopGains, T_values, uncertain: bool = False, N: int = 40, unc=None):
     """Spectral abscissa (worst vertex) over the grid T_l x T_r of constant delays: array [i, j]."""
     T_values = list(T_values)
     grid = np.zeros((len(T_values), len(T_values)))
@@ -267,13 +267,14 @@ def abscissa_grid(gains: LoopGains, T_values, uncertain: bool = False, N: int = 
 
 
 def delay_margin(gains: LoopGains, uncertain: bool = False, tau_max: float = 4.0, n_grid: int = 24,
-                 rel_tol: float = 1e-3, N: int = 48, unc=None) -> float:
+                 rel_tol: float = 1e-3, N: int = 40, unc=None) -> float:
     """Largest constant round-trip delay tau (T_l = T_r = tau/2; only the sum matters, errata 12) such
     that every non-structural root at every vertex has Re < 0 on [0, tau].  Scans a log grid up to
     ``tau_max`` then bisects the first crossing; returns ``tau_max`` if none is found (inf is not claimed),
     0.0 if unstable even without delay."""
     def absc(tau):
-        return vertex_spectra(gains, tau / 2, tau / 2, uncertain, unc=unc, N=N).abscissa
+        n_eff = int(min(N, max(12, 12 + 40 * tau)))  # short delays need few collocation points
+        return vertex_spectra(gains, tau / 2, tau / 2, uncertain, unc=unc, N=n_eff).abscissa
 
     if absc(0.0) >= 0:
         return 0.0

@@ -1,0 +1,76 @@
+"""The correct certificate (theory.md sections 1-4) and its agreement with the spectrum."""
+
+import numpy as np
+import pytest
+
+from teleop_drake.stability.certificate import certify, theta_pairs
+from teleop_drake.stability.lmi import CERTIFIED
+from teleop_drake.stability.model import LoopGains, reduced_system
+from teleop_drake.stability.spectrum import vertex_spectra
+from teleop_drake.stability.uncertainty import DelayBounds, default_uncertainty
+
+DAMPED = LoopGains.symmetric(-1, -50, -0.5, -0.01)
+PAPER = LoopGains.symmetric(-1, -12, -1.5, -0.01)
+STRONG = LoopGains.symmetric(-10, -200, -0.5, -0.01)
+
+
+def test_reduced_coordinates_match_full_model():
+    """zeta' = F xi reproduces the paper's closed loop for random states and constant delay (T' = 0)."""
+    rng = np.random.default_rng(3)
+    g = LoopGains((-1.0, -20.0, -0.7, -0.05), (-2.0, -30.0, -0.4, -0.02))
+    tl, tr, bl, br = 300.0, 900.0, -20.0, -30.0
+    F, gl, gr = reduced_system(g, tl, tr, bl, br, 0.0, 0.0)
+    q_l, q_r, z_l, z_r, p_l, p_r, qrd, qld, vl, vr = rng.normal(size=10)
+    e_l, e_r = q_l - qrd, q_r - qld
+    d, s_l, s_r = q_l - q_r, -1.0 * q_l - 0.05 * z_l, -2.0 * q_r - 0.02 * z_r
+    xi = np.array([d, s_l, s_r, p_l, p_r, q_r - qrd, q_l - qld, vl, vr])
+    # direct derivatives of the full model
+    ql_dot, qr_dot = tl * p_l, tr * p_r
+    pl_dot = -1.0 * q_l - 20.0 * p_l - 0.7 * e_l - 0.05 * z_l
+    pr_dot = -2.0 * q_r - 30.0 * p_r - 0.4 * e_r - 0.02 * z_r
+    expect = [ql_dot - qr_dot, -1.0 * ql_dot - 0.05 * e_l, -2.0 * qr_dot - 0.02 * e_r, pl_dot, pr_dot,
+              qr_dot - vr, ql_dot - vl]
+    assert np.allclose(F @ xi, expect)
+    assert np.allclose(gl @ xi, ql_dot) and np.allclose(gr @ xi, qr_dot)
+
+
+def test_theta_pairs_cover_extreme_points():
+    pairs = theta_pairs(2.0, 10.0, matrix=True, n_poly=16)
+    assert len(pairs) == 8 + 16
+    for tl, tr in pairs:
+        assert np.linalg.eigvalsh(tl)[0] > 0 and np.linalg.eigvalsh(tr)[0] > 0
+
+
+def test_damped_frozen_certified_and_spectrum_agrees():
+    res = certify(DAMPED, "frozen")
+    assert res.verdict == CERTIFIED and res.margin > 0 and res.cells
+    # certified => spectral abscissa < 0 at constant delays within the bounds
+    for tl, tr in [(0.0, 0.0), (0.8, 0.79), (0.05, 0.6), (0.4, 0.0)]:
+        assert vertex_spectra(DAMPED, tl, tr).abscissa < 0
+
+
+def test_table2_not_certified():
+    assert not certify(PAPER, "frozen").certified
+    assert not certify(PAPER, "global-scalar").certified
+
+
+def test_global_implies_frozen_and_scalar():
+    g = certify(STRONG, "global")
+    assert g.certified, g.summary()
+    assert certify(STRONG, "global-scalar").certified
+    assert certify(STRONG, "frozen").certified
+    assert vertex_spectra(STRONG, 0.8, 0.79).abscissa < 0
+
+
+def test_damped_not_globally_certified():
+    assert not certify(DAMPED, "global-scalar").certified
+
+
+def test_smaller_delay_bounds_keep_certificate():
+    small = DelayBounds(0.2, 0.2, 0.72, 0.75)
+    assert certify(DAMPED, "frozen", delays=small).certified
+
+
+def test_bad_strength():
+    with pytest.raises(ValueError, match="strength"):
+        certify(DAMPED, "strongest")
