@@ -1,0 +1,85 @@
+"""Motor model: joint torque <-> PWM duty of a DC motor behind an H-bridge (paper Section 4.2).
+
+The rig's joints are MG946-class geared DC motors at 6 V driven by the Arduino's PWM.  With the
+electrical time constant neglected (L/R is far below the 5 ms control period), the torque at the
+output shaft is
+
+    tau = (k_t / R) * (u * V - k_e * omega),        u = duty in [-1, 1]           (motor law)
+
+and the host inverts it with back-EMF compensation from the estimated joint speed:
+
+    tau_c = clip(tau*, -tau_max, tau_max)
+    u     = clip((R tau_c / k_t + k_e omega) / V, -duty_limit, duty_limit)
+
+quantised to the protocol's per-mille counts (+-1000).  The firmware saturates once more, to the
+limit sent with ENABLE, so a host bug cannot exceed it.  Defaults: k_t = k_e = 0.8 N m/A (V s/rad,
+output shaft, gearbox included), R = 3.75 ohm, V = 6 V: stall torque k_t V / R = 1.28 N m and
+no-load speed V / k_e = 7.5 rad/s, the MG946R data sheet's 13 kg cm and 0.14 s/60 deg at 6 V.
+(The paper's "12 Nm" reads as 12 kg cm.)  The limit tau_max = 1.2 N m leaves the arm's largest
+gravity torque, about 0.74 N m for Table I, within reach.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from .protocol import DUTY_FULL_SCALE
+
+
+@dc.dataclass
+class MotorConfig:
+    """DC motor + H-bridge parameters and the limits the host and firmware enforce."""
+
+    kt: float = 0.8             # N m / A at the output shaft
+    ke: float = 0.8             # V s / rad at the output shaft
+    resistance: float = 3.75    # ohm
+    supply_voltage: float = 6.0  # V
+    tau_max: float = 1.2        # N m, host-side torque limit per joint
+    duty_limit: float = 1.0     # fraction of full PWM; also sent to the firmware with ENABLE
+    back_emf_compensation: bool = True
+
+    def validate(self, prefix: str = "hardware.motor") -> None:
+        for name in ("kt", "ke", "resistance", "supply_voltage", "tau_max"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{prefix}.{name}: must be a positive number, got {value!r}")
+        if not 0 < self.duty_limit <= 1:
+            raise ValueError(f"{prefix}.duty_limit: must lie in (0, 1], got {self.duty_limit!r}")
+
+
+class MotorModel:
+    """The motor law above, vectorised over joints."""
+
+    def __init__(self, config: MotorConfig | None = None):
+        self.config = config or MotorConfig()
+        self.config.validate()
+
+    @property
+    def duty_limit_counts(self) -> int:
+        """The duty limit in protocol counts (per mille), as sent with ENABLE."""
+        return int(round(self.config.duty_limit * DUTY_FULL_SCALE))
+
+    @property
+    def stall_torque(self) -> float:
+        c = self.config
+        return c.kt * c.supply_voltage / c.resistance
+
+    def torque_to_duty(self, tau, omega) -> np.ndarray:
+        """Host side: desired joint torques -> duty counts (int, +-duty_limit_counts), saturating
+        the torque at tau_max and compensating back-EMF with the estimated speed ``omega``."""
+        c = self.config
+        tau = np.clip(np.nan_to_num(np.asarray(tau, dtype=float), nan=0.0), -c.tau_max, c.tau_max)
+        omega = np.nan_to_num(np.asarray(omega, dtype=float), nan=0.0)
+        volts = c.resistance * tau / c.kt
+        if c.back_emf_compensation:
+            volts = volts + c.ke * omega
+        duty = np.clip(volts / c.supply_voltage, -c.duty_limit, c.duty_limit)
+        return np.rint(duty * DUTY_FULL_SCALE).astype(int)
+
+    def duty_to_torque(self, duty_counts, omega) -> np.ndarray:
+        """Device side (used by the emulator): duty counts and true shaft speed -> shaft torque."""
+        c = self.config
+        u = np.clip(np.asarray(duty_counts, dtype=float) / DUTY_FULL_SCALE, -1.0, 1.0)
+        return c.kt / c.resistance * (u * c.supply_voltage - c.ke * np.asarray(omega, dtype=float))

@@ -1,0 +1,346 @@
+"""A real (or emulated) arm over a serial port, as a Drake System that can replace the plant.
+
+:class:`ArmLink` owns the port (pyserial ``serial_for_url``: ``/dev/ttyACM0``, a pty path, or a
+URL such as ``loop://``), the frame decoder, the eq. (54) estimator and the motor model.
+:class:`SerialArm` wraps it in a LeafSystem with the MultibodyPlant's ports: ``actuation`` (n joint
+torques, in) and ``state`` ([q; qdot], 2n, out).  A periodic update at the control rate consumes
+every sample that arrived, and sends the latest torque command.
+
+Fail-safe rules (issue 5): bad frames are counted and skipped; a stale state (no new sample for
+``stale_after``) commands zero torque; no sample for ``sample_timeout``, a device reset or a
+device watchdog trip sends ENABLE(0), logs the fault and raises :class:`HardwareFault`, which stops
+the simulator; :meth:`ArmLink.close` always sends ENABLE(0) before closing (Ctrl-C included).
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import time
+
+import numpy as np
+import serial
+from pydrake.systems.framework import LeafSystem
+
+from . import protocol as p
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static
+from .motor import MotorModel
+from .settings import HardwareConfig
+
+log = logging.getLogger("teleop_drake.hardware")
+
+
+class HardwareError(RuntimeError):
+    """The hardware path cannot start or continue; the message is one line naming the port."""
+
+
+class HardwareFault(HardwareError):
+    """A fault during a run (sample timeout, device reset, device watchdog); motors were disabled."""
+
+
+def _open_reason(exc: Exception) -> str:
+    text = str(exc)
+    err = getattr(exc, "errno", None)
+    if "exclusively lock" in text or err in (errno.EBUSY, errno.EAGAIN):
+        return "port busy (opened by another program)"
+    if err == errno.ENOENT or "No such file" in text:
+        return "no such device"
+    if err == errno.EACCES or "Permission denied" in text:
+        return "permission denied (is the user in the dialout group?)"
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def open_port(url: str, baudrate: int, name: str = "arm"):
+    """Open ``url`` with pyserial's ``serial_for_url`` (non-blocking reads, exclusive lock).
+
+    Raises :class:`HardwareError` with one line naming the port if it is missing or busy.
+    """
+    try:
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=0, write_timeout=0.1, exclusive=True)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise HardwareError(f"{name} arm: cannot open serial port {url}: {_open_reason(exc)}") from None
+
+
+class ArmLink:
+    """Host end of one arm: port, decoder, estimator (eq. 54 + errata 13), motor model, faults."""
+
+    def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
+                 calibration: Calibration | None = None, port=None):
+        self.url = url
+        self.name = name
+        self.settings = settings or HardwareConfig()
+        self.settings.validate()
+        n = self.n = self.settings.n_links
+        cal = calibration or Calibration([0.0] * n, [np.pi / 2] * n, mount_sign=list(self.settings.mount_sign))
+        self.estimator = ArmEstimator(n, self.settings.alpha, cal)
+        self.motor = MotorModel(self.settings.motor)
+        self.decoder = p.FrameDecoder()
+        self.port = port
+        self.tx_seq = 0
+        self.enabled = False
+        self.fault: str | None = None
+        self.faults: list[str] = []
+        self.statuses: list[p.Status] = []
+        self.samples = 0
+        self.dropped = 0
+        self.resets = 0
+        self.stale_commands = 0
+        self.commands = 0
+        self.last_sample_wall: float | None = None
+        self._last_seq: int | None = None
+        self._last_t_us: int | None = None
+        self._collect: list | None = None
+
+    # ---- port -----------------------------------------------------------------------------
+    def open(self) -> "ArmLink":
+        if self.port is None:
+            self.port = open_port(self.url, self.settings.baudrate, self.name)
+            try:
+                self.port.reset_input_buffer()  # drop whatever queued up before we opened
+            except (serial.SerialException, OSError):
+                pass
+        return self
+
+    def close(self) -> None:
+        """Send ENABLE(0) (always, best effort), then close the port."""
+        if self.port is None:
+            return
+        try:
+            self.disable()
+            self.port.flush()
+        except Exception:  # noqa: BLE001 - closing must not raise
+            pass
+        try:
+            self.port.close()
+        finally:
+            self.port = None
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---- host -> device ---------------------------------------------------------------------
+    def send(self, msg: p.Message) -> None:
+        frame = p.encode(msg, self.tx_seq)
+        self.tx_seq = (self.tx_seq + 1) & 0xFF
+        try:
+            self.port.write(frame)
+        except (serial.SerialException, OSError) as exc:
+            self._set_fault(f"write to {self.url} failed: {_open_reason(exc)}")
+
+    def enable(self) -> None:
+        """ENABLE(1) with the motor model's duty limit (the firmware saturates to it)."""
+        self.send(p.Enable(True, self.motor.duty_limit_counts))
+        self.enabled = True
+
+    def disable(self) -> None:
+        """ENABLE(0): motors off."""
+        if self.port is not None:
+            self.send(p.Enable(False, 0))
+        self.enabled = False
+
+    def command(self, tau) -> np.ndarray:
+        """Send the torques ``tau`` as duties (motor model); zero torque if the state is stale,
+        not finite, or a fault is pending.  Returns the duty counts sent."""
+        tau = np.asarray(tau, dtype=float)
+        x = self.estimator.state()
+        now = time.perf_counter()
+        healthy = (self.fault is None and self.last_sample_wall is not None
+                   and now - self.last_sample_wall <= self.settings.stale_after
+                   and np.all(np.isfinite(tau)) and np.all(np.isfinite(x)))
+        if not healthy:
+            tau = np.zeros(self.n)
+            self.stale_commands += 1
+        duty = self.motor.torque_to_duty(tau, x[self.n:])
+        self.send(p.Command(tuple(int(d) for d in duty)))
+        self.commands += 1
+        return duty
+
+    # ---- device -> host ---------------------------------------------------------------------
+    def poll(self) -> int:
+        """Read and decode every byte that arrived; update the estimator with every sample."""
+        if self.port is None:
+            return 0
+        try:
+            waiting = self.port.in_waiting
+            data = self.port.read(waiting) if waiting else b""
+        except (serial.SerialException, OSError) as exc:
+            self._set_fault(f"read from {self.url} failed: {_open_reason(exc)}")
+            return 0
+        if not data:
+            return 0
+        count = 0
+        for seq, msg in self.decoder.feed(data):
+            if isinstance(msg, p.Sample):
+                self._on_sample(seq, msg)
+                count += 1
+            elif isinstance(msg, p.Status):
+                self._on_status(msg)
+        return count
+
+    def _on_sample(self, seq: int, msg: p.Sample) -> None:
+        if len(msg.imu) != self.n:
+            self.decoder.payload_errors += 1  # wrong arm on this port: treat as bad data
+            return
+        if self._last_seq is not None:
+            self.dropped += (seq - self._last_seq - 1) % 256
+        if self._last_t_us is not None and (msg.t_us - self._last_t_us) % 2**32 >= 2**31:
+            self._on_reset("device clock went backwards")
+        self._last_seq, self._last_t_us = seq, msg.t_us
+        self.estimator.update(msg.imu, msg.t_us)
+        self.samples += 1
+        self.last_sample_wall = time.perf_counter()
+        if self._collect is not None:
+            self._collect.append(msg.imu)
+
+    def _on_status(self, msg: p.Status) -> None:
+        self.statuses.append(msg)
+        log.info("%s arm: device status %s (flags 0x%02X, detail %d)", self.name, msg.name, msg.flags, msg.detail)
+        if msg.code == p.STATUS_BOOT:
+            self._last_seq = None
+            self._last_t_us = None
+            self._on_reset("device reported a reset (boot)")
+        elif msg.code == p.STATUS_WATCHDOG and self.enabled:
+            self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
+        elif msg.code == p.STATUS_IMU_FAULT:
+            self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
+
+    def _on_reset(self, why: str) -> None:
+        self.resets += 1
+        self.estimator.reset()
+        if not self.enabled:
+            return
+        if self.settings.on_reset == "reenable":
+            log.warning("%s arm: %s; re-enabling", self.name, why)
+            self.enable()
+        else:
+            self._set_fault(f"{why} mid-run: motors off")
+
+    def _set_fault(self, message: str) -> None:
+        if self.fault is None:
+            self.fault = message
+        self.faults.append(message)
+        log.error("%s arm on %s: %s", self.name, self.url, message)
+
+    def check(self) -> None:
+        """Raise :class:`HardwareFault` (after sending ENABLE(0)) on a pending fault or a sample timeout."""
+        now = time.perf_counter()
+        if self.fault is None and self.last_sample_wall is not None:
+            silent = now - self.last_sample_wall
+            if silent > self.settings.sample_timeout:
+                self._set_fault(f"no sample for {silent * 1e3:.0f} ms (timeout {self.settings.sample_timeout * 1e3:.0f} ms)")
+        if self.fault is not None:
+            try:
+                self.disable()
+            finally:
+                raise HardwareFault(f"{self.name} arm on {self.url}: {self.fault}; motors disabled, run stopped")
+
+    # ---- blocking helpers (startup, calibration) ---------------------------------------------
+    def wait_for_samples(self, count: int, timeout: float) -> None:
+        """Block until ``count`` more samples arrived, else :class:`HardwareError`."""
+        start, target = time.perf_counter(), self.samples + count
+        while self.samples < target:
+            self.poll()
+            if time.perf_counter() - start > timeout:
+                raise HardwareError(f"{self.name} arm: no data from {self.url} within {timeout:g} s "
+                                    f"({self.samples} samples, {self.decoder.errors} bad frames): "
+                                    "is the device running, on this port, at the right baud rate?")
+            time.sleep(0.002)
+
+    def calibrate(self, pose_q, duration: float | None = None) -> Calibration:
+        """Startup calibration (eq. 54's inputs): gyro bias and accelerometer offsets with the arm at
+        rest in the known joint pose ``pose_q``, motors disabled.  Installs and returns it."""
+        duration = self.settings.calibration_time if duration is None else duration
+        self.disable()
+        self.wait_for_samples(1, self.settings.startup_timeout)
+        self._collect = []
+        try:
+            end = time.perf_counter() + duration
+            while time.perf_counter() < end:
+                self.poll()
+                time.sleep(0.002)
+            samples = np.asarray(self._collect, dtype=float)
+        finally:
+            self._collect = None
+        try:
+            cal = calibrate_static(samples, pose_q, mount_sign=self.settings.mount_sign)
+        except CalibrationError as exc:
+            raise HardwareError(f"{self.name} arm on {self.url}: calibration failed: {exc}") from None
+        self.estimator.calibration = cal
+        self.estimator.reset()
+        return cal
+
+    def start(self, pose_q=None, calibrate: bool = True) -> None:
+        """Open, wait for samples, calibrate at ``pose_q`` (if asked), prime the filter."""
+        self.open()
+        self.disable()
+        self.wait_for_samples(1, self.settings.startup_timeout)
+        if calibrate:
+            if pose_q is None:
+                raise ValueError("calibration needs the arm's rest pose")
+            self.calibrate(pose_q)
+        self.wait_for_samples(20, self.settings.startup_timeout)
+
+    def state(self) -> np.ndarray:
+        """Latest [q; qdot] estimate in joint coordinates."""
+        return self.estimator.state()
+
+    def stats(self) -> dict:
+        d = self.decoder
+        return {"port": self.url, "samples": self.samples, "dropped_samples": self.dropped,
+                "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
+                "bytes_skipped": d.skipped, "commands": self.commands, "zero_torque_commands": self.stale_commands,
+                "resets": self.resets, "faults": list(self.faults),
+                "statuses": [s.name for s in self.statuses]}
+
+
+class SerialArm(LeafSystem):
+    """Drake System for an arm on a serial port: ``actuation`` (n torques) in, ``state`` ([q; qdot]) out.
+
+    Periodic update at ``period``: poll every sample that arrived (eq. 54 estimator, errata 13 joint
+    coordinates), check for faults/timeouts (raising :class:`HardwareFault`), and send the actuation
+    input through the motor model.  The output is the discrete state written by that update, so
+    it has no direct feedthrough, like the plant's.  Wall-clock timing of every update is recorded
+    for the loop statistics.
+    """
+
+    def __init__(self, link: ArmLink, period: float | None = None, max_ticks: int = 1_000_000):
+        super().__init__()
+        self.link = link
+        n = link.n
+        self.period = link.settings.period if period is None else float(period)
+        self._actuation = self.DeclareVectorInputPort("actuation", n)
+        self._x = self.DeclareDiscreteState(2 * n)
+        self.DeclareStateOutputPort("state", self._x)
+        self.DeclareInitializationDiscreteUpdateEvent(self._on_init)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_tick)
+        self._tick_wall = np.zeros(max_ticks)
+        self._tick_cost = np.zeros(max_ticks)
+        self._ticks = 0
+
+    def _on_init(self, context, discrete_state):
+        self.link.poll()
+        discrete_state.get_mutable_vector(self._x).SetFromVector(self.link.state())
+
+    def _on_tick(self, context, discrete_state):
+        start = time.perf_counter()
+        link = self.link
+        link.poll()
+        link.check()
+        link.command(self._actuation.Eval(context))
+        discrete_state.get_mutable_vector(self._x).SetFromVector(link.state())
+        k = self._ticks
+        if k < self._tick_wall.size:
+            self._tick_wall[k] = start
+            self._tick_cost[k] = time.perf_counter() - start
+            self._ticks += 1
+
+    def tick_times(self) -> np.ndarray:
+        """Wall-clock start time (perf_counter, s) of every periodic update so far."""
+        return self._tick_wall[:self._ticks].copy()
+
+    def tick_costs(self) -> np.ndarray:
+        """Wall-clock duration (s) of every periodic update (serial I/O + estimator + motor model)."""
+        return self._tick_cost[:self._ticks].copy()

@@ -1,0 +1,64 @@
+"""Settings of the hardware path (serial link, timing, estimator, motor limits).
+
+``HardwareConfig`` is a plain dataclass; ``load_hardware_config(path)`` reads it from YAML with
+Drake's typed loader, like the simulation's TeleopConfig.  Defaults match the firmware.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+
+from .motor import MotorConfig
+
+
+@dc.dataclass
+class HardwareConfig:
+    """Host side of one rig.
+
+    ``rate``: control rate (Hz) of the SerialArm update.  ``baudrate``: the firmware's (250000).
+    ``sample_timeout``: no sample for this long (s) -> disable, fault, stop.  ``stale_after``: no
+    new sample for this long -> zero torque until samples resume.  ``startup_timeout``: wait this
+    long for the first sample after opening.  ``alpha``: eq. (54).  ``calibration_time``: seconds
+    at rest for the startup gyro-bias / accelerometer-offset calibration.  ``mount_sign``: +1 when
+    an IMU's z axis is along its joint axis.  ``on_reset``: ``stop`` (fail safe) or ``reenable``
+    when the device reports a reset mid-run.
+    """
+
+    rate: float = 200.0
+    baudrate: int = 250000
+    n_links: int = 2
+    sample_timeout: float = 0.2
+    stale_after: float = 0.02
+    startup_timeout: float = 3.0
+    alpha: float = 0.98
+    calibration_time: float = 1.0
+    mount_sign: list[int] = dc.field(default_factory=lambda: [1, 1])
+    on_reset: str = "stop"
+    motor: MotorConfig = dc.field(default_factory=MotorConfig)
+
+    def validate(self) -> None:
+        for name in ("rate", "sample_timeout", "stale_after", "startup_timeout", "calibration_time"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"hardware.{name}: must be a positive number, got {value!r}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"hardware.alpha: must lie in [0, 1], got {self.alpha!r}")
+        if len(self.mount_sign) != self.n_links or any(s not in (-1, 1) for s in self.mount_sign):
+            raise ValueError(f"hardware.mount_sign: needs {self.n_links} entries of +-1, got {self.mount_sign!r}")
+        if self.on_reset not in ("stop", "reenable"):
+            raise ValueError(f"hardware.on_reset: must be 'stop' or 'reenable', got {self.on_reset!r}")
+        self.motor.validate()
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+
+def load_hardware_config(path: str) -> HardwareConfig:
+    """HardwareConfig from a YAML file (unset fields keep their defaults)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    config = yaml_load_typed(schema=HardwareConfig, filename=path)
+    config.validate()
+    return config
