@@ -22,7 +22,7 @@ from .gains import as_matrix
 
 SCENARIOS_DIR = resources.files("teleop_drake") / "presets" / "scenarios"
 CONTROLLERS = ("ida-pbc", "pd")
-INTEGRATORS = ("runge_kutta3", "runge_kutta5", "radau3", "implicit_euler", "bogacki_shampine3")
+INTEGRATORS = ("auto", "runge_kutta3", "runge_kutta5", "radau3", "implicit_euler", "bogacki_shampine3")
 
 
 @dc.dataclass
@@ -47,18 +47,23 @@ class InitialConfig:
 class SimulationConfig:
     """Integrator and stopping rules.
 
-    The loop is stiff with passive forces (λ ≈ −1440 s⁻¹ in scenario 1), so the default is Drake's
-    error-controlled RK3 with ``accuracy`` (relative) and a ``max_step`` that also bounds the
-    spacing of the delay-history samples.  A run is *diverged* when the state is non-finite or
+    The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1670 for Table I)
+    puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I.  ``auto`` (default)
+    estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
+    implicit ``radau3`` above STIFF_RATE = 1000 s⁻¹, else the explicit error-controlled
+    ``runge_kutta3``; both run with relative ``accuracy`` and a ``max_step`` that also bounds the
+    spacing of the delay-history samples.
+    ``log_period`` 0 logs every integrator step (no extra step boundaries); > 0 logs periodically.
+    A run is *diverged* when the state is non-finite or
     |q| > q_bound (default 2π rad, the rig's physical limit) or |q̇| > v_bound on any joint; it then
     stops at once.  ``seed`` draws the true masses and the random delay profiles.
     """
 
     duration: float = 60.0
-    integrator: str = "runge_kutta3"
-    accuracy: float = 1e-5
-    max_step: float = 0.01
-    log_period: float = 0.01
+    integrator: str = "auto"
+    accuracy: float = 1e-4
+    max_step: float = 0.05
+    log_period: float = 0.0
     q_bound: float = 2 * math.pi
     v_bound: float = 50.0
     seed: int = 0
@@ -108,7 +113,9 @@ class TeleopConfig:
         self.backward_delay.validate("backward_delay")
         self.payload.validate("payload")
         sim = self.simulation
-        for name in ("duration", "accuracy", "max_step", "log_period", "q_bound", "v_bound"):
+        if not (math.isfinite(sim.log_period) and sim.log_period >= 0):
+            raise ConfigError("simulation.log_period", f"must be >= 0 (0: every step), got {sim.log_period!r}")
+        for name in ("duration", "accuracy", "max_step", "q_bound", "v_bound"):
             value = getattr(sim, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"simulation.{name}", f"must be a positive finite number, got {value!r}")

@@ -11,6 +11,7 @@ piecewise-linear tables.  The payload is a point mass at the remote tip frame wh
 enters τ_e through the tip Jacobian, τ_e,payload = J_vᵀ (m g ẑ).
 """
 
+import bisect
 import dataclasses as dc
 import math
 import typing
@@ -69,11 +70,18 @@ class PayloadConfig:
 
 
 def profile_values(times, values, t) -> np.ndarray:
-    """τ0(t) from a piecewise-linear table (per joint); t scalar or array -> (n,) or (len(t), n)."""
+    """τ0(t) from a piecewise-linear table (per joint), held outside; t scalar -> (n,), array -> (len(t), n)."""
     times = np.asarray(times, dtype=float)
     values = np.asarray(values, dtype=float)
-    out = np.stack([np.interp(t, times, values[:, j]) for j in range(values.shape[1])], axis=-1)
-    return out
+    if np.ndim(t) == 0:
+        k = bisect.bisect_right(times, t)
+        if k == 0:
+            return values[0].copy()
+        if k == len(times):
+            return values[-1].copy()
+        s = (t - times[k - 1]) / (times[k] - times[k - 1])
+        return (1.0 - s) * values[k - 1] + s * values[k]
+    return np.stack([np.interp(t, times, values[:, j]) for j in range(values.shape[1])], axis=-1)
 
 
 def spring_damper_force(q, v, S, D, sign):
@@ -99,6 +107,7 @@ class InteractionForce(LeafSystem):
         self.S = as_matrix(cfg.stiffness, n, "stiffness")
         self.D = as_matrix(cfg.damping, n, "damping")
         self.sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
+        self._passive = bool(np.any(self.S) or np.any(self.D))
         self.payload = payload if (payload is not None and payload.enabled and payload.mass > 0) else None
         if self.payload is not None:
             if side != "environment" or plant is None:
@@ -127,5 +136,9 @@ class InteractionForce(LeafSystem):
         t = context.get_time()
         x = self._state.Eval(context)
         q, v = x[: self.n], x[self.n:]
-        output.SetFromVector(self.tau0(t) + spring_damper_force(q, v, self.S, self.D, self.sign)
-                             + self.payload_force(q, t))
+        tau = self.tau0(t)
+        if self._passive:
+            tau += spring_damper_force(q, v, self.S, self.D, self.sign)
+        if self.payload is not None:
+            tau += self.payload_force(q, t)
+        output.SetFromVector(tau)

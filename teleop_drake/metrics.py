@@ -1,7 +1,8 @@
 """Run metrics (Table III) and the one definition of divergence.
 
 Table III reports, per joint k, the mean square and the maximum of e_k = q_kl − q_kr (undelayed
-positions), over the logged samples (uniform in time).
+positions).  The mean square is the time average (1/t_end) ∫ e_k² dt by the trapezoid rule, so it
+does not depend on how the logged samples are spaced (the logger records every integrator step).
 
 *Diverged*: a non-finite state, or |q| > q_bound, or |q̇| > v_bound on any joint (defaults 2π rad,
 the rig's physical limit, and 50 rad/s).  *Converged*: not diverged and, at the end of the run,
@@ -28,12 +29,22 @@ def diverged_reason(q_l, q_r, v_l, v_r, q_bound: float, v_bound: float) -> str:
     return ""
 
 
+def time_average(t, y) -> np.ndarray:
+    """(1/(t_end − t_0)) ∫ y dt by the trapezoid rule, per column; the plain mean for one sample."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(t) < 2 or t[-1] <= t[0]:
+        return y.mean(axis=0)
+    return np.trapezoid(y, t, axis=0) / (t[-1] - t[0])
+
+
 def tracking_metrics(t, q_l, q_r, v_l, v_r, diverged: str = "", final_window: float = 1.0) -> dict:
     """Table III metrics: per-joint MSE and max |e_k|, final errors/speeds, verdict."""
     t = np.asarray(t)
     e = np.asarray(q_l) - np.asarray(q_r)
     finite = np.all(np.isfinite(e), axis=1)
     ef = e[finite] if finite.any() else np.zeros((1, e.shape[1]))
+    tf = t[finite] if finite.any() else np.zeros(1)
     tail = t >= (t[-1] - final_window) if len(t) else np.zeros(0, bool)
     tail &= finite
     speeds = np.abs(np.concatenate([v_l, v_r], axis=1))
@@ -46,7 +57,7 @@ def tracking_metrics(t, q_l, q_r, v_l, v_r, diverged: str = "", final_window: fl
     else:
         verdict = "bounded"
     return {
-        "mse": [float(x) for x in np.mean(ef ** 2, axis=0)],
+        "mse": [float(x) for x in time_average(tf, ef ** 2)],
         "max_abs_error": [float(x) for x in np.max(np.abs(ef), axis=0)],
         "final_abs_error": [float(x) for x in np.abs(e[-1])] if len(e) else [],
         "final_speed": [float(x) for x in speeds[-1]] if len(speeds) else [],

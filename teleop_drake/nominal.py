@@ -46,18 +46,16 @@ class NominalModel:
 
     def coriolis_matrix(self, q, v) -> np.ndarray:
         """C̄(q, v) in Christoffel form, C = ½ ∂(C v)/∂v, by exact polarization (errata item 1)."""
-        q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         self._set(q)
-        columns = []
-        for k in range(self.n):
-            e = self._eye[k]
-            self.plant.SetVelocities(self._context, v + e)
-            plus = self.plant.CalcBiasTerm(self._context)
-            self.plant.SetVelocities(self._context, v - e)
-            minus = self.plant.CalcBiasTerm(self._context)
-            columns.append((plus - minus) / 4.0)
-        return np.column_stack(columns)
+        plant, context = self.plant, self._context
+        C = np.empty((self.n, self.n))
+        for k, e in enumerate(self._eye):
+            plant.SetVelocities(context, v + e)
+            plus = plant.CalcBiasTerm(context)
+            plant.SetVelocities(context, v - e)
+            C[:, k] = 0.25 * (plus - plant.CalcBiasTerm(context))
+        return C
 
     def gravity(self, q) -> np.ndarray:
         """ḡ(q) = ∂V/∂q as on the left-hand side of eq. (1) (Drake returns −ḡ)."""
@@ -66,4 +64,6 @@ class NominalModel:
 
     def terms(self, q, v):
         """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. 27-28, 52-53)."""
-        return self.mass_matrix(q), self.coriolis_matrix(q, v), self.gravity(q)
+        C = self.coriolis_matrix(q, v)  # leaves q set in the private context
+        return (self.plant.CalcMassMatrix(self._context), C,
+                -self.plant.CalcGravityGeneralizedForces(self._context))

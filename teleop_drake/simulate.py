@@ -13,8 +13,11 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
+from .arm import make_arm_plant
 from .config import TeleopConfig, dump_config
 from .diagram import build_teleop_diagram, set_initial_conditions
+from .gains import as_matrix
+from .nominal import NominalModel
 from .metrics import diverged_reason, tracking_metrics
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
@@ -45,9 +48,44 @@ class SimResult:
         return {k: getattr(self, k) for k in TRAJECTORY_KEYS}
 
 
-def configure_integrator(simulator: Simulator, sim_cfg) -> None:
-    """Set the integrator scheme, max step and target accuracy from SimulationConfig."""
-    ResetIntegratorFromFlags(simulator, sim_cfg.integrator, sim_cfg.max_step)
+STIFF_RATE = 1000.0  # 1/s: above it the explicit RK3 is stability-limited, radau3 is faster
+
+
+def stiffness_estimate(config: TeleopConfig, systems) -> float:
+    """Fastest velocity-damping rate of the loop, max λ(M⁻¹ D_eff) in 1/s.
+
+    D_eff = D (force damping, eqs. 13-14) + k_d (P+d, eqs. 52-53) or −f22 M̄ (IDA-PBC, eq. 27),
+    evaluated with the nominal M at the initial configurations and 16 seeded random ones.
+    """
+    n = systems.n
+    plant = make_arm_plant(config.arm)
+    nominal = NominalModel(plant)
+    rng = np.random.default_rng(12345)
+    configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
+    configurations += list(rng.uniform(-np.pi, np.pi, size=(16, n)))
+    rate = 0.0
+    for side, force in (("local", config.human), ("remote", config.environment)):
+        damping = as_matrix(force.damping, n, "damping") if systems.forces else np.zeros((n, n))
+        for q in configurations:
+            M = nominal.mass_matrix(q)
+            if config.controller == "pd":
+                D = damping + as_matrix(config.pd.kd, n, "pd.kd")
+            else:
+                D = damping - getattr(systems.gains, side).matrix("damping", n) @ M
+            rate = max(rate, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))))))
+    return rate
+
+
+def choose_integrator(config: TeleopConfig, systems) -> str:
+    """The configured integrator, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
+    if config.simulation.integrator != "auto":
+        return config.simulation.integrator
+    return "radau3" if stiffness_estimate(config, systems) > STIFF_RATE else "runge_kutta3"
+
+
+def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
+    """Set the integrator scheme, max step and target accuracy."""
+    ResetIntegratorFromFlags(simulator, scheme, sim_cfg.max_step)
     simulator.get_mutable_integrator().set_target_accuracy(sim_cfg.accuracy)
 
 
@@ -68,7 +106,8 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
-    configure_integrator(simulator, config.simulation)
+    scheme = choose_integrator(config, systems)
+    configure_integrator(simulator, scheme, config.simulation)
     sim_cfg = config.simulation
     plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
     n = systems.n
@@ -115,8 +154,6 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
     for name in ("T_l", "T_r"):
         data[name] = _log(systems, name, context, n)[1][:, 0]
-    if failure["reason"]:  # drop samples past the bound so metrics stay meaningful
-        pass
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
                                failure["reason"])
     integrator = simulator.get_integrator()
@@ -124,7 +161,7 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
              "steps": integrator.get_num_steps_taken(),
              "derivative_evaluations": integrator.get_num_derivative_evaluations(),
-             "integrator": sim_cfg.integrator, "accuracy": sim_cfg.accuracy, "max_step": sim_cfg.max_step}
+             "integrator": scheme, "accuracy": sim_cfg.accuracy, "max_step": sim_cfg.max_step}
     metrics["wall_time"] = wall
     return SimResult(config=config, metrics=metrics, true_masses={k: v.tolist() for k, v in systems.true_masses.items()},
                      stats=stats, **data)

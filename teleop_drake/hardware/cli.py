@@ -1,0 +1,240 @@
+"""``teleop-drake hardware emulate | run | calibrate`` (registered by ``teleop_drake.cli``).
+
+* ``emulate``: emulated arm devices on pseudo-terminals (prints ``local: /dev/pts/N`` lines), with
+  fault injection; runs until Ctrl-C or ``--duration``.
+* ``run``: the teleoperation diagram on two serial arms in real time (paper Section 4.2), writing
+  ``trajectory.npz`` / ``metrics.json`` (+ loop timing) and Figs. 13-14-like plots.
+* ``calibrate``: gyro bias and accelerometer offsets of one arm at rest, to a JSON file.
+
+Errors (missing/busy port, silent device) print one line naming the port and exit with 2; a fault
+during a run exits with 3; Ctrl-C exits with 130 after both arms were disabled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+
+EXIT_ERROR = 2
+EXIT_FAULT = 3
+
+
+def _error(message: str) -> int:
+    print(f"teleop-drake: error: {message}", file=sys.stderr)
+    return EXIT_ERROR
+
+
+def _load_teleop_config(args):
+    from teleop_drake.config import load_config
+
+    config = load_config(args.config or args.scenario or "scenario2")
+    if getattr(args, "controller", None):
+        config.controller = args.controller
+    if getattr(args, "gains", None):
+        config.gains = args.gains
+    if getattr(args, "seed", None) is not None:
+        config.simulation.seed = args.seed
+    return config
+
+
+def _hardware_settings(args):
+    from .settings import HardwareConfig, load_hardware_config
+
+    settings = load_hardware_config(args.hardware_config) if getattr(args, "hardware_config", None) else HardwareConfig()
+    if getattr(args, "rate", None):
+        settings.rate = args.rate
+    if getattr(args, "timeout", None):
+        settings.sample_timeout = args.timeout
+    if getattr(args, "baud", None):
+        settings.baudrate = args.baud
+    settings.validate()
+    return settings
+
+
+def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
+                          forces: bool = True, true_masses: bool = True):
+    """Emulated devices (not started) named local/remote, posed and pushed as ``config`` says.
+
+    With a TeleopConfig: arm lengths from it, link masses as the simulation draws them
+    (``draw_true_masses``, same seed), start poses ``initial.q_l``/``q_r``, and (``forces``) the
+    scenario's human force on the local arm and environment force/payload on the remote arm.
+    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}.
+    """
+    from .emulator import ArmDynamics, EmulatedArm, EmulatedDevice, FaultConfig, scenario_forces
+
+    names = ["local", "remote"][:count] + [f"arm{i}" for i in range(2, count)]
+    masses = {}
+    if config is not None and true_masses:
+        from teleop_drake.arm import make_arm_plant
+        from teleop_drake.diagram import draw_true_masses
+
+        masses = draw_true_masses(config, make_arm_plant(config.arm))
+    devices = []
+    for i, name in enumerate(names):
+        fault = faults.get(name) if isinstance(faults, dict) else faults
+        if config is not None:
+            m = masses.get(name, [config.arm.m1, config.arm.m2])
+            dyn = ArmDynamics(m[0], m[1], config.arm.l1, config.arm.l2)
+            q0 = config.initial.q_l if name == "local" else config.initial.q_r
+            external = scenario_forces(config, name, dyn) if forces and name in ("local", "remote") else None
+        else:
+            dyn, q0, external = ArmDynamics(), (-1.5707963267948966, 0.0), None
+        arm = EmulatedArm(dyn, q0=q0, external=external, seed=seed + 17 * i)
+        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name))
+    return devices
+
+
+def _emulate(args) -> int:
+    from .emulator import FaultConfig
+
+    config = _load_teleop_config(args) if (args.scenario or args.config) else None
+    faults = FaultConfig(drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, truncate_rate=args.truncate_rate,
+                         silent_after=args.silent_after, reset_at=args.reset_at)
+    devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
+                                    forces=not args.no_forces)
+    for dev in devices:
+        dev.start()
+        print(f"{dev.name}: {dev.path}", flush=True)
+    print("emulating; Ctrl-C to stop", flush=True)
+    start = time.perf_counter()
+    try:
+        while args.duration is None or time.perf_counter() - start < args.duration:
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for dev in devices:
+            dev.stop()
+    for dev in devices:
+        print(f"{dev.name}: " + json.dumps(dev.stats), flush=True)
+    return 0
+
+
+def _run(args) -> int:
+    from .diagram import load_calibrations, run_hardware
+    from .serial_arm import HardwareError
+
+    config = _load_teleop_config(args)
+    settings = _hardware_settings(args)
+    try:
+        calibrations = load_calibrations(args.calibration_local, args.calibration_remote)
+        run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
+                           calibrations=calibrations, plot=not args.no_plot)
+    except HardwareError as exc:
+        return _error(str(exc))
+    cyc = run.stats["cycle"]
+    print(f"stopped: {run.stop_reason}" + (f" -- {run.fault}" if run.fault else ""))
+    if cyc.get("periods"):
+        print(f"loop: {cyc['on_time_fraction'] * 100:.2f} % of {cyc['periods']} periods within +-1 ms of "
+              f"{cyc['nominal_period'] * 1e3:g} ms; host compute per cycle mean {cyc['compute_mean'] * 1e3:.3f} ms, "
+              f"p99 {cyc['compute_p99'] * 1e3:.3f} ms")
+    for side in ("local", "remote"):
+        s = run.stats["links"][side]
+        print(f"{side}: {s['samples']} samples, {s['dropped_samples']} dropped, "
+              f"{s['crc_errors'] + s['length_errors'] + s['payload_errors']} bad frames, resets {s['resets']}")
+    m = run.result.metrics
+    print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
+          + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
+    if run.paths:
+        print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}")
+    return EXIT_FAULT if run.stop_reason == "fault" else 0
+
+
+def _calibrate(args) -> int:
+    from .serial_arm import ArmLink, HardwareError
+
+    settings = _hardware_settings(args)
+    if args.duration:
+        settings.calibration_time = args.duration
+    link = ArmLink(args.port, args.name, settings)
+    try:
+        link.open()
+        print(f"calibrating {args.port}: keep the arm still at pose {args.pose} for {settings.calibration_time:g} s")
+        cal = link.calibrate(args.pose)
+    except HardwareError as exc:
+        return _error(str(exc))
+    finally:
+        link.close()
+    print(cal.to_json())
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        cal.save(args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _add_scenario_args(p):
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--scenario", default=None, help="scenario1 | scenario2 | payload (run: default scenario2)")
+    source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
+
+
+def register(subparsers) -> None:
+    """Add ``hardware`` with ``emulate``, ``run`` and ``calibrate`` to an argparse subparsers object."""
+    hw = subparsers.add_parser("hardware", help="run on real (or emulated) arms over serial ports",
+                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = hw.add_subparsers(dest="hardware_command", required=True)
+
+    em = sub.add_parser("emulate", help="emulated arm devices on pseudo-terminals")
+    em.add_argument("--devices", type=int, default=2, help="number of devices (default 2: local, remote)")
+    _add_scenario_args(em)
+    em.add_argument("--no-forces", action="store_true", help="no scenario forces on the emulated arms")
+    em.add_argument("--sample-rate", type=float, default=500.0, help="SAMPLE frames per second (default 500)")
+    em.add_argument("--drop-rate", type=float, default=0.0, help="fraction of sample frames dropped")
+    em.add_argument("--corrupt-rate", type=float, default=0.0, help="fraction of frames with a flipped bit")
+    em.add_argument("--truncate-rate", type=float, default=0.0, help="fraction of frames cut short")
+    em.add_argument("--silent-after", type=float, help="stop answering S seconds after the first enable")
+    em.add_argument("--reset-at", type=float, help="reset the device S seconds after the first enable")
+    em.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
+    em.add_argument("--seed", type=int, default=0)
+    em.set_defaults(func=_emulate)
+
+    run = sub.add_parser("run", help="teleoperate two serial arms in real time")
+    run.add_argument("--local", required=True, help="port of the local arm (/dev/ttyACM0, a pty, a pyserial URL)")
+    run.add_argument("--remote", required=True, help="port of the remote arm")
+    _add_scenario_args(run)
+    run.add_argument("--controller", choices=("ida-pbc", "pd"))
+    run.add_argument("--gains", help="IDA-PBC gain preset or YAML file")
+    run.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
+    run.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 200)")
+    run.add_argument("--timeout", type=float, default=None, help="sample timeout in s (default 0.2)")
+    run.add_argument("--baud", type=int, default=None, help="baud rate (default 250000)")
+    run.add_argument("--hardware-config", help="YAML file with HardwareConfig fields (motor limits, alpha, ...)")
+    run.add_argument("--calibration-local", help="calibration JSON from 'hardware calibrate' (else calibrate at start)")
+    run.add_argument("--calibration-remote", help="calibration JSON for the remote arm")
+    run.add_argument("--seed", type=int, default=None, help="seed of the random delay profiles")
+    run.add_argument("--out", default=os.path.join("out", "hardware"), help="output directory")
+    run.add_argument("--no-plot", action="store_true", help="skip the figures")
+    run.set_defaults(func=_run)
+
+    cal = sub.add_parser("calibrate", help="gyro bias and accelerometer offsets of one arm at rest")
+    cal.add_argument("--port", required=True)
+    cal.add_argument("--pose", type=float, nargs="+", default=[-1.5707963267948966, 0.0],
+                     help="joint pose of the arm at rest (default: hanging, -pi/2 0)")
+    cal.add_argument("--duration", type=float, help="seconds at rest (default 1)")
+    cal.add_argument("--name", default="arm")
+    cal.add_argument("--baud", type=int, default=None)
+    cal.add_argument("--hardware-config", help="YAML file with HardwareConfig fields")
+    cal.add_argument("--out", default=os.path.join("out", "hardware", "calibration.json"))
+    cal.set_defaults(func=_calibrate)
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry (``python -m teleop_drake.hardware.cli``), same commands under ``hardware``."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    parser = argparse.ArgumentParser(prog="teleop-drake")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("teleop-drake: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Monte Carlo robustness sweeps over seeds, run through a ``concurrent.futures.Executor``.
+
+A Monte Carlo draw is a seed: ``simulation.seed`` draws the true link masses (within ±10 % of
+Table I) and fresh random delay profiles within (h, μ) (Section 4, Fig. 3).  Every run is a plain
+function call :func:`run_task` that returns a plain dict (metrics, stats, optionally trajectory
+arrays), so it can travel between processes or machines.
+
+Executors (:func:`make_executor`): a local ``ProcessPoolExecutor`` on all cores by default, or a
+Dask distributed cluster (``scheduler="tcp://host:8786"``; optional extra ``teleop_drake[dask]``,
+imported lazily) through ``Client.get_executor()``.  A run that raises, or whose worker dies, is
+recorded with ``ok = False`` and the error text; the sweep carries on.
+"""
+
+import concurrent.futures as cf
+import contextlib
+import copy
+import dataclasses as dc
+import math
+import multiprocessing
+import os
+import time
+import traceback
+
+import numpy as np
+
+#: Keys of the per-run record returned by :func:`run_task`.
+RECORD_KEYS = ("label", "seed", "ok", "error", "metrics", "stats", "true_masses", "arrays", "name")
+
+
+@dc.dataclass
+class Task:
+    """One simulation to run: a label (controller/gain set), the config, the seed, and options.
+
+    ``config`` is a :class:`teleop_drake.config.TeleopConfig` (copied before the seed is set).
+    ``keep_arrays`` returns the trajectories too (for figures); ``decimate`` keeps every k-th sample.
+    """
+
+    label: str
+    config: object
+    seed: int | None = None
+    keep_arrays: bool = False
+    decimate: int = 1
+    name: str = ""
+
+
+def run_task(task: Task) -> dict:
+    """Simulate one task and return a plain, picklable record (never raises).
+
+    Record: ``label``, ``seed``, ``ok`` (False if the run raised), ``error`` (traceback text),
+    ``metrics`` (Table III metrics and verdict, see :mod:`teleop_drake.metrics`), ``stats``,
+    ``true_masses``, ``arrays`` (trajectory dict or None).
+    """
+    record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "",
+              "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
+    start = time.perf_counter()
+    try:
+        from .simulate import simulate
+
+        config = copy.deepcopy(task.config)
+        if task.seed is not None:
+            config.simulation.seed = int(task.seed)
+        result = simulate(config, progress=False)
+        record["metrics"] = dict(result.metrics)
+        record["stats"] = dict(result.stats)
+        record["true_masses"] = dict(result.true_masses)
+        if task.keep_arrays:
+            k = max(1, int(task.decimate))
+            record["arrays"] = {key: np.asarray(val)[::k].copy() for key, val in result.arrays().items()}
+        record["ok"] = True
+    except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
+        record["error"] = traceback.format_exc(limit=8)
+    record["stats"].setdefault("wall_time", time.perf_counter() - start)
+    return record
+
+
+def _failed_record(task: Task, error: str) -> dict:
+    return {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": error,
+            "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
+
+
+@contextlib.contextmanager
+def make_executor(scheduler: str | None = None, workers: int | None = None):
+    """Context manager yielding a ``concurrent.futures.Executor`` for the sweep.
+
+    ``scheduler=None``: a local ``ProcessPoolExecutor`` with ``workers`` processes (default: all
+    cores), started with ``spawn`` (Drake is not fork-safe once its threads run).  ``scheduler``
+    an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
+    ``Client.get_executor()``; Dask is imported only here.
+    """
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        with cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as ex:
+            yield ex
+        return
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise RuntimeError("--scheduler needs Dask distributed: pip install 'teleop_drake[dask]'") from exc
+    if isinstance(scheduler, Client):
+        with scheduler.get_executor(pure=False) as ex:
+            yield ex
+        return
+    client = Client(scheduler)
+    try:
+        with client.get_executor(pure=False) as ex:
+            yield ex
+    finally:
+        client.close()
+
+
+def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs") -> list:
+    """Run tasks through ``executor`` (a local process pool if None); records in task order.
+
+    Failures (a raising run, a dead worker, a lost future) become ``ok = False`` records.
+    ``progress`` shows a tqdm bar over completed runs.
+    """
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    if executor is None:
+        with make_executor() as ex:
+            return run_tasks(tasks, ex, progress, desc)
+    records: list = [None] * len(tasks)
+    futures = {}
+    for i, task in enumerate(tasks):
+        try:
+            futures[executor.submit(run_task, task)] = i
+        except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
+            records[i] = _failed_record(task, f"submit failed: {exc!r}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=desc, unit="run")
+        bar.update(sum(r is not None for r in records))
+    try:
+        for future in cf.as_completed(futures):
+            i = futures[future]
+            try:
+                records[i] = future.result()
+            except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
+                records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return records
+
+
+def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
+    """The seeds of an N-run sweep: base_seed, base_seed + 1, ... (same seeds for every gain set)."""
+    return [base_seed + i for i in range(int(n_runs))]
+
+
+def monte_carlo_tasks(configs: dict, n_runs: int, base_seed: int = 1000) -> list:
+    """Tasks for a Monte Carlo sweep: every labelled config × the same ``n_runs`` seeds (paired draws)."""
+    return [Task(label=label, config=config, seed=seed, name=f"{label} seed {seed}")
+            for label, config in configs.items() for seed in seeds_for(n_runs, base_seed)]
+
+
+def monte_carlo(configs: dict, n_runs: int = 200, base_seed: int = 1000, executor=None,
+                progress: bool = True) -> list:
+    """Monte Carlo robustness (Section 4: masses ±10 %, random delays in (h, μ)); returns the records."""
+    return run_tasks(monte_carlo_tasks(configs, n_runs, base_seed), executor, progress, desc="Monte Carlo")
+
+
+def _percentiles(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(np.max(v))}
+
+
+def summarize(records) -> dict:
+    """Per label: counts (runs, failed, converged, bounded, diverged), fraction converged / not
+    diverged, and median / 95th percentile / max of MSE(e_k) and max|e_k| per joint (Table III metrics).
+
+    Failed runs count in ``runs`` and ``failed`` but not in the distributions.
+    """
+    labels = list(dict.fromkeys(r["label"] for r in records))
+    summary = {}
+    for label in labels:
+        rs = [r for r in records if r["label"] == label]
+        ok = [r for r in rs if r["ok"]]
+        verdicts = [r["metrics"].get("verdict") for r in ok]
+        n_joints = max((len(r["metrics"].get("mse", [])) for r in ok), default=0)
+        s = {"runs": len(rs), "failed": len(rs) - len(ok),
+             "failed_seeds": [r["seed"] for r in rs if not r["ok"]],
+             "converged": verdicts.count("converged"), "bounded": verdicts.count("bounded"),
+             "diverged": verdicts.count("diverged"),
+             "diverged_seeds": [r["seed"] for r in ok if r["metrics"].get("verdict") == "diverged"]}
+        s["fraction_converged"] = s["converged"] / len(rs) if rs else float("nan")
+        s["fraction_not_diverged"] = (s["converged"] + s["bounded"]) / len(rs) if rs else float("nan")
+        for k in range(n_joints):
+            s[f"mse_e{k + 1}"] = _percentiles(r["metrics"]["mse"][k] for r in ok)
+            s[f"max_e{k + 1}"] = _percentiles(r["metrics"]["max_abs_error"][k] for r in ok)
+        s["final_error"] = _percentiles(r["metrics"].get("final_error_max") for r in ok
+                                        if r["metrics"].get("verdict") != "diverged")
+        s["wall_time"] = _percentiles(r["stats"].get("wall_time") for r in rs)
+        summary[label] = s
+    return summary
+
+
+def summary_markdown(summary: dict) -> str:
+    """The Monte Carlo summary as a Markdown table (one row per controller / gain set)."""
+    head = ("| controller / gains | runs | failed | converged | bounded | diverged | frac. converged "
+            "| frac. not diverged | MSE(e1) median / p95 | MSE(e2) median / p95 | max e1 median / p95 "
+            "| max e2 median / p95 | final max abs e median / p95 |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+
+    def mp(d):
+        return f"{d['median']:.3g} / {d['p95']:.3g}" if d and math.isfinite(d["median"]) else "n/a"
+
+    for label, s in summary.items():
+        lines.append(f"| {label} | {s['runs']} | {s['failed']} | {s['converged']} | {s['bounded']} | {s['diverged']} "
+                     f"| {s['fraction_converged']:.2f} | {s['fraction_not_diverged']:.2f} "
+                     f"| {mp(s.get('mse_e1'))} | {mp(s.get('mse_e2'))} | {mp(s.get('max_e1'))} "
+                     f"| {mp(s.get('max_e2'))} | {mp(s.get('final_error'))} |")
+    return "\n".join(lines)
+
+
+def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
+    """Monte Carlo plot: per gain set, MSE(e_k) and max|e_k| per draw (log scale; diverged runs in red,
+    failed runs listed in the title) -- the robustness counterpart of Table III."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(dict.fromkeys(r["label"] for r in records))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
+    metrics = (("mse", 0, "MSE($e_1$) [rad²]"), ("mse", 1, "MSE($e_2$) [rad²]"),
+               ("max_abs_error", 0, "max $|e_1|$ [rad]"), ("max_abs_error", 1, "max $|e_2|$ [rad]"))
+    rng = np.random.default_rng(0)
+    for ax, (key, k, title) in zip(axes, metrics):
+        for i, label in enumerate(labels):
+            ok = [r for r in records if r["label"] == label and r["ok"] and len(r["metrics"].get(key, [])) > k]
+            for status, colour in (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red")):
+                ys = [r["metrics"][key][k] for r in ok if r["metrics"]["verdict"] == status]
+                if ys:
+                    xs = i + rng.uniform(-0.18, 0.18, len(ys))
+                    ax.scatter(xs, np.maximum(ys, 1e-12), s=9, color=colour, alpha=0.6,
+                               label=None)
+            vals = [r["metrics"][key][k] for r in ok]
+            if vals:
+                ax.hlines([np.median(vals), np.percentile(vals, 95)], i - 0.3, i + 0.3,
+                          colors=["k", "k"], linestyles=["-", "--"])
+        ax.set_xticks(range(len(labels)))
+        ax.set_xticklabels(labels, rotation=20, ha="right", fontsize=8)
+        ax.set_yscale("log"), ax.set_title(title, fontsize=10), ax.grid(alpha=0.3, which="both")
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], marker="o", ls="", color=c, label=s) for s, c in
+               (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red"))]
+    handles += [Line2D([], [], color="k", label="median"), Line2D([], [], color="k", ls="--", label="95th pct")]
+    axes[0].legend(handles=handles, fontsize=7, loc="best")
+    failed = sum(not r["ok"] for r in records)
+    n = len({r["seed"] for r in records})
+    fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays)"
+                 + (f"; {failed} failed runs not shown" if failed else ""), fontsize=11)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
+    base, _ = os.path.splitext(path)
+    paths = []
+    for fmt in formats:
+        fig.savefig(f"{base}.{fmt}", dpi=120, bbox_inches="tight")
+        paths.append(f"{base}.{fmt}")
+    plt.close(fig)
+    return paths
