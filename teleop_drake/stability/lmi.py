@@ -202,15 +202,143 @@ def _solve_once(E, vertices, h, block, solver_opts):
                          [expand(x.value) for x in R_s])
 
 
+def _svec(M):
+    """Clarabel's PSD-triangle vector of a symmetric matrix: upper triangle by columns, off-diagonals x sqrt 2."""
+    m = M.shape[0]
+    iu = np.triu_indices(m)
+    # column-major upper triangle: sort by (col, row)
+    order = np.lexsort((iu[0], iu[1]))
+    rows, cols = iu[0][order], iu[1][order]
+    w = np.where(rows == cols, 1.0, math.sqrt(2.0))
+    return M[rows, cols] * w
+
+
+def _sym_basis(m):
+    out = []
+    for i in range(m):
+        for j in range(i, m):
+            B = np.zeros((m, m))
+            B[i, j] = B[j, i] = 1.0
+            out.append(B)
+    return out
+
+
+def _solve_once_direct(E, vertices, h, block, solver_opts):
+    """The margin problem of :func:`solve_lk` assembled directly for Clarabel (same mathematics as
+    the cvxpy path :func:`_solve_once`; about ten times faster because nothing is canonicalised)."""
+    import clarabel
+    import scipy.sparse as sp
+
+    nz = E.shape[0] // block
+    m = [vertices[0].channels[k].s_sig.shape[0] // block for k in range(len(h))]
+    eye_b = np.eye(block)
+
+    def kron(x):
+        return x if block == 1 else np.kron(x, eye_b)
+
+    bp = _sym_basis(nz)
+    bs = [_sym_basis(mk) for mk in m]
+    nP = len(bp)
+    nS = [len(b) for b in bs]
+    nvar = nP + 2 * sum(nS) + 1
+    it = nvar - 1
+    cols_rows, cones = [], []
+    b_parts = []
+    # trace normalisation: 1 - tr(P) - sum tr(S) - sum tr(R) >= 0
+    row = np.zeros(nvar)
+    row[:nP] = [np.trace(B) for B in bp]
+    off = nP
+    for k in range(len(m)):
+        for _ in range(2):
+            row[off:off + nS[k]] = [np.trace(B) for B in bs[k]]
+            off += nS[k]
+    cols_rows.append(row[None, :])
+    b_parts.append(np.array([1.0]))
+    cones.append(clarabel.NonnegativeConeT(1))
+    # P - t I >= 0
+    blockA = np.zeros((nz * (nz + 1) // 2, nvar))
+    for j, B in enumerate(bp):
+        blockA[:, j] = -_svec(B)
+    blockA[:, it] = _svec(np.eye(nz))
+    cols_rows.append(blockA)
+    b_parts.append(np.zeros(blockA.shape[0]))
+    cones.append(clarabel.PSDTriangleConeT(nz) if nz > 1 else clarabel.NonnegativeConeT(1))
+    # S_k, R_k >= 0
+    off = nP
+    for k in range(len(m)):
+        for _ in range(2):
+            blk = np.zeros((m[k] * (m[k] + 1) // 2, nvar))
+            for j, B in enumerate(bs[k]):
+                blk[:, off + j] = -_svec(B)
+            off += nS[k]
+            cols_rows.append(blk)
+            b_parts.append(np.zeros(blk.shape[0]))
+            cones.append(clarabel.PSDTriangleConeT(m[k]) if m[k] > 1 else clarabel.NonnegativeConeT(1))
+    # vertex LMIs: -Phi_v(x) - t I >= 0
+    nxi = E.shape[1]
+    sv_eye = _svec(np.eye(nxi))
+    P_full = [kron(B) for B in bp]
+    S_full = [[kron(B) for B in bs[k]] for k in range(len(m))]
+    for v in vertices:
+        blk = np.zeros((nxi * (nxi + 1) // 2, nvar))
+        for j, Pj in enumerate(P_full):
+            phi = E.T @ Pj @ v.F
+            blk[:, j] = _svec(phi + phi.T)
+        off = nP
+        for k, c in enumerate(v.channels):
+            for Sj in S_full[k]:
+                phi = c.s_sig.T @ Sj @ c.s_sig - (1 - c.tdot) * c.s_del.T @ Sj @ c.s_del
+                blk[:, off] = _svec(0.5 * (phi + phi.T))
+                off += 1
+            for Rj in S_full[k]:
+                phi = h[k] * c.r_sig.T @ Rj @ c.r_sig - (1 / h[k]) * c.r_int.T @ Rj @ c.r_int
+                blk[:, off] = _svec(0.5 * (phi + phi.T))
+                off += 1
+        blk[:, it] = sv_eye
+        cols_rows.append(blk)
+        b_parts.append(np.zeros(blk.shape[0]))
+        cones.append(clarabel.PSDTriangleConeT(nxi))
+    A = sp.csc_matrix(np.vstack(cols_rows))
+    b = np.concatenate(b_parts)
+    q = np.zeros(nvar)
+    q[it] = -1.0
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_iter = int(solver_opts.get("max_iter", 400))
+    solver = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), q, A, b, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    status = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}.get(status.split(".")[-1], status)
+    x = np.asarray(sol.x)
+    if not np.all(np.isfinite(x)) or status not in ("optimal", "optimal_inaccurate"):
+        return status, None
+
+    def unpack(vals, basis):
+        return sum(v * B for v, B in zip(vals, basis))
+
+    P = kron(unpack(x[:nP], bp))
+    off, S, R = nP, [], []
+    for k in range(len(m)):
+        S.append(kron(unpack(x[off:off + nS[k]], bs[k])))
+        off += nS[k]
+        R.append(kron(unpack(x[off:off + nS[k]], bs[k])))
+        off += nS[k]
+    return status, (float(x[it]), P, S, R)
+
+
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
-             t_floor: float = 1e-9) -> LKResult:
+             t_floor: float = 1e-9, backend: str = "clarabel") -> LKResult:
     """Margin maximisation + double-precision re-verification over the problem's scalings.
 
     Verdict ``certified`` iff some scaling yields t* > 0 whose matrices pass :func:`verify`;
     ``no certificate found`` if the solver reports an optimal t* <= ``t_floor`` (zero within the
     solver's accuracy, under the trace normalisation); otherwise
     ``numerically inconclusive`` (solver errors, or positive t* that fails re-verification).
+    ``backend``: "clarabel" (assembled directly, default) or "cvxpy" (cvxpy + Clarabel, the reference).
     """
+    if backend not in ("clarabel", "cvxpy"):
+        raise ConfigError("backend", f"must be 'clarabel' or 'cvxpy', got {backend!r}")
+    solve_once = _solve_once_direct if backend == "clarabel" else _solve_once
     start = time.perf_counter()
     opts = {"max_iter": 400}
     opts.update(solver_opts or {})
@@ -219,7 +347,7 @@ def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = 
     for k, scale in enumerate(problem.scalings):
         E, vertices = _scale_problem(problem, scale)
         try:
-            status, sol = _solve_once(E, vertices, problem.h, problem.block, opts)
+            status, sol = solve_once(E, vertices, problem.h, problem.block, opts)
         except Exception as exc:  # solver failure: a verdict, never a traceback
             statuses.append(f"scaling {k}: solver error {type(exc).__name__}: {str(exc)[:120]}")
             continue

@@ -50,3 +50,12 @@ def test_bad_shapes():
         textbook_problem(A, np.eye(3), 1.0)
     with pytest.raises(ValueError, match="A"):
         textbook_problem(np.ones((2, 3)), AD, 1.0)
+
+
+def test_direct_clarabel_matches_cvxpy():
+    """The directly assembled Clarabel problem and the cvxpy + Clarabel reference agree on t*."""
+    for h in (2.0, 4.3, 5.0):
+        a = solve_lk(textbook_problem(A, AD, h, mu=0.3), backend="clarabel")
+        b = solve_lk(textbook_problem(A, AD, h, mu=0.3), backend="cvxpy")
+        assert a.verdict == b.verdict
+        assert a.margin == pytest.approx(b.margin, rel=1e-5, abs=1e-9)
