@@ -51,6 +51,8 @@ def _hardware_settings(args):
         settings.sample_timeout = args.timeout
     if getattr(args, "baud", None):
         settings.baudrate = args.baud
+    if getattr(args, "realtime_priority", None) is not None:
+        settings.realtime_priority = args.realtime_priority
     settings.validate()
     return settings
 
@@ -94,6 +96,10 @@ def _emulate(args) -> int:
     config = _load_teleop_config(args) if (args.scenario or args.config) else None
     faults = FaultConfig(drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, truncate_rate=args.truncate_rate,
                          silent_after=args.silent_after, reset_at=args.reset_at)
+    if args.realtime_priority:
+        from .diagram import set_realtime_priority
+
+        set_realtime_priority(args.realtime_priority)   # inherited by the device threads
     devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
                                     forces=not args.no_forces)
     for dev in devices:
@@ -191,6 +197,8 @@ def register(subparsers) -> None:
     em.add_argument("--reset-at", type=float, help="reset the device S seconds after the first enable")
     em.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
     em.add_argument("--seed", type=int, default=0)
+    em.add_argument("--realtime-priority", type=int, default=0,
+                    help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.set_defaults(func=_emulate)
 
     run = sub.add_parser("run", help="teleoperate two serial arms in real time")
@@ -203,6 +211,8 @@ def register(subparsers) -> None:
     run.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 200)")
     run.add_argument("--timeout", type=float, default=None, help="sample timeout in s (default 0.2)")
     run.add_argument("--baud", type=int, default=None, help="baud rate (default 250000)")
+    run.add_argument("--realtime-priority", type=int, default=None,
+                     help="run the loop under SCHED_FIFO at this priority (needs root; default 0 = off)")
     run.add_argument("--hardware-config", help="YAML file with HardwareConfig fields (motor limits, alpha, ...)")
     run.add_argument("--calibration-local", help="calibration JSON from 'hardware calibrate' (else calibrate at start)")
     run.add_argument("--calibration-remote", help="calibration JSON for the remote arm")

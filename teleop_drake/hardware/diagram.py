@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import logging
+import os
 import time
 
 import numpy as np
@@ -37,9 +38,9 @@ def sleep_until(target: float, spin: float = 0.0004) -> None:
 
 
 def loop_statistics(tick_times: np.ndarray, period: float, costs: np.ndarray | None = None,
-                    tolerance: float = 1e-3) -> dict:
+                    tolerance: float = 1e-3, cpu: np.ndarray | None = None) -> dict:
     """Control-period statistics: fraction of periods within +-tolerance of nominal, jitter, and
-    (if given) per-cycle host compute time."""
+    (if given) per-cycle host compute time, wall clock (``compute_*``) and CPU time (``cpu_*``)."""
     dt = np.diff(np.asarray(tick_times, dtype=float))
     out = {"periods": int(dt.size), "nominal_period": period}
     if dt.size:
@@ -53,7 +54,31 @@ def loop_statistics(tick_times: np.ndarray, period: float, costs: np.ndarray | N
         out.update({"compute_mean": float(c.mean()), "compute_p50": float(np.median(c)),
                     "compute_p99": float(np.quantile(c, 0.99)), "compute_max": float(c.max()),
                     "compute_over_1ms_fraction": float(np.mean(c > 1e-3))})
+    if cpu is not None and len(cpu):
+        c = np.asarray(cpu, dtype=float)
+        out.update({"cpu_mean": float(c.mean()), "cpu_p50": float(np.median(c)),
+                    "cpu_p99": float(np.quantile(c, 0.99)), "cpu_max": float(c.max())})
     return out
+
+
+def set_realtime_priority(priority: int) -> bool:
+    """SCHED_FIFO at ``priority`` for this thread (and threads it starts later); False if refused.
+    A real-time host for a control loop; needs root or CAP_SYS_NICE."""
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return True
+    except (OSError, AttributeError) as exc:
+        log.warning("real-time priority %d refused (%s); running with normal scheduling", priority, exc)
+        return False
+
+
+def restore_normal_priority() -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 @dc.dataclass
@@ -81,7 +106,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     from pydrake.systems.analysis import Simulator
 
     from teleop_drake.diagram import build_teleop_diagram
-    from teleop_drake.simulate import SimResult, configure_integrator, save_run
+    from pydrake.systems.analysis import ResetIntegratorFromFlags
+
+    from teleop_drake.simulate import SimResult, save_run
     from teleop_drake.metrics import tracking_metrics
 
     settings = settings or HardwareConfig()
@@ -94,8 +121,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     links = links or {side: ArmLink(urls[side], side, settings, calibrations.get(side)) for side in SIDES}
     period = settings.period
     stop_reason, fault = "completed", ""
-    compute = []
+    compute, cpu = [], []
     context = systems = arms = None
+    realtime = False
     try:
         for side in SIDES:
             links[side].open()
@@ -107,19 +135,24 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         arms = {side: SerialArm(links[side], period, max_ticks=int(duration / period) + 100) for side in SIDES}
         diagram, systems = build_teleop_diagram(config, local_arm=arms["local"], remote_arm=arms["remote"])
         simulator = Simulator(diagram)
-        configure_integrator(simulator, config.simulation)
+        # The arms are discrete here; the only continuous states are the controllers' integrals
+        # of e, whose input changes at the control ticks: one fixed RK2 step per period suffices.
+        ResetIntegratorFromFlags(simulator, "runge_kutta2", period)
         context = simulator.get_mutable_context()
         simulator.Initialize()
         for side in SIDES:
             links[side].enable()
         steps = int(round(duration / period))
-        echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods); Ctrl-C stops")
+        realtime = set_realtime_priority(settings.realtime_priority)
+        echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
+             + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
         start = time.perf_counter()
         for k in range(steps):
             sleep_until(start + k * period)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             simulator.AdvanceTo((k + 1) * period)
             compute.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
     except HardwareFault as exc:
         stop_reason, fault = "fault", str(exc)
         log.error("%s", exc)
@@ -129,6 +162,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     finally:
         for side in SIDES:
             links[side].close()      # ENABLE(0) first, then close
+        if realtime:
+            restore_normal_priority()
         if stop_reason == "interrupted":
             echo("interrupted: both arms disabled")
     if context is None:   # a fault before the loop could start
@@ -154,7 +189,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     stats = {"mode": "hardware", "sim_time": sim_time, "stop_reason": stop_reason, "fault": fault,
              "rate": settings.rate,
              "loop": {side: loop_statistics(ticks[side], period, arms[side].tick_costs()) for side in SIDES},
-             "cycle": loop_statistics(ticks["local"], period, costs),
+             "cycle": loop_statistics(ticks["local"], period, costs, cpu=np.asarray(cpu)),
+             "realtime_priority": settings.realtime_priority if realtime else 0,
+             "integrator": {"steps": simulator.get_integrator().get_num_steps_taken(),
+                            "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
              "links": {side: links[side].stats() for side in SIDES},
              "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES}}
     metrics["stop_reason"] = stop_reason

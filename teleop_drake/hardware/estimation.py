@@ -61,7 +61,7 @@ class ComplementaryFilter:
             self.q = float(q_a)
             return self.q
         pred = self.q + dt * rate
-        q_a_near = pred + float(wrap_angle(q_a - pred))
+        q_a_near = pred + ((q_a - pred + math.pi) % (2 * math.pi) - math.pi)
         self.q = (1.0 - self.alpha) * q_a_near + self.alpha * pred
         return self.q
 
@@ -164,7 +164,8 @@ class ArmEstimator:
         self._t_prev = None
 
     def update(self, imu_counts, t_us: int) -> None:
-        theta_a, rate = link_angles(imu_counts, self.calibration)
+        """Feed one SAMPLE: raw (ax, ay, gz) counts per link and the device time (us)."""
+        cal = self.calibration
         if self._t_prev is None:
             dt = 0.0
         else:
@@ -174,15 +175,27 @@ class ArmEstimator:
                     f.reset()
                 dt = 0.0
         self._t_prev = t_us
+        # scalar math: this runs for every sample (2 x 500 Hz), numpy overhead would dominate
         for i, f in enumerate(self.filters):
-            self.theta[i] = f.update(float(theta_a[i]), float(rate[i]), dt)
-        self.omega[:] = rate
+            ax, ay, gz = imu_counts[i]
+            s = cal.mount_sign[i]
+            bias = cal.accel_bias[i]
+            theta_a = cal.theta0[i] - s * math.atan2(ay / ACCEL_LSB_PER_G - bias[1], ax / ACCEL_LSB_PER_G - bias[0])
+            rate = s * (gz / GYRO_LSB_PER_RAD_S - cal.gyro_bias[i])
+            self.theta[i] = f.update(theta_a, rate, dt)
+            self.omega[i] = rate
         self.samples += 1
 
     def state(self) -> np.ndarray:
-        """[q; qdot] in joint coordinates (the MultibodyPlant ``state`` port layout)."""
-        q, v = absolute_to_joint(self.theta, self.omega)
-        return np.concatenate([q, v])
+        """[q; qdot] in joint coordinates (the MultibodyPlant ``state`` port layout), errata 13."""
+        n = self.n_links
+        x = np.empty(2 * n)
+        prev_t = prev_w = 0.0
+        for i in range(n):
+            t, w = float(self.theta[i]), float(self.omega[i])
+            x[i], x[n + i] = t - prev_t, w - prev_w
+            prev_t, prev_w = t, w
+        return x
 
 
 def calibrate_static(imu_counts: np.ndarray, pose_q, mount_sign=None, max_rate_std: float = 0.05,

@@ -22,6 +22,7 @@ gravity torque, about 0.74 N m for Table I, within reach.
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 
@@ -66,17 +67,23 @@ class MotorModel:
         c = self.config
         return c.kt * c.supply_voltage / c.resistance
 
-    def torque_to_duty(self, tau, omega) -> np.ndarray:
+    def torque_to_duty(self, tau, omega) -> list[int]:
         """Host side: desired joint torques -> duty counts (int, +-duty_limit_counts), saturating
-        the torque at tau_max and compensating back-EMF with the estimated speed ``omega``."""
+        the torque at tau_max and compensating back-EMF with the estimated speed ``omega``.
+        Non-finite inputs give zero torque (fail safe)."""
         c = self.config
-        tau = np.clip(np.nan_to_num(np.asarray(tau, dtype=float), nan=0.0), -c.tau_max, c.tau_max)
-        omega = np.nan_to_num(np.asarray(omega, dtype=float), nan=0.0)
-        volts = c.resistance * tau / c.kt
-        if c.back_emf_compensation:
-            volts = volts + c.ke * omega
-        duty = np.clip(volts / c.supply_voltage, -c.duty_limit, c.duty_limit)
-        return np.rint(duty * DUTY_FULL_SCALE).astype(int)
+        out = []
+        for t, w in zip(tau, omega):
+            t, w = float(t), float(w)
+            if not math.isfinite(t):
+                t = 0.0
+            if not math.isfinite(w):
+                w = 0.0
+            t = min(c.tau_max, max(-c.tau_max, t))
+            volts = c.resistance * t / c.kt + (c.ke * w if c.back_emf_compensation else 0.0)
+            duty = min(c.duty_limit, max(-c.duty_limit, volts / c.supply_voltage))
+            out.append(int(round(duty * DUTY_FULL_SCALE)))
+        return out
 
     def duty_to_torque(self, duty_counts, omega) -> np.ndarray:
         """Device side (used by the emulator): duty counts and true shaft speed -> shaft torque."""

@@ -141,7 +141,7 @@ class ArmLink:
             self.send(p.Enable(False, 0))
         self.enabled = False
 
-    def command(self, tau) -> np.ndarray:
+    def command(self, tau) -> list[int]:
         """Send the torques ``tau`` as duties (motor model); zero torque if the state is stale,
         not finite, or a fault is pending.  Returns the duty counts sent."""
         tau = np.asarray(tau, dtype=float)
@@ -149,12 +149,12 @@ class ArmLink:
         now = time.perf_counter()
         healthy = (self.fault is None and self.last_sample_wall is not None
                    and now - self.last_sample_wall <= self.settings.stale_after
-                   and np.all(np.isfinite(tau)) and np.all(np.isfinite(x)))
+                   and np.isfinite(tau).all() and np.isfinite(x).all())
         if not healthy:
             tau = np.zeros(self.n)
             self.stale_commands += 1
         duty = self.motor.torque_to_duty(tau, x[self.n:])
-        self.send(p.Command(tuple(int(d) for d in duty)))
+        self.send(p.Command(tuple(duty)))
         self.commands += 1
         return duty
 

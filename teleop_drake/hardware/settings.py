@@ -22,7 +22,8 @@ class HardwareConfig:
     long for the first sample after opening.  ``alpha``: eq. (54).  ``calibration_time``: seconds
     at rest for the startup gyro-bias / accelerometer-offset calibration.  ``mount_sign``: +1 when
     an IMU's z axis is along its joint axis.  ``on_reset``: ``stop`` (fail safe) or ``reenable``
-    when the device reports a reset mid-run.
+    when the device reports a reset mid-run.  ``realtime_priority``: if > 0, run the control loop
+    under SCHED_FIFO at this priority (needs root/CAP_SYS_NICE; 0 = normal scheduling).
     """
 
     rate: float = 200.0
@@ -35,6 +36,7 @@ class HardwareConfig:
     calibration_time: float = 1.0
     mount_sign: list[int] = dc.field(default_factory=lambda: [1, 1])
     on_reset: str = "stop"
+    realtime_priority: int = 0
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
 
     def validate(self) -> None:
