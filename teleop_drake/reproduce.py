@@ -500,17 +500,17 @@ def _md_escape(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def write_report(out_dir: str, plan: Plan, sets: list, records: dict, mc_records: list, mc_summary: dict,
-                 claims: list, figs: dict, command: str, timings: dict) -> str:
+def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs: dict, timings: dict) -> str:
     """Write ``REPORT.md`` (tables in Markdown, figure links, commit, exact command line); returns its path."""
     from .metrics import E_TOL, V_TOL
 
-    info = git_info()
+    plan, sets, records, mc_records = state["plan"], state["sets"], state["records"], state["mc_records"]
+    info, command = state["git"], state.get("command", "teleop-drake reproduce")
     lines = ["# Reproduction of the paper's comparative study (Section 4, Table III, Figs. 3-14)", ""]
     lines += [f"- command: `{command}`",
-              f"- invoked as: `{shlex.join(sys.argv)}`",
+              f"- invoked as: `{state.get('argv', '')}`",
               f"- git commit: `{info['commit']}`" + (" (with uncommitted changes)" if info["dirty"] else ""),
-              f"- date (UTC): {datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M:%S')}",
+              f"- date (UTC): {state['date']}",
               f"- machine: {platform.node()}, {os.cpu_count()} cores, Python {platform.python_version()}",
               f"- mode: {'**quick** (shortened runs for CI; numbers are not the full 60 s / 140 s study)' if plan.quick else 'full'}",
               f"- wall time: total {timings.get('total', float('nan')):.1f} s (simulations {timings.get('runs', float('nan')):.1f} s, "
@@ -652,21 +652,16 @@ class Outcome:
     timings: dict
 
 
-def reproduce(out_dir: str = os.path.join("analysis", "out"), quick: bool = False, runs: int | None = None,
-              scheduler=None, workers: int | None = None, progress: bool = True, command: str = "",
-              parts=("table3", "payload", "montecarlo", "long"), mc_scenario: str = "scenario2",
-              mc_duration: float | None = None, long_duration: float | None = -1.0,
-              formats=("png", "svg")) -> Outcome:
-    """Run the whole study (Table III, payload, Monte Carlo, long run), write figures and REPORT.md.
+RUNS_FILE = "runs.pkl"
 
-    All simulations go through one executor (:func:`teleop_drake.montecarlo.make_executor`), longest
-    first; failed runs are reported, never fatal.  ``parts`` selects a subset (the analysis scripts).
+
+def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None = None, progress: bool = True,
+                   parts=("table3", "payload", "montecarlo", "long")) -> dict:
+    """Run every simulation of the study through one executor, most expensive first.
+
+    Returns the study state: ``records`` (Table III / payload / long runs by label, with arrays),
+    ``mc_records`` (Monte Carlo, metrics only), ``timings`` and provenance (git, date).
     """
-    t0 = time.perf_counter()
-    plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
-    sets = gain_sets()
-    os.makedirs(out_dir, exist_ok=True)
-    fig_dir = os.path.join(out_dir, "figures")
     tasks = []
     if "table3" in parts:
         tasks += table3_tasks(plan, sets)
@@ -675,38 +670,99 @@ def reproduce(out_dir: str = os.path.join("analysis", "out"), quick: bool = Fals
     if "long" in parts:
         lt = long_task(plan, sets)
         if lt is not None:
-            tasks.insert(0, lt)
-    mc_tasks = mc.monte_carlo_tasks(monte_carlo_configs(plan, sets), plan.mc_runs, plan.mc_base_seed) \
-        if "montecarlo" in parts and plan.mc_runs > 0 else []
-    # longest first: the long run, scenario-1 runs (stiff), then the rest
-    order = sorted(range(len(tasks)), key=lambda i: -(tasks[i].config.simulation.duration
-                                                    * (4 if "scenario1" in tasks[i].label else 1)))
-    all_tasks = [tasks[i] for i in order] + mc_tasks
-    executor_name = f"Dask scheduler {scheduler}" if scheduler is not None else \
-        f"local process pool, {workers or os.cpu_count()} workers"
+            tasks.append(lt)
+    mc_tasks = (mc.monte_carlo_tasks(monte_carlo_configs(plan, sets), plan.mc_runs, plan.mc_base_seed)
+                if "montecarlo" in parts and plan.mc_runs > 0 else [])
+    n_study = len(tasks)
+    everything = tasks + mc_tasks
+    order = sorted(range(len(everything)), key=lambda i: -_cost(everything[i]))
+    executor_name = (f"Dask scheduler {scheduler}" if scheduler is not None else
+                     f"local process pool, {workers or os.cpu_count()} workers")
     if progress:
-        print(f"reproduce: {len(all_tasks)} simulations ({len(tasks)} study runs, {len(mc_tasks)} Monte Carlo) "
+        print(f"reproduce: {len(everything)} simulations ({n_study} study runs, {len(mc_tasks)} Monte Carlo) "
               f"on {executor_name}", flush=True)
-    t_runs = time.perf_counter()
+    t0 = time.perf_counter()
     with mc.make_executor(scheduler, workers) as ex:
-        results = mc.run_tasks(all_tasks, ex, progress=progress, desc="reproduce")
-    t_runs = time.perf_counter() - t_runs
-    records = {r["label"]: r for r in results[:len(tasks)]}
-    mc_records = results[len(tasks):]
+        done = mc.run_tasks([everything[i] for i in order], ex, progress=progress, desc="reproduce")
+    results = [None] * len(everything)
+    for i, r in zip(order, done):
+        results[i] = r
+    return {"plan": plan, "sets": sets, "records": {r["label"]: r for r in results[:n_study]},
+            "mc_records": results[n_study:], "git": git_info(),
+            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+            "timings": {"runs": time.perf_counter() - t0, "executor": executor_name}}
+
+
+def _cost(task) -> float:
+    """Rough wall-time estimate of a task (to start the slow ones first)."""
+    c = task.config
+    stiff = any(abs(x) > 0 for x in list(c.human.stiffness) + list(c.human.damping))
+    cost = c.simulation.duration * (0.6 if stiff else 0.12) + 1.5
+    if c.controller == "ida-pbc" and c.gains in ("paper", "paper-uncertain") and not stiff:
+        cost = max(cost, 15.0)  # diverges at ~6 s through a slow, stiff blow-up
+    return cost
+
+
+def save_runs(out_dir: str, state: dict) -> str:
+    """Pickle the study state (``runs.pkl``) so the report can be re-rendered without simulating."""
+    import pickle
+
+    path = os.path.join(out_dir, RUNS_FILE)
+    with open(path, "wb") as f:
+        pickle.dump(state, f)
+    return path
+
+
+def load_runs(out_dir: str) -> dict:
+    """The study state saved by :func:`save_runs`."""
+    import pickle
+
+    with open(os.path.join(out_dir, RUNS_FILE), "rb") as f:
+        return pickle.load(f)
+
+
+def render(out_dir: str, state: dict, formats=("png", "svg"), progress: bool = False) -> Outcome:
+    """Claims, figures, data files and ``REPORT.md`` from a study state (no simulation)."""
+    plan, sets = state["plan"], state["sets"]
+    records, mc_records = state["records"], state["mc_records"]
     mc_summary = mc.summarize(mc_records) if mc_records else {}
     claims = assess_claims(records, mc_summary, sets, plan)
     t_fig = time.perf_counter()
+    fig_dir = os.path.join(out_dir, "figures")
     figs = make_figures(records, sets, fig_dir, formats)
     if mc_records:
         figs["montecarlo"] = mc.plot_monte_carlo(mc_records, os.path.join(fig_dir, "montecarlo.png"), formats)
-    t_fig = time.perf_counter() - t_fig
+    timings = dict(state["timings"])
+    timings["figures"] = time.perf_counter() - t_fig
+    timings.setdefault("total", timings["runs"] + timings["figures"])
     write_data(out_dir, records, mc_records, mc_summary)
-    timings = {"runs": t_runs, "figures": t_fig, "executor": executor_name}
-    timings["total"] = time.perf_counter() - t0
-    report = write_report(out_dir, plan, sets, records, mc_records, mc_summary, claims, figs,
-                          command or "teleop-drake reproduce" + (" --quick" if quick else ""), timings)
-    timings["total"] = time.perf_counter() - t0
+    report = write_report(out_dir, state, mc_summary, claims, figs, timings)
     return Outcome(records, mc_records, mc_summary, claims, figs, report, timings)
+
+
+def reproduce(out_dir: str = os.path.join("analysis", "out"), quick: bool = False, runs: int | None = None,
+              scheduler=None, workers: int | None = None, progress: bool = True, command: str = "",
+              parts=("table3", "payload", "montecarlo", "long"), mc_scenario: str = "scenario2",
+              mc_duration: float | None = None, long_duration: float | None = -1.0,
+              formats=("png", "svg")) -> Outcome:
+    """Run the whole study (Table III, payload, Monte Carlo, long run), write figures and REPORT.md.
+
+    All simulations go through one executor (:func:`teleop_drake.montecarlo.make_executor`); failed
+    runs are reported, never fatal.  ``parts`` selects a subset (used by the analysis scripts).
+    """
+    t0 = time.perf_counter()
+    plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
+    os.makedirs(out_dir, exist_ok=True)
+    state = simulate_study(plan, gain_sets(), scheduler, workers, progress, parts)
+    state["command"] = command or "teleop-drake reproduce" + (" --quick" if quick else "")
+    state["argv"] = shlex.join(sys.argv)
+    save_runs(out_dir, state)
+    outcome = render(out_dir, state, formats)
+    outcome.timings["total"] = time.perf_counter() - t0
+    state["timings"] = {**state["timings"], "figures": outcome.timings["figures"], "total": outcome.timings["total"]}
+    save_runs(out_dir, state)
+    write_report(out_dir, state, outcome.mc_summary, outcome.claims, outcome.figures, outcome.timings)
+    return outcome
 
 
 # --------------------------------------------------------------------------------------------------
