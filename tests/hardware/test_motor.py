@@ -1,0 +1,52 @@
+"""Motor model: torque -> duty with limits and back-EMF compensation, and its inverse."""
+
+import numpy as np
+import pytest
+
+from teleop_drake.hardware.motor import MotorConfig, MotorModel
+
+
+def test_inverse_within_quantisation():
+    m = MotorModel()
+    c = m.config
+    for tau in (-1.0, -0.3, 0.0, 0.05, 0.7):
+        for omega in (-3.0, 0.0, 2.0):
+            if abs(c.resistance * tau / c.kt + c.ke * omega) > c.supply_voltage:
+                continue            # beyond the 6 V supply: checked below
+            duty = m.torque_to_duty([tau, tau], [omega, omega])
+            back = m.duty_to_torque(duty, [omega, omega])
+            # one duty count is V/1000 volts, i.e. kt/R * 6 mV = 1.3 mN m
+            assert back == pytest.approx([tau, tau], abs=1.5e-3)
+
+
+def test_supply_voltage_limits_torque_at_speed():
+    m = MotorModel()
+    duty = m.torque_to_duty([-1.0], [-3.0])        # needs -7.1 V
+    assert duty == [-1000]
+    assert m.duty_to_torque(duty, [-3.0])[0] == pytest.approx(0.8 / 3.75 * (-6.0 + 2.4))
+
+
+def test_torque_limit_and_duty_limit():
+    m = MotorModel(MotorConfig(tau_max=0.5, duty_limit=0.8))
+    duty = m.torque_to_duty([10.0, -10.0], [0.0, 0.0])
+    assert m.duty_to_torque(duty, [0, 0]) == pytest.approx([0.5, -0.5], abs=2e-3)
+    duty = m.torque_to_duty([0.5, 0.5], [7.0, -7.0])   # back-EMF compensation hits the duty limit
+    assert max(abs(d) for d in duty) == 800
+    assert m.duty_limit_counts == 800
+
+
+def test_non_finite_gives_zero_torque():
+    m = MotorModel()
+    assert m.torque_to_duty([float("nan"), 0.0], [0.0, float("nan")]) == [0, 0]
+    assert m.torque_to_duty([float("inf"), float("-inf")], [0.0, 0.0]) == [0, 0]
+
+
+def test_stall_torque_matches_datasheet_scale():
+    assert MotorModel().stall_torque == pytest.approx(1.28, abs=0.01)
+
+
+def test_invalid_config_rejected():
+    with pytest.raises(ValueError, match="tau_max"):
+        MotorModel(MotorConfig(tau_max=-1))
+    with pytest.raises(ValueError, match="duty_limit"):
+        MotorModel(MotorConfig(duty_limit=1.5))

@@ -1,0 +1,262 @@
+"""SerialArm / ArmLink against the pty emulator: ports like the plant's, estimation, and the
+failure behaviour of issue 5 (bad frames, timeout, reset, watchdog, Ctrl-C, missing/busy port)."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import serial
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from teleop_drake.hardware import protocol as p
+from teleop_drake.hardware.emulator import ArmDynamics, EmulatedArm, EmulatedDevice, FaultConfig
+from teleop_drake.hardware.serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm
+from teleop_drake.hardware.settings import HardwareConfig
+
+FAST = dict(calibration_time=0.3, startup_timeout=2.0)
+
+
+class GravityHold(LeafSystem):
+    """Trivial torque source: gravity compensation + PD to a target (closed-form arm of the emulator)."""
+
+    def __init__(self, target, kp=0.3, kd=0.02):
+        super().__init__()
+        self.target, self.kp, self.kd, self.dyn = np.asarray(target, float), kp, kd, ArmDynamics()
+        self._x = self.DeclareVectorInputPort("state", 4)
+        self.DeclareVectorOutputPort("torque", 2, self._calc)
+
+    def _calc(self, context, out):
+        x = self._x.Eval(context)
+        q, v = x[:2], x[2:]
+        d = self.dyn
+        c12 = math.cos(q[0] + q[1])
+        g = np.array([9.81 * ((d.m1 + d.m2) * d.l1 * math.cos(q[0]) + d.m2 * d.l2 * c12), 9.81 * d.m2 * d.l2 * c12])
+        out.SetFromVector(g - self.kp * (q - self.target) - self.kd * v)
+
+
+def device(q0=(0.2, 0.3), faults=None, seed=0):
+    return EmulatedDevice(EmulatedArm(q0=q0, seed=seed), faults=faults or FaultConfig(), seed=seed).start()
+
+
+def run_loop(arm: SerialArm, seconds: float, target):
+    builder = DiagramBuilder()
+    builder.AddSystem(arm)
+    hold = builder.AddSystem(GravityHold(target))
+    builder.Connect(arm.GetOutputPort("state"), hold.get_input_port())
+    builder.Connect(hold.get_output_port(), arm.GetInputPort("actuation"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.Initialize()
+    arm.link.enable()
+    start = time.perf_counter()
+    steps = int(seconds / arm.period)
+    for k in range(steps):
+        while time.perf_counter() < start + k * arm.period:
+            time.sleep(0.0005)
+        sim.AdvanceTo((k + 1) * arm.period)
+    return sim
+
+
+def test_serial_arm_has_the_plant_ports():
+    from teleop_drake.arm import make_arm_plant
+
+    plant = make_arm_plant()
+    link = ArmLink("loop://", "t", HardwareConfig())
+    arm = SerialArm(link)
+    for name in ("actuation",):
+        assert arm.GetInputPort(name).size() == plant.GetInputPort(name).size() == 2
+    assert arm.GetOutputPort("state").size() == plant.GetOutputPort("state").size() == 4
+    assert not arm.HasDirectFeedthrough(arm.GetInputPort("actuation").get_index(),
+                                        arm.GetOutputPort("state").get_index())
+
+
+def test_serial_arm_tracks_the_emulated_arm():
+    dev = device(q0=(0.2, 0.3))
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        arm = SerialArm(link)
+        run_loop(arm, 1.0, target=[0.4, 0.1])
+        x = link.state()
+        # estimate vs the emulator's true state (estimated through noisy, biased IMUs)
+        assert x[:2] == pytest.approx(dev.arm.q, abs=0.02)
+        assert x[2:] == pytest.approx(dev.arm.v, abs=0.05)
+        assert link.samples > 300 and link.commands >= 190
+        assert link.decoder.errors == 0
+        ticks = np.diff(arm.tick_times())
+        assert ticks.mean() == pytest.approx(0.005, abs=5e-4)
+    finally:
+        link.close()
+        time.sleep(0.02)
+        dev.stop()
+    assert not dev.enabled   # close() sent ENABLE(0)
+
+
+def test_loop_url_handler_works():
+    """pyserial URL handlers: loop:// echoes what we write, so a SAMPLE written comes back decoded."""
+    link = ArmLink("loop://", "loop", HardwareConfig())
+    link.open()
+    frame = p.encode(p.Sample(1000, 0, ((0, 8192, 0), (0, 8192, 0))), 1)
+    link.port.write(frame + frame[:7] + b"\x00" + p.encode(p.Sample(3000, 0, ((0, 8192, 0), (0, 8192, 0))), 2))
+    assert link.poll() == 2
+    assert link.decoder.crc_errors >= 1          # the truncated frame was skipped, not decoded
+    assert link.state()[:2] == pytest.approx([0.0, 0.0], abs=1e-6)
+    link.close()
+
+
+def test_bad_frames_are_counted_and_skipped():
+    dev = device(faults=FaultConfig(corrupt_rate=0.1, truncate_rate=0.05, drop_rate=0.1))
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        arm = SerialArm(link)
+        run_loop(arm, 0.8, target=[0.2, 0.3])
+        assert link.decoder.crc_errors + link.decoder.length_errors > 10
+        assert link.dropped > 10
+        assert link.fault is None
+        assert link.state()[:2] == pytest.approx(dev.arm.q, abs=0.03)
+        assert np.all(np.isfinite(link.state()))
+    finally:
+        link.close()
+        dev.stop()
+
+
+def test_silent_device_stops_the_run_with_disable():
+    dev = device(faults=FaultConfig(silent_after=0.3))
+    link = ArmLink(dev.path, "local", HardwareConfig(sample_timeout=0.1, **FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        arm = SerialArm(link)
+        t0 = time.perf_counter()
+        with pytest.raises(HardwareFault) as info:
+            run_loop(arm, 3.0, target=[0.2, 0.3])
+        elapsed = time.perf_counter() - t0
+        msg = str(info.value)
+        assert "no sample for" in msg and dev.path in msg and "motors disabled" in msg
+        assert 0.3 < elapsed < 1.0
+        time.sleep(0.05)
+        assert not dev.enabled          # the device got ENABLE(0) (its RX still works)
+        assert dev.stats["watchdog_trips"] == 0
+    finally:
+        link.close()
+        dev.stop()
+
+
+def test_device_reset_mid_run_is_a_fault():
+    dev = device(faults=FaultConfig(reset_at=0.3))
+    link = ArmLink(dev.path, "remote", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        with pytest.raises(HardwareFault, match="reset"):
+            run_loop(SerialArm(link), 2.0, target=[0.2, 0.3])
+        assert link.resets == 1
+    finally:
+        link.close()
+        dev.stop()
+
+
+def test_device_watchdog_turns_motors_off_without_commands():
+    dev = device()
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        link.enable()
+        link.command([0.0, 0.0])
+        time.sleep(0.05)
+        assert dev.enabled
+        time.sleep(0.15)                 # > 100 ms without a command
+        assert not dev.enabled and dev.stats["watchdog_trips"] == 1
+        link.poll()
+        with pytest.raises(HardwareFault, match="watchdog"):
+            link.check()
+    finally:
+        link.close()
+        dev.stop()
+
+
+def test_firmware_saturates_to_the_enable_limit():
+    dev = device()
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        link.send(p.Enable(True, 300))
+        link.send(p.Command((900, -900)))
+        time.sleep(0.02)
+        assert dev.duty == [300, -300] and dev.saturated
+    finally:
+        link.close()
+        dev.stop()
+
+
+def test_stale_state_commands_zero_torque():
+    link = ArmLink("loop://", "t", HardwareConfig())
+    link.open()
+    duty = link.command([1.0, 1.0])           # no sample ever arrived
+    assert duty == [0, 0] and link.stale_commands == 1
+    link.close()
+
+
+def test_ctrl_c_sends_disable_before_close():
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware.diagram import run_hardware
+
+    devs = [device(q0=(0.0, 0.0)), device(q0=(0.1, 0.1), seed=1)]
+    settings = HardwareConfig(**FAST)
+    links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
+    calls = {"n": 0}
+    original = links["remote"].poll
+
+    def poll_then_interrupt():
+        if links["remote"].enabled:
+            calls["n"] += 1
+        if calls["n"] == 100:                        # 0.5 s into the run, as if Ctrl-C arrived here
+            raise KeyboardInterrupt
+        return original()
+
+    links["remote"].poll = poll_then_interrupt
+    config = load_config("scenario2")
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_hardware(config, devs[0].path, devs[1].path, settings, duration=5.0, links=links, echo=lambda s: None)
+        time.sleep(0.05)
+        for d in devs:
+            assert d.stats["enables"] == 1 and not d.enabled     # enabled during the run, disabled at the end
+        assert all(link.port is None for link in links.values())  # closed after the disable
+    finally:
+        for d in devs:
+            d.stop()
+
+
+def test_missing_port_is_one_line_naming_it():
+    link = ArmLink("/dev/ttyACM_does_not_exist", "local", HardwareConfig())
+    with pytest.raises(HardwareError) as info:
+        link.open()
+    msg = str(info.value)
+    assert "/dev/ttyACM_does_not_exist" in msg and "\n" not in msg and "no such device" in msg
+
+
+def test_busy_port_is_one_line_naming_it():
+    dev = device()
+    first = serial.serial_for_url(dev.path, exclusive=True)
+    try:
+        with pytest.raises(HardwareError) as info:
+            ArmLink(dev.path, "remote", HardwareConfig()).open()
+        msg = str(info.value)
+        assert dev.path in msg and "busy" in msg and "\n" not in msg
+    finally:
+        first.close()
+        dev.stop()
+
+
+def test_silent_at_startup_is_a_clear_error():
+    dev = device(faults=FaultConfig(silent_after=0.0))
+    dev.t_release = time.perf_counter()          # silent from the start
+    link = ArmLink(dev.path, "local", HardwareConfig(startup_timeout=0.3))
+    try:
+        with pytest.raises(HardwareError, match="no data from"):
+            link.start(pose_q=[0.0, 0.0])
+    finally:
+        link.close()
+        dev.stop()
