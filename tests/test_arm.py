@@ -1,0 +1,70 @@
+"""The arm MultibodyPlant against the closed-form 2-link model (independent oracle: tests/closed_form.py)."""
+
+import numpy as np
+import pytest
+
+import closed_form as cf
+from teleop_drake.arm import ArmConfig, make_arm_plant, massive_bodies, set_masses
+from teleop_drake.errors import ConfigError
+from teleop_drake.nominal import NominalModel
+
+TABLE_I = dict(m1=0.11, m2=0.14, l1=0.2, l2=0.18)
+THREE_LINK = "teleop_drake/models/three_link_arm.urdf"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return NominalModel(make_arm_plant(ArmConfig()))
+
+
+def test_drake_M_Cv_g_match_closed_form_over_random_states(model):
+    """M(q), C(q, q̇) q̇ and g(q) from Drake equal the closed form of Section 4 (errata 1-2) to 1e-12."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        q, v = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(model.mass_matrix(q), cf.mass_matrix(q, **TABLE_I), atol=1e-14, rtol=1e-12)
+        np.testing.assert_allclose(model.bias(q, v), cf.coriolis_christoffel(q, v, **TABLE_I) @ v, atol=1e-14, rtol=1e-12)
+        np.testing.assert_allclose(model.gravity(q), cf.gravity(q, **TABLE_I), atol=1e-13, rtol=1e-12)
+
+
+def test_mass_parameters_change_dynamics_like_the_closed_form():
+    """Masses written into the context (the ±10 % draws) give the closed form with those masses."""
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    set_masses(plant, context, [0.121, 0.126])
+    q = np.array([0.4, -1.1])
+    plant.SetPositions(context, q)
+    np.testing.assert_allclose(plant.CalcMassMatrix(context),
+                               cf.mass_matrix(q, 0.121, 0.126, 0.2, 0.18), rtol=1e-12)
+    assert [b.name() for b in massive_bodies(plant)] == ["link1", "link2"]
+
+
+def test_inertia_range_of_table_I_matches_errata_item_4(model):
+    """The eigenvalue range of M(q) over q2 equals the closed form's, inside the paper's 0.0006 I < M < 0.031 I."""
+    grid = np.linspace(0, 2 * np.pi, 721)
+    eig = np.array([np.linalg.eigvalsh(model.mass_matrix([0.0, q2])) for q2 in grid])
+    ref = np.array([np.linalg.eigvalsh(cf.mass_matrix([0.0, q2], **TABLE_I)) for q2 in grid])
+    assert eig.min() == pytest.approx(ref.min(), rel=1e-9)
+    assert eig.max() == pytest.approx(ref.max(), rel=1e-9)
+    assert 0.0006 < eig.min() and eig.max() < 0.031
+
+
+def test_other_urdf_arm_loads_through_the_same_path():
+    plant = make_arm_plant(ArmConfig(model_file=THREE_LINK))
+    assert plant.num_velocities() == 3 and plant.num_actuated_dofs() == 3
+    assert plant.get_actuation_input_port().get_name() == "actuation"
+    assert plant.get_state_output_port().get_name() == "state"
+
+
+@pytest.mark.parametrize("field,kwargs,match", [
+    ("arm.m1", dict(m1=-0.1), "positive"),
+    ("arm.l2", dict(l2=0.0), "positive"),
+    ("arm.mass_uncertainty", dict(mass_uncertainty=1.5), r"\[0, 1\)"),
+    ("arm.model_file", dict(model_file="no/such/arm.urdf"), "no such file"),
+    ("arm.tip_frame", dict(tip_frame="hand"), "no frame"),
+])
+def test_bad_arm_config_names_the_field(field, kwargs, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        make_arm_plant(ArmConfig(**kwargs))
+    assert info.value.field == field
+    assert str(info.value).startswith(field)

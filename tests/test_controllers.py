@@ -1,0 +1,61 @@
+"""Controllers against eqs. (27) and (52) computed by hand with the closed-form arm."""
+
+import numpy as np
+import pytest
+
+import closed_form as cf
+from teleop_drake.arm import make_arm_plant
+from teleop_drake.controllers import IdaPbcController, PdController
+from teleop_drake.nominal import NominalModel
+
+TABLE_I = dict(m1=0.11, m2=0.14, l1=0.2, l2=0.18)
+GAINS = {"position": np.diag([-1.0, -2.0]), "damping": np.array([[-12.0, 1.0], [0.5, -14.0]]),
+         "coupling": -1.5 * np.eye(2), "integral": np.diag([-0.01, -0.03])}
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return NominalModel(make_arm_plant())
+
+
+def _context(system, x, delayed, z=None):
+    context = system.CreateDefaultContext()
+    system.GetInputPort("state").FixValue(context, x)
+    system.GetInputPort("delayed_position").FixValue(context, delayed)
+    if z is not None:
+        context.SetContinuousState(z)
+    return context
+
+
+def test_ida_pbc_torque_equals_eq_27_by_hand(nominal):
+    """τ* = ḡ − C̄ᵀ q̇ + f21 q + f22 M̄ q̇ + f23 e + f24 ∫e with closed-form M̄, C̄ (Christoffel), ḡ."""
+    ctrl = IdaPbcController(nominal, GAINS)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        q, v, qd, z = (rng.uniform(-2, 2, 2) for _ in range(4))
+        context = _context(ctrl, np.concatenate([q, v]), qd, z)
+        e = q - qd
+        M, C, g = cf.mass_matrix(q, **TABLE_I), cf.coriolis_christoffel(q, v, **TABLE_I), cf.gravity(q, **TABLE_I)
+        expected = (g - C.T @ v + GAINS["position"] @ q + GAINS["damping"] @ M @ v
+                    + GAINS["coupling"] @ e + GAINS["integral"] @ z)
+        np.testing.assert_allclose(ctrl.GetOutputPort("torque").Eval(context), expected, atol=1e-12)
+        np.testing.assert_allclose(ctrl.GetOutputPort("error").Eval(context), e, atol=1e-15)
+
+
+def test_integral_state_derivative_is_the_error(nominal):
+    """d/dt ∫e = e = q − q_other(t − T)."""
+    ctrl = IdaPbcController(nominal, GAINS)
+    context = _context(ctrl, [0.3, -0.2, 1.0, 2.0], [0.1, 0.4], [0.5, 0.5])
+    derivatives = ctrl.AllocateTimeDerivatives()
+    ctrl.CalcTimeDerivatives(context, derivatives)
+    np.testing.assert_allclose(derivatives.CopyToVector(), [0.2, -0.6])
+
+
+def test_pd_torque_equals_eq_52_by_hand(nominal):
+    """τ* = ḡ + C̄ q̇ − k_p (q − q_r(t − T_r)) − k_d q̇ with k_p = 1.5 I, k_d = 0.5 I."""
+    ctrl = PdController(nominal, 1.5 * np.eye(2), 0.5 * np.eye(2))
+    q, v, qd = np.array([0.5, 1.0]), np.array([-0.4, 0.9]), np.array([0.2, 0.1])
+    context = _context(ctrl, np.concatenate([q, v]), qd)
+    expected = (cf.gravity(q, **TABLE_I) + cf.coriolis_christoffel(q, v, **TABLE_I) @ v
+                - 1.5 * (q - qd) - 0.5 * v)
+    np.testing.assert_allclose(ctrl.GetOutputPort("torque").Eval(context), expected, atol=1e-12)

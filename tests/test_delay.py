@@ -1,0 +1,131 @@
+"""The delay block against exact shifted signals, and the delay profiles against their bounds."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import VectorLogSink
+from pydrake.systems.framework import LeafSystem
+
+from teleop_drake.delay import (ConstantDelay, DelayConfig, SinusoidDelay, VariableDelay, load_delay_csv,
+                                make_profile, random_delay)
+from teleop_drake.errors import ConfigError
+
+
+class Signal(LeafSystem):
+    """u(t) and u̇(t) of a known function, as two output ports."""
+
+    def __init__(self, f, df):
+        super().__init__()
+        self.DeclareVectorOutputPort("u", 2, lambda c, o: o.SetFromVector(f(c.get_time())))
+        self.DeclareVectorOutputPort("u_dot", 2, lambda c, o: o.SetFromVector(df(c.get_time())))
+
+
+def run_delay(profile, f, df, with_derivative, duration=6.0, max_step=0.01):
+    builder = DiagramBuilder()
+    source = builder.AddNamedSystem("signal", Signal(f, df))
+    delay = builder.AddNamedSystem("delay", VariableDelay(2, profile, with_derivative))
+    builder.Connect(source.GetOutputPort("u"), delay.GetInputPort("u"))
+    if with_derivative:
+        builder.Connect(source.GetOutputPort("u_dot"), delay.GetInputPort("u_dot"))
+    log = builder.AddNamedSystem("log", VectorLogSink(2, 0.01))
+    builder.Connect(delay.GetOutputPort("delayed"), log.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    # No continuous state: force steps of max_step with a periodic publish of the logger.
+    simulator.AdvanceTo(duration)
+    data = log.FindLog(simulator.get_context())
+    return data.sample_times(), data.data().T
+
+
+def sine(t):
+    return np.array([np.sin(2.0 * t), np.cos(0.7 * t)])
+
+
+def dsine(t):
+    return np.array([2.0 * np.cos(2.0 * t), -0.7 * np.sin(0.7 * t)])
+
+
+def expected(profile, f, t):
+    tq = np.maximum(t - profile.delay(t), 0.0)  # before t = 0 the initial value is held
+    return np.array([f(x) for x in tq])
+
+
+@pytest.mark.parametrize("profile", [ConstantDelay(0.37), SinusoidDelay(0.45, 0.3, 0.2),
+                                     random_delay(0.8, 0.72, 0.1, 10.0, seed=3)],
+                         ids=["constant", "sinusoid", "random"])
+def test_delay_block_reproduces_shifted_sine_within_interpolation_error(profile):
+    """Output = u(t − T(t)) within the stated bounds: samples every 0.01 s, Hermite error <=
+    Δ⁴ max|u⁗| / 384 = 1e-8 · 16 / 384 ≈ 4e-10, linear error <= Δ² max|ü| / 8 = 1e-4 · 4 / 8 = 5e-5."""
+    t, y = run_delay(profile, sine, dsine, with_derivative=True)
+    np.testing.assert_allclose(y, expected(profile, sine, t), atol=1e-9)
+    t, y = run_delay(profile, sine, dsine, with_derivative=False)
+    np.testing.assert_allclose(y, expected(profile, sine, t), atol=5e-5)
+
+
+def test_delay_block_is_exact_on_a_ramp():
+    """Linear interpolation is exact for a ramp, whatever the delay."""
+    profile = random_delay(0.5, 0.5, 0.05, 10.0, seed=9)
+    t, y = run_delay(profile, lambda t: np.array([t, -2 * t]), lambda t: np.array([1.0, -2.0]), False)
+    tq = np.maximum(t - profile.delay(t), 0.0)
+    np.testing.assert_allclose(y, np.column_stack([tq, -2 * tq]), atol=1e-12)
+
+
+def test_random_profile_respects_h_and_mu_over_1e4_samples():
+    """0 < t_min <= T <= h and |Ṫ| <= mu, checked on 10⁴ samples and on every segment's slope."""
+    for seed in range(5):
+        p = random_delay(0.79, 0.75, 0.1, 100.0, seed=seed)
+        t = np.linspace(0, 100, 10_000)
+        T = p.delay(t)
+        assert T.min() >= 0.1 and T.max() <= 0.79
+        assert np.abs(np.diff(T) / np.diff(t)).max() <= 0.75
+        assert np.abs(np.diff(p.values) / np.diff(p.times)).max() <= 0.75
+        assert T.max() - T.min() > 0.3  # it really varies
+
+
+def test_random_profile_is_reproducible_by_seed():
+    a, b, c = (random_delay(0.8, 0.72, 0.1, 20.0, seed=s) for s in (4, 4, 5))
+    np.testing.assert_array_equal(a.values, b.values)
+    assert not np.array_equal(a.values, c.values)
+
+
+def test_two_contexts_never_share_history():
+    """History is per-context state: advancing one context leaves a clone's history untouched."""
+    delay = VariableDelay(1, ConstantDelay(0.1), with_derivative=False)
+    c1 = delay.CreateDefaultContext()
+    delay.GetInputPort("u").FixValue(c1, [1.0])
+    c2 = c1.Clone()
+    sim = Simulator(delay, c1)
+    sim.AdvanceTo(0.5)
+    h1 = c1.get_abstract_state(0).get_value()
+    h2 = c2.get_abstract_state(0).get_value()
+    assert len(h1.t) >= 1 and len(h2.t) == 0
+
+
+def test_recorded_trace_replays(tmp_path):
+    path = tmp_path / "trace.csv"
+    path.write_text("time,delay\n0,0.2\n1,0.4\n3,0.3\n")
+    p = load_delay_csv(str(path))
+    assert p.delay(0.5) == pytest.approx(0.3) and p.delay(10) == pytest.approx(0.3)
+    assert p.h == pytest.approx(0.4) and p.mu == pytest.approx(0.2)
+    cfg = DelayConfig(kind="recorded", csv=str(path), h=0.8)
+    assert make_profile(cfg, 5.0, 0).delay(2.0) == pytest.approx(0.35)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(mu=1.0), "delay.mu"), (dict(mu=-0.1), "delay.mu"), (dict(h=0.0), "delay.h"), (dict(h=-1.0), "delay.h"),
+    (dict(kind="gaussian"), "delay.kind"), (dict(kind="constant", value=2.0), "delay.value"),
+    (dict(kind="sinusoid", mean=0.4, amplitude=0.3, frequency=1.0), "delay.frequency"),
+    (dict(kind="recorded"), "delay.csv"),
+])
+def test_bad_delay_config_names_the_field(kwargs, field):
+    with pytest.raises(ConfigError) as info:
+        DelayConfig(**kwargs).validate()
+    assert info.value.field == field
+
+
+def test_non_causal_recorded_trace_is_refused(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("0,0.1\n0.1,0.5\n")
+    with pytest.raises(ConfigError, match="non-causal"):
+        load_delay_csv(str(path))

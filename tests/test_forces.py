@@ -1,0 +1,89 @@
+"""Interaction forces: sign convention (eqs. 11-14), profiles, payload through the Jacobian."""
+
+import numpy as np
+import pytest
+
+import closed_form as cf
+from teleop_drake.arm import make_arm_plant
+from teleop_drake.errors import ConfigError
+from teleop_drake.forces import GRAVITY, ForceConfig, InteractionForce, PayloadConfig
+
+N = 2
+
+
+def force_along(system, t, q, v):
+    context = system.CreateDefaultContext()
+    port = system.GetInputPort("state")
+    out = []
+    for ti, qi, vi in zip(t, q, v):
+        context.SetTime(ti)
+        port.FixValue(context, np.concatenate([qi, vi]))
+        out.append(system.GetOutputPort("force").Eval(context).copy())
+    return np.array(out)
+
+
+def trajectory():
+    t = np.linspace(0, 10, 20001)
+    q = np.column_stack([0.7 * np.sin(1.3 * t) + 0.2, 0.4 * np.cos(2.1 * t)])
+    v = np.column_stack([0.91 * np.cos(1.3 * t), -0.84 * np.sin(2.1 * t)])
+    return t, q, v
+
+
+def energy(t, v, tau, sign):
+    """E(t) − κ = ∓∫ q̇ᵀ τ dσ (eq. 11 for the human, sign −1; eq. 12 for the environment, sign +1)."""
+    power = sign * np.sum(v * tau, axis=1)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+
+
+@pytest.mark.parametrize("side,sign", [("human", -1.0), ("environment", +1.0)])
+def test_passive_spring_damper_satisfies_eqs_11_12(side, sign):
+    """With τ0 = 0, S, D > 0: E(t) = ∓∫q̇ᵀτ + κ >= 0 with κ = ½ q(0)ᵀ S q(0), and equals the closed-form
+    energy balance ½ qᵀSq − ½ q0ᵀSq0 + ∫ q̇ᵀ D q̇."""
+    S, D = np.diag([2.0, 1.0]), np.diag([0.5, 0.3])
+    system = InteractionForce(N, ForceConfig(stiffness=[2.0, 1.0], damping=[0.5, 0.3]), side)
+    t, q, v = trajectory()
+    tau = force_along(system, t, q, v)
+    E = energy(t, v, tau, sign) + 0.5 * q[0] @ S @ q[0]
+    assert E.min() >= -1e-6
+    dissipated = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (np.einsum("ij,jk,ik->i", v, D, v)[1:]
+                                                                          + np.einsum("ij,jk,ik->i", v, D, v)[:-1]))])
+    balance = 0.5 * np.einsum("ij,jk,ik->i", q, S, q) + dissipated
+    np.testing.assert_allclose(E, balance, atol=1e-6)
+
+
+def test_active_forces_inject_energy():
+    """Remark 4's active forces (signs flipped) violate eq. (11): E goes negative."""
+    system = InteractionForce(N, ForceConfig(stiffness=[2.0], damping=[0.5], active=True), "human")
+    t, q, v = trajectory()
+    E = energy(t, v, force_along(system, t, q, v), -1.0) + 0.5 * q[0] @ (2 * np.eye(2)) @ q[0]
+    assert E.min() < -0.1
+
+
+def test_constant_force_profile_is_piecewise_linear():
+    cfg = ForceConfig(times=[0, 1, 3], values=[[0, 0], [0.2, -0.1], [0.2, 0.3]])
+    system = InteractionForce(N, cfg, "human")
+    tau = force_along(system, [-1, 0.5, 2.0, 5.0], np.zeros((4, 2)), np.zeros((4, 2)))
+    np.testing.assert_allclose(tau, [[0, 0], [0.1, -0.05], [0.2, 0.1], [0.2, 0.3]], atol=1e-15)
+
+
+def test_payload_torque_is_gravity_through_the_tip_jacobian():
+    """τ_e = m g ∂z_tip/∂q while the payload hangs, 0 before and after (Section 4.2, 80 g)."""
+    plant = make_arm_plant()
+    payload = PayloadConfig(enabled=True, mass=0.08, t_on=60, t_off=140)
+    system = InteractionForce(N, ForceConfig(), "environment", payload, plant, "tip")
+    q = np.array([[0.3, 0.4]] * 3)
+    tau = force_along(system, [59.0, 61.0, 141.0], q, np.zeros((3, 2)))
+    np.testing.assert_allclose(tau[1], 0.08 * GRAVITY * cf.tip_jacobian_z(q[1], 0.2, 0.18), atol=1e-12)
+    np.testing.assert_array_equal(tau[0], 0) and np.testing.assert_array_equal(tau[2], 0)
+
+
+@pytest.mark.parametrize("cfg,field", [
+    (ForceConfig(times=[0, 1], values=[[0, 0]]), "human.values"),
+    (ForceConfig(times=[1, 0], values=[[0, 0], [0, 0]]), "human.times"),
+    (ForceConfig(values=[[0, 0, 0]]), "human.values[0]"),
+    (ForceConfig(stiffness=[1, 2, 3]), "human.stiffness"),
+])
+def test_bad_force_config_names_the_field(cfg, field):
+    with pytest.raises(ConfigError) as info:
+        cfg.validate(N, "human")
+    assert info.value.field == field

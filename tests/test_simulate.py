@@ -1,0 +1,102 @@
+"""Whole-diagram runs: the closed loop behaves as the errata and the linear theory predict."""
+
+import copy
+import json
+import os
+
+import numpy as np
+import pytest
+
+from teleop_drake.cli import main
+from teleop_drake.config import load_config
+from teleop_drake.diagram import build_teleop_diagram
+from teleop_drake.forces import ForceConfig
+from teleop_drake.gains import GainPreset, SideGains, save_gains
+from teleop_drake.simulate import TRAJECTORY_KEYS, simulate
+
+
+def scenario(name, **simulation):
+    config = load_config(name)
+    for key, value in simulation.items():
+        setattr(config.simulation, key, value)
+    return config
+
+
+def test_diagram_systems_are_named_and_logged():
+    diagram, systems = build_teleop_diagram(load_config("scenario2"))
+    names = {s.get_name() for s in diagram.GetSystems()}
+    assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "forward_delay",
+            "backward_delay", "human", "environment"} <= names
+    assert {"x_l", "x_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r"} == set(systems.loggers)
+    m = systems.true_masses
+    assert not np.allclose(m["local"], m["remote"])
+    assert np.all(np.abs(m["local"] / systems.nominal_masses - 1) <= 0.1)
+
+
+def test_damped_ida_pbc_converges_in_scenario_2():
+    """e → 0 and q̇ → 0 under non-passive constant forces and random delays (h = 0.8/0.79,
+    μ = 0.72/0.75).  The integral mode is slow (root ≈ f24/f21 = −0.01 s⁻¹, errata item 8), so
+    the run is 500 s long: the error decays like exp(−0.01 t) from ≈ 0.2 rad."""
+    result = simulate(scenario("scenario2", duration=500.0))
+    m = result.metrics
+    assert not m["diverged"]
+    assert m["final_error_max"] < 5e-3 and m["final_speed_max"] < 1e-3
+    e = np.max(np.abs(result.q_l - result.q_r), axis=1)
+    late = result.t > 200
+    rate = np.polyfit(result.t[late], np.log(e[late]), 1)[0]
+    assert -0.02 < rate < -0.005  # the slow integral root, as the linearisation predicts
+
+
+def test_pd_drifts_past_the_position_bound_in_scenario_2():
+    """With no passive part, the P+d loop has nothing to push a net constant force against."""
+    config = scenario("scenario2")
+    config.controller = "pd"
+    result = simulate(config)
+    assert result.metrics["diverged"] and "|q|" in result.metrics["diverged_reason"]
+    assert np.max(np.abs(result.q_l[-1])) > 6.0
+
+
+def test_paper_gains_are_flagged_diverged_in_scenario_2():
+    """Errata item 7: Table II's gains oscillate unstably (≈ 57-60 rad/s) without passive forces."""
+    config = scenario("scenario2", duration=20.0)
+    config.gains = "paper"
+    result = simulate(config)
+    assert result.metrics["diverged"] and result.metrics["verdict"] == "diverged"
+    assert result.t[-1] < 20.0  # stopped early
+    assert result.stats["wall_time"] < 60
+
+
+def test_three_dof_urdf_arm_closed_loop(tmp_path):
+    """Any URDF arm runs through the same diagram: a spatial 3-DOF arm under IDA-PBC converges."""
+    gains = tmp_path / "fast.yaml"
+    side = SideGains(position=[-1.0], damping=[-50.0], coupling=[-0.5], integral=[-0.3])
+    save_gains(GainPreset(name="fast", local=side, remote=copy.deepcopy(side)), str(gains))
+    config = load_config("scenario2")
+    config.arm.model_file = "teleop_drake/models/three_link_arm.urdf"
+    config.gains = str(gains)
+    config.initial.q_l, config.initial.v_l = [0.0, 0.2, -0.3], [0.0, 0.0, 0.0]
+    config.initial.q_r, config.initial.v_r = [0.1, 0.3, -0.2], [0.0, 0.0, 0.0]
+    config.human = ForceConfig(times=[0.0, 1.0, 2.0], values=[[0, 0, 0], [0, 0, 0], [0.05, 0.1, 0.02]])
+    config.environment = ForceConfig(times=[0.0], values=[[0.0, 0.0, 0.0]])
+    config.simulation.duration = 40.0
+    result = simulate(config)
+    assert result.q_l.shape[1] == 3
+    assert result.metrics["verdict"] == "converged", result.metrics
+
+
+def test_cli_simulate_writes_trajectory_and_metrics(tmp_path):
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "3", "--seed", "4", "--out", str(out), "--quiet", "--plot"]) == 0
+    data = np.load(out / "trajectory.npz")
+    assert set(data.files) == set(TRAJECTORY_KEYS)
+    samples = len(data["t"])
+    assert data["q_l"].shape == (samples, 2) and data["T_l"].shape == (samples,)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["mse"]) == 2 and metrics["diverged"] is False
+    assert os.path.exists(out / "positions.png")
+
+
+def test_cli_reports_bad_input_in_one_line(capsys):
+    assert main(["simulate", "--scenario", "nonesuch", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "scenario" in err
