@@ -19,7 +19,6 @@ no-load speed V / k_e = 7.5 rad/s, the MG946R data sheet's 13 kg cm and 0.14 s/6
 gravity torque, about 0.74 N m for Table I, within reach.
 """
 
-from __future__ import annotations
 
 import dataclasses as dc
 import math

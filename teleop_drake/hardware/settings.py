@@ -4,7 +4,6 @@
 Drake's typed loader, like the simulation's TeleopConfig.  Defaults match the firmware.
 """
 
-from __future__ import annotations
 
 import dataclasses as dc
 import math
