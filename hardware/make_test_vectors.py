@@ -2,8 +2,8 @@
 """Regenerate ``hardware/test_vectors.txt`` from the Python codec (teleop_drake.hardware.protocol).
 
 The file is checked in; both the Python tests and the C host test (``make -C hardware/firmware
-host-test``) read it.  Independent anchors: the standard CRC-16/CCITT-FALSE check values, and one
-frame whose CRC is worked out by hand in PROTOCOL.md.  Run ``python hardware/make_test_vectors.py``
+host-test``) read it.  Independent anchors: the standard CRC-16/CCITT-FALSE check values (and the
+tests' bitwise reference CRC); the C codec is a separate implementation that must agree.  Run ``python hardware/make_test_vectors.py``
 after a protocol change and review the diff.
 """
 
