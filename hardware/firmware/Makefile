@@ -1,6 +1,7 @@
 # teleop_drake arm firmware (Arduino Uno / ATmega328P) and host test of the shared frame codec.
 #
 #   make -C hardware/firmware host-test   # gcc: build test_codec_host, run it on ../test_vectors.txt
+#   make -C hardware/firmware firmware-host-test  # g++: firmware.cpp against host mocks (watchdog...)
 #   make -C hardware/firmware firmware    # avr-gcc + Debian arduino-core-avr: build/firmware.hex
 #   make -C hardware/firmware check       # both, and a flash/RAM size check of the ELF
 #   make -C hardware/firmware flash PORT=/dev/ttyACM0   # avrdude (not needed for CI)
@@ -42,7 +43,7 @@ vpath %.c $(CORE) $(WIRE)/utility
 vpath %.cpp $(CORE) $(WIRE)
 vpath %.S $(CORE)
 
-.PHONY: all host-test firmware check size flash clean
+.PHONY: all host-test firmware-host-test firmware check size flash clean
 
 all: check
 
@@ -52,6 +53,19 @@ $(BUILD)/test_codec_host: frame_codec.c frame_codec.h test_codec_host.c | $(BUIL
 
 host-test: $(BUILD)/test_codec_host
 	$(BUILD)/test_codec_host $(VECTORS)
+
+# firmware.cpp's logic on the host, against host_mock/ (clock, UART, pins, fake MPU6050s)
+CXX_HOST ?= c++
+$(BUILD)/frame_codec_host.o: frame_codec.c frame_codec.h | $(BUILD)
+	$(CC) $(HOST_CFLAGS) -c frame_codec.c -o $@
+
+$(BUILD)/test_firmware_host: firmware.cpp test_firmware_host.cpp host_mock/mock.cpp host_mock/Arduino.h \
+		host_mock/Wire.h host_mock/avr/wdt.h $(BUILD)/frame_codec_host.o | $(BUILD)
+	$(CXX_HOST) -std=c++11 -O1 -Wall -Wextra -Ihost_mock -I. firmware.cpp test_firmware_host.cpp \
+		host_mock/mock.cpp $(BUILD)/frame_codec_host.o -o $@
+
+firmware-host-test: $(BUILD)/test_firmware_host
+	$(BUILD)/test_firmware_host
 
 # ---- firmware ------------------------------------------------------------------------------
 $(BUILD) $(BUILD)/core:
@@ -92,7 +106,7 @@ size: $(BUILD)/firmware.elf
 	  printf "firmware: flash %d / 32256 bytes, static RAM %d / 2048 bytes\n", flash, ram; \
 	  if (flash > 32256 || ram > 1536) { print "firmware too large"; exit 1 } }'
 
-check: host-test firmware size
+check: host-test firmware-host-test firmware size
 
 flash: $(BUILD)/firmware.hex
 	avrdude -p $(MCU) -c arduino -P $(PORT) -b 115200 -U flash:w:$<:i

@@ -54,3 +54,14 @@ def test_firmware_builds_for_atmega328p_and_fits(tmp_path):
     size = _make("size", tmp_path)
     assert size.returncode == 0, size.stdout + size.stderr
     assert "flash" in size.stdout
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("c++") is None or shutil.which("cc") is None,
+                    reason="no make/cc/c++")
+def test_firmware_logic_on_host_mocks(tmp_path):
+    """firmware.cpp against host mocks of the Arduino core: 500 Hz samples with the IMU registers,
+    saturation to the ENABLE limit, the 100 ms watchdog, IMU fault, non-blocking TX."""
+    result = _make("firmware-host-test", tmp_path)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    last = [ln for ln in result.stdout.splitlines() if ln.endswith("failed")][-1]
+    assert last.endswith(" 0 failed") and int(last.split()[0]) >= 30, last

@@ -1,0 +1,223 @@
+/*
+ * test_firmware_host.cpp -- firmware.cpp's logic on the host, against the mocks in host_mock/
+ * (clock, UART, pins, two fake MPU6050s).  Checks: BOOT status, 500 Hz SAMPLE frames carrying
+ * the IMU registers, ENABLE/COMMAND with saturation to the limit, the 100 ms watchdog, and the
+ * IMU fault report.  Prints "N passed, N failed".
+ */
+#include <stdio.h>
+#include <string.h>
+
+#include <vector>
+
+#include "Arduino.h"
+#include "Wire.h"
+#include "frame_codec.h"
+
+void setup(void);
+void loop(void);
+
+static int passed, failed;
+#define CHECK(cond, what)                                                        \
+    do {                                                                         \
+        if (cond) {                                                              \
+            passed++;                                                            \
+        } else {                                                                 \
+            failed++;                                                            \
+            printf("FAIL line %d: %s  [%s]\n", __LINE__, what, #cond);           \
+        }                                                                        \
+    } while (0)
+
+static std::vector<fc_frame_t> frames;
+static fc_decoder_t host_decoder;
+static uint8_t host_seq;
+
+static void on_frame(const fc_frame_t *f, void *) { frames.push_back(*f); }
+
+static void run_for(unsigned long us, unsigned long step = 50)
+{
+    unsigned long end = mock_us + us;
+    uint8_t buf[4096];
+    while (mock_us < end) {
+        loop();
+        mock_us += step;
+        size_t n = mock_tx_take(buf, sizeof buf);
+        fc_decoder_feed(&host_decoder, buf, n, on_frame, NULL);
+    }
+}
+
+static void host_send(uint8_t type, const uint8_t *payload, uint8_t len)
+{
+    uint8_t frame[FC_MAX_FRAME];
+    size_t n = fc_encode(frame, sizeof frame, type, host_seq++, payload, len);
+    mock_rx_push(frame, n);
+}
+
+static void send_enable(int enable, uint16_t limit)
+{
+    uint8_t p[3] = {(uint8_t)enable, 0, 0};
+    fc_put_u16(p + 1, limit);
+    host_send(FC_TYPE_ENABLE, p, 3);
+}
+
+static void send_command(int16_t a, int16_t b)
+{
+    uint8_t p[5] = {2};
+    fc_put_u16(p + 1, (uint16_t)a);
+    fc_put_u16(p + 3, (uint16_t)b);
+    host_send(FC_TYPE_COMMAND, p, 5);
+}
+
+static int count(uint8_t type, int code = -1)
+{
+    int k = 0;
+    for (const fc_frame_t &f : frames)
+        if (f.type == type && (code < 0 || f.payload[0] == code)) k++;
+    return k;
+}
+
+static const fc_frame_t *last(uint8_t type)
+{
+    for (size_t i = frames.size(); i-- > 0;)
+        if (frames[i].type == type) return &frames[i];
+    return NULL;
+}
+
+static void set_imu(int i, int16_t ax, int16_t ay, int16_t gz)
+{
+    uint8_t *r = mock_imu_regs[i];
+    r[0x3B] = (uint8_t)((uint16_t)ax >> 8);
+    r[0x3C] = (uint8_t)ax;
+    r[0x3D] = (uint8_t)((uint16_t)ay >> 8);
+    r[0x3E] = (uint8_t)ay;
+    r[0x47] = (uint8_t)((uint16_t)gz >> 8);
+    r[0x48] = (uint8_t)gz;
+}
+
+int main(void)
+{
+    fc_decoder_init(&host_decoder);
+    set_imu(0, 4660, -2000, 500);
+    set_imu(1, -8192, 7, -32768);
+    mock_us = 1000;
+    setup();
+    run_for(0, 1);
+    {
+        uint8_t buf[256];
+        size_t n = mock_tx_take(buf, sizeof buf);
+        fc_decoder_feed(&host_decoder, buf, n, on_frame, NULL);
+    }
+    CHECK(mock_baud == 250000UL, "serial at 250000 baud");
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_BOOT) == 1, "STATUS(boot) after reset");
+    CHECK(mock_imu_regs[0][0x1C] == 0x08 && mock_imu_regs[1][0x1B] == 0x10, "MPU6050 set to +-4 g, +-1000 deg/s");
+
+    /* samples at 500 Hz with the IMU registers */
+    frames.clear();
+    run_for(100000);
+    int samples = count(FC_TYPE_SAMPLE);
+    CHECK(samples >= 49 && samples <= 51, "50 samples in 100 ms");
+    const fc_frame_t *s = last(FC_TYPE_SAMPLE);
+    int32_t f[32];
+    int nf = s ? fc_payload_to_fields(s->type, s->payload, s->len, f, 32) : -1;
+    CHECK(nf == 9, "sample has 2 links");
+    CHECK(nf == 9 && f[3] == 4660 && f[4] == -2000 && f[5] == 500, "link 1 ax, ay, gz");
+    CHECK(nf == 9 && f[6] == -8192 && f[7] == 7 && f[8] == -32768, "link 2 ax, ay, gz");
+    CHECK(nf == 9 && (f[1] & FC_FLAG_ENABLED) == 0, "not enabled after boot");
+    {
+        uint32_t t_prev = 0, bad = 0;
+        int k = 0;
+        for (const fc_frame_t &fr : frames) {
+            if (fr.type != FC_TYPE_SAMPLE) continue;
+            uint32_t t = fc_get_u32(fr.payload);
+            if (k++ && (t - t_prev < 1900 || t - t_prev > 2100)) bad++;
+            t_prev = t;
+        }
+        CHECK(bad == 0, "samples 2 ms apart (device timestamps)");
+    }
+
+    /* command while disabled: ignored */
+    send_command(500, 500);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0, "no motor output while disabled");
+
+    /* enable with a 500 per mille limit, command beyond it: saturated */
+    frames.clear();
+    send_enable(1, 500);
+    run_for(3000);
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_ENABLED) == 1, "STATUS(enabled)");
+    send_command(800, -200);
+    run_for(3000);
+    CHECK(mock_pin_pwm[9] == 500 * 255 / 1000, "motor 1 saturated to the limit (PWM 127)");
+    CHECK(mock_pin_digital[7] == HIGH && mock_pin_digital[8] == LOW, "motor 1 forward");
+    CHECK(mock_pin_pwm[10] == 200 * 255 / 1000, "motor 2 duty 200 (PWM 51)");
+    CHECK(mock_pin_digital[11] == LOW && mock_pin_digital[12] == HIGH, "motor 2 reverse");
+    s = last(FC_TYPE_SAMPLE);
+    CHECK(s && (s->payload[4] & FC_FLAG_ENABLED) && (s->payload[4] & FC_FLAG_SATURATED), "flags enabled+saturated");
+
+    /* commands every 5 ms keep it alive for 300 ms */
+    for (int k = 0; k < 60; ++k) {
+        send_command(100, 100);
+        run_for(5000);
+    }
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_WATCHDOG) == 0, "no watchdog trip with commands at 200 Hz");
+    CHECK(mock_pin_pwm[9] == 25, "motor 1 follows the commands");
+
+    /* silence: after 100 ms the watchdog turns the motors off */
+    run_for(90000);
+    CHECK(mock_pin_pwm[9] == 25, "still on after 90 ms");
+    run_for(20000);
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_WATCHDOG) == 1, "STATUS(watchdog) after 100 ms without a command");
+    CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0, "motors off after the watchdog");
+    CHECK(mock_pin_digital[7] == LOW && mock_pin_digital[8] == LOW, "bridge coasting");
+    s = last(FC_TYPE_SAMPLE);
+    CHECK(s && !(s->payload[4] & FC_FLAG_ENABLED) && (s->payload[4] & FC_FLAG_WATCHDOG), "flags watchdog, disabled");
+    send_command(300, 300);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 0, "commands after a trip need a new ENABLE");
+
+    /* disable message: motors off at once */
+    send_enable(1, 1000);
+    send_command(1000, 1000);
+    run_for(3000);
+    CHECK(mock_pin_pwm[9] == 255, "full duty with limit 1000");
+    send_enable(0, 0);
+    run_for(3000);
+    CHECK(mock_pin_pwm[9] == 0 && count(FC_TYPE_STATUS, FC_STATUS_DISABLED) >= 1, "ENABLE(0) stops the motors");
+
+    /* a corrupted command is skipped */
+    send_enable(1, 1000);
+    run_for(2000);
+    {
+        uint8_t p[5] = {2, 0xE8, 0x03, 0xE8, 0x03};
+        uint8_t frame[FC_MAX_FRAME];
+        size_t n = fc_encode(frame, sizeof frame, FC_TYPE_COMMAND, 9, p, 5);
+        frame[6] ^= 0x10;
+        mock_rx_push(frame, n);
+    }
+    run_for(3000);
+    CHECK(mock_pin_pwm[9] == 0, "a CRC-failing command is not applied");
+
+    /* IMU 2 stops answering */
+    frames.clear();
+    mock_imu_present[1] = false;
+    run_for(10000);
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_IMU_FAULT) == 1, "one STATUS(imu fault)");
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(st && st->payload[0] == FC_STATUS_IMU_FAULT && fc_get_u16(st->payload + 2) == 2, "fault mask = link 2");
+    }
+    s = last(FC_TYPE_SAMPLE);
+    CHECK(s && (s->payload[4] & FC_FLAG_IMU_FAULT), "samples flag the IMU fault");
+
+    /* a full TX buffer drops samples instead of blocking */
+    frames.clear();
+    mock_tx_room = 10;
+    run_for(20000);
+    CHECK(count(FC_TYPE_SAMPLE) == 0, "no samples while the UART buffer is full");
+    mock_tx_room = 63;
+    run_for(10000);
+    CHECK(count(FC_TYPE_SAMPLE) >= 4, "samples resume");
+    CHECK(host_decoder.crc_errors == 0 && host_decoder.length_errors == 0, "clean frames from the firmware");
+
+    printf("%d passed, %d failed\n", passed, failed);
+    return failed ? 1 : 0;
+}
