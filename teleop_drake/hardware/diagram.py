@@ -75,6 +75,7 @@ def set_realtime_priority(priority: int) -> bool:
 
 
 def restore_normal_priority() -> None:
+    """Back to SCHED_OTHER after a real-time run."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except (OSError, AttributeError):

@@ -114,6 +114,7 @@ class EmulatedArm:
         self.t = 0.0                  # seconds since release (first ENABLE)
 
     def motor_torque(self, duty, enabled, v):
+        """Shaft torques from the motor law (motor.py) while enabled; zero (coasting) when disabled."""
         if not enabled:
             return (0.0, 0.0)          # H-bridge off: coasting, no back-EMF current
         tau = self.motor.duty_to_torque(duty, v)
@@ -126,6 +127,7 @@ class EmulatedArm:
         return (v1, v2, a1, a2)
 
     def step(self, dt: float, duty, enabled: bool) -> None:
+        """Advance the arm (eqs. 1-2 with the point-mass model) by dt with RK4 substeps; frozen while held."""
         if self.held:
             self.v[:] = 0.0
             self.a[:] = 0.0
@@ -348,11 +350,13 @@ class EmulatedDevice:
             last = now
 
     def start(self) -> "EmulatedDevice":
+        """Serve in a daemon thread."""
         self._thread = threading.Thread(target=self.run, name=f"emulated-{self.name}", daemon=True)
         self._thread.start()
         return self
 
     def stop(self) -> None:
+        """Stop serving and close the pty."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -384,6 +388,7 @@ def scenario_forces(config, side: str, dynamics: ArmDynamics):
     payload = config.payload if side == "remote" and config.payload.enabled and config.payload.mass > 0 else None
 
     def external(t, q, v):
+        """+tau_h (local) or -tau_e (remote) at time t (eqs. 13-14)."""
         tau = profile_values(times, values, t)
         if passive:
             tau = tau + sign * (S @ q + D @ v)

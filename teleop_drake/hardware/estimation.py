@@ -53,6 +53,7 @@ class ComplementaryFilter:
         self.q: float | None = None
 
     def reset(self, q: float | None = None) -> None:
+        """Forget the estimate (the next update restarts from the accelerometer), or set it."""
         self.q = q
 
     def update(self, q_a: float, rate: float, dt: float) -> float:
@@ -87,6 +88,7 @@ class Calibration:
 
     @property
     def n_links(self) -> int:
+        """Number of links (IMUs)."""
         return len(self.gyro_bias)
 
     @classmethod
@@ -95,14 +97,17 @@ class Calibration:
         return cls([0.0] * n_links, [STANDARD_THETA0] * n_links)
 
     def to_json(self) -> str:
+        """JSON text of the calibration."""
         return json.dumps(dc.asdict(self), indent=2)
 
     def save(self, path: str) -> None:
+        """Write the calibration as JSON."""
         with open(path, "w") as fh:
             fh.write(self.to_json() + "\n")
 
     @classmethod
     def load(cls, path: str) -> "Calibration":
+        """Read a calibration written by :meth:`save`."""
         with open(path) as fh:
             data = json.load(fh)
         return cls(**data)
@@ -156,9 +161,11 @@ class ArmEstimator:
 
     @property
     def initialized(self) -> bool:
+        """True once a sample was processed."""
         return self.samples > 0
 
     def reset(self) -> None:
+        """Restart every link's filter (54) from its accelerometer angle at the next sample."""
         for f in self.filters:
             f.reset()
         self._t_prev = None

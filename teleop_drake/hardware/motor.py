@@ -41,6 +41,7 @@ class MotorConfig:
     back_emf_compensation: bool = True
 
     def validate(self, prefix: str = "hardware.motor") -> None:
+        """ValueError naming the first bad field."""
         for name in ("kt", "ke", "resistance", "supply_voltage", "tau_max"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -63,6 +64,7 @@ class MotorModel:
 
     @property
     def stall_torque(self) -> float:
+        """k_t V / R (N m)."""
         c = self.config
         return c.kt * c.supply_voltage / c.resistance
 

@@ -82,6 +82,7 @@ class Command:
     TYPE = TYPE_COMMAND
 
     def fields(self) -> list[int]:
+        """Canonical integers (the test vectors' order)."""
         return [len(self.duty), *self.duty]
 
 
@@ -94,6 +95,7 @@ class Enable:
     TYPE = TYPE_ENABLE
 
     def fields(self) -> list[int]:
+        """Canonical integers (the test vectors' order)."""
         return [int(bool(self.enable)), self.limit]
 
 
@@ -107,6 +109,7 @@ class Sample:
     TYPE = TYPE_SAMPLE
 
     def fields(self) -> list[int]:
+        """Canonical integers (the test vectors' order)."""
         out = [self.t_us, self.flags, len(self.imu)]
         for triple in self.imu:
             out.extend(triple)
@@ -124,10 +127,12 @@ class Status:
     TYPE = TYPE_STATUS
 
     def fields(self) -> list[int]:
+        """Canonical integers (the test vectors' order)."""
         return [self.code, self.flags, self.detail, self.t_us]
 
     @property
     def name(self) -> str:
+        """Readable status code."""
         return STATUS_NAMES.get(self.code, f"code-{self.code}")
 
 

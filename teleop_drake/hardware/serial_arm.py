@@ -93,6 +93,7 @@ class ArmLink:
 
     # ---- port -----------------------------------------------------------------------------
     def open(self) -> "ArmLink":
+        """Open the port (see :func:`open_port`) and drop stale input."""
         if self.port is None:
             self.port = open_port(self.url, self.settings.baudrate, self.name)
             try:
@@ -123,6 +124,7 @@ class ArmLink:
 
     # ---- host -> device ---------------------------------------------------------------------
     def send(self, msg: p.Message) -> None:
+        """Encode and write one frame; a write error becomes a pending fault."""
         frame = p.encode(msg, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFF
         try:
@@ -288,6 +290,7 @@ class ArmLink:
         return self.estimator.state()
 
     def stats(self) -> dict:
+        """Counters of the link: samples, drops, bad frames, commands, resets, faults."""
         d = self.decoder
         return {"port": self.url, "samples": self.samples, "dropped_samples": self.dropped,
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,

@@ -39,6 +39,7 @@ class HardwareConfig:
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
 
     def validate(self) -> None:
+        """ValueError naming the first bad field."""
         for name in ("rate", "sample_timeout", "stale_after", "startup_timeout", "calibration_time"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -53,6 +54,7 @@ class HardwareConfig:
 
     @property
     def period(self) -> float:
+        """Control period 1 / rate (s)."""
         return 1.0 / self.rate
 
 
