@@ -34,10 +34,10 @@ import numpy as np
 
 from . import montecarlo as mc
 
-#: Table III of the paper, as printed (scenario 1): MSE(e1), MSE(e2), max|e1|, max|e2|.
+#: Table III of the paper, as printed (scenario 1): MSE(e1), MSE(e2), max|e1|, max|e2| (strings as printed).
 PAPER_TABLE3 = {
-    "pd": (18.00, 2.299, 4.600, 1.802),
-    "ida-pbc": (0.076, 0.009, 2.593, 0.845),
+    "pd": ("18.00", "2.299", "4.600", "1.802"),
+    "ida-pbc": ("0.076", "0.009", "2.593", "0.845"),
 }
 
 
@@ -287,7 +287,7 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
         ratios = [mp["mse"][0] / max(mi["mse"][0], 1e-300), mp["mse"][1] / max(mi["mse"][1], 1e-300),
                   mp["max_abs_error"][0] / max(mi["max_abs_error"][0], 1e-300),
                   mp["max_abs_error"][1] / max(mi["max_abs_error"][1], 1e-300)]
-        paper_ratios = [PAPER_TABLE3["pd"][i] / PAPER_TABLE3["ida-pbc"][i] for i in range(4)]
+        paper_ratios = [float(PAPER_TABLE3["pd"][i]) / float(PAPER_TABLE3["ida-pbc"][i]) for i in range(4)]
         lower = ratios[0] > 1 and ratios[1] > 1
         much = all(x > 2 for x in ratios[:2]) and all(x > 1.2 for x in ratios[2:])
         add("Table III: in scenario 1 the proposed method's MSEs and max errors are considerably lower than the rival's",
@@ -524,55 +524,68 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
     lines += ["", f"Verdict criterion: {records and next((r['metrics']['criterion'] for r in records.values() if r['ok']), '')}",
               f"(E_TOL = {E_TOL:g} rad, V_TOL = {V_TOL:g} rad/s). A diverged run stops at the bound; its MSE/max are over "
               "the simulated part only.", ""]
-    lines += ["## Table III, side by side", ""]
-    d1, d2 = plan.table3_duration["scenario1"], plan.table3_duration["scenario2"]
-    lines += [f"Scenario 1: {d1 or 60:g} s simulated; scenario 2: {d2 or 60:g} s (seed 0: true masses and delays "
-              "drawn from the configs' seed). MSE is in rad² (the paper prints 'rad').", "",
-              table3_markdown(records, sets), ""]
+    has = {part: any(k.startswith(part + "/") for k in records) for part in ("table3", "payload", "long")}
+    if has["table3"]:
+        lines += ["## Table III, side by side", ""]
+        d1, d2 = plan.table3_duration["scenario1"], plan.table3_duration["scenario2"]
+        lines += [f"Scenario 1: {d1 or 60:g} s simulated; scenario 2: {d2 or 60:g} s (seed 0: true masses and delays "
+                  "drawn from the configs' seed). MSE is in rad² (the paper prints 'rad').", "",
+                  table3_markdown(records, sets), ""]
     lines += ["## The paper's claims: which hold", "", "| claim | verdict | evidence |", "|---|---|---|"]
     for c in claims:
         lines.append(f"| {_md_escape(c['claim'])} | **{c['verdict']}** | {_md_escape(c['evidence'])} |")
     lines += [""]
-    lines += ["## Payload experiment (Section 4.2 in simulation; Figs. 13-14)", ""]
-    t_on = payload_t_on(plan)
-    lines += [f"Free motion until t = {t_on:g} s, then an 80 g payload on the remote tip to the end of the run; "
-              "no passive parts (S = D = 0).", "",
-              "| controller / gains | phase | max abs e1 [rad] | max abs e2 [rad] | final max abs e [rad] | final max abs q̇ [rad/s] "
-              "| remote joint change in phase [rad] | run verdict |", "|---|---|---|---|---|---|---|---|"]
-    for g in sets:
-        r = records.get(f"payload/{g.key}")
-        if not r or not r["ok"]:
-            lines.append(f"| {g.label} | | failed | | | | | |")
-            continue
-        m = r["metrics"]
-        verdict = _md_escape(m["verdict"] + (f" ({m['diverged_reason']})" if m["diverged"] else ""))
-        for phase, (a, b) in (("free motion", (0.0, t_on)), ("with payload", (t_on, 1e9))):
-            w = window_metrics(r["arrays"], a, b)
-            if not w.get("samples"):
-                lines.append(f"| {g.label} | {phase} | not reached | | | | | {verdict} |")
+    lr = records.get("long/certified")
+    if lr and lr["ok"]:
+        tc = integral_time_constant(lr["arrays"])
+        lines += ["## The slow integral mode (errata 8)", "",
+                  f"{[g.label for g in sets if g.key == 'certified'][0]}, scenario 2, {lr['metrics']['end_time']:.0f} s "
+                  f"simulated (the forces are constant after t = 41 s): max abs e = {_fmt(tc['e_start'])} rad at t = 60 s, "
+                  f"{_fmt(tc['e_end'])} rad at the end; a log-linear fit after t = 60 s gives a decay rate of "
+                  f"{_fmt(tc['rate'])} 1/s (time constant {_fmt(tc['time_constant'])} s). Run verdict: "
+                  f"{lr['metrics']['verdict']}; final max abs q̇ = {_fmt(lr['metrics']['final_speed_max'])} rad/s.", ""]
+    if has["payload"]:
+        lines += ["## Payload experiment (Section 4.2 in simulation; Figs. 13-14)", ""]
+        t_on = payload_t_on(plan)
+        lines += [f"Free motion until t = {t_on:g} s, then an 80 g payload on the remote tip to the end of the run; "
+                  "no passive parts (S = D = 0).", "",
+                  "| controller / gains | phase | max abs e1 [rad] | max abs e2 [rad] | final max abs e [rad] | final max abs q̇ [rad/s] "
+                  "| remote joint change in phase [rad] | run verdict |", "|---|---|---|---|---|---|---|---|"]
+        for g in sets:
+            r = records.get(f"payload/{g.key}")
+            if not r or not r["ok"]:
+                lines.append(f"| {g.label} | | failed | | | | | |")
                 continue
-            lines.append(f"| {g.label} | {phase} | {_fmt(w['max_abs_error'][0])} | {_fmt(w['max_abs_error'][1])} "
-                         f"| {_fmt(w['final_error_max'])} | {_fmt(w['final_speed_max'])} | {_fmt(w['q_r_drop'])} | {verdict} |")
-    lines += [""]
-    lines += [f"## Monte Carlo robustness ({plan.mc_runs} draws per gain set)", "",
-              f"Scenario {plan.mc_scenario}, {plan.mc_duration or 60:g} s per run; seeds {plan.mc_base_seed} ... "
-              f"{plan.mc_base_seed + plan.mc_runs - 1} (the same draws for every gain set; each seed draws the true link masses "
-              "within ±10 % of Table I and fresh random delay profiles within h = 0.8/0.79 s, μ = 0.72/0.75). "
-              "Reproduce one draw with `teleop-drake simulate --scenario "
-              f"{plan.mc_scenario} --seed SEED ...`.", "",
-              mc.summary_markdown(mc_summary), ""]
-    failed = [r for r in mc_records if not r["ok"]]
-    if failed:
-        lines += ["Failed runs (reported, not fatal):", ""]
-        for r in failed[:20]:
-            last = (r["error"].strip().splitlines() or ["?"])[-1]
-            lines.append(f"- {r['label']}, seed {r['seed']}: `{_md_escape(last)}`")
+            m = r["metrics"]
+            verdict = _md_escape(m["verdict"] + (f" ({m['diverged_reason']})" if m["diverged"] else ""))
+            for phase, (a, b) in (("free motion", (0.0, t_on)), ("with payload", (t_on, 1e9))):
+                w = window_metrics(r["arrays"], a, b)
+                if not w.get("samples"):
+                    lines.append(f"| {g.label} | {phase} | not reached | | | | | {verdict} |")
+                    continue
+                lines.append(f"| {g.label} | {phase} | {_fmt(w['max_abs_error'][0])} | {_fmt(w['max_abs_error'][1])} "
+                             f"| {_fmt(w['final_error_max'])} | {_fmt(w['final_speed_max'])} | {_fmt(w['q_r_drop'])} | {verdict} |")
+        lines += [""]
+    if mc_records:
+        lines += [f"## Monte Carlo robustness ({plan.mc_runs} draws per gain set)", "",
+                  f"Scenario {plan.mc_scenario}, {plan.mc_duration or 60:g} s per run; seeds {plan.mc_base_seed} ... "
+                  f"{plan.mc_base_seed + plan.mc_runs - 1} (the same draws for every gain set; each seed draws the true link masses "
+                  "within ±10 % of Table I and fresh random delay profiles within h = 0.8/0.79 s, μ = 0.72/0.75). "
+                  "Reproduce one draw with `teleop-drake simulate --scenario "
+                  f"{plan.mc_scenario} --duration {plan.mc_duration or 60:g} --controller ida-pbc|pd --gains PRESET --seed SEED`.", "",
+                  mc.summary_markdown(mc_summary), ""]
+        failed = [r for r in mc_records if not r["ok"]]
+        if failed:
+            lines += ["Failed runs (reported, not fatal):", ""]
+            for r in failed[:20]:
+                last = (r["error"].strip().splitlines() or ["?"])[-1]
+                lines.append(f"- {r['label']}, seed {r['seed']}: `{_md_escape(last)}`")
+            lines.append("")
+        for label, s in mc_summary.items():
+            if s["diverged_seeds"]:
+                seeds = s["diverged_seeds"]
+                lines.append(f"- {label}: diverged seeds {seeds[:15]}{' ...' if len(seeds) > 15 else ''}")
         lines.append("")
-    for label, s in mc_summary.items():
-        if s["diverged_seeds"]:
-            seeds = s["diverged_seeds"]
-            lines.append(f"- {label}: diverged seeds {seeds[:15]}{' ...' if len(seeds) > 15 else ''}")
-    lines.append("")
     table2 = _find_table2(out_dir)
     lines += ["## Table II / stability certificates", ""]
     if table2:
@@ -811,3 +824,37 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_run)
+
+
+def part_main(parts, argv=None, prog: str = "analysis", default_out: str = os.path.join("analysis", "out")) -> int:
+    """Entry point of the ``analysis/*.py`` scripts: run one part of the study (or re-render with ``parts=()``).
+
+    ``parts``: a subset of ("table3", "payload", "montecarlo", "long"); an empty tuple re-renders
+    ``REPORT.md`` and the figures from ``runs.pkl`` in ``--out`` without simulating.
+    """
+    import argparse
+
+    parser = argparse.ArgumentParser(prog=prog, description=(sys.modules["__main__"].__doc__ or "").strip() or None)
+    parser.add_argument("--out", default=default_out, help=f"output directory (default {default_out})")
+    if parts:
+        parser.add_argument("--quick", action="store_true", help="shortened runs (CI)")
+        parser.add_argument("--runs", type=int, help="Monte Carlo draws per gain set")
+        parser.add_argument("--scheduler", help="Dask scheduler address; default a local process pool")
+        parser.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+        parser.add_argument("--mc-scenario", default="scenario2", help="Monte Carlo scenario (default scenario2)")
+        parser.add_argument("--mc-duration", type=float, help="Monte Carlo run length [s] (default 60, 10 quick)")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    if not parts:
+        state = load_runs(args.out)
+        outcome = render(args.out, state)
+        print(f"re-rendered {outcome.report} from {os.path.join(args.out, RUNS_FILE)}")
+        return 0
+    command = shlex.join(["python", prog] + (list(argv) if argv is not None else sys.argv[1:]))
+    outcome = reproduce(out_dir=args.out, quick=args.quick, runs=args.runs, scheduler=args.scheduler,
+                        workers=args.workers, progress=not args.quiet, command=command, parts=tuple(parts),
+                        mc_scenario=args.mc_scenario, mc_duration=args.mc_duration)
+    print(f"wrote {outcome.report} ({outcome.timings['total']:.1f} s)")
+    for c in outcome.claims:
+        print(f"  [{c['verdict']}] {c['claim']}")
+    return 0

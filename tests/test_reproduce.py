@@ -1,0 +1,109 @@
+"""End to end: the quick reproduction (reduced to 2 Monte Carlo draws, PNG only) and its qualitative results.
+
+The assertions are the results that are true in our simulation (see REPORT.md), not the paper's
+claims: the paper's gains diverge in scenario 2 (errata 7), P+d drifts there, the damped/certified
+gains never diverge.
+"""
+
+import os
+
+import pytest
+
+from teleop_drake import reproduce as rp
+from teleop_drake.cli import build_parser
+
+QUICK_RUNS = 2
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("reproduce"))
+    outcome = rp.reproduce(out_dir=out, quick=True, runs=QUICK_RUNS, progress=False, formats=("png",),
+                           command=f"teleop-drake reproduce --quick --runs {QUICK_RUNS} --out {out}")
+    return out, outcome
+
+
+def _m(outcome, key):
+    r = outcome.records[key]
+    assert r["ok"], r["error"]
+    return r["metrics"]
+
+
+def test_every_study_run_ran(quick):
+    _, outcome = quick
+    expected = {f"table3/{s}/{k}" for s in ("scenario1", "scenario2") for k in ("paper", "pd", "certified")}
+    expected |= {f"payload/{k}" for k in ("paper", "pd", "certified")}
+    assert expected <= set(outcome.records)
+    assert all(r["ok"] for r in outcome.records.values())
+    assert len(outcome.mc_records) == 3 * QUICK_RUNS and all(r["ok"] for r in outcome.mc_records)
+
+
+def test_paper_gains_diverge_in_scenario2_but_not_scenario1(quick):
+    _, outcome = quick
+    assert _m(outcome, "table3/scenario2/paper")["verdict"] == "diverged"      # errata 7
+    assert _m(outcome, "payload/paper")["verdict"] == "diverged"
+    for k in ("paper", "pd", "certified"):
+        assert not _m(outcome, f"table3/scenario1/{k}")["diverged"]
+
+
+def test_scenario2_pd_drifts_and_damped_settles(quick):
+    _, outcome = quick
+    pd, ida = outcome.records["table3/scenario2/pd"], outcome.records["table3/scenario2/certified"]
+    d_pd, d_ida = rp.drift_metrics(pd["arrays"]), rp.drift_metrics(ida["arrays"])
+    assert not ida["metrics"]["diverged"]
+    assert d_pd["tail_mean_abs_speed"] > 10 * d_ida["tail_mean_abs_speed"]
+    assert d_pd["final_abs_q_max"] > 3 * d_ida["final_abs_q_max"]
+    assert pd["metrics"]["final_speed_max"] > 0.01 > ida["metrics"]["final_speed_max"]
+
+
+def test_payload_pd_falls_damped_holds(quick):
+    _, outcome = quick
+    t_on = rp.payload_t_on(rp.load_runs(quick[0])["plan"])
+    pd = rp.window_metrics(outcome.records["payload/pd"]["arrays"], t_on, 1e9)
+    ida = rp.window_metrics(outcome.records["payload/certified"]["arrays"], t_on, 1e9)
+    assert pd["max_drop"] > 2 * ida["max_drop"]
+    assert ida["final_speed_max"] < 0.01
+
+
+def test_monte_carlo_damped_never_diverges_paper_always(quick):
+    _, outcome = quick
+    sets = {g.key: g.label for g in rp.gain_sets()}
+    s = outcome.mc_summary
+    assert s[sets["certified"]]["diverged"] == 0 and s[sets["certified"]]["failed"] == 0
+    assert s[sets["paper"]]["diverged"] == QUICK_RUNS
+
+
+def test_report_contents(quick):
+    out, outcome = quick
+    text = open(outcome.report).read()
+    for needle in ("Table III", "0.076", "18.00", "2.593", "1.802", "git commit", "--quick --runs 2",
+                   "does not hold", "Monte Carlo", "figures/scenario2_positions.png", "Payload"):
+        assert needle in text, needle
+    for name in ("scenario1_positions", "scenario2_velocities", "scenario2_torques", "scenario1_delays",
+                 "scenario1_forces", "payload_positions", "payload_velocities", "montecarlo"):
+        assert os.path.getsize(os.path.join(out, "figures", f"{name}.png")) > 1000, name
+    for name in ("results.json", "montecarlo.json", "montecarlo.csv", rp.RUNS_FILE):
+        assert os.path.isfile(os.path.join(out, name))
+    assert any(c["verdict"] == "does not hold" and "Table II gains" in c["claim"] for c in outcome.claims)
+
+
+def test_rerender_from_saved_runs(quick):
+    out, outcome = quick
+    again = rp.render(out, rp.load_runs(out), formats=())
+    assert [c["verdict"] for c in again.claims] == [c["verdict"] for c in outcome.claims]
+    assert os.path.isfile(again.report)
+
+
+def test_cli_registers_reproduce(tmp_path):
+    args = build_parser().parse_args(["reproduce", "--quick", "--runs", "3", "--out", str(tmp_path),
+                                      "--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"])
+    assert args.func is rp._run and args.quick and args.runs == 3 and args.workers == 2
+    assert rp._command_line(args) == (f"teleop-drake reproduce --quick --out {tmp_path} --runs 3 "
+                                      "--scheduler tcp://127.0.0.1:8786 --workers 2")
+    assert rp._run(build_parser().parse_args(["reproduce", "--runs", "-1", "--out", str(tmp_path)])) == 2
+
+
+def test_plans():
+    q, f = rp.Plan.make(True), rp.Plan.make(False)
+    assert q.mc_runs == 4 and f.mc_runs == 200 and q.long_duration is None and f.long_duration
+    assert rp.Plan.make(False, runs=10).mc_runs == 10
