@@ -160,16 +160,18 @@ class SynthesisResult:
 
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
-               unc=None) -> SynthesisResult:
-    """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress."""
+               unc=None, candidates: list | None = None, confirm_grid: int = 3) -> SynthesisResult:
+    """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress;
+    ``candidates``: explicit LoopGains list instead of the grid; ``confirm_grid``: points per delay
+    axis of the constant-delay spectrum confirmation."""
     start = time.perf_counter()
     delays = delays or DelayBounds()
     unc = unc or default_uncertainty()
     say = log or (lambda *_: None)
-    cands = candidate_grid(grid)
+    cands = list(candidates) if candidates is not None else candidate_grid(grid)
     stable = []
     for g in cands:
-        a = vertex_spectra(g, delays.h_l, delays.h_r, uncertain, unc=unc).abscissa
+        a = vertex_spectra(g, delays.h_l, delays.h_r, uncertain, unc=unc, N=32).abscissa
         if a < 0:
             stable.append(Candidate(g, a))
     say(f"spectrum at the bounds: {len(stable)}/{len(cands)} stable")
@@ -199,7 +201,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     for strength in ("global", "frozen"):
         to_confirm += [c for c in ranked if c.strength == strength][:n_confirm]
     for c in to_confirm:
-        c.spectrum_grid_max = confirm_spectrum(c.gains, delays, uncertain, unc=unc)
+        c.spectrum_grid_max = confirm_spectrum(c.gains, delays, uncertain, n_grid=confirm_grid, unc=unc)
         if simulate_duration > 0:
             try:
                 c.simulation = confirm_by_simulation(c.gains, uncertain, simulate_duration)

@@ -1,0 +1,82 @@
+"""Performance figures of the stability toolchain (issue 3, Performance).
+
+Targets: one 16-vertex Theorem 1 check < 0.5 s; one correct-certificate feasibility at the paper's
+bounds < 5 s; the spectrum at one delay pair < 1 s; synthesis < 10 min.  Prints measured figures
+(best of ``--repeat`` warm runs; the first call pays for imports and the uncertainty box).
+
+    python benchmarks/bench_stability.py [--repeat 3] [--synthesis]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from teleop_drake.stability.certificate import certify  # noqa: E402
+from teleop_drake.stability.model import LoopGains  # noqa: E402
+from teleop_drake.stability.spectrum import vertex_spectra  # noqa: E402
+from teleop_drake.stability.theorem1 import check_theorem1  # noqa: E402
+from teleop_drake.stability.uncertainty import compute_uncertainty, default_uncertainty  # noqa: E402
+
+PAPER = LoopGains.symmetric(-1, -12, -1.5, -0.01)
+PAPER_U = LoopGains.symmetric(-1.3, -14, -1.5, -0.01)
+DAMPED = LoopGains.symmetric(-1, -50, -0.5, -0.01)
+STRONG = LoopGains.symmetric(-10, -200, -0.5, -0.01)
+
+
+def best_of(fn, repeat):
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--synthesis", action="store_true", help="also time a full synthesis (minutes)")
+    args = ap.parse_args(argv)
+    t = time.perf_counter()
+    compute_uncertainty()
+    print(f"uncertainty box from the MultibodyPlant (1369 configurations): {time.perf_counter() - t:.2f} s")
+    default_uncertainty()
+    check_theorem1(PAPER)  # warm-up (cvxpy import)
+    rows = [
+        ("Theorem 1, 16 vertices, nominal Table II", lambda: check_theorem1(PAPER), 0.5),
+        ("Theorem 1, 16 vertices, uncertain Table II", lambda: check_theorem1(PAPER_U, uncertain=True), 0.5),
+        ("certificate frozen, nominal, damped, paper bounds", lambda: certify(DAMPED, "frozen"), 5.0),
+        ("certificate frozen, uncertain, damped, paper bounds", lambda: certify(DAMPED, "frozen", uncertain=True), 5.0),
+        ("certificate global 2x2, nominal, (-10,-200,-0.5,-0.01)", lambda: certify(STRONG, "global"), 5.0),
+        ("certificate global 2x2, uncertain, (-10,-200,-0.5,-0.01)",
+         lambda: certify(STRONG, "global", uncertain=True), 5.0),
+        ("spectrum at T = (0.8, 0.79), nominal (4 vertices)", lambda: vertex_spectra(PAPER, 0.8, 0.79), 1.0),
+        ("spectrum at T = (0.8, 0.79), uncertain (16 vertices)",
+         lambda: vertex_spectra(PAPER_U, 0.8, 0.79, uncertain=True), 1.0),
+    ]
+    print(f"{'task':60s} {'best s':>8s} {'target':>7s}  result")
+    for name, fn, target in rows:
+        sec, out = best_of(fn, args.repeat)
+        verdict = getattr(out, "verdict", None) or f"abscissa {out.abscissa:.4g}"
+        flag = "ok" if sec < target else "OVER"
+        print(f"{name:60s} {sec:8.3f} {target:7.1f}  {flag:4s} {verdict}", flush=True)
+    if args.synthesis:
+        from teleop_drake.stability.synthesis import synthesize
+
+        for uncertain in (False, True):
+            t = time.perf_counter()
+            res = synthesize(uncertain=uncertain)
+            best = res.best()
+            print(f"synthesis ({'uncertain' if uncertain else 'nominal'}): {time.perf_counter() - t:.1f} s "
+                  f"(target 600 s), {res.n_candidates} candidates, best "
+                  f"{best.gains.label() if best else None} [{best.strength if best else '-'}]", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
