@@ -92,6 +92,13 @@ def cmd_check(args) -> int:
            "delays": {"h_l": delays.h_l, "h_r": delays.h_r, "mu_l": delays.mu_l, "mu_r": delays.mu_r}}
     lines = [f"gains {preset.name} {gains.label()} ({doc['system']} system), h = {delays.h_l:g}/{delays.h_r:g}, "
              f"mu = {delays.mu_l:g}/{delays.mu_r:g}", unc.summary()]
+    if args.vertices:
+        from .uncertainty import enumerate_vertices, format_vertices
+
+        verts = enumerate_vertices(gains, unc, uncertain)
+        doc["vertices"] = [v.__dict__ for v in verts]
+        lines.append("the 16 vertices of Remark 2 (pi_x uses theta_l, beta_l; pi_y uses theta_r, beta_r):")
+        lines.append(format_vertices(verts))
     ok, inconclusive = True, False
     if "theorem1" in methods:
         r = check_theorem1(gains, delays, uncertain, unc=unc)
@@ -188,6 +195,7 @@ def register(subparsers) -> None:
     check = sub.add_parser("check", help="judge one gain set")
     _common(check)
     check.add_argument("--method", choices=METHODS, default="all")
+    check.add_argument("--vertices", action="store_true", help="print the 16-vertex set of Remark 2")
     check.add_argument("--strength", choices=("frozen", "global", "global-scalar", "all"), default="all",
                        help="certificate strength (default: frozen and global)")
     check.set_defaults(func=cmd_check)

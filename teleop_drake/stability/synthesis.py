@@ -106,7 +106,8 @@ def gains_preset(gains: LoopGains, name: str, description: str, certificate: str
                       certificate=certificate)
 
 
-def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 60.0, seed: int = 0) -> dict:
+def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 60.0, seed: int = 0,
+                          delays: DelayBounds | None = None) -> dict:
     """Scenario 2 (no passive forces, random time-varying delays within (h, mu)) simulated with the
     lead's :func:`teleop_drake.simulate.simulate`; true masses drawn within +-10 % when ``uncertain``.
 
@@ -125,6 +126,11 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
         config.simulation.duration = float(duration)
         config.simulation.seed = int(seed)
         config.simulation.true_masses = bool(uncertain)
+        if delays is not None:  # forward = local -> remote = T_l, backward = T_r
+            config.forward_delay.h, config.forward_delay.mu = delays.h_l, delays.mu_l
+            config.backward_delay.h, config.backward_delay.mu = delays.h_r, delays.mu_r
+            for d in (config.forward_delay, config.backward_delay):
+                d.t_min = min(d.t_min, 0.5 * d.h)
         result = simulate(config)
     m = result.metrics
     out = {k: m[k] for k in ("diverged", "verdict", "final_error_max", "final_speed_max", "max_abs_error",
@@ -204,7 +210,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
         c.spectrum_grid_max = confirm_spectrum(c.gains, delays, uncertain, n_grid=confirm_grid, unc=unc)
         if simulate_duration > 0:
             try:
-                c.simulation = confirm_by_simulation(c.gains, uncertain, simulate_duration)
+                c.simulation = confirm_by_simulation(c.gains, uncertain, simulate_duration, delays=delays)
             except Exception as exc:  # the simulation core is another module: report, do not crash
                 c.simulation = {"confirmed": False, "error": f"{type(exc).__name__}: {exc}"}
         say(f"confirmed {c.gains.label()} [{c.strength}]: grid abscissa {c.spectrum_grid_max:.4g}, "

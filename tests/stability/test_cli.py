@@ -18,8 +18,10 @@ def run(argv, capsys):
 
 
 def test_check_theorem1_json(capsys):
-    code, out, _ = run(["stability", "check", "--gains", "paper", "--method", "theorem1", "--json"], capsys)
+    code, out, _ = run(["stability", "check", "--gains", "paper", "--method", "theorem1", "--json", "--vertices"],
+                       capsys)
     doc = json.loads(out)
+    assert len(doc["vertices"]) == 16
     assert code == 1 and doc["theorem1"]["verdict"].startswith("infeasible")
     assert doc["system"] == "nominal"
 
