@@ -13,6 +13,7 @@ loop-timing statistics in ``metrics.json["stats"]["loop"]``.  Every exit path --
 from __future__ import annotations
 
 import dataclasses as dc
+import gc
 import logging
 import os
 import time
@@ -125,6 +126,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     compute, cpu = [], []
     context = systems = arms = None
     realtime = False
+    gc_was_enabled = gc.isenabled()
     try:
         for side in SIDES:
             links[side].open()
@@ -145,6 +147,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             links[side].enable()
         steps = int(round(duration / period))
         realtime = set_realtime_priority(settings.realtime_priority)
+        gc_was_enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()      # a cyclic-GC pass mid-loop costs milliseconds; refcounting still frees
         echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
              + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
         start = time.perf_counter()
@@ -165,6 +170,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             links[side].close()      # ENABLE(0) first, then close
         if realtime:
             restore_normal_priority()
+        if gc_was_enabled:
+            gc.enable()
         if stop_reason == "interrupted":
             echo("interrupted: both arms disabled")
     if context is None:   # a fault before the loop could start

@@ -15,7 +15,9 @@ the simulator; :meth:`ArmLink.close` always sends ENABLE(0) before closing (Ctrl
 from __future__ import annotations
 
 import errno
+import io
 import logging
+import os
 import time
 
 import numpy as np
@@ -90,6 +92,7 @@ class ArmLink:
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
+        self._fd: int | None = None
 
     # ---- port -----------------------------------------------------------------------------
     def open(self) -> "ArmLink":
@@ -100,6 +103,16 @@ class ArmLink:
                 self.port.reset_input_buffer()  # drop whatever queued up before we opened
             except (serial.SerialException, OSError):
                 pass
+            # fast path for OS ports (device nodes, ptys): plain non-blocking read/write on the fd,
+            # ~50 us less per control period than pyserial's in_waiting/select wrappers
+            self._fd = None
+            if isinstance(self.port, serial.Serial) and hasattr(os, "set_blocking"):
+                try:
+                    fd = self.port.fileno()
+                    os.set_blocking(fd, False)
+                    self._fd = fd
+                except (AttributeError, OSError, serial.SerialException, io.UnsupportedOperation):
+                    self._fd = None
         return self
 
     def close(self) -> None:
@@ -115,6 +128,7 @@ class ArmLink:
             self.port.close()
         finally:
             self.port = None
+            self._fd = None
 
     def __enter__(self):
         return self.open()
@@ -128,7 +142,18 @@ class ArmLink:
         frame = p.encode(msg, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFF
         try:
-            self.port.write(frame)
+            if self._fd is not None:
+                view = memoryview(frame)
+                deadline = time.perf_counter() + 0.05
+                while view:
+                    try:
+                        view = view[os.write(self._fd, view):]
+                    except BlockingIOError:
+                        if time.perf_counter() > deadline:
+                            raise OSError(errno.EAGAIN, "output buffer full") from None
+                        time.sleep(0.0002)
+            else:
+                self.port.write(frame)
         except (serial.SerialException, OSError) as exc:
             self._set_fault(f"write to {self.url} failed: {_open_reason(exc)}")
 
@@ -166,8 +191,22 @@ class ArmLink:
         if self.port is None:
             return 0
         try:
-            waiting = self.port.in_waiting
-            data = self.port.read(waiting) if waiting else b""
+            if self._fd is not None:
+                chunks = []
+                while True:
+                    try:
+                        chunk = os.read(self._fd, 4096)
+                    except BlockingIOError:
+                        break
+                    if not chunk:
+                        break
+                    chunks.append(chunk)
+                    if len(chunk) < 4096:
+                        break
+                data = b"".join(chunks)
+            else:
+                waiting = self.port.in_waiting
+                data = self.port.read(waiting) if waiting else b""
         except (serial.SerialException, OSError) as exc:
             self._set_fault(f"read from {self.url} failed: {_open_reason(exc)}")
             return 0

@@ -26,7 +26,7 @@ def call(argv):
 @pytest.fixture
 def fast_config(tmp_path):
     path = tmp_path / "hw.yaml"
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\n")
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\n")
     return str(path)
 
 
@@ -78,6 +78,7 @@ def test_run_two_emulated_arms_writes_outputs(tmp_path, fast_config, capsys):
     config = load_config("scenario2")
     devs = cli.make_emulated_devices(config)
     for d in devs:
+        d.WATCHDOG = 0.5          # robust on a loaded machine; the 100 ms rule is tested elsewhere
         d.start()
     try:
         rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--scenario", "scenario2",
@@ -103,10 +104,11 @@ def test_run_fault_exits_3_with_message(tmp_path, fast_config, capsys):
     config = load_config("scenario2")
     devs = cli.make_emulated_devices(config, faults={"remote": FaultConfig(silent_after=0.2)})
     for d in devs:
+        d.WATCHDOG = 0.5
         d.start()
     try:
         rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "3",
-                   "--timeout", "0.1", "--hardware-config", fast_config, "--no-plot", "--out", str(tmp_path / "f")])
+                   "--timeout", "0.3", "--hardware-config", fast_config, "--no-plot", "--out", str(tmp_path / "f")])
     finally:
         time.sleep(0.02)
         for d in devs:

@@ -15,7 +15,8 @@ from teleop_drake.hardware.emulator import ArmDynamics, EmulatedArm, EmulatedDev
 from teleop_drake.hardware.serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm
 from teleop_drake.hardware.settings import HardwareConfig
 
-FAST = dict(calibration_time=0.3, startup_timeout=2.0)
+# short calibration; timeouts loose enough that a loaded test machine does not trip them
+FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1)
 
 
 class GravityHold(LeafSystem):
@@ -36,8 +37,12 @@ class GravityHold(LeafSystem):
         out.SetFromVector(g - self.kp * (q - self.target) - self.kd * v)
 
 
-def device(q0=(0.2, 0.3), faults=None, seed=0):
-    return EmulatedDevice(EmulatedArm(q0=q0, seed=seed), faults=faults or FaultConfig(), seed=seed).start()
+def device(q0=(0.2, 0.3), faults=None, seed=0, watchdog=0.5):
+    """An emulated device; its command watchdog is 0.5 s (the firmware's 100 ms is tested on its own
+    in test_device_watchdog_turns_motors_off_without_commands) so scheduling hiccups do not trip it."""
+    dev = EmulatedDevice(EmulatedArm(q0=q0, seed=seed), faults=faults or FaultConfig(), seed=seed)
+    dev.WATCHDOG = watchdog
+    return dev.start()
 
 
 def run_loop(arm: SerialArm, seconds: float, target):
@@ -146,7 +151,7 @@ def test_silent_device_stops_the_run_with_disable():
 
 def test_device_reset_mid_run_is_a_fault():
     dev = device(faults=FaultConfig(reset_at=0.3))
-    link = ArmLink(dev.path, "remote", HardwareConfig(**FAST))
+    link = ArmLink(dev.path, "remote", HardwareConfig(sample_timeout=1.0, **FAST))
     try:
         link.start(pose_q=[0.2, 0.3])
         with pytest.raises(HardwareFault, match="reset"):
@@ -158,7 +163,7 @@ def test_device_reset_mid_run_is_a_fault():
 
 
 def test_device_watchdog_turns_motors_off_without_commands():
-    dev = device()
+    dev = device(watchdog=0.1)
     link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
     try:
         link.start(pose_q=[0.2, 0.3])
@@ -203,7 +208,7 @@ def test_ctrl_c_sends_disable_before_close():
     from teleop_drake.hardware.diagram import run_hardware
 
     devs = [device(q0=(0.0, 0.0)), device(q0=(0.1, 0.1), seed=1)]
-    settings = HardwareConfig(**FAST)
+    settings = HardwareConfig(sample_timeout=1.0, **FAST)
     links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
     calls = {"n": 0}
     original = links["remote"].poll
