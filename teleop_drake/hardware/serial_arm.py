@@ -341,11 +341,18 @@ class ArmLink:
 class SerialArm(LeafSystem):
     """Drake System for an arm on a serial port: ``actuation`` (n torques) in, ``state`` ([q; qdot]) out.
 
-    Periodic update at ``period``: poll every sample that arrived (eq. 54 estimator, errata 13 joint
-    coordinates), check for faults/timeouts (raising :class:`HardwareFault`), and send the actuation
-    input through the motor model.  The output is the discrete state written by that update, so
-    it has no direct feedthrough, like the plant's.  Wall-clock timing of every update is recorded
-    for the loop statistics.
+    Two periodic events at the control rate, both at offset 0:
+
+    * a discrete update polls every sample that arrived (eq. 54 estimator, errata 13 joint
+      coordinates), checks for faults/timeouts (raising :class:`HardwareFault`), and writes the
+      ``state`` output (a discrete state, so no direct feedthrough, like the plant's);
+    * a publish sends the ``actuation`` input through the motor model.
+
+    The simulator handles the update of tick k at the start of a step and the publish at the end
+    of it, so with :func:`~teleop_drake.hardware.diagram.run_hardware` advancing one period per
+    wall-clock tick, the command computed from the fresh estimate leaves within the same tick
+    (a fraction of a millisecond after the samples were read), not one period later.  Wall-clock
+    timing of every update and the cost of update + publish are recorded for the loop statistics.
     """
 
     def __init__(self, link: ArmLink, period: float | None = None, max_ticks: int = 1_000_000):
@@ -358,9 +365,11 @@ class SerialArm(LeafSystem):
         self.DeclareStateOutputPort("state", self._x)
         self.DeclareInitializationDiscreteUpdateEvent(self._on_init)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_tick)
+        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._on_command)
         self._tick_wall = np.zeros(max_ticks)
         self._tick_cost = np.zeros(max_ticks)
         self._ticks = 0
+        self._armed = False
 
     def _on_init(self, context, discrete_state):
         self.link.poll()
@@ -371,18 +380,28 @@ class SerialArm(LeafSystem):
         link = self.link
         link.poll()
         link.check()
-        link.command(self._actuation.Eval(context))
         discrete_state.get_mutable_vector(self._x).SetFromVector(link.state())
         k = self._ticks
         if k < self._tick_wall.size:
             self._tick_wall[k] = start
             self._tick_cost[k] = time.perf_counter() - start
             self._ticks += 1
+        self._armed = True
+
+    def _on_command(self, context):
+        if not self._armed:          # nothing estimated yet in this run (e.g. at Initialize)
+            return
+        start = time.perf_counter()
+        self.link.command(self._actuation.Eval(context))
+        k = self._ticks - 1
+        if 0 <= k < self._tick_cost.size:
+            self._tick_cost[k] += time.perf_counter() - start
 
     def tick_times(self) -> np.ndarray:
         """Wall-clock start time (perf_counter, s) of every periodic update so far."""
         return self._tick_wall[:self._ticks].copy()
 
     def tick_costs(self) -> np.ndarray:
-        """Wall-clock duration (s) of every periodic update (serial I/O + estimator + motor model)."""
+        """Wall-clock duration (s) of every update + command (serial I/O, estimator, motor model,
+        and the evaluation of the actuation input, i.e. the controller)."""
         return self._tick_cost[:self._ticks].copy()
