@@ -87,5 +87,5 @@ class PdController(LeafSystem):
         x = self._state.Eval(context)
         q, v = x[: self.n], x[self.n:]
         e = q - self._delayed.Eval(context)
-        output.SetFromVector(pd_torque(q, v, e, self.nominal.bias(q, v), self.nominal.gravity(q),
-                                       self.kp, self.kd))
+        Cv, g = self.nominal.bias_and_gravity(q, v)
+        output.SetFromVector(pd_torque(q, v, e, Cv, g, self.kp, self.kd))

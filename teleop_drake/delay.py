@@ -6,7 +6,6 @@ that outputs u(t − T(t)).
 """
 
 import bisect
-import copy
 import csv
 import dataclasses as dc
 import math
@@ -126,18 +125,26 @@ class PiecewiseLinearDelay(DelayProfile):
         if np.any(np.abs(slopes) >= 1):
             raise ConfigError("delay.csv", f"|dT/dt| reaches {np.abs(slopes).max():.3g} >= 1 (non-causal channel)")
         self._slopes = slopes
+        self._t, self._v = self.times.tolist(), self.values.tolist()
         self.h = float(self.values.max())
         self.mu = float(np.abs(slopes).max()) if len(slopes) else 0.0
 
     def delay(self, t):
-        return np.interp(t, self.times, self.values)
+        if np.ndim(t):
+            return np.interp(t, self.times, self.values)
+        k = bisect.bisect_right(self._t, t)
+        if k == 0:
+            return self._v[0]
+        if k == len(self._t):
+            return self._v[-1]
+        t0, t1 = self._t[k - 1], self._t[k]
+        return self._v[k - 1] + (t - t0) * (self._v[k] - self._v[k - 1]) / (t1 - t0)
 
     def rate(self, t):
         t = np.asarray(t, dtype=float)
         k = np.searchsorted(self.times, t, side="right") - 1
-        inside = (k >= 0) & (k < len(self._slopes))
-        out = np.where(inside, self._slopes[np.clip(k, 0, max(len(self._slopes) - 1, 0))] if len(self._slopes) else 0.0, 0.0)
-        return out if out.ndim else float(out)
+        slopes = np.concatenate([[0.0], self._slopes, [0.0]])
+        return slopes[np.clip(k + 1, 0, len(slopes) - 1)]
 
 
 def random_delay(h: float, mu: float, t_min: float, duration: float, seed: int, segment: float = 0.05):

@@ -20,7 +20,7 @@ from .arm import draw_masses, make_arm_plant, nominal_masses
 from .config import TeleopConfig
 from .controllers import IdaPbcController, PdController
 from .delay import VariableDelay, make_profile
-from .forces import InteractionForce
+from .forces import interaction_force
 from .gains import as_matrix, load_gains
 from .nominal import NominalModel
 
@@ -114,8 +114,8 @@ def build_teleop_diagram(config: TeleopConfig, local_arm=None, remote_arm=None):
         builder.Connect(delay.GetOutputPort("delayed"), controllers[dst].GetInputPort("delayed_position"))
         delays[name] = delay
     if simulated:
-        human = builder.AddNamedSystem("human", InteractionForce(n, config.human, "human"))
-        env = builder.AddNamedSystem("environment", InteractionForce(
+        human = builder.AddNamedSystem("human", interaction_force(n, config.human, "human"))
+        env = builder.AddNamedSystem("environment", interaction_force(
             n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame))
         minus = builder.AddNamedSystem("environment_reaction", Gain(-1.0, n))
         builder.Connect(plants["local"].get_state_output_port(), human.GetInputPort("state"))

@@ -18,7 +18,9 @@ import typing
 
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Adder, MatrixGain, PassThrough, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
 from .errors import ConfigError
 from .gains import as_matrix
@@ -84,47 +86,25 @@ def profile_values(times, values, t) -> np.ndarray:
     return np.stack([np.interp(t, times, values[:, j]) for j in range(values.shape[1])], axis=-1)
 
 
-def spring_damper_force(q, v, S, D, sign):
-    """The spring-damper part sign·(S q + D q̇): sign = −1 for the human (eq. 13), +1 for the environment (eq. 14)."""
-    return sign * (S @ q + D @ v)
+class PayloadForce(LeafSystem):
+    """τ_e of a point mass hung at the arm's tip frame: J_vᵀ (m g ẑ) for t_on <= t < t_off (Section 4.2).
 
-
-class InteractionForce(LeafSystem):
-    """τ_h (side ``human``, eq. 13) or τ_e (side ``environment``, eq. 14) as a LeafSystem.
-
-    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention.
-    ``payload`` (environment only) needs the arm ``plant`` and its ``tip_frame``.
+    Input ``state`` ([q; q̇]); output ``force`` (environment convention, eq. 14).
     """
 
-    def __init__(self, n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
-                 plant=None, tip_frame: str = "tip"):
+    def __init__(self, plant, payload: PayloadConfig, tip_frame: str = "tip"):
         super().__init__()
-        if side not in ("human", "environment"):
-            raise ValueError(f"side must be 'human' or 'environment', got {side!r}")
-        self.n = n
-        self.times = np.asarray(cfg.times, dtype=float)
-        self.values = np.asarray(cfg.values, dtype=float)
-        self.S = as_matrix(cfg.stiffness, n, "stiffness")
-        self.D = as_matrix(cfg.damping, n, "damping")
-        self.sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
-        self._passive = bool(np.any(self.S) or np.any(self.D))
-        self.payload = payload if (payload is not None and payload.enabled and payload.mass > 0) else None
-        if self.payload is not None:
-            if side != "environment" or plant is None:
-                raise ValueError("a payload needs the environment side and the arm plant")
-            self._plant = plant
-            self._plant_context = plant.CreateDefaultContext()
-            self._tip = plant.GetFrameByName(tip_frame)
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self.DeclareVectorOutputPort("force", n, self._calc_force)
+        self.n = plant.num_velocities()
+        self.payload = payload
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._tip = plant.GetFrameByName(tip_frame)
+        self._state = self.DeclareVectorInputPort("state", 2 * self.n)
+        self.DeclareVectorOutputPort("force", self.n, self._calc_force)
 
-    def tau0(self, t) -> np.ndarray:
-        """The non-passive part τ_h0(t) or τ_e0(t)."""
-        return profile_values(self.times, self.values, t)
-
-    def payload_force(self, q, t) -> np.ndarray:
-        """τ_e of the hanging mass: J_vᵀ (m g ẑ) while t_on <= t < t_off, else 0."""
-        if self.payload is None or not (self.payload.t_on <= t < self.payload.t_off):
+    def force(self, q, t) -> np.ndarray:
+        """J_vᵀ (m g ẑ) while the payload hangs, else 0."""
+        if not (self.payload.t_on <= t < self.payload.t_off):
             return np.zeros(self.n)
         self._plant.SetPositions(self._plant_context, q)
         world = self._plant.world_frame()
@@ -133,12 +113,51 @@ class InteractionForce(LeafSystem):
         return J.T @ np.array([0.0, 0.0, self.payload.mass * GRAVITY])
 
     def _calc_force(self, context, output):
-        t = context.get_time()
-        x = self._state.Eval(context)
-        q, v = x[: self.n], x[self.n:]
-        tau = self.tau0(t)
-        if self._passive:
-            tau += spring_damper_force(q, v, self.S, self.D, self.sign)
-        if self.payload is not None:
-            tau += self.payload_force(q, t)
-        output.SetFromVector(tau)
+        output.SetFromVector(self.force(self._state.Eval(context)[: self.n], context.get_time()))
+
+
+def tau0_trajectory(cfg: ForceConfig) -> PiecewisePolynomial:
+    """The τ0 table as a first-order-hold PiecewisePolynomial (held constant outside its times)."""
+    times = np.asarray(cfg.times, dtype=float)
+    values = np.asarray(cfg.values, dtype=float).T
+    if len(times) == 1:
+        times = np.array([times[0], times[0] + 1.0])
+        values = np.column_stack([values[:, 0], values[:, 0]])
+    return PiecewisePolynomial.FirstOrderHold(times, values)
+
+
+def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
+                      plant=None, tip_frame: str = "tip") -> Diagram:
+    """τ_h (side ``human``, eq. 13) or τ_e (side ``environment``, eq. 14) as a small Diagram.
+
+    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention.
+    Built from Drake primitives — τ0(t) a TrajectorySource, the spring-damper a MatrixGain
+    sign·[S D], summed by an Adder — plus a :class:`PayloadForce` for the environment if
+    ``payload.enabled`` (which needs the arm ``plant`` and its ``tip_frame``).
+    """
+    if side not in ("human", "environment"):
+        raise ValueError(f"side must be 'human' or 'environment', got {side!r}")
+    S = as_matrix(cfg.stiffness, n, f"{side}.stiffness")
+    D = as_matrix(cfg.damping, n, f"{side}.damping")
+    sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
+    builder = DiagramBuilder()
+    split = builder.AddNamedSystem("state", PassThrough(2 * n))
+    builder.ExportInput(split.get_input_port(), "state")
+    terms = [builder.AddNamedSystem("tau0", TrajectorySource(tau0_trajectory(cfg))).get_output_port()]
+    if np.any(S) or np.any(D):
+        gain = builder.AddNamedSystem("spring_damper", MatrixGain(sign * np.hstack([S, D])))
+        builder.Connect(split.get_output_port(), gain.get_input_port())
+        terms.append(gain.get_output_port())
+    if payload is not None and payload.enabled and payload.mass > 0:
+        if side != "environment" or plant is None:
+            raise ValueError("a payload needs the environment side and the arm plant")
+        hanging = builder.AddNamedSystem("payload", PayloadForce(plant, payload, tip_frame))
+        builder.Connect(split.get_output_port(), hanging.get_input_port())
+        terms.append(hanging.get_output_port())
+    adder = builder.AddNamedSystem("sum", Adder(len(terms), n))
+    for k, port in enumerate(terms):
+        builder.Connect(port, adder.get_input_port(k))
+    builder.ExportOutput(adder.get_output_port(), "force")
+    diagram = builder.Build()
+    diagram.set_name(side)
+    return diagram

@@ -62,6 +62,11 @@ class NominalModel:
         self._set(q)
         return -self.plant.CalcGravityGeneralizedForces(self._context)
 
+    def bias_and_gravity(self, q, v):
+        """(C̄(q, v) v, ḡ(q)) in one call, for the P+d controller (eqs. 52-53)."""
+        self._set(q, v)
+        return self.plant.CalcBiasTerm(self._context), -self.plant.CalcGravityGeneralizedForces(self._context)
+
     def terms(self, q, v):
         """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. 27-28, 52-53)."""
         C = self.coriolis_matrix(q, v)  # leaves q set in the private context

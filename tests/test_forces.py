@@ -6,7 +6,7 @@ import pytest
 import closed_form as cf
 from teleop_drake.arm import make_arm_plant
 from teleop_drake.errors import ConfigError
-from teleop_drake.forces import GRAVITY, ForceConfig, InteractionForce, PayloadConfig
+from teleop_drake.forces import GRAVITY, ForceConfig, PayloadConfig, interaction_force
 
 N = 2
 
@@ -40,7 +40,7 @@ def test_passive_spring_damper_satisfies_eqs_11_12(side, sign):
     """With τ0 = 0, S, D > 0: E(t) = ∓∫q̇ᵀτ + κ >= 0 with κ = ½ q(0)ᵀ S q(0), and equals the closed-form
     energy balance ½ qᵀSq − ½ q0ᵀSq0 + ∫ q̇ᵀ D q̇."""
     S, D = np.diag([2.0, 1.0]), np.diag([0.5, 0.3])
-    system = InteractionForce(N, ForceConfig(stiffness=[2.0, 1.0], damping=[0.5, 0.3]), side)
+    system = interaction_force(N, ForceConfig(stiffness=[2.0, 1.0], damping=[0.5, 0.3]), side)
     t, q, v = trajectory()
     tau = force_along(system, t, q, v)
     E = energy(t, v, tau, sign) + 0.5 * q[0] @ S @ q[0]
@@ -53,7 +53,7 @@ def test_passive_spring_damper_satisfies_eqs_11_12(side, sign):
 
 def test_active_forces_inject_energy():
     """Remark 4's active forces (signs flipped) violate eq. (11): E goes negative."""
-    system = InteractionForce(N, ForceConfig(stiffness=[2.0], damping=[0.5], active=True), "human")
+    system = interaction_force(N, ForceConfig(stiffness=[2.0], damping=[0.5], active=True), "human")
     t, q, v = trajectory()
     E = energy(t, v, force_along(system, t, q, v), -1.0) + 0.5 * q[0] @ (2 * np.eye(2)) @ q[0]
     assert E.min() < -0.1
@@ -61,7 +61,7 @@ def test_active_forces_inject_energy():
 
 def test_constant_force_profile_is_piecewise_linear():
     cfg = ForceConfig(times=[0, 1, 3], values=[[0, 0], [0.2, -0.1], [0.2, 0.3]])
-    system = InteractionForce(N, cfg, "human")
+    system = interaction_force(N, cfg, "human")
     tau = force_along(system, [-1, 0.5, 2.0, 5.0], np.zeros((4, 2)), np.zeros((4, 2)))
     np.testing.assert_allclose(tau, [[0, 0], [0.1, -0.05], [0.2, 0.1], [0.2, 0.3]], atol=1e-15)
 
@@ -70,7 +70,7 @@ def test_payload_torque_is_gravity_through_the_tip_jacobian():
     """τ_e = m g ∂z_tip/∂q while the payload hangs, 0 before and after (Section 4.2, 80 g)."""
     plant = make_arm_plant()
     payload = PayloadConfig(enabled=True, mass=0.08, t_on=60, t_off=140)
-    system = InteractionForce(N, ForceConfig(), "environment", payload, plant, "tip")
+    system = interaction_force(N, ForceConfig(), "environment", payload, plant, "tip")
     q = np.array([[0.3, 0.4]] * 3)
     tau = force_along(system, [59.0, 61.0, 141.0], q, np.zeros((3, 2)))
     np.testing.assert_allclose(tau[1], 0.08 * GRAVITY * cf.tip_jacobian_z(q[1], 0.2, 0.18), atol=1e-12)
