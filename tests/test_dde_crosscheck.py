@@ -9,7 +9,7 @@ constant past (the initial state), as the delay block holds the initial value be
 import numpy as np
 import pytest
 
-jitcdde = pytest.importorskip("jitcdde", reason="install the 'dde' extra: pip install -e '.[dde]'")
+jitcdde = pytest.importorskip("jitcdde", reason="install the test extra: pip install -e '.[test]'")
 import symengine as se  # noqa: E402  (a jitcdde dependency)
 
 from teleop_drake.config import load_config  # noqa: E402
