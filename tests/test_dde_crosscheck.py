@@ -7,14 +7,13 @@ constant past (the initial state), as the delay block holds the initial value be
 """
 
 import numpy as np
-import pytest
 
-jitcdde = pytest.importorskip("jitcdde", reason="install the test extra: pip install -e '.[test]'")
-import symengine as se  # noqa: E402  (a jitcdde dependency)
+import jitcdde  # in the test extra
+import symengine as se  # a jitcdde dependency
 
-from teleop_drake.config import load_config  # noqa: E402
-from teleop_drake.forces import ForceConfig  # noqa: E402
-from teleop_drake.simulate import simulate  # noqa: E402
+from teleop_drake.config import load_config
+from teleop_drake.forces import ForceConfig
+from teleop_drake.simulate import simulate
 
 L1, L2, G = 0.2, 0.18, 9.81
 F = dict(f21=-1.0, f22=-50.0, f23=-0.5, f24=-0.3)

@@ -215,21 +215,29 @@ class ArmLink:
         count = 0
         for seq, msg in self.decoder.feed(data):
             if isinstance(msg, p.Sample):
+                self._track_seq(seq)
                 self._on_sample(seq, msg)
                 count += 1
             elif isinstance(msg, p.Status):
+                if msg.code == p.STATUS_BOOT:
+                    self._last_seq = None       # sequence numbers restart after a reset
+                self._track_seq(seq)
                 self._on_status(msg)
         return count
+
+    def _track_seq(self, seq: int) -> None:
+        """Frames lost on the way (the device numbers SAMPLE and STATUS frames in one sequence)."""
+        if self._last_seq is not None:
+            self.dropped += (seq - self._last_seq - 1) % 256
+        self._last_seq = seq
 
     def _on_sample(self, seq: int, msg: p.Sample) -> None:
         if len(msg.imu) != self.n:
             self.decoder.payload_errors += 1  # wrong arm on this port: treat as bad data
             return
-        if self._last_seq is not None:
-            self.dropped += (seq - self._last_seq - 1) % 256
         if self._last_t_us is not None and (msg.t_us - self._last_t_us) % 2**32 >= 2**31:
             self._on_reset("device clock went backwards")
-        self._last_seq, self._last_t_us = seq, msg.t_us
+        self._last_t_us = msg.t_us
         self.estimator.update(msg.imu, msg.t_us)
         self.samples += 1
         self.last_sample_wall = time.perf_counter()
@@ -240,7 +248,6 @@ class ArmLink:
         self.statuses.append(msg)
         log.info("%s arm: device status %s (flags 0x%02X, detail %d)", self.name, msg.name, msg.flags, msg.detail)
         if msg.code == p.STATUS_BOOT:
-            self._last_seq = None
             self._last_t_us = None
             self._on_reset("device reported a reset (boot)")
         elif msg.code == p.STATUS_WATCHDOG and self.enabled:
@@ -331,7 +338,7 @@ class ArmLink:
     def stats(self) -> dict:
         """Counters of the link: samples, drops, bad frames, commands, resets, faults."""
         d = self.decoder
-        return {"port": self.url, "samples": self.samples, "dropped_samples": self.dropped,
+        return {"port": self.url, "samples": self.samples, "dropped_frames": self.dropped,
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
                 "bytes_skipped": d.skipped, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults),
