@@ -100,3 +100,18 @@ def test_cli_reports_bad_input_in_one_line(capsys):
     assert main(["simulate", "--scenario", "nonesuch", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "scenario" in err
+
+
+def test_payload_acts_through_the_diagram_only_while_it_hangs():
+    """The logged τ_e equals m g ∂z_tip/∂q (closed form) while the payload hangs, and 0 outside."""
+    import closed_form as cf
+
+    config = load_config("payload")
+    config.human = ForceConfig(times=[0.0], values=[[0.0, 0.0]])
+    config.payload.t_on, config.payload.t_off = 1.0, 2.0
+    config.simulation.duration = 3.0
+    result = simulate(config)
+    inside = (result.t >= 1.0) & (result.t < 2.0)
+    expected = np.array([0.08 * 9.81 * cf.tip_jacobian_z(q, 0.2, 0.18) for q in result.q_r[inside]])
+    np.testing.assert_allclose(result.tau_e[inside], expected, atol=1e-12)
+    np.testing.assert_array_equal(result.tau_e[~inside], 0.0)
