@@ -140,7 +140,7 @@ def _run(args) -> int:
               f"p99 {cyc['compute_p99'] * 1e3:.3f} ms")
     for side in ("local", "remote"):
         s = run.stats["links"][side]
-        print(f"{side}: {s['samples']} samples, {s['dropped_samples']} dropped, "
+        print(f"{side}: {s['samples']} samples, {s['dropped_frames']} frames lost, "
               f"{s['crc_errors'] + s['length_errors'] + s['payload_errors']} bad frames, resets {s['resets']}")
     m = run.result.metrics
     print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
