@@ -89,7 +89,7 @@ def test_serial_arm_tracks_the_emulated_arm():
         assert x[:2] == pytest.approx(dev.arm.q, abs=0.02)
         assert x[2:] == pytest.approx(dev.arm.v, abs=0.05)
         assert link.samples > 300 and link.commands >= 190
-        assert link.decoder.errors == 0
+        assert link.decoder.errors == 0 and link.dropped == 0   # clean link: nothing lost, nothing bad
         ticks = np.diff(arm.tick_times())
         assert ticks.mean() == pytest.approx(0.005, abs=5e-4)
     finally:
