@@ -60,6 +60,28 @@ def trajectory_difference(hw, sim) -> dict:
     return out
 
 
+def estimation_error(hw, truth_dir: str) -> dict:
+    """Estimated (logged SerialArm output) minus true (emulator) joint state, eq. (54) on the
+    emulated IMUs.  The emulator's clock starts at its first ENABLE, within ~1 ms of the run's t = 0."""
+    out = {}
+    for side, tag in (("local", "l"), ("remote", "r")):
+        path = os.path.join(truth_dir, f"{side}_truth.npz")
+        if not os.path.isfile(path):
+            continue
+        truth = np.load(path)
+        if truth["t"].size < 2:
+            continue
+        t = hw.t[(hw.t > 0.05) & (hw.t < truth["t"][-1])]
+        res = {}
+        for key, arr in (("q", getattr(hw, f"q_{tag}")), ("v", getattr(hw, f"v_{tag}"))):
+            est = np.stack([np.interp(t, hw.t, arr[:, j]) for j in range(2)], axis=1)
+            true = np.stack([np.interp(t, truth["t"], truth[key][:, j]) for j in range(2)], axis=1)
+            d = est - true
+            res[key] = {"rms": np.sqrt(np.mean(d ** 2, axis=0)).tolist(), "max": np.max(np.abs(d), axis=0).tolist()}
+        out[side] = res
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="scenario2")
@@ -80,8 +102,12 @@ def main(argv=None) -> int:
     if args.gains:
         config.gains = args.gains
     config.simulation.duration = args.duration
-    extra = ["--realtime-priority", str(max(0, args.realtime_priority - 10))] if args.realtime_priority else []
+    truth_dir = os.path.join(args.out, "emulator_truth")
+    extra = ["--truth-dir", truth_dir]
+    if args.realtime_priority:
+        extra += ["--realtime-priority", str(max(1, args.realtime_priority - 10))]
     proc, paths = start_emulator(args.scenario, args.duration + 30.0, extra)
+    time.sleep(0.5)
     try:
         settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority)
         t0 = time.perf_counter()
@@ -89,9 +115,9 @@ def main(argv=None) -> int:
                           out_dir=os.path.join(args.out, "hardware"), plot=True)
         hw_wall = time.perf_counter() - t0
     finally:
-        proc.terminate()
+        proc.send_signal(2)          # SIGINT: the emulator stops and writes its true trajectories
         try:
-            emu_out, _ = proc.communicate(timeout=10)
+            emu_out, _ = proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
             emu_out = ""
@@ -125,6 +151,7 @@ def main(argv=None) -> int:
             "simulation": {k: sim.metrics[k] for k in ("mse", "max_abs_error", "final_abs_error", "verdict")},
         },
         "hardware_minus_simulation": trajectory_difference(hw.result, sim),
+        "estimation_error": estimation_error(hw.result, truth_dir),
         "emulator": emu_out.strip().splitlines()[-2:] if emu_out else [],
     }
     os.makedirs(args.out, exist_ok=True)

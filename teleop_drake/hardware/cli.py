@@ -103,6 +103,8 @@ def _emulate(args) -> int:
     devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
                                     forces=not args.no_forces)
     for dev in devices:
+        if args.truth_dir:
+            dev.truth = []
         dev.start()
         print(f"{dev.name}: {dev.path}", flush=True)
     print("emulating; Ctrl-C to stop", flush=True)
@@ -116,6 +118,9 @@ def _emulate(args) -> int:
         for dev in devices:
             dev.stop()
     for dev in devices:
+        if args.truth_dir:
+            os.makedirs(args.truth_dir, exist_ok=True)
+            dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
         print(f"{dev.name}: " + json.dumps(dev.stats), flush=True)
     return 0
 
@@ -197,6 +202,7 @@ def register(subparsers) -> None:
     em.add_argument("--reset-at", type=float, help="reset the device S seconds after the first enable")
     em.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
     em.add_argument("--seed", type=int, default=0)
+    em.add_argument("--truth-dir", help="on exit, write each arm's true trajectory to DIR/NAME_truth.npz")
     em.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.set_defaults(func=_emulate)

@@ -220,6 +220,7 @@ class EmulatedDevice:
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
                       "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0}
         self.max_abs_duty = 0
+        self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
         self._boot()
 
     # ---- firmware state ------------------------------------------------------------------------
@@ -333,6 +334,13 @@ class EmulatedDevice:
         self.arm.step(dt, self.duty, self.enabled)
         self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)
         self.stats["samples_sent"] += 1
+        if self.truth is not None and self.t_release is not None:
+            self.truth.append((now - self.t_release, *self.arm.q, *self.arm.v))
+
+    def save_truth(self, path: str) -> None:
+        """Write the recorded true trajectory: ``t`` (s since the first ENABLE), ``q``, ``v``."""
+        data = np.asarray(self.truth or [], dtype=float).reshape(-1, 5)
+        np.savez(path, t=data[:, 0], q=data[:, 1:3], v=data[:, 3:5])
 
     def run(self) -> None:
         """Serve until :meth:`stop`: one tick per sample period, paced to the wall clock."""
