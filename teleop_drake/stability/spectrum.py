@@ -224,12 +224,16 @@ class VertexSpectra:
 def vertex_spectra(gains: LoopGains, T_l: float, T_r: float, uncertain: bool = False, unc=None,
                    N: int = 40, reading: str = "relative") -> VertexSpectra:
     """Rightmost non-structural roots at each distinct vertex (theta_l, theta_r, beta_l, beta_r) of the
-    box (per-joint scalar theta), for constant delays T_l, T_r."""
+    box (per-joint scalar theta), for constant delays T_l, T_r.  With the same gains on both sides,
+    mirror-image vertices have the same spectrum (only T_l + T_r matters) and are computed once."""
     start = time.perf_counter()
     unc = unc or default_uncertainty()
     seen, out, ok = set(), [], True
+    symmetric = gains.local == gains.remote
     for v in enumerate_vertices(gains, unc, uncertain, reading):
         key = (v.theta_l, v.theta_r, v.beta_l, v.beta_r)
+        if symmetric:  # swapping the sides only swaps T_l, T_r, and only T_l + T_r matters (errata 12)
+            key = min(key, (v.theta_r, v.theta_l, v.beta_r, v.beta_l))
         if key in seen:
             continue
         seen.add(key)

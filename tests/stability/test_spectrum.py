@@ -82,3 +82,10 @@ def test_bad_input():
         dde_spectrum(np.ones((2, 3)), [])
     with pytest.raises(ValueError, match="tau"):
         dde_spectrum(np.eye(2), [(np.eye(2), -1.0)])
+
+
+def test_mirror_vertices_share_spectrum():
+    g = LoopGains.symmetric(-1, -50, -0.5, -0.01)
+    a = loop_spectrum(g, 0.2, 0.5, 40.0, 900.0, -48.0, -53.0).abscissa
+    b = loop_spectrum(g, 0.2, 0.5, 900.0, 40.0, -53.0, -48.0).abscissa
+    assert a == pytest.approx(b, abs=1e-9)
