@@ -42,8 +42,20 @@ def _load_teleop_config(args):
 
 
 def _hardware_settings(args):
+    """HardwareConfig from --hardware-config and the flags; HardwareError (one line) if invalid."""
+    from .serial_arm import HardwareError
     from .settings import HardwareConfig, load_hardware_config
 
+    try:
+        return _settings_from(args, HardwareConfig, load_hardware_config)
+    except (ValueError, RuntimeError, OSError) as exc:
+        if isinstance(exc, HardwareError):
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise HardwareError(f"hardware config: {first}") from None
+
+
+def _settings_from(args, HardwareConfig, load_hardware_config):
     settings = load_hardware_config(args.hardware_config) if getattr(args, "hardware_config", None) else HardwareConfig()
     if getattr(args, "rate", None):
         settings.rate = args.rate
@@ -130,8 +142,8 @@ def _run(args) -> int:
     from .serial_arm import HardwareError
 
     config = _load_teleop_config(args)
-    settings = _hardware_settings(args)
     try:
+        settings = _hardware_settings(args)
         calibrations = load_calibrations(args.calibration_local, args.calibration_remote)
         run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
                            calibrations=calibrations, plot=not args.no_plot)
@@ -158,7 +170,10 @@ def _run(args) -> int:
 def _calibrate(args) -> int:
     from .serial_arm import ArmLink, HardwareError
 
-    settings = _hardware_settings(args)
+    try:
+        settings = _hardware_settings(args)
+    except HardwareError as exc:
+        return _error(str(exc))
     if args.duration:
         settings.calibration_time = args.duration
     link = ArmLink(args.port, args.name, settings)
