@@ -7,7 +7,8 @@
 * ``calibrate``: gyro bias and accelerometer offsets of one arm at rest, to a JSON file.
 
 Errors (missing/busy port, silent device) print one line naming the port and exit with 2; a fault
-during a run exits with 3; Ctrl-C exits with 130 after both arms were disabled.
+during a run exits with 3; Ctrl-C exits with 130 after both arms were disabled (the logged part of
+the run is still written).
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ def _emulate(args) -> int:
         if args.truth_dir:
             os.makedirs(args.truth_dir, exist_ok=True)
             dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
-        print(f"{dev.name}: " + json.dumps(dev.stats), flush=True)
+        print(f"{dev.name}: " + json.dumps({**dev.stats, "enabled_at_exit": dev.enabled}), flush=True)
     return 0
 
 
@@ -164,6 +165,8 @@ def _run(args) -> int:
           + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
     if run.paths:
         print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}")
+    if run.stop_reason == "interrupted":
+        return 130
     return EXIT_FAULT if run.stop_reason == "fault" else 0
 
 

@@ -103,7 +103,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     at their initial pose ``config.initial.q_l`` / ``q_r`` (arm at rest there, motors off).
     ``links``: prebuilt {side: ArmLink} (tests).  Raises :class:`HardwareError` if an arm cannot
     start; a fault during the run stops it cleanly and is reported in ``HardwareRun.fault``.
-    ``KeyboardInterrupt`` propagates after both arms got ENABLE(0).
+    Ctrl-C (``KeyboardInterrupt``) during the run sends ENABLE(0) to both arms, then the logged part
+    is saved and returned with ``stop_reason == "interrupted"``; during start-up it propagates
+    (after the disable).
     """
     from pydrake.systems.analysis import Simulator
 
@@ -163,8 +165,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         stop_reason, fault = "fault", str(exc)
         log.error("%s", exc)
     except KeyboardInterrupt:
-        stop_reason = "interrupted"
-        raise
+        stop_reason = "interrupted"      # Ctrl-C: disable both arms (finally), keep what was logged
+        if context is None:
+            raise
     finally:
         for side in SIDES:
             links[side].close()      # ENABLE(0) first, then close

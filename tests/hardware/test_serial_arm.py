@@ -223,8 +223,10 @@ def test_ctrl_c_sends_disable_before_close():
     links["remote"].poll = poll_then_interrupt
     config = load_config("scenario2")
     try:
-        with pytest.raises(KeyboardInterrupt):
-            run_hardware(config, devs[0].path, devs[1].path, settings, duration=5.0, links=links, echo=lambda s: None)
+        run = run_hardware(config, devs[0].path, devs[1].path, settings, duration=5.0, links=links,
+                           echo=lambda s: None)
+        assert run.stop_reason == "interrupted"
+        assert 0.3 < run.result.t[-1] < 1.0          # the logged part is kept
         time.sleep(0.05)
         for d in devs:
             assert d.stats["enables"] == 1 and not d.enabled     # enabled during the run, disabled at the end
