@@ -127,7 +127,28 @@ def plots(rows, delays, out_dir, quick=False):
     p2 = os.path.join(out_dir, "certified_region.png")
     fig.savefig(p2, dpi=120)
     plt.close(fig)
-    return [p1, p2]
+    # spectral abscissa over the (T_l, T_r) grid for each synthesised set (and the paper's)
+    from teleop_drake.stability.spectrum import abscissa_grid
+
+    paths = [p1, p2]
+    tv = np.linspace(0.0, 0.8, 5 if quick else 9)
+    for r in rows:
+        if r["preset"] not in ("paper", "certified", "certified-uncertain"):
+            continue
+        g = LoopGains.from_preset(load_gains(r["preset"]))
+        grid = abscissa_grid(g, tv, r["system"] == "uncertain")
+        fig, ax = plt.subplots(figsize=(5, 4))
+        im = ax.imshow(grid, origin="lower", extent=[tv[0], tv[-1], tv[0], tv[-1]], aspect="auto", cmap="coolwarm")
+        fig.colorbar(im, ax=ax, label="spectral abscissa (1/s)")
+        ax.set_xlabel("T_r (s)")
+        ax.set_ylabel("T_l (s)")
+        ax.set_title(f"{r['preset']} {r['gains']}", fontsize=8)
+        fig.tight_layout()
+        p = os.path.join(out_dir, f"abscissa_grid_{r['preset']}.png")
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        paths.append(p)
+    return paths
 
 
 def main(argv=None) -> int:

@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t = time.perf_counter()
     compute_uncertainty()
-    print(f"uncertainty box from the MultibodyPlant (1369 configurations): {time.perf_counter() - t:.2f} s")
+    print(f"uncertainty box from the MultibodyPlant (37 configurations): {time.perf_counter() - t:.2f} s")
     default_uncertainty()
     check_theorem1(PAPER)  # warm-up (cvxpy import)
     rows = [

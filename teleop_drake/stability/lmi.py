@@ -328,6 +328,15 @@ def _solve_once_direct(E, vertices, h, block, solver_opts):
 
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
              t_floor: float = 1e-9, backend: str = "clarabel") -> LKResult:
+    """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small)."""
+    from ._blas import single_thread_blas
+
+    with single_thread_blas():
+        return _solve_lk(problem, tol, solver_opts, t_floor, backend)
+
+
+def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
+              t_floor: float = 1e-9, backend: str = "clarabel") -> LKResult:
     """Margin maximisation + double-precision re-verification over the problem's scalings.
 
     Verdict ``certified`` iff some scaling yields t* > 0 whose matrices pass :func:`verify`;

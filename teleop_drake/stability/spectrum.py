@@ -22,6 +22,7 @@ import scipy.linalg
 
 from teleop_drake.errors import ConfigError
 
+from ._blas import single_thread_blas
 from .model import LoopGains, full_dde
 from .uncertainty import default_uncertainty, enumerate_vertices
 
@@ -162,7 +163,8 @@ def dde_spectrum(A0, delayed, N: int = 40, n_keep: int = 12, zero_tol: float = 1
             row = _lagrange_row(nodes, -tau)
             M[:d, :] += np.kron(row[None, :], A)
         M[d:, :] = np.kron(Dm[1:, :], np.eye(d))
-        vals = scipy.linalg.eigvals(M, check_finite=False, overwrite_a=True)
+        with single_thread_blas():
+            vals = scipy.linalg.eigvals(M, check_finite=False, overwrite_a=True)
         order = np.argsort(-vals.real)
         cand = [(vals[k], None) for k in order[: n_keep + 2 * d] if np.isfinite(vals[k])]
     scale = 1.0 + np.linalg.norm(A0, 1) + sum(np.linalg.norm(A, 1) for A, _ in delayed)

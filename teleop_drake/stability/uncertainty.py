@@ -111,7 +111,9 @@ def _joint_grid(plant, points_per_joint: int):
     n = plant.num_positions()
     lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
     upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
-    axes = [np.linspace(lo, hi, points_per_joint) for lo, hi in zip(lower, upper)]
+    # M(q) and C(q, v) of a serial chain do not depend on the first joint (a rigid motion of the whole
+    # arm about/along the grounded joint's axis leaves the kinetic energy unchanged): q1 = 0 suffices.
+    axes = [np.array([0.0])] + [np.linspace(lo, hi, points_per_joint) for lo, hi in zip(lower[1:], upper[1:])]
     if n <= 3:
         return [np.array(q) for q in itertools.product(*axes)]
     rng = np.random.default_rng(0)
@@ -120,13 +122,23 @@ def _joint_grid(plant, points_per_joint: int):
 
 def compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
                         points_per_joint: int = 37) -> UncertaintySet:
+    """See :func:`_compute_uncertainty` (run with single-threaded BLAS: tiny matrices)."""
+    from ._blas import single_thread_blas
+
+    with single_thread_blas():
+        return _compute_uncertainty(arm_config, mass_fraction, v_max, points_per_joint)
+
+
+def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
+                         points_per_joint: int = 37) -> UncertaintySet:
     """Compute the box of theory.md section 2 from the arm's MultibodyPlant (issue 3 item 1).
 
     The mass matrix of a rigid multibody system is linear in the body masses with PSD terms, so the
     extreme eigenvalues over the mass box (each mass within +-eps) are attained at its vertices; the
     Coriolis matrix is linear in the masses and in q_dot, so ||dC|| is maximal at vertices of the mass
     box and of the speed box |q_dot_k| <= v_max.  Configurations: a grid over each joint's range
-    (clipped to [-pi, pi]); exact extremes for the Table I arm, whose M depends on cos q2 only.
+    (clipped to [-pi, pi]) of every joint but the first, on which M and C of a serial chain do not
+    depend; exact extremes for the Table I arm, whose M depends on cos q2 only.
     """
     if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0):
         raise ConfigError("v_max", f"must be a positive finite number, got {v_max!r}")

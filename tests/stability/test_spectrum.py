@@ -89,3 +89,11 @@ def test_mirror_vertices_share_spectrum():
     a = loop_spectrum(g, 0.2, 0.5, 40.0, 900.0, -48.0, -53.0).abscissa
     b = loop_spectrum(g, 0.2, 0.5, 900.0, 40.0, -53.0, -48.0).abscissa
     assert a == pytest.approx(b, abs=1e-9)
+
+
+def test_abscissa_grid_depends_on_round_trip():
+    from teleop_drake.stability.spectrum import abscissa_grid
+
+    grid = abscissa_grid(LoopGains.symmetric(-1, -50, -0.5, -0.01), [0.0, 0.4, 0.8], N=32)
+    assert grid.shape == (3, 3) and np.all(grid < 0)
+    assert grid[0, 2] == pytest.approx(grid[1, 1], abs=1e-8) == grid[2, 0]

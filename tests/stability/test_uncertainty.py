@@ -66,3 +66,15 @@ def test_bad_inputs():
         beta_bounds(-1, default_uncertainty(), True, reading="other")
     with pytest.raises(ValueError, match="gains.local"):
         LoopGains((1, 2, 3), (1, 2, 3, 4))
+
+
+def test_mass_matrix_independent_of_first_joint():
+    """compute_uncertainty grids every joint but the first: check that symmetry on the plant."""
+    from teleop_drake.arm import ArmConfig, make_arm_plant
+    from teleop_drake.nominal import NominalModel
+
+    model = NominalModel(make_arm_plant(ArmConfig()))
+    for q1, q2 in [(0.7, 0.3), (-2.0, 1.9), (3.0, -1.0)]:
+        assert np.allclose(model.mass_matrix([q1, q2]), model.mass_matrix([0.0, q2]), atol=1e-14)
+        assert np.allclose(model.coriolis_matrix([q1, q2], [0.4, -1.1]),
+                           model.coriolis_matrix([0.0, q2], [0.4, -1.1]), atol=1e-14)
