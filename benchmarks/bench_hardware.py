@@ -89,6 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--rate", type=float, default=200.0)
     ap.add_argument("--out", default=os.path.join(REPO, "out", "bench_hardware"))
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="emulated one-way USB latency")
     ap.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for host loop and emulator (root; 0 = normal scheduling)")
     args = ap.parse_args(argv)
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
         config.gains = args.gains
     config.simulation.duration = args.duration
     truth_dir = os.path.join(args.out, "emulator_truth")
-    extra = ["--truth-dir", truth_dir]
+    extra = ["--truth-dir", truth_dir, "--latency-ms", str(args.latency_ms)]
     if args.realtime_priority:
         extra += ["--realtime-priority", str(max(1, args.realtime_priority - 10))]
     proc, paths = start_emulator(args.scenario, args.duration + 30.0, extra)
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
     cycle = hw.stats["cycle"]
     report = {
         "scenario": args.scenario, "gains": config.gains, "controller": config.controller,
-        "duration": args.duration, "rate": args.rate, "stop_reason": hw.stop_reason, "fault": hw.fault,
+        "duration": args.duration, "rate": args.rate, "latency_ms": args.latency_ms, "stop_reason": hw.stop_reason, "fault": hw.fault,
         "wall_time_incl_calibration": hw_wall,
         "periods": cycle.get("periods"),
         "on_time_fraction": cycle.get("on_time_fraction"),

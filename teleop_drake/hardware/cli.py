@@ -71,7 +71,7 @@ def _settings_from(args, HardwareConfig, load_hardware_config):
 
 
 def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
-                          forces: bool = True, true_masses: bool = True):
+                          forces: bool = True, true_masses: bool = True, latency: float = 0.0):
     """Emulated devices (not started) named local/remote, posed and pushed as ``config`` says.
 
     With a TeleopConfig: arm lengths from it, link masses as the simulation draws them
@@ -99,7 +99,7 @@ def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 
         else:
             dyn, q0, external = ArmDynamics(), (-1.5707963267948966, 0.0), None
         arm = EmulatedArm(dyn, q0=q0, external=external, seed=seed + 17 * i)
-        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name))
+        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency))
     return devices
 
 
@@ -114,7 +114,7 @@ def _emulate(args) -> int:
 
         set_realtime_priority(args.realtime_priority)   # inherited by the device threads
     devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
-                                    forces=not args.no_forces)
+                                    forces=not args.no_forces, latency=args.latency_ms * 1e-3)
     for dev in devices:
         if args.truth_dir:
             dev.truth = []
@@ -220,6 +220,8 @@ def register(subparsers) -> None:
     em.add_argument("--reset-at", type=float, help="reset the device S seconds after the first enable")
     em.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
     em.add_argument("--seed", type=int, default=0)
+    em.add_argument("--latency-ms", type=float, default=0.0,
+                    help="one-way USB latency in ms, both directions (default 0; rounded up to the 2 ms loop)")
     em.add_argument("--truth-dir", help="on exit, write each arm's true trajectory to DIR/NAME_truth.npz")
     em.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")

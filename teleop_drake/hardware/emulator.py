@@ -17,6 +17,7 @@ runs a simulated arm:
 
 Fault injection (:class:`FaultConfig`): dropped sample frames, a corrupted byte, truncated frames,
 a device that stops answering, and a reset mid-run.  Times are seconds after the first ENABLE(1).
+``latency`` adds a one-way USB delay to both directions (rounded up to the 2 ms device loop).
 
 The physics is "held" (q fixed at q0, as if the operator holds the arm) until the first ENABLE,
 so the host can calibrate at the start pose even where gravity would make the arm fall.
@@ -24,6 +25,7 @@ so the host can calibrate at the start pose even where gravity would make the ar
 
 from __future__ import annotations
 
+import collections
 import dataclasses as dc
 import math
 import os
@@ -205,8 +207,11 @@ class EmulatedDevice:
     WATCHDOG = 0.1
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
-                 faults: FaultConfig | None = None, seed: int = 0, name: str = "arm"):
+                 faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0):
         self.arm = arm or EmulatedArm(seed=seed)
+        self.latency = float(latency)          # one-way USB latency (s), rounded up to the device loop
+        self._out: collections.deque = collections.deque()
+        self._in: collections.deque = collections.deque()
         self.period = 1.0 / sample_rate
         self.faults = faults or FaultConfig()
         self.name = name
@@ -264,6 +269,12 @@ class EmulatedDevice:
         elif f.truncate_rate and self.rng.random() < f.truncate_rate:
             frame = frame[:self.rng.randrange(1, len(frame))]
             self.stats["frames_truncated"] += 1
+        if self.latency > 0:
+            self._out.append((time.perf_counter() + self.latency, frame))
+        else:
+            self._emit(frame)
+
+    def _emit(self, frame: bytes) -> None:
         try:
             written = os.write(self.master, frame)
             if written < len(frame):
@@ -272,6 +283,10 @@ class EmulatedDevice:
             self.stats["tx_overflow"] += 1   # nobody reading: like a full USB CDC buffer
         except OSError:
             pass
+
+    def _flush_out(self, now: float) -> None:
+        while self._out and self._out[0][0] <= now:
+            self._emit(self._out.popleft()[1])
 
     def _send(self, msg, droppable: bool = False) -> None:
         frame = p.encode(msg, self.tx_seq)
@@ -314,12 +329,21 @@ class EmulatedDevice:
                 return   # EIO: no process has the slave open
             if not data:
                 return
-            for _, msg in self.decoder.feed(data):
+            if self.latency > 0:
+                self._in.append((now + self.latency, data))
+            else:
+                for _, msg in self.decoder.feed(data):
+                    self._on_message(msg, now)
+
+    def _deliver_in(self, now: float) -> None:
+        while self._in and self._in[0][0] <= now:
+            for _, msg in self.decoder.feed(self._in.popleft()[1]):
                 self._on_message(msg, now)
 
     def tick(self, now: float, dt: float) -> None:
         """One firmware loop iteration: commands, watchdog, physics over dt, one sample."""
         self._read_commands(now)
+        self._deliver_in(now)
         s = self._since_release()
         if self.faults.reset_at is not None and not self._reset_done and s is not None and s >= self.faults.reset_at:
             self._reset_done = True
@@ -334,6 +358,7 @@ class EmulatedDevice:
         self.arm.step(dt, self.duty, self.enabled)
         self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)
         self.stats["samples_sent"] += 1
+        self._flush_out(now)
         if self.truth is not None and self.t_release is not None:
             self.truth.append((now - self.t_release, *self.arm.q, *self.arm.v))
 

@@ -267,3 +267,26 @@ def test_silent_at_startup_is_a_clear_error():
     finally:
         link.close()
         dev.stop()
+
+
+def test_emulated_usb_latency_delays_both_directions():
+    dev = EmulatedDevice(EmulatedArm(q0=(0.2, 0.3)), latency=0.02)
+    dev.WATCHDOG = 0.5
+    dev.start()
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        link.start(pose_q=[0.2, 0.3])
+        t0 = time.perf_counter()
+        link.enable()
+        while not dev.enabled and time.perf_counter() - t0 < 1.0:
+            time.sleep(0.001)
+        host_to_device = time.perf_counter() - t0
+        while "enabled" not in [s.name for s in link.statuses] and time.perf_counter() - t0 < 1.0:
+            link.poll()
+            time.sleep(0.001)
+        round_trip = time.perf_counter() - t0
+        assert 0.018 < host_to_device < 0.1
+        assert 0.038 < round_trip < 0.2
+    finally:
+        link.close()
+        dev.stop()
