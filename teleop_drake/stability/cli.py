@@ -1,7 +1,8 @@
 """``teleop-drake stability`` (issue 3 item 6): check, margin, synthesize.
 
 Exit codes: 0 = stable / certified, 1 = not certified (or unstable), 2 = bad input or numerically
-inconclusive.  Solver failures are verdicts ("numerically inconclusive"), never tracebacks.
+inconclusive.  ``check --method all`` decides by the correct certificate and the spectrum; Theorem 1
+(infeasible for every gain, errata 5) is reported beside them.  Solver failures are verdicts ("numerically inconclusive"), never tracebacks.
 """
 
 from __future__ import annotations
@@ -104,7 +105,8 @@ def cmd_check(args) -> int:
         r = check_theorem1(gains, delays, uncertain, unc=unc)
         doc["theorem1"] = r.as_dict()
         lines.append(r.summary())
-        ok = ok and r.verdict == "feasible"
+        if methods == ("theorem1",):  # with other methods, Theorem 1 is reported but does not decide
+            ok = ok and r.verdict == "feasible"
     if "certificate" in methods:
         doc["certificate"] = {}
         for s in strengths:

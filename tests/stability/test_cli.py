@@ -57,3 +57,9 @@ def test_subcommands_exist():
     for cmd in ("check", "margin", "synthesize"):
         args = parser.parse_args(["stability", cmd])
         assert callable(args.func)
+
+
+def test_check_all_certified_set_exits_0(capsys):
+    code, out, _ = run(["stability", "check", "--gains", "damped", "--strength", "frozen"], capsys)
+    assert code == 0
+    assert "Theorem 1 as printed" in out and "infeasible" in out and "frozen certificate" in out
