@@ -193,8 +193,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     data["tau_e"] = np.zeros_like(data["tau_l"])
     for name in ("T_l", "T_r"):
         data[name] = systems.loggers[name].FindLog(context).data().T[:, 0]
-    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
-                               fault if stop_reason == "fault" else "")
+    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], "")
+    if stop_reason != "completed":       # a stopped run is not judged converged/bounded
+        metrics["verdict"] = stop_reason
+        metrics["fault"] = fault
     ticks = {side: arms[side].tick_times() for side in SIDES}
     costs = np.asarray(compute)
     stats = {"mode": "hardware", "sim_time": sim_time, "stop_reason": stop_reason, "fault": fault,
