@@ -173,7 +173,8 @@ def cmd_synthesize(args) -> int:
     doc, lines, ok = {}, [], True
     for system in systems:
         log = None if args.json else (lambda s, system=system: print(f"[{system}] {s}", flush=True))
-        res = synthesize(delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log)
+        res = synthesize(delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
+                         n_frozen=None if args.exhaustive else 24)
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
         preset_path, json_path = save_synthesis(res, name, args.out)
         doc[system] = res.as_dict()
@@ -217,6 +218,8 @@ def register(subparsers) -> None:
     syn.add_argument("--out", help="output directory (default: the package's presets/gains)")
     syn.add_argument("--name", help="preset name (default certified / certified-uncertain)")
     syn.add_argument("--quick", action="store_true", help="a small grid (for tests)")
+    syn.add_argument("--exhaustive", action="store_true",
+                     help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")
     syn.add_argument("--json", action="store_true")
     syn.set_defaults(func=cmd_synthesize)

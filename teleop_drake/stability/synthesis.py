@@ -153,6 +153,7 @@ class SynthesisResult:
     n_frozen: int
     n_global: int
     seconds: float
+    n_frozen_tried: int = 0
 
     def best(self):
         return self.ranked[0] if self.ranked else None
@@ -160,16 +161,19 @@ class SynthesisResult:
     def as_dict(self) -> dict:
         return {"uncertain": self.uncertain, "delays": dc.asdict(self.delays), "n_candidates": self.n_candidates,
                 "n_spectrum_stable": self.n_spectrum_stable, "n_frozen_certified": self.n_frozen,
-                "n_global_certified": self.n_global, "seconds": self.seconds,
+                "n_global_certified": self.n_global, "n_frozen_tried": self.n_frozen_tried,
+                "seconds": self.seconds,
                 "ranked": [c.as_dict() for c in self.ranked]}
 
 
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
-               unc=None, candidates: list | None = None, confirm_grid: int = 3) -> SynthesisResult:
+               unc=None, candidates: list | None = None, confirm_grid: int = 3,
+               n_frozen: int | None = 24) -> SynthesisResult:
     """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress;
     ``candidates``: explicit LoopGains list instead of the grid; ``confirm_grid``: points per delay
-    axis of the constant-delay spectrum confirmation."""
+    axis of the constant-delay spectrum confirmation; ``n_frozen``: stop certifying (frozen) after
+    this many successes, candidates being tried best-abscissa first (None: try all)."""
     start = time.perf_counter()
     delays = delays or DelayBounds()
     unc = unc or default_uncertainty()
@@ -181,14 +185,22 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
         if a < 0:
             stable.append(Candidate(g, a))
     say(f"spectrum at the bounds: {len(stable)}/{len(cands)} stable")
-    frozen = []
+    # frozen certificate in order of performance (spectral abscissa), until n_frozen are certified;
+    # the n_global most strongly damped stable sets are always tried (global needs large |f22|)
+    stable.sort(key=lambda c: c.abscissa)
+    heavy = sorted(stable, key=lambda c: (c.gains.local[1], c.abscissa))[:n_global]
+    frozen, tried = [], 0
     for c in stable:
+        if n_frozen is not None and len(frozen) >= n_frozen and c not in heavy:
+            continue
+        tried += 1
         r = certify(c.gains, "frozen", delays, uncertain, unc=unc)
         c.frozen = r.as_dict()
         if r.certified:
             c.strength, c.margin = "frozen", r.margin
             frozen.append(c)
-    say(f"frozen-inertia certificate: {len(frozen)}/{len(stable)} certified")
+    say(f"frozen-inertia certificate: {len(frozen)}/{tried} tried certified "
+        f"(tried in order of spectral abscissa{'' if n_frozen is None else f', up to {n_frozen} certified'})")
     # global certificate for the strongest-damped frozen sets (global needs large |f22|) and the best ranked
     frozen.sort(key=Candidate.sort_key)
     pool = sorted(frozen, key=lambda c: c.gains.local[1])[:n_global]
@@ -220,7 +232,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     confirmed.sort(key=Candidate.sort_key)
     rest = [c for c in ranked if c not in confirmed]
     return SynthesisResult(uncertain, delays, confirmed + rest, len(cands), len(stable), len(frozen), n_glob,
-                           time.perf_counter() - start)
+                           time.perf_counter() - start, tried)
 
 
 def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str | None = None):
