@@ -50,8 +50,11 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
 
     Scalar: the 4 corners.  Matrix (n = 2): both scalar extremes a I, b I and the rank-one extreme
     points; after a common rotation theta_l's rank-one direction is e1 and the other's direction is
-    any point (c, s) of the unit circle, covered by the ``n_poly`` vertices of a circumscribing polygon.
+    any point (c, s) of the unit circle, covered by the ``n_poly`` vertices of a circumscribing polygon
+    (``n_poly`` even; only the vertices with s > 0 are kept, the others being mirror images).
     """
+    if n_poly < 4 or n_poly % 2:
+        raise ConfigError("n_poly", f"must be an even number >= 4, got {n_poly!r}")
     a, b = theta_min, theta_max
     if not matrix:
         return list(itertools.product((a, b), (a, b)))
@@ -62,6 +65,10 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
     radius = 1.0 / math.cos(math.pi / n_poly)
     for k in range(n_poly):
         ang = 2 * math.pi * (k + 0.5) / n_poly
+        if ang > math.pi:
+            # the mirror image (c, -s) is congruent to (c, s) by the common reflection diag(1, -1), which
+            # fixes e1 and every P (x) I_2: its LMI holds iff the upper one does
+            continue
         pairs.append((e1, _rank_one(a, b, radius * math.cos(ang), radius * math.sin(ang))))
     return pairs
 

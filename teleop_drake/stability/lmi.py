@@ -202,14 +202,18 @@ def _solve_once(E, vertices, h, block, solver_opts):
                          [expand(x.value) for x in R_s])
 
 
+_SVEC_IDX: dict = {}
+
+
 def _svec(M):
     """Clarabel's PSD-triangle vector of a symmetric matrix: upper triangle by columns, off-diagonals x sqrt 2."""
     m = M.shape[0]
-    iu = np.triu_indices(m)
-    # column-major upper triangle: sort by (col, row)
-    order = np.lexsort((iu[0], iu[1]))
-    rows, cols = iu[0][order], iu[1][order]
-    w = np.where(rows == cols, 1.0, math.sqrt(2.0))
+    if m not in _SVEC_IDX:
+        iu = np.triu_indices(m)
+        order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle: sort by (col, row)
+        rows, cols = iu[0][order], iu[1][order]
+        _SVEC_IDX[m] = (rows, cols, np.where(rows == cols, 1.0, math.sqrt(2.0)))
+    rows, cols, w = _SVEC_IDX[m]
     return M[rows, cols] * w
 
 

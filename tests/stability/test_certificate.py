@@ -36,7 +36,7 @@ def test_reduced_coordinates_match_full_model():
 
 def test_theta_pairs_cover_extreme_points():
     pairs = theta_pairs(2.0, 10.0, matrix=True, n_poly=16)
-    assert len(pairs) == 8 + 16
+    assert len(pairs) == 8 + 8  # upper half of the 16-gon (the rest are mirror images)
     for tl, tr in pairs:
         assert np.linalg.eigvalsh(tl)[0] > 0 and np.linalg.eigvalsh(tr)[0] > 0
 
@@ -74,3 +74,24 @@ def test_smaller_delay_bounds_keep_certificate():
 def test_bad_strength():
     with pytest.raises(ValueError, match="strength"):
         certify(DAMPED, "strongest")
+
+
+def test_mirror_vertices_redundant():
+    """The lower-half polygon vertices hold automatically: a certificate from the reduced set verifies on all 16."""
+    from teleop_drake.stability.certificate import _rank_one, teleop_problem
+    from teleop_drake.stability.lmi import _scale_problem, _solve_once_direct, verify
+    unc = default_uncertainty()
+    a, b = unc.theta_nominal
+    prob = teleop_problem(STRONG, DelayBounds(), theta_pairs(a, b, True, 16), [-200.0], [-200.0], n=2)
+    E, V = _scale_problem(prob, prob.scalings[0])
+    status, sol = _solve_once_direct(E, V, prob.h, 2, {})
+    t, P, S, R = sol
+    assert t > 0
+    import math
+    e1 = _rank_one(a, b, 1.0, 0.0)
+    r = 1 / math.cos(math.pi / 16)
+    lower = [(e1, _rank_one(a, b, r * math.cos(x), r * math.sin(x)))
+             for x in [2 * math.pi * (k + 0.5) / 16 for k in range(16)] if x > math.pi]
+    full = teleop_problem(STRONG, DelayBounds(), lower, [-200.0], [-200.0], n=2)
+    E2, V2 = _scale_problem(full, prob.scalings[0])
+    assert verify(E2, V2, P, S, R, prob.h)[0]
