@@ -308,7 +308,8 @@ def _solve_once_direct(E, vertices, h, block, solver_opts):
     q[it] = -1.0
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.max_iter = int(solver_opts.get("max_iter", 400))
+    for key, value in solver_opts.items():  # e.g. max_iter, tol_gap_rel, verbose
+        setattr(settings, key, value)
     solver = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), q, A, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
