@@ -68,6 +68,7 @@ def row(preset_name, system, claim, delays, sim=True, quick=False):
 
 
 def markdown(rows, delays) -> str:
+    """Table II side by side as a Markdown table."""
     head = (f"Delay bounds h = {delays.h_l:g}/{delays.h_r:g} s, mu = {delays.mu_l:g}/{delays.mu_r:g}.\n\n"
             "| preset | gains (f21, f22, f23, f24) | system | paper's claim | Theorem 1 (as printed) | "
             "frozen-inertia cert. | global cert. | largest certified h (frozen) | largest certified h (global) | "
@@ -84,6 +85,7 @@ def markdown(rows, delays) -> str:
 
 
 def plots(rows, delays, out_dir, quick=False):
+    """Abscissa vs round-trip delay, certified (h, mu) region, abscissa over the (T_l, T_r) grid."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -152,6 +154,7 @@ def plots(rows, delays, out_dir, quick=False):
 
 
 def main(argv=None) -> int:
+    """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=os.path.join("out", "table2"))
     ap.add_argument("--quick", action="store_true", help="coarser bisections and plots, 20 s simulations")

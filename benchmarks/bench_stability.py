@@ -29,6 +29,7 @@ STRONG = LoopGains.symmetric(-10, -200, -0.5, -0.01)
 
 
 def best_of(fn, repeat):
+    """Best wall time of ``repeat`` calls, and the last result."""
     times, out = [], None
     for _ in range(repeat):
         t = time.perf_counter()
@@ -38,6 +39,7 @@ def best_of(fn, repeat):
 
 
 def main(argv=None) -> int:
+    """Command-line entry point."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--synthesis", action="store_true", help="also time a full synthesis (minutes)")

@@ -124,9 +124,11 @@ class CertificateResult:
 
     @property
     def certified(self) -> bool:
+        """True iff the verdict is ``certified`` (re-verified in double precision)."""
         return self.verdict == CERTIFIED
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return {"strength": self.strength, "verdict": self.verdict, "uncertain": self.uncertain,
                 "h_l": self.delays.h_l, "h_r": self.delays.h_r, "mu_l": self.delays.mu_l,
                 "mu_r": self.delays.mu_r, "margin": self.margin, "seconds": self.seconds,
@@ -134,6 +136,7 @@ class CertificateResult:
                 "cells": [{"theta": c[0], "verdict": c[1], "margin": c[2]} for c in self.cells]}
 
     def summary(self) -> str:
+        """One-line human-readable verdict."""
         d = self.delays
         s = (f"{self.strength} certificate ({'uncertain' if self.uncertain else 'nominal'}, h = {d.h_l:g}/{d.h_r:g}, "
              f"mu = {d.mu_l:g}/{d.mu_r:g}): {self.verdict}")

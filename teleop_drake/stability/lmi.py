@@ -105,9 +105,11 @@ class LKResult:
 
     @property
     def certified(self) -> bool:
+        """True iff the verdict is ``certified`` (re-verified in double precision)."""
         return self.verdict == CERTIFIED
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return {"verdict": self.verdict, "margin": self.margin, "max_rel_eig": self.max_rel_eig,
                 "cond_P": self.cond_P, "status": self.status, "scaling": self.scaling,
                 "seconds": self.seconds, "n_lmis": self.n_lmis, "detail": self.detail}

@@ -217,6 +217,7 @@ class VertexSpectra:
     structural_ok: bool
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return {"T_l": self.T_l, "T_r": self.T_r, "abscissa": self.abscissa, "seconds": self.seconds,
                 "structural_zero_per_joint": self.structural_ok,
                 "worst_vertex": dc.asdict(self.worst_vertex) if self.worst_vertex else None,

@@ -55,9 +55,11 @@ class Candidate:
     simulation: dict = dc.field(default_factory=dict)
 
     def sort_key(self):
+        """Ranking key: strength (global first), slowest non-structural root, margin."""
         return (-STRENGTH_RANK[self.strength], self.abscissa, -(self.margin if math.isfinite(self.margin) else 0))
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return {"gains": {"local": list(self.gains.local), "remote": list(self.gains.remote)},
                 "label": self.gains.label(), "strength": self.strength, "margin": self.margin,
                 "abscissa_at_bounds": self.abscissa, "spectrum_grid_max_abscissa": self.spectrum_grid_max,
@@ -156,9 +158,11 @@ class SynthesisResult:
     n_frozen_tried: int = 0
 
     def best(self):
+        """The best confirmed candidate, or None."""
         return self.ranked[0] if self.ranked else None
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return {"uncertain": self.uncertain, "delays": dc.asdict(self.delays), "n_candidates": self.n_candidates,
                 "n_spectrum_stable": self.n_spectrum_stable, "n_frozen_certified": self.n_frozen,
                 "n_global_certified": self.n_global, "n_frozen_tried": self.n_frozen_tried,

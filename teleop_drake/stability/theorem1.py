@@ -74,9 +74,11 @@ class Theorem1Result:
     block22_at_solution: tuple = ()
 
     def as_dict(self) -> dict:
+        """JSON-ready dictionary of the result."""
         return dc.asdict(self)
 
     def summary(self) -> str:
+        """One-line human-readable verdict."""
         return (f"Theorem 1 as printed ({self.n_vertices} vertices, {self.n_lmis} distinct LMIs): {self.verdict} "
                 f"(solver: {self.solver_status}, margin t* = {self.margin:.3g}). Reason: {self.reason}")
 
