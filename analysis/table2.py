@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from teleop_drake.gains import load_gains, preset_names  # noqa: E402
-from teleop_drake.stability.certificate import certify, max_certified_h  # noqa: E402
+from teleop_drake.stability.certificate import certify, h_is_capped, max_certified_h  # noqa: E402
 from teleop_drake.stability.model import LoopGains  # noqa: E402
 from teleop_drake.stability.spectrum import delay_margin, vertex_spectra  # noqa: E402
 from teleop_drake.stability.synthesis import confirm_by_simulation  # noqa: E402
@@ -50,9 +50,11 @@ def row(preset_name, system, claim, delays, sim=True, quick=False):
         out[strength] = certify(gains, strength, delays, uncertain).verdict
     d, _, _ = max_certified_h(gains, "frozen", delays, uncertain, rel_tol=0.05 if quick else 0.02)
     out["frozen_h"] = (d.h_l, d.h_r) if d else (0.0, 0.0)
+    out["frozen_h_capped"] = h_is_capped(d, delays)
     if out["global"] == "certified" and not quick:
         d, _, _ = max_certified_h(gains, "global", delays, uncertain, rel_tol=0.05)
         out["global_h"] = (d.h_l, d.h_r) if d else (0.0, 0.0)
+        out["global_h_capped"] = h_is_capped(d, delays)
     else:
         out["global_h"] = None
     vs = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain)
@@ -76,8 +78,9 @@ def markdown(rows, delays) -> str:
             "|" + "---|" * 12 + "\n")
     lines = []
     for r in rows:
-        fh = f"{r['frozen_h'][0]:.3g}/{r['frozen_h'][1]:.3g}"
-        gh = f"{r['global_h'][0]:.3g}/{r['global_h'][1]:.3g}" if r["global_h"] else "-"
+        fh = ("&ge; " if r.get("frozen_h_capped") else "") + f"{r['frozen_h'][0]:.3g}/{r['frozen_h'][1]:.3g}"
+        gh = (("&ge; " if r.get("global_h_capped") else "") + f"{r['global_h'][0]:.3g}/{r['global_h'][1]:.3g}"
+              if r["global_h"] else "-")
         rt = f"{r['round_trip_margin']:.3g} s" + (" (>= scan limit)" if r["round_trip_margin"] >= 4.0 else "")
         lines.append(f"| {r['preset']} | {r['gains']} | {r['system']} | {r['claim']} | {r['theorem1']} | "
                      f"{r['frozen']} | {r['global']} | {fh} | {gh} | {r['abscissa']:.4g} | {rt} | {r['simulation']} |")

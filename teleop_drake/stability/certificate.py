@@ -214,9 +214,11 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
 
 
 def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
-                    uncertain: bool = False, rel_tol: float = 0.02, unc=None, **kw):
+                    uncertain: bool = False, rel_tol: float = 0.02, unc=None, max_factor: float = 64.0, **kw):
     """Largest certified delay bound at the given mu by bisection on a common factor of (h_l, h_r)
-    (theory.md section 2).  Returns (DelayBounds certified or None, CertificateResult or None, solves)."""
+    (theory.md section 2).  Returns (DelayBounds certified or None, CertificateResult or None, solves).
+    The search stops at ``max_factor`` times the given bounds: a result equal to that cap means
+    "certified at least up to here" (see :func:`h_is_capped`)."""
     from .lmi import bisect_h  # noqa: F401  (same bracketing logic, on whole certificates)
 
     delays = delays or DelayBounds()
@@ -232,7 +234,7 @@ def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBou
     if r.certified:
         lo = 1.0
         f = 1.0
-        while f < 64:
+        while f < max_factor:
             f *= 2
             if run(f).certified:
                 lo = f
@@ -259,3 +261,9 @@ def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBou
         else:
             hi = mid
     return delays.scaled(lo), run(lo), len(cache)
+
+
+def h_is_capped(certified: DelayBounds | None, delays: DelayBounds | None = None, max_factor: float = 64.0) -> bool:
+    """True when :func:`max_certified_h` stopped at its cap (the certified h is a lower bound only)."""
+    delays = delays or DelayBounds()
+    return certified is not None and certified.h_l >= max_factor * delays.h_l * (1 - 1e-9)

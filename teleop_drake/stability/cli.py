@@ -131,7 +131,7 @@ def cmd_check(args) -> int:
 @_guard
 def cmd_margin(args) -> int:
     """Largest certified delay bound at the given mu, and the exact constant round-trip delay margin."""
-    from .certificate import max_certified_h
+    from .certificate import h_is_capped, max_certified_h
     from .spectrum import delay_margin
 
     preset, gains, uncertain = _load(args)
@@ -144,9 +144,11 @@ def cmd_margin(args) -> int:
         strengths = ("frozen", "global") if args.strength == "all" else (args.strength,)
         for s in strengths:
             d, res, solves = max_certified_h(gains, s, delays, uncertain, rel_tol=args.rel_tol)
+            capped = h_is_capped(d, delays)
             doc["certified"][s] = {"h_l": d.h_l if d else 0.0, "h_r": d.h_r if d else 0.0, "solves": solves,
-                                   "margin": res.margin if res else None}
-            lines.append(f"{s} certificate: largest certified h = {d.h_l:.4g}/{d.h_r:.4g} s ({solves} certificate runs)"
+                                   "margin": res.margin if res else None, "search_cap_reached": capped}
+            lines.append(f"{s} certificate: largest certified h {'>=' if capped else '='} {d.h_l:.4g}/{d.h_r:.4g} s "
+                         f"({solves} certificate runs{', search cap' if capped else ''})"
                          if d else f"{s} certificate: no certified h >= 1e-4 x the bounds ({solves} runs)")
             found = found or d is not None
     if args.method in ("spectrum", "all"):

@@ -197,6 +197,9 @@ def loop_spectrum(gains: LoopGains, T_l: float, T_r: float, theta_l, theta_r, be
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
             raise ConfigError(name, f"must be a nonnegative delay, got {val!r}")
     a0, a_tl, a_tr = full_dde(gains, theta_l, theta_r, beta_l, beta_r, n=n)
+    # long delays carry many oscillations per delay interval: raise the collocation degree with T
+    # (N = 40 is converged at T = 0.8 s; checked against N = 96-120 in the tests)
+    N = int(max(N if max(T_l, T_r) > 0.1 else min(N, 20), 20 + 25 * max(T_l, T_r)))
     th = max(np.max(np.abs(np.atleast_1d(theta_l))), np.max(np.abs(np.atleast_1d(theta_r))))
     scale = np.ones(6 * n)
     for blk in (2, 5):  # p ~ q_dot / theta: balance
@@ -280,8 +283,7 @@ def delay_margin(gains: LoopGains, uncertain: bool = False, tau_max: float = 4.0
     ``tau_max`` then bisects the first crossing; returns ``tau_max`` if none is found (inf is not claimed),
     0.0 if unstable even without delay."""
     def absc(tau):
-        n_eff = int(min(N, max(12, 12 + 40 * tau)))  # short delays need few collocation points
-        return vertex_spectra(gains, tau / 2, tau / 2, uncertain, unc=unc, N=n_eff).abscissa
+        return vertex_spectra(gains, tau / 2, tau / 2, uncertain, unc=unc, N=N).abscissa
 
     if absc(0.0) >= 0:
         return 0.0

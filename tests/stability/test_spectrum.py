@@ -97,3 +97,12 @@ def test_abscissa_grid_depends_on_round_trip():
     grid = abscissa_grid(LoopGains.symmetric(-1, -50, -0.5, -0.01), [0.0, 0.4, 0.8], N=32)
     assert grid.shape == (3, 3) and np.all(grid < 0)
     assert grid[0, 2] == pytest.approx(grid[1, 1], abs=1e-8) == grid[2, 0]
+
+
+def test_collocation_converged_at_paper_and_long_delays():
+    g = LoopGains.symmetric(-1, -50, -0.5, -0.01)
+    for T in (0.8, 5.0):
+        a = loop_spectrum(g, T, T, 1425.0, 1425.0, N=40).roots[:3]
+        b = loop_spectrum(g, T, T, 1425.0, 1425.0, N=160).roots[:3]
+        assert np.allclose(sorted(a, key=lambda z: (z.real, z.imag)), sorted(b, key=lambda z: (z.real, z.imag)),
+                           atol=1e-8)
