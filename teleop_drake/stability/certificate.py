@@ -37,6 +37,7 @@ from .model import IDX, XI, ZETA, LoopGains, reduced_system, selector
 from .uncertainty import DelayBounds, beta_bounds, default_uncertainty
 
 STRENGTHS = ("global", "global-scalar", "frozen")
+MU_FLOOR = 1e-6
 
 
 def _rank_one(a: float, b: float, c: float, s: float) -> np.ndarray:
@@ -94,8 +95,11 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     E = selector(ZETA, n)
     sel_vl, sel_vr = selector(["v_l"], n), selector(["v_r"], n)
     sel_etal, sel_etar = selector(["eta_l"], n), selector(["eta_r"], n)
-    rates_l = sorted({-delays.mu_l, delays.mu_l})
-    rates_r = sorted({-delays.mu_r, delays.mu_r})
+    # mu = 0 (constant delays) makes Clarabel fail numerically on this problem; certifying the slightly
+    # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
+    mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
+    rates_l = [-mu_l, mu_l]
+    rates_r = [-mu_r, mu_r]
     vertices = []
     for (tl, tr), bl, br, dl, dr in itertools.product(theta_pairs_list, sorted(set(beta_l_range)),
                                                        sorted(set(beta_r_range)), rates_l, rates_r):

@@ -360,14 +360,17 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
     opts.update(solver_opts or {})
     statuses = []
     best_bad = None
-    for k, scale in enumerate(problem.scalings):
+    attempts = [(k, s, opts) for k, s in enumerate(problem.scalings)]
+    if backend == "clarabel":  # second pass without Clarabel's equilibration (helps on numerical errors)
+        attempts += [(k, s, {**opts, "equilibrate_enable": False}) for k, s in enumerate(problem.scalings)]
+    for k, scale, run_opts in attempts:
         E, vertices = _scale_problem(problem, scale)
         try:
-            status, sol = solve_once(E, vertices, problem.h, problem.block, opts)
+            status, sol = solve_once(E, vertices, problem.h, problem.block, run_opts)
         except Exception as exc:  # solver failure: a verdict, never a traceback
             statuses.append(f"scaling {k}: solver error {type(exc).__name__}: {str(exc)[:120]}")
             continue
-        statuses.append(f"scaling {k}: {status}")
+        statuses.append(f"scaling {k}{'' if run_opts is opts else ' (no equilibration)'}: {status}")
         if sol is None:
             continue
         t_star, P, S, R = sol

@@ -95,3 +95,14 @@ def test_mirror_vertices_redundant():
     full = teleop_problem(STRONG, DelayBounds(), lower, [-200.0], [-200.0], n=2)
     E2, V2 = _scale_problem(full, prob.scalings[0])
     assert verify(E2, V2, P, S, R, prob.h)[0]
+
+
+def test_certified_h_monotone_in_mu():
+    """|T'| <= 0 is a subset of |T'| <= 0.72: the certified h cannot shrink when mu decreases."""
+    from teleop_drake.stability.certificate import max_certified_h
+
+    d72, _, _ = max_certified_h(PAPER, "frozen", DelayBounds(), rel_tol=0.05)
+    d0, _, _ = max_certified_h(PAPER, "frozen", DelayBounds(0.8, 0.79, 0.0, 0.0), rel_tol=0.05)
+    assert d72 is not None and d0 is not None
+    assert 1e-3 < d72.h_l < 0.02  # milliseconds, against the paper's 0.8 s
+    assert d0.h_l >= d72.h_l * 0.95
