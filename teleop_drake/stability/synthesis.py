@@ -145,7 +145,8 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
 
 @dc.dataclass
 class SynthesisResult:
-    """Ranked candidates and the run's statistics."""
+    """The returned sets (``ranked``: certified and confirmed by spectrum and simulation, best first),
+    the certified-but-unconfirmed rest (``unconfirmed``) and the run's statistics."""
 
     uncertain: bool
     delays: DelayBounds
@@ -156,6 +157,7 @@ class SynthesisResult:
     n_global: int
     seconds: float
     n_frozen_tried: int = 0
+    unconfirmed: list = dc.field(default_factory=list)
 
     def best(self):
         """The best confirmed candidate, or None."""
@@ -167,7 +169,8 @@ class SynthesisResult:
                 "n_spectrum_stable": self.n_spectrum_stable, "n_frozen_certified": self.n_frozen,
                 "n_global_certified": self.n_global, "n_frozen_tried": self.n_frozen_tried,
                 "seconds": self.seconds,
-                "ranked": [c.as_dict() for c in self.ranked]}
+                "ranked": [c.as_dict() for c in self.ranked],
+                "certified_not_confirmed": [c.as_dict() for c in self.unconfirmed]}
 
 
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
@@ -235,8 +238,8 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
                                                                         c.simulation.get("confirmed"))]
     confirmed.sort(key=Candidate.sort_key)
     rest = [c for c in ranked if c not in confirmed]
-    return SynthesisResult(uncertain, delays, confirmed + rest, len(cands), len(stable), len(frozen), n_glob,
-                           time.perf_counter() - start, tried)
+    return SynthesisResult(uncertain, delays, confirmed, len(cands), len(stable), len(frozen), n_glob,
+                           time.perf_counter() - start, tried, rest)
 
 
 def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str | None = None):
@@ -249,7 +252,7 @@ def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str | Non
     json_path = os.path.join(out_dir, f"{preset_name}.synthesis.json") if out_dir != str(GAINS_DIR) else None
     best = result.best()
     preset_path = None
-    if best is not None and best.spectrum_grid_max < 0:
+    if best is not None:
         desc = (f"Synthesised by teleop-drake stability synthesize ({'uncertain' if result.uncertain else 'nominal'} "
                 f"system, grid of {result.n_candidates} symmetric gain sets): {best.gains.label()}")
         preset = gains_preset(best.gains, preset_name, desc, best.certificate_text(result.uncertain, result.delays))
