@@ -12,7 +12,7 @@ TWO = [LoopGains.symmetric(-1, -12, -1.5, -0.01), LoopGains.symmetric(-1, -50, -
 
 
 def test_tiny_grid_synthesis(tmp_path):
-    res = synthesize(candidates=TWO, n_global=1, n_confirm=1, simulate_duration=5.0, confirm_grid=2)
+    res = synthesize(candidates=TWO, n_global=1, n_confirm=1, simulate_duration=20.0, confirm_grid=2)
     assert res.n_candidates == 2 and res.n_spectrum_stable == 1
     labels = [c.gains.label() for c in res.ranked]
     assert "(-1, -12, -1.5, -0.01)" not in labels  # Table II: unstable, rejected
