@@ -172,6 +172,16 @@ def _percentiles(values) -> dict:
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(np.max(v))}
 
 
+def divergence_kind(reason: str) -> str:
+    """Which bound a diverged run broke: position (|q| > q_bound: a drift past the rig's 2π limit),
+    velocity (|q̇| > v_bound: an oscillatory blow-up), or other (non-finite state, integrator failure)."""
+    if reason.startswith("|q|"):
+        return "position bound"
+    if reason.startswith("|q̇|"):
+        return "velocity bound"
+    return "other"
+
+
 def summarize(records) -> dict:
     """Per label: counts (runs, failed, converged, bounded, diverged), fraction converged / not
     diverged, and median / 95th percentile / max of MSE(e_k) and max|e_k| per joint (Table III metrics).
@@ -190,6 +200,11 @@ def summarize(records) -> dict:
              "converged": verdicts.count("converged"), "bounded": verdicts.count("bounded"),
              "diverged": verdicts.count("diverged"),
              "diverged_seeds": [r["seed"] for r in ok if r["metrics"].get("verdict") == "diverged"]}
+        s["diverged_by"] = {}
+        for r in ok:
+            if r["metrics"].get("verdict") == "diverged":
+                kind = divergence_kind(r["metrics"].get("diverged_reason", ""))
+                s["diverged_by"][kind] = s["diverged_by"].get(kind, 0) + 1
         s["fraction_converged"] = s["converged"] / len(rs) if rs else float("nan")
         s["fraction_not_diverged"] = (s["converged"] + s["bounded"]) / len(rs) if rs else float("nan")
         for k in range(n_joints):
@@ -206,7 +221,7 @@ def summary_markdown(summary: dict) -> str:
     """The Monte Carlo summary as a Markdown table (one row per controller / gain set)."""
     head = ("| controller / gains | runs | failed | converged | bounded | diverged | frac. converged "
             "| frac. not diverged | MSE(e1) median / p95 | MSE(e2) median / p95 | max e1 median / p95 "
-            "| max e2 median / p95 | final max abs e median / p95 |")
+            "| max e2 median / p95 | final max abs e median / p95 | diverged by |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
 
     def mp(d):
@@ -216,7 +231,8 @@ def summary_markdown(summary: dict) -> str:
         lines.append(f"| {label} | {s['runs']} | {s['failed']} | {s['converged']} | {s['bounded']} | {s['diverged']} "
                      f"| {s['fraction_converged']:.2f} | {s['fraction_not_diverged']:.2f} "
                      f"| {mp(s.get('mse_e1'))} | {mp(s.get('mse_e2'))} | {mp(s.get('max_e1'))} "
-                     f"| {mp(s.get('max_e2'))} | {mp(s.get('final_error'))} |")
+                     f"| {mp(s.get('max_e2'))} | {mp(s.get('final_error'))} "
+                     f"| {', '.join(f'{k}: {v}' for k, v in s['diverged_by'].items()) or '-'} |")
     return "\n".join(lines)
 
 

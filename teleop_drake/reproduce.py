@@ -208,15 +208,22 @@ def drift_metrics(arrays: dict) -> dict:
 
 
 def integral_time_constant(arrays: dict, t_start: float = 60.0) -> dict:
-    """Decay rate of max|e_k| after ``t_start`` (forces constant there) fitted on a log scale (errata 8)."""
+    """Decay of max_k |e_k| after ``t_start`` (forces constant there), fitted on a log scale while
+    the error is above 1e-5 rad (errata 8), and the time after which it stays below E_TOL."""
+    from .metrics import E_TOL
+
     t = arrays["t"]
     e = np.max(np.abs(arrays["q_l"] - arrays["q_r"]), axis=1)
-    sel = (t >= t_start) & (e > 0) & np.isfinite(e)
+    sel = (t >= t_start) & (e > 1e-5) & np.isfinite(e)
     if sel.sum() < 10:
-        return {"rate": float("nan"), "time_constant": float("nan")}
+        return {"rate": float("nan"), "time_constant": float("nan"), "e_start": float("nan"),
+                "e_end": float(e[-1]) if len(e) else float("nan"), "t_converged": float("nan")}
     slope, _ = np.polyfit(t[sel], np.log(e[sel]), 1)
+    above = np.nonzero(e > E_TOL)[0]
+    t_conv = float(t[above[-1] + 1]) if len(above) and above[-1] + 1 < len(t) else (
+        float(t[0]) if not len(above) else float("nan"))
     return {"rate": float(slope), "time_constant": float(-1.0 / slope) if slope < 0 else float("inf"),
-            "e_start": float(e[sel][0]), "e_end": float(e[sel][-1]), "t_end": float(t[-1])}
+            "e_start": float(e[sel][0]), "e_end": float(e[-1]), "t_end": float(t[-1]), "t_converged": t_conv}
 
 
 def table3_markdown(records: dict, sets: list) -> str:
@@ -244,6 +251,10 @@ def table3_markdown(records: dict, sets: list) -> str:
                 p = PAPER_TABLE3[key]
                 lines.append(f"| 1 (paper, as printed) | {label} | {p[0]} | {p[1]} | {p[2]} | {p[3]} | | | | | |")
     return "\n".join(lines)
+
+
+def _kinds(counts: dict) -> str:
+    return ", ".join(f"{k}: {v}" for k, v in counts.items()) or "none"
 
 
 def _get(records, key):
@@ -335,11 +346,16 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
     lr = _get(records, "long/certified")
     if lr:
         tc = integral_time_constant(lr["arrays"])
-        add("Errata 8: the integral mode is very slow (time constant ≈ 250 s)",
-            "holds" if math.isfinite(tc["time_constant"]) and tc["time_constant"] > 60 else "does not hold",
-            f"{labels['certified']}, scenario 2, {lr['metrics']['end_time']:.0f} s: max abs e decays from "
-            f"{_fmt(tc['e_start'])} rad (t = 60 s) to {_fmt(tc['e_end'])} rad; fitted time constant "
-            f"{_fmt(tc['time_constant'])} s; verdict at the end: {lr['metrics']['verdict']}")
+        slow = math.isfinite(tc["time_constant"]) and tc["time_constant"] > 60
+        add("Errata 8: the integral mode is very slow (errata: time constant ≈ 250 s for the printed gains), "
+            "so 'errors converge to zero' takes minutes of simulated time",
+            ("holds (slow: minutes), with a shorter time constant than the errata's value for the printed gains"
+             if slow and tc["time_constant"] < 200 else "holds") if slow else "does not hold",
+            f"{labels['certified']} (same f24 = f58 = -0.01 as the paper), scenario 2, {lr['metrics']['end_time']:.0f} s: "
+            f"max abs e decays exponentially from {_fmt(tc['e_start'])} rad (t = 60 s) to {_fmt(tc['e_end'])} rad; "
+            f"fitted time constant {_fmt(tc['time_constant'])} s; max abs e stays <= {E_TOL:g} rad only after "
+            f"t = {_fmt(tc['t_converged'])} s; verdict at the end: {lr['metrics']['verdict']}. "
+            "(The paper's gains cannot be run this long in scenario 2: they diverge.)")
     else:
         add("Errata 8: the integral mode is very slow (time constant ≈ 250 s)", "not checked",
             "the long run is skipped in --quick")
@@ -376,8 +392,9 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
             if pd_falls and cert_holds and cert_tracks:
                 verdict = "holds (with the project's gains, not the paper's)"
             elif pd_falls and cert_holds:
-                verdict = ("partly: the rival's links fall and the project's gains hold the payload, but the "
-                           "tracking error has not converged by the end (slow integral mode)")
+                verdict = ("partly: the rival's links fall (to the hanging configuration, where the arms rest and "
+                           "track each other again) and the project's gains hold the payload, but their tracking "
+                           "error has not converged by the end (slow integral mode); the paper's gains diverge")
             elif pd_falls:
                 verdict = "partly: the rival's links fall, but the IDA-PBC does not hold the payload either"
             else:
@@ -391,13 +408,25 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
             "holds" if cert_mc["diverged"] == 0 and cert_mc["failed"] == 0 else "does not hold",
             f"{cert_mc['runs']} draws: {cert_mc['converged']} converged, {cert_mc['bounded']} bounded, "
             f"{cert_mc['diverged']} diverged, {cert_mc['failed']} failed ({plan.mc_scenario}, "
-            f"{plan.mc_duration or 'full'} s)")
+            f"{plan.mc_duration or 60:g} s per run)"
+            + (f"; {cert_mc['runs'] - cert_mc['converged']} did not converge within the run (slow integral mode): "
+               f"final max abs e median {_fmt(cert_mc['final_error']['median'])} rad, p95 "
+               f"{_fmt(cert_mc['final_error']['p95'])} rad" if cert_mc["converged"] < cert_mc["runs"] else ""))
+    pd_mc = mc_summary.get(labels["pd"])
+    if pd_mc:
+        add("Robustness: the rival P+d drifts without passive parts in every draw (Sec. 4.1.2)",
+            "holds" if pd_mc["diverged_by"].get("position bound", 0) + pd_mc["bounded"] == pd_mc["runs"]
+            and pd_mc["diverged"] > 0 else "partly",
+            f"{pd_mc['runs']} draws: diverged by {_kinds(pd_mc['diverged_by'])} (position bound = the teleoperator "
+            f"drifted past the rig's 2π limit), {pd_mc['bounded']} bounded; max abs e1 median "
+            f"{_fmt(pd_mc.get('max_e1', {}).get('median'))} rad: the error stays bounded while both arms drift")
     paper_mc = mc_summary.get(labels["paper"])
     if paper_mc:
-        add("Robustness: the paper's gains (Table II) in the Monte Carlo draws",
-            "do not hold: diverge in every draw" if paper_mc["diverged"] == paper_mc["runs"] else
+        add("Robustness (Remark 2 / Theorem 1): the Table II gains are robustly stable under ±10 % masses and random delays",
+            "does not hold: they diverge in every draw" if paper_mc["diverged"] == paper_mc["runs"] else
             f"diverge in {paper_mc['diverged']} of {paper_mc['runs']} draws",
-            f"{paper_mc['converged']} converged, {paper_mc['bounded']} bounded, {paper_mc['diverged']} diverged")
+            f"{paper_mc['converged']} converged, {paper_mc['bounded']} bounded, {paper_mc['diverged']} diverged "
+            f"(by {_kinds(paper_mc['diverged_by'])}; velocity bound = an oscillatory blow-up, errata 7)")
     return out
 
 
@@ -425,15 +454,15 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
         if not ok:
             continue
         arrays, labs = zip(*ok)
+        longest = max(arrays, key=lambda a: a["t"][-1])
+        figs[f"{scenario}_delays"] = plots.plot_delays(longest, os.path.join(fig_dir, f"{scenario}_delays.png"), formats)
+        figs[f"{scenario}_forces"] = plots.plot_forces(longest, os.path.join(fig_dir, f"{scenario}_forces.png"), formats)
         figs[f"{scenario}_positions"] = plots.plot_positions(
             list(arrays), [f"{lab}" for lab in labs], os.path.join(fig_dir, f"{scenario}_positions.png"), formats)
         figs[f"{scenario}_velocities"] = plots.plot_velocities(
             list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_velocities.png"), formats)
         figs[f"{scenario}_torques"] = plots.plot_torques(
             list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_torques.png"), formats)
-        longest = max(arrays, key=lambda a: a["t"][-1])
-        figs[f"{scenario}_delays"] = plots.plot_delays(longest, os.path.join(fig_dir, f"{scenario}_delays.png"), formats)
-        figs[f"{scenario}_forces"] = plots.plot_forces(longest, os.path.join(fig_dir, f"{scenario}_forces.png"), formats)
     runs = [(records.get(f"payload/{g.key}"), g.label) for g in sets]
     ok = [(r["arrays"], lab) for r, lab in runs if r and r["ok"]]
     if ok:
@@ -552,7 +581,8 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
                   f"{[g.label for g in sets if g.key == 'certified'][0]}, scenario 2, {lr['metrics']['end_time']:.0f} s "
                   f"simulated (the forces are constant after t = 41 s): max abs e = {_fmt(tc['e_start'])} rad at t = 60 s, "
                   f"{_fmt(tc['e_end'])} rad at the end; a log-linear fit after t = 60 s gives a decay rate of "
-                  f"{_fmt(tc['rate'])} 1/s (time constant {_fmt(tc['time_constant'])} s). Run verdict: "
+                  f"{_fmt(tc['rate'])} 1/s (time constant {_fmt(tc['time_constant'])} s); max abs e stays below "
+                  f"{E_TOL:g} rad only after t = {_fmt(tc['t_converged'])} s. Run verdict: "
                   f"{lr['metrics']['verdict']}; final max abs q̇ = {_fmt(lr['metrics']['final_speed_max'])} rad/s.", ""]
     if has["payload"]:
         lines += ["## Payload experiment (Section 4.2 in simulation; Figs. 13-14)", ""]

@@ -73,10 +73,12 @@ def test_process_pool_matches_in_process(tmp_path):
     assert all((tmp_path / p.split("/")[-1]).stat().st_size > 0 for p in paths)
 
 
-def test_dask_local_cluster_loopback():
+@pytest.mark.parametrize("processes", [False, True])
+def test_dask_local_cluster_loopback(processes):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=processes, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
         # by address, as --scheduler ADDRESS does
         with mc.make_executor(scheduler=cluster.scheduler_address) as ex:
             records = mc.monte_carlo({"damped": tiny()}, n_runs=2, base_seed=3, executor=ex, progress=False)

@@ -107,3 +107,17 @@ def test_plans():
     q, f = rp.Plan.make(True), rp.Plan.make(False)
     assert q.mc_runs == 4 and f.mc_runs == 200 and q.long_duration is None and f.long_duration
     assert rp.Plan.make(False, runs=10).mc_runs == 10
+
+
+@pytest.mark.slow
+def test_quick_cli_end_to_end_under_two_minutes(tmp_path):
+    """The exact CI command: ``teleop-drake reproduce --quick`` (4 draws, PNG + SVG) in < 2 min."""
+    import time
+
+    from teleop_drake.cli import main
+
+    start = time.perf_counter()
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
+    assert time.perf_counter() - start < 120
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "teleop-drake reproduce --quick" in text and (tmp_path / "figures" / "montecarlo.svg").is_file()
