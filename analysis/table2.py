@@ -79,6 +79,8 @@ def markdown(rows, delays) -> str:
     lines = []
     for r in rows:
         fh = ("&ge; " if r.get("frozen_h_capped") else "") + f"{r['frozen_h'][0]:.3g}/{r['frozen_h'][1]:.3g}"
+        if r["frozen_h"][0] == 0:
+            fh = "none (down to 1e-4 x bounds)"
         gh = (("&ge; " if r.get("global_h_capped") else "") + f"{r['global_h'][0]:.3g}/{r['global_h'][1]:.3g}"
               if r["global_h"] else "-")
         rt = f"{r['round_trip_margin']:.3g} s" + (" (>= scan limit)" if r["round_trip_margin"] >= 4.0 else "")
