@@ -68,17 +68,34 @@ def certified_preset() -> tuple:
     return "damped", False
 
 
+def _gains_text(preset: str) -> str:
+    from .gains import load_gains
+
+    g = load_gains(preset).local
+    vals = [g.position, g.damping, g.coupling, g.integral]
+    return "f21..f24 = f55..f58 = " + ", ".join(_fmt(v[0]) if len(v) == 1 else str(v) for v in vals) + " (× I)"
+
+
 def gain_sets() -> list:
-    """The three controllers of the comparison: paper gains (Table II), P+d (eqs. 52-53), certified/damped."""
+    """The controllers of the comparison: paper gains (Table II), P+d (eqs. 52-53), and the project's
+    certified gains (``certified-uncertain`` as the main set, plus ``certified`` for nominal masses when
+    both exist), or the ``damped`` preset labelled "not yet certified" when none exists."""
+    from .gains import load_gains, preset_names
+
+    sets = [GainSet("paper", "IDA-PBC, paper gains (Table II as printed)", "ida-pbc", "paper",
+                    "Table II, nominal system; " + _gains_text("paper")),
+            GainSet("pd", "P+d (Islam et al., eqs. 52-53)", "pd", "paper", "k_p = 1.5 I, k_d = 0.5 I")]
     name, certified = certified_preset()
-    third = (GainSet("certified", f"IDA-PBC, {name} gains", "ida-pbc", name,
-                     "certified by the project's stability synthesis") if certified else
-             GainSet("certified", "IDA-PBC, damped gains (not yet certified)", "ida-pbc", "damped",
-                     "errata item 9's gains; no certified preset exists yet"))
-    return [GainSet("paper", "IDA-PBC, paper gains (Table II as printed)", "ida-pbc", "paper",
-                    "Table II, nominal system"),
-            GainSet("pd", "P+d (Islam et al., eqs. 52-53)", "pd", "paper", "k_p = 1.5 I, k_d = 0.5 I"),
-            third]
+    if not certified:
+        sets.append(GainSet("certified", "IDA-PBC, damped gains (not yet certified)", "ida-pbc", "damped",
+                            "errata item 9's gains; no certified preset exists yet; " + _gains_text("damped")))
+        return sets
+    sets.append(GainSet("certified", f"IDA-PBC, {name} gains", "ida-pbc", name,
+                        _gains_text(name) + "; " + load_gains(name).certificate))
+    if name == "certified-uncertain" and "certified" in preset_names():
+        sets.append(GainSet("certified-nominal", "IDA-PBC, certified gains (nominal system)", "ida-pbc", "certified",
+                            _gains_text("certified") + "; " + load_gains("certified").certificate))
+    return sets
 
 
 @dc.dataclass
@@ -333,15 +350,25 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
             f"paper gains: {m['verdict']}" + (f" ({m['diverged_reason']})" if m["diverged"] else "")
             + ". Errata 7: the printed gains are linearly unstable without the passive parts "
             "(too little momentum damping in the light inertia direction).")
-    # 6. certified / damped in scenario 2
-    if s2["certified"]:
-        m = s2["certified"]["metrics"]
-        add(f"Project: {labels['certified']} keep scenario 2 stable (errors and velocities decay)",
-            "holds" if m["verdict"] == "converged" else
-            ("partly: velocities settle, the errors decay only slowly" if m["verdict"] == "bounded"
-             and m["final_speed_max"] <= V_TOL else ("does not hold" if m["diverged"] else "partly (bounded)")),
-            f"verdict {m['verdict']}, final max abs e = {_fmt(m['final_error_max'])} rad, final max abs q̇ = "
-            f"{_fmt(m['final_speed_max'])} rad/s after {m['end_time']:.0f} s")
+    # 6. certified / damped in scenarios 1 and 2
+    for key in ("certified", "certified-nominal"):
+        for scen in ("1", "2"):
+            runs = {k: _get(records, f"table3/scenario{scen}/{k}") for k in labels}
+            r = runs.get(key)
+            if not r:
+                continue
+            m = r["metrics"]
+            extra = ""
+            pd = runs.get("pd")
+            if pd:
+                extra = (f"; MSE(e1), MSE(e2) = {_fmt(m['mse'])} rad² vs P+d {_fmt(pd['metrics']['mse'])} rad²"
+                         f" (P+d/this = {_fmt([a / max(b, 1e-300) for a, b in zip(pd['metrics']['mse'], m['mse'])])})")
+            add(f"Project: {labels[key]} keep scenario {scen} stable (errors and velocities decay)",
+                "holds" if m["verdict"] == "converged" else
+                ("partly: velocities settle, the errors decay only slowly" if m["verdict"] == "bounded"
+                 and m["final_speed_max"] <= V_TOL else ("does not hold" if m["diverged"] else "partly (bounded)")),
+                f"verdict {m['verdict']}, final max abs e = {_fmt(m['final_error_max'])} rad, final max abs q̇ = "
+                f"{_fmt(m['final_speed_max'])} rad/s after {m['end_time']:.0f} s" + extra)
     # 7. integral mode
     lr = _get(records, "long/certified")
     if lr:
@@ -415,8 +442,9 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
     pd_mc = mc_summary.get(labels["pd"])
     if pd_mc:
         add("Robustness: the rival P+d drifts without passive parts in every draw (Sec. 4.1.2)",
-            "holds" if pd_mc["diverged_by"].get("position bound", 0) + pd_mc["bounded"] == pd_mc["runs"]
-            and pd_mc["diverged"] > 0 else "partly",
+            "holds" if pd_mc["diverged_by"].get("position bound", 0) == pd_mc["runs"] else
+            f"partly: {pd_mc['diverged_by'].get('position bound', 0)} of {pd_mc['runs']} draws drifted past 2π "
+            "within the run (short runs cannot show more)",
             f"{pd_mc['runs']} draws: diverged by {_kinds(pd_mc['diverged_by'])} (position bound = the teleoperator "
             f"drifted past the rig's 2π limit), {pd_mc['bounded']} bounded; max abs e1 median "
             f"{_fmt(pd_mc.get('max_e1', {}).get('median'))} rad: the error stays bounded while both arms drift")
@@ -557,9 +585,9 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
               "", "Every number below comes from the simulations of this invocation, except rows marked as the paper's.",
               ""]
     lines += ["## Gain sets", "",
-              "| label | controller | gains | note |", "|---|---|---|---|"]
+              "| label | controller | preset | gains and certificate |", "|---|---|---|---|"]
     for g in sets:
-        lines.append(f"| {g.label} | {g.controller} | {g.gains if g.controller == 'ida-pbc' else 'k_p = 1.5 I, k_d = 0.5 I'} | {g.note} |")
+        lines.append(f"| {g.label} | {g.controller} | {g.gains if g.controller == 'ida-pbc' else '-'} | {_md_escape(g.note)} |")
     lines += ["", f"Verdict criterion: {records and next((r['metrics']['criterion'] for r in records.values() if r['ok']), '')}",
               f"(E_TOL = {E_TOL:g} rad, V_TOL = {V_TOL:g} rad/s). A diverged run stops at the bound; its MSE/max are over "
               "the simulated part only.", ""]

@@ -35,7 +35,8 @@ def test_every_study_run_ran(quick):
     expected |= {f"payload/{k}" for k in ("paper", "pd", "certified")}
     assert expected <= set(outcome.records)
     assert all(r["ok"] for r in outcome.records.values())
-    assert len(outcome.mc_records) == 3 * QUICK_RUNS and all(r["ok"] for r in outcome.mc_records)
+    assert len(outcome.mc_records) == len(rp.gain_sets()) * QUICK_RUNS
+    assert all(r["ok"] for r in outcome.mc_records)
 
 
 def test_paper_gains_diverge_in_scenario2_but_not_scenario1(quick):
@@ -69,7 +70,8 @@ def test_monte_carlo_damped_never_diverges_paper_always(quick):
     _, outcome = quick
     sets = {g.key: g.label for g in rp.gain_sets()}
     s = outcome.mc_summary
-    assert s[sets["certified"]]["diverged"] == 0 and s[sets["certified"]]["failed"] == 0
+    for key in sets.keys() - {"paper", "pd"}:  # certified (or damped) sets
+        assert s[sets[key]]["diverged"] == 0 and s[sets[key]]["failed"] == 0, key
     assert s[sets["paper"]]["diverged"] == QUICK_RUNS
 
 
