@@ -36,7 +36,7 @@ DEFAULT_GRID = {
     "position": (-1.0, -3.0, -10.0),
     "damping": (-25.0, -50.0, -100.0, -200.0),
     "coupling": (-0.1, -0.25, -0.5, -1.0),
-    "integral": (-0.01, -0.03, -0.1),
+    "integral": (-0.01, -0.03, -0.1, -0.3),
 }
 STRENGTH_RANK = {"global": 2, "frozen": 1, "none": 0}
 
