@@ -106,3 +106,10 @@ def test_certified_h_monotone_in_mu():
     assert d72 is not None and d0 is not None
     assert 1e-3 < d72.h_l < 0.02  # milliseconds, against the paper's 0.8 s
     assert d0.h_l >= d72.h_l * 0.95
+
+
+def test_h_cap_flag():
+    from teleop_drake.stability.certificate import h_is_capped
+
+    d = DelayBounds()
+    assert h_is_capped(d.scaled(64.0), d) and not h_is_capped(d.scaled(10.0), d) and not h_is_capped(None, d)
