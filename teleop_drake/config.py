@@ -50,7 +50,7 @@ class SimulationConfig:
     The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1670 for Table I)
     puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I.  ``auto`` (default)
     estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
-    implicit ``radau3`` above STIFF_RATE = 1000 s⁻¹, else the explicit error-controlled
+    implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
     ``runge_kutta3``; both run with relative ``accuracy`` and a ``max_step`` that also bounds the
     spacing of the delay-history samples.
     ``log_period`` 0 logs every integrator step (no extra step boundaries); > 0 logs periodically.
@@ -87,13 +87,15 @@ class TeleopConfig:
     """Everything one run needs: arm, controller and gains, delays, forces, initial state, simulation.
 
     ``forward_delay`` is T_l (local -> remote, seen in e_r = q_r − q_l(t − T_l)); ``backward_delay``
-    is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` is a preset name or YAML path.
+    is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` is a preset name or YAML
+    path; the default ``certified-uncertain`` is the synthesised set whose global certificate covers
+    the ±10 % mass uncertainty that the simulation draws (``teleop-drake stability check``).
     """
 
     name: str = "custom"
     description: str = ""
     controller: str = "ida-pbc"
-    gains: str = "damped"
+    gains: str = "certified-uncertain"
     pd: PdGainsConfig = dc.field(default_factory=PdGainsConfig)
     arm: ArmConfig = dc.field(default_factory=ArmConfig)
     forward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.8, mu=0.72))

@@ -48,7 +48,7 @@ class SimResult:
         return {k: getattr(self, k) for k in TRAJECTORY_KEYS}
 
 
-STIFF_RATE = 1000.0  # 1/s: above it the explicit RK3 is stability-limited, radau3 is faster
+STIFF_RATE = 150.0  # 1/s: above it RK3's steps are stability-limited (< 17 ms) and radau3 is usually faster
 
 
 def stiffness_estimate(config: TeleopConfig, systems) -> float:

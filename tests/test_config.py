@@ -16,7 +16,7 @@ def test_shipped_scenarios_load_with_the_paper_defaults():
     assert pl.payload.enabled and pl.payload.mass == 0.08 and pl.simulation.duration == 140
     for c in (s1, s2):
         assert (c.forward_delay.h, c.forward_delay.mu, c.backward_delay.h, c.backward_delay.mu) == (0.8, 0.72, 0.79, 0.75)
-        assert c.initial.q_l == [0, 0] and c.initial.q_r == [0.1, 0.1] and c.gains == "damped"
+        assert c.initial.q_l == [0, 0] and c.initial.q_r == [0.1, 0.1] and c.gains == "certified-uncertain"
 
 
 def test_config_round_trips_through_yaml(tmp_path):

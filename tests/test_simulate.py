@@ -37,7 +37,9 @@ def test_damped_ida_pbc_converges_in_scenario_2():
     """e → 0 and q̇ → 0 under non-passive constant forces and random delays (h = 0.8/0.79,
     μ = 0.72/0.75).  The integral mode is slow (root ≈ f24/f21 = −0.01 s⁻¹, errata item 8), so
     the run is 500 s long: the error decays like exp(−0.01 t) from ≈ 0.2 rad."""
-    result = simulate(scenario("scenario2", duration=500.0))
+    config = scenario("scenario2", duration=500.0)
+    config.gains = "damped"
+    result = simulate(config)
     m = result.metrics
     assert not m["diverged"]
     assert m["final_error_max"] < 5e-3 and m["final_speed_max"] < 1e-3
@@ -45,6 +47,14 @@ def test_damped_ida_pbc_converges_in_scenario_2():
     late = result.t > 200
     rate = np.polyfit(result.t[late], np.log(e[late]), 1)[0]
     assert -0.02 < rate < -0.005  # the slow integral root, as the linearisation predicts
+
+
+def test_default_certified_gains_converge_in_scenario_2():
+    """The default preset (globally certified over ±10 % masses at the paper's h, μ) converges:
+    its slowest non-structural root is ≈ −0.06 s⁻¹, so 120 s take the error from 0.1 rad to < 1e-2."""
+    result = simulate(scenario("scenario2", duration=120.0))
+    assert result.config.gains == "certified-uncertain"
+    assert result.metrics["verdict"] == "converged", result.metrics
 
 
 def test_pd_drifts_past_the_position_bound_in_scenario_2():
