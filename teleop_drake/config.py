@@ -9,7 +9,6 @@ q_l = q̇_l = q̇_r = 0, q_r = [0.1, 0.1].
 import dataclasses as dc
 import math
 import os
-import typing
 from importlib import resources
 
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed

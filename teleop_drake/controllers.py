@@ -6,7 +6,7 @@ Pure functions compute the torques; thin LeafSystems wrap them.  Both systems ha
 """
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from .nominal import NominalModel
 

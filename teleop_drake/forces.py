@@ -14,7 +14,6 @@ enters τ_e through the tip Jacobian, τ_e,payload = J_vᵀ (m g ẑ).
 import bisect
 import dataclasses as dc
 import math
-import typing
 
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable

@@ -89,7 +89,7 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
     simulator.get_mutable_integrator().set_target_accuracy(sim_cfg.accuracy)
 
 
-def _log(systems, name, context, n):
+def _log(systems, name, context):
     logger = systems.loggers.get(name)
     if logger is None:
         return None
@@ -146,14 +146,14 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    t, xl = _log(systems, "x_l", context, n)
-    _, xr = _log(systems, "x_r", context, n)
+    t, xl = _log(systems, "x_l", context)
+    _, xr = _log(systems, "x_r", context)
     data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
     for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
-        logged = _log(systems, name, context, n)
+        logged = _log(systems, name, context)
         data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
     for name in ("T_l", "T_r"):
-        data[name] = _log(systems, name, context, n)[1][:, 0]
+        data[name] = _log(systems, name, context)[1][:, 0]
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
                                failure["reason"])
     integrator = simulator.get_integrator()

@@ -5,7 +5,6 @@ import json
 import os
 
 import numpy as np
-import pytest
 
 from teleop_drake.cli import main
 from teleop_drake.config import load_config
