@@ -56,6 +56,7 @@ class IdaPbcController(LeafSystem):
         output.SetFromVector(self._error(context))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
+        """d/dt ∫e = e: the integral state of eqs. (16)-(17)."""
         derivatives.get_mutable_vector().SetFromVector(self._error(context))  # d/dt ∫e = e
 
     def _calc_torque(self, context, output):

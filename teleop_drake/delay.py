@@ -75,9 +75,11 @@ class DelayProfile:
     mu: float
 
     def delay(self, t):
+        """T(t), the delay of eq. (9) (0 < T <= h)."""
         raise NotImplementedError
 
     def rate(self, t):
+        """Ṫ(t), bounded by mu as in eq. (10)."""
         raise NotImplementedError
 
 
@@ -217,6 +219,7 @@ class History:
         return other
 
     def append(self, t: float, u: np.ndarray, du: np.ndarray, keep_after: float) -> None:
+        """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
         if self.t and t <= self.t[-1]:
             self.t.pop(), self.u.pop(), self.du.pop()
         self.t.append(t)

@@ -64,6 +64,7 @@ class PayloadConfig:
     t_off: float = 140.0
 
     def validate(self, prefix: str = "payload") -> None:
+        """ConfigError naming the first bad field."""
         if not (self.mass >= 0 and math.isfinite(self.mass)):
             raise ConfigError(f"{prefix}.mass", f"must be >= 0, got {self.mass!r}")
         if not self.t_off > self.t_on:
