@@ -18,6 +18,7 @@ import dataclasses as dc
 import math
 import multiprocessing
 import os
+import tempfile
 import time
 import traceback
 
@@ -33,6 +34,9 @@ class Task:
 
     ``config`` is a :class:`teleop_drake.config.TeleopConfig` (copied before the seed is set).
     ``keep_arrays`` returns the trajectories too (for figures); ``decimate`` keeps every k-th sample.
+    ``gains_yaml``: if set, the worker uses this preset text instead of looking ``config.gains`` up, so
+    every run of a sweep uses the same gains even if the preset file changes meanwhile, and remote
+    (Dask) workers need no copy of a custom preset file.
     """
 
     label: str
@@ -41,6 +45,7 @@ class Task:
     keep_arrays: bool = False
     decimate: int = 1
     name: str = ""
+    gains_yaml: str = ""  # the gain preset's YAML text, snapshotted when the task is made (see run_task)
 
 
 def run_task(task: Task) -> dict:
@@ -59,7 +64,16 @@ def run_task(task: Task) -> dict:
         config = copy.deepcopy(task.config)
         if task.seed is not None:
             config.simulation.seed = int(task.seed)
-        result = simulate(config, progress=False)
+        gains_file = None
+        if task.gains_yaml:
+            with tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="gains-", delete=False) as f:
+                f.write(task.gains_yaml)
+                gains_file = config.gains = f.name
+        try:
+            result = simulate(config, progress=False)
+        finally:
+            if gains_file:
+                os.unlink(gains_file)
         record["metrics"] = dict(result.metrics)
         record["stats"] = dict(result.stats)
         record["true_masses"] = dict(result.true_masses)
@@ -153,9 +167,21 @@ def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
     return [base_seed + i for i in range(int(n_runs))]
 
 
+def gains_snapshot(config) -> str:
+    """The YAML text of an IDA-PBC config's gain preset ("" for P+d), for :attr:`Task.gains_yaml`."""
+    if getattr(config, "controller", "") != "ida-pbc":
+        return ""
+    from .gains import resolve_preset_path
+
+    with open(resolve_preset_path(config.gains)) as f:
+        return f.read()
+
+
 def monte_carlo_tasks(configs: dict, n_runs: int, base_seed: int = 1000) -> list:
-    """Tasks for a Monte Carlo sweep: every labelled config × the same ``n_runs`` seeds (paired draws)."""
-    return [Task(label=label, config=config, seed=seed, name=f"{label} seed {seed}")
+    """Tasks for a Monte Carlo sweep: every labelled config × the same ``n_runs`` seeds (paired draws);
+    the gain presets are snapshotted once, so all draws of a label use the same gains."""
+    snaps = {label: gains_snapshot(config) for label, config in configs.items()}
+    return [Task(label=label, config=config, seed=seed, name=f"{label} seed {seed}", gains_yaml=snaps[label])
             for label, config in configs.items() for seed in seeds_for(n_runs, base_seed)]
 
 

@@ -92,7 +92,11 @@ def gain_sets() -> list:
         return sets
     sets.append(GainSet("certified", f"IDA-PBC, {name} gains", "ida-pbc", name,
                         _gains_text(name) + "; " + load_gains(name).certificate))
-    if name == "certified-uncertain" and "certified" in preset_names():
+    same = "certified" in preset_names() and name == "certified-uncertain" and (
+        load_gains("certified").local == load_gains(name).local and load_gains("certified").remote == load_gains(name).remote)
+    if same:
+        sets[-1].note += "; the `certified` (nominal) preset has the same gains"
+    elif name == "certified-uncertain" and "certified" in preset_names():
         sets.append(GainSet("certified-nominal", "IDA-PBC, certified gains (nominal system)", "ida-pbc", "certified",
                             _gains_text("certified") + "; " + load_gains("certified").certificate))
     return sets
@@ -147,9 +151,12 @@ def _config(scenario: str, gs: GainSet, duration: float | None = None):
 
 def table3_tasks(plan: Plan, sets: list) -> list:
     """Tasks for Table III: scenario 1 and 2 × the gain sets (seed 0 = the configs' seed, with arrays)."""
-    return [mc.Task(label=f"table3/{scenario}/{gs.key}", config=_config(scenario, gs, plan.table3_duration[scenario]),
-                    keep_arrays=True, name=f"Table III {scenario} {gs.label}")
-            for scenario in ("scenario1", "scenario2") for gs in sets]
+    tasks = [mc.Task(label=f"table3/{scenario}/{gs.key}", config=_config(scenario, gs, plan.table3_duration[scenario]),
+                     keep_arrays=True, name=f"Table III {scenario} {gs.label}")
+             for scenario in ("scenario1", "scenario2") for gs in sets]
+    for t in tasks:
+        t.gains_yaml = mc.gains_snapshot(t.config)
+    return tasks
 
 
 def payload_tasks(plan: Plan, sets: list) -> list:
@@ -161,18 +168,22 @@ def payload_tasks(plan: Plan, sets: list) -> list:
             config.payload.t_on = plan.payload_t_on
         config.payload.t_off = max(config.payload.t_off, config.simulation.duration)
         tasks.append(mc.Task(label=f"payload/{gs.key}", config=config, keep_arrays=True,
-                             name=f"payload {gs.label}"))
+                             name=f"payload {gs.label}", gains_yaml=mc.gains_snapshot(config)))
     return tasks
 
 
+LONG_SET = GainSet("long", "IDA-PBC, damped gains (f24 = f58 = -0.01 as in Table II)", "ida-pbc", "damped")
+
+
 def long_task(plan: Plan, sets: list):
-    """A long scenario-2 run of the certified/damped gains to measure the slow integral mode (errata 8)."""
+    """A long scenario-2 run with the paper's integral gain f24 = f58 = -0.01 (the ``damped`` preset,
+    which does not diverge) to measure the slow integral mode (errata 8)."""
     if not plan.long_duration:
         return None
-    gs = [g for g in sets if g.key == "certified"][0]
-    config = _config("scenario2", gs, plan.long_duration)
+    config = _config("scenario2", LONG_SET, plan.long_duration)
     config.simulation.log_period = 0.1
-    return mc.Task(label="long/certified", config=config, keep_arrays=True, name=f"long {gs.label}")
+    return mc.Task(label="long/certified", config=config, keep_arrays=True, name=f"long {LONG_SET.label}",
+                   gains_yaml=mc.gains_snapshot(config))
 
 
 def monte_carlo_configs(plan: Plan, sets: list) -> dict:
@@ -378,7 +389,7 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
             "so 'errors converge to zero' takes minutes of simulated time",
             ("holds (slow: minutes), with a shorter time constant than the errata's value for the printed gains"
              if slow and tc["time_constant"] < 200 else "holds") if slow else "does not hold",
-            f"{labels['certified']} (same f24 = f58 = -0.01 as the paper), scenario 2, {lr['metrics']['end_time']:.0f} s: "
+            f"{LONG_SET.label}, scenario 2, {lr['metrics']['end_time']:.0f} s: "
             f"max abs e decays exponentially from {_fmt(tc['e_start'])} rad (t = 60 s) to {_fmt(tc['e_end'])} rad; "
             f"fitted time constant {_fmt(tc['time_constant'])} s; max abs e stays <= {E_TOL:g} rad only after "
             f"t = {_fmt(tc['t_converged'])} s; verdict at the end: {lr['metrics']['verdict']}. "
@@ -501,7 +512,7 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
                                                            os.path.join(fig_dir, "payload_velocities.png"), formats)
     lr = records.get("long/certified")
     if lr and lr["ok"]:
-        figs["long_error"] = plot_long_error(lr["arrays"], [g.label for g in sets if g.key == "certified"][0],
+        figs["long_error"] = plot_long_error(lr["arrays"], LONG_SET.label,
                                              os.path.join(fig_dir, "long_error.png"), formats)
     return figs
 
@@ -606,7 +617,7 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
     if lr and lr["ok"]:
         tc = integral_time_constant(lr["arrays"])
         lines += ["## The slow integral mode (errata 8)", "",
-                  f"{[g.label for g in sets if g.key == 'certified'][0]}, scenario 2, {lr['metrics']['end_time']:.0f} s "
+                  f"{LONG_SET.label}, scenario 2, {lr['metrics']['end_time']:.0f} s "
                   f"simulated (the forces are constant after t = 41 s): max abs e = {_fmt(tc['e_start'])} rad at t = 60 s, "
                   f"{_fmt(tc['e_end'])} rad at the end; a log-linear fit after t = 60 s gives a decay rate of "
                   f"{_fmt(tc['rate'])} 1/s (time constant {_fmt(tc['time_constant'])} s); max abs e stays below "
