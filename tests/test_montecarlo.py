@@ -88,3 +88,16 @@ def test_dask_local_cluster_loopback(processes):
     assert [r["seed"] for r in records] == [3, 4] and all(r["ok"] for r in records)
     assert records[0]["metrics"]["mse"] == mc.run_task(mc.Task("damped", tiny(), seed=3))["metrics"]["mse"]
     assert not mixed[0]["ok"] and mixed[0]["error"]
+
+
+def test_gains_snapshot_is_used_by_the_worker():
+    config = tiny(gains="paper")
+    snap = mc.gains_snapshot(config)
+    assert "f21" in snap or "position" in snap
+    renamed = copy.deepcopy(config)
+    renamed.gains = "no-such-preset"  # the worker must not look the name up
+    a = mc.run_task(mc.Task("a", config, seed=4))
+    b = mc.run_task(mc.Task("b", renamed, seed=4, gains_yaml=snap))
+    assert b["ok"], b["error"]
+    assert a["metrics"]["mse"] == b["metrics"]["mse"]
+    assert mc.gains_snapshot(tiny(controller="pd")) == ""
