@@ -4,7 +4,7 @@ Prints, per (scenario, controller): simulated seconds per wall second, integrato
 max position error against the same run at 100x tighter accuracy (the reference's trajectory
 interpolated at the default run's samples).  Usage:
 
-    python benchmarks/bench_simulate.py [--scenario scenario2] [--duration 60] [--also-scenario1]
+    python benchmarks/bench_simulate.py [--scenario scenario2] [--gains PRESET] [--duration 60] [--also-scenario1]
 """
 
 import argparse
@@ -31,7 +31,9 @@ def position_error(run, ref) -> float:
 
 def bench(name, controller, gains, duration):
     config = load_config(name)
-    config.controller, config.gains = controller, gains
+    config.controller = controller
+    if gains:
+        config.gains = gains
     config.simulation.duration = duration
     simulate(copy.deepcopy(config))  # warm-up (imports, parsing)
     best = None
@@ -42,7 +44,7 @@ def bench(name, controller, gains, duration):
     tight = copy.deepcopy(config)
     tight.simulation.accuracy /= 100
     ref = simulate(tight)
-    label = controller if controller == "pd" else f"ida-pbc/{gains}"
+    label = controller if controller == "pd" else f"ida-pbc/{config.gains}"
     print(f"{name:10s} {label:20s} {best.stats['integrator']:13s} RTF {best.stats['realtime_factor']:6.1f}x "
           f"({best.stats['sim_time']:.0f} s in {best.stats['wall_time']:.2f} s, {best.stats['steps']} steps)  "
           f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.accuracy:g}, "
@@ -52,7 +54,7 @@ def bench(name, controller, gains, duration):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="scenario2")
-    parser.add_argument("--gains", default="damped")
+    parser.add_argument("--gains", default=None, help="IDA-PBC preset (default: the scenario's)")
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--also-scenario1", action="store_true")
     args = parser.parse_args()
