@@ -46,9 +46,9 @@ class InitialConfig:
 class SimulationConfig:
     """Integrator and stopping rules.
 
-    The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1670 for Table I)
-    puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I.  ``auto`` (default)
-    estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
+    The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1600 for Table I)
+    puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I, −200 s⁻¹ with the
+    certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
     implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
     ``runge_kutta3``; both run with relative ``accuracy`` and a ``max_step`` that also bounds the
     spacing of the delay-history samples.

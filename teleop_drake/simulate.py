@@ -52,10 +52,12 @@ STIFF_RATE = 150.0  # 1/s: above it RK3's steps are stability-limited (< 17 ms) 
 
 
 def stiffness_estimate(config: TeleopConfig, systems) -> float:
-    """Fastest velocity-damping rate of the loop, max λ(M⁻¹ D_eff) in 1/s.
+    """Fastest velocity-damping rate that the explicit RK3 would have to resolve, max λ(M⁻¹ D_eff) in 1/s.
 
-    D_eff = D (force damping, eqs. 13-14) + k_d (P+d, eqs. 52-53) or −f22 M̄ (IDA-PBC, eq. 27),
-    evaluated with the nominal M at the initial configurations and 16 seeded random ones.
+    D_eff = D (force damping, eqs. 13-14) + −f22 M̄ (IDA-PBC, eq. 27), evaluated with the nominal M at
+    the initial configurations and 16 seeded random ones.  The P+d damping k_d (eqs. 52-53) is left
+    out on purpose: measured on scenario 2, RK3 runs that loop 1.7x faster than radau3 (17x vs 10x
+    real time), whose Newton iterations converge poorly on it.
     """
     n = systems.n
     plant = make_arm_plant(config.arm)
@@ -68,10 +70,9 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
         damping = as_matrix(force.damping, n, "damping") if systems.forces else np.zeros((n, n))
         for q in configurations:
             M = nominal.mass_matrix(q)
-            if config.controller == "pd":
-                D = damping + as_matrix(config.pd.kd, n, "pd.kd")
-            else:
-                D = damping - getattr(systems.gains, side).matrix("damping", n) @ M
+            D = damping.copy()
+            if config.controller == "ida-pbc":
+                D -= getattr(systems.gains, side).matrix("damping", n) @ M
             rate = max(rate, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))))))
     return rate
 
