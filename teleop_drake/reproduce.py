@@ -122,7 +122,7 @@ class Plan:
         """The quick (CI, < 2 min) or full plan; ``runs``/``mc_*`` override the Monte Carlo part."""
         if quick:
             plan = cls(quick=True, table3_duration={"scenario1": 8.0, "scenario2": 20.0},
-                       payload_t_on=10.0, payload_duration=20.0, mc_runs=4, mc_duration=10.0,
+                       payload_t_on=10.0, payload_duration=20.0, mc_runs=4, mc_duration=60.0,
                        long_duration=None)
         else:
             plan = cls()

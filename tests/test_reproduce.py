@@ -72,6 +72,8 @@ def test_monte_carlo_damped_never_diverges_paper_always(quick):
     s = outcome.mc_summary
     for key in sets.keys() - {"paper", "pd"}:  # certified (or damped) sets
         assert s[sets[key]]["diverged"] == 0 and s[sets[key]]["failed"] == 0, key
+    if rp.certified_preset()[1]:  # certified gains: converge in every quick draw (60 s runs)
+        assert s[sets["certified"]]["converged"] == QUICK_RUNS
     assert s[sets["paper"]]["diverged"] == QUICK_RUNS
 
 
