@@ -302,11 +302,6 @@ def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
     fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays)"
                  + (f"; {failed} failed runs not shown" if failed else ""), fontsize=11)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
-    base, _ = os.path.splitext(path)
-    paths = []
-    for fmt in formats:
-        fig.savefig(f"{base}.{fmt}", dpi=120, bbox_inches="tight")
-        paths.append(f"{base}.{fmt}")
-    plt.close(fig)
-    return paths
+    from .plots import save_figure
+
+    return save_figure(fig, path, formats)

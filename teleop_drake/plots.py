@@ -17,7 +17,8 @@ def _arrays(run) -> dict:
     return run.arrays() if hasattr(run, "arrays") else run
 
 
-def _save(fig, path: str, formats=("png",)) -> list:
+def save_figure(fig, path: str, formats=("png",)) -> list:
+    """Save fig as path with each extension in formats (dirs created), close it; returns the paths."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     base, _ = os.path.splitext(path)
     paths = []
@@ -43,7 +44,7 @@ def plot_delays(run, path, formats=("png",)):
     ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
     ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]"), ax.legend(), ax.grid(alpha=0.3)
     ax.set_title("Communication delays (cf. Fig. 3)")
-    return _save(fig, path, formats)
+    return save_figure(fig, path, formats)
 
 
 def plot_forces(run, path, formats=("png",)):
@@ -56,7 +57,7 @@ def plot_forces(run, path, formats=("png",)):
             ax.plot(a["t"], a[key][:, j], label=f"joint {j + 1}")
         ax.set_title(f"{title} (cf. Fig. 4)"), ax.set_xlabel("time [s]"), ax.grid(alpha=0.3)
     axes[0].set_ylabel("torque [N·m]"), axes[0].legend()
-    return _save(fig, path, formats)
+    return save_figure(fig, path, formats)
 
 
 def plot_positions(runs, labels, path, formats=("png",)):
@@ -75,7 +76,7 @@ def plot_positions(runs, labels, path, formats=("png",)):
             ax.plot(a["t"], a["q_l"][:, j] - a["q_r"][:, j], label=f"$e_{j + 1}$")
         ax.set_ylabel("error [rad]"), ax.set_xlabel("time [s]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
         axes[0, c].set_title(label)
-    return _save(fig, path, formats)
+    return save_figure(fig, path, formats)
 
 
 def plot_velocities(runs, labels, path, formats=("png",)):
@@ -91,7 +92,7 @@ def plot_velocities(runs, labels, path, formats=("png",)):
             ax.set_ylabel(f"$\\dot q_{j + 1}$ [rad/s]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
         axes[-1, c].set_xlabel("time [s]")
         axes[0, c].set_title(label)
-    return _save(fig, path, formats)
+    return save_figure(fig, path, formats)
 
 
 def plot_torques(runs, labels, path, formats=("png",)):
@@ -107,7 +108,7 @@ def plot_torques(runs, labels, path, formats=("png",)):
             ax.set_ylabel(f"{name} [N·m]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
         axes[-1, c].set_xlabel("time [s]")
         axes[0, c].set_title(label)
-    return _save(fig, path, formats)
+    return save_figure(fig, path, formats)
 
 
 def plot_run(run, out_dir, label=None, formats=("png",)) -> list:

@@ -306,8 +306,6 @@ def assess_claims(records: dict, mc_summary: dict, sets: list, plan: Plan) -> li
 
     s1 = {k: _get(records, f"table3/scenario1/{k}") for k in ("paper", "pd", "certified")}
     s2 = {k: _get(records, f"table3/scenario2/{k}") for k in ("paper", "pd", "certified")}
-    dur = {s: next((r["metrics"]["end_time"] for r in d.values() if r and not r["metrics"]["diverged"]), None)
-           for s, d in (("1", s1), ("2", s2))}
 
     # 1. scenario 1: both stable
     if s1["paper"] and s1["pd"]:
@@ -532,14 +530,9 @@ def plot_long_error(arrays: dict, label: str, path: str, formats=("png", "svg"))
     tc = integral_time_constant(arrays)
     ax.set_title(f"{label}, scenario 2: slow integral mode (fitted τ ≈ {_fmt(tc['time_constant'])} s)", fontsize=10)
     ax.set_xlabel("time [s]"), ax.set_ylabel("position error [rad]"), ax.grid(alpha=0.3, which="both"), ax.legend()
-    base, _ = os.path.splitext(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    paths = []
-    for fmt in formats:
-        fig.savefig(f"{base}.{fmt}", dpi=120, bbox_inches="tight")
-        paths.append(f"{base}.{fmt}")
-    plt.close(fig)
-    return paths
+    from .plots import save_figure
+
+    return save_figure(fig, path, formats)
 
 
 # --------------------------------------------------------------------------------------------------
