@@ -16,7 +16,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, Gain, VectorLogSink
 
-from .arm import draw_masses, make_arm_plant, nominal_masses
+from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from .config import TeleopConfig
 from .controllers import IdaPbcController, PdController
 from .delay import VariableDelay, make_profile
@@ -40,7 +40,13 @@ class TeleopSystems:
     loggers: dict
     true_masses: dict
     nominal_masses: np.ndarray
+    nominal_plant: object = None
     gains: object = None
+
+
+def run_seeds(config: TeleopConfig) -> list:
+    """The four independent seed streams of a run: local masses, remote masses, forward and backward delay."""
+    return np.random.SeedSequence(config.simulation.seed).spawn(4)
 
 
 def draw_true_masses(config: TeleopConfig, plant) -> dict:
@@ -48,14 +54,14 @@ def draw_true_masses(config: TeleopConfig, plant) -> dict:
     nominal = nominal_masses(plant)
     if not config.simulation.true_masses or config.arm.mass_uncertainty == 0:
         return {side: nominal.copy() for side in SIDES}
-    seeds = np.random.SeedSequence(config.simulation.seed).spawn(4)
+    seeds = run_seeds(config)
     return {side: draw_masses(plant, config.arm.mass_uncertainty, np.random.default_rng(seeds[i]))
             for i, side in enumerate(SIDES)}
 
 
 def delay_profiles(config: TeleopConfig) -> dict:
     """The forward (T_l) and backward (T_r) delay profiles, seeded by simulation.seed."""
-    seeds = np.random.SeedSequence(config.simulation.seed).spawn(4)
+    seeds = run_seeds(config)
     duration = config.simulation.duration
     return {
         "forward": make_profile(config.forward_delay, duration, int(seeds[2].generate_state(1)[0]), "forward_delay"),
@@ -144,14 +150,13 @@ def build_teleop_diagram(config: TeleopConfig, local_arm=None, remote_arm=None):
     masses = draw_true_masses(config, nominal_plant)
     systems = TeleopSystems(n=n, arms=arms, plants=plants, controllers=controllers, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
-                            nominal_masses=nominal_masses(nominal_plant), gains=preset)
+                            nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
+                            gains=preset)
     return diagram, systems
 
 
 def set_initial_conditions(diagram, context, systems: TeleopSystems, config: TeleopConfig) -> None:
     """True masses into the plants' parameters, and the initial state of Section 4.1.1."""
-    from .arm import set_masses
-
     init = config.initial
     for side, (q, v) in zip(SIDES, ((init.q_l, init.v_l), (init.q_r, init.v_r))):
         plant = systems.plants.get(side)

@@ -13,7 +13,6 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
-from .arm import make_arm_plant
 from .config import TeleopConfig, dump_config
 from .diagram import build_teleop_diagram, set_initial_conditions
 from .gains import as_matrix
@@ -60,8 +59,7 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
     real time), whose Newton iterations converge poorly on it.
     """
     n = systems.n
-    plant = make_arm_plant(config.arm)
-    nominal = NominalModel(plant)
+    nominal = NominalModel(systems.nominal_plant)
     rng = np.random.default_rng(12345)
     configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
     configurations += list(rng.uniform(-np.pi, np.pi, size=(16, n)))
