@@ -42,12 +42,12 @@ def bench(name, controller, gains, duration):
         if best is None or run.stats["wall_time"] < best.stats["wall_time"]:
             best = run
     tight = copy.deepcopy(config)
-    tight.simulation.accuracy /= 100
+    tight.simulation.simulator.accuracy /= 100
     ref = simulate(tight)
     label = controller if controller == "pd" else f"ida-pbc/{config.gains}"
     print(f"{name:10s} {label:20s} {best.stats['integrator']:13s} RTF {best.stats['realtime_factor']:6.1f}x "
           f"({best.stats['sim_time']:.0f} s in {best.stats['wall_time']:.2f} s, {best.stats['steps']} steps)  "
-          f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.accuracy:g}, "
+          f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.simulator.accuracy:g}, "
           f"RTF {ref.stats['realtime_factor']:.1f}x]  verdict {best.metrics['verdict']}")
 
 

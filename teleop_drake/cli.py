@@ -5,6 +5,8 @@ import importlib
 import os
 import sys
 
+from . import controllers
+from .controllers import names as controller_names
 from .errors import ConfigError
 
 # Subcommand modules; each provides register(subparsers).
@@ -30,7 +32,7 @@ def _simulate(args) -> int:
     if args.seed is not None:
         config.simulation.seed = args.seed
     config.validate()
-    label = config.controller if config.controller == "pd" else f"IDA-PBC ({config.gains})"
+    label = controllers.get(config.controller).describe(config)
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
     result = simulate(config, progress=not args.quiet)
     paths = save_run(result, args.out)
@@ -57,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     source = sim.add_mutually_exclusive_group()
     source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
-    sim.add_argument("--controller", choices=("ida-pbc", "pd"), help="default: the scenario's (ida-pbc)")
+    sim.add_argument("--controller", choices=controller_names(),
+                     help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")
     sim.add_argument("--gains", help="IDA-PBC gain preset name or YAML file (default: the scenario's)")
     sim.add_argument("--duration", type=float, help="simulated seconds")
     sim.add_argument("--seed", type=int, help="seed for true masses and random delays")

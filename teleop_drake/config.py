@@ -6,30 +6,54 @@ which are the paper's (Section 4): Table I arm, h = 0.8/0.79 s, μ = 0.72/0.75, 
 q_l = q̇_l = q̇_r = 0, q_r = [0.1, 0.1].
 """
 
+import copyreg
 import dataclasses as dc
 import math
 import os
+import typing
 from importlib import resources
 
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.systems.analysis import SimulatorConfig
 
+from . import controllers
 from .arm import ArmConfig
-from .delay import DelayConfig
+from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
-from .gains import as_matrix
+from .gains import GainPreset
+from .typed_yaml import dump_typed, load_typed
 
 SCENARIOS_DIR = resources.files("teleop_drake") / "presets" / "scenarios"
-CONTROLLERS = ("ida-pbc", "pd")
-INTEGRATORS = ("auto", "runge_kutta3", "runge_kutta5", "radau3", "implicit_euler", "bogacki_shampine3")
+INTEGRATORS = ("auto", "runge_kutta2", "runge_kutta3", "runge_kutta5", "radau1", "radau3", "implicit_euler",
+               "bogacki_shampine3", "velocity_implicit_euler")
+ControllerParams = controllers.params_dataclass()
+ControllerParams.__module__ = __name__  # picklable by reference (process-pool workers)
 
 
-@dc.dataclass
-class PdGainsConfig:
-    """Gains of the rival P+d controller (eqs. 52-53); the paper's k_p = 1.5 I, k_d = 0.5 I."""
+def _default_simulator() -> SimulatorConfig:
+    # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
+    return SimulatorConfig(integration_scheme="auto", max_step_size=0.05, accuracy=1e-4, use_error_control=True)
 
-    kp: list[float] = dc.field(default_factory=lambda: [1.5])
-    kd: list[float] = dc.field(default_factory=lambda: [0.5])
+
+_SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
+                     "target_realtime_rate", "publish_every_time_step")
+
+
+def simulator_fields(cfg: SimulatorConfig) -> dict:
+    """The fields of a Drake SimulatorConfig as a dict (it has no dataclass or pickle support)."""
+    return {k: getattr(cfg, k) for k in _SIMULATOR_FIELDS}
+
+
+def _rebuild_simulator_config(fields: dict) -> SimulatorConfig:
+    return SimulatorConfig(**fields)
+
+
+# Process-pool and Dask workers receive configs by pickle.
+copyreg.pickle(SimulatorConfig, lambda cfg: (_rebuild_simulator_config, (simulator_fields(cfg),)))
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 @dc.dataclass
@@ -59,14 +83,13 @@ class SimulationConfig:
     """
 
     duration: float = 60.0
-    integrator: str = "auto"
-    accuracy: float = 1e-4
-    max_step: float = 0.05
+    simulator: SimulatorConfig = dc.field(default_factory=_default_simulator)
     log_period: float = 0.0
     q_bound: float = 2 * math.pi
     v_bound: float = 50.0
     seed: int = 0
     true_masses: bool = True
+    wall_time_limit: float = 0.0
 
 
 def _default_human() -> ForceConfig:
@@ -85,17 +108,20 @@ def _default_environment() -> ForceConfig:
 class TeleopConfig:
     """Everything one run needs: arm, controller and gains, delays, forces, initial state, simulation.
 
+    ``controller`` names a registered controller (:mod:`teleop_drake.controllers`); ``params``
+    holds each controller's parameters by name (e.g. ``params: {pd: {kp: [1.5], kd: [0.5]}}``).
     ``forward_delay`` is T_l (local -> remote, seen in e_r = q_r − q_l(t − T_l)); ``backward_delay``
-    is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` is a preset name or YAML
-    path; the default ``certified-uncertain`` is the synthesised set whose global certificate covers
-    the ±10 % mass uncertainty that the simulation draws (``teleop-drake stability check``).
+    is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` (IDA-PBC) is a preset
+    name, a YAML path, or the preset itself (``gains: !GainPreset {local: ..., remote: ...}``); the
+    default ``certified-uncertain`` is the synthesised set whose global certificate covers the
+    ±10 % mass uncertainty that the simulation draws (``teleop-drake stability check``).
     """
 
     name: str = "custom"
     description: str = ""
     controller: str = "ida-pbc"
-    gains: str = "certified-uncertain"
-    pd: PdGainsConfig = dc.field(default_factory=PdGainsConfig)
+    gains: typing.Union[str, GainPreset] = "certified-uncertain"
+    params: ControllerParams = dc.field(default_factory=ControllerParams)
     arm: ArmConfig = dc.field(default_factory=ArmConfig)
     forward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.8, mu=0.72))
     backward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.79, mu=0.75))
@@ -107,21 +133,14 @@ class TeleopConfig:
 
     def validate(self, n: int | None = None) -> None:
         """Raise ConfigError naming the first bad field; ``n`` (DOF) enables the shape checks."""
-        if self.controller not in CONTROLLERS:
-            raise ConfigError("controller", f"must be one of {CONTROLLERS}, got {self.controller!r}")
+        spec = controllers.get(self.controller)
+        if not isinstance(self.name, str):
+            raise ConfigError("name", f"must be a string, got {self.name!r}")
         self.arm.validate("arm")
         self.forward_delay.validate("forward_delay")
         self.backward_delay.validate("backward_delay")
         self.payload.validate("payload")
-        sim = self.simulation
-        if not (math.isfinite(sim.log_period) and sim.log_period >= 0):
-            raise ConfigError("simulation.log_period", f"must be >= 0 (0: every step), got {sim.log_period!r}")
-        for name in ("duration", "accuracy", "max_step", "q_bound", "v_bound"):
-            value = getattr(sim, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"simulation.{name}", f"must be a positive finite number, got {value!r}")
-        if sim.integrator not in INTEGRATORS:
-            raise ConfigError("simulation.integrator", f"must be one of {INTEGRATORS}, got {sim.integrator!r}")
+        self._validate_simulation()
         if n is None:
             return
         self.human.validate(n, "human")
@@ -130,8 +149,42 @@ class TeleopConfig:
             value = getattr(self.initial, name)
             if len(value) != n or not all(math.isfinite(x) for x in value):
                 raise ConfigError(f"initial.{name}", f"needs {n} finite entries, got {value!r}")
-        as_matrix(self.pd.kp, n, "pd.kp")
-        as_matrix(self.pd.kd, n, "pd.kd")
+        if spec.validate is not None:
+            spec.validate(self, n)
+
+    def _validate_simulation(self) -> None:
+        sim, simulator = self.simulation, self.simulation.simulator
+        checks = [("simulation.duration", sim.duration, 0.0), ("simulation.q_bound", sim.q_bound, 0.0),
+                  ("simulation.v_bound", sim.v_bound, 0.0),
+                  ("simulation.simulator.accuracy", simulator.accuracy, 0.0),
+                  ("simulation.simulator.max_step_size", simulator.max_step_size, 0.0)]
+        for field, value, _ in checks:
+            if not (_is_number(value) and math.isfinite(value) and value > 0):
+                raise ConfigError(field, f"must be a positive finite number, got {value!r}")
+        for field, value in (("simulation.log_period", sim.log_period),
+                             ("simulation.wall_time_limit", sim.wall_time_limit)):
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise ConfigError(field, f"must be >= 0 (0: off), got {value!r}")
+        if not (isinstance(sim.seed, int) and not isinstance(sim.seed, bool) and 0 <= sim.seed < 2**63):
+            raise ConfigError("simulation.seed", f"must be an integer in [0, 2^63), got {sim.seed!r}")
+        if simulator.accuracy >= 1:
+            raise ConfigError("simulation.simulator.accuracy", f"a relative accuracy must be < 1, got {simulator.accuracy!r}")
+        if simulator.max_step_size > self.forward_delay.h / 2 or simulator.max_step_size > self.backward_delay.h / 2:
+            h = min(self.forward_delay.h, self.backward_delay.h)
+            raise ConfigError("simulation.simulator.max_step_size",
+                              f"must be at most half the smaller delay bound h = {h:g} s (the delay history is "
+                              f"sampled at the steps), got {simulator.max_step_size!r}")
+        if simulator.integration_scheme not in INTEGRATORS:
+            raise ConfigError("simulation.simulator.integration_scheme",
+                              f"must be one of {INTEGRATORS}, got {simulator.integration_scheme!r}")
+        if not simulator.use_error_control:
+            raise ConfigError("simulation.simulator.use_error_control",
+                              "must be true: the divergence checks and the accuracy contract need error control")
+        if not (_is_number(simulator.target_realtime_rate) and simulator.target_realtime_rate >= 0):
+            raise ConfigError("simulation.simulator.target_realtime_rate",
+                              f"must be >= 0 (0: as fast as possible), got {simulator.target_realtime_rate!r}")
+        if simulator.start_time != 0:
+            raise ConfigError("simulation.simulator.start_time", "runs start at t = 0")
 
 
 def scenario_names() -> list[str]:
@@ -147,14 +200,11 @@ def load_config(name_or_path: str) -> TeleopConfig:
         path = str(SCENARIOS_DIR / f"{name_or_path}.yaml")
     else:
         raise ConfigError("scenario", f"unknown scenario or file {name_or_path!r}; scenarios: {', '.join(scenario_names())}")
-    try:
-        config = yaml_load_typed(schema=TeleopConfig, filename=path)
-    except RuntimeError as exc:
-        raise ConfigError("config", f"{path}: {exc}") from None
+    config = load_typed(TeleopConfig, path, "config")
     config.validate()
     return config
 
 
 def dump_config(config: TeleopConfig) -> str:
     """The config as YAML (round-trips through :func:`load_config`)."""
-    return yaml_dump_typed(config)
+    return dump_typed(config)

@@ -21,9 +21,10 @@ import typing
 from importlib import resources
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 
 from .errors import ConfigError
+from .typed_yaml import load_typed, write_text_atomic
 
 GAINS_DIR = resources.files("teleop_drake") / "presets" / "gains"
 GAIN_FIELDS = ("position", "damping", "coupling", "integral")
@@ -72,8 +73,18 @@ class GainPreset:
     remote: SideGains = dc.field(default_factory=SideGains)
     certificate: str = ""
 
+    def check_values(self) -> None:
+        """Every gain entry a finite number (ConfigError naming the field), whatever the arm."""
+        for side in ("local", "remote"):
+            for f in GAIN_FIELDS:
+                values = getattr(getattr(self, side), f)
+                if not isinstance(values, list) or not values or not all(
+                        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in values):
+                    raise ConfigError(f"gains.{side}.{f}", f"needs a list of finite numbers, got {values!r}")
+
     def validate(self, n: int) -> None:
         """Check every gain has a valid shape for an n-DOF arm (ConfigError naming the field)."""
+        self.check_values()
         for side in ("local", "remote"):
             getattr(self, side).matrices(n, prefix=f"gains.{side}")
 
@@ -102,15 +113,28 @@ def resolve_preset_path(name_or_path: str) -> str:
 
 
 def load_gains(name_or_path: str) -> GainPreset:
-    """Load a gain preset by name or path."""
+    """Load a gain preset by name or path (ConfigError on ``gains`` for any bad file or value)."""
     path = resolve_preset_path(name_or_path)
-    try:
-        return yaml_load_typed(schema=GainPreset, filename=path)
-    except RuntimeError as exc:
-        raise ConfigError("gains", f"{path}: {exc}") from None
+    preset = load_typed(GainPreset, path, "gains")
+    preset.check_values()
+    return preset
+
+
+def resolve_gains(gains) -> GainPreset:
+    """The preset that ``TeleopConfig.gains`` names: a GainPreset as is, or a preset name / YAML path."""
+    if isinstance(gains, GainPreset):
+        gains.check_values()
+        return gains
+    if not isinstance(gains, str):
+        raise ConfigError("gains", f"must be a preset name, a YAML path or a gain preset, got {gains!r}")
+    return load_gains(gains)
+
+
+def gains_name(gains) -> str:
+    """A label for ``TeleopConfig.gains``: the preset's name, or the name/path given."""
+    return gains.name if isinstance(gains, GainPreset) else str(gains)
 
 
 def save_gains(preset: GainPreset, path: str) -> None:
-    """Write a gain preset as YAML (loadable by :func:`load_gains`)."""
-    with open(path, "w") as f:
-        f.write(yaml_dump_typed(preset))
+    """Write a gain preset as YAML atomically (loadable by :func:`load_gains`)."""
+    write_text_atomic(path, yaml_dump_typed(preset))

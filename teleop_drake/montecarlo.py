@@ -18,7 +18,6 @@ import dataclasses as dc
 import math
 import multiprocessing
 import os
-import tempfile
 import time
 import traceback
 
@@ -34,9 +33,9 @@ class Task:
 
     ``config`` is a :class:`teleop_drake.config.TeleopConfig` (copied before the seed is set).
     ``keep_arrays`` returns the trajectories too (for figures); ``decimate`` keeps every k-th sample.
-    ``gains_yaml``: if set, the worker uses this preset text instead of looking ``config.gains`` up, so
-    every run of a sweep uses the same gains even if the preset file changes meanwhile, and remote
-    (Dask) workers need no copy of a custom preset file.
+    Gains travel in memory: :func:`gains_snapshot` puts the resolved preset into ``config.gains``,
+    so every run of a sweep uses the same gains even if the preset file changes meanwhile, and
+    remote (Dask) workers need no copy of a custom preset file.
     """
 
     label: str
@@ -45,7 +44,6 @@ class Task:
     keep_arrays: bool = False
     decimate: int = 1
     name: str = ""
-    gains_yaml: str = ""  # the gain preset's YAML text, snapshotted when the task is made (see run_task)
 
 
 def run_task(task: Task) -> dict:
@@ -64,16 +62,7 @@ def run_task(task: Task) -> dict:
         config = copy.deepcopy(task.config)
         if task.seed is not None:
             config.simulation.seed = int(task.seed)
-        gains_file = None
-        if task.gains_yaml:
-            with tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="gains-", delete=False) as f:
-                f.write(task.gains_yaml)
-                gains_file = config.gains = f.name
-        try:
-            result = simulate(config, progress=False)
-        finally:
-            if gains_file:
-                os.unlink(gains_file)
+        result = simulate(config, progress=False)
         record["metrics"] = dict(result.metrics)
         record["stats"] = dict(result.stats)
         record["true_masses"] = dict(result.true_masses)
@@ -167,22 +156,23 @@ def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
     return [base_seed + i for i in range(int(n_runs))]
 
 
-def gains_snapshot(config) -> str:
-    """The YAML text of an IDA-PBC config's gain preset ("" for P+d), for :attr:`Task.gains_yaml`."""
-    if getattr(config, "controller", "") != "ida-pbc":
-        return ""
-    from .gains import resolve_preset_path
+def gains_snapshot(config):
+    """A copy of ``config`` whose ``gains`` is the resolved GainPreset itself (in memory, no file)."""
+    from .controllers import get
+    from .gains import resolve_gains
 
-    with open(resolve_preset_path(config.gains)) as f:
-        return f.read()
+    config = copy.deepcopy(config)
+    if get(config.controller).uses_gain_preset:
+        config.gains = resolve_gains(config.gains)
+    return config
 
 
 def monte_carlo_tasks(configs: dict, n_runs: int, base_seed: int = 1000) -> list:
     """Tasks for a Monte Carlo sweep: every labelled config × the same ``n_runs`` seeds (paired draws);
     the gain presets are snapshotted once, so all draws of a label use the same gains."""
     snaps = {label: gains_snapshot(config) for label, config in configs.items()}
-    return [Task(label=label, config=config, seed=seed, name=f"{label} seed {seed}", gains_yaml=snaps[label])
-            for label, config in configs.items() for seed in seeds_for(n_runs, base_seed)]
+    return [Task(label=label, config=snaps[label], seed=seed, name=f"{label} seed {seed}")
+            for label in configs for seed in seeds_for(n_runs, base_seed)]
 
 
 def monte_carlo(configs: dict, n_runs: int = 200, base_seed: int = 1000, executor=None,

@@ -155,7 +155,7 @@ def table3_tasks(plan: Plan, sets: list) -> list:
                      keep_arrays=True, name=f"Table III {scenario} {gs.label}")
              for scenario in ("scenario1", "scenario2") for gs in sets]
     for t in tasks:
-        t.gains_yaml = mc.gains_snapshot(t.config)
+        t.config = mc.gains_snapshot(t.config)
     return tasks
 
 
@@ -167,8 +167,8 @@ def payload_tasks(plan: Plan, sets: list) -> list:
         if plan.payload_t_on is not None:
             config.payload.t_on = plan.payload_t_on
         config.payload.t_off = max(config.payload.t_off, config.simulation.duration)
-        tasks.append(mc.Task(label=f"payload/{gs.key}", config=config, keep_arrays=True,
-                             name=f"payload {gs.label}", gains_yaml=mc.gains_snapshot(config)))
+        tasks.append(mc.Task(label=f"payload/{gs.key}", config=mc.gains_snapshot(config), keep_arrays=True,
+                             name=f"payload {gs.label}"))
     return tasks
 
 
@@ -182,8 +182,8 @@ def long_task(plan: Plan, sets: list):
         return None
     config = _config("scenario2", LONG_SET, plan.long_duration)
     config.simulation.log_period = 0.1
-    return mc.Task(label="long/certified", config=config, keep_arrays=True, name=f"long {LONG_SET.label}",
-                   gains_yaml=mc.gains_snapshot(config))
+    return mc.Task(label="long/certified", config=mc.gains_snapshot(config), keep_arrays=True,
+                   name=f"long {LONG_SET.label}")
 
 
 def monte_carlo_configs(plan: Plan, sets: list) -> dict:

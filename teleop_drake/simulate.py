@@ -1,7 +1,8 @@
 """Run a teleoperation config through Drake's Simulator and collect logs and metrics.
 
-config -> :func:`build_teleop_diagram` -> Simulator (error-controlled integrator, divergence
-monitor) -> VectorLogSink logs -> :class:`SimResult` (trajectories + Table III metrics).
+config -> :func:`teleop_drake.station.make_teleop_station` -> Simulator (``SimulatorConfig``
+with an error-controlled integrator, divergence monitor) -> VectorLogSink logs ->
+:class:`SimResult` (trajectories + Table III metrics).
 """
 
 import dataclasses as dc
@@ -10,14 +11,15 @@ import os
 import time
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .config import TeleopConfig, dump_config
-from .diagram import build_teleop_diagram, set_initial_conditions
-from .gains import as_matrix
-from .nominal import NominalModel
+from . import controllers
+from .config import TeleopConfig, dump_config, simulator_fields
+from .gains import as_matrix, gains_name
 from .metrics import diverged_reason, tracking_metrics
+from .nominal import NominalModel
+from .station import logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -53,12 +55,12 @@ STIFF_RATE = 150.0  # 1/s: above it RK3's steps are stability-limited (< 17 ms) 
 def stiffness_estimate(config: TeleopConfig, systems) -> float:
     """Fastest velocity-damping rate that the explicit RK3 would have to resolve, max λ(M⁻¹ D_eff) in 1/s.
 
-    D_eff = D (force damping, eqs. 13-14) + −f22 M̄ (IDA-PBC, eq. 27), evaluated with the nominal M at
-    the initial configurations and 16 seeded random ones.  The P+d damping k_d (eqs. 52-53) is left
-    out on purpose: measured on scenario 2, RK3 runs that loop 1.7x faster than radau3 (17x vs 10x
-    real time), whose Newton iterations converge poorly on it.
+    D_eff = D (force damping, eqs. (13)–(14)) + the controller's damping (its registry entry's
+    ``damping``, e.g. −f22 M̄ for IDA-PBC, eq. (27)), evaluated with the nominal M at the initial
+    configurations and 16 seeded random ones.
     """
     n = systems.n
+    spec = controllers.get(config.controller)
     nominal = NominalModel(systems.nominal_plant)
     rng = np.random.default_rng(12345)
     configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
@@ -69,31 +71,24 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
         for q in configurations:
             M = nominal.mass_matrix(q)
             D = damping.copy()
-            if config.controller == "ida-pbc":
-                D -= getattr(systems.gains, side).matrix("damping", n) @ M
+            if spec.damping is not None:
+                D += spec.damping(config, side, M)
             rate = max(rate, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))))))
     return rate
 
 
 def choose_integrator(config: TeleopConfig, systems) -> str:
-    """The configured integrator, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
-    if config.simulation.integrator != "auto":
-        return config.simulation.integrator
+    """The configured scheme, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
+    scheme = config.simulation.simulator.integration_scheme
+    if scheme != "auto":
+        return scheme
     return "radau3" if stiffness_estimate(config, systems) > STIFF_RATE else "runge_kutta3"
 
 
 def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
-    """Set the integrator scheme, max step and target accuracy."""
-    ResetIntegratorFromFlags(simulator, scheme, sim_cfg.max_step)
-    simulator.get_mutable_integrator().set_target_accuracy(sim_cfg.accuracy)
-
-
-def _log(systems, name, context):
-    logger = systems.loggers.get(name)
-    if logger is None:
-        return None
-    log = logger.FindLog(context)
-    return log.sample_times(), log.data().T
+    """Apply ``sim_cfg.simulator`` (Drake's SimulatorConfig) with ``auto`` resolved to ``scheme``."""
+    applied = SimulatorConfig(**{**simulator_fields(sim_cfg.simulator), "integration_scheme": scheme})
+    ApplySimulatorConfig(applied, simulator)
 
 
 def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
@@ -101,7 +96,7 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
 
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
     """
-    diagram, systems = build_teleop_diagram(config)
+    diagram, systems = make_teleop_station(config)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
@@ -145,14 +140,7 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
-    t, xl = _log(systems, "x_l", context)
-    _, xr = _log(systems, "x_r", context)
-    data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
-    for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
-        logged = _log(systems, name, context)
-        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
-    for name in ("T_l", "T_r"):
-        data[name] = _log(systems, name, context)[1][:, 0]
+    data = logged_arrays(systems, context)
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
                                failure["reason"])
     integrator = simulator.get_integrator()
@@ -160,10 +148,16 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
              "steps": integrator.get_num_steps_taken(),
              "derivative_evaluations": integrator.get_num_derivative_evaluations(),
-             "integrator": scheme, "accuracy": sim_cfg.accuracy, "max_step": sim_cfg.max_step}
+             "integrator": scheme, "accuracy": sim_cfg.simulator.accuracy,
+             "max_step": sim_cfg.simulator.max_step_size}
     metrics["wall_time"] = wall
     return SimResult(config=config, metrics=metrics, true_masses={k: v.tolist() for k, v in systems.true_masses.items()},
                      stats=stats, **data)
+
+
+def _gains_label(config: TeleopConfig) -> str:
+    spec = controllers.get(config.controller)
+    return gains_name(config.gains) if spec.uses_gain_preset else config.controller
 
 
 def save_run(result: SimResult, out_dir: str) -> dict:
@@ -176,7 +170,7 @@ def save_run(result: SimResult, out_dir: str) -> dict:
     with open(paths["metrics"], "w") as f:
         json.dump({**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
                    "scenario": result.config.name, "controller": result.config.controller,
-                   "gains": result.config.gains if result.config.controller == "ida-pbc" else "pd"}, f, indent=2)
+                   "gains": _gains_label(result.config)}, f, indent=2)
     with open(paths["config"], "w") as f:
         f.write(dump_config(result.config))
     return paths

@@ -3,7 +3,8 @@
 import pytest
 
 from teleop_drake.config import dump_config, load_config, scenario_names
-from teleop_drake.diagram import build_teleop_diagram
+from teleop_drake.delay_profiles import Sinusoid
+from teleop_drake.station import make_teleop_station
 from teleop_drake.errors import ConfigError
 from teleop_drake.gains import load_gains, preset_names
 
@@ -21,9 +22,14 @@ def test_shipped_scenarios_load_with_the_paper_defaults():
 
 def test_config_round_trips_through_yaml(tmp_path):
     config = load_config("scenario1")
+    config.simulation.simulator.accuracy = 3e-5          # non-defaults survive the round trip
+    config.forward_delay.profile = Sinusoid(mean=0.4, amplitude=0.2, frequency=0.1, phase=0.5)
     path = tmp_path / "c.yaml"
     path.write_text(dump_config(config))
-    assert load_config(str(path)) == config
+    loaded = load_config(str(path))
+    assert dump_config(loaded) == dump_config(config)
+    assert loaded.simulation.simulator.accuracy == 3e-5
+    assert loaded.forward_delay.profile == config.forward_delay.profile
 
 
 def _write(tmp_path, text):
@@ -54,11 +60,11 @@ def test_unknown_key_is_named(tmp_path):
 def test_wrong_matrix_shape_is_named(tmp_path):
     config = load_config(_write(tmp_path, "human: {stiffness: [1.0, 2.0, 3.0]}"))
     with pytest.raises(ConfigError) as info:
-        build_teleop_diagram(config)
+        make_teleop_station(config)
     assert info.value.field == "human.stiffness"
     config = load_config(_write(tmp_path, "initial: {q_r: [0.1]}"))
     with pytest.raises(ConfigError) as info:
-        build_teleop_diagram(config)
+        make_teleop_station(config)
     assert info.value.field == "initial.q_r"
 
 

@@ -5,7 +5,8 @@ import pytest
 
 import closed_form as cf
 from teleop_drake.arm import make_arm_plant
-from teleop_drake.controllers import IdaPbcController, PdController
+from teleop_drake.controllers.ida_pbc import IdaPbcController
+from teleop_drake.controllers.pd import PdController
 from teleop_drake.nominal import NominalModel
 
 TABLE_I = dict(m1=0.11, m2=0.14, l1=0.2, l2=0.18)

@@ -12,6 +12,7 @@ import jitcdde  # in the test extra
 import symengine as se  # a jitcdde dependency
 
 from teleop_drake.config import load_config
+from teleop_drake.delay_profiles import Constant
 from teleop_drake.forces import ForceConfig
 from teleop_drake.simulate import simulate
 
@@ -54,13 +55,13 @@ def test_drake_diagram_matches_jitcdde_on_the_same_closed_loop(tmp_path):
     (tmp_path / "g.yaml").write_text(
         "local: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.3]}\n"
         "remote: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.3]}\n")
-    config.forward_delay.kind, config.forward_delay.value = "constant", T_L
-    config.backward_delay.kind, config.backward_delay.value = "constant", T_R
+    config.forward_delay.profile = Constant(value=T_L)
+    config.backward_delay.profile = Constant(value=T_R)
     config.human = ForceConfig(times=[0.0], values=[list(TAU_H)])
     config.environment = ForceConfig(times=[0.0], values=[list(TAU_E)])
     config.simulation.duration = 10.0
-    config.simulation.accuracy = 1e-7
-    config.simulation.max_step = 0.01
+    config.simulation.simulator.accuracy = 1e-7
+    config.simulation.simulator.max_step_size = 0.01
     config.simulation.seed = 7
     drake = simulate(config)
     true_l, true_r = drake.true_masses["local"], drake.true_masses["remote"]

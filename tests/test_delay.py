@@ -7,8 +7,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
 from pydrake.systems.framework import LeafSystem
 
-from teleop_drake.delay import (ConstantDelay, DelayConfig, SinusoidDelay, VariableDelay, load_delay_csv,
-                                make_profile, random_delay)
+from teleop_drake.delay import VariableDelay
+from teleop_drake.delay_profiles import (Constant, ConstantDelay, DelayConfig, Recorded, Sinusoid, SinusoidDelay,
+                                         load_delay_csv, make_profile, random_delay)
 from teleop_drake.errors import ConfigError
 
 
@@ -108,15 +109,15 @@ def test_recorded_trace_replays(tmp_path):
     p = load_delay_csv(str(path))
     assert p.delay(0.5) == pytest.approx(0.3) and p.delay(10) == pytest.approx(0.3)
     assert p.h == pytest.approx(0.4) and p.mu == pytest.approx(0.2)
-    cfg = DelayConfig(kind="recorded", csv=str(path), h=0.8)
+    cfg = DelayConfig(h=0.8, profile=Recorded(csv=str(path)))
     assert make_profile(cfg, 5.0, 0).delay(2.0) == pytest.approx(0.35)
 
 
 @pytest.mark.parametrize("kwargs,field", [
     (dict(mu=1.0), "delay.mu"), (dict(mu=-0.1), "delay.mu"), (dict(h=0.0), "delay.h"), (dict(h=-1.0), "delay.h"),
-    (dict(kind="gaussian"), "delay.kind"), (dict(kind="constant", value=2.0), "delay.value"),
-    (dict(kind="sinusoid", mean=0.4, amplitude=0.3, frequency=1.0), "delay.frequency"),
-    (dict(kind="recorded"), "delay.csv"),
+    (dict(profile="gaussian"), "delay.profile"), (dict(profile=Constant(value=2.0)), "delay.profile.value"),
+    (dict(profile=Sinusoid(mean=0.4, amplitude=0.3, frequency=1.0)), "delay.profile.frequency"),
+    (dict(profile=Recorded()), "delay.profile.csv"),
 ])
 def test_bad_delay_config_names_the_field(kwargs, field):
     with pytest.raises(ConfigError) as info:
@@ -129,3 +130,35 @@ def test_non_causal_recorded_trace_is_refused(tmp_path):
     path.write_text("0,0.1\n0.1,0.5\n")
     with pytest.raises(ConfigError, match="non-causal"):
         load_delay_csv(str(path))
+
+
+def test_sinusoid_phase_shifts_the_profile():
+    """T(t) = mean + amplitude sin(2π f t + phase): a quarter-period phase turns sin into cos."""
+    base = SinusoidDelay(0.45, 0.3, 0.2)
+    shifted = SinusoidDelay(0.45, 0.3, 0.2, phase=np.pi / 2)
+    t = np.linspace(0, 5, 11)
+    np.testing.assert_allclose(shifted.delay(t), 0.45 + 0.3 * np.cos(2 * np.pi * 0.2 * t), atol=1e-15)
+    np.testing.assert_allclose(shifted.delay(t), base.delay(t + 1.25), atol=1e-12)
+
+
+def test_delay_kinds_load_as_tagged_yaml():
+    from pydrake.common.yaml import yaml_load_typed
+    cfg = yaml_load_typed(schema=DelayConfig, data="{h: 0.8, mu: 0.5, profile: !Sinusoid {phase: 1.0}}")
+    assert isinstance(cfg.profile, Sinusoid)
+    assert cfg.profile.phase == 1.0
+
+
+@pytest.mark.parametrize("text,message", [("time,delay\n0,0.2\nnan,0.3\n", "non-finite"),
+                                          ("time,delay\n0,0.2\n1,nan\n", "non-finite")])
+def test_nan_in_recorded_trace_is_a_config_error(tmp_path, text, message):
+    path = tmp_path / "nan.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_delay_csv(str(path))
+
+
+def test_short_recorded_trace_warns(tmp_path):
+    path = tmp_path / "short.csv"
+    path.write_text("0,0.2\n1,0.3\n")
+    with pytest.warns(UserWarning, match="ends at 1 s"):
+        make_profile(DelayConfig(h=0.8, profile=Recorded(csv=str(path))), 5.0, 0)

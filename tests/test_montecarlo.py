@@ -6,6 +6,7 @@ import copy
 import pytest
 
 from teleop_drake import montecarlo as mc
+from teleop_drake.gains import GainPreset
 from teleop_drake.config import load_config
 
 
@@ -90,14 +91,14 @@ def test_dask_local_cluster_loopback(processes):
     assert not mixed[0]["ok"] and mixed[0]["error"]
 
 
-def test_gains_snapshot_is_used_by_the_worker():
+def test_gains_snapshot_travels_in_memory():
     config = tiny(gains="paper")
     snap = mc.gains_snapshot(config)
-    assert "f21" in snap or "position" in snap
-    renamed = copy.deepcopy(config)
-    renamed.gains = "no-such-preset"  # the worker must not look the name up
+    assert isinstance(snap.gains, GainPreset)
+    assert snap.gains.local.damping == [-12.0]
+    assert config.gains == "paper"          # the original is untouched
     a = mc.run_task(mc.Task("a", config, seed=4))
-    b = mc.run_task(mc.Task("b", renamed, seed=4, gains_yaml=snap))
+    b = mc.run_task(mc.Task("b", snap, seed=4))
     assert b["ok"], b["error"]
     assert a["metrics"]["mse"] == b["metrics"]["mse"]
-    assert mc.gains_snapshot(tiny(controller="pd")) == ""
+    assert mc.gains_snapshot(tiny(controller="pd")).gains == "damped"  # P+d: gains unused, left as named

@@ -8,7 +8,7 @@ import numpy as np
 
 from teleop_drake.cli import main
 from teleop_drake.config import load_config
-from teleop_drake.diagram import build_teleop_diagram
+from teleop_drake.station import make_teleop_station
 from teleop_drake.forces import ForceConfig
 from teleop_drake.gains import GainPreset, SideGains, save_gains
 from teleop_drake.simulate import TRAJECTORY_KEYS, simulate
@@ -22,7 +22,7 @@ def scenario(name, **simulation):
 
 
 def test_diagram_systems_are_named_and_logged():
-    diagram, systems = build_teleop_diagram(load_config("scenario2"))
+    diagram, systems = make_teleop_station(load_config("scenario2"))
     names = {s.get_name() for s in diagram.GetSystems()}
     assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "forward_delay",
             "backward_delay", "human", "environment"} <= names

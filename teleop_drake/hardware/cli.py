@@ -20,6 +20,8 @@ import os
 import sys
 import time
 
+from teleop_drake.controllers import names as controller_names
+
 EXIT_ERROR = 2
 EXIT_FAULT = 3
 
@@ -85,7 +87,7 @@ def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 
     masses = {}
     if config is not None and true_masses:
         from teleop_drake.arm import make_arm_plant
-        from teleop_drake.diagram import draw_true_masses
+        from teleop_drake.station import draw_true_masses
 
         masses = draw_true_masses(config, make_arm_plant(config.arm))
     devices = []
@@ -231,7 +233,7 @@ def register(subparsers) -> None:
     run.add_argument("--local", required=True, help="port of the local arm (/dev/ttyACM0, a pty, a pyserial URL)")
     run.add_argument("--remote", required=True, help="port of the remote arm")
     _add_scenario_args(run)
-    run.add_argument("--controller", choices=("ida-pbc", "pd"))
+    run.add_argument("--controller", choices=controller_names(), help="a registered controller")
     run.add_argument("--gains", help="IDA-PBC gain preset or YAML file")
     run.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
     run.add_argument("--rate", type=float, default=None, help="control rate in Hz (default 200)")

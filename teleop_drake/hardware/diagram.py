@@ -2,7 +2,7 @@
 run paced to real time (paper Section 4.2).
 
 ``run_hardware`` opens and calibrates both arms, builds
-``teleop_drake.diagram.build_teleop_diagram(config, local_arm, remote_arm)`` (unchanged controllers,
+``teleop_drake.station.make_teleop_station(config, hardware=arms)`` (unchanged controllers,
 delay blocks and loggers; no simulated force sources, the forces are real), enables the motors and
 advances the simulator one control period at a time against the wall clock.  It writes the same
 ``trajectory.npz`` / ``metrics.json`` as ``simulate`` (via ``teleop_drake.simulate.save_run``), with
@@ -109,7 +109,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     """
     from pydrake.systems.analysis import Simulator
 
-    from teleop_drake.diagram import build_teleop_diagram
+    from teleop_drake.station import logged_arrays, make_teleop_station
     from pydrake.systems.analysis import ResetIntegratorFromFlags
 
     from teleop_drake.simulate import SimResult, save_run
@@ -138,7 +138,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                  + f" (pose {np.round(poses[side], 3).tolist()})")
             links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
         arms = {side: SerialArm(links[side], period, max_ticks=int(duration / period) + 100) for side in SIDES}
-        diagram, systems = build_teleop_diagram(config, local_arm=arms["local"], remote_arm=arms["remote"])
+        diagram, systems = make_teleop_station(config, hardware=arms)
         simulator = Simulator(diagram)
         # The arms are discrete here; the only continuous states are the controllers' integrals
         # of e, whose input changes at the control ticks: one fixed RK2 step per period suffices.
@@ -180,19 +180,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     if context is None:   # a fault before the loop could start
         raise HardwareError(fault or "the hardware run could not start")
     sim_time = context.get_time()
-    n = systems.n
-    data = {}
-    for name, tag in (("x_l", "l"), ("x_r", "r")):
-        lg = systems.loggers[name].FindLog(context)
-        data["t"] = lg.sample_times()
-        x = lg.data().T
-        data[f"q_{tag}"], data[f"v_{tag}"] = x[:, :n], x[:, n:]
-    for name in ("tau_l", "tau_r"):
-        data[name] = systems.loggers[name].FindLog(context).data().T
-    data["tau_h"] = np.zeros_like(data["tau_l"])   # real forces: not measured on this rig
-    data["tau_e"] = np.zeros_like(data["tau_l"])
-    for name in ("T_l", "T_r"):
-        data[name] = systems.loggers[name].FindLog(context).data().T[:, 0]
+    data = logged_arrays(systems, context)   # real forces τ_h, τ_e are not measured on this rig: zeros
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], "")
     if stop_reason != "completed":       # a stopped run is not judged converged/bounded
         metrics["verdict"] = stop_reason

@@ -1,4 +1,11 @@
-"""The teleoperator as one Drake Diagram (paper Fig. 1): arms, controllers, channel, forces, loggers.
+"""The teleop station: the teleoperator as one Drake Diagram (paper Fig. 1), simulated or real.
+
+:func:`make_teleop_station` is the one builder that simulation, the hardware run and the study
+use.  It exports the same ports whether the arms are simulated plants or hardware Systems:
+
+    local_state, remote_state      [q; q̇] of each arm
+    local_torque, remote_torque    the controllers' τ* (eqs. (27)–(28), or the chosen law)
+    forward_delay, backward_delay  T_l(t), T_r(t)
 
     local arm ──state──► forward delay T_l ──► remote controller ──torque──► remote arm
     remote arm ─state──► backward delay T_r ──► local controller ──torque──► local arm
@@ -6,8 +13,10 @@
     environment force (eq. 14) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. 2)
 
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
-``state`` output ([q; q̇]) can stand in for an arm (e.g. the hardware SerialArm); the simulated
-force sources are then omitted, since the forces are real.
+``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
+e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
+The controller is looked up in the registry (:mod:`teleop_drake.controllers`) by
+``config.controller``.
 """
 
 import dataclasses as dc
@@ -17,19 +26,21 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, Gain, VectorLogSink
 
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
+from . import controllers
 from .config import TeleopConfig
-from .controllers import IdaPbcController, PdController
-from .delay import VariableDelay, make_profile
+from .delay import VariableDelay
+from .delay_profiles import make_profile
+from .errors import ConfigError
 from .forces import interaction_force
-from .gains import as_matrix, load_gains
+from .gains import resolve_gains
 from .nominal import NominalModel
 
 SIDES = ("local", "remote")
 
 
 @dc.dataclass
-class TeleopSystems:
-    """Handles to the named systems of a built teleoperation diagram."""
+class TeleopStation:
+    """Handles to the named systems of a built station (``plants`` is empty for hardware arms)."""
 
     n: int
     arms: dict
@@ -69,55 +80,51 @@ def delay_profiles(config: TeleopConfig) -> dict:
     }
 
 
-def _make_controller(config: TeleopConfig, nominal: NominalModel, side: str, preset):
-    n = nominal.n
-    if config.controller == "pd":
-        return PdController(nominal, as_matrix(config.pd.kp, n, "pd.kp"), as_matrix(config.pd.kd, n, "pd.kd"))
-    return IdaPbcController(nominal, getattr(preset, side).matrices(n, prefix=f"gains.{side}"))
+def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None):
+    """Build the closed loop of eqs. (1)–(2) with the configured controller; returns (diagram, TeleopStation).
 
-
-def build_teleop_diagram(config: TeleopConfig, local_arm=None, remote_arm=None):
-    """Build the closed loop of eqs. (1)-(2) with (27)-(28) or (52)-(53); returns (diagram, TeleopSystems).
-
-    With ``local_arm``/``remote_arm`` given (Systems with ``actuation`` in and ``state`` out),
-    they replace the simulated plants and no force sources are added.
+    ``hardware``: {"local": System, "remote": System} (``actuation`` in, ``state`` out) replacing
+    the simulated plants; no force sources are added then.  ``meshcat``: a ``pydrake.geometry.Meshcat``
+    to draw the arms in (3-D view).
     """
     config.validate()
+    spec = controllers.get(config.controller)
     nominal_plant = make_arm_plant(config.arm)
     n = nominal_plant.num_velocities()
     config.validate(n)
-    preset = None
-    if config.controller == "ida-pbc":
-        preset = load_gains(config.gains)
-        preset.validate(n)
+    preset = resolve_gains(config.gains) if spec.uses_gain_preset else None
+    if meshcat is not None:
+        raise ConfigError("meshcat", "the 3-D view is not part of this build")
     builder = DiagramBuilder()
-    simulated = local_arm is None and remote_arm is None
-    if not simulated and (local_arm is None or remote_arm is None):
-        raise ValueError("give both local_arm and remote_arm, or neither")
+    hardware = hardware or {}
+    simulated = not hardware
+    if not simulated and set(hardware) != set(SIDES):
+        raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
     plants, arms = {}, {}
-    for side, given in zip(SIDES, (local_arm, remote_arm)):
+    for side in SIDES:
+        given = hardware.get(side)
         arm = given if given is not None else make_arm_plant(config.arm)
         arm.set_name(f"{side}_arm")
         arms[side] = builder.AddSystem(arm)
         if given is None:
             plants[side] = arm
     profiles = delay_profiles(config)
-    controllers, delays, forces, loggers = {}, {}, {}, {}
+    controllers_, delays, forces, loggers = {}, {}, {}, {}
     splitters = {}
     for side in SIDES:
         nominal = NominalModel(nominal_plant)
-        controllers[side] = builder.AddNamedSystem(f"{side}_controller",
-                                                   _make_controller(config, nominal, side, preset))
+        controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
+                                                   spec.make_system(config, nominal, side))
         splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
         builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
-        builder.Connect(arms[side].GetOutputPort("state"), controllers[side].GetInputPort("state"))
-        builder.Connect(controllers[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+        builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
+        builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r)
     for name, src, dst in (("forward", "local", "remote"), ("backward", "remote", "local")):
         delay = builder.AddNamedSystem(f"{name}_delay", VariableDelay(n, profiles[name]))
         builder.Connect(splitters[src].get_output_port(0), delay.GetInputPort("u"))
         builder.Connect(splitters[src].get_output_port(1), delay.GetInputPort("u_dot"))
-        builder.Connect(delay.GetOutputPort("delayed"), controllers[dst].GetInputPort("delayed_position"))
+        builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))
         delays[name] = delay
     if simulated:
         human = builder.AddNamedSystem("human", interaction_force(n, config.human, "human"))
@@ -139,23 +146,28 @@ def build_teleop_diagram(config: TeleopConfig, local_arm=None, remote_arm=None):
 
     for side, tag in zip(SIDES, ("l", "r")):
         log(f"x_{tag}", arms[side].GetOutputPort("state"))
-        log(f"tau_{tag}", controllers[side].GetOutputPort("torque"))
+        log(f"tau_{tag}", controllers_[side].GetOutputPort("torque"))
     log("T_l", delays["forward"].GetOutputPort("delay"))
     log("T_r", delays["backward"].GetOutputPort("delay"))
     if simulated:
         log("tau_h", forces["human"].GetOutputPort("force"))
         log("tau_e", forces["environment"].GetOutputPort("force"))
+    for side in SIDES:
+        builder.ExportOutput(arms[side].GetOutputPort("state"), f"{side}_state")
+        builder.ExportOutput(controllers_[side].GetOutputPort("torque"), f"{side}_torque")
+    builder.ExportOutput(delays["forward"].GetOutputPort("delay"), "forward_delay")
+    builder.ExportOutput(delays["backward"].GetOutputPort("delay"), "backward_delay")
     diagram = builder.Build()
-    diagram.set_name("teleoperator")
+    diagram.set_name("teleop_station")
     masses = draw_true_masses(config, nominal_plant)
-    systems = TeleopSystems(n=n, arms=arms, plants=plants, controllers=controllers, delays=delays,
+    systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
                             gains=preset)
     return diagram, systems
 
 
-def set_initial_conditions(diagram, context, systems: TeleopSystems, config: TeleopConfig) -> None:
+def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:
     """True masses into the plants' parameters, and the initial state of Section 4.1.1."""
     init = config.initial
     for side, (q, v) in zip(SIDES, ((init.q_l, init.v_l), (init.q_r, init.v_r))):
@@ -166,3 +178,28 @@ def set_initial_conditions(diagram, context, systems: TeleopSystems, config: Tel
         set_masses(plant, plant_context, systems.true_masses[side])
         plant.SetPositions(plant_context, q)
         plant.SetVelocities(plant_context, v)
+
+
+def logged_arrays(systems: TeleopStation, context) -> dict:
+    """The station's logs as the arrays of ``trajectory.npz`` (t, q_l, v_l, q_r, v_r, tau_*, T_l, T_r).
+
+    Forces that a station does not log (hardware: the real τ_h, τ_e are not measured) are zeros.
+    """
+    n = systems.n
+
+    def log(name):
+        sink = systems.loggers.get(name)
+        if sink is None:
+            return None
+        found = sink.FindLog(context)
+        return found.sample_times(), found.data().T
+
+    t, xl = log("x_l")
+    _, xr = log("x_r")
+    data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
+    for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
+        logged = log(name)
+        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
+    for name in ("T_l", "T_r"):
+        data[name] = log(name)[1][:, 0]
+    return data

@@ -1,14 +1,15 @@
-"""The controllers: IDA-PBC (paper eqs. 27-28) and the rival P+d of Islam et al. (eqs. 52-53).
+"""IDA-PBC (eqs. (27)–(28)): τ* = ḡ − C̄ᵀ q̇ + f21 q + f22 M̄ q̇ + f23 e + f24 ∫e, with ∫e as state.
 
-Pure functions compute the torques; thin LeafSystems wrap them.  Both systems have the ports
-``state`` (own arm, [q; q̇]), ``delayed_position`` (the other arm's q(t − T(t))), ``torque``
-(τ*, to the arm's actuation) and ``error`` (e = q − q_other(t − T)).
+The gains are a :class:`teleop_drake.gains.GainPreset` (``TeleopConfig.gains``: a preset name,
+a YAML path, or the preset itself).
 """
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from .nominal import NominalModel
+from ..gains import resolve_gains, gains_name
+from ..nominal import NominalModel
+from . import ControllerSpec, register
 
 
 def ida_pbc_torque(q, v, e, z, M, C, g, f):
@@ -21,13 +22,8 @@ def ida_pbc_torque(q, v, e, z, M, C, g, f):
             + f["coupling"] @ e + f["integral"] @ z)
 
 
-def pd_torque(q, v, e, Cv, g, kp, kd):
-    """Eqs. (52)/(53): τ* = ḡ + C̄ q̇ − k_p (q − q_other(t − T)) − k_d q̇, as printed."""
-    return g + Cv - kp @ e - kd @ v
-
-
 class IdaPbcController(LeafSystem):
-    """IDA-PBC controller of one side (eq. 27 local, eq. 28 remote), with ∫e as continuous state.
+    """IDA-PBC controller of one side (eq. (27) local, eq. (28) remote), with ∫e as continuous state.
 
     ``gains``: dict of n x n matrices (see :func:`ida_pbc_torque`); ``nominal``: the
     :class:`NominalModel` of that side (nominal masses, Section 4).
@@ -56,8 +52,8 @@ class IdaPbcController(LeafSystem):
         output.SetFromVector(self._error(context))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
-        """d/dt ∫e = e: the integral state of eqs. (16)-(17)."""
-        derivatives.get_mutable_vector().SetFromVector(self._error(context))  # d/dt ∫e = e
+        """d/dt ∫e = e: the integral state of eqs. (16)–(17)."""
+        derivatives.get_mutable_vector().SetFromVector(self._error(context))
 
     def _calc_torque(self, context, output):
         x = self._state.Eval(context)
@@ -68,25 +64,23 @@ class IdaPbcController(LeafSystem):
         output.SetFromVector(ida_pbc_torque(q, v, e, z, M, C, g, self.gains))
 
 
-class PdController(LeafSystem):
-    """P+d controller of one side (eq. 52 local, eq. 53 remote) with k_p, k_d as n x n matrices."""
+def _make(config, nominal, side):
+    preset = resolve_gains(config.gains)
+    return IdaPbcController(nominal, getattr(preset, side).matrices(nominal.n, prefix=f"gains.{side}"))
 
-    def __init__(self, nominal: NominalModel, kp, kd):
-        super().__init__()
-        n = self.n = nominal.n
-        self.nominal = nominal
-        self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self._delayed = self.DeclareVectorInputPort("delayed_position", n)
-        self.DeclareVectorOutputPort("torque", n, self._calc_torque)
-        self.DeclareVectorOutputPort("error", n, self._calc_error)
 
-    def _calc_error(self, context, output):
-        output.SetFromVector(self._state.Eval(context)[: self.n] - self._delayed.Eval(context))
+def _damping(config, side, M):
+    # f22 M̄ q̇ (f56 remote) acts through M⁻¹ as the velocity damping −f22 M̄.
+    return -getattr(resolve_gains(config.gains), side).matrix("damping", M.shape[0]) @ M
 
-    def _calc_torque(self, context, output):
-        x = self._state.Eval(context)
-        q, v = x[: self.n], x[self.n:]
-        e = q - self._delayed.Eval(context)
-        Cv, g = self.nominal.bias_and_gravity(q, v)
-        output.SetFromVector(pd_torque(q, v, e, Cv, g, self.kp, self.kd))
+
+SPEC = register(ControllerSpec(
+    name="ida-pbc",
+    summary="IDA-PBC, eqs. (27)–(28), gains from the preset in TeleopConfig.gains",
+    make_system=_make,
+    uses_gain_preset=True,
+    damping=_damping,
+    certificate_gains=lambda config: resolve_gains(config.gains),
+    label=lambda config: f"IDA-PBC ({gains_name(config.gains)})",
+    validate=lambda config, n: resolve_gains(config.gains).validate(n),
+))
