@@ -20,7 +20,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 import time
 
 import numpy as np
@@ -117,23 +116,19 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
     diverged and the final speed below 1e-2 rad/s (the integral mode may still be closing e).
     """
     from teleop_drake.config import load_config
-    from teleop_drake.gains import save_gains
     from teleop_drake.simulate import simulate
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "candidate.yaml")
-        save_gains(gains_preset(gains, "candidate", "synthesis candidate", ""), path)
-        config = load_config("scenario2")
-        config.gains = path
-        config.simulation.duration = float(duration)
-        config.simulation.seed = int(seed)
-        config.simulation.true_masses = bool(uncertain)
-        if delays is not None:  # forward = local -> remote = T_l, backward = T_r
-            config.forward_delay.h, config.forward_delay.mu = delays.h_l, delays.mu_l
-            config.backward_delay.h, config.backward_delay.mu = delays.h_r, delays.mu_r
-            for d in (config.forward_delay, config.backward_delay):
-                d.t_min = min(d.t_min, 0.5 * d.h)
-        result = simulate(config)
+    config = load_config("scenario2")
+    config.gains = gains_preset(gains, "candidate", "synthesis candidate", "")  # in memory
+    config.simulation.duration = float(duration)
+    config.simulation.seed = int(seed)
+    config.simulation.true_masses = bool(uncertain)
+    if delays is not None:  # forward = local -> remote = T_l, backward = T_r
+        config.forward_delay.h, config.forward_delay.mu = delays.h_l, delays.mu_l
+        config.backward_delay.h, config.backward_delay.mu = delays.h_r, delays.mu_r
+        for d in (config.forward_delay, config.backward_delay):
+            d.profile.t_min = min(d.profile.t_min, 0.5 * d.h)
+    result = simulate(config)
     m = result.metrics
     out = {k: m[k] for k in ("diverged", "verdict", "final_error_max", "final_speed_max", "max_abs_error",
                              "end_time")}
