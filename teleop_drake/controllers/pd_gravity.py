@@ -1,0 +1,68 @@
+"""A plain PD + gravity-compensation baseline: τ* = ḡ(q) − k_p e − k_d q̇, e = q − q_other(t − T).
+
+Not in the paper: the textbook delayed P+d without its Coriolis term (compare eqs. (52)–(53)),
+here as a baseline for the comparative study.  With k_d > 0 and k_p > 0 on both sides the
+delayed PD loop is stable for bounded constant delays when 4 k_d,l k_d,r > (T_l² + T_r²) k_p,l k_p,r
+(scalar gains); the defaults (k_p = 1, k_d = 1) meet this at the paper's h = 0.8/0.79 s.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from ..gains import as_matrix
+from ..nominal import NominalModel
+from . import ControllerSpec, register
+
+
+@dc.dataclass
+class PdGravityParams:
+    """Gains of the PD + gravity baseline (lists: scalar, diagonal or row-major n x n)."""
+
+    kp: list[float] = dc.field(default_factory=lambda: [1.0])
+    kd: list[float] = dc.field(default_factory=lambda: [1.0])
+
+
+def pd_gravity_torque(q, v, e, g, kp, kd):
+    """τ* = ḡ(q) − k_p e − k_d q̇ (gravity compensation of eq. (5)'s ḡ plus a delayed PD)."""
+    return g - kp @ e - kd @ v
+
+
+class PdGravityController(LeafSystem):
+    """PD + gravity compensation of one side, ports as every registered controller."""
+
+    def __init__(self, nominal: NominalModel, kp, kd):
+        super().__init__()
+        n = self.n = nominal.n
+        self.nominal = nominal
+        self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+        self._state = self.DeclareVectorInputPort("state", 2 * n)
+        self._delayed = self.DeclareVectorInputPort("delayed_position", n)
+        self.DeclareVectorOutputPort("torque", n, self._calc_torque)
+        self.DeclareVectorOutputPort("error", n, self._calc_error)
+
+    def _calc_error(self, context, output):
+        output.SetFromVector(self._state.Eval(context)[: self.n] - self._delayed.Eval(context))
+
+    def _calc_torque(self, context, output):
+        x = self._state.Eval(context)
+        q, v = x[: self.n], x[self.n:]
+        e = q - self._delayed.Eval(context)
+        output.SetFromVector(pd_gravity_torque(q, v, e, self.nominal.gravity(q), self.kp, self.kd))
+
+
+def _gains(config, n):
+    p = config.params.pd_gravity
+    return as_matrix(p.kp, n, "params.pd_gravity.kp"), as_matrix(p.kd, n, "params.pd_gravity.kd")
+
+
+SPEC = register(ControllerSpec(
+    name="pd-gravity",
+    summary="PD + gravity compensation baseline (not in the paper), k_p and k_d from TeleopConfig.params.pd_gravity",
+    make_system=lambda config, nominal, side: PdGravityController(nominal, *_gains(config, nominal.n)),
+    params=PdGravityParams,
+    damping=lambda config, side, M: _gains(config, M.shape[0])[1],   # k_d acts through M⁻¹
+    label=lambda config: "PD+gravity",
+    validate=_gains,
+))
