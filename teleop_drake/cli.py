@@ -2,12 +2,14 @@
 
 import argparse
 import importlib
+import math
 import os
 import sys
 
 from . import controllers
 from .controllers import names as controller_names
 from .errors import ConfigError
+from .outputs import OutputError
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -17,27 +19,66 @@ SUBCOMMAND_MODULES = (
 )
 
 
+EXIT_OK, EXIT_NOT_CERTIFIED, EXIT_BAD_INPUT, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def positive_float(option: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``), else ConfigError naming ``option``."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(option, f"needs a number, got {value!r}") from None
+    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+        raise ConfigError(option, f"must be a {'non-negative' if allow_zero else 'positive'} finite number, got {value!r}")
+    return x
+
+
+def seed_value(option: str, value) -> int:
+    """``value`` as a seed, an integer in [0, 2^63), else ConfigError naming ``option``."""
+    if value is None or isinstance(value, int) and 0 <= value < 2**63:
+        return value
+    raise ConfigError(option, f"must be an integer in [0, 2^63), got {value!r}")
+
+
+def apply_run_options(config, args) -> None:
+    """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
+    if getattr(args, "controller", None):
+        controllers.get(args.controller, "--controller")
+        config.controller = args.controller
+    if getattr(args, "gains", None):
+        config.gains = args.gains
+    if getattr(args, "duration", None) is not None:
+        config.simulation.duration = positive_float("--duration", args.duration)
+    if getattr(args, "seed", None) is not None:
+        config.simulation.seed = seed_value("--seed", args.seed)
+
+
 def _simulate(args) -> int:
     from .config import load_config
+    from .outputs import open_output_dir
     from .plots import plot_run
     from .simulate import save_run, simulate
+    from .station import make_teleop_station
 
     config = load_config(args.config or args.scenario)
-    if args.controller:
-        config.controller = args.controller
-    if args.gains:
-        config.gains = args.gains
-    if args.duration is not None:
-        config.simulation.duration = args.duration
-    if args.seed is not None:
-        config.simulation.seed = args.seed
+    apply_run_options(config, args)
     config.validate()
-    label = controllers.get(config.controller).describe(config)
+    make_teleop_station(config)          # every field and the memory checked before any work
+    spec = controllers.get(config.controller)
+    label = spec.describe(config)
+    if args.dry_run:
+        print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
+        return EXIT_OK
+    out = open_output_dir(args.out)
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet)
-    paths = save_run(result, args.out)
+    result = simulate(config, progress=not args.quiet, checkpoint=lambda partial: save_run(partial, out.path))
+    paths = save_run(result, out.path)
     m = result.metrics
-    print(f"verdict: {m['verdict']}" + (f" ({m['diverged_reason']})" if m["diverged"] else ""))
+    if m["status"] != "complete":
+        print(f"{m['status']}: {m.get('stop_reason', '')}; the {result.stats['sim_time']:.1f} s computed are saved, "
+              f"marked status = {m['status']!r}")
+    else:
+        print(f"verdict: {m['verdict']}" + (f" ({m['diverged_reason']})" if m["diverged"] else ""))
     for k, (mse, mx) in enumerate(zip(m["mse"], m["max_abs_error"])):
         print(f"  joint {k + 1}: MSE(e) = {mse:.4g} rad², max|e| = {mx:.4g} rad, "
               f"final |e| = {m['final_abs_error'][k]:.3g} rad")
@@ -45,10 +86,11 @@ def _simulate(args) -> int:
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
     print(f"wrote {paths['trajectory']}, {paths['metrics']}")
-    if args.plot:
-        figures = plot_run(result, args.out, label=label)
+    if args.plot and len(result.t) > 1:
+        figures = plot_run(result, out.path, label=label)
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
-    return 0
+    out.close()
+    return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,10 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")
     sim.add_argument("--gains", help="IDA-PBC gain preset name or YAML file (default: the scenario's)")
     sim.add_argument("--duration", type=float, help="simulated seconds")
-    sim.add_argument("--seed", type=int, help="seed for true masses and random delays")
+    sim.add_argument("--seed", type=int, help="seed for true masses and random delays (an integer >= 0)")
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")
     sim.add_argument("--plot", action="store_true", help="write PNG figures like Figs. 3-10")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--dry-run", action="store_true", help="check the config and options, build the station, stop")
     sim.set_defaults(func=_simulate)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -74,17 +117,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``teleop-drake`` console script."""
+    """Entry point of the ``teleop-drake`` console script.
+
+    Exit codes: 0 done; 1 not certified (``stability check``); 2 bad input (one line naming the
+    field or option); 3 an output could not be written; 130 interrupted (what was computed is saved).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except OutputError as exc:
+        print(f"teleop-drake: error: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT
     except ConfigError as exc:
         print(f"teleop-drake: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -90,6 +90,7 @@ class SimulationConfig:
     seed: int = 0
     true_masses: bool = True
     wall_time_limit: float = 0.0
+    min_realtime_factor: float = 0.01
 
 
 def _default_human() -> ForceConfig:
@@ -162,7 +163,8 @@ class TeleopConfig:
             if not (_is_number(value) and math.isfinite(value) and value > 0):
                 raise ConfigError(field, f"must be a positive finite number, got {value!r}")
         for field, value in (("simulation.log_period", sim.log_period),
-                             ("simulation.wall_time_limit", sim.wall_time_limit)):
+                             ("simulation.wall_time_limit", sim.wall_time_limit),
+                             ("simulation.min_realtime_factor", sim.min_realtime_factor)):
             if not (_is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(field, f"must be >= 0 (0: off), got {value!r}")
         if not (isinstance(sim.seed, int) and not isinstance(sim.seed, bool) and 0 <= sim.seed < 2**63):

@@ -6,15 +6,16 @@ with an error-controlled integrator, divergence monitor) -> VectorLogSink logs -
 """
 
 import dataclasses as dc
-import json
 import os
+import signal
+import threading
 import time
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from . import controllers
+from . import controllers, outputs
 from .config import TeleopConfig, dump_config, simulator_fields
 from .gains import as_matrix, gains_name
 from .metrics import diverged_reason, tracking_metrics
@@ -91,10 +92,45 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
     ApplySimulatorConfig(applied, simulator)
 
 
-def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
-    """Simulate one run; stops early (flagged diverged) when the state leaves the bounds.
+#: A run whose last STALL_WINDOW integrator steps advanced time by less than STALL_WINDOW x
+#: MIN_MEAN_STEP seconds can no longer progress (the step size collapsed): it is stopped.
+STALL_WINDOW = 2000
+MIN_MEAN_STEP = 1e-7
+#: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
+RATE_WINDOW = 20.0
+class Interrupt:
+    """Ctrl-C as a request: the first SIGINT sets a flag that the run's monitor honours at the next
+    step (the logged part is kept, marked ``interrupted``); a second one raises KeyboardInterrupt."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,
+             interrupt: Interrupt | None = None) -> SimResult:
+    """Simulate one run; stops early when the state leaves the bounds (``diverged``), when Ctrl-C
+    is pressed (``interrupted``) or when it can no longer progress (``stalled``: the step size
+    collapsed, or ``simulation.wall_time_limit`` passed).  ``metrics["status"]`` says which.
 
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
+    ``checkpoint(result)``: called with the partial result (status ``partial``) every
+    ``checkpoint_every`` wall seconds, so a caller can save what was computed so far.
     """
     diagram, systems = make_teleop_station(config)
     simulator = Simulator(diagram)
@@ -105,19 +141,51 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     sim_cfg = config.simulation
     plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
     n = systems.n
-    failure = {"reason": ""}
+    failure = {"reason": "", "status": "complete"}
+    interrupt = interrupt or Interrupt()
+    integrator = simulator.get_integrator()
+    start = time.perf_counter()
+    window = {"steps": 0, "time": 0.0, "wall": start, "rate_time": 0.0}
+
+    def progress_reason(t: float) -> str:
+        if interrupt.requested:
+            failure["status"] = "interrupted"
+            return f"interrupted at t = {t:.3f} s"
+        steps = integrator.get_num_steps_taken()
+        if steps - window["steps"] >= STALL_WINDOW:
+            if t - window["time"] < STALL_WINDOW * MIN_MEAN_STEP:
+                failure["status"] = "stalled"
+                return (f"stalled at t = {t:.6g} s: {STALL_WINDOW} steps advanced {t - window['time']:.3g} s "
+                        f"(mean step below {MIN_MEAN_STEP:g} s)")
+            window.update(steps=steps, time=t)
+        now = time.perf_counter()
+        if now - window["wall"] >= RATE_WINDOW:
+            rate = (t - window["rate_time"]) / (now - window["wall"])
+            if rate < sim_cfg.min_realtime_factor:
+                failure["status"] = "stalled"
+                return (f"stalled at t = {t:.4g} s: {rate:.2g} sim s per wall s over the last {RATE_WINDOW:g} s, "
+                        f"below simulation.min_realtime_factor = {sim_cfg.min_realtime_factor:g}")
+            window.update(wall=now, rate_time=t)
+        if sim_cfg.wall_time_limit > 0 and now - start > sim_cfg.wall_time_limit:
+            failure["status"] = "stalled"
+            return f"stopped at t = {t:.3f} s: simulation.wall_time_limit = {sim_cfg.wall_time_limit:g} s reached"
+        return ""
 
     def monitor(root_context):
-        xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
-        xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
-        reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+        t = root_context.get_time()
+        reason = progress_reason(t)
+        if not reason:
+            xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
+            xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
+            reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+            if reason:
+                reason = f"{reason} at t = {t:.3f} s"
         if reason:
-            failure["reason"] = f"{reason} at t = {root_context.get_time():.3f} s"
-            return EventStatus.ReachedTermination(diagram, failure["reason"])
+            failure["reason"] = reason
+            return EventStatus.ReachedTermination(diagram, reason)
         return EventStatus.DidNothing()
 
     simulator.set_monitor(monitor)
-    start = time.perf_counter()
     simulator.Initialize()
     bar = None
     if progress:
@@ -126,23 +194,39 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     chunk = sim_cfg.duration / 100.0
-    try:
-        while context.get_time() < sim_cfg.duration and not failure["reason"]:
-            target = min(sim_cfg.duration, context.get_time() + chunk)
-            before = context.get_time()
-            try:
-                simulator.AdvanceTo(target)
-            except RuntimeError as exc:  # e.g. the integrator's step size collapsed
-                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+    last_checkpoint = time.perf_counter()
+    with interrupt:
+        try:
+            while context.get_time() < sim_cfg.duration and not failure["reason"]:
+                target = min(sim_cfg.duration, context.get_time() + chunk)
+                before = context.get_time()
+                try:
+                    simulator.AdvanceTo(target)
+                except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+                    failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+                if bar is not None:
+                    bar.update(context.get_time() - before)
+                if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \
+                        and not failure["reason"] and context.get_time() < sim_cfg.duration:
+                    checkpoint(_result(config, systems, context, simulator, scheme, start, failure, "partial"))
+                    last_checkpoint = time.perf_counter()
+        finally:
             if bar is not None:
-                bar.update(context.get_time() - before)
-    finally:
-        if bar is not None:
-            bar.close()
+                bar.close()
+    return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])
+
+
+def _result(config, systems, context, simulator, scheme, start, failure, status) -> SimResult:
+    """The SimResult of the logs so far; ``status``: complete | partial | interrupted | stalled."""
     wall = time.perf_counter() - start
+    sim_cfg = config.simulation
     data = logged_arrays(systems, context)
-    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
-                               failure["reason"])
+    diverged = failure["reason"] if failure["status"] == "complete" else ""
+    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], diverged)
+    metrics["status"] = status
+    if status != "complete":             # a run cut short is not judged converged/bounded
+        metrics["verdict"] = status
+        metrics["stop_reason"] = failure["reason"]
     integrator = simulator.get_integrator()
     sim_time = context.get_time()
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
@@ -161,16 +245,15 @@ def _gains_label(config: TeleopConfig) -> str:
 
 
 def save_run(result: SimResult, out_dir: str) -> dict:
-    """Write ``trajectory.npz``, ``metrics.json`` and ``config.yaml`` into out_dir; returns the paths."""
+    """Write ``config.yaml``, ``trajectory.npz`` and ``metrics.json`` (last, with ``status``) into
+    out_dir, each atomically; returns the paths.  OutputError names a file that cannot be written."""
     os.makedirs(out_dir, exist_ok=True)
     paths = {"trajectory": os.path.join(out_dir, "trajectory.npz"),
              "metrics": os.path.join(out_dir, "metrics.json"),
              "config": os.path.join(out_dir, "config.yaml")}
-    np.savez(paths["trajectory"], **result.arrays())
-    with open(paths["metrics"], "w") as f:
-        json.dump({**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
-                   "scenario": result.config.name, "controller": result.config.controller,
-                   "gains": _gains_label(result.config)}, f, indent=2)
-    with open(paths["config"], "w") as f:
-        f.write(dump_config(result.config))
+    outputs.write_text(paths["config"], dump_config(result.config))
+    outputs.write_npz(paths["trajectory"], result.arrays())
+    outputs.write_json(paths["metrics"], {**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
+                                          "scenario": result.config.name, "controller": result.config.controller,
+                                          "gains": _gains_label(result.config)})
     return paths

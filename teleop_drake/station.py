@@ -80,6 +80,47 @@ def delay_profiles(config: TeleopConfig) -> dict:
     }
 
 
+#: Memory the logs may take at most, as a fraction of the memory available at start.
+LOG_MEMORY_FRACTION = 0.5
+
+
+def log_memory_estimate(config: TeleopConfig, n: int) -> float:
+    """A lower bound on the bytes the run's logs (and random delay profiles) take: at least one sample per ``max_step_size``
+    (or per ``log_period``), eight loggers of [q; q̇] x 2, τ x 4 and T x 2 plus their times, with
+    the loggers' doubling growth."""
+    sim = config.simulation
+    spacing = sim.log_period if sim.log_period > 0 else sim.simulator.max_step_size
+    samples = sim.duration / spacing + 1
+    columns = 2 * (2 * n) + 4 * n + 2 + 8
+    knots = 0.0
+    for delay in (config.forward_delay, config.backward_delay):
+        segment = getattr(delay.profile, "segment", None)   # a random profile stores a knot per segment
+        if segment:
+            knots += (sim.duration + delay.h) / segment
+    return 2.0 * samples * columns * 8 + 100.0 * knots
+
+
+def available_memory() -> float:
+    """Bytes of memory available now (MemAvailable), or +inf if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return float("inf")
+
+
+def check_resources(config: TeleopConfig, n: int) -> None:
+    """ConfigError on ``simulation.duration`` if the logs could not fit in memory (checked before the run)."""
+    need, have = log_memory_estimate(config, n), available_memory()
+    if need > LOG_MEMORY_FRACTION * have:
+        raise ConfigError("simulation.duration",
+                          f"{config.simulation.duration:g} s needs at least {need / 2**30:.3g} GiB of logs "
+                          f"({have / 2**30:.3g} GiB available); shorten the run or set simulation.log_period")
+
+
 def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None):
     """Build the closed loop of eqs. (1)–(2) with the configured controller; returns (diagram, TeleopStation).
 
@@ -92,6 +133,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     nominal_plant = make_arm_plant(config.arm)
     n = nominal_plant.num_velocities()
     config.validate(n)
+    check_resources(config, n)
     preset = resolve_gains(config.gains) if spec.uses_gain_preset else None
     if meshcat is not None:
         raise ConfigError("meshcat", "the 3-D view is not part of this build")
