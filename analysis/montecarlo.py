@@ -7,7 +7,7 @@ per controller / gain set; fraction converged, median and 95th percentile of MSE
 
 import sys
 
-from teleop_drake.reproduce import part_main
+from teleop_drake.study.cli import part_main
 
 if __name__ == "__main__":
     sys.exit(part_main(("montecarlo",), prog="analysis/montecarlo.py", default_out="analysis/out/montecarlo"))

@@ -6,7 +6,7 @@
 
 import sys
 
-from teleop_drake.reproduce import part_main
+from teleop_drake.study.cli import part_main
 
 if __name__ == "__main__":
     sys.exit(part_main((), prog="analysis/report.py", default_out="analysis/out"))

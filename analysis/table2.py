@@ -33,7 +33,7 @@ from teleop_drake.stability.uncertainty import DelayBounds, default_uncertainty 
 ROWS = [  # (preset, system, paper's claim)
     ("paper", "nominal", "Table II nominal: Theorem 1 feasible, asymptotically stable"),
     ("paper-uncertain", "uncertain", "Table II uncertain: Theorem 1 feasible, robustly stable"),
-    ("damped", "nominal", "- (errata 9 example)"),
+    ("damped", "nominal", "- (docs/errata.md §9 example)"),
     ("certified", "nominal", "- (synthesised)"),
     ("certified-uncertain", "uncertain", "- (synthesised)"),
 ]

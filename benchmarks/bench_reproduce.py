@@ -8,8 +8,7 @@ Prints wall times; the quick path must stay under 2 minutes on a 2-core machine.
 import argparse
 import time
 
-from teleop_drake import montecarlo as mc
-from teleop_drake import reproduce as rp
+from teleop_drake.study import pipeline, plan, runner
 
 
 def main() -> int:
@@ -18,13 +17,13 @@ def main() -> int:
     ap.add_argument("--workers", type=int)
     ap.add_argument("--out", default="/tmp/bench_reproduce")
     args = ap.parse_args()
-    plan = rp.Plan.make(quick=False)
-    for label, config in rp.monte_carlo_configs(plan, rp.gain_sets()).items():
-        r = mc.run_task(mc.Task(label, config, seed=plan.mc_base_seed))
-        print(f"one {plan.mc_scenario} Monte Carlo draw, {label}: {r['stats']['wall_time']:.1f} s wall "
+    study_plan = plan.Plan.make(quick=False)
+    for label, config in plan.monte_carlo_configs(study_plan, plan.gain_sets()).items():
+        r = runner.run_task(runner.Task(label, config, seed=study_plan.mc_base_seed))
+        print(f"one {study_plan.mc_scenario} Monte Carlo draw, {label}: {r['stats']['wall_time']:.1f} s wall "
               f"({r['metrics'].get('verdict', 'failed')}, {r['metrics'].get('end_time', 0):.1f} s simulated)")
     t = time.perf_counter()
-    outcome = rp.reproduce(out_dir=args.out, quick=True, workers=args.workers, progress=False)
+    outcome = pipeline.reproduce(out_dir=args.out, quick=True, workers=args.workers, progress=False)
     print(f"reproduce --quick: {time.perf_counter() - t:.1f} s total "
           f"(simulations {outcome.timings['runs']:.1f} s, figures {outcome.timings['figures']:.1f} s)")
     return 0

@@ -1,7 +1,7 @@
-"""The arms as Drake MultibodyPlants (paper eqs. 1-2, Table I).
+"""The arms as Drake MultibodyPlants (paper eqs. (1)–(2), Table I).
 
 The default arm is the paper's planar 2-link arm with point masses m1 at the end of link 1 and m2
-at the end of link 2 (errata item 2), rendered from ``models/two_link_arm.sdf`` with the numbers of
+at the end of link 2 (docs/errata.md §2), rendered from ``models/two_link_arm.sdf`` with the numbers of
 :class:`ArmConfig` (Table I).  Any other URDF/SDF arm loads through the same function by setting
 ``model_file``; every revolute/prismatic joint without an actuator gets one.
 """
@@ -62,7 +62,7 @@ def render_two_link_sdf(arm: ArmConfig) -> str:
 
 
 def make_arm_plant(arm: ArmConfig | None = None) -> MultibodyPlant:
-    """A finalized continuous-time MultibodyPlant of the arm (eqs. 1-2): ports ``actuation``, ``state``.
+    """A finalized continuous-time MultibodyPlant of the arm (eqs. (1)–(2)): ports ``actuation``, ``state``.
 
     Joints without actuators get one each, so the actuation vector equals the generalized force.
     """

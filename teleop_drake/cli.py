@@ -15,7 +15,7 @@ from .outputs import OutputError
 SUBCOMMAND_MODULES = (
     "teleop_drake.stability.cli",
     "teleop_drake.hardware.cli",
-    "teleop_drake.reproduce",
+    "teleop_drake.study.cli",
 )
 
 

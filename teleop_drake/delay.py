@@ -51,7 +51,7 @@ def hermite(t0, u0, d0, t1, u1, d1, t):
 
 
 class VariableDelay(LeafSystem):
-    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. 16-17, 27-28).
+    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), 27-28).
 
     Ports: input ``u`` (size m) and, if ``with_derivative``, input ``u_dot`` (m, the derivative
     of u, e.g. the velocity when u is a position) which upgrades interpolation from linear

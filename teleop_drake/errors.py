@@ -6,4 +6,4 @@ class ConfigError(ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
-        super().__init__(f"{field}: {message}")
+        super().__init__(" ".join(f"{field}: {message}".split()))   # always one line

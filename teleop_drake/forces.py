@@ -1,10 +1,10 @@
-"""Human and environment interaction forces (paper eqs. 13-14, Remark 4, Section 4.2 payload).
+"""Human and environment interaction forces (paper eqs. (13)–(14), Remark 4, Section 4.2 payload).
 
-Sign conventions are the paper's: the local arm feels +τ_h (eq. 1), the remote arm −τ_e (eq. 2),
-so a passive operator/environment satisfies eqs. (11)-(12).
+Sign conventions are the paper's: the local arm feels +τ_h (eq. (1)), the remote arm −τ_e (eq. (2)),
+so a passive operator/environment satisfies eqs. (11)–(12).
 
-    τ_h = τ_h0(t) − S_l q_l − D_l q̇_l      (eq. 13; passive for τ_h0 = 0)
-    τ_e = τ_e0(t) + S_r q_r + D_r q̇_r      (eq. 14)
+    τ_h = τ_h0(t) − S_l q_l − D_l q̇_l      (eq. (13); passive for τ_h0 = 0)
+    τ_e = τ_e0(t) + S_r q_r + D_r q̇_r      (eq. (14))
 
 ``active: true`` flips the spring-damper signs (Remark 4's active forces).  τ0 profiles are
 piecewise-linear tables.  The payload is a point mass at the remote tip frame whose gravity
@@ -89,7 +89,7 @@ def profile_values(times, values, t) -> np.ndarray:
 class PayloadForce(LeafSystem):
     """τ_e of a point mass hung at the arm's tip frame: J_vᵀ (m g ẑ) for t_on <= t < t_off (Section 4.2).
 
-    Input ``state`` ([q; q̇]); output ``force`` (environment convention, eq. 14).
+    Input ``state`` ([q; q̇]); output ``force`` (environment convention, eq. (14)).
     """
 
     def __init__(self, plant, payload: PayloadConfig, tip_frame: str = "tip"):
@@ -128,7 +128,7 @@ def tau0_trajectory(cfg: ForceConfig) -> PiecewisePolynomial:
 
 def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
                       plant=None, tip_frame: str = "tip") -> Diagram:
-    """τ_h (side ``human``, eq. 13) or τ_e (side ``environment``, eq. 14) as a small Diagram.
+    """τ_h (side ``human``, eq. (13)) or τ_e (side ``environment``, eq. (14)) as a small Diagram.
 
     Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention.
     Built from Drake primitives — τ0(t) a TrajectorySource, the spring-damper a MatrixGain

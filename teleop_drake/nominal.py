@@ -1,7 +1,7 @@
-"""The nominal arm model used by the controllers: M̄(q), C̄(q, q̇), ḡ(q) (paper eqs. 3-5, Property 2).
+"""The nominal arm model used by the controllers: M̄(q), C̄(q, q̇), ḡ(q) (paper eqs. (3)–(5), Property 2).
 
 Drake's MultibodyPlant gives the bias term C(q, v) v only.  Because that term is quadratic in v,
-the Christoffel-form matrix C = ½ ∂(C v)/∂v (errata item 1) is recovered exactly by polarization:
+the Christoffel-form matrix C = ½ ∂(C v)/∂v (docs/errata.md §1) is recovered exactly by polarization:
 C(q, v) w = [b(v + w) − b(v − w)] / 4 with b(v) = C(q, v) v, one pair of bias evaluations per
 column.  This C satisfies Property 2, Ṁ = C + Cᵀ, for any arm.
 """
@@ -45,7 +45,7 @@ class NominalModel:
         return self.plant.CalcBiasTerm(self._context)
 
     def coriolis_matrix(self, q, v) -> np.ndarray:
-        """C̄(q, v) in Christoffel form, C = ½ ∂(C v)/∂v, by exact polarization (errata item 1)."""
+        """C̄(q, v) in Christoffel form, C = ½ ∂(C v)/∂v, by exact polarization (docs/errata.md §1)."""
         v = np.asarray(v, dtype=float)
         self._set(q)
         plant, context = self.plant, self._context
@@ -63,12 +63,12 @@ class NominalModel:
         return -self.plant.CalcGravityGeneralizedForces(self._context)
 
     def bias_and_gravity(self, q, v):
-        """(C̄(q, v) v, ḡ(q)) in one call, for the P+d controller (eqs. 52-53)."""
+        """(C̄(q, v) v, ḡ(q)) in one call, for the P+d controller (eqs. (52)–(53))."""
         self._set(q, v)
         return self.plant.CalcBiasTerm(self._context), -self.plant.CalcGravityGeneralizedForces(self._context)
 
     def terms(self, q, v):
-        """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. 27-28, 52-53)."""
+        """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. (27)–(28), 52-53)."""
         C = self.coriolis_matrix(q, v)  # leaves q set in the private context
         return (self.plant.CalcMassMatrix(self._context), C,
                 -self.plant.CalcGravityGeneralizedForces(self._context))

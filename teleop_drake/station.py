@@ -9,8 +9,8 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
 
     local arm ──state──► forward delay T_l ──► remote controller ──torque──► remote arm
     remote arm ─state──► backward delay T_r ──► local controller ──torque──► local arm
-    human force (eq. 13) ──► local arm's applied_generalized_force  (+τ_h, eq. 1)
-    environment force (eq. 14) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. 2)
+    human force (eq. (13)) ──► local arm's applied_generalized_force  (+τ_h, eq. (1))
+    environment force (eq. (14)) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,

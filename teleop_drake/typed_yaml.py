@@ -49,8 +49,9 @@ def load_typed(schema, path: str, field: str):
         raise ConfigError(field, f"{path}: expected a mapping of fields, got a {type(document).__name__}")
     try:
         return yaml_load_typed(schema=schema, data=text)
-    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError, yaml.YAMLError) as exc:
-        message = " ".join(str(exc).split())
+    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError, IndexError, OverflowError,
+            AssertionError, yaml.YAMLError) as exc:   # Drake's loader asserts on e.g. a null dataclass
+        message = " ".join(str(exc).split()) or f"a value does not fit the schema ({type(exc).__name__})"
         raise ConfigError(field, f"{path}: {message}") from None
 
 

@@ -1,4 +1,4 @@
-"""Closed-form 2-link arm (paper Section 4, with errata items 1-2): the independent oracle for Drake.
+"""Closed-form 2-link arm (paper Section 4, with docs/errata.md §1-2): the independent oracle for Drake.
 
 Point masses m1 at the end of link 1 and m2 at the end of link 2, q1 from the horizontal, q2 relative.
 """

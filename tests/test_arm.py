@@ -18,7 +18,7 @@ def model():
 
 
 def test_drake_M_Cv_g_match_closed_form_over_random_states(model):
-    """M(q), C(q, q̇) q̇ and g(q) from Drake equal the closed form of Section 4 (errata 1-2) to 1e-12."""
+    """M(q), C(q, q̇) q̇ and g(q) from Drake equal the closed form of Section 4 (docs/errata.md §1-2) to 1e-12."""
     rng = np.random.default_rng(0)
     for _ in range(200):
         q, v = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-3, 3, 2)

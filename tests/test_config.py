@@ -12,12 +12,18 @@ from teleop_drake.gains import load_gains, preset_names
 def test_shipped_scenarios_load_with_the_paper_defaults():
     assert {"scenario1", "scenario2", "payload"} <= set(scenario_names())
     s1, s2, pl = (load_config(n) for n in ("scenario1", "scenario2", "payload"))
-    assert s1.human.stiffness == [1.0] and s1.environment.damping == [1.0]
-    assert s2.human.stiffness == [0.0] and s2.environment.damping == [0.0]
-    assert pl.payload.enabled and pl.payload.mass == 0.08 and pl.simulation.duration == 140
+    assert s1.human.stiffness == [1.0]
+    assert s1.environment.damping == [1.0]
+    assert s2.human.stiffness == [0.0]
+    assert s2.environment.damping == [0.0]
+    assert pl.payload.enabled
+    assert pl.payload.mass == 0.08
+    assert pl.simulation.duration == 140
     for c in (s1, s2):
         assert (c.forward_delay.h, c.forward_delay.mu, c.backward_delay.h, c.backward_delay.mu) == (0.8, 0.72, 0.79, 0.75)
-        assert c.initial.q_l == [0, 0] and c.initial.q_r == [0.1, 0.1] and c.gains == "certified-uncertain"
+        assert c.initial.q_l == [0, 0]
+        assert c.initial.q_r == [0.1, 0.1]
+        assert c.gains == "certified-uncertain"
 
 
 def test_config_round_trips_through_yaml(tmp_path):

@@ -1,6 +1,6 @@
 """The whole Drake diagram against an independent DDE solver (JiTCDDE) on the same closed loop.
 
-JiTCDDE integrates eqs. (1)-(2) with the IDA-PBC laws (27)-(28), written here symbolically from the
+JiTCDDE integrates eqs. (1)–(2) with the IDA-PBC laws (27)-(28), written here symbolically from the
 closed-form arm (tests/closed_form.py formulas: Christoffel C, gravity with g), constant delays and
 constant non-passive forces, with true masses different from the nominal ones.  Both start from a
 constant past (the initial state), as the delay block holds the initial value before t = 0.

@@ -78,7 +78,8 @@ def test_random_profile_respects_h_and_mu_over_1e4_samples():
         p = random_delay(0.79, 0.75, 0.1, 100.0, seed=seed)
         t = np.linspace(0, 100, 10_000)
         T = p.delay(t)
-        assert T.min() >= 0.1 and T.max() <= 0.79
+        assert T.min() >= 0.1
+        assert T.max() <= 0.79
         assert np.abs(np.diff(T) / np.diff(t)).max() <= 0.75
         assert np.abs(np.diff(p.values) / np.diff(p.times)).max() <= 0.75
         assert T.max() - T.min() > 0.3  # it really varies
@@ -100,15 +101,18 @@ def test_two_contexts_never_share_history():
     sim.AdvanceTo(0.5)
     h1 = c1.get_abstract_state(0).get_value()
     h2 = c2.get_abstract_state(0).get_value()
-    assert len(h1.t) >= 1 and len(h2.t) == 0
+    assert len(h1.t) >= 1
+    assert len(h2.t) == 0
 
 
 def test_recorded_trace_replays(tmp_path):
     path = tmp_path / "trace.csv"
     path.write_text("time,delay\n0,0.2\n1,0.4\n3,0.3\n")
     p = load_delay_csv(str(path))
-    assert p.delay(0.5) == pytest.approx(0.3) and p.delay(10) == pytest.approx(0.3)
-    assert p.h == pytest.approx(0.4) and p.mu == pytest.approx(0.2)
+    assert p.delay(0.5) == pytest.approx(0.3)
+    assert p.delay(10) == pytest.approx(0.3)
+    assert p.h == pytest.approx(0.4)
+    assert p.mu == pytest.approx(0.2)
     cfg = DelayConfig(h=0.8, profile=Recorded(csv=str(path)))
     assert make_profile(cfg, 5.0, 0).delay(2.0) == pytest.approx(0.35)
 

@@ -1,4 +1,4 @@
-"""Interaction forces: sign convention (eqs. 11-14), profiles, payload through the Jacobian."""
+"""Interaction forces: sign convention (eqs. (11)–(14)), profiles, payload through the Jacobian."""
 
 import numpy as np
 import pytest
@@ -30,7 +30,7 @@ def trajectory():
 
 
 def energy(t, v, tau, sign):
-    """E(t) − κ = ∓∫ q̇ᵀ τ dσ (eq. 11 for the human, sign −1; eq. 12 for the environment, sign +1)."""
+    """E(t) − κ = ∓∫ q̇ᵀ τ dσ (eq. (11) for the human, sign −1; eq. (12) for the environment, sign +1)."""
     power = sign * np.sum(v * tau, axis=1)
     return np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
 
@@ -74,7 +74,8 @@ def test_payload_torque_is_gravity_through_the_tip_jacobian():
     q = np.array([[0.3, 0.4]] * 3)
     tau = force_along(system, [59.0, 61.0, 141.0], q, np.zeros((3, 2)))
     np.testing.assert_allclose(tau[1], 0.08 * GRAVITY * cf.tip_jacobian_z(q[1], 0.2, 0.18), atol=1e-12)
-    np.testing.assert_array_equal(tau[0], 0) and np.testing.assert_array_equal(tau[2], 0)
+    np.testing.assert_array_equal(tau[0], 0)
+    np.testing.assert_array_equal(tau[2], 0)
 
 
 @pytest.mark.parametrize("cfg,field", [

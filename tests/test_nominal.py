@@ -28,7 +28,7 @@ def test_property_2_holds_for_drake_coriolis_matrix(model_file):
 
 
 def test_coriolis_matrix_is_the_christoffel_form_not_the_printed_one():
-    """Drake's C equals errata item 1's Christoffel matrix; the paper's printed C has the same C q̇
+    """Drake's C equals docs/errata.md §1's Christoffel matrix; the paper's printed C has the same C q̇
     but breaks Property 2."""
     model = NominalModel(make_arm_plant())
     q, v = np.array([0.3, 0.9]), np.array([0.7, -1.2])

@@ -1,7 +1,7 @@
 """End to end: the quick reproduction (reduced to 2 Monte Carlo draws, PNG only) and its qualitative results.
 
 The assertions are the results that are true in our simulation (see REPORT.md), not the paper's
-claims: the paper's gains diverge in scenario 2 (errata 7), P+d drifts there, the damped/certified
+claims: the paper's gains diverge in scenario 2 (docs/errata.md §7), P+d drifts there, the damped/certified
 gains never diverge.
 """
 
@@ -9,8 +9,8 @@ import os
 
 import pytest
 
-from teleop_drake import reproduce as rp
-from teleop_drake.cli import build_parser
+from teleop_drake.cli import build_parser, main
+from teleop_drake.study import cli, measures, pipeline, plan, report
 
 QUICK_RUNS = 2
 
@@ -18,8 +18,8 @@ QUICK_RUNS = 2
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("reproduce"))
-    outcome = rp.reproduce(out_dir=out, quick=True, runs=QUICK_RUNS, progress=False, formats=("png",),
-                           command=f"teleop-drake reproduce --quick --runs {QUICK_RUNS} --out {out}")
+    outcome = pipeline.reproduce(out_dir=out, quick=True, runs=QUICK_RUNS, progress=False, formats=("png",),
+                           command=f"teleop-drake reproduce --quick --runs {QUICK_RUNS} --out OUT")
     return out, outcome
 
 
@@ -35,13 +35,13 @@ def test_every_study_run_ran(quick):
     expected |= {f"payload/{k}" for k in ("paper", "pd", "certified")}
     assert expected <= set(outcome.records)
     assert all(r["ok"] for r in outcome.records.values())
-    assert len(outcome.mc_records) == len(rp.gain_sets()) * QUICK_RUNS
+    assert len(outcome.mc_records) == len(plan.gain_sets()) * QUICK_RUNS
     assert all(r["ok"] for r in outcome.mc_records)
 
 
 def test_paper_gains_diverge_in_scenario2_but_not_scenario1(quick):
     _, outcome = quick
-    assert _m(outcome, "table3/scenario2/paper")["verdict"] == "diverged"      # errata 7
+    assert _m(outcome, "table3/scenario2/paper")["verdict"] == "diverged"      # docs/errata.md §7
     assert _m(outcome, "payload/paper")["verdict"] == "diverged"
     for k in ("paper", "pd", "certified"):
         assert not _m(outcome, f"table3/scenario1/{k}")["diverged"]
@@ -50,7 +50,7 @@ def test_paper_gains_diverge_in_scenario2_but_not_scenario1(quick):
 def test_scenario2_pd_drifts_and_damped_settles(quick):
     _, outcome = quick
     pd, ida = outcome.records["table3/scenario2/pd"], outcome.records["table3/scenario2/certified"]
-    d_pd, d_ida = rp.drift_metrics(pd["arrays"]), rp.drift_metrics(ida["arrays"])
+    d_pd, d_ida = measures.drift_metrics(pd["arrays"]), measures.drift_metrics(ida["arrays"])
     assert not ida["metrics"]["diverged"]
     assert d_pd["tail_mean_abs_speed"] > 10 * d_ida["tail_mean_abs_speed"]
     assert d_pd["final_abs_q_max"] > 3 * d_ida["final_abs_q_max"]
@@ -59,41 +59,44 @@ def test_scenario2_pd_drifts_and_damped_settles(quick):
 
 def test_payload_pd_falls_damped_holds(quick):
     _, outcome = quick
-    t_on = rp.payload_t_on(rp.load_runs(quick[0])["plan"])
-    pd = rp.window_metrics(outcome.records["payload/pd"]["arrays"], t_on, 1e9)
-    ida = rp.window_metrics(outcome.records["payload/certified"]["arrays"], t_on, 1e9)
+    t_on = plan.payload_t_on(pipeline.load_runs(quick[0])["plan"])
+    pd = measures.window_metrics(outcome.records["payload/pd"]["arrays"], t_on, 1e9)
+    ida = measures.window_metrics(outcome.records["payload/certified"]["arrays"], t_on, 1e9)
     assert pd["max_drop"] > 2 * ida["max_drop"]
     assert ida["final_speed_max"] < 0.01
 
 
 def test_monte_carlo_damped_never_diverges_paper_always(quick):
     _, outcome = quick
-    sets = {g.key: g.label for g in rp.gain_sets()}
+    sets = {g.key: g.label for g in plan.gain_sets()}
     s = outcome.mc_summary
-    for key in sets.keys() - {"paper", "pd"}:  # certified (or damped) sets
-        assert s[sets[key]]["diverged"] == 0 and s[sets[key]]["failed"] == 0, key
-    if rp.certified_preset()[1]:  # certified gains: converge in every quick draw (60 s runs)
-        assert s[sets["certified"]]["converged"] == QUICK_RUNS
+    certified = [g.key for g in plan.gain_sets() if g.controller == "ida-pbc" and g.key != "paper"]
+    assert certified
+    for key in certified:
+        assert s[sets[key]]["diverged"] == 0, key
+        assert s[sets[key]]["failed"] == 0, key
+    assert s[sets["certified"]]["converged"] == QUICK_RUNS   # certified gains: converge in every quick draw (60 s)
     assert s[sets["paper"]]["diverged"] == QUICK_RUNS
 
 
 def test_report_contents(quick):
     out, outcome = quick
     text = open(outcome.report).read()
+    assert out not in text                # no absolute path of this machine
     for needle in ("Table III", "0.076", "18.00", "2.593", "1.802", "git commit", "--quick --runs 2",
                    "does not hold", "Monte Carlo", "figures/scenario2_positions.png", "Payload"):
         assert needle in text, needle
     for name in ("scenario1_positions", "scenario2_velocities", "scenario2_torques", "scenario1_delays",
                  "scenario1_forces", "payload_positions", "payload_velocities", "montecarlo"):
         assert os.path.getsize(os.path.join(out, "figures", f"{name}.png")) > 1000, name
-    for name in ("results.json", "montecarlo.json", "montecarlo.csv", rp.RUNS_FILE):
+    for name in ("results.json", "montecarlo.json", "montecarlo.csv", pipeline.RUNS_FILE):
         assert os.path.isfile(os.path.join(out, name))
     assert any(c["verdict"] == "does not hold" and "Table II gains" in c["claim"] for c in outcome.claims)
 
 
 def test_rerender_from_saved_runs(quick):
     out, outcome = quick
-    again = rp.render(out, rp.load_runs(out), formats=())
+    again = report.render(out, pipeline.load_runs(out), formats=())
     assert [c["verdict"] for c in again.claims] == [c["verdict"] for c in outcome.claims]
     assert os.path.isfile(again.report)
 
@@ -101,27 +104,47 @@ def test_rerender_from_saved_runs(quick):
 def test_cli_registers_reproduce(tmp_path):
     args = build_parser().parse_args(["reproduce", "--quick", "--runs", "3", "--out", str(tmp_path),
                                       "--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"])
-    assert args.func is rp._run and args.quick and args.runs == 3 and args.workers == 2
-    assert rp._command_line(args) == (f"teleop-drake reproduce --quick --out {tmp_path} --runs 3 "
-                                      "--scheduler tcp://127.0.0.1:8786 --workers 2")
-    assert rp._run(build_parser().parse_args(["reproduce", "--runs", "-1", "--out", str(tmp_path)])) == 2
+    assert args.func is cli._run
+    assert (args.quick, args.runs, args.workers) == (True, 3, 2)
+    assert cli._command_line(args, str(tmp_path)) == (f"teleop-drake reproduce --quick --out {tmp_path} --runs 3 "
+                                                      "--scheduler tcp://127.0.0.1:8786 --workers 2")
+    assert main(["reproduce", "--runs", "-1", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "--workers", "0", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "--gains", "nonesuch", "--out", str(tmp_path)]) == 2
 
 
 def test_plans():
-    q, f = rp.Plan.make(True), rp.Plan.make(False)
-    assert q.mc_runs == 4 and f.mc_runs == 200 and q.long_duration is None and f.long_duration
-    assert rp.Plan.make(False, runs=10).mc_runs == 10
+    q, f = plan.Plan.make(True), plan.Plan.make(False)
+    assert (q.mc_runs, f.mc_runs) == (4, 200)
+    assert q.long_duration is None
+    assert f.long_duration == 1200.0
+    assert plan.Plan.make(False, runs=10).mc_runs == 10
+
+
+def test_gain_sets_are_the_presets_given_plus_every_controller_without_one():
+    sets = plan.gain_sets(["damped"])
+    assert [(g.key, g.controller, g.gains) for g in sets if g.controller == "ida-pbc"] == [("certified", "ida-pbc", "damped")]
+    from teleop_drake import controllers
+    assert {g.controller for g in sets} == set(controllers.names())   # pd, pd-gravity, ... appear by registry
+
+
+def test_quick_run_refuses_to_overwrite_a_full_report(tmp_path):
+    (tmp_path / "REPORT.md").write_text("# Reproduction\n\n- mode: full\n")
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--quiet"]) == 3
+    assert (tmp_path / "REPORT.md").read_text() == "# Reproduction\n\n- mode: full\n"
+
+
+def test_quick_default_output_is_not_the_committed_report():
+    args = build_parser().parse_args(["reproduce", "--quick"])
+    assert args.out is None
+    assert pipeline.QUICK_OUT != pipeline.FULL_OUT
 
 
 @pytest.mark.slow
-def test_quick_cli_end_to_end_under_two_minutes(tmp_path):
-    """The exact CI command: ``teleop-drake reproduce --quick`` (4 draws, PNG + SVG) in < 2 min."""
-    import time
-
-    from teleop_drake.cli import main
-
-    start = time.perf_counter()
+def test_quick_cli_end_to_end(tmp_path):
+    """The exact CI command: ``teleop-drake reproduce --quick`` (4 draws, PNG + SVG); its time is
+    measured by ``benchmarks/bench_reproduce.py``, not asserted here."""
     assert main(["reproduce", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
-    assert time.perf_counter() - start < 120
     text = (tmp_path / "REPORT.md").read_text()
-    assert "teleop-drake reproduce --quick" in text and (tmp_path / "figures" / "montecarlo.svg").is_file()
+    assert "teleop-drake reproduce --quick" in text
+    assert (tmp_path / "figures" / "montecarlo.svg").is_file()

@@ -1,170 +1,10 @@
-"""Monte Carlo robustness sweeps over seeds, run through a ``concurrent.futures.Executor``.
+"""Monte Carlo robustness (Section 4: masses ±10 %, fresh random delays): tasks, summary, table, plot."""
 
-A Monte Carlo draw is a seed: ``simulation.seed`` draws the true link masses (within ±10 % of
-Table I) and fresh random delay profiles within (h, μ) (Section 4, Fig. 3).  Every run is a plain
-function call :func:`run_task` that returns a plain dict (metrics, stats, optionally trajectory
-arrays), so it can travel between processes or machines.
-
-Executors (:func:`make_executor`): a local ``ProcessPoolExecutor`` on all cores by default, or a
-Dask distributed cluster (``scheduler="tcp://host:8786"``; optional extra ``teleop_drake[dask]``,
-imported lazily) through ``Client.get_executor()``.  A run that raises, or whose worker dies, is
-recorded with ``ok = False`` and the error text; the sweep carries on.
-"""
-
-import concurrent.futures as cf
-import contextlib
-import copy
-import dataclasses as dc
 import math
-import multiprocessing
-import os
-import time
-import traceback
 
 import numpy as np
 
-#: Keys of the per-run record returned by :func:`run_task`.
-RECORD_KEYS = ("label", "seed", "ok", "error", "metrics", "stats", "true_masses", "arrays", "name")
-
-
-@dc.dataclass
-class Task:
-    """One simulation to run: a label (controller/gain set), the config, the seed, and options.
-
-    ``config`` is a :class:`teleop_drake.config.TeleopConfig` (copied before the seed is set).
-    ``keep_arrays`` returns the trajectories too (for figures); ``decimate`` keeps every k-th sample.
-    Gains travel in memory: :func:`gains_snapshot` puts the resolved preset into ``config.gains``,
-    so every run of a sweep uses the same gains even if the preset file changes meanwhile, and
-    remote (Dask) workers need no copy of a custom preset file.
-    """
-
-    label: str
-    config: object
-    seed: int | None = None
-    keep_arrays: bool = False
-    decimate: int = 1
-    name: str = ""
-
-
-def run_task(task: Task) -> dict:
-    """Simulate one task and return a plain, picklable record (never raises).
-
-    Record: ``label``, ``seed``, ``ok`` (False if the run raised), ``error`` (traceback text),
-    ``metrics`` (Table III metrics and verdict, see :mod:`teleop_drake.metrics`), ``stats``,
-    ``true_masses``, ``arrays`` (trajectory dict or None).
-    """
-    record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "",
-              "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
-    start = time.perf_counter()
-    try:
-        from .simulate import simulate
-
-        config = copy.deepcopy(task.config)
-        if task.seed is not None:
-            config.simulation.seed = int(task.seed)
-        result = simulate(config, progress=False)
-        record["metrics"] = dict(result.metrics)
-        record["stats"] = dict(result.stats)
-        record["true_masses"] = dict(result.true_masses)
-        if task.keep_arrays:
-            k = max(1, int(task.decimate))
-            record["arrays"] = {key: np.asarray(val)[::k].copy() for key, val in result.arrays().items()}
-        record["ok"] = True
-    except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
-        record["error"] = traceback.format_exc(limit=8)
-    record["stats"].setdefault("wall_time", time.perf_counter() - start)
-    return record
-
-
-def _failed_record(task: Task, error: str) -> dict:
-    return {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": error,
-            "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
-
-
-@contextlib.contextmanager
-def make_executor(scheduler: str | None = None, workers: int | None = None):
-    """Context manager yielding a ``concurrent.futures.Executor`` for the sweep.
-
-    ``scheduler=None``: a local ``ProcessPoolExecutor`` with ``workers`` processes (default: all
-    cores), started with ``spawn`` (Drake is not fork-safe once its threads run).  ``scheduler``
-    an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
-    ``Client.get_executor()``; Dask is imported only here.
-    """
-    if scheduler is None:
-        n = workers or os.cpu_count() or 1
-        with cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as ex:
-            yield ex
-        return
-    try:
-        from distributed import Client
-    except ImportError as exc:  # pragma: no cover - depends on the optional extra
-        raise RuntimeError("--scheduler needs Dask distributed: pip install 'teleop_drake[dask]'") from exc
-    if isinstance(scheduler, Client):
-        with scheduler.get_executor(pure=False) as ex:
-            yield ex
-        return
-    client = Client(scheduler)
-    try:
-        with client.get_executor(pure=False) as ex:
-            yield ex
-    finally:
-        client.close()
-
-
-def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs") -> list:
-    """Run tasks through ``executor`` (a local process pool if None); records in task order.
-
-    Failures (a raising run, a dead worker, a lost future) become ``ok = False`` records.
-    ``progress`` shows a tqdm bar over completed runs.
-    """
-    tasks = list(tasks)
-    if not tasks:
-        return []
-    if executor is None:
-        with make_executor() as ex:
-            return run_tasks(tasks, ex, progress, desc)
-    records: list = [None] * len(tasks)
-    futures = {}
-    for i, task in enumerate(tasks):
-        try:
-            futures[executor.submit(run_task, task)] = i
-        except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
-            records[i] = _failed_record(task, f"submit failed: {exc!r}")
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc=desc, unit="run")
-        bar.update(sum(r is not None for r in records))
-    try:
-        for future in cf.as_completed(futures):
-            i = futures[future]
-            try:
-                records[i] = future.result()
-            except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
-                records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return records
-
-
-def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
-    """The seeds of an N-run sweep: base_seed, base_seed + 1, ... (same seeds for every gain set)."""
-    return [base_seed + i for i in range(int(n_runs))]
-
-
-def gains_snapshot(config):
-    """A copy of ``config`` whose ``gains`` is the resolved GainPreset itself (in memory, no file)."""
-    from .controllers import get
-    from .gains import resolve_gains
-
-    config = copy.deepcopy(config)
-    if get(config.controller).uses_gain_preset:
-        config.gains = resolve_gains(config.gains)
-    return config
+from .runner import Task, gains_snapshot, run_tasks, seeds_for
 
 
 def monte_carlo_tasks(configs: dict, n_runs: int, base_seed: int = 1000) -> list:
@@ -202,8 +42,10 @@ def summarize(records) -> dict:
     """Per label: counts (runs, failed, converged, bounded, diverged), fraction converged / not
     diverged, and median / 95th percentile / max of MSE(e_k) and max|e_k| per joint (Table III metrics).
 
-    Failed runs count in ``runs`` and ``failed`` but not in the distributions.
+    Failed runs count in ``runs`` and ``failed`` but not in the distributions; runs that Ctrl-C
+    stopped before they started or finished (``interrupted``) are left out altogether.
     """
+    records = [r for r in records if not r.get("interrupted")]
     labels = list(dict.fromkeys(r["label"] for r in records))
     summary = {}
     for label in labels:
@@ -292,6 +134,6 @@ def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
     fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays)"
                  + (f"; {failed} failed runs not shown" if failed else ""), fontsize=11)
     fig.tight_layout()
-    from .plots import save_figure
+    from ..plots import save_figure
 
     return save_figure(fig, path, formats)

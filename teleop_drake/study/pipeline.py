@@ -1,0 +1,159 @@
+"""The whole study as one pipeline: plan -> runs (one executor) -> saved state -> claims, figures, report.
+
+Each finished run is appended to ``runs.partial.pkl`` as it arrives, so an interrupted study keeps
+its finished runs; the complete state is ``runs.pkl``.
+"""
+
+import datetime
+import os
+import pickle
+import subprocess
+import time
+
+from .. import outputs
+from .montecarlo import monte_carlo_tasks
+from .plan import Plan, _cost, gain_sets, long_task, monte_carlo_configs, payload_tasks, table3_tasks
+from .report import Outcome, render, write_report
+from .runner import Interrupted, make_executor, run_tasks
+
+
+def git_info() -> dict:
+    """The git commit of the checkout this package runs from, and whether it has local changes."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                                timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": "unknown", "dirty": False}
+    return {"commit": commit or "unknown", "dirty": bool(dirty)}
+
+
+RUNS_FILE = "runs.pkl"
+PARTIAL_FILE = "runs.partial.pkl"
+#: Where ``--quick`` writes by default: never the committed full report in analysis/out.
+QUICK_OUT = os.path.join("out", "reproduce-quick")
+FULL_OUT = os.path.join("analysis", "out")
+
+
+def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None = None, progress: bool = True,
+                   parts=("table3", "payload", "montecarlo", "long"), partial_path: str | None = None) -> dict:
+    """Run every simulation of the study through one executor, most expensive first.
+
+    Returns the study state: ``records`` (Table III / payload / long runs by label, with arrays),
+    ``mc_records`` (Monte Carlo, metrics only), ``timings``, provenance (git, date) and
+    ``status`` (``complete`` or ``interrupted``: Ctrl-C keeps the finished runs).  Each finished
+    record is appended to ``partial_path`` (a pickle stream) as it arrives.
+    """
+    tasks = []
+    if "table3" in parts:
+        tasks += table3_tasks(plan, sets)
+    if "payload" in parts:
+        tasks += payload_tasks(plan, sets)
+    if "long" in parts:
+        lt = long_task(plan, sets)
+        if lt is not None:
+            tasks.append(lt)
+    mc_tasks = (monte_carlo_tasks(monte_carlo_configs(plan, sets), plan.mc_runs, plan.mc_base_seed)
+                if "montecarlo" in parts and plan.mc_runs > 0 else [])
+    n_study = len(tasks)
+    everything = tasks + mc_tasks
+    order = sorted(range(len(everything)), key=lambda i: -_cost(everything[i]))
+    executor_name = (f"Dask scheduler {scheduler}" if scheduler is not None else
+                     f"local process pool, {workers or os.cpu_count()} workers")
+    if progress:
+        print(f"reproduce: {len(everything)} simulations ({n_study} study runs, {len(mc_tasks)} Monte Carlo) "
+              f"on {executor_name}", flush=True)
+    t0 = time.perf_counter()
+    stream = open(partial_path, "wb") if partial_path else None
+
+    def keep(index, record):
+        if stream is not None:
+            pickle.dump(record, stream)
+            stream.flush()
+
+    status = "complete"
+    try:
+        with make_executor(scheduler, workers) as ex:
+            done = run_tasks([everything[i] for i in order], ex, progress=progress, desc="reproduce",
+                             on_record=keep)
+    except Interrupted as stop:
+        done, status = stop.records, "interrupted"
+    finally:
+        if stream is not None:
+            stream.close()
+    results = [None] * len(everything)
+    for i, r in zip(order, done):
+        results[i] = r
+    return {"plan": plan, "sets": sets, "records": {r["label"]: r for r in results[:n_study]},
+            "mc_records": results[n_study:], "git": git_info(), "status": status,
+            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+            "timings": {"runs": time.perf_counter() - t0, "executor": executor_name}}
+
+
+def save_runs(out_dir: str, state: dict) -> str:
+    """Pickle the study state (``runs.pkl``, atomically) so the report can be re-rendered without simulating."""
+    path = os.path.join(out_dir, RUNS_FILE)
+    outputs.write_bytes_atomic(path, pickle.dumps(state))
+    return path
+
+
+def load_runs(out_dir: str) -> dict:
+    """The study state saved by :func:`save_runs` (OutputError naming the file if it is missing or unreadable)."""
+    path = os.path.join(out_dir, RUNS_FILE)
+    try:
+        with open(path, "rb") as f:
+            return pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+        raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {exc}") from None
+
+
+def is_full_report(out_dir: str) -> bool:
+    """Whether ``out_dir`` holds the REPORT.md of a full (not quick) study."""
+    try:
+        with open(os.path.join(out_dir, "REPORT.md")) as f:
+            return any(line.startswith("- mode: full") for line in f)
+    except OSError:
+        return False
+
+
+def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None = None,
+              scheduler=None, workers: int | None = None, progress: bool = True, command: str = "",
+              parts=("table3", "payload", "montecarlo", "long"), mc_scenario: str = "scenario2",
+              mc_duration: float | None = None, long_duration: float | None = -1.0,
+              formats=("png", "svg"), presets=None) -> Outcome:
+    """Run the whole study (Table III, payload, Monte Carlo, long run), write figures and REPORT.md.
+
+    All simulations go through one executor (:func:`teleop_drake.study.runner.make_executor`);
+    failed runs are reported, never fatal.  ``parts`` selects a subset (used by the analysis
+    scripts); ``presets`` the IDA-PBC gain presets compared (default
+    :data:`teleop_drake.study.plan.DEFAULT_PRESETS`).  ``out_dir`` defaults to ``analysis/out``,
+    or ``out/reproduce-quick`` for a quick run, which refuses to write over a full report.
+    Ctrl-C stops within about a second; the finished runs are rendered, marked interrupted.
+    """
+    t0 = time.perf_counter()
+    out_dir = out_dir or (QUICK_OUT if quick else FULL_OUT)
+    if quick and is_full_report(out_dir):
+        raise outputs.OutputError("--out", f"{out_dir} holds a full study's report; a --quick run writes elsewhere "
+                                  f"(default {QUICK_OUT})")
+    sets = gain_sets(presets)
+    plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
+    lock = outputs.open_output_dir(out_dir)
+    try:
+        state = simulate_study(plan, sets, scheduler, workers, progress, parts,
+                               partial_path=os.path.join(out_dir, PARTIAL_FILE))
+        state["command"] = command or "teleop-drake reproduce" + (" --quick" if quick else "")
+        save_runs(out_dir, state)
+        interrupted = state["status"] == "interrupted"
+        outcome = render(out_dir, state, () if interrupted else formats)   # Ctrl-C: the text report at once
+        outcome.timings["total"] = time.perf_counter() - t0
+        state["timings"] = {**state["timings"], "figures": outcome.timings["figures"], "total": outcome.timings["total"]}
+        save_runs(out_dir, state)
+        write_report(out_dir, state, outcome.mc_summary, outcome.claims, outcome.figures, outcome.timings)
+        if state["status"] == "complete":
+            os.unlink(os.path.join(out_dir, PARTIAL_FILE))
+    finally:
+        lock.close()
+    outcome.status = state["status"]
+    return outcome

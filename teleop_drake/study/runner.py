@@ -1,0 +1,193 @@
+"""Running the study's simulations: tasks, executors (process pool or Dask), interruption.
+
+A run that raises, or whose worker dies, becomes a failed record, never a crash of the sweep.
+Finished records are handed to ``on_record`` as they arrive (the study appends them to disk), and
+Ctrl-C stops the sweep within about a second: pending runs are cancelled, workers terminated, and
+what finished is kept.
+"""
+
+import concurrent.futures as cf
+import contextlib
+import copy
+import dataclasses as dc
+import multiprocessing
+import os
+import time
+import traceback
+
+import numpy as np
+
+
+#: Keys of the per-run record returned by :func:`run_task`.
+RECORD_KEYS = ("label", "seed", "ok", "error", "metrics", "stats", "true_masses", "arrays", "name")
+
+
+@dc.dataclass
+class Task:
+    """One simulation to run: a label (controller/gain set), the config, the seed, and options.
+
+    ``config`` is a :class:`teleop_drake.config.TeleopConfig` (copied before the seed is set).
+    ``keep_arrays`` returns the trajectories too (for figures); ``decimate`` keeps every k-th sample.
+    Gains travel in memory: :func:`gains_snapshot` puts the resolved preset into ``config.gains``,
+    so every run of a sweep uses the same gains even if the preset file changes meanwhile, and
+    remote (Dask) workers need no copy of a custom preset file.
+    """
+
+    label: str
+    config: object
+    seed: int | None = None
+    keep_arrays: bool = False
+    decimate: int = 1
+    name: str = ""
+
+
+def run_task(task: Task) -> dict:
+    """Simulate one task and return a plain, picklable record (never raises).
+
+    Record: ``label``, ``seed``, ``ok`` (False if the run raised), ``error`` (traceback text),
+    ``metrics`` (Table III metrics and verdict, see :mod:`teleop_drake.metrics`), ``stats``,
+    ``true_masses``, ``arrays`` (trajectory dict or None).
+    """
+    record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "",
+              "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
+    start = time.perf_counter()
+    try:
+        from ..simulate import simulate
+
+        config = copy.deepcopy(task.config)
+        if task.seed is not None:
+            config.simulation.seed = int(task.seed)
+        result = simulate(config, progress=False)
+        record["metrics"] = dict(result.metrics)
+        record["stats"] = dict(result.stats)
+        record["true_masses"] = dict(result.true_masses)
+        if task.keep_arrays:
+            k = max(1, int(task.decimate))
+            record["arrays"] = {key: np.asarray(val)[::k].copy() for key, val in result.arrays().items()}
+        record["ok"] = True
+    except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
+        record["error"] = traceback.format_exc(limit=8)
+    record["stats"].setdefault("wall_time", time.perf_counter() - start)
+    return record
+
+
+def _failed_record(task: Task, error: str) -> dict:
+    return {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": error,
+            "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
+
+
+@contextlib.contextmanager
+def make_executor(scheduler: str | None = None, workers: int | None = None):
+    """Context manager yielding a ``concurrent.futures.Executor`` for the sweep.
+
+    ``scheduler=None``: a local ``ProcessPoolExecutor`` with ``workers`` processes (default: all
+    cores), started with ``spawn`` (Drake is not fork-safe once its threads run).  ``scheduler``
+    an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
+    ``Client.get_executor()``; Dask is imported only here.
+    """
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        with cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as ex:
+            yield ex
+        return
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise RuntimeError("--scheduler needs Dask distributed: pip install 'teleop_drake[dask]'") from exc
+    if isinstance(scheduler, Client):
+        with scheduler.get_executor(pure=False) as ex:
+            yield ex
+        return
+    client = Client(scheduler)
+    try:
+        with client.get_executor(pure=False) as ex:
+            yield ex
+    finally:
+        client.close()
+
+
+class Interrupted(Exception):
+    """Ctrl-C stopped a sweep; ``records`` holds the finished runs (the others are marked ``interrupted``)."""
+
+    def __init__(self, records: list):
+        super().__init__("interrupted")
+        self.records = records
+
+
+def _stop_workers(executor) -> None:
+    """Cancel what has not started and end the local worker processes at once."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())   # shutdown() forgets them
+    for process in processes:
+        try:
+            process.terminate()
+        except (OSError, AttributeError):
+            pass
+    executor.shutdown(wait=False, cancel_futures=True)
+
+
+def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs",
+              on_record=None) -> list:
+    """Run tasks through ``executor`` (a local process pool if None); records in task order.
+
+    Failures (a raising run, a dead worker, a lost future) become ``ok = False`` records.
+    ``progress`` shows a tqdm bar over completed runs; ``on_record(index, record)`` is called as
+    each run finishes.  Ctrl-C cancels the pending runs, ends the workers and raises
+    :class:`Interrupted` with the finished records.
+    """
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    if executor is None:
+        with make_executor() as ex:
+            return run_tasks(tasks, ex, progress, desc, on_record)
+    records: list = [None] * len(tasks)
+    futures = {}
+    for i, task in enumerate(tasks):
+        try:
+            futures[executor.submit(run_task, task)] = i
+        except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
+            records[i] = _failed_record(task, f"submit failed: {exc!r}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=desc, unit="run")
+        bar.update(sum(r is not None for r in records))
+    try:
+        for future in cf.as_completed(futures):
+            i = futures[future]
+            try:
+                records[i] = future.result()
+            except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
+                records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
+            if on_record is not None:
+                on_record(i, records[i])
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:
+        _stop_workers(executor)
+        for i, task in enumerate(tasks):
+            if records[i] is None:
+                records[i] = _failed_record(task, "interrupted")
+                records[i]["interrupted"] = True
+        raise Interrupted(records) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    return records
+
+
+def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
+    """The seeds of an N-run sweep: base_seed, base_seed + 1, ... (same seeds for every gain set)."""
+    return [base_seed + i for i in range(int(n_runs))]
+
+
+def gains_snapshot(config):
+    """A copy of ``config`` whose ``gains`` is the resolved GainPreset itself (in memory, no file)."""
+    from ..controllers import get
+    from ..gains import resolve_gains
+
+    config = copy.deepcopy(config)
+    if get(config.controller).uses_gain_preset:
+        config.gains = resolve_gains(config.gains)
+    return config
