@@ -32,7 +32,7 @@ import numpy as np
 
 from teleop_drake.errors import ConfigError
 
-from .lmi import CERTIFIED, INCONCLUSIVE, NOT_FOUND, ChannelTerms, LKProblem, LKVertex, solve_lk
+from .lmi import CERTIFIED, INCONCLUSIVE, NOT_FOUND, ChannelTerms, LKProblem, LKVertex, parse_functional, solve_lk
 from .model import IDX, XI, ZETA, LoopGains, reduced_system, selector
 from .uncertainty import DelayBounds, beta_bounds, default_uncertainty
 
@@ -74,42 +74,80 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
     return pairs
 
 
-def _scalings(theta_min, theta_max):
-    """Diagonal congruence scalings of xi tried in turn (theory.md section 5, solver practice)."""
+def _scalings(theta_min, theta_max, extra: int = 0):
+    """Diagonal congruence scalings of xi0 tried in turn (docs/theory.md §2.4, solver practice);
+    ``extra`` trailing blocks (eta2, sigma(t - h) of the two-window functionals) keep scale 1."""
     ref = math.sqrt(theta_min * theta_max)
     out = []
     for r in (ref, 1.0, theta_max):
-        d = np.ones(len(XI))
+        d = np.ones(len(XI) + extra)
         d[IDX["p_l"]] = d[IDX["p_r"]] = 1.0 / r
         out.append(d)
     return out
 
 
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
-                   n: int = 1, name: str = "") -> LKProblem:
-    """The LK problem of theory.md section 2 for the given (theta_l, theta_r) vertex pairs.
+                   n: int = 1, name: str = "", functional="jensen", constant: bool = False) -> LKProblem:
+    """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
-    Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}.
-    Channel l: velocity q_dot_l (S_l, R_l), delayed v_l, integral eta_r, bound h_l; channel r likewise.
+    Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
+    (x T_l in {0, h_l} x T_r in {0, h_r} for the two-window Bessel-Legendre functionals).  Channel l:
+    velocity q_dot_l (S_l, R_l), delayed v_l, integral eta_r, bound h_l; channel r likewise.  The
+    delayed quantity y = q is not part of the reduced state: the moments are taken relative to
+    y(t) (unanchored, docs/theory.md §2.3).  ``constant``: constant delays T = h (mu ignored).
+    ``beta_l_range``, ``beta_r_range``: the vertex values of beta (scalars or n x n matrices).
     """
-    E = selector(ZETA, n)
-    sel_vl, sel_vr = selector(["v_l"], n), selector(["v_r"], n)
-    sel_etal, sel_etar = selector(["eta_l"], n), selector(["eta_r"], n)
-    # mu = 0 (constant delays) makes Clarabel fail numerically on this problem; certifying the slightly
-    # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
-    mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
-    rates_l = [-mu_l, mu_l]
-    rates_r = [-mu_r, mu_r]
+    fn = parse_functional(functional)
+    two = fn.kind != "jensen" and not constant
+    extra = 4 if two else 0
+    nb = len(XI) + extra
+    E = np.hstack([selector(ZETA, n), np.zeros((len(ZETA) * n, extra * n))])
+
+    def pad(a):
+        return np.hstack([a, np.zeros((a.shape[0], extra * n))])
+
+    def sel_extra(j):
+        s = np.zeros((n, nb * n))
+        s[:, (len(XI) + j) * n:(len(XI) + j + 1) * n] = np.eye(n)
+        return s
+
+    sel_vl, sel_vr = pad(selector(["v_l"], n)), pad(selector(["v_r"], n))
+    sel_etal, sel_etar = pad(selector(["eta_l"], n)), pad(selector(["eta_r"], n))
+    if constant:
+        rates_l = rates_r = [0.0]
+    elif fn.kind == "jensen":
+        # mu = 0 makes Clarabel fail numerically on the Jensen problem; certifying the slightly
+        # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
+        mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
+        rates_l, rates_r = [-mu_l, mu_l], [-mu_r, mu_r]
+    else:
+        rates_l = [0.0] if delays.mu_l == 0 else [-delays.mu_l, delays.mu_l]
+        rates_r = [0.0] if delays.mu_r == 0 else [-delays.mu_r, delays.mu_r]
+    T_l = [0.0, delays.h_l] if two else [None]
+    T_r = [0.0, delays.h_r] if two else [None]
     vertices = []
-    for (tl, tr), bl, br, dl, dr in itertools.product(theta_pairs_list, sorted(set(beta_l_range)),
-                                                       sorted(set(beta_r_range)), rates_l, rates_r):
+    uniq = []
+    for b in (beta_l_range, beta_r_range):
+        vals = []
+        for x in b:
+            if not any(np.array_equal(np.asarray(x), np.asarray(y)) for y in vals):
+                vals.append(x)
+        uniq.append(vals)
+    for (tl, tr), bl, br, dl, dr, Tl, Tr in itertools.product(theta_pairs_list, uniq[0], uniq[1], rates_l, rates_r,
+                                                             T_l, T_r):
         F, g_l, g_r = reduced_system(gains, tl, tr, bl, br, dl, dr, n=n)
-        chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl), ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr)]
+        F, g_l, g_r = pad(F), pad(g_l), pad(g_r)
+        if two:
+            chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl, s_hdel=sel_extra(2), r_int2=sel_extra(0), T=Tl),
+                     ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr, s_hdel=sel_extra(3), r_int2=sel_extra(1), T=Tr)]
+        else:
+            chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl), ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr)]
         vertices.append(LKVertex(F, chans))
     thetas = [np.min(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     thetas_hi = [np.max(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=n,
-                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi)), name=name)
+                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi), extra), name=name,
+                     functional=fn, constant=constant)
 
 
 @dc.dataclass
@@ -125,6 +163,9 @@ class CertificateResult:
     n_lmis: int = 0
     cells: list = dc.field(default_factory=list)
     detail: str = ""
+    functional: str = "jensen"
+    constant: bool = False
+    assumptions: list = dc.field(default_factory=list)
 
     @property
     def certified(self) -> bool:
@@ -136,14 +177,17 @@ class CertificateResult:
         return {"strength": self.strength, "verdict": self.verdict, "uncertain": self.uncertain,
                 "h_l": self.delays.h_l, "h_r": self.delays.h_r, "mu_l": self.delays.mu_l,
                 "mu_r": self.delays.mu_r, "margin": self.margin, "seconds": self.seconds,
-                "n_lmis": self.n_lmis, "detail": self.detail,
+                "n_lmis": self.n_lmis, "detail": self.detail, "functional": self.functional,
+                "delay": "constant T = h" if self.constant else "time-varying 0 <= T <= h, |T'| <= mu",
+                "assumptions": list(self.assumptions),
                 "cells": [{"theta": c[0], "verdict": c[1], "margin": c[2]} for c in self.cells]}
 
     def summary(self) -> str:
         """One-line human-readable verdict."""
         d = self.delays
-        s = (f"{self.strength} certificate ({'uncertain' if self.uncertain else 'nominal'}, h = {d.h_l:g}/{d.h_r:g}, "
-             f"mu = {d.mu_l:g}/{d.mu_r:g}): {self.verdict}")
+        delay = "constant T = h" if self.constant else f"mu = {d.mu_l:g}/{d.mu_r:g}"
+        s = (f"{self.strength} certificate [{self.functional}] ({'uncertain' if self.uncertain else 'nominal'}, "
+             f"h = {d.h_l:g}/{d.h_r:g}, {delay}): {self.verdict}")
         if self.certified:
             s += f", margin {self.margin:.3g}"
         if self.detail:
@@ -153,8 +197,22 @@ class CertificateResult:
 
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
-            cells: int = 6, max_depth: int = 2) -> CertificateResult:
-    """Run one strength of the correct certificate (theory.md sections 2-4) at the given delay bounds."""
+            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False) -> CertificateResult:
+    """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
+    with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.  The result
+    lists the assumptions the verdict rests on (docs/theory.md §5)."""
+    fn = parse_functional(functional)
+    res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant)
+    res.functional, res.constant = fn.name, bool(constant)
+    res.assumptions = certificate_assumptions(strength, uncertain, unc or default_uncertainty(), reading)
+    return res
+
+
+def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
+            uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
+            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False) -> CertificateResult:
+    """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
+    with the named functional (docs/theory.md §2); ``constant``: constant delays T = h."""
     if strength not in STRENGTHS:
         raise ConfigError("strength", f"must be one of {', '.join(STRENGTHS)}, got {strength!r}")
     if not isinstance(gains, LoopGains):
@@ -171,7 +229,7 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
             raise ConfigError("strength", "the matrix global certificate is implemented for n = 2 joints")
         n = 2 if matrix else 1
         prob = teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix, n_poly), bl, br, n=n,
-                              name=strength)
+                              name=strength, functional=functional, constant=constant)
         res = solve_lk(prob)
         detail = res.detail if res.verdict != CERTIFIED else (
             f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
@@ -193,7 +251,8 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
             pairs = [(a, a), (b, b)]
         else:
             pairs = list(itertools.product((a, b), (max(a / kappa, th_min), min(b * kappa, th_max))))
-        res = solve_lk(teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen"))
+        res = solve_lk(teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen",
+                                     functional=functional, constant=constant))
         n_lmis += res.n_lmis
         if res.certified:
             done.append(((a, b), res.verdict, res.margin))
@@ -271,3 +330,23 @@ def h_is_capped(certified: DelayBounds | None, delays: DelayBounds | None = None
     """True when :func:`max_certified_h` stopped at its cap (the certified h is a lower bound only)."""
     delays = delays or DelayBounds()
     return certified is not None and certified.h_l >= max_factor * delays.h_l * (1 - 1e-9)
+
+
+def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative") -> list:
+    """The assumptions a verdict rests on, as sentences (docs/theory.md §5); listed in every output."""
+    out = ["linearised loop about rest (eqs. (38)-(39)); the arm's inertia range from the plant: "
+           f"eig M(q)^-1 in [{unc.theta_range(uncertain)[0]:.5g}, {unc.theta_range(uncertain)[1]:.5g}] "
+           f"over {unc.n_configurations} configurations ({unc.source})"]
+    if strength == "frozen":
+        out.append("frozen inertia: theta_l = theta_r inside each cell (slow inertia variation, "
+                   "linearisation at every equilibrium), not arbitrary motion")
+    elif strength == "global-scalar":
+        out.append("per-joint scalar analysis: the n x n inverse inertias are treated as scalars")
+    if uncertain:
+        out.append(f"relative reading of delta_M (docs/errata.md §10): true masses within +-{100 * unc.mass_fraction:.3g} %"
+                   f" of the nominal ones, eig(Mbar M^-1) in [{unc.ratio[0]:.5g}, {unc.ratio[1]:.5g}]")
+        out.append("beta treated as a scalar times I on its interval (per joint)")
+        out.append(f"|q_dot_k| <= {unc.v_max:g} rad/s for the Coriolis mismatch bound delta_C = {unc.delta_C:.4g} "
+                   "(not proved by the certificate)")
+        out.append("gravity-mismatch gradient left out")
+    return out

@@ -266,6 +266,70 @@ def arm_spectrum(gains: LoopGains, T_l: float, T_r: float, q2: float = 0.0, arm_
     return loop_spectrum(gains, T_l, T_r, theta, theta, n=n, N=N)
 
 
+def single_delay_margin(A0, A1, tau_max: float = 20.0, n_grid: int = 60, rel_tol: float = 1e-6, N: int = 40) -> float:
+    """Exact constant-delay margin of x' = A0 x + A1 x(t - tau) (docs/theory.md §6): the first tau at
+    which a characteristic root reaches Re s = 0, by a grid scan and bisection of the spectral
+    abscissa (:func:`dde_spectrum`, no structural zero).  Returns 0.0 if unstable at tau = 0 and
+    ``tau_max`` if stable over the whole scan."""
+    def absc(tau):
+        nn = int(max(N, 20 + 6 * tau))
+        return dde_spectrum(A0, [(A1, tau)], N=nn, structural_zero=False).abscissa
+
+    if absc(0.0) >= 0:
+        return 0.0
+    prev = 0.0
+    for tau in np.linspace(tau_max / n_grid, tau_max, n_grid):
+        if absc(tau) >= 0:
+            lo, hi = prev, tau
+            while hi - lo > rel_tol * hi:
+                mid = 0.5 * (lo + hi)
+                if absc(mid) >= 0:
+                    hi = mid
+                else:
+                    lo = mid
+            return lo
+        prev = tau
+    return float(tau_max)
+
+
+def frozen_delay_margin(gains: LoopGains, theta_min: float, theta_max: float, tau_max: float = 4.0,
+                        n_theta: int = 13, rel_tol: float = 1e-4, N: int = 40):
+    """Exact constant round-trip delay margin at frozen inertia (docs/theory.md §4): the smallest over
+    theta in [theta_min, theta_max] (theta_l = theta_r = theta, the linearisation at an equilibrium,
+    nominal beta) of the first round trip tau = T_l + T_r (T_l = T_r = tau/2; only the sum matters,
+    docs/errata.md §12) at which a non-structural root reaches Re s = 0.  A log grid of theta, refined
+    around its worst point.  Returns (tau*, worst theta); tau* = ``tau_max`` means stable over the scan."""
+    def margin_at(theta):
+        def absc(tau):
+            return loop_spectrum(gains, tau / 2, tau / 2, theta, theta, N=N).abscissa
+
+        if absc(0.0) >= 0:
+            return 0.0
+        prev = 0.0
+        for tau in np.geomspace(1e-4, tau_max, 40):
+            if absc(tau) >= 0:
+                lo, hi = prev, tau
+                while hi - lo > rel_tol * hi:
+                    mid = 0.5 * (lo + hi)
+                    if absc(mid) >= 0:
+                        hi = mid
+                    else:
+                        lo = mid
+                return lo
+            prev = tau
+        return float(tau_max)
+
+    thetas = list(np.geomspace(theta_min, theta_max, n_theta))
+    values = [margin_at(t) for t in thetas]
+    k = int(np.argmin(values))
+    lo_t, hi_t = thetas[max(k - 1, 0)], thetas[min(k + 1, len(thetas) - 1)]
+    for t in np.geomspace(lo_t, hi_t, 7)[1:-1]:
+        thetas.append(t)
+        values.append(margin_at(t))
+    k = int(np.argmin(values))
+    return float(values[k]), float(thetas[k])
+
+
 def abscissa_grid(gains: LoopGains, T_values, uncertain: bool = False, N: int = 40, unc=None):
     """Spectral abscissa (worst vertex) over the grid T_l x T_r of constant delays: array [i, j]."""
     T_values = list(T_values)

@@ -1,4 +1,4 @@
-"""The correct certificate (theory.md sections 1-4) and its agreement with the spectrum."""
+"""The correct certificate (docs/theory.md §1-§4) and its agreement with the spectrum."""
 
 import numpy as np
 import pytest
@@ -79,13 +79,12 @@ def test_bad_strength():
 def test_mirror_vertices_redundant():
     """The lower-half polygon vertices hold automatically: a certificate from the reduced set verifies on all 16."""
     from teleop_drake.stability.certificate import _rank_one, teleop_problem
-    from teleop_drake.stability.lmi import _scale_problem, _solve_once_direct, verify
+    from teleop_drake.stability.lmi import _compile, _scale_problem, _solve_direct, verify
     unc = default_uncertainty()
     a, b = unc.theta_nominal
     prob = teleop_problem(STRONG, DelayBounds(), theta_pairs(a, b, True, 16), [-200.0], [-200.0], n=2)
-    E, V = _scale_problem(prob, prob.scalings[0])
-    status, sol = _solve_once_direct(E, V, prob.h, 2, {})
-    t, P, S, R = sol
+    status, sol = _solve_direct(_compile(prob, *_scale_problem(prob, prob.scalings[0])), {})
+    t, values = sol
     assert t > 0
     import math
     e1 = _rank_one(a, b, 1.0, 0.0)
@@ -93,8 +92,7 @@ def test_mirror_vertices_redundant():
     lower = [(e1, _rank_one(a, b, r * math.cos(x), r * math.sin(x)))
              for x in [2 * math.pi * (k + 0.5) / 16 for k in range(16)] if x > math.pi]
     full = teleop_problem(STRONG, DelayBounds(), lower, [-200.0], [-200.0], n=2)
-    E2, V2 = _scale_problem(full, prob.scalings[0])
-    assert verify(E2, V2, P, S, R, prob.h)[0]
+    assert verify(_compile(full, *_scale_problem(full, prob.scalings[0])), values)[0]
 
 
 def test_certified_h_monotone_in_mu():
