@@ -7,10 +7,14 @@ A preset is a YAML file (``presets/gains/NAME.yaml``, or any path)::
     local:  {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
     remote: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
     certificate: ""
+    system: nominal
 
 Each gain is a list: one entry = scalar times identity, n entries = diagonal, n*n entries =
 row-major n x n matrix.  ``position`` is f21 (local) / f55 (remote), ``damping`` f22 / f56,
-``coupling`` f23 / f57, ``integral`` f24 / f58.
+``coupling`` f23 / f57, ``integral`` f24 / f58.  ``system`` (metadata, optional) names the mass box the
+preset is meant for and that ``teleop-drake stability check`` judges it on by default: ``nominal``
+(true masses = nominal), ``uncertain`` (true masses within +-``arm.mass_uncertainty``) or empty
+(not stated: the stability commands then use ``nominal`` and say so).
 """
 
 
@@ -64,13 +68,15 @@ class SideGains:
 
 @dc.dataclass
 class GainPreset:
-    """A named IDA-PBC gain set for both sides, with an optional certificate summary."""
+    """A named IDA-PBC gain set for both sides, with an optional certificate summary and the mass box
+    it is meant for (``system``: "nominal", "uncertain" or "" = not stated; module docstring)."""
 
     name: str = "custom"
     description: str = ""
     local: SideGains = dc.field(default_factory=SideGains)
     remote: SideGains = dc.field(default_factory=SideGains)
     certificate: str = ""
+    system: str = ""
 
     def validate(self, n: int) -> None:
         """Check every gain has a valid shape for an n-DOF arm (ConfigError naming the field)."""
@@ -101,8 +107,10 @@ def resolve_preset_path(name_or_path: str) -> str:
     raise ConfigError("gains", f"unknown preset or file {name_or_path!r}; presets: {', '.join(preset_names())}")
 
 
-def load_gains(name_or_path: str) -> GainPreset:
-    """Load a gain preset by name or path."""
+def load_gains(name_or_path) -> GainPreset:
+    """Load a gain preset by name or path; a :class:`GainPreset` passes through (gains in memory)."""
+    if isinstance(name_or_path, GainPreset):
+        return name_or_path
     path = resolve_preset_path(name_or_path)
     try:
         return yaml_load_typed(schema=GainPreset, filename=path)

@@ -1,56 +1,193 @@
-"""``teleop-drake stability`` (issue 3 item 6): check, margin, synthesize.
+"""``teleop-drake stability``: check, margin, synthesize, benchmark (docs/theory.md).
 
-Exit codes: 0 = stable / certified, 1 = not certified (or unstable), 2 = bad input or numerically
-inconclusive.  ``check --method all`` decides by the correct certificate and the spectrum; Theorem 1
-(infeasible for every gain, errata 5) is reported beside them.  Solver failures are verdicts ("numerically inconclusive"), never tracebacks.
+Exit codes of ``check``: 0 = certified (every judge run agrees: certificate re-verified in double
+precision and, with the spectrum, all non-structural roots in Re s < 0), 1 = not certified (or
+unstable), 2 = bad input (a one-line error naming the field or option) or numerically inconclusive.
+``margin`` and ``synthesize``: 0 = something certified / found, 1 = nothing, 2 = bad input.
+``benchmark``: 0, or 2 on bad input.
+
+What is judged by default: the gains ``teleop-drake simulate`` runs (``TeleopConfig().gains``), on
+the mass box stated by ``--system``, else by ``--config`` (its ``simulation.true_masses`` and
+``arm.mass_uncertainty``), else by the preset's ``system`` metadata, else nominal.  ``--config FILE``
+takes the arm, gains, delays and masses from the YAML that ``simulate --config`` reads.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses as dc
 import json
 import math
+import os
 import sys
 
 from teleop_drake.errors import ConfigError
 
 METHODS = ("theorem1", "certificate", "spectrum", "all")
+STRENGTH_CHOICES = ("frozen", "global", "global-scalar", "all")
 
 
-def _delays(args):
-    from .uncertainty import PAPER_DELAYS, DelayBounds
+@dc.dataclass
+class Inputs:
+    """Everything a stability command judges, resolved and validated before any work starts."""
 
-    h = args.h or [PAPER_DELAYS[0], PAPER_DELAYS[1]]
-    mu = args.mu or [PAPER_DELAYS[2], PAPER_DELAYS[3]]
-    if len(h) not in (1, 2):
-        raise ConfigError("--h", "give one value (both directions) or two (h_l h_r)")
-    if len(mu) not in (1, 2):
-        raise ConfigError("--mu", "give one value (both directions) or two (mu_l mu_r)")
-    h = h * 2 if len(h) == 1 else h
-    mu = mu * 2 if len(mu) == 1 else mu
-    return DelayBounds(h[0], h[1], mu[0], mu[1])
+    preset: object
+    gains: object
+    uncertain: bool
+    box_source: str
+    delays: object
+    unc: object
+    n: int
+    config_file: str = ""
 
 
-def _load(args):
-    from teleop_drake.gains import load_gains
+def _number_list(values, option):
+    if values is None:
+        return None
+    for v in values:
+        if not math.isfinite(v):
+            raise ConfigError(option, f"must be finite numbers, got {v!r}")
+    if len(values) not in (1, 2):
+        raise ConfigError(option, "give one value (both directions) or two (local->remote, remote->local)")
+    return list(values) * 2 if len(values) == 1 else list(values)
+
+
+def _load_preset(name_or_path):
+    """A gain preset by name, path or object, with every gain entry checked to be a number."""
+    from teleop_drake.gains import GAIN_FIELDS, GainPreset, load_gains
+
+    if not isinstance(name_or_path, GainPreset):
+        if not isinstance(name_or_path, str) or not name_or_path:
+            raise ConfigError("gains", f"must be a preset name or a YAML file, got {name_or_path!r}")
+        if os.path.isfile(name_or_path):
+            _precheck_yaml(name_or_path)
+        try:
+            preset = load_gains(name_or_path)
+        except ConfigError as exc:
+            raise ConfigError("gains", str(exc).splitlines()[0].split(": ", 1)[-1]) from None
+        except (UnicodeDecodeError, ValueError, OSError) as exc:
+            raise ConfigError("gains", f"{name_or_path}: not a readable YAML gain preset "
+                              f"({type(exc).__name__})") from None
+        except Exception as exc:  # yaml parser errors and the like: one line, no traceback
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            raise ConfigError("gains", f"{name_or_path}: not a valid YAML gain preset ({type(exc).__name__}: "
+                              f"{first[:80]})") from None
+    else:
+        preset = name_or_path
+    for side in ("local", "remote"):
+        for field in GAIN_FIELDS:
+            values = getattr(getattr(preset, side), field)
+            if not isinstance(values, (list, tuple)) or not values:
+                raise ConfigError(f"gains.{side}.{field}", f"must be a list of numbers, got {values!r}")
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"gains.{side}.{field}", f"must be finite numbers, got {v!r}")
+    if preset.system not in ("", "nominal", "uncertain"):
+        raise ConfigError("gains.system", f"must be 'nominal', 'uncertain' or empty, got {preset.system!r}")
+    return preset
+
+
+def _precheck_yaml(path):
+    """Read a gains YAML file and check its gain entries are numbers, naming the field (before the typed load)."""
+    import yaml
+
+    from teleop_drake.gains import GAIN_FIELDS
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = yaml.safe_load(f)
+    except UnicodeDecodeError:
+        raise ConfigError("gains", f"{path}: not a text file (not UTF-8)") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError("gains", f"{path}: not valid YAML{where}") from None
+    except OSError as exc:
+        raise ConfigError("gains", f"{path}: cannot read ({exc.strerror})") from None
+    if not isinstance(doc, dict):
+        raise ConfigError("gains", f"{path}: must be a YAML mapping with local/remote gains")
+    for side in ("local", "remote"):
+        block = doc.get(side, {})
+        if not isinstance(block, dict):
+            raise ConfigError(f"gains.{side}", f"must be a mapping of {', '.join(GAIN_FIELDS)}, got {block!r}")
+        for field in GAIN_FIELDS:
+            if field not in block:
+                continue
+            values = block[field]
+            values = values if isinstance(values, list) else [values]
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ConfigError(f"gains.{side}.{field}", f"must be numbers, got {v!r}")
+
+
+def resolve_inputs(args, need_gains: bool = True) -> Inputs:
+    """Gains, mass box, delays and arm of a stability command (module docstring), all validated."""
+    from teleop_drake.config import TeleopConfig, load_config
 
     from .model import LoopGains
+    from .uncertainty import DelayBounds, compute_uncertainty, default_uncertainty
 
-    preset = load_gains(args.gains)
-    gains = LoopGains.from_preset(preset)
-    if args.system == "auto":
-        uncertain = "uncertain" in preset.name
+    cfg = None
+    if getattr(args, "config", None):
+        if not os.path.isfile(args.config):
+            raise ConfigError("--config", f"no such file {args.config!r}")
+        try:
+            cfg = load_config(args.config)
+        except ConfigError:
+            raise
+        except Exception as exc:
+            raise ConfigError("--config", f"{args.config}: not a valid TeleopConfig YAML ({type(exc).__name__})") from None
+    gains_name = args.gains or (cfg.gains if cfg is not None else TeleopConfig().gains)
+    preset = _load_preset(gains_name) if need_gains else None
+    # delays: options, else the config, else the paper's
+    if cfg is not None:
+        h0 = [cfg.forward_delay.h, cfg.backward_delay.h]
+        mu0 = [cfg.forward_delay.mu, cfg.backward_delay.mu]
     else:
-        uncertain = args.system == "uncertain"
-    return preset, gains, uncertain
+        d0 = DelayBounds()
+        h0, mu0 = [d0.h_l, d0.h_r], [d0.mu_l, d0.mu_r]
+    h = _number_list(args.h, "--h") or h0
+    mu = _number_list(args.mu, "--mu") or mu0
+    if getattr(args, "constant_delay", False):
+        mu = [0.0, 0.0]
+    for k, v in enumerate(h):
+        if not v > 0:
+            raise ConfigError("--h", f"delay bounds must be positive, got {v!r}")
+    for v in mu:
+        if not 0 <= v < 1:
+            raise ConfigError("--mu", f"delay-rate bounds must lie in [0, 1), got {v!r}")
+    delays = DelayBounds(h[0], h[1], mu[0], mu[1])
+    # mass box: flag > config > preset metadata > nominal
+    system = getattr(args, "system", None)
+    if system in ("nominal", "uncertain"):
+        uncertain, source = system == "uncertain", "--system"
+    elif cfg is not None:
+        uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
+        source = (f"--config (simulation.true_masses = {cfg.simulation.true_masses}, "
+                  f"arm.mass_uncertainty = {cfg.arm.mass_uncertainty:g})")
+    elif preset is not None and preset.system:
+        uncertain, source = preset.system == "uncertain", "the preset's system metadata"
+    else:
+        uncertain, source = False, "default (the preset states no system; use --system)"
+    if cfg is not None and (cfg.arm.model_file or cfg.arm != type(cfg.arm)()):
+        unc = compute_uncertainty(cfg.arm)
+    else:
+        unc = default_uncertainty()
+    gains = LoopGains.from_preset(preset, unc.n) if preset is not None else None
+    return Inputs(preset, gains, uncertain, source, delays, unc, unc.n, getattr(args, "config", "") or "")
 
 
-def _common(p, gains_default="damped"):
-    p.add_argument("--gains", default=gains_default, help="gain preset name or YAML file (default %(default)s)")
-    p.add_argument("--system", choices=("auto", "nominal", "uncertain"), default="auto",
-                   help="nominal or uncertain (Table II) box; auto: uncertain iff the preset name says so")
-    p.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79)")
+def _common(p):
+    p.add_argument("--gains", help="gain preset name or YAML file (default: the gains `teleop-drake simulate` runs)")
+    p.add_argument("--config", help="TeleopConfig YAML (as for `simulate --config`): arm, gains, delays, masses")
+    p.add_argument("--system", choices=("nominal", "uncertain"),
+                   help="mass box (default: from --config, else the preset's system metadata, else nominal)")
+    p.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79 or the config's)")
     p.add_argument("--mu", type=float, nargs="+", help="delay-rate bounds mu_l [mu_r] (default 0.72 0.75)")
+    p.add_argument("--constant-delay", action="store_true", help="constant delays T = h (mu = 0, one window)")
+    p.add_argument("--functional", default="jensen",
+                   help="jensen | wirtinger | bessel-legendre:N (N = 1..6; docs/theory.md §2; default jensen)")
+    p.add_argument("--max-depth", type=int, default=2, help="frozen certificate: splits of a failing cell (default 2)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of text")
 
 
@@ -68,31 +205,67 @@ def _guard(func):
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 2
         except Exception as exc:  # solver or numerical failure: a verdict, not a traceback
-            print(f"numerically inconclusive: {type(exc).__name__}: {exc}", file=sys.stderr)
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            print(f"numerically inconclusive: {type(exc).__name__}: {first}", file=sys.stderr)
             return 2
     run.__name__ = func.__name__
     run.__doc__ = func.__doc__
     return run
 
 
+def _check_common(args):
+    from .lmi import parse_functional
+
+    fn = parse_functional(args.functional)
+    if not (isinstance(args.max_depth, int) and 0 <= args.max_depth <= 12):
+        raise ConfigError("--max-depth", f"must be an integer 0..12, got {args.max_depth!r}")
+    return fn
+
+
+def _strengths(args, n):
+    if args.strength == "all":
+        return ("frozen", "global") if n == 2 else ("frozen",)
+    if args.strength == "global" and n != 2:
+        raise ConfigError("--strength", f"the common-matrix global certificate is implemented for n = 2 joints, "
+                          f"this arm has n = {n} (docs/theory.md §3); use frozen or global-scalar")
+    return (args.strength,)
+
+
+def _header(inp, fn, args):
+    d = inp.delays
+    delay = "constant T = h" if args.constant_delay else f"mu = {d.mu_l:g}/{d.mu_r:g}"
+    system = "uncertain" if inp.uncertain else "nominal"
+    doc = {"gains": inp.preset.name, "label": inp.gains.label(), "n": inp.n, "system": system,
+           "system_from": inp.box_source, "functional": fn.name, "config": inp.config_file,
+           "delays": {"h_l": d.h_l, "h_r": d.h_r, "mu_l": d.mu_l, "mu_r": d.mu_r,
+                      "constant": bool(args.constant_delay)}}
+    lines = [f"gains {inp.preset.name} {inp.gains.label()} (n = {inp.n} joints, {system} system from "
+             f"{inp.box_source}), h = {d.h_l:g}/{d.h_r:g}, {delay}, functional {fn.name}", inp.unc.summary()]
+    return doc, lines
+
+
 @_guard
 def cmd_check(args) -> int:
-    """Judge one gain set by Theorem 1 as printed, the correct certificate and/or the spectrum."""
+    """Judge one gain set by Theorem 1 as printed, the correct certificate and/or the spectrum
+    (docs/theory.md §2-§6)."""
     from .certificate import certify
     from .spectrum import vertex_spectra
     from .theorem1 import check_theorem1
-    from .uncertainty import default_uncertainty
 
-    preset, gains, uncertain = _load(args)
-    delays = _delays(args)
-    unc = default_uncertainty()
+    fn = _check_common(args)
+    inp = resolve_inputs(args)
+    strengths = _strengths(args, inp.n)
+    delays, unc, gains, uncertain = inp.delays, inp.unc, inp.gains, inp.uncertain
     methods = ("theorem1", "certificate", "spectrum") if args.method == "all" else (args.method,)
-    strengths = ("frozen", "global") if args.strength == "all" else (args.strength,)
-    doc = {"gains": preset.name, "label": gains.label(), "system": "uncertain" if uncertain else "nominal",
-           "delays": {"h_l": delays.h_l, "h_r": delays.h_r, "mu_l": delays.mu_l, "mu_r": delays.mu_r}}
-    lines = [f"gains {preset.name} {gains.label()} ({doc['system']} system), h = {delays.h_l:g}/{delays.h_r:g}, "
-             f"mu = {delays.mu_l:g}/{delays.mu_r:g}", unc.summary()]
+    if "theorem1" in methods and inp.n != 2:
+        methods = tuple(m for m in methods if m != "theorem1")
+        if not methods:
+            raise ConfigError("--method", "Theorem 1 as printed is written for the paper's 2-DOF arm")
+    doc, lines = _header(inp, fn, args)
     if args.vertices:
         from .uncertainty import enumerate_vertices, format_vertices
 
@@ -110,49 +283,68 @@ def cmd_check(args) -> int:
     if "certificate" in methods:
         doc["certificate"] = {}
         for s in strengths:
-            r = certify(gains, s, delays, uncertain, unc=unc)
+            r = certify(gains, s, delays, uncertain, unc=unc, functional=fn, constant=args.constant_delay,
+                        max_depth=args.max_depth)
             doc["certificate"][s] = r.as_dict()
             lines.append(r.summary())
+            lines += [f"    assumption: {a}" for a in r.assumptions]
             ok = ok and r.certified
             inconclusive = inconclusive or r.verdict == "numerically inconclusive"
+        if inp.n != 2 and args.strength == "all":
+            msg = (f"global (common-matrix) certificate: not implemented for n = {inp.n} (the non-commuting "
+                   "inverse inertias, docs/theory.md §3); the frozen verdict is exact per joint at every equilibrium")
+            doc["certificate"]["global"] = {"verdict": "not run", "detail": msg}
+            lines.append(msg)
     if "spectrum" in methods:
         r = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = r.as_dict()
+        doc["spectrum"]["assumptions"] = ["constant delays T = (h_l, h_r)", "linearised loop about rest",
+                                          "per-joint scalar inverse inertia at the vertices of its range"]
         root = r.per_vertex[0][1].roots[0]
         lines.append(f"spectrum at constant T = ({delays.h_l:g}, {delays.h_r:g}): abscissa {r.abscissa:.5g} 1/s "
                      f"(rightmost non-structural root {root:.5g} at vertex theta = ({r.worst_vertex.theta_l:.4g}, "
                      f"{r.worst_vertex.theta_r:.4g})); structural zero root one per joint: {r.structural_ok}")
         ok = ok and r.abscissa < 0
     doc["ok"] = ok
+    code = 0 if ok else (2 if inconclusive else 1)
+    doc["exit_code"] = code
     _emit(args, doc, lines)
-    return 0 if ok else (2 if inconclusive else 1)
+    return code
 
 
 @_guard
 def cmd_margin(args) -> int:
-    """Largest certified delay bound at the given mu, and the exact constant round-trip delay margin."""
+    """Largest certified delay bound at the given mu (docs/theory.md §2) and the exact constant
+    round-trip delay margin from the spectrum (docs/theory.md §6)."""
     from .certificate import h_is_capped, max_certified_h
     from .spectrum import delay_margin
 
-    preset, gains, uncertain = _load(args)
-    delays = _delays(args)
-    doc = {"gains": preset.name, "label": gains.label(), "system": "uncertain" if uncertain else "nominal"}
-    lines = [f"gains {preset.name} {gains.label()} ({doc['system']} system), mu = {delays.mu_l:g}/{delays.mu_r:g}"]
+    fn = _check_common(args)
+    if not (math.isfinite(args.tau_max) and args.tau_max > 0):
+        raise ConfigError("--tau-max", f"must be positive, got {args.tau_max!r}")
+    if not (0 < args.rel_tol < 1):
+        raise ConfigError("--rel-tol", f"must lie in (0, 1), got {args.rel_tol!r}")
+    inp = resolve_inputs(args)
+    strengths = _strengths(args, inp.n) if args.strength != "all" else (("frozen", "global") if inp.n == 2
+                                                                        else ("frozen",))
+    doc, lines = _header(inp, fn, args)
     found = False
     if args.method in ("certificate", "all"):
         doc["certified"] = {}
-        strengths = ("frozen", "global") if args.strength == "all" else (args.strength,)
         for s in strengths:
-            d, res, solves = max_certified_h(gains, s, delays, uncertain, rel_tol=args.rel_tol)
-            capped = h_is_capped(d, delays)
+            d, res, solves = max_certified_h(inp.gains, s, inp.delays, inp.uncertain, rel_tol=args.rel_tol,
+                                             unc=inp.unc, functional=fn, constant=args.constant_delay,
+                                             max_depth=args.max_depth)
+            capped = h_is_capped(d, inp.delays)
             doc["certified"][s] = {"h_l": d.h_l if d else 0.0, "h_r": d.h_r if d else 0.0, "solves": solves,
-                                   "margin": res.margin if res else None, "search_cap_reached": capped}
+                                   "margin": res.margin if res else None, "search_cap_reached": capped,
+                                   "assumptions": res.assumptions if res else []}
             lines.append(f"{s} certificate: largest certified h {'>=' if capped else '='} {d.h_l:.4g}/{d.h_r:.4g} s "
-                         f"({solves} certificate runs{', search cap' if capped else ''})"
+                         f"(round trip {d.h_l + d.h_r:.4g} s; {solves} certificate runs{', search cap' if capped else ''})"
                          if d else f"{s} certificate: no certified h >= 1e-4 x the bounds ({solves} runs)")
             found = found or d is not None
     if args.method in ("spectrum", "all"):
-        tau = delay_margin(gains, uncertain, tau_max=args.tau_max)
+        tau = delay_margin(inp.gains, inp.uncertain, tau_max=args.tau_max, unc=inp.unc)
         doc["spectral_round_trip_margin"] = tau
         lines.append(f"spectrum: constant round-trip delay margin T_l + T_r = {tau:.4g} s"
                      + (" (stable over the whole scanned range)" if tau >= args.tau_max else ""))
@@ -161,24 +353,63 @@ def cmd_margin(args) -> int:
     return 0 if found else 1
 
 
+def default_preset_dir() -> str:
+    """Where ``synthesize`` writes by default: ``./presets/gains`` under the current directory."""
+    return os.path.join(os.getcwd(), "presets", "gains")
+
+
+def _check_out_dir(path: str) -> str:
+    """The output directory must be creatable and writable, and must not be inside the installed package."""
+    import teleop_drake
+
+    path = os.path.abspath(path)
+    pkg = os.path.dirname(os.path.abspath(teleop_drake.__file__))
+    if "site-packages" in path.split(os.sep) or "dist-packages" in path.split(os.sep):
+        raise ConfigError("--out", f"{path} is inside an installed package; name a project or user directory")
+    if os.path.commonpath([path, pkg]) == pkg:
+        raise ConfigError("--out", f"{path} is inside the package's own directory; name a project or user directory")
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ConfigError("--out", f"{path} exists and is not a directory")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("--out", f"cannot create {path}: {exc.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise ConfigError("--out", f"{path} is not writable")
+    return path
+
+
 @_guard
 def cmd_synthesize(args) -> int:
-    """Search gains that the certificate accepts, confirm them, save the best as a preset."""
+    """Search gains that the certificate accepts, confirm them, save the best as presets in the
+    directory the user names (docs/theory.md §7)."""
+    from .lmi import parse_functional
     from .synthesis import DEFAULT_GRID, save_synthesis, synthesize
 
-    delays = _delays(args)
+    fn = parse_functional(args.functional)
+    if not (math.isfinite(args.sim_duration) and args.sim_duration >= 0):
+        raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
+    if args.name is not None and (not args.name or os.sep in args.name):
+        raise ConfigError("--name", f"must be a plain file name, got {args.name!r}")
+    out_dir = _check_out_dir(args.out or default_preset_dir())
+    args.gains, args.system_box = None, None
+    inp = resolve_inputs(argparse.Namespace(config=args.config, gains=None, h=args.h, mu=args.mu, system=None),
+                         need_gains=False)
     grid = dict(DEFAULT_GRID)
     if args.quick:
         grid = {"position": (-1.0, -3.0, -10.0), "damping": (-50.0, -200.0), "coupling": (-0.25, -0.5),
                 "integral": (-0.01, -0.03)}
     systems = ("nominal", "uncertain") if args.system == "both" else (args.system,)
-    doc, lines, ok = {}, [], True
+    doc, lines, ok = {"n": inp.n, "functional": fn.name, "out": out_dir}, [], True
     for system in systems:
         log = None if args.json else (lambda s, system=system: print(f"[{system}] {s}", flush=True))
-        res = synthesize(delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
-                         n_frozen=None if args.exhaustive else 24)
+        res = synthesize(inp.delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
+                         n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn,
+                         refine=not args.no_refine)
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
-        preset_path, json_path = save_synthesis(res, name, args.out)
+        if args.name and len(systems) > 1:
+            name = f"{args.name}-{system}"
+        preset_path, json_path = save_synthesis(res, name, out_dir)
         doc[system] = res.as_dict()
         doc[system]["preset"] = preset_path
         best = res.best()
@@ -192,39 +423,59 @@ def cmd_synthesize(args) -> int:
     return 0 if ok else 1
 
 
+@_guard
+def cmd_benchmark(args) -> int:
+    """The literature problems (docs/theory.md §6): the textbook system per functional against the exact
+    limit from the spectrum, and the teleoperator's frozen-inertia constant-delay margins."""
+    from .benchmark import run_benchmark
+
+    doc, lines = run_benchmark(quick=args.quick, log=None if args.json else (lambda s: print(s, flush=True)))
+    if args.json:
+        print(json.dumps(doc, indent=2, default=str))
+    return 0
+
+
 def register(subparsers) -> None:
-    """Add ``stability`` with ``check``, ``margin`` and ``synthesize`` to the teleop-drake CLI."""
+    """Add ``stability`` with ``check``, ``margin``, ``synthesize`` and ``benchmark`` to the teleop-drake CLI."""
     st = subparsers.add_parser("stability", help="Theorem 1, the correct LK certificate, the delay spectrum, synthesis")
     sub = st.add_subparsers(dest="stability_command", required=True)
 
-    check = sub.add_parser("check", help="judge one gain set")
+    check = sub.add_parser("check", help="judge one gain set (exit 0 certified, 1 not, 2 bad input/inconclusive)")
     _common(check)
     check.add_argument("--method", choices=METHODS, default="all")
     check.add_argument("--vertices", action="store_true", help="print the 16-vertex set of Remark 2")
-    check.add_argument("--strength", choices=("frozen", "global", "global-scalar", "all"), default="all",
-                       help="certificate strength (default: frozen and global)")
+    check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
+                       help="certificate strength (default: frozen and, for n = 2, global)")
     check.set_defaults(func=cmd_check)
 
     margin = sub.add_parser("margin", help="largest certified h at mu, and the spectral delay margin")
     _common(margin)
     margin.add_argument("--method", choices=("certificate", "spectrum", "all"), default="all")
-    margin.add_argument("--strength", choices=("frozen", "global", "global-scalar", "all"), default="frozen")
+    margin.add_argument("--strength", choices=STRENGTH_CHOICES, default="frozen")
     margin.add_argument("--rel-tol", type=float, default=0.02, help="bisection relative tolerance")
     margin.add_argument("--tau-max", type=float, default=4.0, help="round-trip delay scan limit (s)")
     margin.set_defaults(func=cmd_margin)
 
     syn = sub.add_parser("synthesize", help="search certified gains and save presets")
+    syn.add_argument("--config", help="TeleopConfig YAML: arm, delays and masses")
     syn.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79)")
     syn.add_argument("--mu", type=float, nargs="+", help="delay-rate bounds mu_l [mu_r] (default 0.72 0.75)")
     syn.add_argument("--system", choices=("nominal", "uncertain", "both"), default="both")
-    syn.add_argument("--out", help="output directory (default: the package's presets/gains)")
+    syn.add_argument("--out", help="output directory (default ./presets/gains under the current directory)")
     syn.add_argument("--name", help="preset name (default certified / certified-uncertain)")
-    syn.add_argument("--quick", action="store_true", help="a small grid (for tests)")
+    syn.add_argument("--functional", default="jensen", help="jensen | wirtinger | bessel-legendre:N")
+    syn.add_argument("--quick", action="store_true", help="a small grid")
+    syn.add_argument("--no-refine", action="store_true", help="grid only: no per-joint / asymmetric refinement")
     syn.add_argument("--exhaustive", action="store_true",
                      help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")
     syn.add_argument("--json", action="store_true")
     syn.set_defaults(func=cmd_synthesize)
+
+    bench = sub.add_parser("benchmark", help="literature problems: certified h per functional vs the exact limit")
+    bench.add_argument("--json", action="store_true")
+    bench.add_argument("--quick", action="store_true", help="fewer functionals and coarser tolerances")
+    bench.set_defaults(func=cmd_benchmark)
 
 
 def main(argv=None) -> int:

@@ -1,11 +1,13 @@
-"""Gain synthesis (issue 3 item 5): search the four scalar IDA-PBC gains (same on both sides) for
-sets the correct certificate accepts at the paper's (h, mu), rank them, confirm them.
+"""Gain synthesis (docs/theory.md §7): search the four scalar IDA-PBC gains (same on both sides) for
+sets the correct certificate accepts at the paper's (h, mu), rank them, confirm them.  Gains pass
+in memory (:class:`.model.LoopGains`, :class:`teleop_drake.gains.GainPreset`); nothing is written
+except the presets the user asks for, in the directory the user names.
 
 Pipeline per candidate (cheap judges first, each one necessary for the next):
 
 1. spectrum at the delay bounds (constant T = h, every vertex): abscissa < 0, else rejected;
-2. frozen-inertia certificate (theory.md section 4);
-3. for the best ``n_global`` frozen-certified sets, the global 2x2 certificate (section 3).
+2. frozen-inertia certificate (docs/theory.md §4);
+3. for the best ``n_global`` frozen-certified sets, the global 2x2 certificate (docs/theory.md §3).
 
 Ranking: certificate strength (global before frozen), then the slowest non-structural root (the
 performance measure: a more negative spectral abscissa means faster convergence), then the margin.
@@ -20,7 +22,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 import time
 
 import numpy as np
@@ -97,15 +98,15 @@ def confirm_spectrum(gains: LoopGains, delays: DelayBounds, uncertain: bool, n_g
     return worst
 
 
-def gains_preset(gains: LoopGains, name: str, description: str, certificate: str):
-    """A :class:`teleop_drake.gains.GainPreset` of scalar gains."""
+def gains_preset(gains: LoopGains, name: str, description: str, certificate: str, system: str = ""):
+    """A :class:`teleop_drake.gains.GainPreset` of scalar gains; ``system``: its mass-box metadata."""
     from teleop_drake.gains import GainPreset, SideGains
 
     def side(t):
         return SideGains(position=[t[0]], damping=[t[1]], coupling=[t[2]], integral=[t[3]])
 
     return GainPreset(name=name, description=description, local=side(gains.local), remote=side(gains.remote),
-                      certificate=certificate)
+                      certificate=certificate, system=system)
 
 
 def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 60.0, seed: int = 0,
@@ -117,23 +118,19 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
     diverged and the final speed below 1e-2 rad/s (the integral mode may still be closing e).
     """
     from teleop_drake.config import load_config
-    from teleop_drake.gains import save_gains
     from teleop_drake.simulate import simulate
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "candidate.yaml")
-        save_gains(gains_preset(gains, "candidate", "synthesis candidate", ""), path)
-        config = load_config("scenario2")
-        config.gains = path
-        config.simulation.duration = float(duration)
-        config.simulation.seed = int(seed)
-        config.simulation.true_masses = bool(uncertain)
-        if delays is not None:  # forward = local -> remote = T_l, backward = T_r
-            config.forward_delay.h, config.forward_delay.mu = delays.h_l, delays.mu_l
-            config.backward_delay.h, config.backward_delay.mu = delays.h_r, delays.mu_r
-            for d in (config.forward_delay, config.backward_delay):
-                d.t_min = min(d.t_min, 0.5 * d.h)
-        result = simulate(config)
+    config = load_config("scenario2")
+    config.gains = gains_preset(gains, "candidate", "synthesis candidate", "")  # in memory, no file
+    config.simulation.duration = float(duration)
+    config.simulation.seed = int(seed)
+    config.simulation.true_masses = bool(uncertain)
+    if delays is not None:  # forward = local -> remote = T_l, backward = T_r
+        config.forward_delay.h, config.forward_delay.mu = delays.h_l, delays.mu_l
+        config.backward_delay.h, config.backward_delay.mu = delays.h_r, delays.mu_r
+        for d in (config.forward_delay, config.backward_delay):
+            d.t_min = min(d.t_min, 0.5 * d.h)
+    result = simulate(config)
     m = result.metrics
     out = {k: m[k] for k in ("diverged", "verdict", "final_error_max", "final_speed_max", "max_abs_error",
                              "end_time")}
@@ -176,7 +173,7 @@ class SynthesisResult:
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
                unc=None, candidates: list | None = None, confirm_grid: int = 3,
-               n_frozen: int | None = 24) -> SynthesisResult:
+               n_frozen: int | None = 24, functional="jensen", refine: bool = False) -> SynthesisResult:
     """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress;
     ``candidates``: explicit LoopGains list instead of the grid; ``confirm_grid``: points per delay
     axis of the constant-delay spectrum confirmation; ``n_frozen``: stop certifying (frozen) after
@@ -201,7 +198,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
         if n_frozen is not None and len(frozen) >= n_frozen and c not in heavy:
             continue
         tried += 1
-        r = certify(c.gains, "frozen", delays, uncertain, unc=unc)
+        r = certify(c.gains, "frozen", delays, uncertain, unc=unc, functional=functional)
         c.frozen = r.as_dict()
         if r.certified:
             c.strength, c.margin = "frozen", r.margin
@@ -214,7 +211,8 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     pool += [c for c in frozen[:n_global] if c not in pool]
     n_glob = 0
     for c in pool:
-        r = certify(c.gains, "global", delays, uncertain, unc=unc)
+        r = certify(c.gains, "global" if unc.n == 2 else "global-scalar", delays, uncertain, unc=unc,
+                    functional=functional)
         c.global_ = r.as_dict()
         if r.certified:
             c.strength, c.margin = "global", r.margin
@@ -242,23 +240,27 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
                            time.perf_counter() - start, tried, rest)
 
 
-def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str | None = None):
-    """Save the best confirmed set as a gain preset (``presets/gains/NAME.yaml`` by default) and the
-    full ranking as JSON next to it.  Returns (preset path, json path) or (None, json path)."""
-    from teleop_drake.gains import GAINS_DIR, save_gains
+def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str):
+    """Save the best confirmed set as a gain preset ``OUT_DIR/NAME.yaml`` (with its ``system``
+    metadata) and the full ranking as ``OUT_DIR/NAME.synthesis.json``.  ``out_dir`` is the user's
+    (the CLI's default is ``./presets/gains``).  Returns (preset path or None, json path)."""
+    from teleop_drake.gains import save_gains
 
-    out_dir = out_dir or str(GAINS_DIR)
+    if not out_dir:
+        raise ConfigError("--out", "an output directory is required")
     os.makedirs(out_dir, exist_ok=True)
-    json_path = os.path.join(out_dir, f"{preset_name}.synthesis.json") if out_dir != str(GAINS_DIR) else None
+    json_path = os.path.join(out_dir, f"{preset_name}.synthesis.json")
     best = result.best()
     preset_path = None
     if best is not None:
         desc = (f"Synthesised by teleop-drake stability synthesize ({'uncertain' if result.uncertain else 'nominal'} "
                 f"system, grid of {result.n_candidates} symmetric gain sets): {best.gains.label()}")
-        preset = gains_preset(best.gains, preset_name, desc, best.certificate_text(result.uncertain, result.delays))
+        preset = gains_preset(best.gains, preset_name, desc, best.certificate_text(result.uncertain, result.delays),
+                              system="uncertain" if result.uncertain else "nominal")
         preset_path = os.path.join(out_dir, f"{preset_name}.yaml")
         save_gains(preset, preset_path)
-    if json_path:
-        with open(json_path, "w") as f:
-            json.dump(result.as_dict(), f, indent=2, default=str)
+    tmp = json_path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result.as_dict(), f, indent=2, default=str)
+    os.replace(tmp, json_path)
     return preset_path, json_path

@@ -15,3 +15,4 @@ certificate: 'global certificate (uncertain, relative delta_M reading) at h = 0.
   mu = 0.72/0.75, margin 0.00145; spectral abscissa at the bounds -0.2044 1/s, max
   over the constant-delay grid -0.1888 1/s; scenario-2 simulation 60 s: converged,
   final |e| 0.00068 rad, final |q_dot| 9.2e-05 rad/s (teleop-drake stability synthesize)'
+system: uncertain

@@ -5,3 +5,4 @@ description: >-
 local: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
 remote: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
 certificate: "frozen-inertia certificate reported to pass at h = 0.8/0.79, mu = 0.72/0.75 (errata item 9); see `teleop-drake stability check`"
+system: nominal

@@ -5,3 +5,4 @@ description: >-
 local: {position: [-1.3], damping: [-14.0], coupling: [-1.5], integral: [-0.01]}
 remote: {position: [-1.3], damping: [-14.0], coupling: [-1.5], integral: [-0.01]}
 certificate: "none: Theorem 1 is infeasible for every gain (errata item 5)"
+system: uncertain

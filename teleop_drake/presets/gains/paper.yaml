@@ -6,3 +6,4 @@ description: >-
 local: {position: [-1.0], damping: [-12.0], coupling: [-1.5], integral: [-0.01]}
 remote: {position: [-1.0], damping: [-12.0], coupling: [-1.5], integral: [-0.01]}
 certificate: "none: Theorem 1 is infeasible for every gain (errata item 5)"
+system: nominal
