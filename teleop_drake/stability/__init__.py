@@ -2,10 +2,10 @@
 
 Three independent judges of a gain set, which must agree:
 
-* :mod:`.theorem1` -- the paper's Theorem 1 (eqs. 40-41) checked *as printed*; it is infeasible for
-  every gain (errata item 5) and says why.
+* :mod:`.theorem1` -- the paper's Theorem 1 (eqs. (40)–(41)) checked *as printed*; it is infeasible for
+  every gain (docs/errata.md §5) and says why.
 * :mod:`.certificate` -- the correct delay-dependent Lyapunov-Krasovskii certificate in reduced
-  coordinates (theory.md sections 1-4), built on the generic LMI engine :mod:`.lmi`.
+  coordinates (docs/theory.md §1-§4), built on the generic LMI engine :mod:`.lmi`.
 * :mod:`.spectrum` -- the characteristic roots of the linearised delayed loop for constant delays
   (Chebyshev collocation of the infinitesimal generator + Newton).
 

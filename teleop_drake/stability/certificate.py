@@ -1,14 +1,14 @@
-"""The correct delay-dependent certificate of the teleoperator (theory.md sections 1-4).
+"""The correct delay-dependent certificate of the teleoperator (docs/theory.md §1-§4).
 
 Reduced coordinates (section 1, no zero mode), the functional of section 2 with one S_i, R_i per
 delay channel on the velocity q_dot_i, Jensen's bound, and the parameter polytope
 
-    theta_l, theta_r (inverse inertias), beta_l, beta_r (eq. 35), T_l', T_r' in {-mu, +mu}.
+    theta_l, theta_r (inverse inertias), beta_l, beta_r (eq. (35)), T_l', T_r' in {-mu, +mu}.
 
 Strengths, always reported by name:
 
 * ``global`` -- one (P, S, R) for independently and arbitrarily time-varying M_l^-1, M_r^-1 as 2x2
-  matrices (theory.md section 3): P (x) I_2, the non-commuting pair checked at the vertices of an
+  matrices (docs/theory.md §3): P (x) I_2, the non-commuting pair checked at the vertices of an
   16-gon circumscribing the circle of rank-one directions (rigorous for n = 2).
 * ``global-scalar`` -- the same with scalar theta (a per-joint analysis, labelled as such).
 * ``frozen`` -- frozen inertia (section 4): log-spaced theta cells with one (P, S, R) per cell and
@@ -17,7 +17,7 @@ Strengths, always reported by name:
   linearisation at every equilibrium and slow inertia variation, not arbitrary motion.  Failing
   cells are split (up to ``max_depth`` times) before the verdict is "no certificate found".
 
-Uncertain systems use the relative reading of delta_M (errata item 10, :func:`.uncertainty.beta_bounds`),
+Uncertain systems use the relative reading of delta_M (docs/errata.md §10, :func:`.uncertainty.beta_bounds`),
 beta treated as a scalar multiple of the identity on its interval (stated simplification).
 """
 
@@ -37,17 +37,18 @@ from .model import IDX, XI, ZETA, LoopGains, reduced_system, selector
 from .uncertainty import DelayBounds, beta_bounds, default_uncertainty
 
 STRENGTHS = ("global", "global-scalar", "frozen")
+UNCERTAINTY_MODELS = ("norm-bounded", "scalar-beta")
 MU_FLOOR = 1e-6
 
 
 def _rank_one(a: float, b: float, c: float, s: float) -> np.ndarray:
     """a I + (b - a) (I + R(c, s)) / 2 with R = [[c, s], [s, -c]]: for c^2 + s^2 = 1 the extreme point
-    a I + (b - a) v v^T of {a I <= theta <= b I} (theory.md section 3)."""
+    a I + (b - a) v v^T of {a I <= theta <= b I} (docs/theory.md §3)."""
     return a * np.eye(2) + (b - a) * 0.5 * (np.eye(2) + np.array([[c, s], [s, -c]]))
 
 
 def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 16) -> list:
-    """The (theta_l, theta_r) vertex pairs of the global certificate (theory.md section 3).
+    """The (theta_l, theta_r) vertex pairs of the global certificate (docs/theory.md §3).
 
     Scalar: the 4 corners.  Matrix (n = 2): both scalar extremes a I, b I and the rank-one extreme
     points; after a common rotation theta_l's rank-one direction is e1 and the other's direction is
@@ -74,20 +75,42 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
     return pairs
 
 
-def _scalings(theta_min, theta_max, extra: int = 0):
+def _scalings(theta_min, theta_max, extra: int = 0, momentum_like: int = 0):
     """Diagonal congruence scalings of xi0 tried in turn (docs/theory.md §2.4, solver practice);
-    ``extra`` trailing blocks (eta2, sigma(t - h) of the two-window functionals) keep scale 1."""
+    ``extra`` trailing blocks (eta2, sigma(t - h) of the two-window functionals) keep scale 1, the
+    last ``momentum_like`` ones (the norm-bounded inputs u, w) scale like p."""
     ref = math.sqrt(theta_min * theta_max)
     out = []
     for r in (ref, 1.0, theta_max):
-        d = np.ones(len(XI) + extra)
+        d = np.ones(len(XI) + extra + momentum_like)
         d[IDX["p_l"]] = d[IDX["p_r"]] = 1.0 / r
+        if momentum_like:
+            d[-momentum_like:] = 1.0 / r
         out.append(d)
     return out
 
 
+@dc.dataclass(frozen=True)
+class NormBounded:
+    """The matrix-valued mass mismatch as norm-bounded inputs (docs/theory.md §5.2):
+    u = (Mbar - M) q_dot with u^T M^-1 u <= eps_rel^2 q_dot^T M q_dot, eps_rel = eps / (1 - eps), and
+    w = dC^T q_dot with |w| <= delta_C |q_dot| (valid while |q_dot_k| <= v_max)."""
+
+    eps_rel: float
+    delta_C: float
+
+
+def _sqrt_psd(t):
+    t = np.atleast_2d(np.asarray(t, dtype=float))
+    if t.shape == (1, 1):
+        return np.sqrt(t)
+    w, v = np.linalg.eigh(0.5 * (t + t.T))
+    return (v * np.sqrt(np.maximum(w, 0.0))) @ v.T
+
+
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
-                   n: int = 1, name: str = "", functional="jensen", constant: bool = False) -> LKProblem:
+                   n: int = 1, name: str = "", functional="jensen", constant: bool = False,
+                   nb: NormBounded | None = None) -> LKProblem:
     """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
     Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
@@ -96,20 +119,26 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     delayed quantity y = q is not part of the reduced state: the moments are taken relative to
     y(t) (unanchored, docs/theory.md §2.3).  ``constant``: constant delays T = h (mu ignored).
     ``beta_l_range``, ``beta_r_range``: the vertex values of beta (scalars or n x n matrices).
+    ``nb``: the mass mismatch as norm-bounded inputs instead of a beta range (docs/theory.md §5.2):
+    xi0 gains u_l, u_r, w_l, w_r, p_i' gets f22 u_i + w_i, and S-procedure multipliers.
     """
     fn = parse_functional(functional)
     two = fn.kind != "jensen" and not constant
-    extra = 4 if two else 0
-    nb = len(XI) + extra
+    extra_range = 4 if two else 0
+    extra_nb = 4 if nb is not None else 0
+    extra = extra_range + extra_nb
+    nblk = len(XI) + extra
     E = np.hstack([selector(ZETA, n), np.zeros((len(ZETA) * n, extra * n))])
 
     def pad(a):
         return np.hstack([a, np.zeros((a.shape[0], extra * n))])
 
     def sel_extra(j):
-        s = np.zeros((n, nb * n))
+        s = np.zeros((n, nblk * n))
         s[:, (len(XI) + j) * n:(len(XI) + j + 1) * n] = np.eye(n)
         return s
+
+    sel_pl, sel_pr = pad(selector(["p_l"], n)), pad(selector(["p_r"], n))
 
     sel_vl, sel_vr = pad(selector(["v_l"], n)), pad(selector(["v_r"], n))
     sel_etal, sel_etar = pad(selector(["eta_l"], n)), pad(selector(["eta_r"], n))
@@ -137,16 +166,27 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
                                                              T_l, T_r):
         F, g_l, g_r = reduced_system(gains, tl, tr, bl, br, dl, dr, n=n)
         F, g_l, g_r = pad(F), pad(g_l), pad(g_r)
+        mults = []
+        if nb is not None:
+            u_l, u_r, w_l, w_r = (sel_extra(extra_range + j) for j in range(4))
+            il, ir = IDX["p_l"] * n, IDX["p_r"] * n
+            F[il:il + n] += gains.local[1] * u_l + w_l
+            F[ir:ir + n] += gains.remote[1] * u_r + w_r
+            for side, th, sel_p, u, w, g in (("l", tl, sel_pl, u_l, w_l, g_l), ("r", tr, sel_pr, u_r, w_r, g_r)):
+                root = _sqrt_psd(th) if n > 1 else float(np.sqrt(th))
+                mults += [(f"u_{side}", root @ sel_p if n > 1 else root * sel_p, nb.eps_rel ** 2),
+                          (f"u_{side}", root @ u if n > 1 else root * u, -1.0),
+                          (f"w_{side}", g, nb.delta_C ** 2), (f"w_{side}", w, -1.0)]
         if two:
             chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl, s_hdel=sel_extra(2), r_int2=sel_extra(0), T=Tl),
                      ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr, s_hdel=sel_extra(3), r_int2=sel_extra(1), T=Tr)]
         else:
             chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl), ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr)]
-        vertices.append(LKVertex(F, chans))
+        vertices.append(LKVertex(F, chans, multipliers=mults))
     thetas = [np.min(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     thetas_hi = [np.max(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=n,
-                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi), extra), name=name,
+                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi), extra_range, extra_nb), name=name,
                      functional=fn, constant=constant)
 
 
@@ -166,6 +206,7 @@ class CertificateResult:
     functional: str = "jensen"
     constant: bool = False
     assumptions: list = dc.field(default_factory=list)
+    sublevel: dict = dc.field(default_factory=dict)
 
     @property
     def certified(self) -> bool:
@@ -179,7 +220,7 @@ class CertificateResult:
                 "mu_r": self.delays.mu_r, "margin": self.margin, "seconds": self.seconds,
                 "n_lmis": self.n_lmis, "detail": self.detail, "functional": self.functional,
                 "delay": "constant T = h" if self.constant else "time-varying 0 <= T <= h, |T'| <= mu",
-                "assumptions": list(self.assumptions),
+                "assumptions": list(self.assumptions), "sublevel": dict(self.sublevel),
                 "cells": [{"theta": c[0], "verdict": c[1], "margin": c[2]} for c in self.cells]}
 
     def summary(self) -> str:
@@ -197,22 +238,30 @@ class CertificateResult:
 
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
-            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False) -> CertificateResult:
+            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
+            uncertainty: str = "norm-bounded") -> CertificateResult:
     """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
-    with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.  The result
-    lists the assumptions the verdict rests on (docs/theory.md §5)."""
+    with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.
+    ``uncertainty`` (uncertain system only): "norm-bounded" (the matrix-valued mismatch as
+    norm-bounded inputs, docs/theory.md §5.2) or "scalar-beta" (beta a scalar times I on its
+    interval, docs/theory.md §5.1).  The result lists the assumptions the verdict rests on, and for
+    the global norm-bounded certificate the sublevel set on which the speed bound is proved."""
+    if uncertainty not in UNCERTAINTY_MODELS:
+        raise ConfigError("uncertainty", f"must be one of {', '.join(UNCERTAINTY_MODELS)}, got {uncertainty!r}")
     fn = parse_functional(functional)
-    res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant)
+    unc = unc or default_uncertainty()
+    res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant,
+                   uncertainty)
     res.functional, res.constant = fn.name, bool(constant)
-    res.assumptions = certificate_assumptions(strength, uncertain, unc or default_uncertainty(), reading)
+    res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel)
     return res
 
 
 def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
-            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False) -> CertificateResult:
-    """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
-    with the named functional (docs/theory.md §2); ``constant``: constant delays T = h."""
+            cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
+            uncertainty: str = "norm-bounded") -> CertificateResult:
+    """:func:`certify` without the assumption list."""
     if strength not in STRENGTHS:
         raise ConfigError("strength", f"must be one of {', '.join(STRENGTHS)}, got {strength!r}")
     if not isinstance(gains, LoopGains):
@@ -221,15 +270,21 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
     unc = unc or default_uncertainty()
     start = time.perf_counter()
     th_min, th_max = unc.theta_range(uncertain)
-    bl = beta_bounds(gains.local[1], unc, uncertain, reading)
-    br = beta_bounds(gains.remote[1], unc, uncertain, reading)
+    nb = None
+    if uncertain and uncertainty == "norm-bounded":
+        eps = unc.mass_fraction
+        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+        bl, br = [gains.local[1]], [gains.remote[1]]
+    else:
+        bl = beta_bounds(gains.local[1], unc, uncertain, reading)
+        br = beta_bounds(gains.remote[1], unc, uncertain, reading)
     if strength in ("global", "global-scalar"):
         matrix = strength == "global"
         if matrix and unc.n != 2:
             raise ConfigError("strength", "the matrix global certificate is implemented for n = 2 joints")
         n = 2 if matrix else 1
         prob = teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix, n_poly), bl, br, n=n,
-                              name=strength, functional=functional, constant=constant)
+                              name=strength, functional=functional, constant=constant, nb=nb)
         res = solve_lk(prob)
         detail = res.detail if res.verdict != CERTIFIED else (
             f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
@@ -237,8 +292,11 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
             detail += f"; non-commuting 2x2 pair on a {n_poly}-gon"
         else:
             detail += "; per-joint scalar analysis"
-        return CertificateResult(strength, res.verdict, uncertain, delays, res.margin,
-                                 time.perf_counter() - start, res.n_lmis, [], detail)
+        out = CertificateResult(strength, res.verdict, uncertain, delays, res.margin,
+                                time.perf_counter() - start, res.n_lmis, [], detail)
+        if res.certified and nb is not None:
+            out.sublevel = velocity_sublevel(res, gains, unc, n)
+        return out
     # frozen inertia: log-spaced cells, split failing cells
     kappa = (1 + unc.mass_fraction) / (1 - unc.mass_fraction) if uncertain else 1.0
     edges = np.geomspace(th_min, th_max, cells + 1)
@@ -252,7 +310,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         else:
             pairs = list(itertools.product((a, b), (max(a / kappa, th_min), min(b * kappa, th_max))))
         res = solve_lk(teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen",
-                                     functional=functional, constant=constant))
+                                     functional=functional, constant=constant, nb=nb))
         n_lmis += res.n_lmis
         if res.certified:
             done.append(((a, b), res.verdict, res.margin))
@@ -279,7 +337,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
 def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
                     uncertain: bool = False, rel_tol: float = 0.02, unc=None, max_factor: float = 64.0, **kw):
     """Largest certified delay bound at the given mu by bisection on a common factor of (h_l, h_r)
-    (theory.md section 2).  Returns (DelayBounds certified or None, CertificateResult or None, solves).
+    (docs/theory.md §2).  Returns (DelayBounds certified or None, CertificateResult or None, solves).
     The search stops at ``max_factor`` times the given bounds: a result equal to that cap means
     "certified at least up to here" (see :func:`h_is_capped`)."""
     from .lmi import bisect_h  # noqa: F401  (same bracketing logic, on whole certificates)
@@ -332,21 +390,92 @@ def h_is_capped(certified: DelayBounds | None, delays: DelayBounds | None = None
     return certified is not None and certified.h_l >= max_factor * delays.h_l * (1 - 1e-9)
 
 
-def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative") -> list:
+def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=(0.0, 0.0)) -> dict:
+    """The sublevel set on which the speed bound |q_dot| <= v_max behind delta_C is proved
+    (docs/theory.md §5.3).  V >= zeta^T P zeta, |q_dot_i| <= theta_max |p_i| and
+    max{|p_i|^2 : zeta^T P zeta <= c} = c lambda_max([P^-1]_{p_i}), so on {V <= c*} with
+    c* = v_max^2 / (theta_max^2 max_i lambda_max([P^-1]_{p_i})) the bound holds; V is then
+    non-increasing, so trajectories that start there stay there.  A rest history (q_dot = 0 on
+    [-h, 0]) has V(0) = zeta0^T P zeta0 with zeta0 = [d0, s_l0 - s_l*, s_r0 - s_r*, 0, ...].
+    Reported: c*, V(0) of the scenario start (q_l = ``q_l0``, q_r = ``q_r0``, integrals 0, no force),
+    the largest equal offset |q_r - q_l| per joint certified from rest, and the largest constant
+    force norm certified from rest at the unforced equilibrium."""
+    scale = res.scale if res.scale is not None else np.ones(len(XI))
+    d = np.kron(scale, np.ones(n))
+    nz = res.P.shape[0] * n
+    Pt = np.kron(res.P, np.eye(n)) if n > 1 else np.array(res.P)
+    Pt = 0.5 * (Pt + Pt.T)
+    dz = np.ones(nz)
+    dz[:len(ZETA) * n] = d[:len(ZETA) * n]
+    Pinv = np.linalg.inv(Pt)
+    theta_max = unc.theta_uncertain[1]
+    worst = 0.0
+    for name in ("p_l", "p_r"):
+        i = IDX[name] * n
+        blk = Pinv[i:i + n, i:i + n] * np.outer(dz[i:i + n], dz[i:i + n])
+        worst = max(worst, float(np.linalg.eigvalsh(blk)[-1]))
+    c_star = unc.v_max ** 2 / (theta_max ** 2 * worst)
+
+    def V0(zeta):
+        z = np.zeros(nz)
+        z[:len(zeta)] = np.asarray(zeta, dtype=float) / dz[:len(zeta)]
+        return float(z @ Pt @ z)
+
+    f21, f55 = gains.local[0], gains.remote[0]
+    q_l0 = np.resize(np.asarray(q_l0, dtype=float), n)
+    q_r0 = np.resize(np.asarray(q_r0, dtype=float), n)
+    zeta0 = np.concatenate([q_l0 - q_r0, f21 * q_l0, f55 * q_r0])
+    v_start = V0(zeta0)
+    # equal offset per joint: d0 = -r (1..1), s_r0 = f55 r (1..1), q_l = 0
+    unit = np.concatenate([-np.ones(n), np.zeros(n), f55 * np.ones(n)])
+    r_offset = math.sqrt(c_star / V0(unit))
+    # constant forces from rest at the unforced equilibrium: zeta0 = [0, tau_h, -tau_e]
+    ev = []
+    k0 = IDX["s_l"] * n
+    blk = Pt[k0:k0 + 2 * n, k0:k0 + 2 * n] / np.outer(dz[k0:k0 + 2 * n], dz[k0:k0 + 2 * n])
+    ev = float(np.linalg.eigvalsh(0.5 * (blk + blk.T))[-1])
+    r_force = math.sqrt(c_star / ev)
+    return {"v_max": unc.v_max, "c_star": c_star, "V0_scenario_start": v_start,
+            "scenario_start_certified": bool(v_start <= c_star), "q_l0": list(q_l0), "q_r0": list(q_r0),
+            "max_equal_offset_rad": r_offset, "max_constant_force_norm_Nm": r_force}
+
+
+def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative",
+                            uncertainty: str = "norm-bounded", sublevel: dict | None = None) -> list:
     """The assumptions a verdict rests on, as sentences (docs/theory.md §5); listed in every output."""
-    out = ["linearised loop about rest (eqs. (38)-(39)); the arm's inertia range from the plant: "
-           f"eig M(q)^-1 in [{unc.theta_range(uncertain)[0]:.5g}, {unc.theta_range(uncertain)[1]:.5g}] "
-           f"over {unc.n_configurations} configurations ({unc.source})"]
+    th = unc.theta_range(uncertain)
+    out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 in "
+           f"[{th[0]:.5g}, {th[1]:.5g}] over {unc.n_configurations} configurations ({unc.source}); "
+           + ("exact for the built-in 2-link arm (M depends on cos q2 only, the grid holds q2 = 0 and pi)"
+              if unc.n == 2 and "built-in" in unc.source else "sampled on a grid, not an enclosure")]
     if strength == "frozen":
         out.append("frozen inertia: theta_l = theta_r inside each cell (slow inertia variation, "
                    "linearisation at every equilibrium), not arbitrary motion")
     elif strength == "global-scalar":
         out.append("per-joint scalar analysis: the n x n inverse inertias are treated as scalars")
-    if uncertain:
-        out.append(f"relative reading of delta_M (docs/errata.md §10): true masses within +-{100 * unc.mass_fraction:.3g} %"
-                   f" of the nominal ones, eig(Mbar M^-1) in [{unc.ratio[0]:.5g}, {unc.ratio[1]:.5g}]")
-        out.append("beta treated as a scalar times I on its interval (per joint)")
-        out.append(f"|q_dot_k| <= {unc.v_max:g} rad/s for the Coriolis mismatch bound delta_C = {unc.delta_C:.4g} "
-                   "(not proved by the certificate)")
-        out.append("gravity-mismatch gradient left out")
+    if not uncertain:
+        out.append("true masses equal the nominal ones (Mbar = M, beta = f22, Remark 1)")
+        return out
+    eps = unc.mass_fraction
+    out.append(f"true masses within +-{100 * eps:.3g} % of the nominal ones, each body's mass and rotational inertia "
+               f"scaled together, so (1 - eps) Mbar <= M <= (1 + eps) Mbar (relative reading, docs/errata.md §10)")
+    if uncertainty == "scalar-beta":
+        out.append("beta treated as a scalar times I on its interval (per joint): not proved for the "
+                   "non-symmetric 2x2 beta")
+    else:
+        out.append(f"matrix-valued damping mismatch f22 (Mbar - M) q_dot as a norm-bounded input "
+                   f"u^T M^-1 u <= ({eps / (1 - eps):.4g})^2 q_dot^T M q_dot (no scalar-beta reading)")
+    if sublevel:
+        out.append(f"Coriolis mismatch |dC^T q_dot| <= delta_C |q_dot|, delta_C = {unc.delta_C:.4g}, valid for "
+                   f"|q_dot_k| <= {unc.v_max:g} rad/s: proved on the sublevel set V <= c* = {sublevel['c_star']:.3g} "
+                   f"(from rest: equal offsets |q_r - q_l| <= {sublevel['max_equal_offset_rad']:.3g} rad per joint, "
+                   f"or constant forces of norm <= {sublevel['max_constant_force_norm_Nm']:.3g} N m; the scenario "
+                   f"start has V(0) = {sublevel['V0_scenario_start']:.3g}: "
+                   f"{'inside' if sublevel['scenario_start_certified'] else 'OUTSIDE'})")
+    else:
+        out.append(f"Coriolis mismatch bound delta_C = {unc.delta_C:.4g} assumes |q_dot_k| <= {unc.v_max:g} rad/s "
+                   "(not proved by this certificate)")
+    kg = getattr(unc, "gravity_gradient", float("nan"))
+    out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, sampled) "
+               "shifts the equilibrium and adds a position stiffness the reduced coordinates cannot carry")
     return out

@@ -188,6 +188,9 @@ def _common(p):
     p.add_argument("--functional", default="jensen",
                    help="jensen | wirtinger | bessel-legendre:N (N = 1..6; docs/theory.md §2; default jensen)")
     p.add_argument("--max-depth", type=int, default=2, help="frozen certificate: splits of a failing cell (default 2)")
+    p.add_argument("--uncertainty", choices=("norm-bounded", "scalar-beta"), default="norm-bounded",
+                   help="uncertain system: matrix mismatch as norm-bounded inputs (default) or the scalar-beta "
+                        "reading (docs/theory.md §5)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of text")
 
 
@@ -241,6 +244,7 @@ def _header(inp, fn, args):
     system = "uncertain" if inp.uncertain else "nominal"
     doc = {"gains": inp.preset.name, "label": inp.gains.label(), "n": inp.n, "system": system,
            "system_from": inp.box_source, "functional": fn.name, "config": inp.config_file,
+           "uncertainty_model": args.uncertainty if inp.uncertain else None,
            "delays": {"h_l": d.h_l, "h_r": d.h_r, "mu_l": d.mu_l, "mu_r": d.mu_r,
                       "constant": bool(args.constant_delay)}}
     lines = [f"gains {inp.preset.name} {inp.gains.label()} (n = {inp.n} joints, {system} system from "
@@ -284,7 +288,7 @@ def cmd_check(args) -> int:
         doc["certificate"] = {}
         for s in strengths:
             r = certify(gains, s, delays, uncertain, unc=unc, functional=fn, constant=args.constant_delay,
-                        max_depth=args.max_depth)
+                        max_depth=args.max_depth, uncertainty=args.uncertainty)
             doc["certificate"][s] = r.as_dict()
             lines.append(r.summary())
             lines += [f"    assumption: {a}" for a in r.assumptions]
@@ -392,7 +396,6 @@ def cmd_synthesize(args) -> int:
     if args.name is not None and (not args.name or os.sep in args.name):
         raise ConfigError("--name", f"must be a plain file name, got {args.name!r}")
     out_dir = _check_out_dir(args.out or default_preset_dir())
-    args.gains, args.system_box = None, None
     inp = resolve_inputs(argparse.Namespace(config=args.config, gains=None, h=args.h, mu=args.mu, system=None),
                          need_gains=False)
     grid = dict(DEFAULT_GRID)
@@ -404,8 +407,7 @@ def cmd_synthesize(args) -> int:
     for system in systems:
         log = None if args.json else (lambda s, system=system: print(f"[{system}] {s}", flush=True))
         res = synthesize(inp.delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
-                         n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn,
-                         refine=not args.no_refine)
+                         n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn)
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
         if args.name and len(systems) > 1:
             name = f"{args.name}-{system}"
@@ -465,7 +467,6 @@ def register(subparsers) -> None:
     syn.add_argument("--name", help="preset name (default certified / certified-uncertain)")
     syn.add_argument("--functional", default="jensen", help="jensen | wirtinger | bessel-legendre:N")
     syn.add_argument("--quick", action="store_true", help="a small grid")
-    syn.add_argument("--no-refine", action="store_true", help="grid only: no per-joint / asymmetric refinement")
     syn.add_argument("--exhaustive", action="store_true",
                      help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")

@@ -124,11 +124,17 @@ class ChannelTerms:
 
 @dc.dataclass
 class LKVertex:
-    """One vertex of the parameter polytope: zeta0' = F xi0 and the channel terms."""
+    """One vertex of the parameter polytope: zeta0' = F xi0 and the channel terms.
+
+    ``multipliers``: S-procedure terms (name, L, coef) adding lambda_name * coef * (L xi0)^T (L xi0)
+    to Phi, lambda_name >= 0 a scalar (times I_block) decision variable shared by all vertices
+    (norm-bounded uncertainty, docs/theory.md §5).
+    """
 
     F: np.ndarray
     channels: list
     label: str = ""
+    multipliers: list = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -190,6 +196,7 @@ class LKResult:
     P: np.ndarray | None = None
     functional: str = "jensen"
     size: int = 0
+    scale: np.ndarray | None = None
 
     @property
     def certified(self) -> bool:
@@ -287,10 +294,11 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
                     var(f"R{k}", c.r_sig.shape[0] // b)
                 terms += [_Term(f"S{k}", c.s_sig, c.s_sig), _Term(f"S{k}", c.s_del, c.s_del, -(1 - c.tdot)),
                           _Term(f"R{k}", c.r_sig, c.r_sig, hk), _Term(f"R{k}", c.r_int, c.r_int, -1 / hk)]
+            terms += _multiplier_terms(v, variables, b, nxi0)
             lmis.append((terms, nxi0))
         psd = [([_Term(n, np.eye(variables[n].m1), np.eye(variables[n].m1))], variables[n].m1, n == "P")
                for n in variables]
-        return _Compiled(variables, lmis, psd, list(variables), fn.name)
+        return _Compiled(variables, lmis, psd, [n for n in variables if not n.startswith("lam")], fn.name)
 
     N = fn.order
     two = not problem.constant
@@ -374,10 +382,11 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
                 terms += [_Term(f"R{i}", o, o, -(2 * k + 1) / hk) for k, o in enumerate(om2)]
                 terms.append(_Term(f"X{i}", _stack_blocks(om1, b), _stack_blocks(om2, b), -1 / hk, True))
         terms.insert(0, _Term("P", Ex, Fx, 1.0, True))
+        terms += _multiplier_terms(v, variables, b, nxi)
         lmis.append((terms, nxi))
     psd = [([_Term("P", np.eye(nz // b), np.eye(nz // b))], nz // b, True)]
     for name, vv in variables.items():
-        if name.startswith("S") or name.startswith("R"):
+        if name.startswith("S") or name.startswith("R") or name.startswith("lam"):
             psd.append(([_Term(name, np.eye(vv.m1), np.eye(vv.m1))], vv.m1, False))
     if two:  # reciprocally convex combination: [[Rt, X], [X^T, Rt]] >= 0, Rt = diag((2k+1) R)
         for i, dy in enumerate(dys):
@@ -393,8 +402,20 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
             s2 = np.hstack([np.zeros((m, m)), np.eye(m)])
             terms.append(_Term(f"X{i}", s1, s2, 1.0, True))
             psd.append((terms, 2 * m, False))
-    trace = [n for n in variables if not n.startswith("X")]
+    trace = [n for n in variables if not n.startswith("X") and not n.startswith("lam")]
     return _Compiled(variables, lmis, psd, trace, fn.name)
+
+
+def _multiplier_terms(vertex, variables, b, nxi):
+    """S-procedure terms of a vertex (LKVertex docstring); declares lam_* variables (scalar x I_b)."""
+    out = []
+    for name, L, coef in vertex.multipliers:
+        key = f"lam_{name}"
+        if key not in variables:
+            variables[key] = _Var(key, 1, 1, b, True)
+        Lx = _shift(L, nxi)
+        out.append(_Term(key, Lx, Lx, coef))
+    return out
 
 
 def _stack_blocks(maps, b):
@@ -542,7 +563,7 @@ def verify(comp: _Compiled, values: dict, tol: float = 1e-11, cond_max: float = 
     for name, V in values.items():
         if name == "P":
             vals[name] = 0.5 * (V + V.T)
-        elif name.startswith("S") or name.startswith("R"):
+        elif name.startswith("S") or name.startswith("R") or name.startswith("lam"):
             vals[name] = _psd(V)
         else:
             vals[name] = np.array(V, dtype=float)
@@ -585,7 +606,8 @@ def _scale_problem(problem: LKProblem, scale):
                               None if c.s_hdel is None else c.s_hdel @ D,
                               None if c.r_int2 is None else c.r_int2 @ D,
                               None if c.y_now is None else c.y_now @ D, c.T) for c in v.channels]
-        vertices.append(LKVertex(dz_inv @ v.F @ D, chans, v.label))
+        mults = [(name, L @ D, coef) for name, L, coef in v.multipliers]
+        vertices.append(LKVertex(dz_inv @ v.F @ D, chans, v.label, mults))
     return E, vertices
 
 
@@ -643,7 +665,8 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
                                 status="; ".join(statuses), scaling=k,
                                 seconds=time.perf_counter() - start, n_lmis=len(vertices),
                                 detail="re-verified in double precision", P=values["P"],
-                                functional=fname, size=size)
+                                functional=fname, size=size,
+                                scale=None if scale is None else np.asarray(scale, dtype=float))
             best_bad = (t_star, worst, cond)
     res = LKResult(INCONCLUSIVE, status="; ".join(statuses), seconds=time.perf_counter() - start,
                    n_lmis=len(problem.vertices), functional=fname, size=size)

@@ -2,8 +2,8 @@
 
 * :func:`full_dde` -- the delayed loop (38)-(39) in the paper's coordinates x = [q_l, z_l, p_l],
   y = [q_r, z_r, p_r] (z = integral of e), linearised at rest with constant inverse inertias; it has
-  the structural zero root of errata item 6.
-* :func:`reduced_system` -- theory.md section 1: w = [d, s_l, s_r, p_l, p_r], delay integrals
+  the structural zero root of docs/errata.md §6.
+* :func:`reduced_system` -- docs/theory.md §1: w = [d, s_l, s_r, p_l, p_r], delay integrals
   eta_l, eta_r, delayed velocities v_l, v_r, written as zeta_dot = F xi (zeta = [w, eta], xi = [zeta, v]).
 """
 
@@ -36,7 +36,7 @@ class LoopGains:
                 if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value)):
                     raise ConfigError(f"gains.{side}.{name}", f"must be a finite number, got {value!r}")
             if values[3] == 0:
-                raise ConfigError(f"gains.{side}.integral", "must be nonzero (reduced coordinates, theory.md 1)")
+                raise ConfigError(f"gains.{side}.integral", "must be nonzero (reduced coordinates, docs/theory.md §1)")
         object.__setattr__(self, "local", tuple(float(x) for x in self.local))
         object.__setattr__(self, "remote", tuple(float(x) for x in self.remote))
 
@@ -120,7 +120,7 @@ def full_dde(gains: LoopGains, theta_l, theta_r, beta_l=None, beta_r=None, n: in
 
 
 def structural_zero_vectors(gains: LoopGains, n: int = 1) -> np.ndarray:
-    """Columns spanning the equilibrium set of errata item 6 (the structural zero root, one per joint):
+    """Columns spanning the equilibrium set of docs/errata.md §6 (the structural zero root, one per joint):
     q_l = q_r = q0, z_l = -f21/f24 q0, z_r = -f55/f58 q0, p = 0."""
     f21, _, _, f24 = gains.local
     f55, _, _, f58 = gains.remote
@@ -128,20 +128,20 @@ def structural_zero_vectors(gains: LoopGains, n: int = 1) -> np.ndarray:
     return np.kron(base[:, None], np.eye(n))
 
 
-# reduced coordinates (theory.md section 1)
+# reduced coordinates (docs/theory.md §1)
 ZETA = ("d", "s_l", "s_r", "p_l", "p_r", "eta_l", "eta_r")
 XI = ZETA + ("v_l", "v_r")
 IDX = {name: k for k, name in enumerate(XI)}
 
 
 def reduced_system(gains: LoopGains, theta_l, theta_r, beta_l, beta_r, tdot_l, tdot_r, n: int = 1):
-    """theory.md section 1: zeta' = F xi with zeta = [d, s_l, s_r, p_l, p_r, eta_l, eta_r] and
+    """docs/theory.md §1: zeta' = F xi with zeta = [d, s_l, s_r, p_l, p_r, eta_l, eta_r] and
     xi = [zeta, v_l, v_r], v_i = q_dot_i(t - T_i).  Also returns the velocity rows q_dot_l = G_l xi,
     q_dot_r = G_r xi.
 
     eta_l = q_r - q_r(t - T_r) (so e_l = d + eta_l), eta_r = q_l - q_l(t - T_l) (e_r = -d + eta_r);
     eta_l' = q_dot_r - (1 - T_r') v_r, eta_r' = q_dot_l - (1 - T_l') v_l.  theta_i and beta_i are scalars
-    or n x n matrices (the matrix case of theory.md section 3: the scalar state names are blocks of n).
+    or n x n matrices (the matrix case of docs/theory.md §3: the scalar state names are blocks of n).
     Returns (F, G_l, G_r), F of shape (7n, 9n).
     """
     f21, _, f23, f24 = gains.local

@@ -5,10 +5,10 @@ det Delta(s), Delta(s) = s I - A0 - sum_k A_k exp(-s tau_k), by a pseudospectral
 collocation) discretisation of the DDE's infinitesimal generator (Breda, Maset & Vermiglio),
 each candidate refined by Newton's method on [Delta(s) v; c^H v - 1] = 0.
 
-For the teleoperator the structural zero root (errata item 6: one per joint, the equilibrium set) is
+For the teleoperator the structural zero root (docs/errata.md §6: one per joint, the equilibrium set) is
 identified -- |s| below a tolerance after refinement, and counted against the nullity of Delta(0) --
 and set aside; the spectral abscissa is that of the non-structural roots.  Only the round trip
-T_l + T_r matters for constant delays (errata item 12).
+T_l + T_r matters for constant delays (docs/errata.md §12).
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def dde_spectrum(A0, delayed, N: int = 40, n_keep: int = 12, zero_tol: float = 1
     """Rightmost roots of x' = A0 x + sum A_k x(t - tau_k) (Chebyshev collocation + Newton, module doc).
 
     ``delayed``: list of (A_k, tau_k).  ``N``: collocation degree.  ``structural_zero``: set aside the
-    roots with |s| < zero_tol * (1 + ||A||) (the equilibrium-set mode of errata item 6).
+    roots with |s| < zero_tol * (1 + ||A||) (the equilibrium-set mode of docs/errata.md §6).
     ``balance_scale``: optional diagonal state scaling (eigenvalues are invariant) for conditioning.
     """
     A0, delayed = _check_system(A0, delayed)
@@ -238,7 +238,7 @@ def vertex_spectra(gains: LoopGains, T_l: float, T_r: float, uncertain: bool = F
     symmetric = gains.local == gains.remote
     for v in enumerate_vertices(gains, unc, uncertain, reading):
         key = (v.theta_l, v.theta_r, v.beta_l, v.beta_r)
-        if symmetric:  # swapping the sides only swaps T_l, T_r, and only T_l + T_r matters (errata 12)
+        if symmetric:  # swapping the sides only swaps T_l, T_r, and only T_l + T_r matters (docs/errata.md §12)
             key = min(key, (v.theta_r, v.theta_l, v.beta_r, v.beta_l))
         if key in seen:
             continue
@@ -342,7 +342,7 @@ def abscissa_grid(gains: LoopGains, T_values, uncertain: bool = False, N: int = 
 
 def delay_margin(gains: LoopGains, uncertain: bool = False, tau_max: float = 4.0, n_grid: int = 24,
                  rel_tol: float = 1e-3, N: int = 40, unc=None) -> float:
-    """Largest constant round-trip delay tau (T_l = T_r = tau/2; only the sum matters, errata 12) such
+    """Largest constant round-trip delay tau (T_l = T_r = tau/2; only the sum matters, docs/errata.md §12) such
     that every non-structural root at every vertex has Re < 0 on [0, tau].  Scans a log grid up to
     ``tau_max`` then bisects the first crossing; returns ``tau_max`` if none is found (inf is not claimed),
     0.0 if unstable even without delay."""

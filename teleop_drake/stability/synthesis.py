@@ -173,7 +173,7 @@ class SynthesisResult:
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
                unc=None, candidates: list | None = None, confirm_grid: int = 3,
-               n_frozen: int | None = 24, functional="jensen", refine: bool = False) -> SynthesisResult:
+               n_frozen: int | None = 24, functional="jensen") -> SynthesisResult:
     """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress;
     ``candidates``: explicit LoopGains list instead of the grid; ``confirm_grid``: points per delay
     axis of the constant-delay spectrum confirmation; ``n_frozen``: stop certifying (frozen) after

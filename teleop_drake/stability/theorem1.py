@@ -1,11 +1,11 @@
-"""The paper's Theorem 1 checked as printed (eqs. 40-41, Remark 2; issue 3 item 2).
+"""The paper's Theorem 1 checked as printed (eqs. (40)–(41), Remark 2; issue 3 item 2).
 
 pi_x = A_x Q + Q A_x^T + A_xy Q A_xy^T + (xi_l + h_l) Q < 0 and the same for pi_y, with "2 A_x Q"
 read as its symmetric part A_x Q + Q A_x^T, one common Q = Q^T > 0, at the 16 vertices of
 (theta_l, theta_r, beta_l, beta_r) (:func:`.uncertainty.enumerate_vertices`).  State order of eq. (34):
 x = [q, z = int e, p].
 
-It is infeasible for every gain (errata item 5): the (2,2) block (the z row) is
+It is infeasible for every gain (docs/errata.md §5): the (2,2) block (the z row) is
 pi_22 = Q12 + Q12^T + Q11 + c Q22 with c = xi + h > 1, and for Q > 0 and any unit u,
 u^T pi_22 u >= (sqrt(a) - sqrt(b))^2 + (c - 1) b > 0 (a = u^T Q11 u, b = u^T Q22 u).  The check reports
 that reason with the actual c, next to the solver's answer, rather than a bare status.
@@ -43,7 +43,7 @@ def paper_matrices(side_gains, theta, beta, n: int = 2):
 
 
 def pi_matrix(a, a_d, Q, c):
-    """pi = A Q + Q A^T + A_d Q A_d^T + c Q (eq. 40 with 2AQ read as its symmetric part)."""
+    """pi = A Q + Q A^T + A_d Q A_d^T + c Q (eq. (40) with 2AQ read as its symmetric part)."""
     return a @ Q + Q @ a.T + a_d @ Q @ a_d.T + c * Q
 
 
@@ -85,8 +85,8 @@ class Theorem1Result:
 
 def check_theorem1(gains: LoopGains, delays: DelayBounds | None = None, uncertain: bool = False,
                    unc=None, reading: str = "relative") -> Theorem1Result:
-    """Solve eqs. (40)-(41) at the 16 vertices with cvxpy + Clarabel (margin maximisation:
-    max t s.t. pi <= -t I, Q >= t I, tr Q <= 1) and explain the outcome by errata item 5."""
+    """Solve eqs. (40)–(41) at the 16 vertices with cvxpy + Clarabel (margin maximisation:
+    max t s.t. pi <= -t I, Q >= t I, tr Q <= 1) and explain the outcome by docs/errata.md §5."""
     if not isinstance(gains, LoopGains):
         raise ConfigError("gains", f"must be a LoopGains, got {type(gains).__name__}")
     import cvxpy as cp
@@ -126,7 +126,7 @@ def check_theorem1(gains: LoopGains, delays: DelayBounds | None = None, uncertai
     reason = (f"the (2,2) block (the integral-of-error row) of pi_x is Q12 + Q12^T + Q11 + c Q22 with "
               f"c = xi_l + h_l = 1/(1-{delays.mu_l:g}) + {delays.h_l:g} = {c_l:.4g} > 1 (pi_y: c = {c_r:.4g}); "
               f"for every Q > 0 and unit u, u^T pi_22 u >= (sqrt(u^T Q11 u) - sqrt(u^T Q22 u))^2 + (c - 1) u^T Q22 u "
-              f"> 0, so pi_x < 0 is impossible for every gain and every delay (errata item 5)")
+              f"> 0, so pi_x < 0 is impossible for every gain and every delay (docs/errata.md §5)")
     if not at_sol:
         reason += "; the solver's best Q degenerates to Q -> 0 (t* ~ 0), as the argument predicts"
     else:

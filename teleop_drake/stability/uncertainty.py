@@ -1,11 +1,11 @@
 """The uncertainty description, computed from the arm model (issue 3 item 1).
 
-* inverse-inertia range theta = M(q)^-1 over the joint range (paper Property 1, errata item 4),
+* inverse-inertia range theta = M(q)^-1 over the joint range (paper Property 1, docs/errata.md §4),
   from the eigenvalues of the MultibodyPlant mass matrix on a grid of configurations;
 * the mass mismatch of Section 4 (true masses within +-eps of the nominal ones) and the resulting
-  bounds delta_M, delta_C (Assumption 3, eq. 8) at the speed bound |q_dot_k| <= v_max;
-* the beta = (dC^T + f22 Mbar) M^-1 range of eq. (35) under a stated reading of delta_M (errata 10);
-* the delay bounds (h, mu) per direction (Assumption 4, eqs. 9-10);
+  bounds delta_M, delta_C (Assumption 3, eq. (8)) at the speed bound |q_dot_k| <= v_max;
+* the beta = (dC^T + f22 Mbar) M^-1 range of eq. (35) under a stated reading of delta_M (docs/errata.md §10);
+* the delay bounds (h, mu) per direction (Assumption 4, eqs. (9)–(10));
 * the explicit vertex set: the paper's "16 concurrent LMIs" (Remark 2) are the 2^4 corners of the box
   (theta_l, theta_r, beta_l, beta_r).
 """
@@ -26,7 +26,7 @@ PAPER_DELAYS = (0.8, 0.79, 0.72, 0.75)
 
 @dc.dataclass(frozen=True)
 class DelayBounds:
-    """Assumption 4 (eqs. 9-10): 0 <= T_i(t) <= h_i, |dT_i/dt| <= mu_i < 1, i = l (local->remote), r.
+    """Assumption 4 (eqs. (9)–(10)): 0 <= T_i(t) <= h_i, |dT_i/dt| <= mu_i < 1, i = l (local->remote), r.
 
     ``T_l`` delays the local signal on its way to the remote side (it appears in e_r), ``T_r`` the
     remote signal (in e_l).
@@ -48,7 +48,7 @@ class DelayBounds:
                 raise ConfigError(f"delays.{name}", f"must lie in [0, 1), got {value!r}")
 
     def scaled(self, factor: float) -> "DelayBounds":
-        """Same mu, both h multiplied by ``factor`` (the bisection variable of theory.md section 2)."""
+        """Same mu, both h multiplied by ``factor`` (the bisection variable of docs/theory.md §2)."""
         return DelayBounds(self.h_l * factor, self.h_r * factor, self.mu_l, self.mu_r)
 
     def with_mu(self, mu_l: float, mu_r: float) -> "DelayBounds":
@@ -63,7 +63,7 @@ class UncertaintySet:
     ``lam_min``, ``lam_max``: eigenvalue range of the nominal M(q) over the joint grid;
     ``theta_nominal``: range of the eigenvalues of M(q)^-1 for the nominal masses;
     ``theta_uncertain``: the same over the mass box (true masses within +-``mass_fraction``);
-    ``ratio``: range of the eigenvalues of Mbar M^-1 (relative reading of delta_M, errata item 10);
+    ``ratio``: range of the eigenvalues of Mbar M^-1 (relative reading of delta_M, docs/errata.md §10);
     ``delta_M``, ``delta_C``: absolute norm bounds of eq. (8) (2-norm) at |q_dot_k| <= ``v_max``.
     """
 
@@ -79,6 +79,7 @@ class UncertaintySet:
     v_max: float
     source: str
     n_configurations: int
+    gravity_gradient: float = float("nan")
 
     def theta_range(self, uncertain: bool) -> tuple:
         """(theta_min, theta_max) for the nominal or the uncertain system."""
@@ -95,6 +96,7 @@ class UncertaintySet:
             f"  delta_M = {self.delta_M:.4g} (absolute, paper 0.0028), delta_C = {self.delta_C:.4g} "
             f"(|q_dot_k| <= {self.v_max:g} rad/s, paper 0.0012)",
             f"  relative reading: eig(Mbar M^-1) in [{self.ratio[0]:.5g}, {self.ratio[1]:.5g}]",
+            f"  gravity mismatch gradient ||d(g - gbar)/dq|| <= {self.gravity_gradient:.3g} N m/rad (sampled)",
         ]
         return "\n".join(lines)
 
@@ -131,7 +133,7 @@ def compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_m
 
 def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
                          points_per_joint: int = 37) -> UncertaintySet:
-    """Compute the box of theory.md section 2 from the arm's MultibodyPlant (issue 3 item 1).
+    """Compute the box of docs/theory.md §2 from the arm's MultibodyPlant (issue 3 item 1).
 
     The mass matrix of a rigid multibody system is linear in the body masses with PSD terms, so the
     extreme eigenvalues over the mass box (each mass within +-eps) are attained at its vertices; the
@@ -158,6 +160,7 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
     corners = [m0 * (1 + eps * np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=len(m0))]
     true_models = [NominalModel(plant, masses=m) for m in corners]
     speeds = [v_max * np.array(s) for s in itertools.product((-1.0, 1.0), repeat=n)]
+    speed_arr = np.array(speeds)
     grid = _joint_grid(plant, points_per_joint)
 
     lam_lo, lam_hi = math.inf, 0.0
@@ -168,7 +171,8 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
         mbar = nominal.mass_matrix(q)
         ev = np.linalg.eigvalsh(mbar)
         lam_lo, lam_hi = min(lam_lo, ev[0]), max(lam_hi, ev[-1])
-        cbars = [nominal.coriolis_matrix(q, v) for v in speeds]
+        # C(q, v) is linear in v: C(q, v) = sum_k v_k C(q, e_k), so n evaluations give every speed corner
+        cbar_unit = [nominal.coriolis_matrix(q, e) for e in np.eye(n)]
         for model in true_models:
             m_true = model.mass_matrix(q)
             ev_t = np.linalg.eigvalsh(m_true)
@@ -176,8 +180,10 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
             ratio = np.linalg.eigvals(np.linalg.solve(m_true, mbar)).real
             r_lo, r_hi = min(r_lo, ratio.min()), max(r_hi, ratio.max())
             d_m = max(d_m, np.linalg.norm(m_true - mbar, 2))
-            for v, cbar in zip(speeds, cbars):
-                d_c = max(d_c, np.linalg.norm(model.coriolis_matrix(q, v) - cbar, 2))
+            dc_unit = np.array([model.coriolis_matrix(q, e) - cb for e, cb in zip(np.eye(n), cbar_unit)])
+            corners = np.einsum("sk,kab->sab", speed_arr, dc_unit)
+            d_c = max(d_c, float(np.linalg.svd(corners, compute_uv=False)[:, 0].max()))
+    kg = _gravity_gradient(plant, nominal, true_models, points_per_joint)
     return UncertaintySet(
         n=n, lam_min=float(lam_lo), lam_max=float(lam_hi),
         theta_nominal=(float(1 / lam_hi), float(1 / lam_lo)),
@@ -185,7 +191,32 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
         ratio=(float(r_lo), float(r_hi)), mass_fraction=float(eps),
         delta_M=float(d_m), delta_C=float(d_c), v_max=float(v_max),
         source=f"MultibodyPlant ({arm_config.model_file or 'built-in 2-link arm'})",
-        n_configurations=len(grid))
+        n_configurations=len(grid), gravity_gradient=kg)
+
+
+def _gravity_gradient(plant, nominal, true_models, points_per_joint: int, step: float = 1e-6) -> float:
+    """max ||d(g_true - gbar)/dq||_2 over sampled configurations (gravity depends on every joint,
+    the first included) and the mass-box corners, by central differences (docs/theory.md §5.4)."""
+    n = plant.num_positions()
+    lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
+    upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
+    if n <= 2:
+        k = max(9, points_per_joint // 2)
+        qs = [np.array(q) for q in itertools.product(*[np.linspace(lo, hi, k) for lo, hi in zip(lower, upper)])]
+    else:
+        rng = np.random.default_rng(1)
+        qs = [lower + (upper - lower) * rng.random(n) for _ in range(300)]
+    worst = 0.0
+    eye = np.eye(n)
+    for q in qs:
+        for model in true_models:
+            J = np.zeros((n, n))
+            for j in range(n):
+                dg_p = model.gravity(q + step * eye[j]) - nominal.gravity(q + step * eye[j])
+                dg_m = model.gravity(q - step * eye[j]) - nominal.gravity(q - step * eye[j])
+                J[:, j] = (dg_p - dg_m) / (2 * step)
+            worst = max(worst, float(np.linalg.norm(J, 2)))
+    return worst
 
 
 _CACHE: dict = {}
@@ -201,7 +232,7 @@ def default_uncertainty() -> UncertaintySet:
 def beta_bounds(f22: float, unc: UncertaintySet, uncertain: bool, reading: str = "relative") -> tuple:
     """Interval of the scalar beta of eq. (35), beta = (dC^T + f22 Mbar) M^-1, per joint.
 
-    Nominal (Remark 1): beta = f22.  Uncertain, ``reading="relative"`` (the one used, errata 10):
+    Nominal (Remark 1): beta = f22.  Uncertain, ``reading="relative"`` (the one used, docs/errata.md §10):
     eig(Mbar M^-1) in ``unc.ratio`` from the mass box, plus |dC^T M^-1| <= delta_C * theta_max.
     ``reading="absolute"``: ||Mbar - M|| <= delta_M taken literally, so Mbar M^-1 = I + dM M^-1 spans
     1 +- delta_M theta_max, which admits an indefinite Mbar (beta > 0: not certifiable).
@@ -225,7 +256,7 @@ def beta_bounds(f22: float, unc: UncertaintySet, uncertain: bool, reading: str =
 
 @dc.dataclass(frozen=True)
 class Vertex:
-    """One corner of the parameter box: inverse inertias and beta of each side (eqs. 38-39)."""
+    """One corner of the parameter box: inverse inertias and beta of each side (eqs. (38)–(39))."""
 
     theta_l: float
     theta_r: float

@@ -1,4 +1,4 @@
-"""Theorem 1 as printed (eqs. 40-41): infeasible for every gain, with the errata-5 reason."""
+"""Theorem 1 as printed (eqs. (40)–(41)): infeasible for every gain, with the docs/errata.md §5 reason."""
 
 import numpy as np
 import pytest

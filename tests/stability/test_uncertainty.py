@@ -25,7 +25,7 @@ def test_inertia_range_matches_closed_form():
     assert unc.lam_min == pytest.approx(ev.min(), rel=1e-6)
     assert unc.lam_max == pytest.approx(ev.max(), rel=1e-6)
     assert unc.theta_nominal == pytest.approx((1 / ev.max(), 1 / ev.min()), rel=1e-6)
-    # the paper's bound 0.0006 I < M < 0.031 I is valid but loose (errata 4)
+    # the paper's bound 0.0006 I < M < 0.031 I is valid but loose (docs/errata.md §4)
     assert 0.0006 < unc.lam_min and unc.lam_max < 0.031
 
 
@@ -48,7 +48,7 @@ def test_sixteen_vertices_and_beta():
     lo, hi = beta_bounds(-14, unc, uncertain=True)
     assert lo < -14 * unc.ratio[1] < -14 * unc.ratio[0] < hi < 0
     assert beta_bounds(-14, unc, uncertain=False) == (-14, -14)
-    # errata 10: the absolute reading of delta_M admits beta > 0
+    # docs/errata.md §10: the absolute reading of delta_M admits beta > 0
     assert beta_bounds(-14, unc, uncertain=True, reading="absolute")[1] > 0
 
 
