@@ -32,7 +32,7 @@ from .delay import VariableDelay
 from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import interaction_force
-from .gains import resolve_gains
+from .gains import load_gains
 from .nominal import NominalModel
 
 SIDES = ("local", "remote")
@@ -134,7 +134,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     n = nominal_plant.num_velocities()
     config.validate(n)
     check_resources(config, n)
-    preset = resolve_gains(config.gains) if spec.uses_gain_preset else None
+    preset = load_gains(config.gains) if spec.uses_gain_preset else None
     if meshcat is not None:
         raise ConfigError("meshcat", "the 3-D view is not part of this build")
     builder = DiagramBuilder()

@@ -7,7 +7,7 @@ a YAML path, or the preset itself).
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from ..gains import resolve_gains, gains_name
+from ..gains import load_gains, gains_name
 from ..nominal import NominalModel
 from . import ControllerSpec, register
 
@@ -65,13 +65,13 @@ class IdaPbcController(LeafSystem):
 
 
 def _make(config, nominal, side):
-    preset = resolve_gains(config.gains)
+    preset = load_gains(config.gains)
     return IdaPbcController(nominal, getattr(preset, side).matrices(nominal.n, prefix=f"gains.{side}"))
 
 
 def _damping(config, side, M):
     # f22 M̄ q̇ (f56 remote) acts through M⁻¹ as the velocity damping −f22 M̄.
-    return -getattr(resolve_gains(config.gains), side).matrix("damping", M.shape[0]) @ M
+    return -getattr(load_gains(config.gains), side).matrix("damping", M.shape[0]) @ M
 
 
 SPEC = register(ControllerSpec(
@@ -80,7 +80,7 @@ SPEC = register(ControllerSpec(
     make_system=_make,
     uses_gain_preset=True,
     damping=_damping,
-    certificate_gains=lambda config: resolve_gains(config.gains),
+    certificate_gains=lambda config: load_gains(config.gains),
     label=lambda config: f"IDA-PBC ({gains_name(config.gains)})",
-    validate=lambda config, n: resolve_gains(config.gains).validate(n),
+    validate=lambda config, n: load_gains(config.gains).validate(n),
 ))

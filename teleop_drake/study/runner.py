@@ -185,9 +185,9 @@ def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
 def gains_snapshot(config):
     """A copy of ``config`` whose ``gains`` is the resolved GainPreset itself (in memory, no file)."""
     from ..controllers import get
-    from ..gains import resolve_gains
+    from ..gains import load_gains
 
     config = copy.deepcopy(config)
     if get(config.controller).uses_gain_preset:
-        config.gains = resolve_gains(config.gains)
+        config.gains = load_gains(config.gains)
     return config
