@@ -32,8 +32,10 @@ def test_every_equation_index_entry_exists():
 def _sources():
     for base in ("teleop_drake", "tests", "analysis", "benchmarks", "hardware"):
         for dirpath, _, files in os.walk(os.path.join(ROOT, base)):
+            if f"{os.sep}out" in dirpath:      # generated reports quote the code's text of their time
+                continue
             for f in files:
-                if f.endswith((".py", ".c", ".cpp", ".h", ".md")):
+                if f.endswith((".py", ".c", ".cpp", ".h", ".md")) and f != "test_docs.py":
                     yield os.path.join(dirpath, f)
 
 
