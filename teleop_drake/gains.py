@@ -28,7 +28,8 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed
 
 from .errors import ConfigError
-from .typed_yaml import load_typed, write_text_atomic
+from .outputs import write_text
+from .typed_yaml import load_typed
 
 GAINS_DIR = resources.files("teleop_drake") / "presets" / "gains"
 GAIN_FIELDS = ("position", "damping", "coupling", "integral")
@@ -139,4 +140,4 @@ def gains_name(gains) -> str:
 
 def save_gains(preset: GainPreset, path: str) -> None:
     """Write a gain preset as YAML atomically (loadable by :func:`load_gains`)."""
-    write_text_atomic(path, yaml_dump_typed(preset))
+    write_text(path, yaml_dump_typed(preset))

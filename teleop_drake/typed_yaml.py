@@ -1,8 +1,6 @@
-"""Typed YAML files (``yaml_load_typed`` dataclasses) read with one-line errors, and written atomically."""
+"""Typed YAML files (``yaml_load_typed`` dataclasses) read with one-line errors."""
 
 from __future__ import annotations
-
-import os
 
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
@@ -58,17 +56,3 @@ def load_typed(schema, path: str, field: str):
 def dump_typed(obj) -> str:
     """The dataclass as YAML text (round-trips through :func:`load_typed`)."""
     return yaml_dump_typed(obj)
-
-
-def write_text_atomic(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and a rename: the file is whole or absent."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
