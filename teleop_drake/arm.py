@@ -58,26 +58,46 @@ def render_two_link_sdf(arm: ArmConfig) -> str:
     """The built-in 2-link SDF with ArmConfig's masses and lengths filled in (Table I)."""
     text = (MODELS_DIR / "two_link_arm.sdf").read_text()
     return Template(text).substitute(m1=repr(float(arm.m1)), m2=repr(float(arm.m2)),
-                                     l1=repr(float(arm.l1)), l2=repr(float(arm.l2)))
+                                     l1=repr(float(arm.l1)), l2=repr(float(arm.l2)),
+                                     half_l1=repr(float(arm.l1) / 2), half_l2=repr(float(arm.l2) / 2))
 
 
-def make_arm_plant(arm: ArmConfig | None = None) -> MultibodyPlant:
-    """A finalized continuous-time MultibodyPlant of the arm (eqs. 1-2): ports ``actuation``, ``state``.
+def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "") -> list:
+    """Parse the arm's model into a (not yet finalized) plant, actuating every 1-DOF joint (eqs. 1-2).
 
-    Joints without actuators get one each, so the actuation vector equals the generalized force.
+    If the plant is registered with a SceneGraph, the model's visual and collision geometry is
+    registered too.  ``prefix`` scopes the model instance names (e.g. ``local::two_link_arm``).
+    Returns the added model instances.
     """
-    arm = arm or ArmConfig()
-    arm.validate()
-    plant = MultibodyPlant(time_step=0.0)
-    parser = Parser(plant)
+    parser = Parser(plant, prefix) if prefix else Parser(plant)
     if arm.model_file:
-        parser.AddModels(os.path.abspath(arm.model_file))
+        instances = parser.AddModels(os.path.abspath(arm.model_file))
     else:
-        parser.AddModelsFromString(render_two_link_sdf(arm), "sdf")
+        instances = parser.AddModelsFromString(render_two_link_sdf(arm), "sdf")
     for i in range(plant.num_joints()):
         joint = plant.get_joint(JointIndex(i))
         if joint.num_velocities() == 1 and not _has_actuator(plant, joint):
             plant.AddJointActuator(f"{joint.name()}_motor", joint)
+    return instances
+
+
+def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str = "",
+                   before_finalize=None) -> MultibodyPlant:
+    """A finalized continuous-time MultibodyPlant of the arm (eqs. 1-2): ports ``actuation``, ``state``.
+
+    Joints without actuators get one each, so the actuation vector equals the generalized force.
+    ``scene_graph``: register the plant (and the model's visual/collision geometry) with this
+    SceneGraph (for contact or a 3-D view); None keeps it standalone, the fast default.
+    ``before_finalize(plant)``: adds more to the plant (e.g. the environment's table) before Finalize.
+    """
+    arm = arm or ArmConfig()
+    arm.validate()
+    plant = MultibodyPlant(time_step=0.0)
+    if scene_graph is not None:
+        plant.RegisterAsSourceForSceneGraph(scene_graph)
+    add_arm_model(plant, arm, prefix)
+    if before_finalize is not None:
+        before_finalize(plant)
     plant.Finalize()
     if plant.num_actuated_dofs() != plant.num_velocities() or plant.num_positions() != plant.num_velocities():
         raise ConfigError("arm.model_file",

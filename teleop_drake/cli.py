@@ -14,6 +14,7 @@ SUBCOMMAND_MODULES = (
     "teleop_drake.stability.cli",
     "teleop_drake.hardware.cli",
     "teleop_drake.reproduce",
+    "teleop_drake.teleop_cli",
 )
 
 
@@ -31,11 +32,27 @@ def _simulate(args) -> int:
         config.simulation.duration = args.duration
     if args.seed is not None:
         config.simulation.seed = args.seed
+    if args.realtime:
+        if not (args.meshcat or args.replay):
+            raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
+        config.simulation.simulator.target_realtime_rate = 1.0
     config.validate()
     label = controllers.get(config.controller).describe(config)
+    meshcat = None
+    if args.meshcat or args.replay:
+        from .visualization import start_meshcat
+
+        meshcat = start_meshcat()
+        print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet)
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay)
     paths = save_run(result, args.out)
+    if args.replay:
+        from .visualization import write_replay
+
+        replay = os.path.join(args.out, "replay.html")
+        size = write_replay(meshcat, replay)
+        print(f"wrote {replay} ({size / 1e6:.1f} MB; open it in any browser)")
     m = result.metrics
     print(f"verdict: {m['verdict']}" + (f" ({m['diverged_reason']})" if m["diverged"] else ""))
     for k, (mse, mx) in enumerate(zip(m["mse"], m["max_abs_error"])):
@@ -67,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")
     sim.add_argument("--plot", action="store_true", help="write PNG figures like Figs. 3-10")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--meshcat", action="store_true", help="show the run in a Meshcat 3-D view (prints its URL)")
+    sim.add_argument("--realtime", action="store_true", help="pace the run to real time (with --meshcat)")
+    sim.add_argument("--replay", action="store_true",
+                     help="record the run and write OUT/replay.html (Meshcat's self-contained page)")
     sim.set_defaults(func=_simulate)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)

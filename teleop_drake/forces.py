@@ -9,6 +9,11 @@ so a passive operator/environment satisfies eqs. (11)-(12).
 ``active: true`` flips the spring-damper signs (Remark 4's active forces).  τ0 profiles are
 piecewise-linear tables.  The payload is a point mass at the remote tip frame whose gravity
 enters τ_e through the tip Jacobian, τ_e,payload = J_vᵀ (m g ẑ).
+
+A physical environment (``environment.contact``, scenario ``wall``): a rigid table welded to the
+world in the remote arm's plant, touched through Drake's compliant point contact; the plant
+computes the contact torque τ_c on the arm, which enters eq. (2) as −τ_e, so τ_e,contact = −τ_c
+(see docs/environment.md for what this passive wall means for eq. (14)).
 """
 
 import bisect
@@ -16,6 +21,10 @@ import dataclasses as dc
 import math
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import AddContactMaterial, Box, ProximityProperties
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import ContactResults, CoulombFriction
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, MatrixGain, PassThrough, TrajectorySource
@@ -28,19 +37,66 @@ GRAVITY = 9.81
 
 
 @dc.dataclass
+class ContactConfig:
+    """A rigid table under the remote arm, touched through Drake point contact (τ_e of eq. (2)).
+
+    ``top``: height of the table's top face relative to the arm's base (shoulder) frame, metres
+    (scenario ``wall``: −0.25).  ``center``/``size``: the box's centre in x, y and its extent
+    (x, y, thickness) in metres.  ``stiffness`` (N/m) and ``dissipation`` (Hunt–Crossley, s/m) of
+    the table's surface combine in series with the arm's collision geometry (model file);
+    ``friction``: Coulomb μ (static = dynamic); ``stiction_tolerance``: the continuous plant's
+    regularized-friction speed (m/s).
+    """
+
+    enabled: bool = False
+    top: float = -0.25
+    center: list[float] = dc.field(default_factory=lambda: [0.15, 0.0])
+    size: list[float] = dc.field(default_factory=lambda: [0.8, 0.3, 0.05])
+    stiffness: float = 2e4
+    dissipation: float = 1.0
+    friction: float = 0.3
+    stiction_tolerance: float = 0.01
+
+    def validate(self, prefix: str) -> None:
+        """ConfigError naming the first bad field."""
+        if not self.enabled:
+            return
+        if not (isinstance(self.top, (int, float)) and math.isfinite(self.top)):
+            raise ConfigError(f"{prefix}.top", f"must be a finite height in metres, got {self.top!r}")
+        if len(self.center) != 2 or not all(math.isfinite(x) for x in self.center):
+            raise ConfigError(f"{prefix}.center", f"needs 2 finite entries (x, y), got {self.center!r}")
+        if len(self.size) != 3 or not all(math.isfinite(x) and x > 0 for x in self.size):
+            raise ConfigError(f"{prefix}.size", f"needs 3 positive entries (x, y, thickness), got {self.size!r}")
+        for name in ("stiffness", "stiction_tolerance"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{prefix}.{name}", f"must be a positive finite number, got {value!r}")
+        for name in ("dissipation", "friction"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{prefix}.{name}", f"must be >= 0, got {value!r}")
+
+
+@dc.dataclass
 class ForceConfig:
     """One termination.  ``times``/``values``: the τ0 table (values[k] is τ0 at times[k], one
     entry per joint; linear in between, held outside).  ``stiffness``/``damping``: S, D in the gain
-    list convention (1 entry = scalar·I, n = diagonal, n² = full)."""
+    list convention (1 entry = scalar·I, n = diagonal, n² = full).  ``contact`` (environment
+    only): a physical table that the remote arm touches (:class:`ContactConfig`); its contact
+    torque adds to eq. (14)'s τ_e."""
 
     times: list[float] = dc.field(default_factory=lambda: [0.0])
     values: list[list[float]] = dc.field(default_factory=lambda: [[0.0, 0.0]])
     stiffness: list[float] = dc.field(default_factory=lambda: [0.0])
     damping: list[float] = dc.field(default_factory=lambda: [0.0])
     active: bool = False
+    contact: ContactConfig = dc.field(default_factory=ContactConfig)
 
     def validate(self, n: int, prefix: str) -> None:
         """ConfigError naming the first bad field."""
+        if self.contact.enabled and prefix == "human":
+            raise ConfigError("human.contact", "a contact environment belongs to the remote side (environment.contact)")
+        self.contact.validate(f"{prefix}.contact")
         if len(self.times) != len(self.values) or not self.times:
             raise ConfigError(f"{prefix}.values", f"needs one row per entry of times ({len(self.times)}), got {len(self.values)}")
         if any(b <= a for a, b in zip(self.times, self.times[1:])):
@@ -161,3 +217,54 @@ def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfi
     diagram = builder.Build()
     diagram.set_name(side)
     return diagram
+
+
+TABLE_COLOUR = (0.55, 0.42, 0.3, 1.0)
+
+
+def table_pose(cfg: ContactConfig, offset=None) -> RigidTransform:
+    """Pose of the table box's centre in the world (arm base at the origin, or at ``offset``)."""
+    p = np.array([cfg.center[0], cfg.center[1], cfg.top - cfg.size[2] / 2])
+    if offset is not None:
+        p = p + np.asarray(offset, dtype=float)
+    return RigidTransform(p)
+
+
+def add_table(plant, cfg: ContactConfig, collision: bool = True, offset=None) -> None:
+    """Weld the table of ``cfg`` to the world of a plant registered with a SceneGraph (before Finalize).
+
+    ``collision``: also register its proximity geometry (point-contact stiffness, Hunt–Crossley
+    dissipation, Coulomb friction), so the plant computes the contact force on the arm (τ_e, eq. (2)).
+    """
+    X = table_pose(cfg, offset)
+    box = Box(*cfg.size)
+    plant.RegisterVisualGeometry(plant.world_body(), X, box, "table_visual", np.array(TABLE_COLOUR))
+    if collision:
+        props = ProximityProperties()
+        AddContactMaterial(dissipation=cfg.dissipation, point_stiffness=cfg.stiffness,
+                           friction=CoulombFriction(cfg.friction, cfg.friction), properties=props)
+        plant.RegisterCollisionGeometry(plant.world_body(), X, box, "table_collision", props)
+        plant.set_stiction_tolerance(cfg.stiction_tolerance)
+
+
+class ContactMonitor(LeafSystem):
+    """Largest normal contact force (N) and deepest penetration (m) at this instant, from the
+    plant's ContactResults (the physical τ_e of eq. (2)); output ``contact`` = [force, depth]."""
+
+    def __init__(self):
+        super().__init__()
+        self._results = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self.DeclareVectorOutputPort("contact", 2, self._calc)
+
+    @staticmethod
+    def measure(results) -> tuple:
+        """(max |f_c|, max penetration depth) over the point contacts of one ContactResults."""
+        force, depth = 0.0, 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            force = max(force, float(np.linalg.norm(info.contact_force())))
+            depth = max(depth, float(info.point_pair().depth))
+        return force, depth
+
+    def _calc(self, context, output):
+        output.SetFromVector(self.measure(self._results.Eval(context)))

@@ -19,7 +19,7 @@ from .config import TeleopConfig, dump_config, simulator_fields
 from .gains import as_matrix, gains_name
 from .metrics import diverged_reason, tracking_metrics
 from .nominal import NominalModel
-from .station import logged_arrays, make_teleop_station, set_initial_conditions
+from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -91,12 +91,16 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
     ApplySimulatorConfig(applied, simulator)
 
 
-def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
+def simulate(config: TeleopConfig, progress: bool = False, meshcat=None, record: bool = False) -> SimResult:
     """Simulate one run; stops early (flagged diverged) when the state leaves the bounds.
 
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
+    ``meshcat``: draw the run there (:mod:`teleop_drake.visualization`); ``record``: also record it
+    and publish the recording at the end (for ``replay.html``).
     """
-    diagram, systems = make_teleop_station(config)
+    diagram, systems = make_teleop_station(config, meshcat=meshcat)
+    if record and systems.view is not None:
+        systems.view.start_recording()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
@@ -140,9 +144,12 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - start
+    if record and systems.view is not None:
+        systems.view.publish_recording()
     data = logged_arrays(systems, context)
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
                                failure["reason"])
+    metrics.update(contact_metrics(systems, context))
     integrator = simulator.get_integrator()
     sim_time = context.get_time()
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),

@@ -22,8 +22,10 @@ The controller is looked up in the registry (:mod:`teleop_drake.controllers`) by
 import dataclasses as dc
 
 import numpy as np
+from pydrake.geometry import SceneGraph
+from pydrake.multibody.plant import ContactModel
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Demultiplexer, Gain, VectorLogSink
+from pydrake.systems.primitives import Adder, Demultiplexer, Gain, VectorLogSink
 
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from . import controllers
@@ -31,7 +33,7 @@ from .config import TeleopConfig
 from .delay import VariableDelay
 from .delay_profiles import make_profile
 from .errors import ConfigError
-from .forces import interaction_force
+from .forces import ContactMonitor, add_table, interaction_force
 from .gains import resolve_gains
 from .nominal import NominalModel
 
@@ -53,6 +55,8 @@ class TeleopStation:
     nominal_masses: np.ndarray
     nominal_plant: object = None
     gains: object = None
+    scene_graphs: dict = dc.field(default_factory=dict)
+    view: object = None
 
 
 def run_seeds(config: TeleopConfig) -> list:
@@ -93,19 +97,24 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     n = nominal_plant.num_velocities()
     config.validate(n)
     preset = resolve_gains(config.gains) if spec.uses_gain_preset else None
-    if meshcat is not None:
-        raise ConfigError("meshcat", "the 3-D view is not part of this build")
     builder = DiagramBuilder()
     hardware = hardware or {}
     simulated = not hardware
     if not simulated and set(hardware) != set(SIDES):
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
-    plants, arms = {}, {}
+    contact = config.environment.contact
+    touching = simulated and contact.enabled
+    plants, arms, scene_graphs = {}, {}, {}
     for side in SIDES:
         given = hardware.get(side)
-        arm = given if given is not None else make_arm_plant(config.arm)
+        if given is not None:
+            arm = given
+        elif side == "remote" and touching:
+            arm, scene_graphs[side] = _add_touching_arm(builder, config)
+        else:
+            arm = make_arm_plant(config.arm)
         arm.set_name(f"{side}_arm")
-        arms[side] = builder.AddSystem(arm)
+        arms[side] = arm if side in scene_graphs else builder.AddSystem(arm)
         if given is None:
             plants[side] = arm
     profiles = delay_profiles(config)
@@ -137,6 +146,22 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(env.GetOutputPort("force"), minus.get_input_port())
         builder.Connect(minus.get_output_port(), plants["remote"].get_applied_generalized_force_input_port())
         forces = {"human": human, "environment": env}
+        env_port = env.GetOutputPort("force")
+        if touching:
+            # τ_e = τ_e(eq. 14) − τ_c: the plant applies the contact torque τ_c itself (eq. (2)'s −τ_e).
+            remote = plants["remote"]
+            contact_torque = builder.AddNamedSystem("contact_reaction", Gain(-1.0, n))
+            builder.Connect(remote.get_generalized_contact_forces_output_port(
+                _arm_instance(remote, config.arm.tip_frame)),
+                            contact_torque.get_input_port())
+            total = builder.AddNamedSystem("environment_total", Adder(2, n))
+            builder.Connect(env_port, total.get_input_port(0))
+            builder.Connect(contact_torque.get_output_port(), total.get_input_port(1))
+            env_port = total.get_output_port()
+            monitor = builder.AddNamedSystem("contact_monitor", ContactMonitor())
+            builder.Connect(remote.get_contact_results_output_port(), monitor.get_input_port())
+            forces["contact"] = monitor
+        forces["tau_e"] = env_port
     period = config.simulation.log_period
 
     def log(name, port):
@@ -151,7 +176,18 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     log("T_r", delays["backward"].GetOutputPort("delay"))
     if simulated:
         log("tau_h", forces["human"].GetOutputPort("force"))
-        log("tau_e", forces["environment"].GetOutputPort("force"))
+        log("tau_e", forces["tau_e"])
+        if "contact" in forces:
+            log("contact", forces["contact"].GetOutputPort("contact"))
+    view = None
+    if meshcat is not None:
+        from .visualization import add_teleop_view
+
+        view = add_teleop_view(builder, config, meshcat, {
+            "local": splitters["local"].get_output_port(0),
+            "remote": splitters["remote"].get_output_port(0),
+            "ghost": delays["forward"].GetOutputPort("delayed")},
+            forces=forces, delays=delays)
     for side in SIDES:
         builder.ExportOutput(arms[side].GetOutputPort("state"), f"{side}_state")
         builder.ExportOutput(controllers_[side].GetOutputPort("torque"), f"{side}_torque")
@@ -163,8 +199,31 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
-                            gains=preset)
+                            gains=preset, scene_graphs=scene_graphs, view=view)
     return diagram, systems
+
+
+def _arm_instance(plant, tip_frame: str):
+    """The model instance of the arm in a plant (the one that owns the tip frame)."""
+    return plant.GetFrameByName(tip_frame).model_instance()
+
+
+def _add_touching_arm(builder, config: TeleopConfig):
+    """The remote arm registered with its own SceneGraph, with the table of ``environment.contact``
+    welded to the world: Drake point contact computes the environment force (eq. (2))."""
+    scene_graph = builder.AddNamedSystem("remote_scene_graph", SceneGraph())
+    contact = config.environment.contact
+
+    def table(plant):
+        plant.set_contact_model(ContactModel.kPoint)
+        add_table(plant, contact)
+
+    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table)
+    plant.set_name("remote_arm")
+    builder.AddSystem(plant)
+    builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    builder.Connect(scene_graph.get_query_output_port(), plant.get_geometry_query_input_port())
+    return plant, scene_graph
 
 
 def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:
@@ -178,6 +237,18 @@ def set_initial_conditions(diagram, context, systems: TeleopStation, config: Tel
         set_masses(plant, plant_context, systems.true_masses[side])
         plant.SetPositions(plant_context, q)
         plant.SetVelocities(plant_context, v)
+
+
+def contact_metrics(systems: TeleopStation, context) -> dict:
+    """Largest contact force (N) and deepest penetration (m) over a run with a contact environment
+    (the physical τ_e of eq. (2)); empty without one."""
+    sink = systems.loggers.get("contact")
+    if sink is None:
+        return {}
+    data = sink.FindLog(context).data()
+    if data.shape[1] == 0:
+        return {"max_contact_force_N": 0.0, "max_penetration_depth_m": 0.0}
+    return {"max_contact_force_N": float(np.max(data[0])), "max_penetration_depth_m": float(np.max(data[1]))}
 
 
 def logged_arrays(systems: TeleopStation, context) -> dict:

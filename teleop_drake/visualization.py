@@ -1,0 +1,297 @@
+"""The 3-D view of the teleoperator (Fig. 1 of the paper, drawn in Meshcat).
+
+Both arms stand side by side, told apart by colour (local blue, remote orange); on the remote side
+a translucent blue ghost draws the command the remote controller receives, the delayed local pose
+q_l(t − T_l) of eq. (28), so the delay is visible.  The table of a contact environment
+(``environment.contact``) is drawn under the remote arm.  Arrows at the tips show the operator's
+force (from τ_h, eq. (13)) and the environment's force on the remote arm (from τ_e, eqs. (2),
+(14)), and read-outs in the control panel give T_l, T_r and the two forces.
+
+The view is its own SceneGraph ("view_scene_graph") of display plants (one per drawn arm) driven
+by ``MultibodyPositionToGeometryPose`` from the station's position signals, so it never touches
+the dynamics: the simulated plants stay standalone unless a contact environment needs geometry.
+A ``MeshcatVisualizer`` draws it; :func:`write_replay` saves a recording as Meshcat's static
+HTML page (``replay.html``), which any browser opens without Python.
+"""
+
+import contextlib
+import dataclasses as dc
+import logging
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (Cylinder, FramePoseVector, IllustrationProperties, Meshcat, MeshcatCone,
+                              MeshcatParams, MeshcatVisualizer, MeshcatVisualizerParams, Rgba, Role,
+                              RoleAssign, SceneGraph)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+from .arm import make_arm_plant
+from .errors import ConfigError
+from .forces import add_table
+
+SIDE_RGB = {"local": (0.16, 0.44, 0.88), "remote": (0.93, 0.47, 0.10)}
+GHOST_ALPHA = 0.3
+#: Where each side's base stands in the view (metres); the arms reach 0.38 m, so they never overlap.
+VIEW_OFFSETS = {"local": np.array([-0.5, 0.0, 0.5]), "remote": np.array([0.5, 0.0, 0.5])}
+#: Drawn arms: name -> (which side's pose it follows, colour, alpha).
+DRAWN = {"local": ("local", "local", 1.0), "remote": ("remote", "remote", 1.0),
+         "ghost": ("remote", "local", GHOST_ALPHA)}
+PREFIX = "teleop"
+ARROW_SCALE = 0.08     # m of arrow per N
+ARROW_MAX = 0.3        # m
+
+
+def start_meshcat(port: int | None = None, option: str = "--port") -> Meshcat:
+    """A Meshcat server on localhost (``port`` None: the first free port from 7000).
+
+    A port already in use is a :class:`ConfigError` naming ``option``.
+    """
+    if port is not None and not (isinstance(port, int) and 1 <= port <= 65535):
+        raise ConfigError(option, f"must be a TCP port in 1..65535, got {port!r}")
+    try:
+        return Meshcat(MeshcatParams(host="localhost", port=port, show_stats_plot=False))
+    except RuntimeError as exc:
+        reason = "is already in use" if port is not None else f"could not be opened ({exc})"
+        raise ConfigError(option, f"port {port if port is not None else 'from 7000'} {reason}") from None
+
+
+def _tint(original: Rgba, rgb, alpha: float) -> Rgba:
+    """The side's colour, darkened or lightened by the original's luminance (keeps links vs. masses)."""
+    lum = 0.3 * original.r() + 0.59 * original.g() + 0.11 * original.b()
+    factor = 0.45 + 0.7 * lum
+    r, g, b = (float(np.clip(c * factor, 0.0, 1.0)) for c in rgb)
+    return Rgba(r, g, b, alpha)
+
+
+def recolour(plant, scene_graph, rgb, alpha: float = 1.0) -> int:
+    """Replace the diffuse colour of every illustration geometry of the plant's moving and base bodies."""
+    inspector = scene_graph.model_inspector()
+    count = 0
+    for index in range(1, plant.num_bodies()):
+        body = plant.get_body(BodyIndex(index))
+        for gid in plant.GetVisualGeometriesForBody(body):
+            props = inspector.GetIllustrationProperties(gid)
+            if props is None:
+                continue
+            new = IllustrationProperties(props)
+            original = props.GetPropertyOrDefault("phong", "diffuse", Rgba(0.8, 0.8, 0.8, 1.0))
+            new.UpdateProperty("phong", "diffuse", _tint(original, rgb, alpha))
+            with _quiet_drake():  # SceneGraph warns on any illustration change; no visualizer exists yet
+                scene_graph.AssignRole(plant.get_source_id(), gid, new, RoleAssign.kReplace)
+            count += 1
+    return count
+
+
+@contextlib.contextmanager
+def _quiet_drake():
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+class OffsetPoses(LeafSystem):
+    """Shifts every frame pose of a FramePoseVector by a fixed offset (the arm's place in the view)."""
+
+    def __init__(self, offset):
+        super().__init__()
+        self._X = RigidTransform(np.asarray(offset, dtype=float))
+        self._in = self.DeclareAbstractInputPort("poses", AbstractValue.Make(FramePoseVector()))
+        self.DeclareAbstractOutputPort("shifted", lambda: AbstractValue.Make(FramePoseVector()), self._calc)
+
+    def _calc(self, context, output):
+        poses = self._in.Eval(context)
+        shifted = output.get_mutable_value()
+        shifted.clear()
+        for frame_id in poses.ids():
+            shifted.set_value(frame_id, self._X @ poses.value(frame_id))
+
+
+@dc.dataclass
+class TeleopView:
+    """Handles to the view: the Meshcat, its visualizer, the display plants and the read-out system."""
+
+    meshcat: Meshcat
+    visualizer: MeshcatVisualizer
+    scene_graph: SceneGraph
+    plants: dict
+    readout: object = None
+
+    def paths(self) -> dict:
+        """The Meshcat scene-tree path of each drawn arm (``/drake/teleop/<name>``)."""
+        return {name: f"/drake/{PREFIX}/{name}" for name in self.plants}
+
+    def start_recording(self) -> None:
+        """Record every published frame (and the arrows) for :func:`write_replay`."""
+        self.visualizer.StartRecording(set_transforms_while_recording=True)
+
+    def publish_recording(self) -> None:
+        """Stop recording and make the recording the page's animation (Meshcat's playback controls)."""
+        self.visualizer.StopRecording()
+        self.visualizer.PublishRecording()
+
+
+def make_display_plant(config, scene_graph, name: str):
+    """A finalized display plant of the arm (never simulated) registered with the view's SceneGraph.
+
+    Its model instances are scoped by ``name`` (local, remote, ghost), its geometry recoloured
+    (:data:`DRAWN`); the remote one also carries the table of ``environment.contact``.
+    """
+    side, colour, alpha = DRAWN[name]
+    contact = config.environment.contact
+
+    def extra(plant):
+        if name == "remote" and contact.enabled:
+            add_table(plant, contact, collision=False, offset=VIEW_OFFSETS[side])
+
+    plant = make_arm_plant(config.arm, scene_graph=scene_graph, prefix=name, before_finalize=extra)
+    plant.set_name(f"{name}_display")
+    recolour(plant, scene_graph, SIDE_RGB[colour], alpha)
+    return plant
+
+
+def _arrow_rotation(direction) -> RotationMatrix:
+    """A rotation taking +z onto ``direction`` (unit)."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    s, c = np.linalg.norm(axis), float(np.dot(z, direction))
+    if s < 1e-9:
+        return RotationMatrix() if c > 0 else RotationMatrix.MakeXRotation(np.pi)
+    return RotationMatrix(AngleAxis(np.arctan2(s, c), axis / s))
+
+
+class TeleopReadout(LeafSystem):
+    """Live numbers and arrows: T_l, T_r (eqs. (9)–(10)), the operator's tip force from τ_h
+    (eq. (13)) on the local arm and the environment's tip force −τ_e (eqs. (2), (14)) on the remote arm.
+
+    Inputs ``q_l``, ``q_r``, ``tau_h``, ``tau_e``, ``T_l``, ``T_r``; publishes to Meshcat at
+    ``period`` (and into the recording when one is running).  The tip force is the least-squares
+    f with J_vᵀ f = τ at the tip frame.
+    """
+
+    def __init__(self, meshcat, plants: dict, tip_frame: str, n: int, period: float = 1 / 32):
+        super().__init__()
+        self.meshcat = meshcat
+        self.n = n
+        self._plants = plants
+        self._contexts = {k: p.CreateDefaultContext() for k, p in plants.items()}
+        self._tips = {k: p.GetFrameByName(tip_frame) for k, p in plants.items()}
+        self._ports = {name: self.DeclareVectorInputPort(name, size) for name, size in
+                       (("q_l", n), ("q_r", n), ("tau_h", n), ("tau_e", n), ("T_l", 1), ("T_r", 1))}
+        self.readouts = {"T_l (s)": (0.0, 2.0), "T_r (s)": (0.0, 2.0),
+                         "operator force (N)": (0.0, 20.0), "environment force (N)": (0.0, 20.0)}
+        for label, (lo, hi) in self.readouts.items():
+            meshcat.AddSlider(label, lo, hi, 1e-3, lo)
+        self._arrow_paths = {}
+        for name, rgb in (("operator", SIDE_RGB["local"]), ("environment", (0.85, 0.1, 0.1))):
+            path = f"/{PREFIX}_forces/{name}"
+            colour = Rgba(*rgb, 1.0)
+            meshcat.SetObject(f"{path}/scaled/shaft", Cylinder(0.005, 1.0), colour)
+            meshcat.SetTransform(f"{path}/scaled/shaft", RigidTransform([0.0, 0.0, 0.5]))
+            meshcat.SetObject(f"{path}/head", MeshcatCone(0.03, 0.012, 0.012), colour)  # apex at +z after the flip
+            meshcat.SetProperty(path, "visible", False)
+            self._arrow_paths[name] = path
+        self.last = {}
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
+        self.DeclareForcedPublishEvent(self._publish)
+
+    def tip_force(self, side: str, q, tau) -> tuple:
+        """(tip position in the arm's base frame, least-squares Cartesian force with J_vᵀ f = τ)."""
+        plant, context = self._plants[side], self._contexts[side]
+        plant.SetPositions(context, q)
+        world = plant.world_frame()
+        J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, self._tips[side],
+                                                    np.zeros(3), world, world)
+        f, *_ = np.linalg.lstsq(J.T, np.asarray(tau, dtype=float), rcond=None)
+        p = plant.CalcPointsPositions(context, self._tips[side], np.zeros(3), world)[:, 0]
+        return p, f
+
+    def _arrow(self, name: str, p, f, t):
+        path = self._arrow_paths[name]
+        magnitude = float(np.linalg.norm(f))
+        visible = magnitude > 1e-3
+        self.meshcat.SetProperty(path, "visible", visible, t)
+        if not visible:
+            return
+        length = min(ARROW_MAX, ARROW_SCALE * magnitude)
+        # the arrow starts at the tip and points along f
+        direction = f / magnitude
+        self.meshcat.SetTransform(path, RigidTransform(_arrow_rotation(direction), p), t)
+        self.meshcat.SetProperty(f"{path}/scaled", "scale", [1.0, 1.0, length], t)
+        self.meshcat.SetTransform(f"{path}/head", RigidTransform(RotationMatrix.MakeXRotation(np.pi),
+                                                                 [0.0, 0.0, length + 0.03]), t)
+
+    def _publish(self, context):
+        t = context.get_time()
+        value = {k: port.Eval(context) for k, port in self._ports.items()}
+        p_h, f_h = self.tip_force("local", value["q_l"], value["tau_h"])
+        p_e, f_e = self.tip_force("remote", value["q_r"], -value["tau_e"])
+        self._arrow("operator", p_h + VIEW_OFFSETS["local"], f_h, t)
+        self._arrow("environment", p_e + VIEW_OFFSETS["remote"], f_e, t)
+        numbers = {"T_l (s)": float(value["T_l"][0]), "T_r (s)": float(value["T_r"][0]),
+                   "operator force (N)": float(np.linalg.norm(f_h)),
+                   "environment force (N)": float(np.linalg.norm(f_e))}
+        for label, x in numbers.items():
+            lo, hi = self.readouts[label]
+            self.meshcat.SetSliderValue(label, float(np.clip(x, lo, hi)))
+        self.last = {"t": t, **numbers}
+
+
+def set_default_camera(meshcat) -> None:
+    """Look at the vertical x-z plane of both arms from the front (−y), a little from above."""
+    meshcat.SetProperty("/Axes", "visible", False)
+    meshcat.SetCameraPose(np.array([0.0, -1.45, 0.75]), np.array([0.0, 0.0, 0.38]))
+
+
+def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | None = None,
+                    delays: dict | None = None, publish_period: float = 1 / 64) -> TeleopView:
+    """Draw the station in ``meshcat``: local and remote arms and the ghost q_l(t − T_l) of eq. (28).
+
+    ``positions``: output ports of q_l (``local``), q_r (``remote``) and the remote controller's
+    delayed command (``ghost``).  ``forces``/``delays``: the station's force sources and delay
+    blocks, for the live arrows and read-outs (:class:`TeleopReadout`); omitted for hardware arms.
+    """
+    scene_graph = builder.AddNamedSystem("view_scene_graph", SceneGraph())
+    plants = {}
+    for name in DRAWN:
+        plant = make_display_plant(config, scene_graph, name)
+        plants[name] = plant
+        to_pose = builder.AddNamedSystem(f"{name}_view_pose", MultibodyPositionToGeometryPose(plant))
+        shift = builder.AddNamedSystem(f"{name}_view_offset", OffsetPoses(VIEW_OFFSETS[DRAWN[name][0]]))
+        builder.Connect(positions[name], to_pose.get_input_port())
+        builder.Connect(to_pose.get_output_port(), shift.get_input_port())
+        builder.Connect(shift.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    meshcat.Delete(f"/{PREFIX}_forces")
+    visualizer = MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat,
+        MeshcatVisualizerParams(prefix=PREFIX, publish_period=publish_period, role=Role.kIllustration))
+    visualizer.set_name("meshcat_visualizer")
+    set_default_camera(meshcat)
+    readout = None
+    if forces and "tau_e" in forces and delays:
+        n = plants["local"].num_positions()
+        readout = builder.AddNamedSystem("readout", TeleopReadout(
+            meshcat, {"local": plants["local"], "remote": plants["remote"]}, config.arm.tip_frame, n))
+        builder.Connect(positions["local"], readout.GetInputPort("q_l"))
+        builder.Connect(positions["remote"], readout.GetInputPort("q_r"))
+        builder.Connect(forces["human"].GetOutputPort("force"), readout.GetInputPort("tau_h"))
+        builder.Connect(forces["tau_e"], readout.GetInputPort("tau_e"))
+        builder.Connect(delays["forward"].GetOutputPort("delay"), readout.GetInputPort("T_l"))
+        builder.Connect(delays["backward"].GetOutputPort("delay"), readout.GetInputPort("T_r"))
+    return TeleopView(meshcat=meshcat, visualizer=visualizer, scene_graph=scene_graph, plants=plants,
+                      readout=readout)
+
+
+def write_replay(meshcat: Meshcat, path: str) -> int:
+    """Write the published recording as Meshcat's self-contained static HTML page; returns its size in bytes."""
+    html = meshcat.StaticHtml()
+    with open(path, "w") as f:
+        f.write(html)
+    return len(html.encode())
