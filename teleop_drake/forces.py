@@ -268,3 +268,27 @@ class ContactMonitor(LeafSystem):
 
     def _calc(self, context, output):
         output.SetFromVector(self.measure(self._results.Eval(context)))
+
+
+def hand_force(n: int, cfg: ForceConfig) -> Diagram:
+    """The operator's hand (eq. (13)'s form): a spring-damper from the operator's target q* to the arm,
+
+        τ_h = τ_h0(t) + S_l q*(t) − S_l q_l − D_l q̇_l,
+
+    i.e. eq. (13) with the bounded exogenous term τ_h0 + S_l q* (q* stays in the joint range), so
+    the certificate's assumption on τ_h is met as stated.  Inputs ``state`` ([q; q̇]) and
+    ``target`` (q*); output ``force``.  S_l, D_l are ``cfg.stiffness``/``cfg.damping``.
+    """
+    S = as_matrix(cfg.stiffness, n, "human.stiffness")
+    builder = DiagramBuilder()
+    passive = builder.AddNamedSystem("passive", interaction_force(n, cfg, "human"))
+    pull = builder.AddNamedSystem("target_spring", MatrixGain(S))
+    adder = builder.AddNamedSystem("sum", Adder(2, n))
+    builder.ExportInput(passive.GetInputPort("state"), "state")
+    builder.ExportInput(pull.get_input_port(), "target")
+    builder.Connect(passive.GetOutputPort("force"), adder.get_input_port(0))
+    builder.Connect(pull.get_output_port(), adder.get_input_port(1))
+    builder.ExportOutput(adder.get_output_port(), "force")
+    diagram = builder.Build()
+    diagram.set_name("hand")
+    return diagram

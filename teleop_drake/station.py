@@ -33,7 +33,7 @@ from .config import TeleopConfig
 from .delay import VariableDelay
 from .delay_profiles import make_profile
 from .errors import ConfigError
-from .forces import ContactMonitor, add_table, interaction_force
+from .forces import ContactMonitor, add_table, hand_force, interaction_force
 from .gains import resolve_gains
 from .nominal import NominalModel
 
@@ -84,12 +84,15 @@ def delay_profiles(config: TeleopConfig) -> dict:
     }
 
 
-def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None):
+def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None,
+                        operator: bool = False):
     """Build the closed loop of eqs. (1)–(2) with the configured controller; returns (diagram, TeleopStation).
 
     ``hardware``: {"local": System, "remote": System} (``actuation`` in, ``state`` out) replacing
     the simulated plants; no force sources are added then.  ``meshcat``: a ``pydrake.geometry.Meshcat``
-    to draw the arms in (3-D view).
+    to draw the arms in (3-D view, :mod:`teleop_drake.visualization`).  ``operator``: the human
+    force is the operator's hand (:func:`teleop_drake.forces.hand_force`, eq. (13)'s form) pulling
+    towards the exported input ``operator_target`` (q*), for a live session.
     """
     config.validate()
     spec = controllers.get(config.controller)
@@ -102,6 +105,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     simulated = not hardware
     if not simulated and set(hardware) != set(SIDES):
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
+    if operator and not simulated:
+        raise ConfigError("operator", "the operator's hand drives a simulated local arm; a hardware arm has a real one")
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
@@ -136,7 +141,10 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))
         delays[name] = delay
     if simulated:
-        human = builder.AddNamedSystem("human", interaction_force(n, config.human, "human"))
+        human = builder.AddNamedSystem("human", hand_force(n, config.human) if operator
+                                       else interaction_force(n, config.human, "human"))
+        if operator:
+            builder.ExportInput(human.GetInputPort("target"), "operator_target")
         env = builder.AddNamedSystem("environment", interaction_force(
             n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame))
         minus = builder.AddNamedSystem("environment_reaction", Gain(-1.0, n))

@@ -1,4 +1,81 @@
-"""Placeholder."""
+"""``teleop-drake teleop``: a live session, a person (or a recorded trace) driving the local arm."""
 
-def register(subparsers):
-    pass
+import os
+import sys
+
+from .errors import ConfigError
+
+DEFAULT_OUT = os.path.join("out", "teleop")
+
+
+def _teleop(args) -> int:
+    from .config import load_config
+    from .teleop import SessionOptions, TeleopSession, prepare_config
+    from .visualization import start_meshcat
+
+    config = load_config(args.config or args.scenario)
+    if args.controller:
+        config.controller = args.controller
+    if args.gains:
+        config.gains = args.gains
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError("--duration", f"must be > 0 s, got {args.duration:g}")
+    if args.connect_timeout <= 0:
+        raise ConfigError("--connect-timeout", f"must be > 0 s, got {args.connect_timeout:g}")
+    if args.operator and not os.path.isfile(args.operator):
+        raise ConfigError("--operator", f"no such file: {args.operator}")
+    duration = args.duration
+    if duration is None:
+        duration = 120.0
+        if args.operator:
+            from .teleop import read_operator_file
+
+            times, _ = read_operator_file(args.operator, len(config.initial.q_l), [-1e9] * 99, [1e9] * 99)
+            duration = float(times[-1]) + 5.0
+    if args.hand_stiffness is not None:
+        config.human.stiffness = [args.hand_stiffness]
+    if args.hand_damping is not None:
+        config.human.damping = [args.hand_damping]
+    config = prepare_config(config, duration)
+    meshcat = start_meshcat(args.port)
+    options = SessionOptions(duration=duration, operator_file=args.operator, headless=args.headless,
+                             connect_timeout=args.connect_timeout)
+    session = TeleopSession(config, meshcat, options)
+    who = f"operator trace {args.operator}" if args.operator else "the browser's sliders (keys Q/A, W/S, ...)"
+    print(f"teleop {config.name}: {config.controller}, up to {duration:g} s, driven by {who}")
+    print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
+                                            f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
+    sys.stdout.flush()
+    reason = session.run(args.out)
+    result = session.result()
+    s = result.metrics["session"]
+    print(f"session ended: {reason}")
+    print(f"  {result.stats['sim_time']:.1f} s simulated, real-time ratio {s['realtime_ratio']:.3f}, "
+          f"{100 * s['on_time_fraction']:.1f} % of {s['periods']} 10 ms periods on time")
+    if "max_penetration_depth_m" in result.metrics:
+        print(f"  contact: largest force {result.metrics['max_contact_force_N']:.3g} N, "
+              f"deepest penetration {1e3 * result.metrics['max_penetration_depth_m']:.3g} mm")
+    print(f"wrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'metrics.json')}")
+    return 130 if reason.startswith("interrupted") else 0
+
+
+def register(subparsers) -> None:
+    """Add the ``teleop`` subcommand."""
+    from .controllers import names as controller_names
+
+    p = subparsers.add_parser("teleop", help="live session: drive the local arm from the browser (Meshcat)")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--scenario", default="wall", help="scenario name (default wall: a table under the remote arm)")
+    source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
+    p.add_argument("--controller", choices=controller_names(), help="a registered controller (default: the scenario's)")
+    p.add_argument("--gains", help="IDA-PBC gain preset name or YAML file")
+    p.add_argument("--operator", help="CSV operator trace (header row; time, one joint target per joint) "
+                                      "instead of the browser")
+    p.add_argument("--headless", action="store_true", help="do not wait for a browser")
+    p.add_argument("--duration", type=float, help="session length in s (default 120, or the trace's end + 5 s)")
+    p.add_argument("--out", default=DEFAULT_OUT, help="output directory")
+    p.add_argument("--port", type=int, help="Meshcat port (default: the first free one from 7000)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, help="s to wait for a browser (default 30)")
+    p.add_argument("--hand-stiffness", type=float, help="S_l of the operator's hand, N·m/rad (eq. 13)")
+    p.add_argument("--hand-damping", type=float, help="D_l of the operator's hand, N·m·s/rad (eq. 13)")
+    p.set_defaults(func=_teleop)

@@ -176,7 +176,7 @@ class TeleopReadout(LeafSystem):
     f with J_vᵀ f = τ at the tip frame.
     """
 
-    def __init__(self, meshcat, plants: dict, tip_frame: str, n: int, period: float = 1 / 32):
+    def __init__(self, meshcat, plants: dict, tip_frame: str, n: int, period: float = 0.1):
         super().__init__()
         self.meshcat = meshcat
         self.n = n
@@ -209,7 +209,7 @@ class TeleopReadout(LeafSystem):
         world = plant.world_frame()
         J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, self._tips[side],
                                                     np.zeros(3), world, world)
-        f, *_ = np.linalg.lstsq(J.T, np.asarray(tau, dtype=float), rcond=None)
+        f, *_ = np.linalg.lstsq(J.T, np.asarray(tau, dtype=float), rcond=1e-2)  # drop near-singular directions
         p = plant.CalcPointsPositions(context, self._tips[side], np.zeros(3), world)[:, 0]
         return p, f
 
@@ -251,7 +251,7 @@ def set_default_camera(meshcat) -> None:
 
 
 def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | None = None,
-                    delays: dict | None = None, publish_period: float = 1 / 64) -> TeleopView:
+                    delays: dict | None = None, publish_period: float = 1 / 32) -> TeleopView:
     """Draw the station in ``meshcat``: local and remote arms and the ghost q_l(t − T_l) of eq. (28).
 
     ``positions``: output ports of q_l (``local``), q_r (``remote``) and the remote controller's

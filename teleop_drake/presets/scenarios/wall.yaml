@@ -32,4 +32,7 @@ environment:
     dissipation: 1.0
     friction: 0.3
     stiction_tolerance: 0.01
-simulation: {duration: 20.0}
+simulation:
+  duration: 20.0
+  # the P+d damping and the contact are stiff: an implicit integrator takes far fewer steps
+  simulator: {integration_scheme: radau3, max_step_size: 0.05, accuracy: 1.0e-4, use_error_control: true}
