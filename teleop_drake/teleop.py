@@ -63,11 +63,8 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
     if len(rows) < 2:
         raise ConfigError(option, f"{path}: needs a header row and at least one data row")
     header, data = rows[0], rows[1:]
-    try:
-        [float(c) for c in header]
+    if all(_is_number(c) for c in header):
         raise ConfigError(option, f"{path}: the first row must be a header (time, then one name per joint)")
-    except ValueError:
-        pass
     times, targets = [], []
     for k, row in enumerate(data, start=2):
         if len(row) != n + 1:
@@ -89,6 +86,14 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
         times.append(t)
         targets.append(q)
     return np.array(times), np.array(targets)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def target_trajectory(times, targets) -> PiecewisePolynomial:

@@ -1,0 +1,67 @@
+"""Headless Chromium for the Meshcat page tests: screenshots and colour counts."""
+
+import os
+import shutil
+import subprocess
+import tempfile
+
+import numpy as np
+from PIL import Image
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+SIZE = (800, 560)
+
+
+def screenshot(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 60.0):
+    """Open url in headless Chromium and save a screenshot after wait_ms; returns the image as an (h, w, 3) array.
+
+    ``virtual_time``: let the page run wait_ms of virtual time (a static page); otherwise stop
+    after wait_ms of real time (a live page, whose websocket keeps it loading).
+    """
+    assert os.path.exists(CHROMIUM), "headless Chromium is needed (Debian package chromium; .ci/run installs it)"
+    profile = tempfile.mkdtemp(prefix="chromium-")
+    timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
+    command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+               f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
+    try:
+        subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    assert os.path.exists(out), f"Chromium wrote no screenshot of {url}"
+    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+
+def blue_pixels(image) -> np.ndarray:
+    """Mask of the local arm's blue (and the ghost's, where it is not washed out)."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return (b > 140) & (b - r > 80)
+
+
+def orange_pixels(image) -> np.ndarray:
+    """Mask of the remote arm's orange (the brown table is darker and less saturated)."""
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return (r > 170) & (r - b > 110) & (g > 60) & (g < 200)
+
+
+def counts_by_half(image) -> dict:
+    """Blue pixels in the left half (local arm's region) and orange in the right half (remote's)."""
+    w = image.shape[1]
+    return {"local_blue": int(blue_pixels(image[:, : w // 2]).sum()),
+            "remote_orange": int(orange_pixels(image[:, w // 2:]).sum()),
+            "orange_left": int(orange_pixels(image[:, : w // 2]).sum())}
+
+
+def scene_tree_titles(url: str, wait_ms: int = 4000, virtual_time: bool = True, timeout: float = 60.0) -> list:
+    """The names in the page's Meshcat scene-tree panel, from the DOM Chromium renders."""
+    import re
+
+    profile = tempfile.mkdtemp(prefix="chromium-")
+    timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
+    try:
+        done = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--dump-dom", timing, url],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    return re.findall(r'<li class="title">([^<]*)<', done.stdout.decode(errors="replace"))

@@ -1,0 +1,103 @@
+"""The 3-D view: geometry in the model files, both arms and the ghost in Meshcat, replay pages in Chromium."""
+
+import os
+
+import numpy as np
+import pytest
+from pydrake.geometry import Role, SceneGraph
+from pydrake.systems.analysis import Simulator
+
+import browser
+from teleop_drake.arm import ArmConfig, make_arm_plant
+from teleop_drake.cli import main
+from teleop_drake.config import load_config
+from teleop_drake.station import make_teleop_station, set_initial_conditions
+from teleop_drake.visualization import DRAWN, VIEW_OFFSETS, start_meshcat
+
+THREE_LINK = "teleop_drake/models/three_link_arm.urdf"
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return start_meshcat()
+
+
+@pytest.mark.parametrize("arm,bodies_drawn", [(ArmConfig(), {"base", "link1", "link2"}),
+                                              (ArmConfig(model_file=THREE_LINK), {"base", "link1", "link2", "link3", "tip"})])
+def test_model_files_have_visual_geometry_and_tip_collision(arm, bodies_drawn):
+    scene_graph = SceneGraph()
+    plant = make_arm_plant(arm, scene_graph=scene_graph)
+    inspector = scene_graph.model_inspector()
+    drawn = {plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name()
+             for g in inspector.GetAllGeometryIds(Role.kIllustration)}
+    assert drawn == bodies_drawn
+    touching = {plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name()
+                for g in inspector.GetAllGeometryIds(Role.kProximity)}
+    tip_body = plant.GetFrameByName(arm.tip_frame).body().name()
+    assert tip_body in touching
+
+
+def test_geometry_leaves_the_dynamics_unchanged():
+    """Registering the model's geometry with a SceneGraph changes neither M(q) nor g(q) (point masses of Table I)."""
+    bare = make_arm_plant()
+    drawn = make_arm_plant(scene_graph=SceneGraph())
+    q = np.array([0.3, -0.8])
+    contexts = [p.CreateDefaultContext() for p in (bare, drawn)]
+    for p, c in zip((bare, drawn), contexts):
+        p.SetPositions(c, q)
+    np.testing.assert_array_equal(bare.CalcMassMatrix(contexts[0]), drawn.CalcMassMatrix(contexts[1]))
+    np.testing.assert_array_equal(bare.CalcGravityGeneralizedForces(contexts[0]),
+                                  drawn.CalcGravityGeneralizedForces(contexts[1]))
+
+
+def test_without_a_view_the_station_has_no_scene_graph():
+    """The default simulation stays standalone plants (fast path): no SceneGraph unless a view or contact asks."""
+    diagram, systems = make_teleop_station(load_config("scenario2"))
+    assert not any(isinstance(s, SceneGraph) for s in diagram.GetSystems())
+    assert systems.view is None
+
+
+def test_view_draws_both_arms_side_by_side_and_the_ghost_at_the_delayed_local_pose(meshcat):
+    """The scene tree holds local, remote and ghost; the ghost's tip sits where q_l(t − T_l) puts it."""
+    config = load_config("scenario2")
+    config.simulation.duration = 3.0
+    diagram, systems = make_teleop_station(config, meshcat=meshcat)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    set_initial_conditions(diagram, context, systems, config)
+    simulator.AdvanceTo(3.0)
+    for path in systems.view.paths().values():
+        assert meshcat.HasPath(path), path
+    # the ghost's tip from the view's pose output, against q_l(t − T_l) from the station's own signals
+    view = systems.view
+    ghost = view.plants["ghost"]
+    pose_system = diagram.GetSubsystemByName("ghost_view_offset")
+    poses = pose_system.get_output_port().Eval(pose_system.GetMyContextFromRoot(context))
+    link2 = ghost.GetBodyByName("link2")
+    frame_id = ghost.GetBodyFrameIdOrThrow(link2.index())
+    delayed = systems.delays["forward"].GetOutputPort("delayed").Eval(
+        systems.delays["forward"].GetMyContextFromRoot(context))
+    q_l = systems.plants["local"].GetPositions(systems.plants["local"].GetMyContextFromRoot(context))
+    assert np.max(np.abs(delayed - q_l)) > 1e-3  # the arm moved: the ghost lags it
+    c = ghost.CreateDefaultContext()
+    ghost.SetPositions(c, delayed)
+    expected = ghost.EvalBodyPoseInWorld(c, link2).translation() + VIEW_OFFSETS[DRAWN["ghost"][0]]
+    np.testing.assert_allclose(poses.value(frame_id).translation(), expected, atol=1e-12)
+    remote_base = VIEW_OFFSETS["remote"] - VIEW_OFFSETS["local"]
+    assert remote_base[0] > 2 * (config.arm.l1 + config.arm.l2)  # side by side, never overlapping
+
+
+def test_replay_page_draws_both_arms_in_chromium(tmp_path):
+    """simulate --replay writes a self-contained replay.html; Chromium draws the blue local and orange remote arm."""
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "wall", "--duration", "2", "--replay", "--quiet", "--out", str(out)]) == 0
+    page = out / "replay.html"
+    html = page.read_text()
+    assert 'src="http' not in html  # self-contained: scripts and scene are inlined
+    titles = set(browser.scene_tree_titles(f"file://{page}"))
+    assert {"teleop", "local", "remote", "ghost", "table_visual", "Animations"} <= titles, sorted(titles)
+    image = browser.screenshot(f"file://{page}", str(tmp_path / "replay.png"), wait_ms=4000, virtual_time=True)
+    counts = browser.counts_by_half(image)
+    assert counts["local_blue"] > 50, counts
+    assert counts["remote_orange"] > 50, counts
+    assert counts["orange_left"] < 5, counts  # the local arm is not orange: the colours tell them apart

@@ -1,0 +1,213 @@
+"""Live sessions: the operator's hand, scripted and slider operators, the wall, the browser, bad input."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from pydrake.geometry import Meshcat, MeshcatParams
+
+import browser
+from teleop_drake.cli import main
+from teleop_drake.config import load_config
+from teleop_drake.errors import ConfigError
+from teleop_drake.teleop import SessionOptions, TeleopSession, prepare_config, read_operator_file
+from teleop_drake.visualization import start_meshcat
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LOWER, UPPER = np.full(2, -np.pi), np.full(2, np.pi)
+DOWN = -1.2   # rad: the operator's shoulder target, below the table's reach (≈ −0.65 rad)
+
+
+def write_trace(path, rows, header="time,shoulder,elbow"):
+    with open(path, "w") as f:
+        f.write(header + "\n" + "\n".join(",".join(str(x) for x in row) for row in rows) + "\n")
+    return str(path)
+
+
+def tip_height(q, l1=0.2, l2=0.18):
+    return l1 * np.sin(q[..., 0]) + l2 * np.sin(q[..., 0] + q[..., 1])
+
+
+@pytest.fixture(scope="module")
+def pushed_to_the_wall(tmp_path_factory):
+    """A scripted operator pulls the local shoulder down at t = 1 s; the session runs 7 s unpaced."""
+    out = tmp_path_factory.mktemp("wall_session")
+    trace = write_trace(out / "op.csv", [(0, 0, 0), (1.0, 0, 0), (1.3, DOWN, 0), (7, DOWN, 0)])
+    config = prepare_config(load_config("wall"), 7.0)
+    session = TeleopSession(config, None, SessionOptions(duration=7.0, operator_file=trace, headless=True,
+                                                         realtime_rate=0.0))
+    reason = session.run(str(out))
+    return session, reason, out
+
+
+def test_remote_follows_after_the_delay_and_stops_at_the_wall(pushed_to_the_wall):
+    session, reason, out = pushed_to_the_wall
+    assert reason == "duration reached"
+    data = np.load(out / "trajectory.npz")
+    t, q_l, q_r, T_l = data["t"], data["q_l"], data["q_r"], data["T_l"]
+    moved_l = t[np.argmax(q_l[:, 0] < -0.05)]
+    moved_r = t[np.argmax(q_r[:, 0] < -0.05)]
+    assert 1.0 < moved_l < 1.6
+    # the remote cannot react before the local motion has crossed the forward channel (≥ min T_l)
+    assert moved_r - moved_l >= T_l[t <= moved_r].min() - 1e-3
+    # the local arm goes below the table's height; the remote tip stops on it
+    table = session.config.environment.contact.top
+    tip_radius = 0.02
+    assert tip_height(q_l[-1]) < table - 0.03
+    assert tip_height(q_r).min() >= table + tip_radius - 0.005
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["max_contact_force_N"] > 0.1
+    assert 0 < metrics["max_penetration_depth_m"] <= 0.005
+    # τ_e is the plant's contact torque: zero before the touch, nonzero while on the table
+    tau_e = data["tau_e"]
+    before = t < moved_r
+    assert np.all(tau_e[before] == 0)
+    assert np.linalg.norm(tau_e[-1]) > 0.05
+
+
+def test_session_saves_the_same_files_as_simulate_with_its_timing(pushed_to_the_wall):
+    session, reason, out = pushed_to_the_wall
+    from teleop_drake.simulate import TRAJECTORY_KEYS
+
+    assert set(np.load(out / "trajectory.npz").files) == set(TRAJECTORY_KEYS)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["session"]["end_reason"] == "duration reached"
+    assert metrics["session"]["periods"] >= 690  # one clock tick per 10 ms of the 7 s
+    assert os.path.exists(out / "config.yaml")
+
+
+def test_hand_torque_is_the_spring_damper_towards_the_target(pushed_to_the_wall):
+    """τ_h = S_l (q* − q_l) − D_l q̇_l (eq. 13's form with τ_h0 = S_l q*) along the logged session."""
+    session, _, out = pushed_to_the_wall
+    data = np.load(out / "trajectory.npz")
+    t = data["t"]
+    target = np.column_stack([np.interp(t, [0, 1.0, 1.3, 7], [0, 0, DOWN, DOWN]), np.zeros_like(t)])
+    S, D = session.config.human.stiffness[0], session.config.human.damping[0]
+    np.testing.assert_allclose(data["tau_h"], S * (target - data["q_l"]) - D * data["v_l"], atol=1e-9)
+
+
+def test_sliders_set_through_meshcat_move_the_local_arm_and_the_remote_follows():
+    """The browser's joint sliders (set here through Meshcat's Python API) are the operator's target."""
+    meshcat = start_meshcat()
+    config = prepare_config(load_config("wall"), 5.0)
+    session = TeleopSession(config, meshcat, SessionOptions(duration=5.0, headless=True, realtime_rate=0.0))
+    assert set(session.slider_names) <= set(meshcat.GetSliderNames())
+    session.advance_to(0.5)
+    meshcat.SetSliderValue(session.slider_names[0], -0.5)
+    session.advance_to(5.0)
+    data = session.result().arrays()
+    late = data["t"] > 4.0
+    assert data["q_l"][late, 0].mean() < -0.3
+    assert data["q_r"][late, 0].mean() < -0.2
+    assert data["q_r"][data["t"] < 0.5, 0].min() > -0.02
+
+
+def test_live_session_in_chromium_draws_both_arms_and_saves_when_the_tab_closes(tmp_path):
+    """teleop-drake teleop waits for a browser; Chromium's screenshot shows both arms; closing the tab ends
+    the session, which still saves what it logged."""
+    port = _free_port()
+    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.6, 0.0)])
+    out = tmp_path / "live"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--operator", trace,
+                                "--duration", "60", "--port", str(port), "--connect-timeout", "40",
+                                "--out", str(out)], cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for_port(port, process)
+        image = browser.screenshot(f"http://localhost:{port}", str(tmp_path / "live.png"), wait_ms=10000)
+        output, _ = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    counts = browser.counts_by_half(image)
+    assert counts["local_blue"] > 50, counts
+    assert counts["remote_orange"] > 50, counts
+    assert "the browser tab closed" in output, output
+    assert process.returncode == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["session"]["end_reason"].startswith("the browser tab closed")
+    assert 0 < metrics["end_time"] < 60
+    assert len(np.load(out / "trajectory.npz")["t"]) > 10
+
+
+def test_paced_session_does_not_run_ahead_of_real_time(tmp_path):
+    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.3, 0.0)])
+    config = prepare_config(load_config("wall"), 1.5)
+    session = TeleopSession(config, None, SessionOptions(duration=1.5, operator_file=trace, headless=True))
+    start = time.perf_counter()
+    session.run(str(tmp_path / "paced"))
+    assert time.perf_counter() - start >= 1.5  # paced: never faster than real time
+    stats = session.clock.statistics()
+    assert stats["realtime_ratio"] <= 1.02
+    assert stats["periods"] == 149
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for_port(port, process, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise AssertionError(f"teleop exited early: {process.stdout.read()}")
+        with socket.socket() as s:
+            if s.connect_ex(("localhost", port)) == 0:
+                time.sleep(1.0)  # the session is being built after the server opened
+                return
+        time.sleep(0.1)
+    raise AssertionError(f"nothing listened on port {port}")
+
+
+# ---- bad input: one line naming the problem ----
+
+@pytest.mark.parametrize("rows,header,match", [
+    ([(0, 0, 0)], "0,0,0", "header"),
+    ([(0, 0)], "time,shoulder,elbow", "line 2: needs 3 fields"),
+    ([(0, 0, 0), ("x", 0, 0)], "time,shoulder,elbow", "line 3: not a number"),
+    ([(0, 0, 0), (0, 0.1, 0)], "time,shoulder,elbow", "line 3: time 0 must be"),
+    ([(0, 0, 0), (1, 4.0, 0)], "time,shoulder,elbow", "line 3: joint 1 target 4 rad is outside the joint range"),
+    ([], "time,shoulder,elbow", "at least one data row"),
+])
+def test_bad_operator_rows_name_the_line(tmp_path, rows, header, match):
+    path = write_trace(tmp_path / "bad.csv", rows, header)
+    with pytest.raises(ConfigError) as info:
+        read_operator_file(path, 2, LOWER, UPPER)
+    assert info.value.field == "--operator"
+    assert match in str(info.value)
+
+
+def _one_line_error(capsys, argv, option):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert option in err
+    return err
+
+
+def test_cli_bad_operator_file_is_one_line(tmp_path, capsys):
+    path = write_trace(tmp_path / "bad.csv", [(0, 0, 0), (1, 9.0, 0)])
+    err = _one_line_error(capsys, ["teleop", "--operator", path, "--headless", "--out", str(tmp_path / "o")],
+                          "--operator")
+    assert "outside the joint range" in err
+
+
+def test_cli_port_in_use_is_one_line(tmp_path, capsys):
+    taken = Meshcat(MeshcatParams(host="localhost"))
+    err = _one_line_error(capsys, ["teleop", "--headless", "--port", str(taken.port()), "--duration", "1",
+                                   "--out", str(tmp_path / "o")], "--port")
+    assert "in use" in err
+
+
+def test_cli_browser_never_connects_is_one_line(tmp_path, capsys):
+    err = _one_line_error(capsys, ["teleop", "--connect-timeout", "0.5", "--duration", "1",
+                                   "--out", str(tmp_path / "o")], "--connect-timeout")
+    assert "no browser opened" in err
