@@ -87,3 +87,76 @@ def test_bad_force_config_names_the_field(cfg, field):
     with pytest.raises(ConfigError) as info:
         cfg.validate(N, "human")
     assert info.value.field == field
+
+
+# ---- the operator's hand and a physical contact environment ----
+
+from teleop_drake.config import load_config  # noqa: E402
+from pydrake.multibody.tree import JacobianWrtVariable  # noqa: E402
+from teleop_drake.forces import ContactConfig, hand_force  # noqa: E402
+from teleop_drake.station import make_teleop_station  # noqa: E402
+
+
+def test_hand_is_a_spring_damper_towards_the_target():
+    """τ_h = S_l (q* − q) − D_l q̇ (eq. 13 with τ_h0 = S_l q*), full matrices included."""
+    cfg = ForceConfig(stiffness=[2.0, 0.5, 0.5, 3.0], damping=[0.1, 0.2])
+    system = hand_force(N, cfg)
+    context = system.CreateDefaultContext()
+    q, v, target = np.array([0.3, -0.2]), np.array([1.0, -2.0]), np.array([-1.0, 0.4])
+    system.GetInputPort("state").FixValue(context, np.concatenate([q, v]))
+    system.GetInputPort("target").FixValue(context, target)
+    S = np.array([[2.0, 0.5], [0.5, 3.0]])
+    np.testing.assert_allclose(system.GetOutputPort("force").Eval(context),
+                               S @ (target - q) - np.diag([0.1, 0.2]) @ v, atol=1e-14)
+
+
+def test_wall_tau_e_is_the_plant_contact_torque():
+    """The remote tip pressed δ = 1 mm into the table, at rest: the table pushes the tip up with
+    k δ (k the series stiffness of tip and table, 1/k = 1/k_tip + 1/k_table); the arm feels −τ_e
+    (eq. 2), so τ_e = −J_vᵀ [0, 0, k δ]."""
+    config = load_config("wall")
+    diagram, systems = make_teleop_station(config)
+    context = diagram.CreateDefaultContext()
+    remote = systems.plants["remote"]
+    rc = remote.GetMyMutableContextFromRoot(context)
+    top, radius, depth = config.environment.contact.top, 0.02, 0.001
+    # q2 = 0: the tip sphere's centre at z = 0.38 sin q1; press it `depth` below touching
+    q1 = np.arcsin((top + radius - depth) / (config.arm.l1 + config.arm.l2))
+    remote.SetPositions(rc, [q1, 0.0])
+    remote.SetVelocities(rc, [0.0, 0.0])
+    tau_e = diagram.GetSubsystemByName("environment_total").get_output_port().Eval(
+        diagram.GetSubsystemByName("environment_total").GetMyContextFromRoot(context))
+    k_tip = 2e4  # the tip's drake:point_contact_stiffness in models/two_link_arm.sdf
+    k = 1.0 / (1.0 / k_tip + 1.0 / config.environment.contact.stiffness)
+    world = remote.world_frame()
+    J = remote.CalcJacobianTranslationalVelocity(rc, JacobianWrtVariable.kV, remote.GetFrameByName("tip"),
+                                                 np.zeros(3), world, world)
+    np.testing.assert_allclose(tau_e, -J.T @ np.array([0.0, 0.0, k * depth]), rtol=1e-6)
+    monitor = diagram.GetSubsystemByName("contact_monitor")
+    force, measured = monitor.get_output_port().Eval(monitor.GetMyContextFromRoot(context))
+    assert measured == pytest.approx(depth, rel=1e-9)
+    assert force == pytest.approx(k * depth, rel=1e-6)
+
+
+def test_wall_touches_only_the_remote_arm():
+    diagram, systems = make_teleop_station(load_config("wall"))
+    assert systems.plants["local"].geometry_source_is_registered() is False
+    assert systems.plants["remote"].geometry_source_is_registered() is True
+
+
+@pytest.mark.parametrize("contact,field", [
+    (ContactConfig(enabled=True, size=[0.8, 0.3]), "environment.contact.size"),
+    (ContactConfig(enabled=True, stiffness=0.0), "environment.contact.stiffness"),
+    (ContactConfig(enabled=True, friction=-0.1), "environment.contact.friction"),
+    (ContactConfig(enabled=True, top=float("nan")), "environment.contact.top"),
+])
+def test_bad_contact_config_names_the_field(contact, field):
+    with pytest.raises(ConfigError) as info:
+        ForceConfig(contact=contact).validate(N, "environment")
+    assert info.value.field == field
+
+
+def test_contact_belongs_to_the_environment():
+    with pytest.raises(ConfigError) as info:
+        ForceConfig(contact=ContactConfig(enabled=True)).validate(N, "human")
+    assert info.value.field == "human.contact"
