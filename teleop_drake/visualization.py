@@ -247,7 +247,7 @@ class TeleopReadout(LeafSystem):
 def set_default_camera(meshcat) -> None:
     """Look at the vertical x-z plane of both arms from the front (−y), a little from above."""
     meshcat.SetProperty("/Axes", "visible", False)
-    meshcat.SetCameraPose(np.array([0.0, -1.45, 0.75]), np.array([0.0, 0.0, 0.38]))
+    meshcat.SetCameraPose(np.array([0.1, -1.1, 0.62]), np.array([0.1, 0.0, 0.36]))
 
 
 def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | None = None,
