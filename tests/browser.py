@@ -1,6 +1,7 @@
 """Headless Chromium for the Meshcat page tests: screenshots and colour counts."""
 
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -14,23 +15,25 @@ FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swi
 SIZE = (800, 560)
 
 
-def screenshot(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 60.0):
-    """Open url in headless Chromium and save a screenshot after wait_ms; returns the image as an (h, w, 3) array.
+def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 90.0):
+    """Open url in headless Chromium; returns (screenshot as an (h, w, 3) int array, the scene-tree names).
 
-    ``virtual_time``: let the page run wait_ms of virtual time (a static page); otherwise stop
-    after wait_ms of real time (a live page, whose websocket keeps it loading).
+    ``virtual_time``: let a static page run wait_ms of virtual time; otherwise stop after wait_ms
+    of real time (a live page, whose websocket keeps it loading).  The names are those of the
+    Meshcat scene-tree panel in the DOM Chromium rendered.
     """
     assert os.path.exists(CHROMIUM), "headless Chromium is needed (Debian package chromium; .ci/run installs it)"
     profile = tempfile.mkdtemp(prefix="chromium-")
     timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
-    command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}",
+    command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", "--dump-dom",
                f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
     try:
-        subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
+        done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
     finally:
         shutil.rmtree(profile, ignore_errors=True)
     assert os.path.exists(out), f"Chromium wrote no screenshot of {url}"
-    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+    titles = re.findall(r'<li class="title">([^<]*)<', done.stdout.decode(errors="replace"))
+    return np.asarray(Image.open(out).convert("RGB")).astype(int), titles
 
 
 def blue_pixels(image) -> np.ndarray:
@@ -52,16 +55,3 @@ def counts_by_half(image) -> dict:
             "remote_orange": int(orange_pixels(image[:, w // 2:]).sum()),
             "orange_left": int(orange_pixels(image[:, : w // 2]).sum())}
 
-
-def scene_tree_titles(url: str, wait_ms: int = 4000, virtual_time: bool = True, timeout: float = 60.0) -> list:
-    """The names in the page's Meshcat scene-tree panel, from the DOM Chromium renders."""
-    import re
-
-    profile = tempfile.mkdtemp(prefix="chromium-")
-    timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
-    try:
-        done = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--dump-dom", timing, url],
-                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
-    finally:
-        shutil.rmtree(profile, ignore_errors=True)
-    return re.findall(r'<li class="title">([^<]*)<', done.stdout.decode(errors="replace"))

@@ -94,9 +94,8 @@ def test_replay_page_draws_both_arms_in_chromium(tmp_path):
     page = out / "replay.html"
     html = page.read_text()
     assert 'src="http' not in html  # self-contained: scripts and scene are inlined
-    titles = set(browser.scene_tree_titles(f"file://{page}"))
-    assert {"teleop", "local", "remote", "ghost", "table_visual", "Animations"} <= titles, sorted(titles)
-    image = browser.screenshot(f"file://{page}", str(tmp_path / "replay.png"), wait_ms=4000, virtual_time=True)
+    image, titles = browser.open_page(f"file://{page}", str(tmp_path / "replay.png"), wait_ms=4000, virtual_time=True)
+    assert {"teleop", "local", "remote", "ghost", "table_visual", "Animations"} <= set(titles), sorted(set(titles))
     counts = browser.counts_by_half(image)
     assert counts["local_blue"] > 50, counts
     assert counts["remote_orange"] > 50, counts

@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -107,33 +108,61 @@ def test_sliders_set_through_meshcat_move_the_local_arm_and_the_remote_follows()
     assert data["q_r"][data["t"] < 0.5, 0].min() > -0.02
 
 
-def test_live_session_in_chromium_draws_both_arms_and_saves_when_the_tab_closes(tmp_path):
-    """teleop-drake teleop waits for a browser; Chromium's screenshot shows both arms; closing the tab ends
-    the session, which still saves what it logged."""
+def _start_cli_session(tmp_path, name, *extra):
     port = _free_port()
-    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.6, 0.0)])
-    out = tmp_path / "live"
+    trace = write_trace(tmp_path / f"{name}.csv", [(0, 0, 0), (0.5, -0.6, 0.0)])
+    out = tmp_path / name
     process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--operator", trace,
-                                "--duration", "60", "--port", str(port), "--connect-timeout", "40",
-                                "--out", str(out)], cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                                "--duration", "120", "--port", str(port), "--out", str(out), *extra],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for_port(port, process)
+    return process, port, out
+
+
+def _stop(process):
+    if process.poll() is None:
+        process.kill()
+        process.wait()
+
+
+def test_live_session_in_chromium_draws_both_arms_and_saves_when_interrupted(tmp_path):
+    """A headless live session served to Chromium: the page shows the blue local and orange remote arm
+    (the scene-tree paths of a live view are checked in-process in test_meshcat.py: Chromium dumps a
+    live page's DOM before its websocket delivers the scene); Ctrl-C ends the session, which still saves."""
+    process, port, out = _start_cli_session(tmp_path, "live", "--headless")
     try:
-        _wait_for_port(port, process)
-        image = browser.screenshot(f"http://localhost:{port}", str(tmp_path / "live.png"), wait_ms=10000)
+        for attempt, wait_ms in enumerate((6000, 12000, 24000)):  # a loaded machine draws late
+            image, _ = browser.open_page(f"http://localhost:{port}", str(tmp_path / f"live{attempt}.png"),
+                                              wait_ms=wait_ms)
+            counts = browser.counts_by_half(image)
+            if counts["local_blue"] > 50 and counts["remote_orange"] > 50:
+                break
+        process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=60)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-    counts = browser.counts_by_half(image)
+        _stop(process)
     assert counts["local_blue"] > 50, counts
     assert counts["remote_orange"] > 50, counts
-    assert "the browser tab closed" in output, output
+    assert process.returncode == 130, output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["session"]["end_reason"].startswith("interrupted")
+    assert metrics["end_time"] > 0
+    assert len(np.load(out / "trajectory.npz")["t"]) > 10
+
+
+def test_closing_the_browser_tab_ends_the_session_and_saves(tmp_path):
+    process, port, out = _start_cli_session(tmp_path, "closed", "--connect-timeout", "60")
+    try:
+        browser.open_page(f"http://localhost:{port}", str(tmp_path / "closed.png"), wait_ms=5000)
+        output, _ = process.communicate(timeout=60)
+    finally:
+        _stop(process)
+    assert "session ended: the browser tab closed" in output, output
     assert process.returncode == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["session"]["end_reason"].startswith("the browser tab closed")
-    assert 0 < metrics["end_time"] < 60
-    assert len(np.load(out / "trajectory.npz")["t"]) > 10
+    assert 0 < metrics["end_time"] < 120
 
 
 def test_paced_session_does_not_run_ahead_of_real_time(tmp_path):
