@@ -50,7 +50,8 @@ def joint_range(plant, q_bound: float = math.pi) -> tuple:
 
 
 def read_operator_file(path: str, n: int, lower, upper, option: str = "--operator") -> tuple:
-    """(times, targets (k, n)) of an operator trace; ConfigError naming the file's first bad row.
+    """(times, targets (k, n)) of a recorded operator target q*(t) (the hand's target, eq. (13)'s form);
+    ConfigError naming the file's first bad row.
 
     Format: CSV with a header row, then rows ``time, q1*, ..., qn*`` (s, rad), times >= 0 and
     strictly increasing, every target inside the joint range [lower, upper].
@@ -122,11 +123,12 @@ class SessionClock(LeafSystem):
         period after their real-time deadline (lag <= 10 ms)."""
         if len(self.samples) < 2:
             return {"realtime_ratio": float("nan"), "periods": len(self.samples), "on_time_fraction": float("nan"),
-                    "max_lag_s": float("nan")}
+                    "max_lag_s": float("nan"), "median_lag_s": float("nan"), "p95_lag_s": float("nan")}
         t, w = np.array(self.samples).T
         lag = (w - w[0]) - (t - t[0])
         return {"realtime_ratio": float((t[-1] - t[0]) / (w[-1] - w[0])), "periods": int(len(t) - 1),
-                "on_time_fraction": float(np.mean(lag[1:] <= self.period)), "max_lag_s": float(np.max(lag))}
+                "on_time_fraction": float(np.mean(lag[1:] <= self.period)), "max_lag_s": float(np.max(lag)),
+                "median_lag_s": float(np.median(lag[1:])), "p95_lag_s": float(np.percentile(lag[1:], 95))}
 
 
 @dc.dataclass

@@ -51,7 +51,8 @@ def _teleop(args) -> int:
     s = result.metrics["session"]
     print(f"session ended: {reason}")
     print(f"  {result.stats['sim_time']:.1f} s simulated, real-time ratio {s['realtime_ratio']:.3f}, "
-          f"{100 * s['on_time_fraction']:.1f} % of {s['periods']} 10 ms periods on time")
+          f"{100 * s['on_time_fraction']:.1f} % of {s['periods']} 10 ms periods on time "
+          f"(lag median {1e3 * s['median_lag_s']:.0f} ms, 95 % {1e3 * s['p95_lag_s']:.0f} ms)")
     if "max_penetration_depth_m" in result.metrics:
         print(f"  contact: largest force {result.metrics['max_contact_force_N']:.3g} N, "
               f"deepest penetration {1e3 * result.metrics['max_penetration_depth_m']:.3g} mm")
