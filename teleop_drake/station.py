@@ -17,6 +17,15 @@ Every system is named; loggers are VectorLogSinks.  Any System with an ``actuati
 e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
 The controller is looked up in the registry (:mod:`teleop_drake.controllers`) by
 ``config.controller``.
+
+The simulated plants stand alone (no SceneGraph: the fast default) unless ``environment.contact``
+asks for a physical environment: then the remote arm is registered with its own SceneGraph
+("remote_scene_graph") holding the table, Drake point contact computes the contact torque τ_c,
+and the logged τ_e is eq. (14)'s term minus τ_c (eq. (2)); "contact_monitor" logs the largest
+contact force and the deepest penetration.  ``meshcat`` adds the 3-D view
+(:func:`teleop_drake.visualization.add_teleop_view`: both arms and the ghost q_l(t − T_l)), which
+has its own SceneGraph of display plants and never touches the dynamics.  ``operator=True``
+replaces the scripted human by the operator's hand towards the exported input ``operator_target``.
 """
 
 import dataclasses as dc

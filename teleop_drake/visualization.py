@@ -295,3 +295,19 @@ def write_replay(meshcat: Meshcat, path: str) -> int:
     with open(path, "w") as f:
         f.write(html)
     return len(html.encode())
+
+
+def replay_run(config, path: str, meshcat: Meshcat | None = None):
+    """Simulate one run with the view recording and write its replay page to ``path`` (e.g. one per
+    Table III run of the study); returns (SimResult, page size in bytes).
+
+    ``meshcat``: reuse one server across runs (its scene and recording are cleared first).
+    """
+    from .simulate import simulate
+
+    meshcat = meshcat or start_meshcat()
+    meshcat.Delete()
+    meshcat.DeleteRecording()
+    meshcat.DeleteAddedControls()
+    result = simulate(config, meshcat=meshcat, record=True)
+    return result, write_replay(meshcat, path)

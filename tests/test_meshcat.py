@@ -100,3 +100,30 @@ def test_replay_page_draws_both_arms_in_chromium(tmp_path):
     assert counts["local_blue"] > 50, counts
     assert counts["remote_orange"] > 50, counts
     assert counts["orange_left"] < 5, counts  # the local arm is not orange: the colours tell them apart
+
+
+def test_three_dof_urdf_arm_is_drawn_with_a_table(meshcat, tmp_path):
+    """Any URDF arm gets the same view: the 3-DOF example over a table, replayed to a page."""
+    from teleop_drake.forces import ForceConfig
+    from teleop_drake.visualization import replay_run
+
+    config = load_config("wall")
+    config.arm.model_file = THREE_LINK
+    config.initial.q_l, config.initial.v_l = [0.0, 0.2, -0.3], [0.0, 0.0, 0.0]
+    config.initial.q_r, config.initial.v_r = [0.1, 0.3, -0.2], [0.0, 0.0, 0.0]
+    config.human = ForceConfig(times=[0.0], values=[[0.0, 0.0, 0.0]])
+    config.environment.times, config.environment.values = [0.0], [[0.0, 0.0, 0.0]]
+    config.environment.contact.top = -0.05
+    config.simulation.duration = 0.5
+    result, size = replay_run(config, str(tmp_path / "replay.html"), meshcat)
+    assert result.q_r.shape[1] == 3
+    assert size > 100_000
+    for name in ("local", "remote", "ghost"):
+        assert meshcat.HasPath(f"/drake/teleop/{name}/three_link_arm"), name
+
+
+def test_realtime_without_a_view_is_a_one_line_error(capsys):
+    assert main(["simulate", "--realtime", "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "--realtime" in err
