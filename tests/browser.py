@@ -38,7 +38,7 @@ def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = Fals
 
 def blue_pixels(image) -> np.ndarray:
     """Mask of the local arm's blue (and the ghost's, where it is not washed out)."""
-    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    r, b = image[..., 0], image[..., 2]
     return (b > 140) & (b - r > 80)
 
 

@@ -1,7 +1,5 @@
 """The 3-D view: geometry in the model files, both arms and the ghost in Meshcat, replay pages in Chromium."""
 
-import os
-
 import numpy as np
 import pytest
 from pydrake.geometry import Role, SceneGraph
