@@ -187,8 +187,10 @@ class TeleopReadout(LeafSystem):
                        (("q_l", n), ("q_r", n), ("tau_h", n), ("tau_e", n), ("T_l", 1), ("T_r", 1))}
         self.readouts = {"T_l (s)": (0.0, 2.0), "T_r (s)": (0.0, 2.0),
                          "operator force (N)": (0.0, 20.0), "environment force (N)": (0.0, 20.0)}
+        existing = set(meshcat.GetSliderNames())
         for label, (lo, hi) in self.readouts.items():
-            meshcat.AddSlider(label, lo, hi, 1e-3, lo)
+            if label not in existing:  # a Meshcat reused for another run keeps its read-outs
+                meshcat.AddSlider(label, lo, hi, 1e-3, lo)
         self._arrow_paths = {}
         for name, rgb in (("operator", SIDE_RGB["local"]), ("environment", (0.85, 0.1, 0.1))):
             path = f"/{PREFIX}_forces/{name}"

@@ -125,3 +125,11 @@ def test_realtime_without_a_view_is_a_one_line_error(capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "--realtime" in err
+
+
+def test_one_meshcat_serves_successive_stations(meshcat):
+    config = load_config("wall")
+    for _ in range(2):
+        diagram, systems = make_teleop_station(config, meshcat=meshcat)
+        assert systems.view.readout is not None
+    assert {"T_l (s)", "T_r (s)"} <= set(meshcat.GetSliderNames())
