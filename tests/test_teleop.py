@@ -56,6 +56,7 @@ def test_remote_follows_after_the_delay_and_stops_at_the_wall(pushed_to_the_wall
     assert 1.0 < moved_l < 1.6
     # the remote cannot react before the local motion has crossed the forward channel (≥ min T_l)
     assert moved_r - moved_l >= T_l[t <= moved_r].min() - 1e-3
+    assert moved_r - moved_l <= T_l.max() + 1.0  # ... and follows within the delay plus its own rise time
     # the local arm goes below the table's height; the remote tip stops on it
     table = session.config.environment.contact.top
     tip_radius = 0.02
