@@ -136,15 +136,17 @@ class SessionOptions:
     """How a session runs: ``duration`` (s), ``operator_file`` (CSV, None: the browser),
     ``headless`` (do not wait for a browser), ``connect_timeout`` (s to wait for one),
     ``realtime_rate`` (1.0: real time; 0: as fast as possible, for tests of a scripted trace);
-    ``integrator``: the scheme for the session (explicit runge_kutta3 by default: many short
-    steps pace more evenly than radau3's long ones with Jacobian updates; "" keeps the scenario's)."""
+    ``integrator``: the scheme for the session; ``auto`` (default) picks by the loop's stiffness
+    estimate (:func:`teleop_drake.simulate.choose_integrator`) even where the scenario names one,
+    because for a live session short explicit runge_kutta3 steps pace more evenly than radau3's long
+    ones with Jacobian updates unless the loop is stiff; "" keeps the scenario's."""
 
     duration: float = 120.0
     operator_file: str | None = None
     headless: bool = False
     connect_timeout: float = 30.0
     realtime_rate: float = 1.0
-    integrator: str = "runge_kutta3"
+    integrator: str = "auto"
 
 
 def prepare_config(config: TeleopConfig, duration: float) -> TeleopConfig:
