@@ -20,7 +20,7 @@ from .config import TeleopConfig, dump_config, simulator_fields
 from .gains import as_matrix, gains_name
 from .metrics import diverged_reason, tracking_metrics
 from .nominal import NominalModel
-from .station import logged_arrays, make_teleop_station, set_initial_conditions
+from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -123,7 +123,7 @@ class Interrupt:
 
 
 def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,
-             interrupt: Interrupt | None = None) -> SimResult:
+             interrupt: Interrupt | None = None, meshcat=None, record: bool = False) -> SimResult:
     """Simulate one run; stops early when the state leaves the bounds (``diverged``), when Ctrl-C
     is pressed (``interrupted``) or when it can no longer progress (``stalled``: the step size
     collapsed, or ``simulation.wall_time_limit`` passed).  ``metrics["status"]`` says which.
@@ -131,8 +131,12 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
     ``checkpoint(result)``: called with the partial result (status ``partial``) every
     ``checkpoint_every`` wall seconds, so a caller can save what was computed so far.
+    ``meshcat``: draw the run there (:mod:`teleop_drake.visualization`); ``record``: also record it
+    and publish the recording at the end (for ``replay.html``).
     """
-    diagram, systems = make_teleop_station(config)
+    diagram, systems = make_teleop_station(config, meshcat=meshcat)
+    if record and systems.view is not None:
+        systems.view.start_recording()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
@@ -213,6 +217,8 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
         finally:
             if bar is not None:
                 bar.close()
+    if record and systems.view is not None:
+        systems.view.publish_recording()
     return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])
 
 
@@ -223,6 +229,7 @@ def _result(config, systems, context, simulator, scheme, start, failure, status)
     data = logged_arrays(systems, context)
     diverged = failure["reason"] if failure["status"] == "complete" else ""
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], diverged)
+    metrics.update(contact_metrics(systems, context))
     metrics["status"] = status
     if status != "complete":             # a run cut short is not judged converged/bounded
         metrics["verdict"] = status
