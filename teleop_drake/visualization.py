@@ -293,9 +293,10 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
 
 def write_replay(meshcat: Meshcat, path: str) -> int:
     """Write the published recording as Meshcat's self-contained static HTML page; returns its size in bytes."""
+    from .outputs import write_text
+
     html = meshcat.StaticHtml()
-    with open(path, "w") as f:
-        f.write(html)
+    write_text(path, html)
     return len(html.encode())
 
 

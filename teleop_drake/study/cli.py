@@ -74,7 +74,7 @@ def _run(args) -> int:
     out_dir = args.out or (QUICK_OUT if args.quick else FULL_OUT)
     outcome = reproduce(out_dir=out_dir, quick=args.quick, runs=args.runs, scheduler=args.scheduler,
                         workers=args.workers, progress=not args.quiet, command=_command_line(args, out_dir),
-                        presets=args.gains)
+                        presets=args.gains, replays=not args.no_replays)
     return _summary(outcome)
 
 
@@ -89,6 +89,7 @@ def register(subparsers) -> None:
     p.add_argument("--runs", type=int, help="Monte Carlo draws per gain set (default 200, 4 with --quick)")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: local process pool")
     p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--no-replays", action="store_true", help="no Meshcat replay page per Table III run")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_run)
 

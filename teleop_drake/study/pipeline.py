@@ -38,17 +38,19 @@ FULL_OUT = os.path.join("analysis", "out")
 
 
 def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None = None, progress: bool = True,
-                   parts=("table3", "payload", "montecarlo", "long"), partial_path: str | None = None) -> dict:
+                   parts=("table3", "payload", "montecarlo", "long"), partial_path: str | None = None,
+                   replay_dir: str | None = None) -> dict:
     """Run every simulation of the study through one executor, most expensive first.
 
     Returns the study state: ``records`` (Table III / payload / long runs by label, with arrays),
     ``mc_records`` (Monte Carlo, metrics only), ``timings``, provenance (git, date) and
     ``status`` (``complete`` or ``interrupted``: Ctrl-C keeps the finished runs).  Each finished
-    record is appended to ``partial_path`` (a pickle stream) as it arrives.
+    record is appended to ``partial_path`` (a pickle stream) as it arrives.  With ``replay_dir``
+    every Table III run writes its Meshcat replay page there.
     """
     tasks = []
     if "table3" in parts:
-        tasks += table3_tasks(plan, sets)
+        tasks += table3_tasks(plan, sets, replay_dir)
     if "payload" in parts:
         tasks += payload_tasks(plan, sets)
     if "long" in parts:
@@ -122,7 +124,7 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
               scheduler=None, workers: int | None = None, progress: bool = True, command: str = "",
               parts=("table3", "payload", "montecarlo", "long"), mc_scenario: str = "scenario2",
               mc_duration: float | None = None, long_duration: float | None = -1.0,
-              formats=("png", "svg"), presets=None) -> Outcome:
+              formats=("png", "svg"), presets=None, replays: bool = True) -> Outcome:
     """Run the whole study (Table III, payload, Monte Carlo, long run), write figures and REPORT.md.
 
     All simulations go through one executor (:func:`teleop_drake.study.runner.make_executor`);
@@ -131,6 +133,7 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
     :data:`teleop_drake.study.plan.DEFAULT_PRESETS`).  ``out_dir`` defaults to ``analysis/out``,
     or ``out/reproduce-quick`` for a quick run, which refuses to write over a full report.
     Ctrl-C stops within about a second; the finished runs are rendered, marked interrupted.
+    ``replays``: write a Meshcat replay page per Table III run into ``OUT/replays``.
     """
     t0 = time.perf_counter()
     out_dir = out_dir or (QUICK_OUT if quick else FULL_OUT)
@@ -142,7 +145,8 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
     lock = outputs.open_output_dir(out_dir)
     try:
         state = simulate_study(plan, sets, scheduler, workers, progress, parts,
-                               partial_path=os.path.join(out_dir, PARTIAL_FILE))
+                               partial_path=os.path.join(out_dir, PARTIAL_FILE),
+                               replay_dir=os.path.join(out_dir, "replays") if replays else None)
         state["command"] = command or "teleop-drake reproduce" + (" --quick" if quick else "")
         save_runs(out_dir, state)
         interrupted = state["status"] == "interrupted"

@@ -7,6 +7,7 @@ takes no preset (the P+d rival of eqs. (52)–(53), the PD+gravity baseline, ...
 
 import copy
 import dataclasses as dc
+import os
 
 from .. import controllers
 from ..errors import ConfigError
@@ -135,10 +136,12 @@ def _config(scenario: str, gs: GainSet, duration: float | None = None):
     return config
 
 
-def table3_tasks(plan: Plan, sets: list) -> list:
-    """Tasks for Table III: scenario 1 and 2 × the gain sets (seed 0 = the configs' seed, with arrays)."""
+def table3_tasks(plan: Plan, sets: list, replay_dir: str | None = None) -> list:
+    """Tasks for Table III: scenario 1 and 2 × the gain sets (seed 0 = the configs' seed, with arrays);
+    with ``replay_dir`` each run also writes a Meshcat replay page there."""
     tasks = [Task(label=f"table3/{scenario}/{gs.key}", config=_config(scenario, gs, plan.table3_duration[scenario]),
-                     keep_arrays=True, name=f"Table III {scenario} {gs.label}")
+                  keep_arrays=True, name=f"Table III {scenario} {gs.label}",
+                  replay=os.path.join(replay_dir, f"table3_{scenario}_{gs.key}.html") if replay_dir else "")
              for scenario in ("scenario1", "scenario2") for gs in sets]
     for t in tasks:
         t.config = gains_snapshot(t.config)

@@ -90,6 +90,12 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
         lines += [f"Scenario 1: {d1 or 60:g} s simulated; scenario 2: {d2 or 60:g} s (seed 0: true masses and delays "
                   "drawn from the configs' seed). MSE is in rad² (the paper prints 'rad').", "",
                   table3_markdown(records, sets), ""]
+        replays = [(k, r["replay"]) for k, r in records.items() if k.startswith("table3/") and r.get("replay")]
+        if replays:
+            lines += ["3-D replays of these runs (Meshcat pages; open in a browser, play from \"Animations\"; "
+                      "written by the run, not kept in git): "
+                      + ", ".join(f"[{k.split('/', 1)[1]}]({_rel(rp['path'], out_dir)}) ({rp['bytes'] / 1e6:.1f} MB)"
+                                  for k, rp in replays), ""]
     lines += ["## The paper's claims: which hold", "", "| claim | verdict | evidence |", "|---|---|---|"]
     for c in claims:
         lines.append(f"| {_md_escape(c['claim'])} | **{c['verdict']}** | {_md_escape(c['evidence'])} |")

@@ -39,6 +39,7 @@ class Task:
     keep_arrays: bool = False
     decimate: int = 1
     name: str = ""
+    replay: str = ""   # if set, record the run in a Meshcat view and write its replay page here
 
 
 def run_task(task: Task) -> dict:
@@ -48,7 +49,7 @@ def run_task(task: Task) -> dict:
     ``metrics`` (Table III metrics and verdict, see :mod:`teleop_drake.metrics`), ``stats``,
     ``true_masses``, ``arrays`` (trajectory dict or None).
     """
-    record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "",
+    record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "", "replay": None,
               "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
     start = time.perf_counter()
     try:
@@ -57,7 +58,17 @@ def run_task(task: Task) -> dict:
         config = copy.deepcopy(task.config)
         if task.seed is not None:
             config.simulation.seed = int(task.seed)
-        result = simulate(config, progress=False)
+        meshcat = None
+        if task.replay:
+            from ..visualization import start_meshcat
+
+            meshcat = start_meshcat()
+        result = simulate(config, progress=False, meshcat=meshcat, record=bool(task.replay))
+        if task.replay:
+            from ..visualization import write_replay
+
+            os.makedirs(os.path.dirname(task.replay) or ".", exist_ok=True)
+            record["replay"] = {"path": task.replay, "bytes": write_replay(meshcat, task.replay)}
         record["metrics"] = dict(result.metrics)
         record["stats"] = dict(result.stats)
         record["true_masses"] = dict(result.true_masses)
