@@ -1,33 +1,79 @@
-"""Benchmark: real-time factor of the default scenario for both controllers, and accuracy.
+"""Benchmark: the teleoperator Diagram's speed and accuracy, alone or against JiTCDDE, and Monte Carlo runs/s.
 
-Prints, per (scenario, controller): simulated seconds per wall second, integrator steps, and the
-max position error against the same run at 100x tighter accuracy (the reference's trajectory
-interpolated at the default run's samples).  Usage:
+Default mode prints, per (scenario, controller): simulated seconds per wall second, integrator
+steps, and the max position error against the same run at 100x tighter accuracy.
+
+``--vs-jitcdde`` runs the same closed loop — eqs. (1)–(2) with the IDA-PBC laws of eqs. (27)–(28),
+the scenario's forces (eqs. (13)–(14): τ0 tables, S, D), the scenario's gains, the drawn true
+masses, and sinusoidal delays T_l(t), T_r(t) that both can read — in the Diagram (``simulate``) and
+in JiTCDDE (the closed-form arm of docs/errata.md §1–§2, compiled to C, rtol 1e-6), paired in one
+process, best of 3, for scenario 1 and scenario 2.  It prints both wall times, their ratio, the max
+position difference between the two, and the Diagram's max position error against a 100x tighter
+Diagram run.  Then (unless ``--no-monte-carlo``) Monte Carlo runs/s for 20 scenario-2 draws of
+60 s on all cores, with the certified and with the paper gains.  Usage:
 
     python benchmarks/bench_simulate.py [--scenario scenario2] [--gains PRESET] [--duration 60] [--also-scenario1]
+    python benchmarks/bench_simulate.py --vs-jitcdde [--duration 80] [--runs 20] [--no-monte-carlo]
+
+Position errors compare samples at the Diagram's own step times (it logs every step); the tighter
+Diagram run is read there by cubic Hermite interpolation with its logged velocities, JiTCDDE is
+integrated to exactly those times.
 """
 
 import argparse
 import copy
+import os
+import tempfile
 import time
 
 import numpy as np
 
 from teleop_drake.config import load_config
+from teleop_drake.delay_profiles import Sinusoid
+from teleop_drake.forces import ForceConfig
+from teleop_drake.gains import as_matrix, resolve_gains
 from teleop_drake.simulate import simulate
+
+G = 9.81
+# The delays both solvers read: T(t) = mean + amplitude sin(2π f t + phase), inside (h, μ) of Section 4.
+SINUSOIDS = {"forward": Sinusoid(mean=0.45, amplitude=0.3, frequency=0.2, phase=0.0),
+             "backward": Sinusoid(mean=0.42, amplitude=0.3, frequency=0.25, phase=1.0)}
+
+
+def hermite_at(t_ref, q_ref, v_ref, t):
+    """q_ref (samples at t_ref, derivative v_ref) at times t by cubic Hermite interpolation, per column."""
+    k = np.clip(np.searchsorted(t_ref, t, side="right") - 1, 0, len(t_ref) - 2)
+    t0, t1 = t_ref[k], t_ref[k + 1]
+    dt = (t1 - t0)[:, None]
+    s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)[:, None]
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * q_ref[k] + (s3 - 2 * s2 + s) * dt * v_ref[k]
+            + (-2 * s3 + 3 * s2) * q_ref[k + 1] + (s3 - s2) * dt * v_ref[k + 1])
 
 
 def position_error(run, ref) -> float:
-    """max over joints/arms/samples of |q − q_ref| (ref interpolated at run's sample times)."""
+    """max over joints/arms/samples of |q − q_ref| (ref Hermite-interpolated at run's sample times)."""
     end = min(run.t[-1], ref.t[-1])
     keep = run.t <= end
     err = 0.0
-    for key in ("q_l", "q_r"):
-        a, b = getattr(run, key), getattr(ref, key)
-        for j in range(a.shape[1]):
-            err = max(err, float(np.max(np.abs(a[keep, j] - np.interp(run.t[keep], ref.t, b[:, j])))))
+    for q, v in (("q_l", "v_l"), ("q_r", "v_r")):
+        ours = getattr(run, q)[keep]
+        theirs = hermite_at(ref.t, getattr(ref, q), getattr(ref, v), run.t[keep])
+        err = max(err, float(np.max(np.abs(ours - theirs))))
     return err
 
+
+def best_of(n, fn):
+    """The result with the smallest ``wall_time`` among n calls of fn()."""
+    best = None
+    for _ in range(n):
+        out = fn()
+        if best is None or out["wall_time"] < best["wall_time"]:
+            best = out
+    return best
+
+
+# --- default mode: the Diagram alone -----------------------------------------------------------------
 
 def bench(name, controller, gains, duration):
     config = load_config(name)
@@ -48,22 +94,207 @@ def bench(name, controller, gains, duration):
     print(f"{name:10s} {label:20s} {best.stats['integrator']:13s} RTF {best.stats['realtime_factor']:6.1f}x "
           f"({best.stats['sim_time']:.0f} s in {best.stats['wall_time']:.2f} s, {best.stats['steps']} steps)  "
           f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.simulator.accuracy:g}, "
-          f"RTF {ref.stats['realtime_factor']:.1f}x]  verdict {best.metrics['verdict']}")
+          f"RTF {ref.stats['realtime_factor']:.1f}x]  verdict {best.metrics['verdict']}", flush=True)
+
+
+# --- --vs-jitcdde: the same loop in JiTCDDE ----------------------------------------------------------
+
+def _arm_terms(se, q, v, m1, m2, l1, l2):
+    """Closed-form M, Christoffel C (docs/errata.md §1) and g (§2) of the Table I arm, symbolically."""
+    c2, s2 = se.cos(q[1]), se.sin(q[1])
+    M = [[l2**2 * m2 + l1**2 * (m1 + m2) + 2 * l1 * l2 * m2 * c2, l2**2 * m2 + l1 * l2 * m2 * c2],
+         [l2**2 * m2 + l1 * l2 * m2 * c2, l2**2 * m2]]
+    h = -m2 * l1 * l2 * s2
+    C = [[h * v[1], h * (v[0] + v[1])], [-h * v[0], 0]]
+    c12 = se.cos(q[0] + q[1])
+    g = [G * ((m1 + m2) * l1 * se.cos(q[0]) + m2 * l2 * c12), G * m2 * l2 * c12]
+    return M, C, g
+
+
+def _piecewise_linear(se, t, times, values):
+    """τ0(t) of a ForceConfig table, exactly, as v0 + Σ slope changes · relu(t − t_k) (held outside)."""
+    times = [float(x) for x in times]
+    values = np.asarray(values, dtype=float)
+    n = values.shape[1]
+    slopes = [np.zeros(n)] + [(values[k + 1] - values[k]) / (times[k + 1] - times[k])
+                              for k in range(len(times) - 1)] + [np.zeros(n)]
+    out = []
+    for j in range(n):
+        expr = float(values[0, j])
+        for k, tk in enumerate(times):
+            change = float(slopes[k + 1][j] - slopes[k][j])
+            if change != 0.0:
+                expr = expr + change * (t - tk + se.Abs(t - tk)) / 2
+        out.append(expr)
+    return out
+
+
+def jitcdde_model(config, true_masses, tmpdir):
+    """Compile eqs. (1)–(2) + (27)–(28) for the config to C; returns a function running it to given times."""
+    import jitcdde
+    import symengine as se
+
+    y, t = jitcdde.y, jitcdde.t
+    arm, n = config.arm, 2
+    nominal = (arm.m1, arm.m2)
+    preset = resolve_gains(config.gains)
+    T = {name: s.mean + s.amplitude * se.sin(2 * np.pi * s.frequency * t + s.phase) for name, s in SINUSOIDS.items()}
+    # state: q_l (0,1), v_l (2,3), q_r (4,5), v_r (6,7), z_l (8,9), z_r (10,11)
+    ql, vl, qr, vr, zl, zr = ([y(i) for i in range(k, k + 2)] for k in range(0, 12, 2))
+    qr_delayed = [y(4 + i, t - T["backward"]) for i in range(n)]
+    ql_delayed = [y(0 + i, t - T["forward"]) for i in range(n)]
+
+    def force(cfg, q, v, sign):
+        S, D = as_matrix(cfg.stiffness, n, "stiffness"), as_matrix(cfg.damping, n, "damping")
+        tau0 = _piecewise_linear(se, t, cfg.times, cfg.values)
+        return [tau0[i] + sign * sum(S[i, j] * q[j] + D[i, j] * v[j] for j in range(n)) for i in range(n)]
+
+    def side(q, v, z, q_other, tau_ext, true_m, gains):
+        F = {k: np.asarray(m, dtype=float) for k, m in gains.matrices(n).items()}
+        M, C, g = _arm_terms(se, q, v, *true_m, arm.l1, arm.l2)
+        Mb, Cb, gb = _arm_terms(se, q, v, *nominal, arm.l1, arm.l2)
+        e = [q[i] - q_other[i] for i in range(n)]
+        Mv = [sum(Mb[i][j] * v[j] for j in range(n)) for i in range(n)]
+        tau = [gb[i] - sum(Cb[j][i] * v[j] for j in range(n))
+               + sum(F["position"][i, j] * q[j] + F["damping"][i, j] * Mv[j] + F["coupling"][i, j] * e[j]
+                     + F["integral"][i, j] * z[j] for j in range(n)) for i in range(n)]
+        rhs = [tau[i] + tau_ext[i] - sum(C[i][j] * v[j] for j in range(n)) - g[i] for i in range(n)]
+        det = M[0][0] * M[1][1] - M[0][1] * M[1][0]
+        acc = [(M[1][1] * rhs[0] - M[0][1] * rhs[1]) / det, (M[0][0] * rhs[1] - M[1][0] * rhs[0]) / det]
+        return [v[0], v[1]] + acc + e
+
+    tau_h = force(config.human, ql, vl, -1.0)
+    tau_e = force(config.environment, qr, vr, +1.0)
+    local = side(ql, vl, zl, qr_delayed, tau_h, true_masses["local"], preset.local)
+    remote = side(qr, vr, zr, ql_delayed, [-x for x in tau_e], true_masses["remote"], preset.remote)
+    f = local[:4] + remote[:4] + local[4:] + remote[4:]
+    max_delay = max(s.mean + s.amplitude for s in SINUSOIDS.values())
+    dde = jitcdde.jitcdde(f, max_delay=max_delay, verbose=False)
+    dde.compile_C(verbose=False)
+    path = dde.save_compiled(os.path.join(tmpdir, f"teleop_{config.name}.so"), overwrite=True)
+    init = config.initial
+    y0 = np.concatenate([init.q_l, init.v_l, init.q_r, init.v_r, np.zeros(4)]).astype(float)
+
+    def run(times, rtol=1e-6, atol=1e-9):
+        start = time.perf_counter()
+        solver = jitcdde.jitcdde(n=12, module_location=path, max_delay=max_delay, verbose=False)
+        solver.set_integration_parameters(rtol=rtol, atol=atol, first_step=1e-3, max_step=0.1)
+        solver.constant_past(y0, time=0.0)
+        solver.adjust_diff()
+        out = np.array([solver.integrate(ti) for ti in times])
+        return {"wall_time": time.perf_counter() - start, "y": out}
+
+    return run
+
+
+def sinusoid_config(name, duration):
+    """The scenario with the benchmark's sinusoidal delays, every step logged."""
+    config = load_config(name)
+    config.simulation.duration = duration
+    config.forward_delay.profile = copy.deepcopy(SINUSOIDS["forward"])
+    config.backward_delay.profile = copy.deepcopy(SINUSOIDS["backward"])
+    config.gains = resolve_gains(config.gains)
+    return config
+
+
+def vs_jitcdde(name, duration, tmpdir):
+    config = sinusoid_config(name, duration)
+    simulate(copy.deepcopy(config))  # warm-up
+    start = time.perf_counter()
+    probe = simulate(copy.deepcopy(config))
+    build = time.perf_counter() - start - probe.stats["wall_time"]
+    compile_start = time.perf_counter()
+    run_dde = jitcdde_model(config, probe.true_masses, tmpdir)
+    compile_time = time.perf_counter() - compile_start
+    times = np.unique(probe.t[probe.t > 0])
+    drake_best, dde_best = None, None
+    for _ in range(3):  # paired: one Diagram run, then one JiTCDDE run, three times
+        run = simulate(copy.deepcopy(config))
+        if drake_best is None or run.stats["wall_time"] < drake_best.stats["wall_time"]:
+            drake_best = run
+        out = run_dde(times)
+        if dde_best is None or out["wall_time"] < dde_best["wall_time"]:
+            dde_best = out
+    tight = copy.deepcopy(config)
+    tight.simulation.simulator.accuracy /= 100
+    ref = simulate(tight)
+    keep = drake_best.t > 0
+    index = np.searchsorted(times, drake_best.t[keep])
+    if len(times) != len(np.unique(drake_best.t[keep])) or not np.array_equal(times[index], drake_best.t[keep]):
+        raise RuntimeError("the Diagram's step times differ between repeated runs of the same config")
+    diff = max(float(np.max(np.abs(drake_best.q_l[keep] - dde_best["y"][index, 0:2]))),
+               float(np.max(np.abs(drake_best.q_r[keep] - dde_best["y"][index, 4:6]))))
+    stats = drake_best.stats
+    ratio = stats["wall_time"] / dde_best["wall_time"]
+    print(f"{name}: {stats['sim_time']:.0f} s simulated, verdict {drake_best.metrics['verdict']}\n"
+          f"  Diagram  {stats['wall_time']:7.3f} s  ({stats['integrator']}, accuracy {stats['accuracy']:g}, "
+          f"max_step {stats['max_step']:g} s, {stats['steps']} steps, {stats['derivative_evaluations']} "
+          f"derivative evaluations; build {build:.3f} s)\n"
+          f"  JiTCDDE  {dde_best['wall_time']:7.3f} s  (rtol 1e-6, atol 1e-9; compile {compile_time:.1f} s)\n"
+          f"  ratio Diagram / JiTCDDE = {ratio:.2f}\n"
+          f"  max |q_Diagram − q_JiTCDDE| = {diff:.2e} rad\n"
+          f"  max |q − q_ref| = {position_error(drake_best, ref):.2e} rad against the Diagram at accuracy "
+          f"{tight.simulation.simulator.accuracy:g} ({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)",
+          flush=True)
+    return ratio
+
+
+def monte_carlo_rate(n_runs, duration):
+    """Runs/s of n_runs scenario-2 draws (random delays, drawn masses) on all cores, per gain set."""
+    try:
+        from teleop_drake.study import make_executor, monte_carlo
+    except ImportError:
+        from teleop_drake.montecarlo import make_executor, monte_carlo
+    base = load_config("scenario2")
+    base.simulation.duration = duration
+    sets = {"certified-uncertain": "certified-uncertain", "paper": "paper"}
+    with make_executor() as executor:
+        warm = copy.deepcopy(base)
+        warm.simulation.duration = 1.0
+        monte_carlo({"warm-up": warm}, n_runs=os.cpu_count() or 1, executor=executor, progress=False)
+        for label, gains in sets.items():
+            config = copy.deepcopy(base)
+            config.gains = gains
+            start = time.perf_counter()
+            records = monte_carlo({label: config}, n_runs=n_runs, executor=executor, progress=False)
+            wall = time.perf_counter() - start
+            verdicts = [r["metrics"].get("verdict", "failed") for r in records]
+            walls = [r["stats"].get("wall_time", float("nan")) for r in records]
+            reasons = sorted({r["metrics"].get("diverged_reason", "").split(" at t")[0].split(" =")[0]
+                              for r in records if r["metrics"].get("verdict") == "diverged"})
+            print(f"Monte Carlo {label:20s} {n_runs} draws x {duration:g} s on {os.cpu_count()} cores: "
+                  f"{wall:6.1f} s = {n_runs / wall:.2f} runs/s; verdicts "
+                  f"{ {v: verdicts.count(v) for v in sorted(set(verdicts))} }; per-run wall median "
+                  f"{np.median(walls):.2f} s, max {np.max(walls):.2f} s"
+                  + (f"; diverged by {reasons}" if reasons else ""), flush=True)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="scenario2")
     parser.add_argument("--gains", default=None, help="IDA-PBC preset (default: the scenario's)")
-    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--duration", type=float, default=None, help="simulated s (default 60; 80 with --vs-jitcdde)")
     parser.add_argument("--also-scenario1", action="store_true")
+    parser.add_argument("--vs-jitcdde", action="store_true", help="the Diagram against JiTCDDE, and Monte Carlo runs/s")
+    parser.add_argument("--runs", type=int, default=20, help="Monte Carlo draws per gain set (with --vs-jitcdde)")
+    parser.add_argument("--no-monte-carlo", action="store_true")
     args = parser.parse_args()
     start = time.perf_counter()
-    scenarios = [args.scenario] + (["scenario1"] if args.also_scenario1 else [])
-    for name in scenarios:
-        for controller in ("ida-pbc", "pd"):
-            bench(name, controller, args.gains, args.duration)
-    print(f"total benchmark time {time.perf_counter() - start:.0f} s")
+    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min), "
+          f"{os.cpu_count()} cores", flush=True)
+    if args.vs_jitcdde:
+        with tempfile.TemporaryDirectory() as tmpdir:
+            for name in ("scenario1", "scenario2"):
+                vs_jitcdde(name, args.duration or 80.0, tmpdir)
+        if not args.no_monte_carlo:
+            monte_carlo_rate(args.runs, 60.0)
+    else:
+        scenarios = [args.scenario] + (["scenario1"] if args.also_scenario1 else [])
+        for name in scenarios:
+            for controller in ("ida-pbc", "pd"):
+                bench(name, controller, args.gains, args.duration or 60.0)
+    print(f"total benchmark time {time.perf_counter() - start:.0f} s; load now "
+          f"{os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
 
 
 if __name__ == "__main__":
