@@ -1,17 +1,103 @@
-"""The nominal arm model used by the controllers: M̄(q), C̄(q, q̇), ḡ(q) (paper eqs. 3-5, Property 2).
+"""The nominal arm model used by the controllers: M̄(q), C̄(q, q̇), ḡ(q) (eqs. (1)–(2), Property 2).
 
 Drake's MultibodyPlant gives the bias term C(q, v) v only.  Because that term is quadratic in v,
-the Christoffel-form matrix C = ½ ∂(C v)/∂v (errata item 1) is recovered exactly by polarization:
-C(q, v) w = [b(v + w) − b(v − w)] / 4 with b(v) = C(q, v) v, one pair of bias evaluations per
-column.  This C satisfies Property 2, Ṁ = C + Cᵀ, for any arm.
+the Christoffel-form matrix C = ½ ∂(C v)/∂v (docs/errata.md §1) is recovered exactly in two
+independent ways, for any arm:
+
+* :class:`NominalModel` evaluates it numerically by polarization, C(q, v) w = [b(v + w) − b(v − w)] / 4
+  with b(v) = C(q, v) v, one pair of bias evaluations per column;
+* :func:`symbolic_terms` derives M̄, C̄ and ḡ once as Drake symbolic Expressions of (q, q̇) from the
+  plant's symbolic scalar type (``plant.ToSymbolic()``), C̄ by differentiating b symbolically.  The
+  controllers are built from these Expressions as Drake C++ systems, with no Python per evaluation.
+
+Both C satisfy Property 2, Ṁ = C + Cᵀ; the tests hold them equal to 1e-12.
 """
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.symbolic import (Evaluate, Expression, Jacobian, MakeVectorVariable, Polynomial, SinCos, Substitute,
+                              Variables, cos, sin)
 
 from .arm import set_masses
+
+
+@dc.dataclass(frozen=True)
+class SymbolicTerms:
+    """M̄(q), C̄(q, q̇) (Christoffel form), ḡ(q) and b = C̄ q̇ as Drake symbolic Expressions (eqs. (1)–(2)).
+
+    ``q``, ``v``: the n position and velocity Variables they are written in; ``M``, ``C``: n x n
+    object arrays; ``g``, ``bias``: n-vectors.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    g: np.ndarray
+    bias: np.ndarray
+
+    def evaluate(self, q, v) -> tuple:
+        """(M̄, C̄, ḡ) as float arrays at numeric (q, v) (for tests and cross-checks)."""
+        env = dict(zip(self.q, np.asarray(q, dtype=float)))
+        env.update(zip(self.v, np.asarray(v, dtype=float)))
+        return Evaluate(self.M, env), Evaluate(self.C, env), Evaluate(self.g, env).ravel()
+
+
+def symbolic_terms(plant: MultibodyPlant, masses=None) -> SymbolicTerms:
+    """M̄, C̄ = ½ ∂(C̄ q̇)/∂q̇ (docs/errata.md §1) and ḡ (left-hand side of eq. (1)) of any arm, symbolically.
+
+    The plant is converted to Drake's symbolic scalar type; q and q̇ become Variables, the masses
+    (default: the plant's nominal ones; else as for :func:`teleop_drake.arm.set_masses`) numbers.
+    """
+    symbolic = plant.ToSymbolic()
+    n = plant.num_velocities()
+    context = symbolic.CreateDefaultContext()
+    if masses is not None:
+        set_masses(symbolic, context, masses)
+    q, v = MakeVectorVariable(n, "q"), MakeVectorVariable(n, "v")
+    symbolic.SetPositions(context, q)
+    symbolic.SetVelocities(context, v)
+    # numpy's object loops over Expressions see floating-point flags raised inside Drake: not errors.
+    with np.errstate(invalid="ignore", over="ignore"):
+        M = symbolic.CalcMassMatrix(context)
+        bias = symbolic.CalcBiasTerm(context)
+        C = 0.5 * Jacobian(bias, v)
+        g = -symbolic.CalcGravityGeneralizedForces(context)
+        M, C, g, bias = (trig_reduce(x, q) for x in (M, C, g, bias))
+    return SymbolicTerms(q=q, v=v, M=M, C=C, g=g, bias=bias)
+
+
+def trig_reduce(exprs: np.ndarray, q) -> np.ndarray:
+    """The same Expressions, smaller: expanded in sin q_i, cos q_i with sin² q_i = 1 − cos² q_i applied.
+
+    Drake's symbolic plant writes products of rotations unsimplified (sin² + cos² terms, repeated
+    factors); this identity-only rewrite keeps the values (to rounding) and cuts evaluation cost.
+    """
+    n = len(q)
+    s, c = MakeVectorVariable(n, "s"), MakeVectorVariable(n, "c")
+    to_poly = {q[i]: SinCos(s[i], c[i]) for i in range(n)}
+    back = {**{s[i]: sin(q[i]) for i in range(n)}, **{c[i]: cos(q[i]) for i in range(n)}}
+    trig = Variables(np.concatenate([s, c]))
+
+    def reduce(e):
+        poly = Polynomial(Substitute(e, to_poly).Expand(), trig)
+        total = Expression(0.0)
+        for monomial, coeff in poly.monomial_to_coefficient_map().items():
+            term = coeff
+            for var, power in monomial.get_powers().items():
+                i = next((k for k in range(n) if s[k].EqualTo(var)), None)
+                if i is not None and power >= 2:  # sin^p = sin^(p mod 2) (1 − cos²)^(p div 2)
+                    term = term * (1 - c[i] * c[i]) ** (power // 2) * var ** (power % 2)
+                else:
+                    term = term * var ** power
+            total = total + term
+        return total.Expand().Substitute(back)
+
+    return np.vectorize(reduce, otypes=[object])(exprs)
 
 
 class NominalModel:
@@ -19,15 +105,24 @@ class NominalModel:
 
     ``masses``: body masses (see :func:`teleop_drake.arm.massive_bodies`); default: the plant's
     nominal ones.  The model owns a private context, so it is cheap to call repeatedly.
+    :meth:`symbolic` gives the same terms as Expressions (derived once per model).
     """
 
     def __init__(self, plant: MultibodyPlant, masses=None):
         self.plant = plant
         self.n = plant.num_velocities()
+        self.masses = None if masses is None else np.asarray(masses, dtype=float)
         self._context = plant.CreateDefaultContext()
         if masses is not None:
             set_masses(plant, self._context, masses)
         self._eye = np.eye(self.n)
+        self._symbolic = None
+
+    def symbolic(self) -> SymbolicTerms:
+        """M̄, C̄, ḡ of this model as Drake symbolic Expressions (:func:`symbolic_terms`), cached."""
+        if self._symbolic is None:
+            self._symbolic = symbolic_terms(self.plant, self.masses)
+        return self._symbolic
 
     def _set(self, q, v=None):
         self.plant.SetPositions(self._context, q)
@@ -45,7 +140,7 @@ class NominalModel:
         return self.plant.CalcBiasTerm(self._context)
 
     def coriolis_matrix(self, q, v) -> np.ndarray:
-        """C̄(q, v) in Christoffel form, C = ½ ∂(C v)/∂v, by exact polarization (errata item 1)."""
+        """C̄(q, v) in Christoffel form, C = ½ ∂(C v)/∂v, by exact polarization (docs/errata.md §1)."""
         v = np.asarray(v, dtype=float)
         self._set(q)
         plant, context = self.plant, self._context
@@ -63,12 +158,12 @@ class NominalModel:
         return -self.plant.CalcGravityGeneralizedForces(self._context)
 
     def bias_and_gravity(self, q, v):
-        """(C̄(q, v) v, ḡ(q)) in one call, for the P+d controller (eqs. 52-53)."""
+        """(C̄(q, v) v, ḡ(q)) in one call, for the P+d controller (eqs. (52)–(53))."""
         self._set(q, v)
         return self.plant.CalcBiasTerm(self._context), -self.plant.CalcGravityGeneralizedForces(self._context)
 
     def terms(self, q, v):
-        """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. 27-28, 52-53)."""
+        """(M̄(q), C̄(q, v), ḡ(q)) in one call, for the controllers (eqs. (27)–(28), (52)–(53))."""
         C = self.coriolis_matrix(q, v)  # leaves q set in the private context
         return (self.plant.CalcMassMatrix(self._context), C,
                 -self.plant.CalcGravityGeneralizedForces(self._context))

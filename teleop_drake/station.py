@@ -111,8 +111,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     profiles = delay_profiles(config)
     controllers_, delays, forces, loggers = {}, {}, {}, {}
     splitters = {}
+    nominal = NominalModel(nominal_plant)  # one model: its symbolic terms are derived once per build
     for side in SIDES:
-        nominal = NominalModel(nominal_plant)
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
         splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))

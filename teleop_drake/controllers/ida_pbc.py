@@ -1,15 +1,17 @@
 """IDA-PBC (eqs. (27)–(28)): τ* = ḡ − C̄ᵀ q̇ + f21 q + f22 M̄ q̇ + f23 e + f24 ∫e, with ∫e as state.
 
 The gains are a :class:`teleop_drake.gains.GainPreset` (``TeleopConfig.gains``: a preset name,
-a YAML path, or the preset itself).
+a YAML path, or the preset itself).  The System is a Drake C++ Diagram built from the nominal
+model's symbolic M̄, C̄, ḡ (:func:`teleop_drake.nominal.symbolic_terms`): no Python per evaluation.
 """
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.symbolic import MakeVectorVariable
 
 from ..gains import resolve_gains, gains_name
 from ..nominal import NominalModel
 from . import ControllerSpec, register
+from ._symbolic import delayed_variables, law_diagram
 
 
 def ida_pbc_torque(q, v, e, z, M, C, g, f):
@@ -17,51 +19,35 @@ def ida_pbc_torque(q, v, e, z, M, C, g, f):
 
     ``f`` maps ``position``/``damping``/``coupling``/``integral`` to the n x n gains
     f21/f22/f23/f24 (local) or f55/f56/f57/f58 (remote); M, C, g are the nominal M̄, C̄, ḡ.
+    Works on floats and on Drake symbolic Expressions alike.
     """
     return (g - C.T @ v + f["position"] @ q + f["damping"] @ (M @ v)
             + f["coupling"] @ e + f["integral"] @ z)
 
 
-class IdaPbcController(LeafSystem):
-    """IDA-PBC controller of one side (eq. (27) local, eq. (28) remote), with ∫e as continuous state.
+def IdaPbcController(nominal: NominalModel, gains: dict):
+    """IDA-PBC controller of one side (eq. (27) local, eq. (28) remote) as a Drake Diagram, ∫e its state.
 
     ``gains``: dict of n x n matrices (see :func:`ida_pbc_torque`); ``nominal``: the
-    :class:`NominalModel` of that side (nominal masses, Section 4).
+    :class:`NominalModel` of that side (nominal masses, Section 4).  Ports: ``state``,
+    ``delayed_position`` in; ``torque``, ``error`` out.  Its continuous state is z = ∫₀ᵗ e ds
+    (zero by default), with ż = e (eqs. (16)–(17)).
     """
+    terms = nominal.symbolic()
+    n = nominal.n
+    gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
+    q_delayed = delayed_variables(n)
+    z = MakeVectorVariable(n, "z")
+    with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
+        e = terms.q - q_delayed
+        torque = ida_pbc_torque(terms.q, terms.v, e, z, terms.M, terms.C, terms.g, gains)
+    return law_diagram("ida_pbc", terms.q, terms.v, q_delayed, torque, state=z, dynamics=e)
 
-    def __init__(self, nominal: NominalModel, gains: dict):
-        super().__init__()
-        n = self.n = nominal.n
-        self.nominal = nominal
-        self.gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self._delayed = self.DeclareVectorInputPort("delayed_position", n)
-        self.DeclareContinuousState(n)  # z = ∫₀ᵗ e ds
-        self.DeclareVectorOutputPort("torque", n, self._calc_torque)
-        self.DeclareVectorOutputPort("error", n, self._calc_error)
 
-    def set_integral(self, context, z) -> None:
-        """Set ∫e (zero by default) in this system's context."""
-        context.SetContinuousState(np.asarray(z, dtype=float))
-
-    def _error(self, context):
-        x = self._state.Eval(context)
-        return x[: self.n] - self._delayed.Eval(context)
-
-    def _calc_error(self, context, output):
-        output.SetFromVector(self._error(context))
-
-    def DoCalcTimeDerivatives(self, context, derivatives):
-        """d/dt ∫e = e: the integral state of eqs. (16)–(17)."""
-        derivatives.get_mutable_vector().SetFromVector(self._error(context))
-
-    def _calc_torque(self, context, output):
-        x = self._state.Eval(context)
-        q, v = x[: self.n], x[self.n:]
-        e = q - self._delayed.Eval(context)
-        z = context.get_continuous_state_vector().CopyToVector()
-        M, C, g = self.nominal.terms(q, v)
-        output.SetFromVector(ida_pbc_torque(q, v, e, z, M, C, g, self.gains))
+def set_integral(controller, root_context, z) -> None:
+    """Set ∫e (zero by default) of an IDA-PBC controller in the root context that holds it."""
+    law = controller.GetSubsystemByName("law")
+    law.GetMyMutableContextFromRoot(root_context).SetContinuousState(np.asarray(z, dtype=float))
 
 
 def _make(config, nominal, side):

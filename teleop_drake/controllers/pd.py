@@ -3,11 +3,11 @@
 import dataclasses as dc
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
 
 from ..gains import as_matrix
 from ..nominal import NominalModel
 from . import ControllerSpec, register
+from ._symbolic import delayed_variables, law_diagram
 
 
 @dc.dataclass
@@ -22,32 +22,22 @@ class PdParams:
 
 
 def pd_torque(q, v, e, Cv, g, kp, kd):
-    """Eqs. (52)/(53): τ* = ḡ + C̄ q̇ − k_p (q − q_other(t − T)) − k_d q̇, as printed."""
+    """Eqs. (52)/(53): τ* = ḡ + C̄ q̇ − k_p (q − q_other(t − T)) − k_d q̇, as printed (floats or Expressions)."""
     return g + Cv - kp @ e - kd @ v
 
 
-class PdController(LeafSystem):
-    """P+d controller of one side (eq. (52) local, eq. (53) remote) with k_p, k_d as n x n matrices."""
+def PdController(nominal: NominalModel, kp, kd):
+    """P+d controller of one side (eq. (52) local, eq. (53) remote), k_p, k_d n x n, as a Drake Diagram.
 
-    def __init__(self, nominal: NominalModel, kp, kd):
-        super().__init__()
-        n = self.n = nominal.n
-        self.nominal = nominal
-        self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self._delayed = self.DeclareVectorInputPort("delayed_position", n)
-        self.DeclareVectorOutputPort("torque", n, self._calc_torque)
-        self.DeclareVectorOutputPort("error", n, self._calc_error)
-
-    def _calc_error(self, context, output):
-        output.SetFromVector(self._state.Eval(context)[: self.n] - self._delayed.Eval(context))
-
-    def _calc_torque(self, context, output):
-        x = self._state.Eval(context)
-        q, v = x[: self.n], x[self.n:]
-        e = q - self._delayed.Eval(context)
-        Cv, g = self.nominal.bias_and_gravity(q, v)
-        output.SetFromVector(pd_torque(q, v, e, Cv, g, self.kp, self.kd))
+    Built from the nominal model's symbolic C̄ q̇ and ḡ (:func:`teleop_drake.nominal.symbolic_terms`);
+    ports ``state``, ``delayed_position`` in, ``torque``, ``error`` out; no state.
+    """
+    terms = nominal.symbolic()
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    q_delayed = delayed_variables(nominal.n)
+    with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
+        torque = pd_torque(terms.q, terms.v, terms.q - q_delayed, terms.bias, terms.g, kp, kd)
+    return law_diagram("pd", terms.q, terms.v, q_delayed, torque)
 
 
 def _gains(config, n):
