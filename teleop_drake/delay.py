@@ -1,42 +1,77 @@
 """The delay block: a Drake LeafSystem with history state that outputs u(t − T(t)) (eqs. (9)–(10)).
 
 The delay profiles T(t) and their typed configs live in :mod:`teleop_drake.delay_profiles`.
+
+Per evaluation the block does one cached interval lookup and one cubic in plain Python floats;
+the Hermite coefficients of every history interval are computed once, when its right end is
+recorded (once per integrator step).  Given the largest step it will see (``max_step``) and a
+profile whose delay never falls below it, the output is declared to depend on time and the
+history only, so Drake's cache serves it to every evaluation at the same time (e.g. the implicit
+integrators' Newton iterations and Jacobian columns) without re-entering Python.
 """
 
 import bisect
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from .delay_profiles import DelayProfile
+from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
+
+STEP_MARGIN = 1.02  # Drake's integrators may stretch a step by up to 1 % to land on a target time
 
 
 class History:
-    """Samples (t_k, u_k, u̇_k) of a signal, oldest first; copies only the live window."""
+    """Samples (t_k, u_k, u̇_k) of a signal, oldest first; copies only the live window.
+
+    ``coeffs[k]`` holds, per component, the cubic (a, b, c, d) of the Hermite interpolant on
+    [t_k, t_{k+1}] in s = (t − t_k)/(t_{k+1} − t_k), and ``inv_dt[k]`` = 1/(t_{k+1} − t_k).
+    """
 
     def __init__(self, size: int):
         self.size = size
         self.t: list = []
         self.u: list = []
         self.du: list = []
+        self.coeffs: list = []
+        self.inv_dt: list = []
+        self.hint = 0  # last interval found (a lookup hint, not part of the value)
 
     def __deepcopy__(self, memo):
         other = History(self.size)
         other.t, other.u, other.du = list(self.t), list(self.u), list(self.du)
+        other.coeffs, other.inv_dt, other.hint = list(self.coeffs), list(self.inv_dt), self.hint
         return other
 
-    def append(self, t: float, u: np.ndarray, du: np.ndarray, keep_after: float) -> None:
+    def append(self, t: float, u, du, keep_after: float) -> None:
         """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
+        u, du = [float(x) for x in u], [float(x) for x in du]
         if self.t and t <= self.t[-1]:
             self.t.pop(), self.u.pop(), self.du.pop()
-        self.t.append(t)
-        self.u.append(np.array(u))
-        self.du.append(np.array(du))
+            if self.coeffs:
+                self.coeffs.pop(), self.inv_dt.pop()
+        if self.t:
+            self.coeffs.append(hermite_coefficients(self.t[-1], self.u[-1], self.du[-1], t, u, du))
+            self.inv_dt.append(1.0 / (t - self.t[-1]))
+        self.t.append(float(t))
+        self.u.append(u)
+        self.du.append(du)
         # Drop samples no query can reach, keeping one at or before keep_after.
         k = bisect.bisect_right(self.t, keep_after) - 1
         if k > 0:
-            del self.t[:k], self.u[:k], self.du[:k]
+            del self.t[:k], self.u[:k], self.du[:k], self.coeffs[:k], self.inv_dt[:k]
+            self.hint = max(0, self.hint - k)
+
+
+def hermite_coefficients(t0, u0, d0, t1, u1, d1) -> list:
+    """Per component, (a, b, c, d) with p(s) = a + b s + c s² + d s³ the cubic Hermite on [t0, t1]."""
+    dt = t1 - t0
+    out = []
+    for x0, x1, v0, v1 in zip(u0, u1, d0, d1):
+        m0, m1 = dt * v0, dt * v1
+        out.append((x0, m0, 3.0 * (x1 - x0) - 2.0 * m0 - m1, 2.0 * (x0 - x1) + m0 + m1))
+    return out
 
 
 def hermite(t0, u0, d0, t1, u1, d1, t):
@@ -50,8 +85,45 @@ def hermite(t0, u0, d0, t1, u1, d1, t):
             + (-2 * s3 + 3 * s2) * u1 + (s3 - s2) * dt * d1)
 
 
+def scalar_delay(profile: DelayProfile):
+    """T(t) as a plain-float function of a float t, equal to ``profile.delay`` (fast paths for the kinds
+    of :mod:`teleop_drake.delay_profiles`; any other profile is called as it is)."""
+    if type(profile) is ConstantDelay:
+        value = float(profile.value)
+        return lambda t: value
+    if type(profile) is SinusoidDelay:
+        mean, amplitude, omega, phase = profile.mean, profile.amplitude, profile.omega, profile.phase
+        sin = math.sin
+        return lambda t: mean + amplitude * sin(omega * t + phase)
+    if type(profile) is PiecewiseLinearDelay:
+        times, values = profile.times.tolist(), profile.values.tolist()
+        last = len(times)
+
+        def delay(t):
+            k = bisect.bisect_right(times, t)
+            if k == 0:
+                return values[0]
+            if k == last:
+                return values[-1]
+            t0 = times[k - 1]
+            return values[k - 1] + (t - t0) * (values[k] - values[k - 1]) / (times[k] - t0)
+        return delay
+    return lambda t: float(profile.delay(t))
+
+
+def min_delay(profile: DelayProfile):
+    """The smallest T(t) of a profile (None if unknown for its kind)."""
+    if type(profile) is ConstantDelay:
+        return float(profile.value)
+    if type(profile) is SinusoidDelay:
+        return float(profile.mean - abs(profile.amplitude))
+    if type(profile) is PiecewiseLinearDelay:
+        return float(np.min(profile.values))
+    return None
+
+
 class VariableDelay(LeafSystem):
-    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. 16-17, 27-28).
+    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), (27)–(28)).
 
     Ports: input ``u`` (size m) and, if ``with_derivative``, input ``u_dot`` (m, the derivative
     of u, e.g. the velocity when u is a position) which upgrades interpolation from linear
@@ -60,23 +132,38 @@ class VariableDelay(LeafSystem):
     ``delay`` is T(t).  History is abstract state, sampled at initialization and at the start of
     every integrator step; before the first sample the initial value is held.  Between the last
     sample and now, the current input closes the interval, so any T(t) >= 0 is served.
+
+    ``max_step``: the largest integrator step of the simulation (optional).  If the profile's
+    smallest delay is at least ``max_step`` (with a 2 % margin), every query lies inside the
+    recorded history, and ``delayed`` is declared to depend on time and history only (see the
+    module docstring); ``delayed_reads_input`` tells which case was taken.  A step longer than
+    promised is then an error, never a silently stale value.
     """
 
-    def __init__(self, size: int, profile: DelayProfile, with_derivative: bool = True):
+    def __init__(self, size: int, profile: DelayProfile, with_derivative: bool = True, max_step=None):
         super().__init__()
         self.size = int(size)
         self.profile = profile
+        self._delay = scalar_delay(profile)
         self._u = self.DeclareVectorInputPort("u", self.size)
         self._du = self.DeclareVectorInputPort("u_dot", self.size) if with_derivative else None
+        self._zeros = [0.0] * self.size
         self._history = self.DeclareAbstractState(AbstractValue.Make(History(self.size)))
-        self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed)
+        lowest = min_delay(profile)
+        self.delayed_reads_input = not (max_step is not None and lowest is not None
+                                        and lowest >= STEP_MARGIN * float(max_step))
+        self.max_step = max_step
+        prerequisites = ({self.all_sources_ticket()} if self.delayed_reads_input
+                         else {self.time_ticket(), self.abstract_state_ticket(self._history)})
+        self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed,
+                                     prerequisites_of_calc=prerequisites)
         self.DeclareVectorOutputPort("delay", 1, self._calc_delay,
                                      prerequisites_of_calc={self.time_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._record)
         self.DeclarePerStepUnrestrictedUpdateEvent(self._record)
 
     def _derivative(self, context):
-        return self._du.Eval(context) if self._du is not None else np.zeros(self.size)
+        return self._du.Eval(context) if self._du is not None else self._zeros
 
     def _record(self, context, state):
         t = context.get_time()
@@ -84,11 +171,11 @@ class VariableDelay(LeafSystem):
         history.append(t, self._u.Eval(context), self._derivative(context), t - self.profile.h - 1e-9)
 
     def _calc_delay(self, context, output):
-        output.SetAtIndex(0, float(self.profile.delay(context.get_time())))
+        output.SetAtIndex(0, self._delay(context.get_time()))
 
     def _calc_delayed(self, context, output):
         t = context.get_time()
-        tq = t - float(self.profile.delay(t))
+        tq = t - self._delay(t)
         history = context.get_abstract_state(self._history).get_value()
         ts = history.t
         if not ts:
@@ -97,17 +184,28 @@ class VariableDelay(LeafSystem):
         if tq <= ts[0]:
             output.SetFromVector(history.u[0])
             return
-        hermite_mode = self._du is not None
         if tq >= ts[-1]:
-            t0, u0, d0 = ts[-1], history.u[-1], history.du[-1]
-            t1, u1 = t, self._u.Eval(context)
-            d1 = self._derivative(context)
+            self._closing_interval(context, history, t, tq, output)
+            return
+        k = history.hint
+        if not (k < len(ts) - 1 and ts[k] <= tq < ts[k + 1]):
+            k = history.hint = bisect.bisect_right(ts, tq) - 1
+        s = (tq - ts[k]) * history.inv_dt[k]
+        if self._du is not None:
+            output.SetFromVector([a + s * (b + s * (c + s * d)) for a, b, c, d in history.coeffs[k]])
         else:
-            k = bisect.bisect_right(ts, tq) - 1
-            t0, u0, d0 = ts[k], history.u[k], history.du[k]
-            t1, u1, d1 = ts[k + 1], history.u[k + 1], history.du[k + 1]
-        if hermite_mode:
-            output.SetFromVector(hermite(t0, u0, d0, t1, u1, d1, tq))
+            output.SetFromVector([x0 + s * (x1 - x0) for x0, x1 in zip(history.u[k], history.u[k + 1])])
+
+    def _closing_interval(self, context, history, t, tq, output):
+        """The query lies between the last sample and now: interpolate with the current input."""
+        if not self.delayed_reads_input and tq > history.t[-1]:
+            raise RuntimeError(
+                f"VariableDelay: at t = {t:.6g} s the delay {t - tq:.3g} s is shorter than the step since the "
+                f"last sample ({t - history.t[-1]:.3g} s), beyond the promised max_step = {self.max_step:g} s")
+        t0, u0, d0 = history.t[-1], np.asarray(history.u[-1]), np.asarray(history.du[-1])
+        u1 = self._u.Eval(context)
+        if self._du is not None:
+            output.SetFromVector(hermite(t0, u0, d0, t, u1, self._du.Eval(context), tq))
         else:
-            s = 0.0 if t1 <= t0 else (tq - t0) / (t1 - t0)
+            s = 0.0 if t <= t0 else (tq - t0) / (t - t0)
             output.SetFromVector((1 - s) * u0 + s * u1)

@@ -10,7 +10,7 @@ and the Diagram converts to AutoDiffXd and Expression (Drake's ``Linearize`` wor
 from __future__ import annotations
 
 import numpy as np
-from pydrake.symbolic import MakeVectorVariable
+from pydrake.symbolic import Expression, MakeVectorVariable, Variable
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain, Multiplexer, SymbolicVectorSystem
 
@@ -25,8 +25,14 @@ def law_diagram(name: str, q, v, q_delayed, torque, state=(), dynamics=()):
 
     ``q``, ``v``, ``q_delayed``: n Variables each; ``state``/``dynamics``: the law's own continuous
     state Variables and their time derivatives (e.g. ∫e of eq. (27)); ``torque``: n Expressions.
+    A law without state gets one constant placeholder state (ẋ = 0), see below.
     """
     n = len(q)
+    state, dynamics = list(state), list(dynamics)
+    if not state:
+        # A SymbolicVectorSystem without state cannot sit in a continuous Diagram (Drake demands
+        # dynamics in its CalcTimeDerivatives), so a stateless law carries one constant placeholder.
+        state, dynamics = [Variable("unused")], [Expression(0.0)]
     builder = DiagramBuilder()
     inputs = builder.AddNamedSystem("inputs", Multiplexer([2 * n, n]))
     law = builder.AddNamedSystem("law", SymbolicVectorSystem(
