@@ -22,46 +22,82 @@ from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, S
 STEP_MARGIN = 1.02  # Drake's integrators may stretch a step by up to 1 % to land on a target time
 
 
+class _Buffer:
+    """Append-only sample storage shared by a History and its copies (interval k: samples k, k + 1)."""
+
+    __slots__ = ("t", "u", "du", "coeffs", "inv_dt")
+
+    def __init__(self):
+        self.t, self.u, self.du, self.coeffs, self.inv_dt = [], [], [], [], []
+
+
 class History:
-    """Samples (t_k, u_k, u̇_k) of a signal, oldest first; copies only the live window.
+    """Samples (t_k, u_k, u̇_k) of a signal, oldest first, as the window [start, end) of a buffer.
 
     ``coeffs[k]`` holds, per component, the cubic (a, b, c, d) of the Hermite interpolant on
     [t_k, t_{k+1}] in s = (t − t_k)/(t_{k+1} − t_k), and ``inv_dt[k]`` = 1/(t_{k+1} − t_k).
+    Copies share the buffer (Drake copies abstract state at every unrestricted update, i.e. every
+    step): a copy costs O(1), and a History that is not the buffer's latest writer takes its own
+    buffer before it writes, so no copy ever sees another's samples.
     """
 
     def __init__(self, size: int):
         self.size = size
-        self.t: list = []
-        self.u: list = []
-        self.du: list = []
-        self.coeffs: list = []
-        self.inv_dt: list = []
+        self._buf = _Buffer()
+        self.start = 0
+        self.end = 0
         self.hint = 0  # last interval found (a lookup hint, not part of the value)
 
     def __deepcopy__(self, memo):
-        other = History(self.size)
-        other.t, other.u, other.du = list(self.t), list(self.u), list(self.du)
-        other.coeffs, other.inv_dt, other.hint = list(self.coeffs), list(self.inv_dt), self.hint
+        other = History.__new__(History)
+        other.size, other._buf, other.start, other.end, other.hint = self.size, self._buf, self.start, self.end, self.hint
         return other
+
+    def __len__(self):
+        return self.end - self.start
+
+    @property
+    def t(self) -> list:
+        """The sample times (a copy)."""
+        return self._buf.t[self.start:self.end]
+
+    def _own(self, replace_last: bool = False) -> None:
+        """Take a private buffer (live window only) unless this History may append to the shared one."""
+        buf = self._buf
+        if self.end == len(buf.t) and not replace_last and self.start < 4096:
+            return
+        new = _Buffer()
+        a, b = self.start, self.end
+        new.t, new.u, new.du = buf.t[a:b], buf.u[a:b], buf.du[a:b]
+        new.coeffs, new.inv_dt = buf.coeffs[a:max(a, b - 1)], buf.inv_dt[a:max(a, b - 1)]
+        self._buf, self.start, self.end, self.hint = new, 0, b - a, max(0, self.hint - a)
 
     def append(self, t: float, u, du, keep_after: float) -> None:
         """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
         u, du = [float(x) for x in u], [float(x) for x in du]
-        if self.t and t <= self.t[-1]:
-            self.t.pop(), self.u.pop(), self.du.pop()
-            if self.coeffs:
-                self.coeffs.pop(), self.inv_dt.pop()
-        if self.t:
-            self.coeffs.append(hermite_coefficients(self.t[-1], self.u[-1], self.du[-1], t, u, du))
-            self.inv_dt.append(1.0 / (t - self.t[-1]))
-        self.t.append(float(t))
-        self.u.append(u)
-        self.du.append(du)
+        t = float(t)
+        replace = self.end > self.start and t <= self._buf.t[self.end - 1]
+        self._own(replace)
+        buf = self._buf
+        if replace:
+            self.end -= 1
+            del buf.t[self.end:], buf.u[self.end:], buf.du[self.end:]
+            del buf.coeffs[max(self.end - 1, 0):], buf.inv_dt[max(self.end - 1, 0):]
+        if self.end > self.start:
+            last = self.end - 1
+            buf.coeffs.append(hermite_coefficients(buf.t[last], buf.u[last], buf.du[last], t, u, du))
+            buf.inv_dt.append(1.0 / (t - buf.t[last]))
+        elif buf.coeffs and len(buf.coeffs) >= self.end:  # keep interval k at index k
+            del buf.coeffs[self.end:], buf.inv_dt[self.end:]
+        buf.t.append(t)
+        buf.u.append(u)
+        buf.du.append(du)
+        self.end += 1
         # Drop samples no query can reach, keeping one at or before keep_after.
-        k = bisect.bisect_right(self.t, keep_after) - 1
-        if k > 0:
-            del self.t[:k], self.u[:k], self.du[:k], self.coeffs[:k], self.inv_dt[:k]
-            self.hint = max(0, self.hint - k)
+        k = bisect.bisect_right(buf.t, keep_after, self.start, self.end) - 1
+        if k > self.start:
+            self.start = k
+            self.hint = max(self.hint, k)
 
 
 def hermite_coefficients(t0, u0, d0, t1, u1, d1) -> list:
@@ -177,32 +213,35 @@ class VariableDelay(LeafSystem):
         t = context.get_time()
         tq = t - self._delay(t)
         history = context.get_abstract_state(self._history).get_value()
-        ts = history.t
-        if not ts:
+        buf, first, end = history._buf, history.start, history.end
+        if end == first:
             output.SetFromVector(self._u.Eval(context))
             return
-        if tq <= ts[0]:
-            output.SetFromVector(history.u[0])
+        ts = buf.t
+        if tq <= ts[first]:
+            output.SetFromVector(buf.u[first])
             return
-        if tq >= ts[-1]:
+        if tq >= ts[end - 1]:
             self._closing_interval(context, history, t, tq, output)
             return
         k = history.hint
-        if not (k < len(ts) - 1 and ts[k] <= tq < ts[k + 1]):
-            k = history.hint = bisect.bisect_right(ts, tq) - 1
-        s = (tq - ts[k]) * history.inv_dt[k]
+        if not (first <= k < end - 1 and ts[k] <= tq < ts[k + 1]):
+            k = history.hint = bisect.bisect_right(ts, tq, first, end) - 1
+        s = (tq - ts[k]) * buf.inv_dt[k]
         if self._du is not None:
-            output.SetFromVector([a + s * (b + s * (c + s * d)) for a, b, c, d in history.coeffs[k]])
+            output.SetFromVector([a + s * (b + s * (c + s * d)) for a, b, c, d in buf.coeffs[k]])
         else:
-            output.SetFromVector([x0 + s * (x1 - x0) for x0, x1 in zip(history.u[k], history.u[k + 1])])
+            output.SetFromVector([x0 + s * (x1 - x0) for x0, x1 in zip(buf.u[k], buf.u[k + 1])])
 
     def _closing_interval(self, context, history, t, tq, output):
         """The query lies between the last sample and now: interpolate with the current input."""
-        if not self.delayed_reads_input and tq > history.t[-1]:
+        last = history.end - 1
+        buf = history._buf
+        if not self.delayed_reads_input and tq > buf.t[last]:
             raise RuntimeError(
                 f"VariableDelay: at t = {t:.6g} s the delay {t - tq:.3g} s is shorter than the step since the "
-                f"last sample ({t - history.t[-1]:.3g} s), beyond the promised max_step = {self.max_step:g} s")
-        t0, u0, d0 = history.t[-1], np.asarray(history.u[-1]), np.asarray(history.du[-1])
+                f"last sample ({t - buf.t[last]:.3g} s), beyond the promised max_step = {self.max_step:g} s")
+        t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
         u1 = self._u.Eval(context)
         if self._du is not None:
             output.SetFromVector(hermite(t0, u0, d0, t, u1, self._du.Eval(context), tq))
