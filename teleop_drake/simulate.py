@@ -17,7 +17,8 @@ from pydrake.systems.framework import EventStatus
 from . import controllers
 from .config import TeleopConfig, dump_config, simulator_fields
 from .gains import as_matrix, gains_name
-from .metrics import diverged_reason, tracking_metrics
+from .divergence import DivergenceMonitor
+from .metrics import tracking_metrics
 from .nominal import NominalModel
 from .station import logged_arrays, make_teleop_station, set_initial_conditions
 
@@ -107,10 +108,12 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     n = systems.n
     failure = {"reason": ""}
 
+    watch = DivergenceMonitor(n, sim_cfg.q_bound, sim_cfg.v_bound)  # bounds, growth, step collapse
+
     def monitor(root_context):
         xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
         xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
-        reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+        reason = watch.check(root_context.get_time(), xl, xr)
         if reason:
             failure["reason"] = f"{reason} at t = {root_context.get_time():.3f} s"
             return EventStatus.ReachedTermination(diagram, failure["reason"])
