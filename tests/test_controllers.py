@@ -60,3 +60,38 @@ def test_pd_torque_equals_eq_52_by_hand(nominal):
     expected = (cf.gravity(q, **TABLE_I) + cf.coriolis_christoffel(q, v, **TABLE_I) @ v
                 - 1.5 * (q - qd) - 0.5 * v)
     np.testing.assert_allclose(ctrl.GetOutputPort("torque").Eval(context), expected, atol=1e-12)
+
+
+def test_controllers_are_scalar_convertible_and_their_gradients_are_the_gains(nominal):
+    """Both Systems convert to AutoDiffXd and Expression (C++ systems, no Python law); the AutoDiff
+    derivative of τ* with respect to the delayed position is −f23 for eq. (27) and +k_p for eq. (52)."""
+    from pydrake.autodiffutils import InitializeAutoDiff, ExtractGradient
+    kp = np.array([[1.5, 0.2], [0.0, 1.1]])
+    for system, expected in ((IdaPbcController(nominal, GAINS), -GAINS["coupling"]),
+                             (PdController(nominal, kp, 0.5 * np.eye(2)), kp)):
+        ad = system.ToAutoDiffXd()
+        system.ToSymbolic()
+        context = ad.CreateDefaultContext()
+        ad.GetInputPort("state").FixValue(context, InitializeAutoDiff(np.zeros(4), np.zeros((4, 2))).ravel())
+        ad.GetInputPort("delayed_position").FixValue(context, InitializeAutoDiff(np.array([0.3, -0.2])).ravel())
+        tau = ad.GetOutputPort("torque").Eval(context)
+        np.testing.assert_allclose(ExtractGradient(tau), expected, atol=1e-14)
+
+
+def test_three_link_controller_equals_the_law_with_polarized_terms():
+    """Any arm: the 3-link URDF's IDA-PBC System equals eq. (27) evaluated with the polarization
+    path's M̄, C̄, ḡ (NominalModel.terms) to 1e-12."""
+    from teleop_drake.arm import ArmConfig
+    from teleop_drake.controllers.ida_pbc import ida_pbc_torque
+    model = NominalModel(make_arm_plant(ArmConfig(model_file="teleop_drake/models/three_link_arm.urdf")))
+    n = model.n
+    gains = {"position": -np.eye(n), "damping": -20 * np.eye(n) + 0.5, "coupling": -0.7 * np.eye(n),
+             "integral": -0.1 * np.eye(n)}
+    ctrl = IdaPbcController(model, gains)
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        q, v, qd, z = (rng.uniform(-2, 2, n) for _ in range(4))
+        context = _context(ctrl, np.concatenate([q, v]), qd, z)
+        M, C, g = model.terms(q, v)
+        np.testing.assert_allclose(ctrl.GetOutputPort("torque").Eval(context),
+                                   ida_pbc_torque(q, v, q - qd, z, M, C, g, gains), atol=1e-12)
