@@ -13,7 +13,7 @@ Diagram run.  Then (unless ``--no-monte-carlo``) Monte Carlo runs/s for 20 scena
 60 s on all cores, with the certified and with the paper gains.  Usage:
 
     python benchmarks/bench_simulate.py [--scenario scenario2] [--gains PRESET] [--duration 60] [--also-scenario1]
-    python benchmarks/bench_simulate.py --vs-jitcdde [--duration 80] [--runs 20] [--no-monte-carlo]
+    python benchmarks/bench_simulate.py --vs-jitcdde [--duration 80] [--runs 20] [--no-monte-carlo] [--max-step 0.1]
 
 Position errors compare samples at the Diagram's own step times (it logs every step); the tighter
 Diagram run is read there by cubic Hermite interpolation with its logged velocities, JiTCDDE is
@@ -187,18 +187,20 @@ def jitcdde_model(config, true_masses, tmpdir):
     return run
 
 
-def sinusoid_config(name, duration):
+def sinusoid_config(name, duration, max_step=None):
     """The scenario with the benchmark's sinusoidal delays, every step logged."""
     config = load_config(name)
     config.simulation.duration = duration
+    if max_step:
+        config.simulation.simulator.max_step_size = max_step
     config.forward_delay.profile = copy.deepcopy(SINUSOIDS["forward"])
     config.backward_delay.profile = copy.deepcopy(SINUSOIDS["backward"])
     config.gains = resolve_gains(config.gains)
     return config
 
 
-def vs_jitcdde(name, duration, tmpdir):
-    config = sinusoid_config(name, duration)
+def vs_jitcdde(name, duration, tmpdir, max_step=None):
+    config = sinusoid_config(name, duration, max_step)
     simulate(copy.deepcopy(config))  # warm-up
     start = time.perf_counter()
     probe = simulate(copy.deepcopy(config))
@@ -239,34 +241,52 @@ def vs_jitcdde(name, duration, tmpdir):
     return ratio
 
 
-def monte_carlo_rate(n_runs, duration):
-    """Runs/s of n_runs scenario-2 draws (random delays, drawn masses) on all cores, per gain set."""
+def _reason_kind(reason: str) -> str:
+    if "growing" in reason:
+        return "|q̇| growing (early stop)"
+    if "collapsed" in reason:
+        return "step size collapsed"
+    return reason.split(" at t")[0].split(" =")[0] or "other"
+
+
+def monte_carlo_rate(n_runs, duration, max_step=None):
+    """Runs/s of n_runs scenario-2 draws (random delays, drawn masses) on all cores, per gain set.
+
+    Each gain set runs in its own process pool, so the pool's CPU time (user + system of the
+    finished workers, start-up and imports included) is measured too: n_runs / (CPU / cores) is
+    the rate an otherwise idle machine would reach.
+    """
+    import resource
     try:
         from teleop_drake.study import make_executor, monte_carlo
     except ImportError:
         from teleop_drake.montecarlo import make_executor, monte_carlo
     base = load_config("scenario2")
     base.simulation.duration = duration
-    sets = {"certified-uncertain": "certified-uncertain", "paper": "paper"}
-    with make_executor() as executor:
-        warm = copy.deepcopy(base)
-        warm.simulation.duration = 1.0
-        monte_carlo({"warm-up": warm}, n_runs=os.cpu_count() or 1, executor=executor, progress=False)
-        for label, gains in sets.items():
-            config = copy.deepcopy(base)
-            config.gains = gains
-            start = time.perf_counter()
+    if max_step:
+        base.simulation.simulator.max_step_size = max_step
+    cores = os.cpu_count() or 1
+    for label in ("certified-uncertain", "paper"):
+        config = copy.deepcopy(base)
+        config.gains = label
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        with make_executor() as executor:
             records = monte_carlo({label: config}, n_runs=n_runs, executor=executor, progress=False)
-            wall = time.perf_counter() - start
-            verdicts = [r["metrics"].get("verdict", "failed") for r in records]
-            walls = [r["stats"].get("wall_time", float("nan")) for r in records]
-            reasons = sorted({r["metrics"].get("diverged_reason", "").split(" at t")[0].split(" =")[0]
-                              for r in records if r["metrics"].get("verdict") == "diverged"})
-            print(f"Monte Carlo {label:20s} {n_runs} draws x {duration:g} s on {os.cpu_count()} cores: "
-                  f"{wall:6.1f} s = {n_runs / wall:.2f} runs/s; verdicts "
-                  f"{ {v: verdicts.count(v) for v in sorted(set(verdicts))} }; per-run wall median "
-                  f"{np.median(walls):.2f} s, max {np.max(walls):.2f} s"
-                  + (f"; diverged by {reasons}" if reasons else ""), flush=True)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        verdicts = [r["metrics"].get("verdict", "failed") for r in records]
+        walls = [r["stats"].get("wall_time", float("nan")) for r in records]
+        ends = [r["metrics"].get("end_time", float("nan")) for r in records]
+        kinds = [_reason_kind(r["metrics"].get("diverged_reason", "")) for r in records
+                 if r["metrics"].get("verdict") == "diverged"]
+        print(f"Monte Carlo {label:20s} {n_runs} draws x {duration:g} s on {cores} cores: {wall:6.1f} s wall = "
+              f"{n_runs / wall:.2f} runs/s; pool CPU {cpu:.1f} s = {cpu / n_runs:.2f} CPU s/run -> "
+              f"{n_runs / (cpu / cores):.2f} runs/s on {cores} idle cores; verdicts "
+              f"{ {v: verdicts.count(v) for v in sorted(set(verdicts))} }; per-run wall median "
+              f"{np.median(walls):.2f} s; simulated s median {np.median(ends):.1f}"
+              + (f"; diverged by { {k: kinds.count(k) for k in sorted(set(kinds))} }" if kinds else ""), flush=True)
 
 
 def main():
@@ -278,6 +298,8 @@ def main():
     parser.add_argument("--vs-jitcdde", action="store_true", help="the Diagram against JiTCDDE, and Monte Carlo runs/s")
     parser.add_argument("--runs", type=int, default=20, help="Monte Carlo draws per gain set (with --vs-jitcdde)")
     parser.add_argument("--no-monte-carlo", action="store_true")
+    parser.add_argument("--max-step", type=float, default=None,
+                        help="simulation.simulator.max_step_size for every Diagram run (default: the scenario's)")
     args = parser.parse_args()
     start = time.perf_counter()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min), "
@@ -285,9 +307,9 @@ def main():
     if args.vs_jitcdde:
         with tempfile.TemporaryDirectory() as tmpdir:
             for name in ("scenario1", "scenario2"):
-                vs_jitcdde(name, args.duration or 80.0, tmpdir)
+                vs_jitcdde(name, args.duration or 80.0, tmpdir, args.max_step)
         if not args.no_monte_carlo:
-            monte_carlo_rate(args.runs, 60.0)
+            monte_carlo_rate(args.runs, 60.0, args.max_step)
     else:
         scenarios = [args.scenario] + (["scenario1"] if args.also_scenario1 else [])
         for name in scenarios:
