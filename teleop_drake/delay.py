@@ -2,12 +2,12 @@
 
 The delay profiles T(t) and their typed configs live in :mod:`teleop_drake.delay_profiles`.
 
-Per evaluation the block does one cached interval lookup and one cubic in plain Python floats;
-the Hermite coefficients of every history interval are computed once, when its right end is
-recorded (once per integrator step).  Given the largest step it will see (``max_step``) and a
-profile whose delay never falls below it, the output is declared to depend on time and the
-history only, so Drake's cache serves it to every evaluation at the same time (e.g. the implicit
-integrators' Newton iterations and Jacobian columns) without re-entering Python.
+Per evaluation the block does one cached interval lookup and one cubic in plain Python floats
+(no numpy allocation); the Hermite coefficients of every history interval are computed once, when
+its right end is recorded (once per integrator step), and copying the history (Drake does it at
+every step) costs O(1).  Drake's integrators set the time at every derivative evaluation, which
+invalidates the output's cache whatever its declared prerequisites, so the block runs once per
+evaluation; that Python call (≈ 5 µs) is what remains of Python on the hot path.
 """
 
 import bisect
@@ -18,8 +18,6 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
-
-STEP_MARGIN = 1.02  # Drake's integrators may stretch a step by up to 1 % to land on a target time
 
 
 class _Buffer:
@@ -147,17 +145,6 @@ def scalar_delay(profile: DelayProfile):
     return lambda t: float(profile.delay(t))
 
 
-def min_delay(profile: DelayProfile):
-    """The smallest T(t) of a profile (None if unknown for its kind)."""
-    if type(profile) is ConstantDelay:
-        return float(profile.value)
-    if type(profile) is SinusoidDelay:
-        return float(profile.mean - abs(profile.amplitude))
-    if type(profile) is PiecewiseLinearDelay:
-        return float(np.min(profile.values))
-    return None
-
-
 class VariableDelay(LeafSystem):
     """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), (27)–(28)).
 
@@ -168,15 +155,9 @@ class VariableDelay(LeafSystem):
     ``delay`` is T(t).  History is abstract state, sampled at initialization and at the start of
     every integrator step; before the first sample the initial value is held.  Between the last
     sample and now, the current input closes the interval, so any T(t) >= 0 is served.
-
-    ``max_step``: the largest integrator step of the simulation (optional).  If the profile's
-    smallest delay is at least ``max_step`` (with a 2 % margin), every query lies inside the
-    recorded history, and ``delayed`` is declared to depend on time and history only (see the
-    module docstring); ``delayed_reads_input`` tells which case was taken.  A step longer than
-    promised is then an error, never a silently stale value.
     """
 
-    def __init__(self, size: int, profile: DelayProfile, with_derivative: bool = True, max_step=None):
+    def __init__(self, size: int, profile: DelayProfile, with_derivative: bool = True):
         super().__init__()
         self.size = int(size)
         self.profile = profile
@@ -185,14 +166,7 @@ class VariableDelay(LeafSystem):
         self._du = self.DeclareVectorInputPort("u_dot", self.size) if with_derivative else None
         self._zeros = [0.0] * self.size
         self._history = self.DeclareAbstractState(AbstractValue.Make(History(self.size)))
-        lowest = min_delay(profile)
-        self.delayed_reads_input = not (max_step is not None and lowest is not None
-                                        and lowest >= STEP_MARGIN * float(max_step))
-        self.max_step = max_step
-        prerequisites = ({self.all_sources_ticket()} if self.delayed_reads_input
-                         else {self.time_ticket(), self.abstract_state_ticket(self._history)})
-        self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed,
-                                     prerequisites_of_calc=prerequisites)
+        self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed)
         self.DeclareVectorOutputPort("delay", 1, self._calc_delay,
                                      prerequisites_of_calc={self.time_ticket()})
         self.DeclareInitializationUnrestrictedUpdateEvent(self._record)
@@ -237,10 +211,6 @@ class VariableDelay(LeafSystem):
         """The query lies between the last sample and now: interpolate with the current input."""
         last = history.end - 1
         buf = history._buf
-        if not self.delayed_reads_input and tq > buf.t[last]:
-            raise RuntimeError(
-                f"VariableDelay: at t = {t:.6g} s the delay {t - tq:.3g} s is shorter than the step since the "
-                f"last sample ({t - buf.t[last]:.3g} s), beyond the promised max_step = {self.max_step:g} s")
         t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
         u1 = self._u.Eval(context)
         if self._du is not None:

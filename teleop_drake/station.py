@@ -121,8 +121,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r)
     for name, src, dst in (("forward", "local", "remote"), ("backward", "remote", "local")):
-        delay = builder.AddNamedSystem(f"{name}_delay", VariableDelay(
-            n, profiles[name], max_step=config.simulation.simulator.max_step_size))
+        delay = builder.AddNamedSystem(f"{name}_delay", VariableDelay(n, profiles[name]))
         builder.Connect(splitters[src].get_output_port(0), delay.GetInputPort("u"))
         builder.Connect(splitters[src].get_output_port(1), delay.GetInputPort("u_dot"))
         builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))

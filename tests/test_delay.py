@@ -22,14 +22,14 @@ class Signal(LeafSystem):
         self.DeclareVectorOutputPort("u_dot", 2, lambda c, o: o.SetFromVector(df(c.get_time())))
 
 
-def run_delay(profile, f, df, with_derivative, duration=6.0, max_step=0.01, block=None, period=0.01):
+def run_delay(profile, f, df, with_derivative, duration=6.0, max_step=0.01):
     builder = DiagramBuilder()
     source = builder.AddNamedSystem("signal", Signal(f, df))
-    delay = builder.AddNamedSystem("delay", block or VariableDelay(2, profile, with_derivative))
+    delay = builder.AddNamedSystem("delay", VariableDelay(2, profile, with_derivative))
     builder.Connect(source.GetOutputPort("u"), delay.GetInputPort("u"))
     if with_derivative:
         builder.Connect(source.GetOutputPort("u_dot"), delay.GetInputPort("u_dot"))
-    log = builder.AddNamedSystem("log", VectorLogSink(2, period))
+    log = builder.AddNamedSystem("log", VectorLogSink(2, 0.01))
     builder.Connect(delay.GetOutputPort("delayed"), log.get_input_port())
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -181,30 +181,3 @@ def test_history_copies_share_storage_but_never_samples():
     assert c._buf.u[c.end - 1] == [51.0]
     assert h._buf.coeffs[h.end - 2][0][0] == 4.0  # interval [0.4, 0.5] starts at u = 4 in both
     assert c._buf.coeffs[c.end - 2][0][0] == 4.0
-
-
-@pytest.mark.parametrize("profile", [ConstantDelay(0.37), SinusoidDelay(0.45, 0.3, 0.2),
-                                     random_delay(0.8, 0.72, 0.1, 10.0, seed=3)],
-                         ids=["constant", "sinusoid", "random"])
-def test_delay_block_that_promises_a_max_step_gives_the_same_signal(profile):
-    """With max_step = 0.01 below every delay, ``delayed`` depends on time and history only (cached
-    across evaluations at one time) and still equals u(t − T(t)) within the Hermite bound (1e-9)."""
-    block = VariableDelay(2, profile, max_step=0.01)
-    assert not block.delayed_reads_input
-    t, y = run_delay(profile, sine, dsine, with_derivative=True, block=block)
-    np.testing.assert_allclose(y, expected(profile, sine, t), atol=1e-9)
-
-
-def test_delay_block_reads_its_input_when_a_step_may_exceed_the_delay():
-    """A delay that can be shorter than the promised step (or no promise) keeps the input dependency."""
-    assert VariableDelay(1, ConstantDelay(0.0), max_step=0.01).delayed_reads_input
-    assert VariableDelay(1, ConstantDelay(0.3), max_step=0.3).delayed_reads_input
-    assert VariableDelay(1, ConstantDelay(0.3)).delayed_reads_input
-
-
-def test_a_broken_step_promise_is_an_error_not_a_stale_value():
-    """Steps of 0.2 s against a promised max_step of 0.05 s and a 0.1 s delay: the block refuses."""
-    profile = ConstantDelay(0.1)
-    block = VariableDelay(2, profile, max_step=0.05)
-    with pytest.raises(RuntimeError, match="max_step"):
-        run_delay(profile, sine, dsine, with_derivative=True, block=block, period=0.2)
