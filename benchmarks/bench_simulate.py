@@ -30,7 +30,6 @@ import numpy as np
 
 from teleop_drake.config import load_config
 from teleop_drake.delay_profiles import Sinusoid
-from teleop_drake.forces import ForceConfig
 from teleop_drake.gains import as_matrix, resolve_gains
 from teleop_drake.simulate import simulate
 
