@@ -26,12 +26,13 @@ import os
 import tempfile
 import time
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # no idle BLAS threads competing for the 2 cores
+import numpy as np  # noqa: E402
 
-from teleop_drake.config import load_config
-from teleop_drake.delay_profiles import Sinusoid
-from teleop_drake.gains import as_matrix, resolve_gains
-from teleop_drake.simulate import simulate
+from teleop_drake.config import load_config  # noqa: E402
+from teleop_drake.delay_profiles import Sinusoid  # noqa: E402
+from teleop_drake.gains import as_matrix, resolve_gains  # noqa: E402
+from teleop_drake.simulate import simulate  # noqa: E402
 
 G = 9.81
 # The delays both solvers read: T(t) = mean + amplitude sin(2π f t + phase), inside (h, μ) of Section 4.
@@ -175,13 +176,13 @@ def jitcdde_model(config, true_masses, tmpdir):
     y0 = np.concatenate([init.q_l, init.v_l, init.q_r, init.v_r, np.zeros(4)]).astype(float)
 
     def run(times, rtol=1e-6, atol=1e-9):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         solver = jitcdde.jitcdde(n=12, module_location=path, max_delay=max_delay, verbose=False)
         solver.set_integration_parameters(rtol=rtol, atol=atol, first_step=1e-3, max_step=0.1)
         solver.constant_past(y0, time=0.0)
         solver.adjust_diff()
         out = np.array([solver.integrate(ti) for ti in times])
-        return {"wall_time": time.perf_counter() - start, "y": out}
+        return {"wall_time": time.perf_counter() - start, "cpu_time": time.process_time() - cpu, "y": out}
 
     return run
 
@@ -208,12 +209,15 @@ def vs_jitcdde(name, duration, tmpdir, max_step=None):
     run_dde = jitcdde_model(config, probe.true_masses, tmpdir)
     compile_time = time.perf_counter() - compile_start
     times = np.unique(probe.t[probe.t > 0])
-    drake_best, dde_best = None, None
+    drake_best, dde_best, drake_cpu, dde_cpu = None, None, float("inf"), float("inf")
     for _ in range(3):  # paired: one Diagram run, then one JiTCDDE run, three times
+        cpu = time.process_time()
         run = simulate(copy.deepcopy(config))
+        drake_cpu = min(drake_cpu, time.process_time() - cpu)  # includes the build (≈ 0.05 s)
         if drake_best is None or run.stats["wall_time"] < drake_best.stats["wall_time"]:
             drake_best = run
         out = run_dde(times)
+        dde_cpu = min(dde_cpu, out["cpu_time"])
         if dde_best is None or out["wall_time"] < dde_best["wall_time"]:
             dde_best = out
     tight = copy.deepcopy(config)
@@ -232,7 +236,8 @@ def vs_jitcdde(name, duration, tmpdir, max_step=None):
           f"max_step {stats['max_step']:g} s, {stats['steps']} steps, {stats['derivative_evaluations']} "
           f"derivative evaluations; build {build:.3f} s)\n"
           f"  JiTCDDE  {dde_best['wall_time']:7.3f} s  (rtol 1e-6, atol 1e-9; compile {compile_time:.1f} s)\n"
-          f"  ratio Diagram / JiTCDDE = {ratio:.2f}\n"
+          f"  ratio Diagram / JiTCDDE = {ratio:.2f} (wall); CPU time (best of 3) Diagram {drake_cpu:.3f} s "
+          f"(with build), JiTCDDE {dde_cpu:.3f} s, ratio {drake_cpu / dde_cpu:.2f}\n"
           f"  max |q_Diagram − q_JiTCDDE| = {diff:.2e} rad\n"
           f"  max |q − q_ref| = {position_error(drake_best, ref):.2e} rad against the Diagram at accuracy "
           f"{tight.simulation.simulator.accuracy:g} ({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)",
