@@ -1,42 +1,111 @@
 """The delay block: a Drake LeafSystem with history state that outputs u(t − T(t)) (eqs. (9)–(10)).
 
 The delay profiles T(t) and their typed configs live in :mod:`teleop_drake.delay_profiles`.
+
+Per evaluation the block does one cached interval lookup and one cubic in plain Python floats
+(no numpy allocation); the Hermite coefficients of every history interval are computed once, when
+its right end is recorded (once per integrator step), and copying the history (Drake does it at
+every step) costs O(1).  Drake's integrators set the time at every derivative evaluation, which
+invalidates the output's cache whatever its declared prerequisites, so the block runs once per
+evaluation; that Python call (≈ 5 µs) is what remains of Python on the hot path.
 """
 
 import bisect
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from .delay_profiles import DelayProfile
+from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
+
+
+class _Buffer:
+    """Append-only sample storage shared by a History and its copies (interval k: samples k, k + 1)."""
+
+    __slots__ = ("t", "u", "du", "coeffs", "inv_dt")
+
+    def __init__(self):
+        self.t, self.u, self.du, self.coeffs, self.inv_dt = [], [], [], [], []
 
 
 class History:
-    """Samples (t_k, u_k, u̇_k) of a signal, oldest first; copies only the live window."""
+    """Samples (t_k, u_k, u̇_k) of a signal, oldest first, as the window [start, end) of a buffer.
+
+    ``coeffs[k]`` holds, per component, the cubic (a, b, c, d) of the Hermite interpolant on
+    [t_k, t_{k+1}] in s = (t − t_k)/(t_{k+1} − t_k), and ``inv_dt[k]`` = 1/(t_{k+1} − t_k).
+    Copies share the buffer (Drake copies abstract state at every unrestricted update, i.e. every
+    step): a copy costs O(1), and a History that is not the buffer's latest writer takes its own
+    buffer before it writes, so no copy ever sees another's samples.
+    """
 
     def __init__(self, size: int):
         self.size = size
-        self.t: list = []
-        self.u: list = []
-        self.du: list = []
+        self._buf = _Buffer()
+        self.start = 0
+        self.end = 0
+        self.hint = 0  # last interval found (a lookup hint, not part of the value)
 
     def __deepcopy__(self, memo):
-        other = History(self.size)
-        other.t, other.u, other.du = list(self.t), list(self.u), list(self.du)
+        other = History.__new__(History)
+        other.size, other._buf, other.start, other.end, other.hint = self.size, self._buf, self.start, self.end, self.hint
         return other
 
-    def append(self, t: float, u: np.ndarray, du: np.ndarray, keep_after: float) -> None:
+    def __len__(self):
+        return self.end - self.start
+
+    @property
+    def t(self) -> list:
+        """The sample times (a copy)."""
+        return self._buf.t[self.start:self.end]
+
+    def _own(self, replace_last: bool = False) -> None:
+        """Take a private buffer (live window only) unless this History may append to the shared one."""
+        buf = self._buf
+        if self.end == len(buf.t) and not replace_last and self.start < 4096:
+            return
+        new = _Buffer()
+        a, b = self.start, self.end
+        new.t, new.u, new.du = buf.t[a:b], buf.u[a:b], buf.du[a:b]
+        new.coeffs, new.inv_dt = buf.coeffs[a:max(a, b - 1)], buf.inv_dt[a:max(a, b - 1)]
+        self._buf, self.start, self.end, self.hint = new, 0, b - a, max(0, self.hint - a)
+
+    def append(self, t: float, u, du, keep_after: float) -> None:
         """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
-        if self.t and t <= self.t[-1]:
-            self.t.pop(), self.u.pop(), self.du.pop()
-        self.t.append(t)
-        self.u.append(np.array(u))
-        self.du.append(np.array(du))
+        u, du = [float(x) for x in u], [float(x) for x in du]
+        t = float(t)
+        replace = self.end > self.start and t <= self._buf.t[self.end - 1]
+        self._own(replace)
+        buf = self._buf
+        if replace:
+            self.end -= 1
+            del buf.t[self.end:], buf.u[self.end:], buf.du[self.end:]
+            del buf.coeffs[max(self.end - 1, 0):], buf.inv_dt[max(self.end - 1, 0):]
+        if self.end > self.start:
+            last = self.end - 1
+            buf.coeffs.append(hermite_coefficients(buf.t[last], buf.u[last], buf.du[last], t, u, du))
+            buf.inv_dt.append(1.0 / (t - buf.t[last]))
+        elif buf.coeffs and len(buf.coeffs) >= self.end:  # keep interval k at index k
+            del buf.coeffs[self.end:], buf.inv_dt[self.end:]
+        buf.t.append(t)
+        buf.u.append(u)
+        buf.du.append(du)
+        self.end += 1
         # Drop samples no query can reach, keeping one at or before keep_after.
-        k = bisect.bisect_right(self.t, keep_after) - 1
-        if k > 0:
-            del self.t[:k], self.u[:k], self.du[:k]
+        k = bisect.bisect_right(buf.t, keep_after, self.start, self.end) - 1
+        if k > self.start:
+            self.start = k
+            self.hint = max(self.hint, k)
+
+
+def hermite_coefficients(t0, u0, d0, t1, u1, d1) -> list:
+    """Per component, (a, b, c, d) with p(s) = a + b s + c s² + d s³ the cubic Hermite on [t0, t1]."""
+    dt = t1 - t0
+    out = []
+    for x0, x1, v0, v1 in zip(u0, u1, d0, d1):
+        m0, m1 = dt * v0, dt * v1
+        out.append((x0, m0, 3.0 * (x1 - x0) - 2.0 * m0 - m1, 2.0 * (x0 - x1) + m0 + m1))
+    return out
 
 
 def hermite(t0, u0, d0, t1, u1, d1, t):
@@ -50,8 +119,34 @@ def hermite(t0, u0, d0, t1, u1, d1, t):
             + (-2 * s3 + 3 * s2) * u1 + (s3 - s2) * dt * d1)
 
 
+def scalar_delay(profile: DelayProfile):
+    """T(t) as a plain-float function of a float t, equal to ``profile.delay`` (fast paths for the kinds
+    of :mod:`teleop_drake.delay_profiles`; any other profile is called as it is)."""
+    if type(profile) is ConstantDelay:
+        value = float(profile.value)
+        return lambda t: value
+    if type(profile) is SinusoidDelay:
+        mean, amplitude, omega, phase = profile.mean, profile.amplitude, profile.omega, profile.phase
+        sin = math.sin
+        return lambda t: mean + amplitude * sin(omega * t + phase)
+    if type(profile) is PiecewiseLinearDelay:
+        times, values = profile.times.tolist(), profile.values.tolist()
+        last = len(times)
+
+        def delay(t):
+            k = bisect.bisect_right(times, t)
+            if k == 0:
+                return values[0]
+            if k == last:
+                return values[-1]
+            t0 = times[k - 1]
+            return values[k - 1] + (t - t0) * (values[k] - values[k - 1]) / (times[k] - t0)
+        return delay
+    return lambda t: float(profile.delay(t))
+
+
 class VariableDelay(LeafSystem):
-    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), 27-28).
+    """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), (27)–(28)).
 
     Ports: input ``u`` (size m) and, if ``with_derivative``, input ``u_dot`` (m, the derivative
     of u, e.g. the velocity when u is a position) which upgrades interpolation from linear
@@ -66,8 +161,10 @@ class VariableDelay(LeafSystem):
         super().__init__()
         self.size = int(size)
         self.profile = profile
+        self._delay = scalar_delay(profile)
         self._u = self.DeclareVectorInputPort("u", self.size)
         self._du = self.DeclareVectorInputPort("u_dot", self.size) if with_derivative else None
+        self._zeros = [0.0] * self.size
         self._history = self.DeclareAbstractState(AbstractValue.Make(History(self.size)))
         self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed)
         self.DeclareVectorOutputPort("delay", 1, self._calc_delay,
@@ -76,7 +173,7 @@ class VariableDelay(LeafSystem):
         self.DeclarePerStepUnrestrictedUpdateEvent(self._record)
 
     def _derivative(self, context):
-        return self._du.Eval(context) if self._du is not None else np.zeros(self.size)
+        return self._du.Eval(context) if self._du is not None else self._zeros
 
     def _record(self, context, state):
         t = context.get_time()
@@ -84,30 +181,40 @@ class VariableDelay(LeafSystem):
         history.append(t, self._u.Eval(context), self._derivative(context), t - self.profile.h - 1e-9)
 
     def _calc_delay(self, context, output):
-        output.SetAtIndex(0, float(self.profile.delay(context.get_time())))
+        output.SetAtIndex(0, self._delay(context.get_time()))
 
     def _calc_delayed(self, context, output):
         t = context.get_time()
-        tq = t - float(self.profile.delay(t))
+        tq = t - self._delay(t)
         history = context.get_abstract_state(self._history).get_value()
-        ts = history.t
-        if not ts:
+        buf, first, end = history._buf, history.start, history.end
+        if end == first:
             output.SetFromVector(self._u.Eval(context))
             return
-        if tq <= ts[0]:
-            output.SetFromVector(history.u[0])
+        ts = buf.t
+        if tq <= ts[first]:
+            output.SetFromVector(buf.u[first])
             return
-        hermite_mode = self._du is not None
-        if tq >= ts[-1]:
-            t0, u0, d0 = ts[-1], history.u[-1], history.du[-1]
-            t1, u1 = t, self._u.Eval(context)
-            d1 = self._derivative(context)
+        if tq >= ts[end - 1]:
+            self._closing_interval(context, history, t, tq, output)
+            return
+        k = history.hint
+        if not (first <= k < end - 1 and ts[k] <= tq < ts[k + 1]):
+            k = history.hint = bisect.bisect_right(ts, tq, first, end) - 1
+        s = (tq - ts[k]) * buf.inv_dt[k]
+        if self._du is not None:
+            output.SetFromVector([a + s * (b + s * (c + s * d)) for a, b, c, d in buf.coeffs[k]])
         else:
-            k = bisect.bisect_right(ts, tq) - 1
-            t0, u0, d0 = ts[k], history.u[k], history.du[k]
-            t1, u1, d1 = ts[k + 1], history.u[k + 1], history.du[k + 1]
-        if hermite_mode:
-            output.SetFromVector(hermite(t0, u0, d0, t1, u1, d1, tq))
+            output.SetFromVector([x0 + s * (x1 - x0) for x0, x1 in zip(buf.u[k], buf.u[k + 1])])
+
+    def _closing_interval(self, context, history, t, tq, output):
+        """The query lies between the last sample and now: interpolate with the current input."""
+        last = history.end - 1
+        buf = history._buf
+        t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
+        u1 = self._u.Eval(context)
+        if self._du is not None:
+            output.SetFromVector(hermite(t0, u0, d0, t, u1, self._du.Eval(context), tq))
         else:
-            s = 0.0 if t1 <= t0 else (tq - t0) / (t1 - t0)
+            s = 0.0 if t <= t0 else (tq - t0) / (t - t0)
             output.SetFromVector((1 - s) * u0 + s * u1)
