@@ -32,7 +32,7 @@ ControllerParams.__module__ = __name__  # picklable by reference (process-pool w
 
 def _default_simulator() -> SimulatorConfig:
     # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
-    return SimulatorConfig(integration_scheme="auto", max_step_size=0.05, accuracy=1e-4, use_error_control=True)
+    return SimulatorConfig(integration_scheme="auto", max_step_size=0.1, accuracy=1e-4, use_error_control=True)
 
 
 _SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
