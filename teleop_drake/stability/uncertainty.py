@@ -201,7 +201,7 @@ def _gravity_gradient(plant, nominal, true_models, points_per_joint: int, step: 
     lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
     upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
     if n <= 2:
-        k = max(9, points_per_joint // 2)
+        k = points_per_joint
         qs = [np.array(q) for q in itertools.product(*[np.linspace(lo, hi, k) for lo, hi in zip(lower, upper)])]
     else:
         rng = np.random.default_rng(1)

@@ -31,19 +31,23 @@ def test_reduced_coordinates_match_full_model():
     expect = [ql_dot - qr_dot, -1.0 * ql_dot - 0.05 * e_l, -2.0 * qr_dot - 0.02 * e_r, pl_dot, pr_dot,
               qr_dot - vr, ql_dot - vl]
     assert np.allclose(F @ xi, expect)
-    assert np.allclose(gl @ xi, ql_dot) and np.allclose(gr @ xi, qr_dot)
+    assert np.allclose(gl @ xi, ql_dot)
+    assert np.allclose(gr @ xi, qr_dot)
 
 
 def test_theta_pairs_cover_extreme_points():
     pairs = theta_pairs(2.0, 10.0, matrix=True, n_poly=16)
     assert len(pairs) == 8 + 8  # upper half of the 16-gon (the rest are mirror images)
     for tl, tr in pairs:
-        assert np.linalg.eigvalsh(tl)[0] > 0 and np.linalg.eigvalsh(tr)[0] > 0
+        assert np.linalg.eigvalsh(tl)[0] > 0
+        assert np.linalg.eigvalsh(tr)[0] > 0
 
 
 def test_damped_frozen_certified_and_spectrum_agrees():
     res = certify(DAMPED, "frozen")
-    assert res.verdict == CERTIFIED and res.margin > 0 and res.cells
+    assert res.verdict == CERTIFIED
+    assert res.margin > 0
+    assert res.cells
     # certified => spectral abscissa < 0 at constant delays within the bounds
     for tl, tr in [(0.0, 0.0), (0.8, 0.79), (0.05, 0.6), (0.4, 0.0)]:
         assert vertex_spectra(DAMPED, tl, tr).abscissa < 0
@@ -96,18 +100,37 @@ def test_mirror_vertices_redundant():
 
 
 def test_certified_h_monotone_in_mu():
-    """|T'| <= 0 is a subset of |T'| <= 0.72: the certified h cannot shrink when mu decreases."""
-    from teleop_drake.stability.certificate import max_certified_h
-
-    d72, _, _ = max_certified_h(PAPER, "frozen", DelayBounds(), rel_tol=0.05)
-    d0, _, _ = max_certified_h(PAPER, "frozen", DelayBounds(0.8, 0.79, 0.0, 0.0), rel_tol=0.05)
-    assert d72 is not None and d0 is not None
-    assert 1e-3 < d72.h_l < 0.02  # milliseconds, against the paper's 0.8 s
-    assert d0.h_l >= d72.h_l * 0.95
+    """|T'| <= 0 is a subset of |T'| <= 0.72: what is certified at mu = 0.72 stays certified at mu = 0;
+    Table II is certified only for delays of milliseconds, against the paper's 0.8 s."""
+    assert certify(PAPER, "frozen", DelayBounds(0.004, 0.004, 0.72, 0.75)).certified
+    assert certify(PAPER, "frozen", DelayBounds(0.004, 0.004, 0.0, 0.0)).certified
+    assert not certify(PAPER, "frozen", DelayBounds(0.02, 0.02, 0.0, 0.0)).certified
 
 
 def test_h_cap_flag():
     from teleop_drake.stability.certificate import h_is_capped
 
     d = DelayBounds()
-    assert h_is_capped(d.scaled(64.0), d) and not h_is_capped(d.scaled(10.0), d) and not h_is_capped(None, d)
+    assert h_is_capped(d.scaled(64.0), d)
+    assert not h_is_capped(d.scaled(10.0), d)
+    assert not h_is_capped(None, d)
+
+
+def test_three_link_arm_frozen_verdict_agrees_with_spectrum():
+    """Any arm: the 3-DOF model's inertia range from its plant, the per-joint frozen certificate (exact
+    at every equilibrium, docs/theory.md §4) and the spectrum; certified implies spectrally stable."""
+    import os
+
+    import teleop_drake
+    from teleop_drake.arm import ArmConfig
+    from teleop_drake.stability.uncertainty import compute_uncertainty
+
+    urdf = os.path.join(os.path.dirname(teleop_drake.__file__), "models", "three_link_arm.urdf")
+    unc = compute_uncertainty(ArmConfig(model_file=urdf), points_per_joint=9)
+    assert unc.n == 3
+    g = LoopGains.symmetric(-3, -200, -0.1, -0.3)
+    res = certify(g, "frozen", unc=unc)
+    assert res.certified
+    assert vertex_spectra(g, 0.8, 0.79, unc=unc).abscissa < 0
+    with pytest.raises(ValueError, match="strength"):
+        certify(g, "global", unc=unc)

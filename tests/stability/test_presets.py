@@ -1,37 +1,39 @@
-"""The synthesised presets pass what their certificate text claims (re-run, not trusted)."""
+"""The shipped presets pass what their certificate text claims (re-run, not trusted), on the box their
+``system`` metadata names."""
 
 import pytest
 
-from teleop_drake.gains import load_gains, preset_names
+from teleop_drake.config import TeleopConfig
+from teleop_drake.gains import load_gains
 from teleop_drake.stability.certificate import certify
 from teleop_drake.stability.model import LoopGains
 from teleop_drake.stability.spectrum import vertex_spectra
 
 
-def _gains(name):
-    if name not in preset_names():
-        pytest.skip(f"preset {name} not synthesised")
-    preset = load_gains(name)
-    return preset, LoopGains.from_preset(preset)
+@pytest.mark.parametrize("name,system", [("certified", "nominal"), ("certified-uncertain", "uncertain"),
+                                         ("damped", "nominal"), ("paper", "nominal"),
+                                         ("paper-uncertain", "uncertain")])
+def test_presets_state_their_system(name, system):
+    assert load_gains(name).system == system
 
 
 def test_certified_nominal_preset():
-    preset, g = _gains("certified")
+    preset = load_gains("certified")
+    g = LoopGains.from_preset(preset)
     strength = preset.certificate.split()[0]
     assert strength in ("global", "frozen")
     assert certify(g, strength).certified
     assert vertex_spectra(g, 0.8, 0.79).abscissa < 0
 
 
-@pytest.mark.slow
-def test_certified_uncertain_preset():
-    preset, g = _gains("certified-uncertain")
-    strength = preset.certificate.split()[0]
-    assert certify(g, strength, uncertain=True).certified
-    assert vertex_spectra(g, 0.8, 0.79, uncertain=True).abscissa < 0
-
-
-def test_certified_uncertain_preset_frozen_and_spectrum():
-    _, g = _gains("certified-uncertain")
-    assert certify(g, "frozen", uncertain=True).certified
+def test_default_preset_frozen_certified_and_spectrum():
+    """The gains simulate runs: frozen certificate on the uncertain box with the norm-bounded model."""
+    preset = load_gains(TeleopConfig().gains)
+    g = LoopGains.from_preset(preset)
+    uncertain = preset.system == "uncertain"
+    assert uncertain
+    res = certify(g, "frozen", uncertain=uncertain)
+    assert res.certified
+    assert any("norm-bounded" in a for a in res.assumptions)
+    assert any("NOT covered: the gravity mismatch" in a for a in res.assumptions)
     assert vertex_spectra(g, 0.8, 0.79, uncertain=True).abscissa < 0

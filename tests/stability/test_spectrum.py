@@ -14,7 +14,8 @@ from teleop_drake.stability.spectrum import (arm_spectrum, char_matrix, dde_spec
 def test_scalar_dde_rightmost_roots_lambert_w():
     sp = dde_spectrum(np.zeros((1, 1)), [(-np.ones((1, 1)), 1.0)], N=32, structural_zero=False)
     exact = complex(lambertw(-1.0, 0))  # s exp(s) = -1
-    assert exact.real == pytest.approx(-0.3181, abs=1e-4) and abs(exact.imag) == pytest.approx(1.3372, abs=1e-4)
+    assert exact.real == pytest.approx(-0.3181, abs=1e-4)
+    assert abs(exact.imag) == pytest.approx(1.3372, abs=1e-4)
     top = sorted(sp.roots[:2], key=lambda z: z.imag)
     assert top[1] == pytest.approx(exact, abs=1e-10)
     assert top[0] == pytest.approx(exact.conjugate(), abs=1e-10)
@@ -36,7 +37,8 @@ def test_textbook_crossing_6_1726():
     w, h = _textbook_crossing()
     assert h == pytest.approx(6.1726, abs=1e-4)
     at = dde_spectrum(A, [(Ad, h)], structural_zero=False)
-    assert abs(at.abscissa) < 1e-7 and abs(abs(at.roots[0].imag) - w) < 1e-7
+    assert abs(at.abscissa) < 1e-7
+    assert abs(abs(at.roots[0].imag) - w) < 1e-7
     assert dde_spectrum(A, [(Ad, h - 0.05)], structural_zero=False).abscissa < 0
     assert dde_spectrum(A, [(Ad, h + 0.05)], structural_zero=False).abscissa > 0
 
@@ -47,9 +49,12 @@ def test_structural_zero_root_per_joint():
     z = structural_zero_vectors(g, n=1)
     assert np.allclose((a0 + a_tl + a_tr) @ z, 0)
     sp = loop_spectrum(g, 0.3, 0.5, 500.0, 500.0)
-    assert len(sp.structural) == 1 and sp.nullity0 == 1 and abs(sp.structural[0]) < 1e-9
+    assert len(sp.structural) == 1
+    assert sp.nullity0 == 1
+    assert abs(sp.structural[0]) < 1e-9
     sp2 = arm_spectrum(g, 0.3, 0.5, q2=0.7)
-    assert len(sp2.structural) == 2 and sp2.nullity0 == 2
+    assert len(sp2.structural) == 2
+    assert sp2.nullity0 == 2
     # every reported root satisfies the characteristic equation
     for s in sp.roots[:4]:
         delta, _ = char_matrix(a0, [(a_tl, 0.3), (a_tr, 0.5)], s)
@@ -64,9 +69,11 @@ def test_round_trip_only_matters():
 
 def test_table2_unstable_damped_stable():
     paper = vertex_spectra(LoopGains.symmetric(-1, -12, -1.5, -0.01), 0.8, 0.79)
-    assert paper.abscissa > 0.5 and paper.structural_ok
+    assert paper.abscissa > 0.5
+    assert paper.structural_ok
     damped = vertex_spectra(LoopGains.symmetric(-1, -50, -0.5, -0.01), 0.8, 0.79)
-    assert damped.abscissa < 0 and damped.structural_ok
+    assert damped.abscissa < 0
+    assert damped.structural_ok
 
 
 def test_table2_delay_margin_is_milliseconds():
@@ -95,7 +102,8 @@ def test_abscissa_grid_depends_on_round_trip():
     from teleop_drake.stability.spectrum import abscissa_grid
 
     grid = abscissa_grid(LoopGains.symmetric(-1, -50, -0.5, -0.01), [0.0, 0.4, 0.8], N=32)
-    assert grid.shape == (3, 3) and np.all(grid < 0)
+    assert grid.shape == (3, 3)
+    assert np.all(grid < 0)
     assert grid[0, 2] == pytest.approx(grid[1, 1], abs=1e-8) == grid[2, 0]
 
 

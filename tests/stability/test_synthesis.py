@@ -13,18 +13,25 @@ TWO = [LoopGains.symmetric(-1, -12, -1.5, -0.01), LoopGains.symmetric(-1, -50, -
 
 def test_tiny_grid_synthesis(tmp_path):
     res = synthesize(candidates=TWO, n_global=1, n_confirm=1, simulate_duration=20.0, confirm_grid=2)
-    assert res.n_candidates == 2 and res.n_spectrum_stable == 1
+    assert res.n_candidates == 2
+    assert res.n_spectrum_stable == 1
     labels = [c.gains.label() for c in res.ranked]
     assert "(-1, -12, -1.5, -0.01)" not in labels  # Table II: unstable, rejected
     best = res.best()
-    assert best is not None and best.strength in ("frozen", "global")
+    assert best is not None
+    assert best.strength in ("frozen", "global")
     assert best.spectrum_grid_max < 0  # confirmed by the spectrum
-    assert best.simulation.get("confirmed") is not None and not best.simulation["diverged"]
+    assert best.simulation.get("confirmed") is not None
+    assert not best.simulation["diverged"]
     path, js = save_synthesis(res, "tiny-test", str(tmp_path))
-    assert os.path.isfile(path) and os.path.isfile(js)
+    assert os.path.isfile(path)
+    assert os.path.isfile(js)
+    assert sorted(os.listdir(tmp_path)) == ["tiny-test.synthesis.json", "tiny-test.yaml"]  # nothing else written
     preset = load_gains(path)
     assert LoopGains.from_preset(preset) == best.gains
-    assert "certificate" in preset.certificate and "h = 0.8/0.79" in preset.certificate
+    assert preset.system == "nominal"
+    assert "certificate" in preset.certificate
+    assert "h = 0.8/0.79" in preset.certificate
 
 
 def test_grid_validation():

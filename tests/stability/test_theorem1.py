@@ -17,7 +17,8 @@ def test_table2_infeasible_with_reason(gains, uncertain):
     assert not res.margin > 1e-9
     c = 1 / (1 - 0.72) + 0.8
     assert res.c_l == pytest.approx(c)
-    assert f"{c:.4g}" in res.reason and "(2,2)" in res.reason
+    assert f"{c:.4g}" in res.reason
+    assert "(2,2)" in res.reason
 
 
 def test_block22_positive_for_random_Q():
@@ -31,7 +32,8 @@ def test_block22_positive_for_random_Q():
         pi = pi_matrix(a, a_d, Q, c)
         lam, bound = block22_lower_bound(Q, c)
         assert np.linalg.eigvalsh(pi[2:4, 2:4])[0] == pytest.approx(lam, abs=1e-9 * np.abs(pi).max())
-        assert lam >= bound - 1e-12 and bound > 0
+        assert lam >= bound - 1e-12
+        assert bound > 0
         assert np.linalg.eigvalsh(pi)[-1] > 0  # hence pi is never negative definite
 
 

@@ -26,7 +26,8 @@ def test_inertia_range_matches_closed_form():
     assert unc.lam_max == pytest.approx(ev.max(), rel=1e-6)
     assert unc.theta_nominal == pytest.approx((1 / ev.max(), 1 / ev.min()), rel=1e-6)
     # the paper's bound 0.0006 I < M < 0.031 I is valid but loose (docs/errata.md §4)
-    assert 0.0006 < unc.lam_min and unc.lam_max < 0.031
+    assert 0.0006 < unc.lam_min
+    assert unc.lam_max < 0.031
 
 
 def test_mass_box_bounds():
@@ -39,14 +40,34 @@ def test_mass_box_bounds():
     assert 0.001 < unc.delta_C < 0.003
 
 
+def closed_form_gravity_gradient(q1, q2, e1, e2, g=9.81):
+    """d(g_true - gbar)/dq for the point-mass arm (docs/errata.md §2), masses scaled by (1 + e_i)."""
+    dm1, dm2 = e1 * M1, e2 * M2
+    s1, s12 = math.sin(q1), math.sin(q1 + q2)
+    return -g * np.array([[(dm1 + dm2) * L1 * s1 + dm2 * L2 * s12, dm2 * L2 * s12],
+                          [dm2 * L2 * s12, dm2 * L2 * s12]])
+
+
+def test_gravity_gradient_matches_closed_form():
+    unc = default_uncertainty()
+    grid = np.linspace(-math.pi, math.pi, 121)
+    exact = max(np.linalg.norm(closed_form_gravity_gradient(q1, q2, e1, e2), 2)
+                for q1 in grid for q2 in grid for e1 in (-0.1, 0.1) for e2 in (-0.1, 0.1))
+    # a sample of the configurations: never above the continuum maximum, and within 1 % of it
+    assert unc.gravity_gradient <= exact * (1 + 1e-9)
+    assert unc.gravity_gradient >= 0.99 * exact
+
+
 def test_sixteen_vertices_and_beta():
     unc = default_uncertainty()
     g = LoopGains.symmetric(-1.3, -14, -1.5, -0.01)
     verts = enumerate_vertices(g, unc, uncertain=True)
-    assert len(verts) == 16 and len(set(verts)) == 16
+    assert len(verts) == 16
+    assert len(set(verts)) == 16
     assert "theta_l" in format_vertices(verts)
     lo, hi = beta_bounds(-14, unc, uncertain=True)
-    assert lo < -14 * unc.ratio[1] < -14 * unc.ratio[0] < hi < 0
+    assert lo < -14 * unc.ratio[1]
+    assert -14 * unc.ratio[0] < hi < 0
     assert beta_bounds(-14, unc, uncertain=False) == (-14, -14)
     # docs/errata.md §10: the absolute reading of delta_M admits beta > 0
     assert beta_bounds(-14, unc, uncertain=True, reading="absolute")[1] > 0
@@ -78,3 +99,63 @@ def test_mass_matrix_independent_of_first_joint():
         assert np.allclose(model.mass_matrix([q1, q2]), model.mass_matrix([0.0, q2]), atol=1e-14)
         assert np.allclose(model.coriolis_matrix([q1, q2], [0.4, -1.1]),
                            model.coriolis_matrix([0.0, q2], [0.4, -1.1]), atol=1e-14)
+
+
+def test_norm_bounded_mismatch_never_helps():
+    """The norm-bounded inputs only add admissible motions: the optimal margin cannot grow, and it
+    shrinks as the mass uncertainty grows (docs/theory.md §5.2)."""
+    from teleop_drake.stability.certificate import NormBounded, teleop_problem, theta_pairs
+    from teleop_drake.stability.lmi import solve_lk
+
+    g = LoopGains.symmetric(-10, -200, -0.5, -0.01)
+    unc = default_uncertainty()
+    pairs = theta_pairs(*unc.theta_uncertain, matrix=False)
+    margins = []
+    for nb in (None, NormBounded(0.02, unc.delta_C), NormBounded(0.2, unc.delta_C)):
+        r = solve_lk(teleop_problem(g, DelayBounds(), pairs, [-200.0], [-200.0], n=1, nb=nb))
+        margins.append(r.margin if r.certified else 0.0)
+    assert margins[0] > 0
+    assert margins[1] <= margins[0] * (1 + 1e-6)
+    assert margins[2] < margins[1]
+
+
+def test_sublevel_set_bounds_the_speed():
+    """On {zeta^T P zeta <= c*} no point has theta_max |p_i| above v_max, and the bound is attained
+    (docs/theory.md §5.3): random points of the ellipsoid and its analytic maximiser, for a random P
+    in scaled coordinates."""
+    import types
+
+    from teleop_drake.stability.certificate import velocity_sublevel
+    from teleop_drake.stability.model import IDX, ZETA
+
+    rng = np.random.default_rng(4)
+    n, nz = 2, len(ZETA)
+    A = rng.normal(size=(nz, nz))
+    P_small = A @ A.T + 0.5 * np.eye(nz)
+    scale = np.ones(9)
+    scale[IDX["p_l"]] = scale[IDX["p_r"]] = 1 / 300.0
+    res = types.SimpleNamespace(P=P_small, scale=scale)
+    unc = default_uncertainty()
+    sub = velocity_sublevel(res, LoopGains.symmetric(-3, -200, -0.1, -0.3), unc, n)
+    # the ellipsoid in original coordinates: zeta = D zeta_tilde, zeta_tilde^T (P (x) I) zeta_tilde <= c*
+    D = np.kron(scale[:nz], np.ones(n))
+    Pt = np.kron(P_small, np.eye(n))
+    L = np.linalg.cholesky(Pt)
+    theta_max = unc.theta_uncertain[1]
+    x = rng.normal(size=(4000, nz * n))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    zt = np.sqrt(sub["c_star"]) * np.linalg.solve(L.T, x.T).T
+    z = zt * D
+    speeds = [theta_max * np.linalg.norm(z[:, IDX[k] * n:(IDX[k] + 1) * n], axis=1).max() for k in ("p_l", "p_r")]
+    assert max(speeds) <= unc.v_max * (1 + 1e-9)
+    best = 0.0
+    Pinv = np.linalg.inv(Pt)
+    for k in ("p_l", "p_r"):
+        i = IDX[k] * n
+        blk = Pinv[i:i + n, i:i + n]
+        w, V = np.linalg.eigh(blk)
+        e = np.zeros(nz * n)
+        e[i:i + n] = V[:, -1]
+        zt_star = np.sqrt(sub["c_star"]) * Pinv @ e / np.sqrt(e @ Pinv @ e)
+        best = max(best, theta_max * np.linalg.norm((zt_star * D)[i:i + n]))
+    assert best == pytest.approx(unc.v_max, rel=1e-9)
