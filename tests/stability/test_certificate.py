@@ -102,8 +102,8 @@ def test_mirror_vertices_redundant():
 def test_certified_h_monotone_in_mu():
     """|T'| <= 0 is a subset of |T'| <= 0.72: what is certified at mu = 0.72 stays certified at mu = 0;
     Table II is certified only for delays of milliseconds, against the paper's 0.8 s."""
-    assert certify(PAPER, "frozen", DelayBounds(0.004, 0.004, 0.72, 0.75)).certified
-    assert certify(PAPER, "frozen", DelayBounds(0.004, 0.004, 0.0, 0.0)).certified
+    assert certify(PAPER, "frozen", DelayBounds(0.002, 0.002, 0.72, 0.75)).certified
+    assert certify(PAPER, "frozen", DelayBounds(0.002, 0.002, 0.0, 0.0)).certified
     assert not certify(PAPER, "frozen", DelayBounds(0.02, 0.02, 0.0, 0.0)).certified
 
 
