@@ -1,10 +1,12 @@
-"""Performance figures of the stability toolchain (issue 3, Performance).
+"""Performance figures of the stability toolchain (docs/theory.md §2, §6).
 
 Targets: one 16-vertex Theorem 1 check < 0.5 s; one correct-certificate feasibility at the paper's
 bounds < 5 s; the spectrum at one delay pair < 1 s; synthesis < 10 min.  Prints measured figures
-(best of ``--repeat`` warm runs; the first call pays for imports and the uncertainty box).
+(best of ``--repeat`` warm runs; the first call pays for imports and the uncertainty box) and the
+machine's load (the machine may be shared).  ``--literature`` also runs
+``teleop-drake stability benchmark`` (textbook problem per functional, teleoperator margins).
 
-    python benchmarks/bench_stability.py [--repeat 3] [--synthesis]
+    python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature]
 """
 
 from __future__ import annotations
@@ -43,7 +45,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--synthesis", action="store_true", help="also time a full synthesis (minutes)")
+    ap.add_argument("--literature", action="store_true", help="also run the literature benchmark (minutes)")
     args = ap.parse_args(argv)
+    from teleop_drake.stability.benchmark import machine_note
+
+    print(machine_note())
     t = time.perf_counter()
     compute_uncertainty()
     print(f"uncertainty box from the MultibodyPlant (37 configurations): {time.perf_counter() - t:.2f} s")
@@ -55,8 +61,14 @@ def main(argv=None) -> int:
         ("certificate frozen, nominal, damped, paper bounds", lambda: certify(DAMPED, "frozen"), 5.0),
         ("certificate frozen, uncertain, damped, paper bounds", lambda: certify(DAMPED, "frozen", uncertain=True), 5.0),
         ("certificate global 2x2, nominal, (-10,-200,-0.5,-0.01)", lambda: certify(STRONG, "global"), 5.0),
-        ("certificate global 2x2, uncertain, (-10,-200,-0.5,-0.01)",
+        ("certificate global 2x2, uncertain norm-bounded, (-10,-200,-0.5,-0.01)",
          lambda: certify(STRONG, "global", uncertain=True), 5.0),
+        ("certificate global 2x2, uncertain scalar-beta, (-10,-200,-0.5,-0.01)",
+         lambda: certify(STRONG, "global", uncertain=True, uncertainty="scalar-beta"), 5.0),
+        ("certificate frozen, nominal, damped, wirtinger", lambda: certify(DAMPED, "frozen", functional="wirtinger"),
+         5.0),
+        ("certificate global 2x2, nominal, (-10,-200,-0.5,-0.01), wirtinger",
+         lambda: certify(STRONG, "global", functional="wirtinger"), 5.0),
         ("spectrum at T = (0.8, 0.79), nominal (4 vertices)", lambda: vertex_spectra(PAPER, 0.8, 0.79), 1.0),
         ("spectrum at T = (0.8, 0.79), uncertain (16 vertices)",
          lambda: vertex_spectra(PAPER_U, 0.8, 0.79, uncertain=True), 1.0),
@@ -67,12 +79,16 @@ def main(argv=None) -> int:
         verdict = getattr(out, "verdict", None) or f"abscissa {out.abscissa:.4g}"
         flag = "ok" if sec < target else "OVER"
         print(f"{name:60s} {sec:8.3f} {target:7.1f}  {flag:4s} {verdict}", flush=True)
+    if args.literature:
+        from teleop_drake.stability.benchmark import run_benchmark
+
+        run_benchmark(log=print)
     if args.synthesis:
         from teleop_drake.stability.synthesis import synthesize
 
         for uncertain in (False, True):
             t = time.perf_counter()
-            res = synthesize(uncertain=uncertain)
+            res = synthesize(uncertain=uncertain, simulate_duration=60.0)
             best = res.best()
             print(f"synthesis ({'uncertain' if uncertain else 'nominal'}): {time.perf_counter() - t:.1f} s "
                   f"(target 600 s), {res.n_candidates} candidates, best "

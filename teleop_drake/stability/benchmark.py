@@ -6,7 +6,7 @@
    functional (no exact limit is known there; the constant-delay limit bounds them all).
 2. The teleoperator at frozen inertia with constant delays: certified round trip h_l + h_r (h_l = h_r)
    against the exact frozen-inertia spectral margin, for the printed Table II gains and for a set whose
-   margin is of the order of seconds.
+   margin is about a second.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import time
 TEXTBOOK_A = [[-2.0, 0.0], [0.0, -0.9]]
 TEXTBOOK_AD = [[-1.0, 0.0], [-1.0, -1.0]]
 TEXTBOOK_MUS = (0.1, 0.5, 0.8)
-#: the printed Table II gains and a set found by scanning (f22, f23, f24) whose frozen-inertia
-#: constant-delay margin is about 1.5 s (docs/theory.md §6)
+#: the printed Table II gains and a set found by scanning (f21, f22, f23, f24) whose frozen-inertia
+#: constant-delay margin is about 0.9 s (docs/theory.md §6)
 TELEOP_SETS = {"Table II": (-1.0, -12.0, -1.5, -0.01), "seconds margin": (-0.1, -100.0, -0.02, -0.3)}
 
 
@@ -87,7 +87,7 @@ def teleop_rows(functionals, max_depth: int = 6, rel_tol: float = 0.01, log=None
             sec = time.perf_counter() - t
             cert = (d.h_l + d.h_r) if d else 0.0
             rows.append({"problem": f"teleoperator {label}", "gains": list(g), "functional": fn,
-                         "exact_round_trip": tau, "certified_round_trip": cert, "share": cert / tau,
+                         "exact_round_trip": tau, "worst_theta": theta_worst, "certified_round_trip": cert, "share": cert / tau,
                          "cells": len(res.cells) if res else 0, "solves": solves, "seconds": sec})
             say(f"    {fn:20s} certified round trip {1000 * cert:9.2f} ms = {100 * cert / tau:5.1f} % "
                 f"({len(res.cells) if res else 0} theta cells, {solves} certificate runs, {sec:.1f} s)")

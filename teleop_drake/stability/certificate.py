@@ -142,13 +142,14 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
 
     sel_vl, sel_vr = pad(selector(["v_l"], n)), pad(selector(["v_r"], n))
     sel_etal, sel_etar = pad(selector(["eta_l"], n)), pad(selector(["eta_r"], n))
-    if constant:
-        rates_l = rates_r = [0.0]
-    elif fn.kind == "jensen":
+    if fn.kind == "jensen":
+        constant = False  # the Jensen functional covers every T(t) in [0, h], constant delays included
         # mu = 0 makes Clarabel fail numerically on the Jensen problem; certifying the slightly
         # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
         mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
         rates_l, rates_r = [-mu_l, mu_l], [-mu_r, mu_r]
+    elif constant:
+        rates_l = rates_r = [0.0]
     else:
         rates_l = [0.0] if delays.mu_l == 0 else [-delays.mu_l, delays.mu_l]
         rates_r = [0.0] if delays.mu_r == 0 else [-delays.mu_r, delays.mu_r]

@@ -182,6 +182,10 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     delays = delays or DelayBounds()
     unc = unc or default_uncertainty()
     say = log or (lambda *_: None)
+    if unc.n != 2 and simulate_duration > 0:
+        # the scenario-2 confirmation run is the 2-DOF scenario; other arms are confirmed by the spectrum
+        say(f"n = {unc.n}: scenario-2 simulation confirmation skipped (spectrum confirmation only)")
+        simulate_duration = 0.0
     cands = list(candidates) if candidates is not None else candidate_grid(grid)
     stable = []
     for g in cands:
