@@ -72,7 +72,9 @@ class Candidate:
         sim_txt = (f"scenario-2 simulation {sim.get('duration', 0):g} s: {sim.get('verdict', 'not run')}, "
                    f"final |e| {sim.get('final_error_max', float('nan')):.2g} rad, final |q_dot| "
                    f"{sim.get('final_speed_max', float('nan')):.2g} rad/s") if sim else "simulation: not run"
-        return (f"{self.strength} certificate ({'uncertain, relative delta_M reading' if uncertain else 'nominal'}) at "
+        box = ("uncertain masses, matrix mismatch as norm-bounded inputs, gravity mismatch not covered"
+               if uncertain else "nominal")
+        return (f"{self.strength} certificate ({box}) at "
                 f"h = {delays.h_l:g}/{delays.h_r:g}, mu = {delays.mu_l:g}/{delays.mu_r:g}, margin {self.margin:.3g}; "
                 f"spectral abscissa at the bounds {self.abscissa:.4g} 1/s, max over the constant-delay grid "
                 f"{self.spectrum_grid_max:.4g} 1/s; {sim_txt} (teleop-drake stability synthesize)")
