@@ -452,6 +452,9 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
     if strength == "frozen":
         out.append("frozen inertia: theta_l = theta_r inside each cell (slow inertia variation, "
                    "linearisation at every equilibrium), not arbitrary motion")
+        if uncertain and unc.n > 1:
+            out.append("per-joint scalar analysis: with uncertain masses the two arms' inverse inertias differ at an "
+                       "equilibrium and need not commute (a stated simplification; exact for the nominal system)")
     elif strength == "global-scalar":
         out.append("per-joint scalar analysis: the n x n inverse inertias are treated as scalars")
     if not uncertain:

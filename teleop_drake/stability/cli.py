@@ -296,7 +296,7 @@ def cmd_check(args) -> int:
             inconclusive = inconclusive or r.verdict == "numerically inconclusive"
         if inp.n != 2 and args.strength == "all":
             msg = (f"global (common-matrix) certificate: not implemented for n = {inp.n} (the non-commuting "
-                   "inverse inertias, docs/theory.md §3); the frozen verdict is exact per joint at every equilibrium")
+                   "inverse inertias, docs/theory.md §3); the verdict rests on the frozen certificate")
             doc["certificate"]["global"] = {"verdict": "not run", "detail": msg}
             lines.append(msg)
     if "spectrum" in methods:
