@@ -393,6 +393,8 @@ def cmd_synthesize(args) -> int:
     fn = parse_functional(args.functional)
     if not (math.isfinite(args.sim_duration) and args.sim_duration >= 0):
         raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
+    if not (isinstance(args.refine, int) and 0 <= args.refine <= 50):
+        raise ConfigError("--refine", f"must be an integer 0..50, got {args.refine!r}")
     if args.name is not None and (not args.name or os.sep in args.name):
         raise ConfigError("--name", f"must be a plain file name, got {args.name!r}")
     out_dir = _check_out_dir(args.out or default_preset_dir())
@@ -408,6 +410,18 @@ def cmd_synthesize(args) -> int:
         log = None if args.json else (lambda s, system=system: print(f"[{system}] {s}", flush=True))
         res = synthesize(inp.delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
                          n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn)
+        refined = None
+        if args.refine > 0:
+            from .synthesis import refine_best
+
+            grid_best = res.best()
+            refined = refine_best(res, args.refine, args.sim_duration, unc=inp.unc, log=log)
+            if refined is not None:
+                doc.setdefault("refined", {})[system] = {"grid_best": grid_best.as_dict(), "refined": refined.as_dict()}
+                lines.append(f"[{system}] alternating refinement from {grid_best.gains.label()}: margin "
+                             f"{grid_best.margin:.4g} -> {refined.margin:.4g}, abscissa {grid_best.abscissa:.4g} -> "
+                             f"{refined.abscissa:.4g} 1/s, constant-delay grid max {refined.spectrum_grid_max:.4g}, "
+                             f"simulation {refined.simulation.get('verdict', 'skipped')}")
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
         if args.name and len(systems) > 1:
             name = f"{args.name}-{system}"
@@ -467,6 +481,9 @@ def register(subparsers) -> None:
     syn.add_argument("--name", help="preset name (default certified / certified-uncertain)")
     syn.add_argument("--functional", default="jensen", help="jensen | wirtinger | bessel-legendre:N")
     syn.add_argument("--quick", action="store_true", help="a small grid")
+    syn.add_argument("--refine", type=int, default=0,
+                     help="alternating convex iterations (asymmetric local/remote gains) from the grid's best "
+                          "global set (docs/theory.md §7; default 0 = grid only)")
     syn.add_argument("--exhaustive", action="store_true",
                      help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")

@@ -261,6 +261,8 @@ class _Compiled:
     psd: list           # (terms, dim, with_margin): sum(terms) >= t I if with_margin else >= 0
     trace: list         # variable names in the trace normalisation
     functional: str
+    trace_rhs: float = 1.0
+    bounds: list = dc.field(default_factory=list)  # (scalar variable name, lo, hi)
 
 
 def _shift(a, ncols):
@@ -502,8 +504,15 @@ def _solve_direct(comp: _Compiled, solver_opts):
             if a == c:
                 row[v.offset + j] = v.block  # trace of V (x) I_block
     blocks.append(sp.csr_matrix(row[None, :]))
-    bvec.append(np.array([1.0]))
+    bvec.append(np.array([comp.trace_rhs]))
     cones.append(clarabel.NonnegativeConeT(1))
+    for name, lo, hi in comp.bounds:  # lo <= x <= hi for scalar variables: x - lo >= 0, hi - x >= 0
+        j = comp.variables[name].offset
+        rows = np.zeros((2, nvar))
+        rows[0, j], rows[1, j] = -1.0, 1.0
+        blocks.append(sp.csr_matrix(rows))
+        bvec.append(np.array([-lo, hi]))
+        cones.append(clarabel.NonnegativeConeT(2))
 
     def assemble(terms, dim, psd_small):
         nsv = dim * (dim + 1) // 2
@@ -776,3 +785,54 @@ def textbook_problem(A, Ad, h: float, mu: float = 0.0, functional="jensen", cons
             vertices.append(LKVertex(F, [ch], f"T'={r:g}" + ("" if T is None else f", T={T:g}")))
     return LKProblem(E=E, vertices=vertices, h=[float(h)], name="textbook", functional=fn,
                      constant=bool(constant))
+
+
+def gain_step(problem: LKProblem, scale, values: dict, gain_maps: list, bounds: list,
+              solver_opts: dict | None = None):
+    """The gain half of an alternating (P-K) iteration (docs/theory.md §7): with P fixed at the value of
+    a previous certificate, the Jensen LMIs are affine in the gains, F(g) = F_const + sum_k g_k F_k, so
+    max t over (g, S, R, multipliers) s.t. Phi_v(g) <= -t I, tr S + tr R <= 1 - tr P, g in its box, is
+    an SDP.  ``gain_maps``: per vertex (F_const, [F_k]) in the problem's original coordinates;
+    ``bounds``: (lo, hi) per gain.  Returns (t, gains) or (None, None).  The previous certificate's
+    (S, R, multipliers, gains) is feasible here, so t does not decrease."""
+    from ._blas import single_thread_blas
+
+    if problem.functional.kind != "jensen":
+        raise ConfigError("functional", "the alternating gain step is implemented for the Jensen functional")
+    E, vertices = _scale_problem(problem, scale)
+    d = None if scale is None else np.kron(np.asarray(scale, dtype=float), np.ones(problem.block))
+    comp = _compile(problem, E, vertices)
+    P = np.kron(values["P"], np.eye(problem.block)) if problem.block > 1 else values["P"]
+    nz = P.shape[0]
+    PE = P @ E
+    comp.variables.pop("P")
+    comp.variables["one"] = _Var("one", 1, 1, nz, True)
+    ng = len(bounds)
+    for k in range(ng):
+        comp.variables[f"g{k}"] = _Var(f"g{k}", 1, 1, nz, True)
+    zeta_idx = np.argmax(np.abs(problem.E), axis=1)
+    D = None if d is None else np.diag(d)
+    dz_inv = None if d is None else np.diag(1.0 / d[zeta_idx])
+
+    def tr(Fm):
+        return Fm if d is None else dz_inv @ Fm @ D
+
+    new_lmis = []
+    for (terms, dim), (F_const, F_ks) in zip(comp.lmis, gain_maps):
+        rest = [t for t in terms if t.var != "P"]
+        gterms = [_Term("one", PE, tr(F_const), 1.0, True)]
+        gterms += [_Term(f"g{k}", PE, tr(Fk), 1.0, True) for k, Fk in enumerate(F_ks)]
+        new_lmis.append((gterms + rest, dim))
+    comp.lmis = new_lmis
+    comp.psd = [c for c in comp.psd if c[0][0].var != "P"]
+    comp.trace = [n for n in comp.trace if n != "P"]
+    comp.trace_rhs = max(1.0 - float(np.trace(values["P"])), 1e-6)
+    comp.bounds = [("one", 1.0, 1.0)] + [(f"g{k}", lo, hi) for k, (lo, hi) in enumerate(bounds)]
+    opts = {"max_iter": 400}
+    opts.update(solver_opts or {})
+    with single_thread_blas():
+        status, sol = _solve_direct(comp, opts)
+    if sol is None:
+        return None, None
+    t, vals = sol
+    return t, [float(vals[f"g{k}"][0, 0]) for k in range(ng)]

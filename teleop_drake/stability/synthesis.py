@@ -39,7 +39,7 @@ DEFAULT_GRID = {
     "coupling": (-0.1, -0.25, -0.5, -1.0),
     "integral": (-0.01, -0.03, -0.1, -0.3),
 }
-STRENGTH_RANK = {"global": 2, "frozen": 1, "none": 0}
+STRENGTH_RANK = {"global": 3, "global-scalar": 2, "frozen": 1, "none": 0}
 
 
 @dc.dataclass
@@ -217,17 +217,17 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     pool += [c for c in frozen[:n_global] if c not in pool]
     n_glob = 0
     for c in pool:
-        r = certify(c.gains, "global" if unc.n == 2 else "global-scalar", delays, uncertain, unc=unc,
-                    functional=functional)
+        sname = "global" if unc.n == 2 else "global-scalar"
+        r = certify(c.gains, sname, delays, uncertain, unc=unc, functional=functional)
         c.global_ = r.as_dict()
         if r.certified:
-            c.strength, c.margin = "global", r.margin
+            c.strength, c.margin = sname, r.margin
             n_glob += 1
     say(f"global certificate: {n_glob}/{len(pool)} tried certified")
     ranked = sorted(frozen, key=Candidate.sort_key)
     # confirm the best of each strength
     to_confirm = []
-    for strength in ("global", "frozen"):
+    for strength in ("global", "global-scalar", "frozen"):
         to_confirm += [c for c in ranked if c.strength == strength][:n_confirm]
     for c in to_confirm:
         c.spectrum_grid_max = confirm_spectrum(c.gains, delays, uncertain, n_grid=confirm_grid, unc=unc)
@@ -270,3 +270,110 @@ def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str):
         json.dump(result.as_dict(), f, indent=2, default=str)
     os.replace(tmp, json_path)
     return preset_path, json_path
+
+
+def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc):
+    """The Jensen global certificate's LK problem (nominal or norm-bounded uncertain; docs/theory.md §3, §5.2)."""
+    from .certificate import NormBounded, teleop_problem, theta_pairs
+
+    th_min, th_max = unc.theta_range(uncertain)
+    matrix = unc.n == 2
+    nb = None
+    if uncertain:
+        eps = unc.mass_fraction
+        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+    return teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix), [gains.local[1]], [gains.remote[1]],
+                          n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb)
+
+
+def _as_vector(g: LoopGains):
+    return np.array(list(g.local) + list(g.remote), dtype=float)
+
+
+def _from_vector(x) -> LoopGains:
+    return LoopGains(tuple(float(v) for v in x[:4]), tuple(float(v) for v in x[4:]))
+
+
+def refine_alternating(start: LoopGains, delays: DelayBounds | None = None, uncertain: bool = False, unc=None,
+                       iterations: int = 6, box: float = 3.0, log=None):
+    """Synthesis beyond the grid (docs/theory.md §7): asymmetric local/remote gains by alternating convex
+    steps started from ``start`` (e.g. the grid's best), for the Jensen global certificate.
+
+    Step A: gains fixed, (P, S, R) by :func:`.lmi.solve_lk` (re-verified in double precision).
+    Step B: P fixed, the LMIs are affine in the eight gains: :func:`.lmi.gain_step` maximises the same
+    margin t over gains, S, R within the box [box g0, g0 / box] (signs kept).  Each step's answer is
+    feasible for the next, so t does not decrease (up to the solver's accuracy; the first certificate's
+    coordinate scaling is kept, since t depends on it).  Returns a list of (LoopGains, certified margin)
+    per certified iterate, in iteration order."""
+    from .lmi import gain_step, solve_lk
+
+    delays = delays or DelayBounds()
+    unc = unc or default_uncertainty()
+    say = log or (lambda *_: None)
+    x0 = _as_vector(start)
+    bounds = [(min(box * v, v / box), max(box * v, v / box)) for v in x0]
+    g = start
+    history = []
+    scale0 = None
+    for it in range(iterations):
+        prob = _global_problem(g, delays, uncertain, unc)
+        if scale0 is not None:  # the margin t depends on the coordinates: keep the first certificate's
+            prob.scalings = [scale0] + [sc for sc in prob.scalings if not np.array_equal(sc, scale0)]
+        res = solve_lk(prob)
+        if res.certified and scale0 is None:
+            scale0 = res.scale
+        if not res.certified:
+            say(f"iteration {it}: {g.label()} not certified ({res.verdict}); stop")
+            break
+        history.append((g, res.margin))
+        say(f"iteration {it}: {g.label()} certified, margin {res.margin:.4g}")
+        x = _as_vector(g)
+        base = [v.F for v in prob.vertices]
+        Fk = []
+        for k in range(8):
+            xe = x.copy()
+            xe[k] += 1.0 if abs(x[k]) < 1 else 0.1 * abs(x[k])
+            step = xe[k] - x[k]
+            pk = _global_problem(_from_vector(xe), delays, uncertain, unc)
+            Fk.append([(vk.F - b0) / step for vk, b0 in zip(pk.vertices, base)])
+        maps = []
+        for j, b0 in enumerate(base):
+            F_ks = [Fk[k][j] for k in range(8)]
+            maps.append((b0 - sum(x[k] * F_ks[k] for k in range(8)), F_ks))
+        t_b, x_new = gain_step(prob, res.scale, {"P": res.P}, maps, bounds)
+        if x_new is None:
+            say(f"iteration {it}: gain step failed; stop")
+            break
+        say(f"iteration {it}: gain step margin {t_b:.4g}")
+        if np.allclose(x_new, x, rtol=1e-4, atol=1e-9):
+            break
+        g = _from_vector(x_new)
+    return history
+
+
+def refine_best(result: SynthesisResult, iterations: int = 6, simulate_duration: float = 60.0, unc=None, log=None):
+    """Refine the grid's best set (global strength) by :func:`refine_alternating` and confirm the result
+    like the grid's sets (spectrum grid, scenario-2 run).  Returns a Candidate or None; it is also put
+    first in ``result.ranked`` when it is confirmed and its margin beats the grid's best."""
+    best = result.best()
+    if best is None or best.strength not in ("global", "global-scalar"):
+        return None
+    unc = unc or default_uncertainty()
+    hist = refine_alternating(best.gains, result.delays, result.uncertain, unc, iterations=iterations, log=log)
+    if not hist:
+        return None
+    g, margin = max(hist, key=lambda h: h[1])
+    if g == best.gains:
+        return None
+    c = Candidate(g, vertex_spectra(g, result.delays.h_l, result.delays.h_r, result.uncertain, unc=unc).abscissa,
+                  strength=best.strength, margin=margin)
+    c.spectrum_grid_max = confirm_spectrum(g, result.delays, result.uncertain, unc=unc)
+    if simulate_duration > 0 and unc.n == 2:
+        try:
+            c.simulation = confirm_by_simulation(g, result.uncertain, simulate_duration, delays=result.delays)
+        except Exception as exc:  # the simulation core is another module: report, do not crash
+            c.simulation = {"confirmed": False, "error": f"{type(exc).__name__}: {exc}"}
+    ok = c.spectrum_grid_max < 0 and (simulate_duration <= 0 or unc.n != 2 or c.simulation.get("confirmed"))
+    if ok and margin > best.margin:
+        result.ranked.insert(0, c)
+    return c

@@ -37,3 +37,18 @@ def test_tiny_grid_synthesis(tmp_path):
 def test_grid_validation():
     with pytest.raises(ValueError, match="grid.damping"):
         candidate_grid({"position": (-1,), "damping": (), "coupling": (-1,), "integral": (-1,)})
+
+
+def test_alternating_refinement_never_lowers_the_margin():
+    """docs/theory.md §7: each step's solution is feasible for the next, so the re-verified margin of the
+    global certificate does not decrease, and the gains leave the symmetric grid (local != remote)."""
+    from teleop_drake.stability.synthesis import refine_alternating
+
+    start = LoopGains.symmetric(-3, -200, -0.1, -0.3)
+    hist = refine_alternating(start, iterations=3)
+    margins = [m for _, m in hist]
+    assert len(margins) >= 2
+    assert all(b >= a * (1 - 1e-6) for a, b in zip(margins, margins[1:]))  # iteration order
+    assert margins[-1] > margins[0]
+    best = max(hist, key=lambda h: h[1])[0]
+    assert best.local != best.remote
