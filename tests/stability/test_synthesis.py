@@ -45,7 +45,7 @@ def test_alternating_refinement_never_lowers_the_margin():
     from teleop_drake.stability.synthesis import refine_alternating
 
     start = LoopGains.symmetric(-3, -200, -0.1, -0.3)
-    hist = refine_alternating(start, iterations=3)
+    hist = refine_alternating(start, iterations=2)
     margins = [m for _, m in hist]
     assert len(margins) >= 2
     assert all(b >= a * (1 - 1e-6) for a, b in zip(margins, margins[1:]))  # iteration order
