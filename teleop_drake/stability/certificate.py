@@ -341,7 +341,6 @@ def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBou
     (docs/theory.md §2).  Returns (DelayBounds certified or None, CertificateResult or None, solves).
     The search stops at ``max_factor`` times the given bounds: a result equal to that cap means
     "certified at least up to here" (see :func:`h_is_capped`)."""
-    from .lmi import bisect_h  # noqa: F401  (same bracketing logic, on whole certificates)
 
     delays = delays or DelayBounds()
     cache = {}

@@ -764,7 +764,7 @@ def textbook_problem(A, Ad, h: float, mu: float = 0.0, functional="jensen", cons
         raise ConfigError("mu", "a constant delay has mu = 0")
     two = fn.kind != "jensen" and not constant
     n = A.shape[0]
-    eye, zero = np.eye(n), np.zeros((n, n))
+    eye = np.eye(n)
     blocks = 3 if two else 2
 
     def sel(j):
