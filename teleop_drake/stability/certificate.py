@@ -142,13 +142,14 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
 
     sel_vl, sel_vr = pad(selector(["v_l"], n)), pad(selector(["v_r"], n))
     sel_etal, sel_etar = pad(selector(["eta_l"], n)), pad(selector(["eta_r"], n))
-    if constant:
-        rates_l = rates_r = [0.0]
-    elif fn.kind == "jensen":
+    if fn.kind == "jensen":
+        constant = False  # the Jensen functional covers every T(t) in [0, h], constant delays included
         # mu = 0 makes Clarabel fail numerically on the Jensen problem; certifying the slightly
         # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
         mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
         rates_l, rates_r = [-mu_l, mu_l], [-mu_r, mu_r]
+    elif constant:
+        rates_l = rates_r = [0.0]
     else:
         rates_l = [0.0] if delays.mu_l == 0 else [-delays.mu_l, delays.mu_l]
         rates_r = [0.0] if delays.mu_r == 0 else [-delays.mu_r, delays.mu_r]
@@ -340,7 +341,6 @@ def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBou
     (docs/theory.md §2).  Returns (DelayBounds certified or None, CertificateResult or None, solves).
     The search stops at ``max_factor`` times the given bounds: a result equal to that cap means
     "certified at least up to here" (see :func:`h_is_capped`)."""
-    from .lmi import bisect_h  # noqa: F401  (same bracketing logic, on whole certificates)
 
     delays = delays or DelayBounds()
     cache = {}
@@ -451,6 +451,9 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
     if strength == "frozen":
         out.append("frozen inertia: theta_l = theta_r inside each cell (slow inertia variation, "
                    "linearisation at every equilibrium), not arbitrary motion")
+        if uncertain and unc.n > 1:
+            out.append("per-joint scalar analysis: with uncertain masses the two arms' inverse inertias differ at an "
+                       "equilibrium and need not commute (a stated simplification; exact for the nominal system)")
     elif strength == "global-scalar":
         out.append("per-joint scalar analysis: the n x n inverse inertias are treated as scalars")
     if not uncertain:
