@@ -66,6 +66,7 @@ def main() -> None:
         ("status_boot", p.Status(p.STATUS_BOOT, 0, 0, 17), 0),
         ("status_watchdog", p.Status(p.STATUS_WATCHDOG, p.FLAG_WATCHDOG, 100, 2000000000), 42),
         ("status_imu_fault", p.Status(p.STATUS_IMU_FAULT, p.FLAG_IMU_FAULT, 0x0002, 3000000000), 128),
+        ("status_rx_errors", p.Status(p.STATUS_RX_ERRORS, p.FLAG_ENABLED, 3, 123456), 7),
     ]
     for name, msg, seq in good:
         lines.append(frame_ok(name, msg, seq))

@@ -8,7 +8,9 @@
  *  - watchdog: while enabled, no valid COMMAND for WATCHDOG_MS (100 ms) -> motors off,
  *    STATUS(watchdog); the host must send ENABLE again;
  *  - the AVR hardware watchdog resets the board if the loop hangs (motors off at reset);
- *  - STATUS(boot) at start, so the host can see a reset mid-run.
+ *  - STATUS(boot) at start, so the host can see a reset mid-run;
+ *  - STATUS(rx-errors) with the count of bad frames received (CRC, length, payload errors) when
+ *    it changes, at most every RX_REPORT_MS (100 ms).
  * Frames are encoded and decoded by frame_codec.c, the same C the host test builds.
  * Wire protocol: hardware/PROTOCOL.md.
  */
@@ -25,6 +27,7 @@
 #define SAMPLE_PERIOD_US 2000UL /* 500 Hz */
 #endif
 #define WATCHDOG_MS 100UL
+#define RX_REPORT_MS 100UL
 #define N_LINKS 2
 
 /* MPU6050 registers */
@@ -51,6 +54,8 @@ static int16_t duty_limit = FC_DUTY_FULL_SCALE;
 static int16_t duty[N_LINKS];
 static unsigned long last_command_ms;
 static unsigned long next_sample_us;
+static uint32_t reported_rx_errors;
+static unsigned long last_rx_report_ms;
 
 static uint8_t flags(void)
 {
@@ -208,6 +213,7 @@ void setup(void)
     for (i = 0; i < N_LINKS; ++i) imu_init(IMU_ADDR[i]);
     fc_decoder_init(&decoder);
     send_status(FC_STATUS_BOOT, 0);
+    last_rx_report_ms = millis() - RX_REPORT_MS;
     next_sample_us = micros() + SAMPLE_PERIOD_US;
     wdt_enable(WDTO_250MS);
 }
@@ -221,6 +227,14 @@ void loop(void)
         if (n > (int)sizeof chunk) n = sizeof chunk;
         n = (int)Serial.readBytes(chunk, (size_t)n);
         fc_decoder_feed(&decoder, chunk, (size_t)n, on_frame, NULL);
+    }
+    {
+        uint32_t errors = decoder.crc_errors + decoder.length_errors + decoder.payload_errors;
+        if (errors != reported_rx_errors && (unsigned long)(millis() - last_rx_report_ms) >= RX_REPORT_MS) {
+            reported_rx_errors = errors;
+            last_rx_report_ms = millis();
+            send_status(FC_STATUS_RX_ERRORS, (uint16_t)errors);
+        }
     }
     if (enabled && (unsigned long)(millis() - last_command_ms) > WATCHDOG_MS) {
         motors_off();

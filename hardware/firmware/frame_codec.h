@@ -37,6 +37,7 @@ extern "C" {
 #define FC_STATUS_DISABLED 3u
 #define FC_STATUS_WATCHDOG 4u
 #define FC_STATUS_IMU_FAULT 5u
+#define FC_STATUS_RX_ERRORS 6u /* detail = bad frames received so far (CRC + length + payload), mod 2^16 */
 
 #define FC_FLAG_ENABLED 0x01u
 #define FC_FLAG_WATCHDOG 0x02u

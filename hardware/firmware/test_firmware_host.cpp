@@ -2,7 +2,7 @@
  * test_firmware_host.cpp -- firmware.cpp's logic on the host, against the mocks in host_mock/
  * (clock, UART, pins, two fake MPU6050s).  Checks: BOOT status, 500 Hz SAMPLE frames carrying
  * the IMU registers, ENABLE/COMMAND with saturation to the limit, the 100 ms watchdog, and the
- * IMU fault report.  Prints "N passed, N failed".
+ * IMU fault report, and the STATUS(rx-errors) count of bad frames received.  Prints "N passed, N failed".
  */
 #include <stdio.h>
 #include <string.h>
@@ -193,8 +193,14 @@ int main(void)
         frame[6] ^= 0x10;
         mock_rx_push(frame, n);
     }
+    frames.clear();
     run_for(3000);
     CHECK(mock_pin_pwm[9] == 0, "a CRC-failing command is not applied");
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_RX_ERRORS) == 1, "the bad frame is reported in STATUS(rx-errors)");
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(st && st->payload[0] == FC_STATUS_RX_ERRORS && fc_get_u16(st->payload + 2) == 1, "rx-errors count 1");
+    }
 
     /* IMU 2 stops answering */
     frames.clear();

@@ -1,14 +1,17 @@
 """``teleop-drake hardware emulate | run | calibrate`` (registered by ``teleop_drake.cli``).
 
 * ``emulate``: emulated arm devices on pseudo-terminals (prints ``local: /dev/pts/N`` lines), with
-  fault injection; runs until Ctrl-C or ``--duration``.
+  fault injection; runs until Ctrl-C or ``--duration``.  ``--firmware firmware.elf`` runs the
+  compiled firmware in simavr instead (``hardware/simavr``), on the same simulated arms.
 * ``run``: the teleoperation diagram on two serial arms in real time (paper Section 4.2), writing
   ``trajectory.npz`` / ``metrics.json`` (+ loop timing) and Figs. 13-14-like plots.
 * ``calibrate``: gyro bias and accelerometer offsets of one arm at rest, to a JSON file.
 
-Errors (missing/busy port, silent device) print one line naming the port and exit with 2; a fault
-during a run exits with 3; Ctrl-C exits with 130 after both arms were disabled (the logged part of
-the run is still written).
+Errors (bad option, unwritable --out, missing/busy port, silent device) print one line naming the
+option or port and exit with 2, before any arm is enabled; a fault during a run exits with 3; a run
+with too few control periods on time (``--min-on-time``, default 90 %) is flagged degraded and
+exits with 4; Ctrl-C exits with 130 after both arms were disabled (the logged part of the run is
+still written, and streamed to ``log.csv`` while it runs).
 """
 
 from __future__ import annotations
@@ -16,12 +19,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
+import tempfile
 import time
 
 EXIT_ERROR = 2
 EXIT_FAULT = 3
+EXIT_DEGRADED = 4
 
 
 def _error(message: str) -> int:
@@ -58,79 +64,175 @@ def _hardware_settings(args):
 
 def _settings_from(args, HardwareConfig, load_hardware_config):
     settings = load_hardware_config(args.hardware_config) if getattr(args, "hardware_config", None) else HardwareConfig()
-    if getattr(args, "rate", None):
+    if getattr(args, "rate", None) is not None:
         settings.rate = args.rate
-    if getattr(args, "timeout", None):
+    if getattr(args, "timeout", None) is not None:
         settings.sample_timeout = args.timeout
-    if getattr(args, "baud", None):
+    if getattr(args, "baud", None) is not None:
         settings.baudrate = args.baud
     if getattr(args, "realtime_priority", None) is not None:
         settings.realtime_priority = args.realtime_priority
+    if getattr(args, "min_on_time", None) is not None:
+        settings.min_on_time = args.min_on_time
     settings.validate()
     return settings
+
+
+def _number(args, option: str, *, positive: bool = False, nonnegative: bool = False, at_most=None,
+            integer: bool = False) -> None:
+    """ConfigError naming ``--option`` unless its value (when given) is finite and in range."""
+    from teleop_drake.errors import ConfigError
+
+    value = getattr(args, option.replace("-", "_"), None)
+    if value is None:
+        return
+    flag = f"--{option}"
+    if not math.isfinite(value):
+        raise ConfigError(flag, f"must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ConfigError(flag, f"must be > 0, got {value!r}")
+    if nonnegative and not value >= 0:
+        raise ConfigError(flag, f"must be >= 0, got {value!r}")
+    if at_most is not None and value > at_most:
+        raise ConfigError(flag, f"must be <= {at_most}, got {value!r}")
+
+
+def check_writable_dir(path: str, option: str) -> None:
+    """ConfigError naming ``option`` unless directory ``path`` exists or can be made, and takes a file."""
+    from teleop_drake.errors import ConfigError
+
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise ConfigError(option, f"cannot write to {path}: {exc.strerror or exc}") from None
+
+
+def _validate_emulate(args) -> None:
+    """Numeric options of ``hardware emulate`` (one-line ConfigError naming the option)."""
+    from teleop_drake.errors import ConfigError
+
+    if args.devices < 1:
+        raise ConfigError("--devices", f"must be >= 1, got {args.devices}")
+    if args.firmware and args.devices > 2:
+        raise ConfigError("--devices", "the firmware harness serves at most 2 devices (local, remote)")
+    _number(args, "sample-rate", positive=True)
+    _number(args, "duration", positive=True)
+    _number(args, "latency-ms", nonnegative=True)
+    _number(args, "realtime-priority", nonnegative=True, at_most=99)
+    for option in ("drop-rate", "corrupt-rate", "truncate-rate"):
+        _number(args, option, nonnegative=True, at_most=1.0)
+    _number(args, "silent-after", nonnegative=True)
+    _number(args, "reset-at", nonnegative=True)
+    if args.firmware and not os.path.isfile(args.firmware):
+        raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware firmware)")
+
+
+def _validate_run(args) -> None:
+    """Numeric options and the output directory of ``hardware run``, before any port is opened."""
+    for option in ("rate", "timeout", "duration", "baud"):
+        _number(args, option, positive=True)
+    _number(args, "realtime-priority", nonnegative=True, at_most=99)
+    _number(args, "min-on-time", nonnegative=True, at_most=1.0)
+    check_writable_dir(args.out, "--out")
+
+
+def _validate_calibrate(args) -> None:
+    """Options of ``hardware calibrate``: duration, baud, pose, and a writable --out."""
+    from teleop_drake.errors import ConfigError
+
+    _number(args, "duration", positive=True)
+    _number(args, "baud", positive=True)
+    if not all(math.isfinite(q) for q in args.pose):
+        raise ConfigError("--pose", f"must be finite joint angles, got {args.pose}")
+    if args.out:
+        if os.path.isdir(args.out):
+            raise ConfigError("--out", f"{args.out} is a directory; give a file name")
+        check_writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
 
 
 def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
                           forces: bool = True, true_masses: bool = True, latency: float = 0.0):
     """Emulated devices (not started) named local/remote, posed and pushed as ``config`` says.
 
-    With a TeleopConfig: arm lengths from it, link masses as the simulation draws them
-    (``draw_true_masses``, same seed), start poses ``initial.q_l``/``q_r``, and (``forces``) the
-    scenario's human force on the local arm and environment force/payload on the remote arm.
-    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}.
+    With a TeleopConfig: the simulation's arm plant (``config.arm``, any URDF/SDF), link masses
+    as the simulation draws them (same seed), start poses ``initial.q_l``/``q_r``, and
+    (``forces``) the scenario's human force on the local arm and environment force/payload on the
+    remote arm, the simulation's own force systems (eqs. 13-14).  Without one: the Table I arm
+    hanging at (-pi/2, 0).  ``faults``: one FaultConfig for all devices, or {name: FaultConfig}.
     """
-    from .emulator import ArmDynamics, EmulatedArm, EmulatedDevice, FaultConfig, scenario_forces
+    from .emulator import EmulatedArm, EmulatedDevice, FaultConfig, scenario_forces
 
     names = ["local", "remote"][:count] + [f"arm{i}" for i in range(2, count)]
-    masses = {}
-    if config is not None and true_masses:
-        from teleop_drake.arm import make_arm_plant
-        from teleop_drake.diagram import draw_true_masses
-
-        masses = draw_true_masses(config, make_arm_plant(config.arm))
+    masses = true_masses_of(config) if config is not None and true_masses else {}
     devices = []
     for i, name in enumerate(names):
         fault = faults.get(name) if isinstance(faults, dict) else faults
         if config is not None:
-            m = masses.get(name, [config.arm.m1, config.arm.m2])
-            dyn = ArmDynamics(m[0], m[1], config.arm.l1, config.arm.l2)
             q0 = config.initial.q_l if name == "local" else config.initial.q_r
-            external = scenario_forces(config, name, dyn) if forces and name in ("local", "remote") else None
+            external = scenario_forces(config, name) if forces and name in ("local", "remote") else None
+            arm = EmulatedArm(config.arm, masses=masses.get(name), q0=q0, external=external, seed=seed + 17 * i)
         else:
-            dyn, q0, external = ArmDynamics(), (-1.5707963267948966, 0.0), None
-        arm = EmulatedArm(dyn, q0=q0, external=external, seed=seed + 17 * i)
+            arm = EmulatedArm(q0=(-1.5707963267948966, 0.0), seed=seed + 17 * i)
         devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency))
     return devices
+
+
+def true_masses_of(config) -> dict:
+    """{side: true link masses} exactly as the simulation draws them for ``config`` (Section 4)."""
+    from teleop_drake.arm import make_arm_plant
+    from teleop_drake.diagram import draw_true_masses
+
+    return draw_true_masses(config, make_arm_plant(config.arm))
 
 
 def _emulate(args) -> int:
     from .emulator import FaultConfig
 
-    config = _load_teleop_config(args) if (args.scenario or args.config) else None
+    _validate_emulate(args)
     faults = FaultConfig(drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, truncate_rate=args.truncate_rate,
                          silent_after=args.silent_after, reset_at=args.reset_at)
+    faults.validate()
+    config = _load_teleop_config(args) if (args.scenario or args.config) else None
     if args.realtime_priority:
         from .diagram import set_realtime_priority
 
         set_realtime_priority(args.realtime_priority)   # inherited by the device threads
-    devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
-                                    forces=not args.no_forces, latency=args.latency_ms * 1e-3)
-    for dev in devices:
-        if args.truth_dir:
-            dev.truth = []
-        dev.start()
-        print(f"{dev.name}: {dev.path}", flush=True)
-    print("emulating; Ctrl-C to stop", flush=True)
-    start = time.perf_counter()
+    if args.firmware:
+        from .firmware_device import make_firmware_devices
+
+        try:
+            devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
+                                            forces=not args.no_forces, reset_at=args.reset_at)
+        except RuntimeError as exc:
+            return _error(str(exc))
+    else:
+        devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
+                                        forces=not args.no_forces, latency=args.latency_ms * 1e-3)
+    started = []
     try:
+        for dev in devices:
+            if args.truth_dir:
+                dev.truth = []
+            dev.start()
+            started.append(dev)
+            print(f"{dev.name}: {dev.path}", flush=True)
+        print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "") + "; Ctrl-C to stop",
+              flush=True)
+        start = time.perf_counter()
         while args.duration is None or time.perf_counter() - start < args.duration:
             time.sleep(0.05)
+            if any(not dev.alive() for dev in started):
+                print("teleop-drake: error: a device stopped: "
+                      + "; ".join(dev.failure() for dev in started if not dev.alive()), file=sys.stderr)
+                break
     except KeyboardInterrupt:
         pass
     finally:
-        for dev in devices:
+        for dev in started:
             dev.stop()
-    for dev in devices:
+    for dev in started:
         if args.truth_dir:
             os.makedirs(args.truth_dir, exist_ok=True)
             dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
@@ -142,6 +244,7 @@ def _run(args) -> int:
     from .diagram import load_calibrations, run_hardware
     from .serial_arm import HardwareError
 
+    _validate_run(args)
     config = _load_teleop_config(args)
     try:
         settings = _hardware_settings(args)
@@ -161,23 +264,29 @@ def _run(args) -> int:
         print(f"{side}: {s['samples']} samples, {s['dropped_frames']} frames lost, "
               f"{s['crc_errors'] + s['length_errors'] + s['payload_errors']} bad frames, resets {s['resets']}")
     m = run.result.metrics
-    print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
-          + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
+    if len(run.result.t):
+        print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
+              + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
     if run.paths:
-        print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}")
+        print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}, {run.paths.get('log', '')}")
+    if run.degraded:
+        print(f"teleop-drake: {run.message}", file=sys.stderr)
     if run.stop_reason == "interrupted":
         return 130
-    return EXIT_FAULT if run.stop_reason == "fault" else 0
+    if run.stop_reason == "fault":
+        return EXIT_FAULT
+    return EXIT_DEGRADED if run.degraded else 0
 
 
 def _calibrate(args) -> int:
     from .serial_arm import ArmLink, HardwareError
 
+    _validate_calibrate(args)
     try:
         settings = _hardware_settings(args)
     except HardwareError as exc:
         return _error(str(exc))
-    if args.duration:
+    if args.duration is not None:
         settings.calibration_time = args.duration
     link = ArmLink(args.port, args.name, settings)
     try:
@@ -190,7 +299,6 @@ def _calibrate(args) -> int:
         link.close()
     print(cal.to_json())
     if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         cal.save(args.out)
         print(f"wrote {args.out}")
     return 0
@@ -225,6 +333,8 @@ def register(subparsers) -> None:
     em.add_argument("--truth-dir", help="on exit, write each arm's true trajectory to DIR/NAME_truth.npz")
     em.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
+    em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
+                                       "the Python device; build it with make -C hardware/firmware firmware")
     em.set_defaults(func=_emulate)
 
     run = sub.add_parser("run", help="teleoperate two serial arms in real time")
@@ -239,6 +349,9 @@ def register(subparsers) -> None:
     run.add_argument("--baud", type=int, default=None, help="baud rate (default 250000)")
     run.add_argument("--realtime-priority", type=int, default=None,
                      help="run the loop under SCHED_FIFO at this priority (needs root; default 0 = off)")
+    run.add_argument("--min-on-time", type=float, default=None,
+                     help="fraction of periods that must be on time, else the run is flagged degraded "
+                          "and exits with 4 (default 0.9)")
     run.add_argument("--hardware-config", help="YAML file with HardwareConfig fields (motor limits, alpha, ...)")
     run.add_argument("--calibration-local", help="calibration JSON from 'hardware calibrate' (else calibrate at start)")
     run.add_argument("--calibration-remote", help="calibration JSON for the remote arm")
@@ -265,8 +378,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="teleop-drake")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
+    from teleop_drake.errors import ConfigError
+
     try:
         return int(args.func(args) or 0)
+    except ConfigError as exc:
+        return _error(str(exc))
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
         return 130

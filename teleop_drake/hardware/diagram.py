@@ -1,21 +1,27 @@
 """The hardware teleoperator: the simulation's diagram with both plants replaced by SerialArms,
 run paced to real time (paper Section 4.2).
 
-``run_hardware`` opens and calibrates both arms, builds
+``run_hardware`` checks the output directory, opens and calibrates both arms, builds
 ``teleop_drake.diagram.build_teleop_diagram(config, local_arm, remote_arm)`` (unchanged controllers,
-delay blocks and loggers; no simulated force sources, the forces are real), enables the motors and
-advances the simulator one control period at a time against the wall clock.  It writes the same
+delay blocks and loggers; no simulated force sources, the forces are real), enables the motors
+(each ENABLE followed at once by a zero COMMAND) and advances the simulator one control period at
+a time against the wall clock, streaming every period to ``log.csv``.  It writes the same
 ``trajectory.npz`` / ``metrics.json`` as ``simulate`` (via ``teleop_drake.simulate.save_run``), with
-loop-timing statistics in ``metrics.json["stats"]["loop"]``.  Every exit path -- end of run,
-:class:`HardwareFault`, Ctrl-C, any exception -- sends ENABLE(0) to both arms before closing them.
+loop-timing statistics in ``metrics.json["stats"]["loop"]`` and a ``degraded`` flag when too few
+periods were on time.  Every exit path -- end of run, :class:`HardwareFault`, Ctrl-C, any
+exception -- sends ENABLE(0) to both arms before closing them, and saves what was logged.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses as dc
 import gc
 import logging
 import os
+import signal
+import tempfile
+import threading
 import time
 
 import numpy as np
@@ -83,103 +89,88 @@ def restore_normal_priority() -> None:
         pass
 
 
+REALTIME_ADVICE = ("for real-time scheduling run as root with --realtime-priority 50 (SCHED_FIFO), or give the "
+                   "interpreter CAP_SYS_NICE (setcap cap_sys_nice+ep <python>) or an rtprio limit "
+                   "(/etc/security/limits.conf), and keep other load off the machine")
+
+
 @dc.dataclass
 class HardwareRun:
-    """Outcome of :func:`run_hardware`: the SimResult-compatible result, stop reason, statistics."""
+    """Outcome of :func:`run_hardware`: the SimResult-compatible result, stop reason, statistics.
+
+    ``degraded``: the run kept fewer than ``HardwareConfig.min_on_time`` of its control periods
+    on time, so it does not show the controller of Section 4.2 at its design period.
+    """
 
     result: object
     stop_reason: str
     fault: str
     stats: dict
     paths: dict = dc.field(default_factory=dict)
+    degraded: bool = False
+    message: str = ""
 
 
-def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConfig | None = None,
-                 duration: float | None = None, out_dir: str | None = None, calibrations: dict | None = None,
-                 plot: bool = False, links: dict | None = None, echo=print) -> HardwareRun:
-    """Run the teleoperation ``config`` (a TeleopConfig) on two serial arms in real time.
+class StreamLog:
+    """The run's trajectory streamed to ``log.csv`` while it runs (time, [q; qdot] and torque of
+    both arms, one row per control period), flushed every ``every`` rows, so a crash, Ctrl-C or a
+    device fault keeps what was logged up to then."""
 
-    ``calibrations``: optional {side: Calibration}; sides without one are calibrated at start-up
-    at their initial pose ``config.initial.q_l`` / ``q_r`` (arm at rest there, motors off).
-    ``links``: prebuilt {side: ArmLink} (tests).  Raises :class:`HardwareError` if an arm cannot
-    start; a fault during the run stops it cleanly and is reported in ``HardwareRun.fault``.
-    Ctrl-C (``KeyboardInterrupt``) during the run sends ENABLE(0) to both arms, then the logged part
-    is saved and returned with ``stop_reason == "interrupted"``; during start-up it propagates
-    (after the disable).
-    """
-    from pydrake.systems.analysis import Simulator
+    def __init__(self, path: str, n: int, every: int = 20):
+        self.path = path
+        self.every = max(1, int(every))
+        self._fh = open(path, "w", buffering=1 << 16)
+        cols = ["t"] + [f"{k}_{s}{j}" for s in ("l", "r") for k in ("q", "v") for j in range(n)]
+        cols += [f"tau_{s}{j}" for s in ("l", "r") for j in range(n)]
+        self._fh.write(",".join(cols) + "\n")
+        self._fh.flush()
+        self.rows = 0
 
-    from teleop_drake.diagram import build_teleop_diagram
-    from pydrake.systems.analysis import ResetIntegratorFromFlags
+    def write(self, t: float, x_l, x_r, tau_l, tau_r) -> None:
+        """Append one row; flush to the OS every ``every`` rows."""
+        values = [t, *x_l, *x_r, *tau_l, *tau_r]
+        self._fh.write(",".join(f"{float(v):.9g}" for v in values) + "\n")
+        self.rows += 1
+        if self.rows % self.every == 0:
+            self._fh.flush()
 
-    from teleop_drake.simulate import SimResult, save_run
-    from teleop_drake.metrics import tracking_metrics
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        if self._fh is not None and not self._fh.closed:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
 
-    settings = settings or HardwareConfig()
-    settings.validate()
-    duration = config.simulation.duration if duration is None else float(duration)
-    config.simulation.duration = duration
-    calibrations = calibrations or {}
-    poses = {"local": config.initial.q_l, "remote": config.initial.q_r}
-    urls = {"local": local_url, "remote": remote_url}
-    links = links or {side: ArmLink(urls[side], side, settings, calibrations.get(side)) for side in SIDES}
-    period = settings.period
-    stop_reason, fault = "completed", ""
-    compute, cpu = [], []
-    context = systems = arms = None
-    realtime = False
-    gc_was_enabled = gc.isenabled()
+
+@contextlib.contextmanager
+def deferred_sigint():
+    """While cleaning up (disable the arms, restore scheduling, save the logs), a further Ctrl-C
+    is noted instead of raised, so it cannot cut the cleanup short.  Main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield []
+        return
+    pressed = []
     try:
-        for side in SIDES:
-            links[side].open()
-        for side in SIDES:
-            echo(f"{side} arm on {links[side].url}: "
-                 + ("calibrating at rest" if side not in calibrations else "using the given calibration")
-                 + f" (pose {np.round(poses[side], 3).tolist()})")
-            links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
-        arms = {side: SerialArm(links[side], period, max_ticks=int(duration / period) + 100) for side in SIDES}
-        diagram, systems = build_teleop_diagram(config, local_arm=arms["local"], remote_arm=arms["remote"])
-        simulator = Simulator(diagram)
-        # The arms are discrete here; the only continuous states are the controllers' integrals
-        # of e, whose input changes at the control ticks: one fixed RK2 step per period suffices.
-        ResetIntegratorFromFlags(simulator, "runge_kutta2", period)
-        context = simulator.get_mutable_context()
-        simulator.Initialize()
-        for side in SIDES:
-            links[side].enable()
-        steps = int(round(duration / period))
-        realtime = set_realtime_priority(settings.realtime_priority)
-        gc_was_enabled = gc.isenabled()
-        gc.collect()
-        gc.disable()      # a cyclic-GC pass mid-loop costs milliseconds; refcounting still frees
-        echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
-             + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
-        start = time.perf_counter()
-        for k in range(steps):
-            sleep_until(start + k * period)
-            t0, c0 = time.perf_counter(), time.thread_time()
-            simulator.AdvanceTo((k + 1) * period)
-            compute.append(time.perf_counter() - t0)
-            cpu.append(time.thread_time() - c0)
-    except HardwareFault as exc:
-        stop_reason, fault = "fault", str(exc)
-        log.error("%s", exc)
-    except KeyboardInterrupt:
-        stop_reason = "interrupted"      # Ctrl-C: disable both arms (finally), keep what was logged
-        if context is None:
-            raise
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(time.perf_counter()))
+    except (ValueError, OSError):
+        yield pressed
+        return
+    try:
+        yield pressed
     finally:
-        for side in SIDES:
-            links[side].close()      # ENABLE(0) first, then close
-        if realtime:
-            restore_normal_priority()
-        if gc_was_enabled:
-            gc.enable()
-        if stop_reason == "interrupted":
-            echo("interrupted: both arms disabled")
-    if context is None:   # a fault before the loop could start
-        raise HardwareError(fault or "the hardware run could not start")
-    sim_time = context.get_time()
+        signal.signal(signal.SIGINT, previous)
+
+
+def _best_effort(action, what: str) -> None:
+    try:
+        action()
+    except BaseException as exc:  # noqa: BLE001 - cleanup goes on whatever happens
+        log.error("%s failed during cleanup: %s", what, exc)
+
+
+def extract_logs(systems, context) -> dict:
+    """Trajectory arrays (the ``trajectory.npz`` keys) from the diagram's loggers; the forces are
+    not measured on the rig (zeros)."""
     n = systems.n
     data = {}
     for name, tag in (("x_l", "l"), ("x_r", "r")):
@@ -193,16 +184,159 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     data["tau_e"] = np.zeros_like(data["tau_l"])
     for name in ("T_l", "T_r"):
         data[name] = systems.loggers[name].FindLog(context).data().T[:, 0]
+    return data
+
+
+def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConfig | None = None,
+                 duration: float | None = None, out_dir: str | None = None, calibrations: dict | None = None,
+                 plot: bool = False, links: dict | None = None, echo=print) -> HardwareRun:
+    """Run the teleoperation ``config`` (a TeleopConfig) on two serial arms in real time (Section 4.2).
+
+    ``calibrations``: optional {side: Calibration}; sides without one are calibrated at start-up
+    at their initial pose ``config.initial.q_l`` / ``q_r`` (arm at rest there, motors off).
+    ``links``: prebuilt {side: ArmLink} (tests).  Raises :class:`HardwareError` if an arm cannot
+    start or ``out_dir`` is not writable (checked before any port is opened).  Every control
+    period is streamed to ``out_dir/log.csv``; a fault during the run stops it cleanly and is
+    reported in ``HardwareRun.fault``.  Ctrl-C during the run sends ENABLE(0) to both arms, then
+    the logged part is saved and returned with ``stop_reason == "interrupted"``; during start-up
+    it propagates (after the disable).  Any other exception is re-raised after the disable and
+    after the logged part was saved.  Both arms are enabled only after the diagram is built and
+    initialised, the collector disabled and the scheduling set, each ENABLE followed at once by a
+    zero COMMAND, so the device watchdog (100 ms) sees no gap before the first control period.
+    """
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+
+    from teleop_drake.diagram import build_teleop_diagram
+    from teleop_drake.metrics import tracking_metrics
+    from teleop_drake.simulate import SimResult, save_run
+
+    settings = settings or HardwareConfig()
+    settings.validate()
+    duration = config.simulation.duration if duration is None else float(duration)
+    if not (np.isfinite(duration) and duration > 0):
+        raise HardwareError(f"run duration must be positive, got {duration!r}")
+    config.simulation.duration = duration
+    if out_dir:
+        try:
+            os.makedirs(out_dir, exist_ok=True)
+            with tempfile.TemporaryFile(dir=out_dir):
+                pass
+        except OSError as exc:
+            raise HardwareError(f"output directory {out_dir} is not writable: {exc.strerror or exc}") from None
+    calibrations = calibrations or {}
+    poses = {"local": config.initial.q_l, "remote": config.initial.q_r}
+    urls = {"local": local_url, "remote": remote_url}
+    links = links or {side: ArmLink(urls[side], side, settings, calibrations.get(side)) for side in SIDES}
+    period = settings.period
+    steps = int(round(duration / period))
+    stop_reason, fault = "completed", ""
+    compute, cpu = np.zeros(steps), np.zeros(steps)
+    done = 0
+    context = systems = arms = simulator = stream = None
+    realtime = False
+    gc_was_enabled = gc.isenabled()
+    crash: BaseException | None = None
+    startup_interrupt = False
+    try:
+        for side in SIDES:
+            links[side].open()
+        for side in SIDES:
+            echo(f"{side} arm on {links[side].url}: "
+                 + ("calibrating at rest" if side not in calibrations else "using the given calibration")
+                 + f" (pose {np.round(poses[side], 3).tolist()})")
+            links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
+        arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
+        diagram, systems = build_teleop_diagram(config, local_arm=arms["local"], remote_arm=arms["remote"])
+        simulator = Simulator(diagram)
+        # The arms are discrete here; the only continuous states are the controllers' integrals
+        # of e, whose input changes at the control ticks: one fixed RK2 step per period suffices.
+        ResetIntegratorFromFlags(simulator, "runge_kutta2", period)
+        context = simulator.get_mutable_context()
+        simulator.Initialize()
+        if out_dir:
+            stream = StreamLog(os.path.join(out_dir, "log.csv"), systems.n, settings.stream_every)
+        realtime = set_realtime_priority(settings.realtime_priority)
+        echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
+             + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
+        gc.collect()      # before the enable: a collection costs 50-100 ms, the device watchdog is 100 ms
+        gc.disable()      # a cyclic-GC pass mid-loop costs milliseconds; refcounting still frees
+        for side in SIDES:
+            links[side].enable()
+            links[side].command_zero()
+        start = time.perf_counter()
+        local, remote = arms["local"], arms["remote"]
+        for k in range(steps):
+            sleep_until(start + k * period)
+            t0, c0 = time.perf_counter(), time.thread_time()
+            simulator.AdvanceTo((k + 1) * period)
+            compute[k] = time.perf_counter() - t0
+            cpu[k] = time.thread_time() - c0
+            done = k + 1
+            if stream is not None:
+                stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
+                             remote.last_tau)
+    except HardwareFault as exc:
+        stop_reason, fault = "fault", str(exc)
+        log.error("%s", exc)
+    except KeyboardInterrupt as exc:
+        stop_reason = "interrupted"      # Ctrl-C: disable both arms (finally), keep what was logged
+        if context is None:
+            startup_interrupt = True
+            crash = exc
+    except BaseException as exc:  # noqa: BLE001 - a crash: disable, save what was logged, re-raise
+        stop_reason, fault = "error", f"{type(exc).__name__}: {exc}"
+        crash = exc
+    finally:
+        with deferred_sigint() as pressed:
+            for side in SIDES:
+                _best_effort(links[side].close, f"{side} arm close")      # ENABLE(0) first, then close
+            if realtime:
+                _best_effort(restore_normal_priority, "restoring normal scheduling")
+            if gc_was_enabled:
+                gc.enable()
+            if stream is not None:
+                _best_effort(stream.close, "closing the streamed log")
+            if stop_reason == "interrupted":
+                echo("interrupted: both arms disabled")
+            if pressed:
+                echo("Ctrl-C again during cleanup: ignored until the log is saved")
+    if context is None:   # the loop never started
+        if crash is not None:
+            raise crash
+        raise HardwareError(fault or "the hardware run could not start")
+    with deferred_sigint():
+        run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
+                      compute[:done], cpu[:done], realtime, out_dir, plot, stream, SimResult, save_run,
+                      tracking_metrics)
+    if crash is not None and not startup_interrupt:
+        raise crash
+    return run
+
+
+def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
+            realtime, out_dir, plot, stream, SimResult, save_run, tracking_metrics) -> HardwareRun:
+    """Metrics, loop statistics, the degraded verdict, and the files of a run (also a stopped one)."""
+    period = settings.period
+    data = extract_logs(systems, context)
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], "")
+    ticks = {side: arms[side].tick_times() for side in SIDES}
+    cycle = loop_statistics(ticks["local"], period, compute, cpu=cpu)
+    on_time = cycle.get("on_time_fraction")
+    degraded = on_time is not None and on_time < settings.min_on_time
+    message = ""
+    if degraded:
+        message = (f"degraded: only {on_time * 100:.1f} % of {cycle['periods']} control periods were within "
+                   f"+-1 ms of {period * 1e3:g} ms (floor {settings.min_on_time * 100:g} %, --min-on-time); "
+                   + REALTIME_ADVICE)
     if stop_reason != "completed":       # a stopped run is not judged converged/bounded
         metrics["verdict"] = stop_reason
         metrics["fault"] = fault
-    ticks = {side: arms[side].tick_times() for side in SIDES}
-    costs = np.asarray(compute)
-    stats = {"mode": "hardware", "sim_time": sim_time, "stop_reason": stop_reason, "fault": fault,
-             "rate": settings.rate,
+    elif degraded:
+        metrics["verdict"] = "degraded"
+    stats = {"mode": "hardware", "sim_time": context.get_time(), "stop_reason": stop_reason, "fault": fault,
+             "degraded": degraded, "min_on_time": settings.min_on_time, "rate": settings.rate,
              "loop": {side: loop_statistics(ticks[side], period, arms[side].tick_costs()) for side in SIDES},
-             "cycle": loop_statistics(ticks["local"], period, costs, cpu=np.asarray(cpu)),
+             "cycle": cycle,
              "realtime_priority": settings.realtime_priority if realtime else 0,
              "integrator": {"steps": simulator.get_integrator().get_num_steps_taken(),
                             "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
@@ -213,9 +347,15 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     paths = {}
     if out_dir:
         paths = save_run(result, out_dir)
-        if plot:
-            paths["figures"] = plot_hardware(result, out_dir)
-    return HardwareRun(result=result, stop_reason=stop_reason, fault=fault, stats=stats, paths=paths)
+        if stream is not None:
+            paths["log"] = stream.path
+        if plot and len(result.t) > 1:
+            try:
+                paths["figures"] = plot_hardware(result, out_dir)
+            except Exception as exc:  # noqa: BLE001 - the data files are written; a figure is optional
+                log.error("figures not written: %s", exc)
+    return HardwareRun(result=result, stop_reason=stop_reason, fault=fault, stats=stats, paths=paths,
+                       degraded=degraded, message=message)
 
 
 def plot_hardware(result, out_dir: str) -> list:

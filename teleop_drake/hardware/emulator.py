@@ -1,26 +1,31 @@
-"""An emulated arm device on a pseudo-terminal, speaking the firmware's protocol (PROTOCOL.md).
+"""Emulated arm devices on pseudo-terminals, speaking the firmware's protocol (PROTOCOL.md),
+around the simulation's own arm model (paper Section 4.2).
 
-Each :class:`EmulatedDevice` opens a pty pair, and serves on its master side what the Arduino
+Each :class:`EmulatedDevice` opens a pty pair and serves on its master side what the Arduino
 firmware does: SAMPLE frames at a fixed rate (500 Hz), COMMAND duties saturated to the ENABLE
-limit, a 100 ms command watchdog, STATUS frames (boot, enabled, disabled, watchdog).  Behind it
-runs a simulated arm:
+limit, a 100 ms command watchdog, STATUS frames (boot, enabled, disabled, watchdog, rx-errors).
+Behind it runs an :class:`EmulatedArm`:
 
-* dynamics of the paper's 2-link arm (Section 4, point masses, Christoffel Coriolis and corrected
-  gravity of errata items 1-2), M(q) qddot + C(q, qdot) qdot + g(q) + b qdot = tau_motor + tau_ext,
-  integrated with RK4 in 0.5 ms substeps in real time;
-* the motor law of :mod:`.motor` (duty and shaft speed -> torque; zero torque while disabled);
-* an MPU6050 per link, halfway along it: specific force (gravity plus the point's acceleration)
-  in the chip frame, gyro z = absolute link rate, with bias, mounting error, white noise,
-  quantisation to the firmware's full-scale ranges;
-* optional external torques (a scenario's human/environment forces, a payload) as functions of
-  time since the first ENABLE.
+* the arm is the simulation's MultibodyPlant (``teleop_drake.arm.make_arm_plant``, eqs. 1-2, any
+  URDF/SDF arm the simulation accepts), with the seeded true masses, stepped by a Drake Simulator;
+  external torques are the simulation's own force systems (``teleop_drake.forces``: the human's
+  tau_h of eq. (13) on the local arm, the environment's -tau_e of eq. (14) with the payload on the
+  remote arm) connected to the plant's applied generalized force;
+* the motor law of :mod:`.motor` (duty and shaft speed -> torque, zero torque while the bridge is
+  off) plus a viscous gearbox friction, held over each 1 ms physics step;
+* an MPU6050 per link, halfway along it: specific force (gravity plus the point's acceleration,
+  from Drake's body accelerations) and angular velocity in the chip frame (z on the joint axis,
+  x along the link), with bias, mounting error, white noise, and the firmware's full-scale ranges.
 
 Fault injection (:class:`FaultConfig`): dropped sample frames, a corrupted byte, truncated frames,
-a device that stops answering, and a reset mid-run.  Times are seconds after the first ENABLE(1).
-``latency`` adds a one-way USB delay to both directions (rounded up to the 2 ms device loop).
+a device that stops answering, and a reset mid-run.  Times are seconds after the latest release
+(ENABLE(1) of a run).  ``latency`` adds a one-way USB delay to both directions (rounded up to the
+2 ms device loop).
 
-The physics is "held" (q fixed at q0, as if the operator holds the arm) until the first ENABLE,
-so the host can calibrate at the start pose even where gravity would make the arm fall.
+The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1),
+so the host can calibrate at the start pose where gravity would make the arm fall.  When a run
+ends (ENABLE(0), or the device watchdog) the device re-arms: the arm is put back at q0 and held
+until the next ENABLE(1), so consecutive ``hardware run`` sessions against one emulator work.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ GRAVITY = 9.81
 
 @dc.dataclass
 class FaultConfig:
-    """Injected faults.  Rates are per frame; times are seconds after the first ENABLE(1)."""
+    """Injected faults.  Rates are per frame; times are seconds after the latest release."""
 
     drop_rate: float = 0.0        # sample frames silently not sent
     corrupt_rate: float = 0.0     # frames with one byte flipped (CRC catches it)
@@ -54,10 +59,23 @@ class FaultConfig:
     silent_after: float | None = None   # stop transmitting (TX line dead); commands still obeyed
     reset_at: float | None = None       # device reset: motors off, clock and seq restart, STATUS(boot)
 
+    def validate(self) -> None:
+        """ConfigError naming the first bad option (rates in [0, 1], times >= 0)."""
+        from teleop_drake.errors import ConfigError
+
+        for name in ("drop_rate", "corrupt_rate", "truncate_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ConfigError(f"--{name.replace('_', '-')}", f"must lie in [0, 1], got {value!r}")
+        for name in ("silent_after", "reset_at"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"--{name.replace('_', '-')}", f"must be >= 0 seconds, got {value!r}")
+
 
 @dc.dataclass
 class ImuConfig:
-    """MPU6050 errors of the emulated IMUs (per link)."""
+    """MPU6050 errors of the emulated IMUs (per link; lists shorter than the arm repeat)."""
 
     gyro_bias: list[float] = dc.field(default_factory=lambda: [0.02, -0.015])    # rad/s
     accel_bias: list[list[float]] = dc.field(default_factory=lambda: [[0.005, -0.004], [-0.003, 0.006]])  # g
@@ -65,125 +83,199 @@ class ImuConfig:
     gyro_noise: float = 0.001     # rad/s RMS (MPU6050: ~0.05 deg/s at 98 Hz bandwidth)
     accel_noise: float = 0.004    # g RMS (~400 ug/sqrt(Hz) at 94 Hz)
 
+    def link(self, i: int) -> tuple[float, tuple[float, float], float]:
+        """(gyro bias, accelerometer bias (x, y), mounting error) of link i."""
+        return (self.gyro_bias[i % len(self.gyro_bias)], tuple(self.accel_bias[i % len(self.accel_bias)]),
+                self.mount_error[i % len(self.mount_error)])
 
-class ArmDynamics:
-    """Closed-form planar 2-link arm of Section 4 (Table I point masses; errata 1-2), q1 from the
-    horizontal, q2 relative, positive angles lift the arm (like ``models/two_link_arm.sdf``)."""
 
-    def __init__(self, m1=0.11, m2=0.14, l1=0.2, l2=0.18, friction=0.002):
-        self.m1, self.m2, self.l1, self.l2, self.b = float(m1), float(m2), float(l1), float(l2), float(friction)
+@dc.dataclass
+class ImuMount:
+    """Where an IMU sits on its link: body, point p_BP, chip axes R_BC (z on the joint axis)."""
 
-    def accel(self, q1, q2, v1, v2, t1, t2):
-        """qddot from M qddot = tau - C qdot - g - b qdot."""
-        m1, m2, l1, l2 = self.m1, self.m2, self.l1, self.l2
-        c2, s2 = math.cos(q2), math.sin(q2)
-        m11 = l2 * l2 * m2 + l1 * l1 * (m1 + m2) + 2 * l1 * l2 * m2 * c2
-        m12 = l2 * l2 * m2 + l1 * l2 * m2 * c2
-        m22 = l2 * l2 * m2
-        h = -m2 * l1 * l2 * s2
-        cv1 = h * v2 * v1 + h * (v1 + v2) * v2
-        cv2 = -h * v1 * v1
-        c12 = math.cos(q1 + q2)
-        g1 = GRAVITY * ((m1 + m2) * l1 * math.cos(q1) + m2 * l2 * c12)
-        g2 = GRAVITY * m2 * l2 * c12
-        r1 = t1 - cv1 - g1 - self.b * v1
-        r2 = t2 - cv2 - g2 - self.b * v2
-        det = m11 * m22 - m12 * m12
-        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    body: object
+    p_BP: np.ndarray
+    R_BC: np.ndarray
 
-    def tip_gravity_torque(self, q1, q2, mass):
-        """tau_e of a point mass at the tip: J_v^T (m g z) (the simulation's payload force)."""
-        c12 = math.cos(q1 + q2)
-        return (mass * GRAVITY * (self.l1 * math.cos(q1) + self.l2 * c12), mass * GRAVITY * self.l2 * c12)
+
+def imu_mounts(plant) -> list[ImuMount]:
+    """One IMU per 1-DOF joint, in velocity order, on the joint's child body: halfway from the
+    joint to the next joint on that body (or to the tip frame / centre of mass of the last link),
+    chip z along the joint axis, chip x along the link outward (paper Section 4.2, Fig. 11)."""
+    from pydrake.multibody.tree import JointIndex
+
+    context = plant.CreateDefaultContext()
+    joints = [plant.get_joint(JointIndex(i)) for i in range(plant.num_joints())]
+    moving = sorted((j for j in joints if j.num_velocities() == 1), key=lambda j: j.velocity_start())
+    mounts = []
+    for joint in moving:
+        body = joint.child_body()
+        X_BM = joint.frame_on_child().CalcPoseInBodyFrame(context)
+        axis = np.asarray(joint.revolute_axis() if hasattr(joint, "revolute_axis") else joint.translation_axis(),
+                          dtype=float)
+        z = X_BM.rotation().matrix() @ axis
+        z /= np.linalg.norm(z)
+        origin = X_BM.translation()
+        target = None
+        for other in moving:
+            if other.parent_body().index() == body.index():
+                target = other.frame_on_parent().CalcPoseInBodyFrame(context).translation()
+                break
+        if target is None:
+            for name in ("tip",):
+                if plant.HasFrameNamed(name) and plant.GetFrameByName(name).body().index() == body.index():
+                    target = plant.GetFrameByName(name).CalcPoseInBodyFrame(context).translation()
+            if target is None:
+                target = body.default_com()
+        link = np.asarray(target, dtype=float) - origin
+        x = link - z * float(z @ link)
+        if np.linalg.norm(x) < 1e-9:       # link along the axis: any perpendicular direction
+            x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        mounts.append(ImuMount(body, origin + 0.5 * link, np.column_stack([x, y, z])))
+    return mounts
+
+
+def _cross(a, b) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~20 us a call, this ~2)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
 
 class EmulatedArm:
-    """Physics + motors + IMUs of one emulated arm; ``step(dt)`` advances it in real time."""
+    """The simulation's arm plant (eqs. 1-2) in its own Drake Simulator, with the motor model,
+    gearbox friction and one MPU6050 per link (see the module doc).
 
-    SUBSTEP = 0.0005
+    ``arm``: an :class:`~teleop_drake.arm.ArmConfig` (default: Table I 2-link arm).  ``masses``:
+    true body masses (``teleop_drake.arm.massive_bodies`` order).  ``external``:
+    ``callable(builder, plant) -> OutputPort`` of a generalized force added to the plant (see
+    :func:`scenario_forces`).  ``step(dt, duty, enabled)`` advances it by dt in ``physics_step``
+    pieces, the motor torque held over each.  Time ``t`` counts from the latest :meth:`release`.
+    """
 
-    def __init__(self, dynamics: ArmDynamics | None = None, motor: MotorConfig | None = None,
-                 imu: ImuConfig | None = None, q0=(-math.pi / 2, 0.0), external=None, seed: int = 0):
-        self.dyn = dynamics or ArmDynamics()
+    def __init__(self, arm=None, masses=None, motor: MotorConfig | None = None, imu: ImuConfig | None = None,
+                 q0=None, external=None, seed: int = 0, friction: float = 0.002, physics_step: float = 0.001):
+        from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+        from pydrake.systems.framework import DiagramBuilder
+
+        from teleop_drake.arm import make_arm_plant, set_masses
+
+        builder = DiagramBuilder()
+        plant = self.plant = builder.AddSystem(make_arm_plant(arm))
+        plant.set_name("arm")
+        n = self.n = plant.num_velocities()
+        builder.ExportInput(plant.get_actuation_input_port(), "actuation")
+        if external is not None:
+            builder.Connect(external(builder, plant), plant.get_applied_generalized_force_input_port())
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        ResetIntegratorFromFlags(self.simulator, "runge_kutta2", 0.0005)
+        self.context = self.simulator.get_mutable_context()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        if masses is not None:
+            set_masses(plant, self.plant_context, masses)
+        self._actuation = self.diagram.get_input_port(0)
+        self._actuation.FixValue(self.context, np.zeros(n))
         self.motor = MotorModel(motor or MotorConfig())
         self.imu = imu or ImuConfig()
-        self.q = np.array(q0, dtype=float)
-        self.v = np.zeros(2)
-        self.a = np.zeros(2)
-        self.external = external      # callable(t, q, v) -> joint torque, or None
+        self.friction = float(friction)
+        self.physics_step = float(physics_step)
+        self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, dtype=float)
+        if self.q0.shape != (n,):
+            raise ValueError(f"q0 has {self.q0.size} entries, the arm has {n} joints")
+        self.mounts = imu_mounts(plant)
+        self._accelerations = plant.get_body_spatial_accelerations_output_port()
+        self._gravity = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
         self.rng = np.random.default_rng(seed)
         self.held = True
-        self.t = 0.0                  # seconds since release (first ENABLE)
+        self.rearm()
 
-    def motor_torque(self, duty, enabled, v):
-        """Shaft torques from the motor law (motor.py) while enabled; zero (coasting) when disabled."""
-        if not enabled:
-            return (0.0, 0.0)          # H-bridge off: coasting, no back-EMF current
-        tau = self.motor.duty_to_torque(duty, v)
-        return float(tau[0]), float(tau[1])
+    # ---- state -------------------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        """Joint positions (rad)."""
+        return self.plant.GetPositions(self.plant_context)
 
-    def _f(self, x, duty, enabled, ext):
-        q1, q2, v1, v2 = x
-        t1, t2 = self.motor_torque(duty, enabled, (v1, v2))
-        a1, a2 = self.dyn.accel(q1, q2, v1, v2, t1 + ext[0], t2 + ext[1])
-        return (v1, v2, a1, a2)
+    @property
+    def v(self) -> np.ndarray:
+        """Joint velocities (rad/s)."""
+        return self.plant.GetVelocities(self.plant_context)
+
+    @property
+    def t(self) -> float:
+        """Seconds since the latest release."""
+        return self.context.get_time()
+
+    def rearm(self) -> None:
+        """Back to rest at q0, held (the operator puts the arm back and holds it)."""
+        self.held = True
+        self.context.SetTime(0.0)
+        self.plant.SetPositions(self.plant_context, self.q0)
+        self.plant.SetVelocities(self.plant_context, np.zeros(self.n))
+        self._actuation.FixValue(self.context, np.zeros(self.n))
+
+    def release(self) -> None:
+        """Let go of the arm at t = 0 (the first ENABLE of a run)."""
+        self.context.SetTime(0.0)
+        self.simulator.Initialize()
+        self.held = False
+
+    def motor_torque(self, duty, enabled: bool, v) -> np.ndarray:
+        """Joint torque of the drive (motor.py's law while enabled, coasting otherwise) minus the
+        gearbox's viscous friction."""
+        v = np.asarray(v, dtype=float)
+        tau = self.motor.duty_to_torque(duty, v) if enabled else np.zeros(self.n)
+        return tau - self.friction * v
 
     def step(self, dt: float, duty, enabled: bool) -> None:
-        """Advance the arm (eqs. 1-2 with the point-mass model) by dt with RK4 substeps; frozen while held."""
-        if self.held:
-            self.v[:] = 0.0
-            self.a[:] = 0.0
+        """Advance eqs. (1)-(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
+        torque held over each ``physics_step``; frozen while held."""
+        if self.held or dt <= 0:
             return
-        steps = max(1, int(math.ceil(dt / self.SUBSTEP - 1e-9)))
+        steps = max(1, int(math.ceil(dt / self.physics_step - 1e-9)))
         h = dt / steps
-        x = (self.q[0], self.q[1], self.v[0], self.v[1])
         for _ in range(steps):
-            ext = (0.0, 0.0)
-            if self.external is not None:
-                e = self.external(self.t, np.array(x[:2]), np.array(x[2:]))
-                ext = (float(e[0]), float(e[1]))
-            k1 = self._f(x, duty, enabled, ext)
-            k2 = self._f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), duty, enabled, ext)
-            k3 = self._f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)), duty, enabled, ext)
-            k4 = self._f(tuple(xi + h * ki for xi, ki in zip(x, k3)), duty, enabled, ext)
-            x = tuple(xi + h / 6.0 * (a + 2 * b + 2 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
-            self.t += h
-            self.a[:] = k1[2:]
-        self.q[:] = x[:2]
-        self.v[:] = x[2:]
+            self._actuation.FixValue(self.context, self.motor_torque(duty, enabled, self.v))
+            self.simulator.AdvanceTo(self.context.get_time() + h)
+
+    # ---- IMUs ----------------------------------------------------------------------------------
+    def imu_physical(self) -> np.ndarray:
+        """Per link (rows): specific force in the chip frame (g; x, y, z) and angular velocity in
+        the chip frame (rad/s; x, y, z), with the ImuConfig's bias, mounting error and noise."""
+        plant, ctx = self.plant, self.plant_context
+        out = np.empty((len(self.mounts), 6))
+        accelerations = None if self.held else self._accelerations.Eval(ctx)
+        for i, m in enumerate(self.mounts):
+            X_WB = plant.EvalBodyPoseInWorld(ctx, m.body)
+            R_WB = X_WB.rotation().matrix()
+            r = R_WB @ m.p_BP
+            if self.held:
+                w = np.zeros(3)
+                a = np.zeros(3)
+            else:
+                V = plant.EvalBodySpatialVelocityInWorld(ctx, m.body)
+                A = accelerations[int(m.body.index())]
+                w = V.rotational()
+                a = A.translational() + _cross(A.rotational(), r) + _cross(w, _cross(w, r))
+            gyro_bias, accel_bias, mount_error = self.imu.link(i)
+            c, s = math.cos(mount_error), math.sin(mount_error)
+            R_WC = R_WB @ m.R_BC @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            f = R_WC.T @ (a - self._gravity) / GRAVITY
+            f[:2] += accel_bias
+            f += self.rng.normal(0.0, self.imu.accel_noise, 3)
+            wc = R_WC.T @ w + self.rng.normal(0.0, self.imu.gyro_noise, 3)
+            wc[2] += gyro_bias
+            out[i, :3], out[i, 3:] = f, wc
+        return out
 
     def imu_counts(self) -> tuple[tuple[int, int, int], ...]:
-        """Raw MPU6050 (ax, ay, gz) counts of each link's IMU (chip x along the link, z on the joint axis)."""
-        d = self.dyn
-        q1, q2 = self.q
-        th = (q1, q1 + q2)
-        om = (self.v[0], self.v[0] + self.v[1])
-        al = (self.a[0], self.a[0] + self.a[1])
-        r = (d.l1 / 2, d.l2 / 2)
-        # acceleration of each IMU point (world x-z plane), then specific force f = a + g z
-        e1 = (math.cos(th[0]), math.sin(th[0]))
-        n1 = (-e1[1], e1[0])
-        e2 = (math.cos(th[1]), math.sin(th[1]))
-        n2 = (-e2[1], e2[0])
-
-        def point(dist, e, n, w, a):
-            return (dist * (a * n[0] - w * w * e[0]), dist * (a * n[1] - w * w * e[1]))
-
-        acc1 = point(r[0], e1, n1, om[0], al[0])
-        elbow = point(d.l1, e1, n1, om[0], al[0])
-        rel = point(r[1], e2, n2, om[1], al[1])
-        acc2 = (elbow[0] + rel[0], elbow[1] + rel[1])
+        """Raw MPU6050 (ax, ay, gz) counts of each link at the firmware's full scale (+-4 g,
+        +-1000 deg/s), as the SAMPLE frame carries them."""
+        phys = self.imu_physical()
         out = []
-        for i, acc in enumerate((acc1, acc2)):
-            # chip axes: x along the link turned by the mounting error, y perpendicular
-            ang = th[i] + self.imu.mount_error[i]
-            ex, ey = (math.cos(ang), math.sin(ang)), (-math.sin(ang), math.cos(ang))
-            f = (acc[0] / GRAVITY, acc[1] / GRAVITY + 1.0)    # in g
-            ax = f[0] * ex[0] + f[1] * ex[1] + self.imu.accel_bias[i][0] + self.rng.normal(0, self.imu.accel_noise)
-            ay = f[0] * ey[0] + f[1] * ey[1] + self.imu.accel_bias[i][1] + self.rng.normal(0, self.imu.accel_noise)
-            gz = om[i] + self.imu.gyro_bias[i] + self.rng.normal(0, self.imu.gyro_noise)
-            out.append(tuple(int(max(-32768, min(32767, round(v)))) for v in
-                             (ax * ACCEL_LSB_PER_G, ay * ACCEL_LSB_PER_G, gz * GYRO_LSB_PER_RAD_S)))
+        for row in phys:
+            vals = (row[0] * ACCEL_LSB_PER_G, row[1] * ACCEL_LSB_PER_G, row[5] * GYRO_LSB_PER_RAD_S)
+            out.append(tuple(int(max(-32768, min(32767, round(v)))) for v in vals))
         return tuple(out)
 
 
@@ -199,16 +291,20 @@ def open_pty() -> tuple[int, int, str]:
 
 
 class EmulatedDevice:
-    """The firmware's behaviour on a pty, driving an :class:`EmulatedArm` (see module doc).
+    """The firmware's behaviour (PROTOCOL.md device rules) on a pty, driving an :class:`EmulatedArm`.
 
     ``start()`` runs it in a daemon thread; ``stop()`` ends it.  ``path`` is the port to open.
     """
 
     WATCHDOG = 0.1
+    RX_ERROR_REPORT = 0.1      # at most one STATUS(RX_ERRORS) per 100 ms, like the firmware
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
                  faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0):
-        self.arm = arm or EmulatedArm(seed=seed)
+        if not (math.isfinite(sample_rate) and sample_rate > 0):
+            raise ValueError(f"sample_rate must be positive, got {sample_rate!r}")
+        self.arm = arm or EmulatedArm(q0=(-math.pi / 2, 0.0), seed=seed)
+        self.n = self.arm.n
         self.latency = float(latency)          # one-way USB latency (s), rounded up to the device loop
         self._out: collections.deque = collections.deque()
         self._in: collections.deque = collections.deque()
@@ -223,9 +319,12 @@ class EmulatedDevice:
         self._reset_done = False
         self.t_release: float | None = None
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
-                      "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0}
+                      "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0,
+                      "rearms": 0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
+        self._reported_rx_errors = 0
+        self._last_rx_report = -1.0
         self._boot()
 
     # ---- firmware state ------------------------------------------------------------------------
@@ -236,8 +335,10 @@ class EmulatedDevice:
         self.watchdog_tripped = False
         self.saturated = False
         self.duty_limit = p.DUTY_FULL_SCALE
-        self.duty = [0, 0]
+        self.duty = [0] * self.n
         self.last_command = 0.0
+        self.decoder = p.FrameDecoder()
+        self._reported_rx_errors = 0
         self._send_status(p.STATUS_BOOT, 0)
 
     def _t_us(self) -> int:
@@ -296,9 +397,17 @@ class EmulatedDevice:
     def _send_status(self, code: int, detail: int) -> None:
         self._send(p.Status(code, self._flags(), detail, self._t_us()))
 
+    def _disabled(self) -> None:
+        """A run ended (ENABLE(0) or watchdog): put the arm back at its start pose, held."""
+        if self.t_release is not None:
+            self.arm.rearm()
+            self.t_release = None
+            self._reset_done = False
+            self.stats["rearms"] += 1
+
     def _on_message(self, msg, now: float) -> None:
         if isinstance(msg, p.Command):
-            if len(msg.duty) != 2:
+            if len(msg.duty) != self.n:
                 return
             self.stats["commands"] += 1
             self.last_command = now
@@ -308,7 +417,7 @@ class EmulatedDevice:
             self.max_abs_duty = max(self.max_abs_duty, *(abs(d) for d in self.duty))
         elif isinstance(msg, p.Enable):
             self.duty_limit = min(int(msg.limit), p.DUTY_FULL_SCALE)
-            self.duty = [0, 0]
+            self.duty = [0] * self.n
             self.enabled = bool(msg.enable)
             if self.enabled:
                 self.stats["enables"] += 1
@@ -316,8 +425,14 @@ class EmulatedDevice:
                 self.last_command = now
                 if self.t_release is None:
                     self.t_release = now
-                    self.arm.held = False
+                    self.arm.release()
+            else:
+                self._disabled()
             self._send_status(p.STATUS_ENABLED if self.enabled else p.STATUS_DISABLED, self.duty_limit)
+
+    def _feed(self, data: bytes, now: float) -> None:
+        for _, msg in self.decoder.feed(data):
+            self._on_message(msg, now)
 
     def _read_commands(self, now: float) -> None:
         while True:
@@ -332,18 +447,24 @@ class EmulatedDevice:
             if self.latency > 0:
                 self._in.append((now + self.latency, data))
             else:
-                for _, msg in self.decoder.feed(data):
-                    self._on_message(msg, now)
+                self._feed(data, now)
 
     def _deliver_in(self, now: float) -> None:
         while self._in and self._in[0][0] <= now:
-            for _, msg in self.decoder.feed(self._in.popleft()[1]):
-                self._on_message(msg, now)
+            self._feed(self._in.popleft()[1], now)
+
+    def _report_rx_errors(self, now: float) -> None:
+        errors = self.decoder.errors
+        if errors != self._reported_rx_errors and now - self._last_rx_report >= self.RX_ERROR_REPORT:
+            self._reported_rx_errors = errors
+            self._last_rx_report = now
+            self._send_status(p.STATUS_RX_ERRORS, min(errors, 0xFFFF))
 
     def tick(self, now: float, dt: float) -> None:
         """One firmware loop iteration: commands, watchdog, physics over dt, one sample."""
         self._read_commands(now)
         self._deliver_in(now)
+        self._report_rx_errors(now)
         s = self._since_release()
         if self.faults.reset_at is not None and not self._reset_done and s is not None and s >= self.faults.reset_at:
             self._reset_done = True
@@ -352,23 +473,40 @@ class EmulatedDevice:
         if self.enabled and now - self.last_command > self.WATCHDOG:
             self.enabled = False
             self.watchdog_tripped = True
-            self.duty = [0, 0]
+            self.duty = [0] * self.n
             self.stats["watchdog_trips"] += 1
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
+            self._disabled()
         self.arm.step(dt, self.duty, self.enabled)
+        if self.truth is not None and self.t_release is not None:
+            self.truth.append((self.arm.t, *self.arm.q, *self.arm.v))
         self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)
         self.stats["samples_sent"] += 1
         self._flush_out(now)
-        if self.truth is not None and self.t_release is not None:
-            self.truth.append((now - self.t_release, *self.arm.q, *self.arm.v))
 
     def save_truth(self, path: str) -> None:
-        """Write the recorded true trajectory: ``t`` (s since the first ENABLE), ``q``, ``v``."""
-        data = np.asarray(self.truth or [], dtype=float).reshape(-1, 5)
-        np.savez(path, t=data[:, 0], q=data[:, 1:3], v=data[:, 3:5])
+        """Write the recorded true trajectory: ``t`` (s since release), ``q``, ``v``."""
+        n = self.n
+        data = np.asarray(self.truth or [], dtype=float).reshape(-1, 1 + 2 * n)
+        np.savez(path, t=data[:, 0], q=data[:, 1:1 + n], v=data[:, 1 + n:])
 
     def run(self) -> None:
         """Serve until :meth:`stop`: one tick per sample period, paced to the wall clock."""
+        try:
+            self._serve()
+        except Exception as exc:  # noqa: BLE001 - reported by failure(); the thread ends
+            self._failure = f"{self.name} device on {self.path}: {type(exc).__name__}: {exc}"
+            raise
+
+    def alive(self) -> bool:
+        """True while the device thread serves (or before it was started)."""
+        return self._thread is None or self._thread.is_alive() or self._stop.is_set()
+
+    def failure(self) -> str:
+        """Why the device stopped serving ('' if it did not)."""
+        return getattr(self, "_failure", "") or (f"{self.name} device stopped" if not self.alive() else "")
+
+    def _serve(self) -> None:
         next_t = time.perf_counter()
         last = next_t
         while not self._stop.is_set():
@@ -406,27 +544,27 @@ class EmulatedDevice:
         self.stop()
 
 
-def scenario_forces(config, side: str, dynamics: ArmDynamics):
-    """External torque on an emulated arm from a TeleopConfig's forces, in the paper's convention:
-    the local arm feels +tau_h (eq. 13), the remote arm -tau_e (eq. 14, payload included).
-    Time is seconds since the device was released (first ENABLE)."""
-    from teleop_drake.forces import profile_values
-    from teleop_drake.gains import as_matrix
+def scenario_forces(config, side: str):
+    """The simulation's force systems for an emulated arm (``teleop_drake.forces``), as a
+    ``callable(builder, plant) -> OutputPort`` for :class:`EmulatedArm`: the local arm feels
+    +tau_h (eq. 13), the remote arm -tau_e (eq. 14, payload included), with time counted from
+    the release (the run's t = 0)."""
+    from pydrake.systems.primitives import Gain
 
-    cfg = config.human if side == "local" else config.environment
-    times, values = np.asarray(cfg.times, float), np.asarray(cfg.values, float)
-    S, D = as_matrix(cfg.stiffness, 2, "stiffness"), as_matrix(cfg.damping, 2, "damping")
-    sign = (-1.0 if side == "local" else 1.0) * (-1.0 if cfg.active else 1.0)
-    passive = bool(np.any(S) or np.any(D))
-    payload = config.payload if side == "remote" and config.payload.enabled and config.payload.mass > 0 else None
+    from teleop_drake.forces import interaction_force
 
-    def external(t, q, v):
-        """+tau_h (local) or -tau_e (remote) at time t (eqs. 13-14)."""
-        tau = profile_values(times, values, t)
-        if passive:
-            tau = tau + sign * (S @ q + D @ v)
-        if payload is not None and payload.t_on <= t < payload.t_off:
-            tau = tau + np.array(dynamics.tip_gravity_torque(q[0], q[1], payload.mass))
-        return tau if side == "local" else -tau
+    def connect(builder, plant):
+        n = plant.num_velocities()
+        if side == "local":
+            force = builder.AddNamedSystem("human", interaction_force(n, config.human, "human"))
+        else:
+            force = builder.AddNamedSystem("environment", interaction_force(
+                n, config.environment, "environment", config.payload, plant, config.arm.tip_frame))
+        builder.Connect(plant.get_state_output_port(), force.GetInputPort("state"))
+        if side == "local":
+            return force.GetOutputPort("force")
+        minus = builder.AddNamedSystem("environment_reaction", Gain(-1.0, n))
+        builder.Connect(force.GetOutputPort("force"), minus.get_input_port())
+        return minus.get_output_port()
 
-    return external
+    return connect

@@ -43,8 +43,9 @@ STATUS_ENABLED = 2       # ENABLE(1) accepted
 STATUS_DISABLED = 3      # ENABLE(0) accepted
 STATUS_WATCHDOG = 4      # no valid COMMAND for 100 ms while enabled: motors off
 STATUS_IMU_FAULT = 5     # an IMU did not answer on I2C (detail = bit mask of links)
+STATUS_RX_ERRORS = 6     # the device's decoder counted bad frames (detail = total so far, mod 2^16)
 STATUS_NAMES = {STATUS_BOOT: "boot", STATUS_ENABLED: "enabled", STATUS_DISABLED: "disabled",
-                STATUS_WATCHDOG: "watchdog", STATUS_IMU_FAULT: "imu-fault"}
+                STATUS_WATCHDOG: "watchdog", STATUS_IMU_FAULT: "imu-fault", STATUS_RX_ERRORS: "rx-errors"}
 
 # flags bits (SAMPLE and STATUS)
 FLAG_ENABLED = 0x01

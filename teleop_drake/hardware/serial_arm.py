@@ -89,6 +89,7 @@ class ArmLink:
         self.stale_commands = 0
         self.commands = 0
         self.last_sample_wall: float | None = None
+        self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -168,9 +169,9 @@ class ArmLink:
             self.send(p.Enable(False, 0))
         self.enabled = False
 
-    def command(self, tau) -> list[int]:
+    def command(self, tau) -> tuple[list[int], np.ndarray]:
         """Send the torques ``tau`` as duties (motor model); zero torque if the state is stale,
-        not finite, or a fault is pending.  Returns the duty counts sent."""
+        not finite, or a fault is pending.  Returns the duty counts sent and the torque they stand for."""
         tau = np.asarray(tau, dtype=float)
         x = self.estimator.state()
         now = time.perf_counter()
@@ -183,7 +184,12 @@ class ArmLink:
         duty = self.motor.torque_to_duty(tau, x[self.n:])
         self.send(p.Command(tuple(duty)))
         self.commands += 1
-        return duty
+        return duty, tau
+
+    def command_zero(self) -> None:
+        """A zero-duty COMMAND (sent right after ENABLE, so the device watchdog is fed at once)."""
+        self.send(p.Command((0,) * self.n))
+        self.commands += 1
 
     # ---- device -> host ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -254,6 +260,9 @@ class ArmLink:
             self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
+        elif msg.code == p.STATUS_RX_ERRORS:
+            self.device_rx_errors = msg.detail
+            log.warning("%s arm: the device counted %d bad frames from the host", self.name, msg.detail)
 
     def _on_reset(self, why: str) -> None:
         self.resets += 1
@@ -263,6 +272,7 @@ class ArmLink:
         if self.settings.on_reset == "reenable":
             log.warning("%s arm: %s; re-enabling", self.name, why)
             self.enable()
+            self.command_zero()
         else:
             self._set_fault(f"{why} mid-run: motors off")
 
@@ -341,7 +351,7 @@ class ArmLink:
         return {"port": self.url, "samples": self.samples, "dropped_frames": self.dropped,
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
                 "bytes_skipped": d.skipped, "commands": self.commands, "zero_torque_commands": self.stale_commands,
-                "resets": self.resets, "faults": list(self.faults),
+                "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
                 "statuses": [s.name for s in self.statuses]}
 
 
@@ -377,6 +387,8 @@ class SerialArm(LeafSystem):
         self._tick_cost = np.zeros(max_ticks)
         self._ticks = 0
         self._armed = False
+        self.last_time = 0.0                 # simulator time of the latest update
+        self.last_tau = np.zeros(n)          # torque of the latest command (after the zero-torque rules)
 
     def _on_init(self, context, discrete_state):
         self.link.poll()
@@ -388,6 +400,7 @@ class SerialArm(LeafSystem):
         link.poll()
         link.check()
         discrete_state.get_mutable_vector(self._x).SetFromVector(link.state())
+        self.last_time = context.get_time()
         k = self._ticks
         if k < self._tick_wall.size:
             self._tick_wall[k] = start
@@ -399,7 +412,7 @@ class SerialArm(LeafSystem):
         if not self._armed:          # nothing estimated yet in this run (e.g. at Initialize)
             return
         start = time.perf_counter()
-        self.link.command(self._actuation.Eval(context))
+        self.last_tau = self.link.command(self._actuation.Eval(context))[1]
         k = self._ticks - 1
         if 0 <= k < self._tick_cost.size:
             self._tick_cost[k] += time.perf_counter() - start

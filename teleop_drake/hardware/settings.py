@@ -23,6 +23,9 @@ class HardwareConfig:
     an IMU's z axis is along its joint axis.  ``on_reset``: ``stop`` (fail safe) or ``reenable``
     when the device reports a reset mid-run.  ``realtime_priority``: if > 0, run the control loop
     under SCHED_FIFO at this priority (needs root/CAP_SYS_NICE; 0 = normal scheduling).
+    ``min_on_time``: a run with a smaller fraction of its control periods within +-1 ms of
+    nominal is flagged ``degraded`` (the controller of Section 4.2 assumes a fixed period).
+    ``stream_every``: flush the streamed log (``log.csv``) to disk every this many periods.
     """
 
     rate: float = 200.0
@@ -36,6 +39,8 @@ class HardwareConfig:
     mount_sign: list[int] = dc.field(default_factory=lambda: [1, 1])
     on_reset: str = "stop"
     realtime_priority: int = 0
+    min_on_time: float = 0.9
+    stream_every: int = 20
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
 
     def validate(self) -> None:
@@ -44,6 +49,14 @@ class HardwareConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"hardware.{name}: must be a positive number, got {value!r}")
+        if not (math.isfinite(self.min_on_time) and 0.0 <= self.min_on_time <= 1.0):
+            raise ValueError(f"hardware.min_on_time: must lie in [0, 1], got {self.min_on_time!r}")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ValueError(f"hardware.realtime_priority: must lie in [0, 99], got {self.realtime_priority!r}")
+        if self.baudrate <= 0:
+            raise ValueError(f"hardware.baudrate: must be positive, got {self.baudrate!r}")
+        if self.stream_every < 1:
+            raise ValueError(f"hardware.stream_every: must be >= 1, got {self.stream_every!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"hardware.alpha: must lie in [0, 1], got {self.alpha!r}")
         if len(self.mount_sign) != self.n_links or any(s not in (-1, 1) for s in self.mount_sign):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.hardware.diagram import loop_statistics
-from teleop_drake.hardware.emulator import ArmDynamics, EmulatedArm, ImuConfig
+from teleop_drake.hardware.emulator import EmulatedArm, ImuConfig
 from teleop_drake.hardware.estimation import ArmEstimator, Calibration
 
 
@@ -22,42 +22,94 @@ def test_loop_statistics_on_time_fraction():
 
 def test_emulated_arm_hangs_still_and_falls_from_horizontal():
     arm = EmulatedArm(q0=(-math.pi / 2, 0.0))
-    arm.held = False
-    for _ in range(200):
+    arm.release()
+    for _ in range(100):
         arm.step(0.002, (0, 0), enabled=False)
     assert arm.q == pytest.approx([-math.pi / 2, 0.0], abs=1e-9)          # hanging: equilibrium
     arm = EmulatedArm(q0=(0.0, 0.0))
-    arm.held = False
+    arm.release()
     arm.step(0.01, (0, 0), enabled=False)
     assert arm.v[0] < -0.3                                                  # horizontal: it falls
 
 
-def test_emulated_arm_energy_is_conserved_without_friction():
-    dyn = ArmDynamics(friction=0.0)
-    arm = EmulatedArm(dyn, q0=(0.3, 0.5))
-    arm.held = False
+def test_emulated_arm_is_the_simulation_plant_and_conserves_energy_without_friction():
+    """The emulator's arm is make_arm_plant's MultibodyPlant (Drake's energy, not a second model)."""
+    arm = EmulatedArm(q0=(0.3, 0.5), friction=0.0)
+    arm.release()
+    plant, ctx = arm.plant, arm.plant_context
 
     def energy():
-        q1, q2 = arm.q
-        v1, v2 = arm.v
-        m11 = dyn.l2 ** 2 * dyn.m2 + dyn.l1 ** 2 * (dyn.m1 + dyn.m2) + 2 * dyn.l1 * dyn.l2 * dyn.m2 * math.cos(q2)
-        m12 = dyn.l2 ** 2 * dyn.m2 + dyn.l1 * dyn.l2 * dyn.m2 * math.cos(q2)
-        m22 = dyn.l2 ** 2 * dyn.m2
-        kin = 0.5 * (m11 * v1 * v1 + 2 * m12 * v1 * v2 + m22 * v2 * v2)
-        pot = 9.81 * ((dyn.m1 + dyn.m2) * dyn.l1 * math.sin(q1) + dyn.m2 * dyn.l2 * math.sin(q1 + q2))
-        return kin + pot
+        return plant.CalcKineticEnergy(ctx) + plant.CalcPotentialEnergy(ctx)
 
     e0 = energy()
-    for _ in range(500):
+    for _ in range(250):
         arm.step(0.002, (0, 0), enabled=False)
-    assert energy() == pytest.approx(e0, abs=1e-6)
+    assert abs(arm.q[1] - 0.5) > 0.1                 # it moved
+    assert energy() == pytest.approx(e0, abs=2e-5)
+
+
+def test_motor_drive_follows_the_motor_law_while_enabled_and_coasts_when_disabled():
+    arm = EmulatedArm(q0=(0.0, 0.0), friction=0.001)
+    v = np.array([1.0, -2.0])
+    tau = arm.motor_torque([500, -250], True, v)
+    assert tau == pytest.approx(arm.motor.duty_to_torque([500, -250], v) - 0.001 * v)
+    assert arm.motor_torque([500, -250], False, v) == pytest.approx(-0.001 * v)
+
+
+def _ideal_imu():
+    return ImuConfig(gyro_bias=[0, 0], accel_bias=[[0, 0], [0, 0]], mount_error=[0, 0], gyro_noise=0, accel_noise=0)
 
 
 def test_emulated_imus_read_the_pose_at_rest():
     """Ideal IMUs (no bias, noise, mounting error) at rest give back the joint pose (errata 13)."""
-    imu = ImuConfig(gyro_bias=[0, 0], accel_bias=[[0, 0], [0, 0]], mount_error=[0, 0], gyro_noise=0, accel_noise=0)
     for q in ((0.0, 0.0), (0.4, -0.9), (-1.2, 2.0)):
-        arm = EmulatedArm(imu=imu, q0=q)
+        arm = EmulatedArm(imu=_ideal_imu(), q0=q)
         est = ArmEstimator(2, alpha=0.0, calibration=Calibration.nominal(2))
         est.update(arm.imu_counts(), 0)
         assert est.state()[:2] == pytest.approx(q, abs=1e-3)
+
+
+def test_imu_specific_force_matches_the_second_derivative_of_its_position():
+    """The IMU's accelerometer (Drake body accelerations shifted to the IMU point) equals the
+    numerical second derivative of the point's position, minus gravity, in the chip frame; the
+    gyro reads the absolute link rate."""
+    arm = EmulatedArm(imu=_ideal_imu(), q0=(0.3, 0.4), friction=0.0)
+    arm.release()
+    plant, ctx = arm.plant, arm.plant_context
+    h = 1e-3
+
+    def position(m):
+        return plant.EvalBodyPoseInWorld(ctx, m.body).multiply(m.p_BP)
+
+    arm.step(0.05, (0, 0), enabled=False)
+    p0 = [position(m) for m in arm.mounts]
+    arm.step(h, (0, 0), enabled=False)
+    p1 = [position(m) for m in arm.mounts]
+    phys = arm.imu_physical()
+    R = [plant.EvalBodyPoseInWorld(ctx, m.body).rotation().matrix() @ m.R_BC for m in arm.mounts]
+    v = arm.v.copy()
+    arm.step(h, (0, 0), enabled=False)
+    p2 = [position(m) for m in arm.mounts]
+    for i in range(2):
+        accel = (p2[i] - 2 * p1[i] + p0[i]) / h ** 2
+        measured = R[i] @ phys[i, :3] * 9.81 + plant.gravity_field().gravity_vector()
+        assert measured == pytest.approx(accel, abs=0.02 * max(1.0, np.linalg.norm(accel)))
+    assert phys[0, 5] == pytest.approx(v[0], abs=1e-9)
+    assert phys[1, 5] == pytest.approx(v[0] + v[1], abs=1e-9)
+
+
+def test_emulator_takes_any_arm_the_simulation_accepts():
+    """A URDF arm (3 joints, yaw + two pitch) through make_arm_plant: one IMU per link, 1 g at rest,
+    the yaw link's gyro z equal to the yaw rate."""
+    from teleop_drake.arm import MODELS_DIR, ArmConfig
+
+    arm = EmulatedArm(ArmConfig(model_file=str(MODELS_DIR / "three_link_arm.urdf")), imu=ImuConfig(
+        gyro_bias=[0], accel_bias=[[0, 0]], mount_error=[0], gyro_noise=0, accel_noise=0), q0=(0.0, 0.2, -0.3))
+    assert arm.n == 3 and len(arm.mounts) == 3
+    rest = arm.imu_physical()
+    assert np.linalg.norm(rest[:, :3], axis=1) == pytest.approx([1.0, 1.0, 1.0], abs=1e-9)
+    arm.release()
+    arm.step(0.1, (400, 0, 0), enabled=True)
+    assert abs(arm.v[0]) > 0.1
+    assert arm.imu_physical()[0, 5] == pytest.approx(arm.v[0], abs=1e-9)
+    assert len(arm.imu_counts()) == 3

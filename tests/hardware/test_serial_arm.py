@@ -11,7 +11,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from teleop_drake.hardware import protocol as p
-from teleop_drake.hardware.emulator import ArmDynamics, EmulatedArm, EmulatedDevice, FaultConfig
+from teleop_drake.hardware.emulator import EmulatedArm, EmulatedDevice, FaultConfig
 from teleop_drake.hardware.serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm
 from teleop_drake.hardware.settings import HardwareConfig
 
@@ -20,20 +20,23 @@ FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1)
 
 
 class GravityHold(LeafSystem):
-    """Trivial torque source: gravity compensation + PD to a target (closed-form arm of the emulator)."""
+    """Trivial torque source: gravity compensation (the Table I plant's, from Drake) + PD to a target."""
 
     def __init__(self, target, kp=0.3, kd=0.02):
+        from teleop_drake.arm import make_arm_plant
+
         super().__init__()
-        self.target, self.kp, self.kd, self.dyn = np.asarray(target, float), kp, kd, ArmDynamics()
+        self.target, self.kp, self.kd = np.asarray(target, float), kp, kd
+        self.plant = make_arm_plant()
+        self.plant_context = self.plant.CreateDefaultContext()
         self._x = self.DeclareVectorInputPort("state", 4)
         self.DeclareVectorOutputPort("torque", 2, self._calc)
 
     def _calc(self, context, out):
         x = self._x.Eval(context)
         q, v = x[:2], x[2:]
-        d = self.dyn
-        c12 = math.cos(q[0] + q[1])
-        g = np.array([9.81 * ((d.m1 + d.m2) * d.l1 * math.cos(q[0]) + d.m2 * d.l2 * c12), 9.81 * d.m2 * d.l2 * c12])
+        self.plant.SetPositions(self.plant_context, q)
+        g = -self.plant.CalcGravityGeneralizedForces(self.plant_context)
         out.SetFromVector(g - self.kp * (q - self.target) - self.kd * v)
 
 
@@ -198,8 +201,8 @@ def test_firmware_saturates_to_the_enable_limit():
 def test_stale_state_commands_zero_torque():
     link = ArmLink("loop://", "t", HardwareConfig())
     link.open()
-    duty = link.command([1.0, 1.0])           # no sample ever arrived
-    assert duty == [0, 0] and link.stale_commands == 1
+    duty, tau = link.command([1.0, 1.0])      # no sample ever arrived
+    assert duty == [0, 0] and list(tau) == [0.0, 0.0] and link.stale_commands == 1
     link.close()
 
 
@@ -259,7 +262,7 @@ def test_busy_port_is_one_line_naming_it():
 
 def test_silent_at_startup_is_a_clear_error():
     dev = device(faults=FaultConfig(silent_after=0.0))
-    dev.t_release = time.perf_counter()          # silent from the start
+    dev._silent = lambda: True                   # silent from the start (TX line dead)
     link = ArmLink(dev.path, "local", HardwareConfig(startup_timeout=0.3))
     try:
         with pytest.raises(HardwareError, match="no data from"):
