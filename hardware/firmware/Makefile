@@ -5,6 +5,8 @@
 #   make -C hardware/firmware firmware    # avr-gcc + Debian arduino-core-avr: build/firmware.hex
 #   make -C hardware/firmware check       # both, and a flash/RAM size check of the ELF
 #   make -C hardware/firmware flash PORT=/dev/ttyACM0   # avrdude (not needed for CI)
+#   make -C hardware/firmware harness     # gcc + libsimavr: build/simavr_harness (firmware in the loop)
+#   make -C hardware/firmware sim         # firmware.elf and the harness
 #
 # BUILD=dir puts all outputs elsewhere (the tests use a temporary directory).
 
@@ -43,7 +45,7 @@ vpath %.c $(CORE) $(WIRE)/utility
 vpath %.cpp $(CORE) $(WIRE)
 vpath %.S $(CORE)
 
-.PHONY: all host-test firmware-host-test firmware check size flash clean
+.PHONY: all host-test firmware-host-test firmware check size flash clean harness sim
 
 all: check
 
@@ -107,6 +109,16 @@ size: $(BUILD)/firmware.elf
 	  if (flash > 32256 || ram > 1536) { print "firmware too large"; exit 1 } }'
 
 check: host-test firmware-host-test firmware size
+
+# ---- firmware in the loop: ../simavr/harness.c on Debian's libsimavr (libsimavr-dev, libelf-dev)
+SIMAVR_CFLAGS ?= $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
+SIMAVR_LIBS ?= $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf -lutil -lm
+$(BUILD)/simavr_harness: ../simavr/harness.c | $(BUILD)
+	$(CC) -std=c99 -O2 -Wall -Wextra -Werror $(SIMAVR_CFLAGS) $< -o $@ $(SIMAVR_LIBS)
+
+harness: $(BUILD)/simavr_harness
+
+sim: $(BUILD)/firmware.elf $(BUILD)/simavr_harness
 
 flash: $(BUILD)/firmware.hex
 	avrdude -p $(MCU) -c arduino -P $(PORT) -b 115200 -U flash:w:$<:i

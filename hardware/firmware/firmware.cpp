@@ -221,11 +221,14 @@ void setup(void)
 void loop(void)
 {
     uint8_t chunk[16];
-    int n;
+    int n, left;
     wdt_reset();
-    while ((n = Serial.available()) > 0) {
-        if (n > (int)sizeof chunk) n = sizeof chunk;
+    /* only the bytes already received (at most the 64-byte RX ring): a continuous stream from
+       the host cannot hold the loop here past the next sample time */
+    for (left = Serial.available(); left > 0; left -= n) {
+        n = left > (int)sizeof chunk ? (int)sizeof chunk : left;
         n = (int)Serial.readBytes(chunk, (size_t)n);
+        if (n <= 0) break;
         fc_decoder_feed(&decoder, chunk, (size_t)n, on_frame, NULL);
     }
     {

@@ -118,6 +118,7 @@ def _validate_emulate(args) -> None:
     if args.firmware and args.devices > 2:
         raise ConfigError("--devices", "the firmware harness serves at most 2 devices (local, remote)")
     _number(args, "sample-rate", positive=True)
+    _number(args, "speed", positive=True)
     _number(args, "duration", positive=True)
     _number(args, "latency-ms", nonnegative=True)
     _number(args, "realtime-priority", nonnegative=True, at_most=99)
@@ -152,29 +153,42 @@ def _validate_calibrate(args) -> None:
         check_writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
 
 
-def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
-                          forces: bool = True, true_masses: bool = True, latency: float = 0.0):
-    """Emulated devices (not started) named local/remote, posed and pushed as ``config`` says.
+def make_emulated_arms(config=None, count: int = 2, seed: int = 0, forces: bool = True,
+                       true_masses: bool = True) -> dict:
+    """{name: EmulatedArm} named local/remote (then arm2, ...), posed and pushed as ``config`` says.
 
     With a TeleopConfig: the simulation's arm plant (``config.arm``, any URDF/SDF), link masses
     as the simulation draws them (same seed), start poses ``initial.q_l``/``q_r``, and
     (``forces``) the scenario's human force on the local arm and environment force/payload on the
     remote arm, the simulation's own force systems (eqs. 13-14).  Without one: the Table I arm
-    hanging at (-pi/2, 0).  ``faults``: one FaultConfig for all devices, or {name: FaultConfig}.
+    hanging at (-pi/2, 0).
     """
-    from .emulator import EmulatedArm, EmulatedDevice, FaultConfig, scenario_forces
+    from .emulator import EmulatedArm, scenario_forces
 
     names = ["local", "remote"][:count] + [f"arm{i}" for i in range(2, count)]
     masses = true_masses_of(config) if config is not None and true_masses else {}
-    devices = []
+    arms = {}
     for i, name in enumerate(names):
-        fault = faults.get(name) if isinstance(faults, dict) else faults
         if config is not None:
             q0 = config.initial.q_l if name == "local" else config.initial.q_r
             external = scenario_forces(config, name) if forces and name in ("local", "remote") else None
-            arm = EmulatedArm(config.arm, masses=masses.get(name), q0=q0, external=external, seed=seed + 17 * i)
+            arms[name] = EmulatedArm(config.arm, masses=masses.get(name), q0=q0, external=external,
+                                     seed=seed + 17 * i)
         else:
-            arm = EmulatedArm(q0=(-1.5707963267948966, 0.0), seed=seed + 17 * i)
+            arms[name] = EmulatedArm(q0=(-1.5707963267948966, 0.0), seed=seed + 17 * i)
+    return arms
+
+
+def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
+                          forces: bool = True, true_masses: bool = True, latency: float = 0.0):
+    """Emulated devices (not started) on the arms of :func:`make_emulated_arms`.
+    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}."""
+    from .emulator import EmulatedDevice, FaultConfig
+
+    arms = make_emulated_arms(config, count, seed, forces, true_masses)
+    devices = []
+    for i, (name, arm) in enumerate(arms.items()):
+        fault = faults.get(name) if isinstance(faults, dict) else faults
         devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency))
     return devices
 
@@ -204,7 +218,7 @@ def _emulate(args) -> int:
 
         try:
             devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
-                                            forces=not args.no_forces, reset_at=args.reset_at)
+                                            forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed)
         except RuntimeError as exc:
             return _error(str(exc))
     else:
@@ -334,7 +348,10 @@ def register(subparsers) -> None:
     em.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
-                                       "the Python device; build it with make -C hardware/firmware firmware")
+                                       "the Python device; build it with make -C hardware/firmware sim")
+    em.add_argument("--speed", type=float, default=1.0,
+                    help="with --firmware: AVR time per wall-clock second (default 1 = real time; "
+                         "below 1 = slow motion for loaded machines)")
     em.set_defaults(func=_emulate)
 
     run = sub.add_parser("run", help="teleoperate two serial arms in real time")

@@ -220,14 +220,16 @@ class EmulatedArm:
         self.simulator.Initialize()
         self.held = False
 
-    def motor_torque(self, duty, enabled: bool, v) -> np.ndarray:
-        """Joint torque of the drive (motor.py's law while enabled, coasting otherwise) minus the
-        gearbox's viscous friction."""
+    def motor_torque(self, duty, enabled, v) -> np.ndarray:
+        """Joint torque of the drive minus the gearbox's viscous friction: motor.py's law on the
+        joints whose bridge is driven (``enabled``: one flag, or one per joint), zero on the
+        coasting ones (both bridge inputs low: no current, no back-EMF braking)."""
         v = np.asarray(v, dtype=float)
-        tau = self.motor.duty_to_torque(duty, v) if enabled else np.zeros(self.n)
+        driven = np.broadcast_to(np.asarray(enabled, dtype=bool), (self.n,))
+        tau = np.where(driven, self.motor.duty_to_torque(duty, v), 0.0) if driven.any() else np.zeros(self.n)
         return tau - self.friction * v
 
-    def step(self, dt: float, duty, enabled: bool) -> None:
+    def step(self, dt: float, duty, enabled) -> None:
         """Advance eqs. (1)-(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
         torque held over each ``physics_step``; frozen while held."""
         if self.held or dt <= 0:
@@ -477,7 +479,8 @@ class EmulatedDevice:
             self.stats["watchdog_trips"] += 1
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
             self._disabled()
-        self.arm.step(dt, self.duty, self.enabled)
+        # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
+        self.arm.step(dt, self.duty, [self.enabled and d != 0 for d in self.duty])
         if self.truth is not None and self.t_release is not None:
             self.truth.append((self.arm.t, *self.arm.q, *self.arm.v))
         self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)

@@ -79,6 +79,7 @@ class ArmLink:
         self.decoder = p.FrameDecoder()
         self.port = port
         self.tx_seq = 0
+        self.frames_sent = 0
         self.enabled = False
         self.fault: str | None = None
         self.faults: list[str] = []
@@ -90,6 +91,7 @@ class ArmLink:
         self.commands = 0
         self.last_sample_wall: float | None = None
         self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
+        self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -142,6 +144,7 @@ class ArmLink:
         """Encode and write one frame; a write error becomes a pending fault."""
         frame = p.encode(msg, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFF
+        self.frames_sent += 1
         try:
             if self._fd is not None:
                 view = memoryview(frame)
@@ -246,6 +249,8 @@ class ArmLink:
         self._last_t_us = msg.t_us
         self.estimator.update(msg.imu, msg.t_us)
         self.samples += 1
+        if self.sample_log is not None:
+            self.sample_log.append((msg.t_us, *self.estimator.state()))
         self.last_sample_wall = time.perf_counter()
         if self._collect is not None:
             self._collect.append(msg.imu)
@@ -350,7 +355,7 @@ class ArmLink:
         d = self.decoder
         return {"port": self.url, "samples": self.samples, "dropped_frames": self.dropped,
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
-                "bytes_skipped": d.skipped, "commands": self.commands, "zero_torque_commands": self.stale_commands,
+                "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
                 "statuses": [s.name for s in self.statuses]}
 

@@ -26,7 +26,7 @@ def call(argv):
 @pytest.fixture
 def fast_config(tmp_path):
     path = tmp_path / "hw.yaml"
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\n")
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n")
     return str(path)
 
 
@@ -41,13 +41,15 @@ def test_package_cli_has_hardware():
     from teleop_drake.cli import build_parser
 
     args = build_parser().parse_args(["hardware", "run", "--local", "x", "--remote", "y", "--rate", "100"])
-    assert args.rate == 100 and callable(args.func)
+    assert args.rate == 100
+    assert callable(args.func)
 
 
 def test_emulate_prints_port_paths(capsys):
     assert call(["hardware", "emulate", "--devices", "2", "--duration", "0.3"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("local: /dev/") and out[1].startswith("remote: /dev/")
+    assert out[0].startswith("local: /dev/")
+    assert out[1].startswith("remote: /dev/")
     stats = json.loads(out[-1].split(": ", 1)[1])
     assert stats["samples_sent"] > 50
 
@@ -56,7 +58,8 @@ def test_run_missing_port_is_one_line(capsys):
     rc = call(["hardware", "run", "--local", "/dev/ttyACM_missing0", "--remote", "/dev/ttyACM_missing1"])
     err = capsys.readouterr().err.strip()
     assert rc == 2
-    assert len(err.splitlines()) == 1 and "/dev/ttyACM_missing0" in err
+    assert len(err.splitlines()) == 1
+    assert "/dev/ttyACM_missing0" in err
 
 
 def test_calibrate_writes_json(tmp_path, fast_config, capsys):
@@ -90,7 +93,8 @@ def test_run_two_emulated_arms_writes_outputs(tmp_path, fast_config, capsys):
     assert rc == 0, text
     assert "periods within +-1 ms" in text
     traj = np.load(tmp_path / "run" / "trajectory.npz")
-    assert traj["q_l"].shape[1] == 2 and traj["t"][-1] == pytest.approx(1.0, abs=0.02)
+    assert traj["q_l"].shape[1] == 2
+    assert traj["t"][-1] == pytest.approx(1.0, abs=0.02)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["stats"]["stop_reason"] == "completed"
     assert metrics["stats"]["cycle"]["periods"] >= 190
@@ -115,7 +119,9 @@ def test_run_fault_exits_3_with_message(tmp_path, fast_config, capsys):
             d.stop()
     out = capsys.readouterr().out
     assert rc == 3
-    assert "stopped: fault" in out and "remote arm" in out and "no sample for" in out
+    assert "stopped: fault" in out
+    assert "remote arm" in out
+    assert "no sample for" in out
     metrics = json.loads((tmp_path / "f" / "metrics.json").read_text())
     assert metrics["stats"]["stop_reason"] == "fault"
     assert not any(d.enabled for d in devs)
@@ -127,7 +133,201 @@ def test_hardware_config_yaml_with_motor_limits(tmp_path):
     path = tmp_path / "hw.yaml"
     path.write_text("rate: 250\nmotor:\n  tau_max: 0.5\n  duty_limit: 0.6\n")
     cfg = load_hardware_config(str(path))
-    assert cfg.rate == 250 and cfg.motor.tau_max == 0.5 and cfg.motor.duty_limit == 0.6
+    assert cfg.rate == 250
+    assert cfg.motor.tau_max == 0.5
+    assert cfg.motor.duty_limit == 0.6
     path.write_text("alpha: 1.5\n")
     with pytest.raises(ValueError, match="alpha"):
         load_hardware_config(str(path))
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["run", "--local", "a", "--remote", "b", "--rate", "0"], "--rate"),
+    (["run", "--local", "a", "--remote", "b", "--rate", "-200"], "--rate"),
+    (["run", "--local", "a", "--remote", "b", "--timeout", "0"], "--timeout"),
+    (["run", "--local", "a", "--remote", "b", "--duration", "-1"], "--duration"),
+    (["run", "--local", "a", "--remote", "b", "--duration", "0"], "--duration"),
+    (["run", "--local", "a", "--remote", "b", "--baud", "0"], "--baud"),
+    (["run", "--local", "a", "--remote", "b", "--min-on-time", "1.5"], "--min-on-time"),
+    (["run", "--local", "a", "--remote", "b", "--realtime-priority", "-3"], "--realtime-priority"),
+    (["calibrate", "--port", "a", "--duration", "0"], "--duration"),
+    (["emulate", "--drop-rate", "2"], "--drop-rate"),
+    (["emulate", "--corrupt-rate", "-0.1"], "--corrupt-rate"),
+    (["emulate", "--devices", "0"], "--devices"),
+    (["emulate", "--sample-rate", "0"], "--sample-rate"),
+    (["emulate", "--duration", "0"], "--duration"),
+    (["emulate", "--latency-ms", "-1"], "--latency-ms"),
+    (["emulate", "--speed", "0"], "--speed"),
+])
+def test_bad_numbers_are_one_line_errors_naming_the_option(argv, option, capsys):
+    """Zero/negative/out-of-range values are refused before any work (no silent defaults)."""
+    from teleop_drake.cli import main
+
+    start = time.perf_counter()
+    rc = main(["hardware", *argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1
+    assert option in err
+    assert "Traceback" not in err
+
+
+def test_unwritable_out_is_refused_before_any_port_is_opened(tmp_path, capsys):
+    from teleop_drake.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    # the ports do not exist: had the run started, the error would name them instead
+    rc = main(["hardware", "run", "--local", "/dev/ttyACM_missing0", "--remote", "/dev/ttyACM_missing1",
+               "--out", str(blocker / "out")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--out" in err
+    assert "ttyACM_missing" not in err
+    rc = main(["hardware", "calibrate", "--port", "/dev/ttyACM_missing0", "--out", str(blocker / "cal.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--out" in err
+    assert len(err.splitlines()) == 1
+
+
+def _emulated_pair(config, **kw):
+    devs = cli.make_emulated_devices(config, **kw)
+    for d in devs:
+        d.WATCHDOG = 0.5          # robust on a loaded machine; the 100 ms rule is tested elsewhere
+        d.start()
+    return devs
+
+
+def test_consecutive_runs_against_one_emulator(tmp_path, fast_config, capsys):
+    """The emulator re-arms after a run's ENABLE(0): a second run calibrates at rest again."""
+    from teleop_drake.config import load_config
+
+    devs = _emulated_pair(load_config("scenario2"))
+    try:
+        for k in range(2):
+            rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "0.6",
+                       "--hardware-config", fast_config, "--no-plot", "--out", str(tmp_path / f"run{k}")])
+            out = capsys.readouterr()
+            assert rc == 0, out.out + out.err
+            assert "arm moved" not in out.err
+    finally:
+        for d in devs:
+            d.stop()
+    for d in devs:
+        assert d.stats["enables"] == 2
+        assert d.stats["rearms"] == 2
+        assert d.arm.held
+    assert (tmp_path / "run1" / "trajectory.npz").is_file()
+
+
+def test_missed_periods_flag_the_run_degraded_with_exit_4(tmp_path, fast_config, capsys, monkeypatch):
+    """A loop that misses its period (here: every period 3 ms late or early) is not 'completed, 0'."""
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware import diagram
+
+    real_sleep_until = diagram.sleep_until
+    calls = {"n": 0}
+
+    def jittery_sleep_until(target, spin=0.0004):
+        calls["n"] += 1
+        real_sleep_until(target + (0.003 if calls["n"] % 2 else 0.0), spin)
+
+    monkeypatch.setattr(diagram, "sleep_until", jittery_sleep_until)
+    devs = _emulated_pair(load_config("scenario2"))
+    try:
+        rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "0.5",
+                   "--hardware-config", fast_config, "--min-on-time", "0.9", "--no-plot",
+                   "--out", str(tmp_path / "slow")])
+    finally:
+        for d in devs:
+            d.stop()
+    out = capsys.readouterr()
+    assert rc == 4
+    assert "degraded" in out.err
+    assert "--realtime-priority" in out.err
+    metrics = json.loads((tmp_path / "slow" / "metrics.json").read_text())
+    assert metrics["stats"]["degraded"] is True
+    assert metrics["verdict"] == "degraded"
+
+
+def test_run_streams_its_log_while_running(tmp_path, fast_config):
+    """log.csv grows during the run (flushed every 20 periods), so a crash keeps what was logged."""
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware.diagram import run_hardware
+    from teleop_drake.hardware.serial_arm import ArmLink
+    from teleop_drake.hardware.settings import load_hardware_config
+
+    settings = load_hardware_config(fast_config)
+    devs = _emulated_pair(load_config("scenario2"))
+    links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
+    seen = {}
+    original = links["remote"].poll
+
+    def poll_and_look():
+        if links["remote"].enabled and links["remote"].commands == 150 and "rows" not in seen:
+            with open(tmp_path / "crash" / "log.csv") as fh:
+                seen["rows"] = len(fh.read().splitlines()) - 1
+        if links["remote"].commands == 160:
+            raise RuntimeError("simulated crash")
+        return original()
+
+    links["remote"].poll = poll_and_look
+    try:
+        with pytest.raises(RuntimeError, match="simulated crash"):
+            run_hardware(load_config("scenario2"), devs[0].path, devs[1].path, settings, duration=5.0, links=links,
+                         out_dir=str(tmp_path / "crash"), echo=lambda s: None)
+        time.sleep(0.05)
+        assert not any(d.enabled for d in devs)          # disabled before the error propagated
+    finally:
+        for d in devs:
+            d.stop()
+    assert seen["rows"] >= 100                            # on disk while the run was going
+    rows = (tmp_path / "crash" / "log.csv").read_text().splitlines()
+    assert len(rows) - 1 >= 155
+    traj = np.load(tmp_path / "crash" / "trajectory.npz")   # and the logged part saved after the crash
+    assert traj["t"].size >= 150
+    assert json.loads((tmp_path / "crash" / "metrics.json").read_text())["stats"]["stop_reason"] == "error"
+
+
+def test_ctrl_c_with_realtime_priority_saves_the_run(tmp_path, fast_config):
+    """Ctrl-C (twice: once in the loop, once during the cleanup) in a real-time run: exit 130,
+    both arms disabled, and the logged part on disk (issue: it used to be re-raised in cleanup)."""
+    import signal
+    import subprocess
+    import sys
+
+    emu = subprocess.Popen([sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario",
+                            "scenario2"], stdout=subprocess.PIPE, text=True)
+    try:
+        ports = {}
+        while len(ports) < 2:
+            name, _, rest = emu.stdout.readline().partition(": ")
+            assert name in ("local", "remote", "emulating; Ctrl-C to stop\n"), name
+            ports[name] = rest.strip()
+        run = subprocess.Popen([sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "run", "--local",
+                                ports["local"], "--remote", ports["remote"], "--duration", "30", "--realtime-priority",
+                                "10", "--timeout", "1.0", "--hardware-config", fast_config, "--no-plot", "--out",
+                                str(tmp_path / "rt")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while True:
+            line = run.stdout.readline()
+            assert line, run.stderr.read()
+            if line.startswith("running"):
+                break
+        time.sleep(1.0)
+        run.send_signal(signal.SIGINT)
+        time.sleep(0.01)
+        if run.poll() is None:
+            run.send_signal(signal.SIGINT)        # a second Ctrl-C while it cleans up
+        out, err = run.communicate(timeout=60)
+    finally:
+        emu.send_signal(signal.SIGINT)
+        emu_out, _ = emu.communicate(timeout=30)
+    assert run.returncode == 130, err
+    assert "Traceback" not in err
+    assert "interrupted: both arms disabled" in out
+    traj = np.load(tmp_path / "rt" / "trajectory.npz")
+    assert 0.5 < traj["t"][-1] < 29.0
+    assert len((tmp_path / "rt" / "log.csv").read_text().splitlines()) > 50
+    for line in emu_out.splitlines()[-2:]:
+        assert json.loads(line.split(": ", 1)[1])["enabled_at_exit"] is False

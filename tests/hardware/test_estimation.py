@@ -59,7 +59,8 @@ def test_filter_is_continuous_through_pi():
         true = math.pi - 0.01 + 0.001 * k
         measured = (true + math.pi) % (2 * math.pi) - math.pi      # atan2 wraps
         qs.append(f.update(measured, 0.5, 0.002))
-    assert np.all(np.diff(qs) > 0) and qs[-1] > math.pi
+    assert np.all(np.diff(qs) > 0)
+    assert qs[-1] > math.pi
 
 
 def test_errata13_absolute_to_joint_roundtrip():
@@ -68,7 +69,8 @@ def test_errata13_absolute_to_joint_roundtrip():
     assert theta == pytest.approx([0.3, 0.3 - 1.1])
     assert omega == pytest.approx([0.5, 2.5])
     q2, v2 = absolute_to_joint(theta, omega)
-    assert q2 == pytest.approx(q) and v2 == pytest.approx(v)
+    assert q2 == pytest.approx(q)
+    assert v2 == pytest.approx(v)
 
 
 def test_estimator_outputs_joint_coordinates_not_link_angles():

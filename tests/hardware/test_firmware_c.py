@@ -24,7 +24,8 @@ def test_c_codec_host_build_passes_shared_vectors(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     last = [ln for ln in result.stdout.splitlines() if ln.endswith("failed")][-1]
     passed, failed = int(last.split()[0]), int(last.split()[2])
-    assert failed == 0 and passed >= 30, last
+    assert failed == 0
+    assert passed >= 30, last
 
 
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None, reason="no make/cc")
@@ -64,4 +65,5 @@ def test_firmware_logic_on_host_mocks(tmp_path):
     result = _make("firmware-host-test", tmp_path)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     last = [ln for ln in result.stdout.splitlines() if ln.endswith("failed")][-1]
-    assert last.endswith(" 0 failed") and int(last.split()[0]) >= 30, last
+    assert last.endswith(" 0 failed")
+    assert int(last.split()[0]) >= 30, last

@@ -17,7 +17,8 @@ def test_loop_statistics_on_time_fraction():
                             cpu=np.full(101, 3e-4))
     assert stats["periods"] == 101
     assert stats["on_time_fraction"] == pytest.approx(99 / 101)
-    assert stats["compute_mean"] == pytest.approx(4e-4) and stats["cpu_mean"] == pytest.approx(3e-4)
+    assert stats["compute_mean"] == pytest.approx(4e-4)
+    assert stats["cpu_mean"] == pytest.approx(3e-4)
 
 
 def test_emulated_arm_hangs_still_and_falls_from_horizontal():
@@ -105,7 +106,8 @@ def test_emulator_takes_any_arm_the_simulation_accepts():
 
     arm = EmulatedArm(ArmConfig(model_file=str(MODELS_DIR / "three_link_arm.urdf")), imu=ImuConfig(
         gyro_bias=[0], accel_bias=[[0, 0]], mount_error=[0], gyro_noise=0, accel_noise=0), q0=(0.0, 0.2, -0.3))
-    assert arm.n == 3 and len(arm.mounts) == 3
+    assert arm.n == 3
+    assert len(arm.mounts) == 3
     rest = arm.imu_physical()
     assert np.linalg.norm(rest[:, :3], axis=1) == pytest.approx([1.0, 1.0, 1.0], abs=1e-9)
     arm.release()

@@ -91,8 +91,10 @@ def test_serial_arm_tracks_the_emulated_arm():
         # estimate vs the emulator's true state (estimated through noisy, biased IMUs)
         assert x[:2] == pytest.approx(dev.arm.q, abs=0.02)
         assert x[2:] == pytest.approx(dev.arm.v, abs=0.05)
-        assert link.samples > 300 and link.commands >= 190
-        assert link.decoder.errors == 0 and link.dropped == 0   # clean link: nothing lost, nothing bad
+        assert link.samples > 300
+        assert link.commands >= 190
+        assert link.decoder.errors == 0   # clean link: nothing lost, nothing bad
+        assert link.dropped == 0
         ticks = np.diff(arm.tick_times())
         assert ticks.mean() == pytest.approx(0.005, abs=5e-4)
     finally:
@@ -142,7 +144,9 @@ def test_silent_device_stops_the_run_with_disable():
             run_loop(arm, 3.0, target=[0.2, 0.3])
         elapsed = time.perf_counter() - t0
         msg = str(info.value)
-        assert "no sample for" in msg and dev.path in msg and "motors disabled" in msg
+        assert "no sample for" in msg
+        assert dev.path in msg
+        assert "motors disabled" in msg
         assert 0.3 < elapsed < 1.0
         time.sleep(0.05)
         assert not dev.enabled          # the device got ENABLE(0) (its RX still works)
@@ -175,7 +179,8 @@ def test_device_watchdog_turns_motors_off_without_commands():
         time.sleep(0.05)
         assert dev.enabled
         time.sleep(0.15)                 # > 100 ms without a command
-        assert not dev.enabled and dev.stats["watchdog_trips"] == 1
+        assert not dev.enabled
+        assert dev.stats["watchdog_trips"] == 1
         link.poll()
         with pytest.raises(HardwareFault, match="watchdog"):
             link.check()
@@ -192,7 +197,8 @@ def test_firmware_saturates_to_the_enable_limit():
         link.send(p.Enable(True, 300))
         link.send(p.Command((900, -900)))
         time.sleep(0.02)
-        assert dev.duty == [300, -300] and dev.saturated
+        assert dev.duty == [300, -300]
+        assert dev.saturated
     finally:
         link.close()
         dev.stop()
@@ -202,7 +208,9 @@ def test_stale_state_commands_zero_torque():
     link = ArmLink("loop://", "t", HardwareConfig())
     link.open()
     duty, tau = link.command([1.0, 1.0])      # no sample ever arrived
-    assert duty == [0, 0] and list(tau) == [0.0, 0.0] and link.stale_commands == 1
+    assert duty == [0, 0]
+    assert list(tau) == [0.0, 0.0]
+    assert link.stale_commands == 1
     link.close()
 
 
@@ -232,7 +240,8 @@ def test_ctrl_c_sends_disable_before_close():
         assert 0.3 < run.result.t[-1] < 1.0          # the logged part is kept
         time.sleep(0.05)
         for d in devs:
-            assert d.stats["enables"] == 1 and not d.enabled     # enabled during the run, disabled at the end
+            assert d.stats["enables"] == 1     # enabled during the run, disabled at the end
+            assert not d.enabled
         assert all(link.port is None for link in links.values())  # closed after the disable
     finally:
         for d in devs:
@@ -244,7 +253,9 @@ def test_missing_port_is_one_line_naming_it():
     with pytest.raises(HardwareError) as info:
         link.open()
     msg = str(info.value)
-    assert "/dev/ttyACM_does_not_exist" in msg and "\n" not in msg and "no such device" in msg
+    assert "/dev/ttyACM_does_not_exist" in msg
+    assert "\n" not in msg
+    assert "no such device" in msg
 
 
 def test_busy_port_is_one_line_naming_it():
@@ -254,7 +265,9 @@ def test_busy_port_is_one_line_naming_it():
         with pytest.raises(HardwareError) as info:
             ArmLink(dev.path, "remote", HardwareConfig()).open()
         msg = str(info.value)
-        assert dev.path in msg and "busy" in msg and "\n" not in msg
+        assert dev.path in msg
+        assert "busy" in msg
+        assert "\n" not in msg
     finally:
         first.close()
         dev.stop()
