@@ -1,23 +1,26 @@
 """Run a teleoperation config through Drake's Simulator and collect logs and metrics.
 
-config -> :func:`build_teleop_diagram` -> Simulator (error-controlled integrator, divergence
-monitor) -> VectorLogSink logs -> :class:`SimResult` (trajectories + Table III metrics).
+config -> :func:`teleop_drake.station.make_teleop_station` -> Simulator (``SimulatorConfig``
+with an error-controlled integrator, divergence monitor) -> VectorLogSink logs ->
+:class:`SimResult` (trajectories + Table III metrics).
 """
 
 import dataclasses as dc
-import json
 import os
+import signal
+import threading
 import time
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .config import TeleopConfig, dump_config
-from .diagram import build_teleop_diagram, set_initial_conditions
-from .gains import as_matrix
-from .nominal import NominalModel
+from . import controllers, outputs
+from .config import TeleopConfig, dump_config, simulator_fields
+from .gains import as_matrix, gains_name
 from .metrics import diverged_reason, tracking_metrics
+from .nominal import NominalModel
+from .station import logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -53,12 +56,12 @@ STIFF_RATE = 150.0  # 1/s: above it RK3's steps are stability-limited (< 17 ms) 
 def stiffness_estimate(config: TeleopConfig, systems) -> float:
     """Fastest velocity-damping rate that the explicit RK3 would have to resolve, max λ(M⁻¹ D_eff) in 1/s.
 
-    D_eff = D (force damping, eqs. 13-14) + −f22 M̄ (IDA-PBC, eq. 27), evaluated with the nominal M at
-    the initial configurations and 16 seeded random ones.  The P+d damping k_d (eqs. 52-53) is left
-    out on purpose: measured on scenario 2, RK3 runs that loop 1.7x faster than radau3 (17x vs 10x
-    real time), whose Newton iterations converge poorly on it.
+    D_eff = D (force damping, eqs. (13)–(14)) + the controller's damping (its registry entry's
+    ``damping``, e.g. −f22 M̄ for IDA-PBC, eq. (27)), evaluated with the nominal M at the initial
+    configurations and 16 seeded random ones.
     """
     n = systems.n
+    spec = controllers.get(config.controller)
     nominal = NominalModel(systems.nominal_plant)
     rng = np.random.default_rng(12345)
     configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
@@ -69,39 +72,67 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
         for q in configurations:
             M = nominal.mass_matrix(q)
             D = damping.copy()
-            if config.controller == "ida-pbc":
-                D -= getattr(systems.gains, side).matrix("damping", n) @ M
+            if spec.damping is not None:
+                D += spec.damping(config, side, M)
             rate = max(rate, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))))))
     return rate
 
 
 def choose_integrator(config: TeleopConfig, systems) -> str:
-    """The configured integrator, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
-    if config.simulation.integrator != "auto":
-        return config.simulation.integrator
+    """The configured scheme, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
+    scheme = config.simulation.simulator.integration_scheme
+    if scheme != "auto":
+        return scheme
     return "radau3" if stiffness_estimate(config, systems) > STIFF_RATE else "runge_kutta3"
 
 
 def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
-    """Set the integrator scheme, max step and target accuracy."""
-    ResetIntegratorFromFlags(simulator, scheme, sim_cfg.max_step)
-    simulator.get_mutable_integrator().set_target_accuracy(sim_cfg.accuracy)
+    """Apply ``sim_cfg.simulator`` (Drake's SimulatorConfig) with ``auto`` resolved to ``scheme``."""
+    applied = SimulatorConfig(**{**simulator_fields(sim_cfg.simulator), "integration_scheme": scheme})
+    ApplySimulatorConfig(applied, simulator)
 
 
-def _log(systems, name, context):
-    logger = systems.loggers.get(name)
-    if logger is None:
-        return None
-    log = logger.FindLog(context)
-    return log.sample_times(), log.data().T
+#: A run whose last STALL_WINDOW integrator steps advanced time by less than STALL_WINDOW x
+#: MIN_MEAN_STEP seconds can no longer progress (the step size collapsed): it is stopped.
+STALL_WINDOW = 2000
+MIN_MEAN_STEP = 1e-7
+#: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
+RATE_WINDOW = 20.0
+class Interrupt:
+    """Ctrl-C as a request: the first SIGINT sets a flag that the run's monitor honours at the next
+    step (the logged part is kept, marked ``interrupted``); a second one raises KeyboardInterrupt."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
 
 
-def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
-    """Simulate one run; stops early (flagged diverged) when the state leaves the bounds.
+def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,
+             interrupt: Interrupt | None = None) -> SimResult:
+    """Simulate one run; stops early when the state leaves the bounds (``diverged``), when Ctrl-C
+    is pressed (``interrupted``) or when it can no longer progress (``stalled``: the step size
+    collapsed, or ``simulation.wall_time_limit`` passed).  ``metrics["status"]`` says which.
 
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
+    ``checkpoint(result)``: called with the partial result (status ``partial``) every
+    ``checkpoint_every`` wall seconds, so a caller can save what was computed so far.
     """
-    diagram, systems = build_teleop_diagram(config)
+    diagram, systems = make_teleop_station(config)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
@@ -110,19 +141,51 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
     sim_cfg = config.simulation
     plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
     n = systems.n
-    failure = {"reason": ""}
+    failure = {"reason": "", "status": "complete"}
+    interrupt = interrupt or Interrupt()
+    integrator = simulator.get_integrator()
+    start = time.perf_counter()
+    window = {"steps": 0, "time": 0.0, "wall": start, "rate_time": 0.0}
+
+    def progress_reason(t: float) -> str:
+        if interrupt.requested:
+            failure["status"] = "interrupted"
+            return f"interrupted at t = {t:.3f} s"
+        steps = integrator.get_num_steps_taken()
+        if steps - window["steps"] >= STALL_WINDOW:
+            if t - window["time"] < STALL_WINDOW * MIN_MEAN_STEP:
+                failure["status"] = "stalled"
+                return (f"stalled at t = {t:.6g} s: {STALL_WINDOW} steps advanced {t - window['time']:.3g} s "
+                        f"(mean step below {MIN_MEAN_STEP:g} s)")
+            window.update(steps=steps, time=t)
+        now = time.perf_counter()
+        if now - window["wall"] >= RATE_WINDOW:
+            rate = (t - window["rate_time"]) / (now - window["wall"])
+            if rate < sim_cfg.min_realtime_factor:
+                failure["status"] = "stalled"
+                return (f"stalled at t = {t:.4g} s: {rate:.2g} sim s per wall s over the last {RATE_WINDOW:g} s, "
+                        f"below simulation.min_realtime_factor = {sim_cfg.min_realtime_factor:g}")
+            window.update(wall=now, rate_time=t)
+        if sim_cfg.wall_time_limit > 0 and now - start > sim_cfg.wall_time_limit:
+            failure["status"] = "stalled"
+            return f"stopped at t = {t:.3f} s: simulation.wall_time_limit = {sim_cfg.wall_time_limit:g} s reached"
+        return ""
 
     def monitor(root_context):
-        xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
-        xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
-        reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+        t = root_context.get_time()
+        reason = progress_reason(t)
+        if not reason:
+            xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
+            xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
+            reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+            if reason:
+                reason = f"{reason} at t = {t:.3f} s"
         if reason:
-            failure["reason"] = f"{reason} at t = {root_context.get_time():.3f} s"
-            return EventStatus.ReachedTermination(diagram, failure["reason"])
+            failure["reason"] = reason
+            return EventStatus.ReachedTermination(diagram, reason)
         return EventStatus.DidNothing()
 
     simulator.set_monitor(monitor)
-    start = time.perf_counter()
     simulator.Initialize()
     bar = None
     if progress:
@@ -131,52 +194,66 @@ def simulate(config: TeleopConfig, progress: bool = False) -> SimResult:
         bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     chunk = sim_cfg.duration / 100.0
-    try:
-        while context.get_time() < sim_cfg.duration and not failure["reason"]:
-            target = min(sim_cfg.duration, context.get_time() + chunk)
-            before = context.get_time()
-            try:
-                simulator.AdvanceTo(target)
-            except RuntimeError as exc:  # e.g. the integrator's step size collapsed
-                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+    last_checkpoint = time.perf_counter()
+    with interrupt:
+        try:
+            while context.get_time() < sim_cfg.duration and not failure["reason"]:
+                target = min(sim_cfg.duration, context.get_time() + chunk)
+                before = context.get_time()
+                try:
+                    simulator.AdvanceTo(target)
+                except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+                    failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+                if bar is not None:
+                    bar.update(context.get_time() - before)
+                if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \
+                        and not failure["reason"] and context.get_time() < sim_cfg.duration:
+                    checkpoint(_result(config, systems, context, simulator, scheme, start, failure, "partial"))
+                    last_checkpoint = time.perf_counter()
+        finally:
             if bar is not None:
-                bar.update(context.get_time() - before)
-    finally:
-        if bar is not None:
-            bar.close()
+                bar.close()
+    return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])
+
+
+def _result(config, systems, context, simulator, scheme, start, failure, status) -> SimResult:
+    """The SimResult of the logs so far; ``status``: complete | partial | interrupted | stalled."""
     wall = time.perf_counter() - start
-    t, xl = _log(systems, "x_l", context)
-    _, xr = _log(systems, "x_r", context)
-    data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
-    for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
-        logged = _log(systems, name, context)
-        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
-    for name in ("T_l", "T_r"):
-        data[name] = _log(systems, name, context)[1][:, 0]
-    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"],
-                               failure["reason"])
+    sim_cfg = config.simulation
+    data = logged_arrays(systems, context)
+    diverged = failure["reason"] if failure["status"] == "complete" else ""
+    metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], diverged)
+    metrics["status"] = status
+    if status != "complete":             # a run cut short is not judged converged/bounded
+        metrics["verdict"] = status
+        metrics["stop_reason"] = failure["reason"]
     integrator = simulator.get_integrator()
     sim_time = context.get_time()
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
              "steps": integrator.get_num_steps_taken(),
              "derivative_evaluations": integrator.get_num_derivative_evaluations(),
-             "integrator": scheme, "accuracy": sim_cfg.accuracy, "max_step": sim_cfg.max_step}
+             "integrator": scheme, "accuracy": sim_cfg.simulator.accuracy,
+             "max_step": sim_cfg.simulator.max_step_size}
     metrics["wall_time"] = wall
     return SimResult(config=config, metrics=metrics, true_masses={k: v.tolist() for k, v in systems.true_masses.items()},
                      stats=stats, **data)
 
 
+def _gains_label(config: TeleopConfig) -> str:
+    spec = controllers.get(config.controller)
+    return gains_name(config.gains) if spec.uses_gain_preset else config.controller
+
+
 def save_run(result: SimResult, out_dir: str) -> dict:
-    """Write ``trajectory.npz``, ``metrics.json`` and ``config.yaml`` into out_dir; returns the paths."""
+    """Write ``config.yaml``, ``trajectory.npz`` and ``metrics.json`` (last, with ``status``) into
+    out_dir, each atomically; returns the paths.  OutputError names a file that cannot be written."""
     os.makedirs(out_dir, exist_ok=True)
     paths = {"trajectory": os.path.join(out_dir, "trajectory.npz"),
              "metrics": os.path.join(out_dir, "metrics.json"),
              "config": os.path.join(out_dir, "config.yaml")}
-    np.savez(paths["trajectory"], **result.arrays())
-    with open(paths["metrics"], "w") as f:
-        json.dump({**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
-                   "scenario": result.config.name, "controller": result.config.controller,
-                   "gains": result.config.gains if result.config.controller == "ida-pbc" else "pd"}, f, indent=2)
-    with open(paths["config"], "w") as f:
-        f.write(dump_config(result.config))
+    outputs.write_text(paths["config"], dump_config(result.config))
+    outputs.write_npz(paths["trajectory"], result.arrays())
+    outputs.write_json(paths["metrics"], {**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
+                                          "scenario": result.config.name, "controller": result.config.controller,
+                                          "gains": _gains_label(result.config)})
     return paths

@@ -2,7 +2,7 @@
 run paced to real time (paper Section 4.2).
 
 ``run_hardware`` checks the output directory, opens and calibrates both arms, builds
-``teleop_drake.diagram.build_teleop_diagram(config, local_arm, remote_arm)`` (unchanged controllers,
+``teleop_drake.station.make_teleop_station(config, hardware=arms)`` (unchanged controllers,
 delay blocks and loggers; no simulated force sources, the forces are real), enables the motors
 (each ENABLE followed at once by a zero COMMAND) and advances the simulator one control period at
 a time against the wall clock, streaming every period to ``log.csv``.  It writes the same
@@ -168,25 +168,6 @@ def _best_effort(action, what: str) -> None:
         log.error("%s failed during cleanup: %s", what, exc)
 
 
-def extract_logs(systems, context) -> dict:
-    """Trajectory arrays (the ``trajectory.npz`` keys) from the diagram's loggers; the forces are
-    not measured on the rig (zeros)."""
-    n = systems.n
-    data = {}
-    for name, tag in (("x_l", "l"), ("x_r", "r")):
-        lg = systems.loggers[name].FindLog(context)
-        data["t"] = lg.sample_times()
-        x = lg.data().T
-        data[f"q_{tag}"], data[f"v_{tag}"] = x[:, :n], x[:, n:]
-    for name in ("tau_l", "tau_r"):
-        data[name] = systems.loggers[name].FindLog(context).data().T
-    data["tau_h"] = np.zeros_like(data["tau_l"])   # real forces: not measured on this rig
-    data["tau_e"] = np.zeros_like(data["tau_l"])
-    for name in ("T_l", "T_r"):
-        data[name] = systems.loggers[name].FindLog(context).data().T[:, 0]
-    return data
-
-
 def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConfig | None = None,
                  duration: float | None = None, out_dir: str | None = None, calibrations: dict | None = None,
                  plot: bool = False, links: dict | None = None, echo=print) -> HardwareRun:
@@ -206,8 +187,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     """
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-    from teleop_drake.diagram import build_teleop_diagram
     from teleop_drake.metrics import tracking_metrics
+    from teleop_drake.station import make_teleop_station
     from teleop_drake.simulate import SimResult, save_run
 
     settings = settings or HardwareConfig()
@@ -246,7 +227,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                  + f" (pose {np.round(poses[side], 3).tolist()})")
             links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
         arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
-        diagram, systems = build_teleop_diagram(config, local_arm=arms["local"], remote_arm=arms["remote"])
+        diagram, systems = make_teleop_station(config, hardware=arms)
         simulator = Simulator(diagram)
         # The arms are discrete here; the only continuous states are the controllers' integrals
         # of e, whose input changes at the control ticks: one fixed RK2 step per period suffices.
@@ -316,8 +297,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
 def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
             realtime, out_dir, plot, stream, SimResult, save_run, tracking_metrics) -> HardwareRun:
     """Metrics, loop statistics, the degraded verdict, and the files of a run (also a stopped one)."""
+    from teleop_drake.station import logged_arrays
+
     period = settings.period
-    data = extract_logs(systems, context)
+    data = logged_arrays(systems, context)   # real forces tau_h, tau_e are not measured on this rig: zeros
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], "")
     ticks = {side: arms[side].tick_times() for side in SIDES}
     cycle = loop_statistics(ticks["local"], period, compute, cpu=cpu)
