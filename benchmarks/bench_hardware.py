@@ -1,25 +1,36 @@
 #!/usr/bin/env python3
-"""Benchmark of the hardware path (issue 5): two emulated devices, 200 Hz, 20 s.
+"""Benchmark of the hardware path (paper Section 4.2): emulated devices, 200 Hz, 20 s.
 
-The emulators run in their own process (``teleop-drake hardware emulate``, pseudo-terminals), so
-the host process sees what it would see with two Arduinos on USB.  Measured:
+Three measurements, each printed and written to ``OUT/report*.json``:
 
-* the fraction of control periods within +-1 ms of nominal (wall-clock spacing of the SerialArm
-  updates), and the host's compute time per cycle (one ``Simulator.AdvanceTo`` of one period:
-  both SerialArm updates with serial I/O, estimator and motor model, the controllers, the delay
-  blocks, the integrator and the loggers);
-* the tracking error (Table III metrics, e = q_l - q_r) against the pure simulation of the same
-  scenario (same config, forces, initial state, true masses and delay profiles), and the RMS
-  difference between the hardware and simulated trajectories.
+* ``run`` (default): the devices in their own process (``teleop-drake hardware emulate``, on
+  pseudo-terminals) -- with ``--firmware`` the compiled firmware.elf on simavr
+  (firmware in the loop), else the Python device -- and ``run_hardware`` in this process, as
+  with two Arduinos on USB.  Measured: the fraction of control periods within +-1 ms of nominal,
+  the host's compute time per cycle (one ``Simulator.AdvanceTo`` of one period: both SerialArm
+  updates with serial I/O, estimator and motor model, the controllers, the delay blocks, the
+  loggers), the tracking error (Table III metrics, e = q_l - q_r) against the pure simulation of
+  the same scenario (same config, forces, initial state, true masses, delay profiles), the RMS
+  difference between hardware and simulated trajectories, the estimation error against the
+  emulator's truth, and, with ``--firmware``, the firmware's cycles per sample loop at 16 MHz
+  (simavr counts them) against the 2 ms budget, and its flash / static RAM (avr-size).
+* ``--trials N``: N consecutive trials of ``teleop-drake hardware emulate`` +
+  ``teleop-drake hardware run --duration D`` (fresh processes each, as a user would), counting
+  runs completed, degraded, stopped by a fault, and aborted at start.
 
-Usage: python benchmarks/bench_hardware.py [--scenario scenario2] [--duration 20] [--rate 200]
-           [--out out/bench_hardware]
-Targets (issue 5): >= 99 % of periods on time, host time per cycle < 1 ms.
+Usage:
+  python benchmarks/bench_hardware.py [--firmware hardware/firmware/build/firmware.elf]
+      [--scenario scenario2] [--duration 20] [--rate 200] [--realtime-priority 50] [--out DIR]
+  python benchmarks/bench_hardware.py --trials 20 --trial-duration 3 [--firmware ELF]
+Targets (issue 11): >= 99 % of periods on time with real-time priority; no run lost or aborted
+at start in 20 consecutive runs under load.
 """
 
 import argparse
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -28,25 +39,57 @@ import numpy as np
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, REPO)
+FIRMWARE_DIR = os.path.join(REPO, "hardware", "firmware")
 
 
-def start_emulator(scenario: str, duration: float, extra=()):
-    cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario", scenario,
-           "--duration", str(duration), *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=REPO)
+def build_firmware(build_dir: str) -> str:
+    """firmware.elf and simavr_harness into build_dir (make sim); returns the ELF path."""
+    subprocess.run(["make", "-C", FIRMWARE_DIR, f"BUILD={build_dir}", "-j2", "sim"], check=True,
+                   capture_output=True, text=True)
+    return os.path.join(build_dir, "firmware.elf")
+
+
+def firmware_size(elf: str) -> dict:
+    """Flash (.text + .data) and static RAM (.data + .bss) of the ELF, avr-size -A."""
+    out = subprocess.run(["avr-size", "-A", elf], capture_output=True, text=True, check=True).stdout
+    sec = {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\.\w+)\s+(\d+)", out, re.M)}
+    return {"flash": sec.get(".text", 0) + sec.get(".data", 0), "flash_max": 32256,
+            "static_ram": sec.get(".data", 0) + sec.get(".bss", 0), "ram_max": 2048}
+
+
+def start_emulator(scenario: str, extra=(), env=None):
+    """``hardware emulate`` in its own process; returns (process, {name: port})."""
+    cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario", scenario, *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env)
     paths = {}
     deadline = time.time() + 60
     while len(paths) < 2 and time.time() < deadline:
         line = proc.stdout.readline()
         if not line:
             break
-        if ":" in line and line.split(":", 1)[0] in ("local", "remote"):
-            name, path = line.split(":", 1)
-            paths[name] = path.strip()
+        name, _, rest = line.partition(": ")
+        if name in ("local", "remote"):
+            paths[name] = rest.strip()
     if len(paths) < 2:
         proc.kill()
-        raise RuntimeError("the emulator did not print its ports")
+        raise RuntimeError("the emulator did not print its ports: " + proc.stderr.read()[-500:])
     return proc, paths
+
+
+def stop_emulator(proc) -> dict:
+    """SIGINT; returns each device's final stats (the JSON lines it prints)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    stats = {}
+    for line in out.splitlines():
+        name, _, rest = line.partition(": ")
+        if name in ("local", "remote") and rest.startswith("{"):
+            stats[name] = json.loads(rest)
+    return stats
 
 
 def trajectory_difference(hw, sim) -> dict:
@@ -62,7 +105,9 @@ def trajectory_difference(hw, sim) -> dict:
 
 def estimation_error(hw, truth_dir: str) -> dict:
     """Estimated (logged SerialArm output) minus true (emulator) joint state, eq. (54) on the
-    emulated IMUs.  The emulator's clock starts at its first ENABLE, within ~1 ms of the run's t = 0."""
+    emulated IMUs.  The emulator's clock starts at its release (the run's first ENABLE), within
+    ~1 ms of the run's t = 0; with the firmware, in AVR time (equal to wall time unless the AVR
+    slipped, see ``firmware.loop.slips``)."""
     out = {}
     for side, tag in (("local", "l"), ("remote", "r")):
         path = os.path.join(truth_dir, f"{side}_truth.npz")
@@ -82,18 +127,8 @@ def estimation_error(hw, truth_dir: str) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="scenario2")
-    ap.add_argument("--gains", default=None)
-    ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--rate", type=float, default=200.0)
-    ap.add_argument("--out", default=os.path.join(REPO, "out", "bench_hardware"))
-    ap.add_argument("--latency-ms", type=float, default=0.0, help="emulated one-way USB latency")
-    ap.add_argument("--realtime-priority", type=int, default=0,
-                    help="SCHED_FIFO priority for host loop and emulator (root; 0 = normal scheduling)")
-    args = ap.parse_args(argv)
-
+def bench_run(args, elf) -> dict:
+    """One emulate + run_hardware session, against the pure simulation."""
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
     from teleop_drake.hardware.settings import HardwareConfig
@@ -104,37 +139,38 @@ def main(argv=None) -> int:
         config.gains = args.gains
     config.simulation.duration = args.duration
     truth_dir = os.path.join(args.out, "emulator_truth")
-    extra = ["--truth-dir", truth_dir, "--latency-ms", str(args.latency_ms)]
+    extra = ["--truth-dir", truth_dir]
+    env = dict(os.environ)
+    if elf:
+        extra += ["--firmware", elf]
+        env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
+    else:
+        extra += ["--latency-ms", str(args.latency_ms)]
     if args.realtime_priority:
         extra += ["--realtime-priority", str(max(1, args.realtime_priority - 10))]
-    proc, paths = start_emulator(args.scenario, args.duration + 30.0, extra)
+    proc, paths = start_emulator(args.scenario, extra, env)
     time.sleep(0.5)
     try:
-        settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority)
+        settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority, min_on_time=0.0)
         t0 = time.perf_counter()
         hw = run_hardware(config, paths["local"], paths["remote"], settings, duration=args.duration,
-                          out_dir=os.path.join(args.out, "hardware"), plot=True)
+                          out_dir=os.path.join(args.out, "hardware"), plot=True, echo=lambda s: None)
         hw_wall = time.perf_counter() - t0
+        time.sleep(0.5)
     finally:
-        proc.send_signal(2)          # SIGINT: the emulator stops and writes its true trajectories
-        try:
-            emu_out, _ = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            emu_out = ""
+        emu = stop_emulator(proc)
     sim_config = load_config(args.scenario)
     if args.gains:
         sim_config.gains = args.gains
     sim_config.simulation.duration = args.duration
     sim = simulate(sim_config)
     save_run(sim, os.path.join(args.out, "simulation"))
-
     cycle = hw.stats["cycle"]
     report = {
+        "device": "firmware in simavr" if elf else "python emulator",
         "scenario": args.scenario, "gains": config.gains, "controller": config.controller,
-        "duration": args.duration, "rate": args.rate, "latency_ms": args.latency_ms, "stop_reason": hw.stop_reason, "fault": hw.fault,
-        "wall_time_incl_calibration": hw_wall,
-        "periods": cycle.get("periods"),
+        "duration": args.duration, "rate": args.rate, "stop_reason": hw.stop_reason, "fault": hw.fault,
+        "wall_time_incl_calibration": hw_wall, "periods": cycle.get("periods"),
         "on_time_fraction": cycle.get("on_time_fraction"),
         "period_std_ms": cycle.get("period_std", float("nan")) * 1e3,
         "period_abs_error_p99_ms": cycle.get("period_abs_error_p99", float("nan")) * 1e3,
@@ -142,10 +178,6 @@ def main(argv=None) -> int:
                                                         "cpu_mean", "cpu_p50", "cpu_p99", "cpu_max")},
         "load_average_at_end": os.getloadavg(),
         "realtime_priority": hw.stats.get("realtime_priority", 0),
-        "integrator": hw.stats.get("integrator"),
-        "host_compute_over_1ms_fraction": cycle.get("compute_over_1ms_fraction"),
-        "serial_arm_update_ms": {side: {k: hw.stats["loop"][side][k] * 1e3 for k in ("compute_mean", "compute_p99")}
-                                 for side in ("local", "remote")},
         "links": hw.stats["links"],
         "tracking": {
             "hardware": {k: hw.result.metrics[k] for k in ("mse", "max_abs_error", "final_abs_error", "verdict")},
@@ -153,14 +185,110 @@ def main(argv=None) -> int:
         },
         "hardware_minus_simulation": trajectory_difference(hw.result, sim),
         "estimation_error": estimation_error(hw.result, truth_dir),
-        "emulator": emu_out.strip().splitlines()[-2:] if emu_out else [],
+        "emulator": emu,
     }
+    if elf:
+        report["firmware"] = {"size": firmware_size(elf)}
+        for side in ("local", "remote"):
+            loop = emu.get(side, {}).get("loop")
+            if loop:
+                budget = 0.002 * loop["f_cpu"]
+                report["firmware"][side] = {**loop, "sample_budget_cycles": budget,
+                                            "sample_mean_fraction_of_budget": loop["sample_cycles_mean"] / budget,
+                                            "sample_p99_fraction_of_budget": loop["sample_cycles_p99"] / budget,
+                                            "sample_max_fraction_of_budget": loop["sample_cycles_max"] / budget}
+    return report
+
+
+def bench_trials(args, elf) -> dict:
+    """``--trials`` consecutive emulate + ``hardware run`` CLI sessions."""
+    outcomes = []
+    env = dict(os.environ)
+    extra = []
+    if elf:
+        extra = ["--firmware", elf]
+        env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
+    for k in range(args.trials):
+        proc, paths = start_emulator(args.scenario, extra, env)
+        out_dir = os.path.join(args.out, f"trial{k}")
+        cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "run", "--local", paths["local"],
+               "--remote", paths["remote"], "--scenario", args.scenario, "--duration", str(args.trial_duration),
+               "--rate", str(args.rate), "--no-plot", "--out", out_dir]
+        if args.realtime_priority:
+            cmd += ["--realtime-priority", str(args.realtime_priority)]
+        try:
+            run = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=120, env=env)
+        finally:
+            stop_emulator(proc)
+        metrics = {}
+        if os.path.isfile(os.path.join(out_dir, "metrics.json")):
+            with open(os.path.join(out_dir, "metrics.json")) as fh:
+                metrics = json.load(fh)
+        stats = metrics.get("stats", {})
+        t_end = stats.get("sim_time", 0.0)
+        kind = {0: "completed", 3: "fault", 4: "degraded", 130: "interrupted"}.get(run.returncode, "error")
+        aborted_at_start = run.returncode != 0 and run.returncode != 4 and t_end < 0.1
+        outcomes.append({"trial": k, "exit": run.returncode, "outcome": kind, "aborted_at_start": aborted_at_start,
+                         "sim_time": t_end, "on_time_fraction": stats.get("cycle", {}).get("on_time_fraction"),
+                         "fault": stats.get("fault", ""), "stderr": run.stderr.strip().splitlines()[-1:]})
+        print(json.dumps(outcomes[-1]), flush=True)
+    counts = {kind: sum(1 for o in outcomes if o["outcome"] == kind) for kind in
+              ("completed", "degraded", "fault", "interrupted", "error")}
+    return {"device": "firmware in simavr" if elf else "python emulator", "trials": args.trials,
+            "trial_duration": args.trial_duration, "realtime_priority": args.realtime_priority,
+            "counts": counts, "aborted_at_start": sum(o["aborted_at_start"] for o in outcomes),
+            "lost": sum(1 for o in outcomes if o["outcome"] in ("fault", "error")),
+            "load_average_at_end": os.getloadavg(), "outcomes": outcomes}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="scenario2")
+    ap.add_argument("--gains", default=None)
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--out", default=os.path.join(REPO, "out", "bench_hardware"))
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="emulated one-way USB latency (Python device)")
+    ap.add_argument("--realtime-priority", type=int, default=0,
+                    help="SCHED_FIFO priority for host loop and emulator (root; 0 = normal scheduling)")
+    ap.add_argument("--firmware", nargs="?", const="build", default=None,
+                    help="firmware in the loop: this firmware.elf (next to its simavr_harness); without a "
+                         "value, build both into OUT/build")
+    ap.add_argument("--trials", type=int, default=0, help="consecutive emulate + run trials instead of one run")
+    ap.add_argument("--trial-duration", type=float, default=3.0)
+    args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "report.json"), "w") as fh:
+    elf = None
+    if args.firmware == "build":
+        elf = build_firmware(os.path.join(args.out, "build"))
+    elif args.firmware:
+        elf = os.path.abspath(args.firmware)
+    if args.trials:
+        report = bench_trials(args, elf)
+        name = "report_trials.json"
+    else:
+        report = bench_run(args, elf)
+        name = "report.json"
+    with open(os.path.join(args.out, name), "w") as fh:
         json.dump(report, fh, indent=2)
     print(json.dumps(report, indent=2))
-    ok = (report["on_time_fraction"] or 0) >= 0.99 and report["host_compute_ms"]["compute_mean"] < 1.0
-    print(f"targets (>= 99 % on time, < 1 ms per cycle): {'met' if ok else 'NOT met'}")
+    if args.trials:
+        print(f"trials: {report['counts']}, aborted at start: {report['aborted_at_start']}, lost: {report['lost']}")
+    else:
+        fw = report.get("firmware", {})
+        for side in ("local", "remote"):
+            if side in fw:
+                f = fw[side]
+                print(f"firmware {side}: sample loop {f['sample_cycles_mean']:.0f} cycles mean, p99 <= "
+                      f"{f['sample_cycles_p99']}, max {f['sample_cycles_max']} of {f['sample_budget_cycles']:.0f} "
+                      f"({f['sample_mean_fraction_of_budget'] * 100:.1f} % / {f['sample_p99_fraction_of_budget'] * 100:.1f} % "
+                      f"/ {f['sample_max_fraction_of_budget'] * 100:.1f} % of 2 ms); AVR slips {f['slips']}")
+        if "size" in fw:
+            print(f"firmware size: flash {fw['size']['flash']} / 32256 B, static RAM {fw['size']['static_ram']} / 2048 B")
+        c = report["host_compute_ms"]
+        print(f"on time: {report['on_time_fraction'] * 100:.2f} % of {report['periods']} periods; host compute "
+              f"mean {c['compute_mean']:.3f} ms, p99 {c['compute_p99']:.3f} ms; MSE(e) hardware "
+              f"{report['tracking']['hardware']['mse']} vs simulation {report['tracking']['simulation']['mse']}")
     return 0
 
 

@@ -311,7 +311,7 @@ struct stats_msg {
     uint64_t sample_cycles_sum, sample_cycles_max;
     uint64_t idle_cycles_max;
     uint32_t slips;          /* times the AVR fell > 50 ms behind the wall clock and slipped */
-    uint32_t hist[64];       /* loop() iterations by length, 1024-cycle bins (last: longer) */
+    uint32_t hist[64];       /* sample iterations of loop() by length, 1024-cycle bins (last: longer) */
 };
 #pragma pack(pop)
 
@@ -345,11 +345,11 @@ static void profile(avr_t *avr)
     if (loop_start) {
         uint64_t c = avr->cycle - loop_start;
         stats.loops++;
-        stats.hist[c / 1024 < 63 ? c / 1024 : 63]++;
         stats.loop_cycles_sum += c;
         if (c > stats.loop_cycles_max) stats.loop_cycles_max = c;
         if (twi != twi_at_loop_start) {
             stats.sample_loops++;
+            stats.hist[c / 1024 < 63 ? c / 1024 : 63]++;
             stats.sample_cycles_sum += c;
             if (c > stats.sample_cycles_max) stats.sample_cycles_max = c;
         } else if (c > stats.idle_cycles_max) {

@@ -205,13 +205,21 @@ class FirmwareDevice:
 
     def loop_stats(self) -> dict:
         """Cycles of the firmware's loop() iterations (16 MHz): all, and those that sampled the
-        IMUs (they used the TWI bus); ``hist``: iterations per 1024-cycle bin."""
+        IMUs (they used the TWI bus); ``hist``: sample iterations per 1024-cycle bin, from which
+        ``sample_cycles_p50`` / ``p99`` (upper bin edges).  ``slips``: times the AVR fell more
+        than 50 ms behind the wall clock."""
         raw = self._request(b"S", True)
         tag, loops, sample_loops, lsum, lmax, ssum, smax, imax, slips = STATS.unpack_from(raw)
         hist = list(struct.unpack_from("<64I", raw, STATS.size))
+        cum = np.cumsum(hist)
+
+        def quantile(f):
+            return int((np.searchsorted(cum, f * cum[-1]) + 1) * 1024) if cum[-1] else float("nan")
+
         return {"loops": loops, "loop_cycles_mean": lsum / loops if loops else float("nan"),
                 "loop_cycles_max": lmax, "sample_loops": sample_loops,
                 "sample_cycles_mean": ssum / sample_loops if sample_loops else float("nan"),
+                "sample_cycles_p50": quantile(0.5), "sample_cycles_p99": quantile(0.99),
                 "sample_cycles_max": smax, "other_cycles_max": imax, "slips": slips, "hist": hist,
                 "f_cpu": F_CPU}
 

@@ -261,7 +261,11 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
         assert sel.sum() > 1000
         for j in range(2):
             true = np.interp(t_dev[sel], truth["t_device"], truth["q"][:, j])
-            assert np.sqrt(np.mean((log[sel, 1 + j] - true) ** 2)) < 0.1   # a broken IMU chain: > 0.3
+            # median: a host starved by a loaded machine makes the arms jerk, and eq. (54)'s
+            # accelerometer term is off by up to ~0.4 rad for ~0.1 s in such jerks
+            assert np.median(np.abs(log[sel, 1 + j] - true)) < 0.02
+            rate = np.interp(t_dev[sel], truth["t_device"], truth["v"][:, j])
+            assert np.median(np.abs(log[sel, 3 + j] - rate)) < 0.05
     assert os.path.getsize(tmp_path / "fil" / "log.csv") > 1000
 
 
