@@ -57,10 +57,11 @@ def firmware_size(elf: str) -> dict:
             "static_ram": sec.get(".data", 0) + sec.get(".bss", 0), "ram_max": 2048}
 
 
-def start_emulator(scenario: str, extra=(), env=None):
-    """``hardware emulate`` in its own process; returns (process, {name: port})."""
+def start_emulator(scenario: str, extra=(), env=None, nice: int = 0):
+    """``hardware emulate`` in its own process (at niceness ``nice``); returns (process, {name: port})."""
     cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario", scenario, *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env,
+                            preexec_fn=(lambda: os.nice(nice)) if nice else None)
     paths = {}
     deadline = time.time() + 60
     while len(paths) < 2 and time.time() < deadline:
@@ -142,16 +143,19 @@ def bench_run(args, elf) -> dict:
     extra = ["--truth-dir", truth_dir]
     env = dict(os.environ)
     if elf:
-        extra += ["--firmware", elf]
+        extra += ["--firmware", elf, "--speed", str(args.speed)]
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
     else:
         extra += ["--latency-ms", str(args.latency_ms)]
-    if args.realtime_priority:
-        extra += ["--realtime-priority", str(max(1, args.realtime_priority - 10))]
-    proc, paths = start_emulator(args.scenario, extra, env)
+    device_priority = args.device_priority if args.device_priority is not None else (
+        max(1, args.realtime_priority - 10) if args.realtime_priority else 0)
+    if device_priority:
+        extra += ["--realtime-priority", str(device_priority)]
+    proc, paths = start_emulator(args.scenario, extra, env, args.device_nice)
     time.sleep(0.5)
     try:
-        settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority, min_on_time=0.0)
+        settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority, min_on_time=0.0,
+                                  sample_timeout=args.timeout)
         t0 = time.perf_counter()
         hw = run_hardware(config, paths["local"], paths["remote"], settings, duration=args.duration,
                           out_dir=os.path.join(args.out, "hardware"), plot=True, echo=lambda s: None)
@@ -169,7 +173,8 @@ def bench_run(args, elf) -> dict:
     report = {
         "device": "firmware in simavr" if elf else "python emulator",
         "scenario": args.scenario, "gains": config.gains, "controller": config.controller,
-        "duration": args.duration, "rate": args.rate, "stop_reason": hw.stop_reason, "fault": hw.fault,
+        "duration": args.duration, "rate": args.rate, "speed": args.speed if elf else 1.0,
+        "sample_timeout": args.timeout, "stop_reason": hw.stop_reason, "fault": hw.fault,
         "wall_time_incl_calibration": hw_wall, "periods": cycle.get("periods"),
         "on_time_fraction": cycle.get("on_time_fraction"),
         "period_std_ms": cycle.get("period_std", float("nan")) * 1e3,
@@ -177,7 +182,7 @@ def bench_run(args, elf) -> dict:
         "host_compute_ms": {k: cycle[k] * 1e3 for k in ("compute_mean", "compute_p50", "compute_p99", "compute_max",
                                                         "cpu_mean", "cpu_p50", "cpu_p99", "cpu_max")},
         "load_average_at_end": os.getloadavg(),
-        "realtime_priority": hw.stats.get("realtime_priority", 0),
+        "realtime_priority": hw.stats.get("realtime_priority", 0), "device_priority": device_priority, "device_nice": args.device_nice,
         "links": hw.stats["links"],
         "tracking": {
             "hardware": {k: hw.result.metrics[k] for k in ("mse", "max_abs_error", "final_abs_error", "verdict")},
@@ -209,7 +214,7 @@ def bench_trials(args, elf) -> dict:
         extra = ["--firmware", elf]
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
     for k in range(args.trials):
-        proc, paths = start_emulator(args.scenario, extra, env)
+        proc, paths = start_emulator(args.scenario, extra, env, args.device_nice)
         out_dir = os.path.join(args.out, f"trial{k}")
         cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "run", "--local", paths["local"],
                "--remote", paths["remote"], "--scenario", args.scenario, "--duration", str(args.trial_duration),
@@ -251,9 +256,17 @@ def main(argv=None) -> int:
     ap.add_argument("--latency-ms", type=float, default=0.0, help="emulated one-way USB latency (Python device)")
     ap.add_argument("--realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority for host loop and emulator (root; 0 = normal scheduling)")
+    ap.add_argument("--device-priority", type=int, default=None,
+                    help="SCHED_FIFO priority of the emulated devices (default: realtime-priority - 10, or 0)")
+    ap.add_argument("--device-nice", type=int, default=0,
+                    help="niceness of the emulator process (e.g. -10 as root: the devices, which stand for "
+                         "microcontrollers with their own CPU, keep up on a loaded machine without SCHED_FIFO)")
     ap.add_argument("--firmware", nargs="?", const="build", default=None,
                     help="firmware in the loop: this firmware.elf (next to its simavr_harness); without a "
                          "value, build both into OUT/build")
+    ap.add_argument("--speed", type=float, default=1.0, help="firmware in the loop: AVR time per wall second")
+    ap.add_argument("--timeout", type=float, default=0.2,
+                    help="host sample timeout (s); an emulated AVR can stall on a loaded machine")
     ap.add_argument("--trials", type=int, default=0, help="consecutive emulate + run trials instead of one run")
     ap.add_argument("--trial-duration", type=float, default=3.0)
     args = ap.parse_args(argv)

@@ -3,15 +3,18 @@
 
 #include <string.h>
 
+/* CRC-16/CCITT-FALSE four bits at a time: a 32-byte table, about 4x faster than bit by bit on the
+   ATmega328P (the decoder re-checks candidates after garbage, so this bounds its worst case). */
+static const uint16_t crc_nibble[16] = {0x0000u, 0x1021u, 0x2042u, 0x3063u, 0x4084u, 0x50A5u, 0x60C6u, 0x70E7u,
+                                        0x8108u, 0x9129u, 0xA14Au, 0xB16Bu, 0xC18Cu, 0xD1ADu, 0xE1CEu, 0xF1EFu};
+
 uint16_t fc_crc16_update(uint16_t crc, const uint8_t *data, size_t n)
 {
     size_t i;
-    uint8_t b;
     for (i = 0; i < n; ++i) {
-        crc ^= (uint16_t)((uint16_t)data[i] << 8);
-        for (b = 0; b < 8; ++b) {
-            crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
-        }
+        uint8_t b = data[i];
+        crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[(uint8_t)((crc >> 12) ^ (b >> 4))]);
+        crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[(uint8_t)((crc >> 12) ^ (b & 0x0Fu))]);
     }
     return crc;
 }

@@ -15,7 +15,8 @@
  * AVR time is paced to the wall clock (--speed 1, default; 0 = as fast as possible).  The physics
  * lives on the Python side (teleop_drake/hardware/firmware_device.py): every --tick-us of AVR time
  * (default 1000 us, the MPU6050's 1 kHz output rate) the harness writes a TICK record on stdout
- * and reads stdin (without blocking, every 100 us of AVR time) for the new IMU readings; it
+ * and reads stdin (without blocking, every --io-us of AVR time, default 250) for the new IMU
+ * readings (the pty is served at the same period, the AVR paced to the wall clock); it
  * blocks when the physics is more than --max-lag ticks (default 4) behind, so the MPU6050
  * registers are never older than that; --lockstep (= --max-lag 0) waits after every tick
  * (deterministic; each tick then costs a round trip).  Records, all little-endian:
@@ -464,7 +465,7 @@ static double now_s(void)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--lockstep | --max-lag N] [--loop ADDR] [--watch ADDR]...\n");
+    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--io-us US] [--lockstep | --max-lag N] [--loop ADDR] [--watch ADDR]...\n");
     exit(2);
 }
 
@@ -473,7 +474,7 @@ int main(int argc, char **argv)
     elf_firmware_t fw;
     avr_t *avr;
     double speed = 1.0;
-    uint32_t tick_us = 1000, seq = 0, max_lag = 4;
+    uint32_t tick_us = 1000, io_us = 250, seq = 0, max_lag = 4;
     const char *elf = NULL;
     int i;
     for (i = 1; i < argc; ++i) {
@@ -481,6 +482,8 @@ int main(int argc, char **argv)
             speed = atof(argv[++i]);
         else if (!strcmp(argv[i], "--tick-us") && i + 1 < argc)
             tick_us = (uint32_t)strtoul(argv[++i], NULL, 0);
+        else if (!strcmp(argv[i], "--io-us") && i + 1 < argc)
+            io_us = (uint32_t)strtoul(argv[++i], NULL, 0);
         else if (!strcmp(argv[i], "--watch") && i + 1 < argc && n_watch < 4)
             watch_addr[n_watch++] = (uint16_t)strtoul(argv[++i], NULL, 0);
         else if (!strcmp(argv[i], "--lockstep"))
@@ -494,7 +497,7 @@ int main(int argc, char **argv)
         else
             elf = argv[i];
     }
-    if (!elf || tick_us == 0 || speed < 0) usage();
+    if (!elf || tick_us == 0 || io_us == 0 || speed < 0) usage();
     signal(SIGPIPE, SIG_IGN);
     fcntl(0, F_SETFL, fcntl(0, F_GETFL) | O_NONBLOCK);
     memset(&fw, 0, sizeof fw);
@@ -529,7 +532,7 @@ int main(int argc, char **argv)
         if (write_full(1, hello, sizeof hello) != 0) return 1;
     }
     const avr_cycle_count_t tick_cycles = (avr_cycle_count_t)tick_us * (F_CPU / 1000000UL);
-    const avr_cycle_count_t io_cycles = 100 * (F_CPU / 1000000UL); /* pty and pacing every 100 us */
+    const avr_cycle_count_t io_cycles = io_us * (F_CPU / 1000000UL); /* pty, commands and pacing */
     avr_cycle_count_t next_tick = tick_cycles, next_io = io_cycles;
     double wall0 = now_s();
     avr_cycle_count_t cycle0 = 0;
@@ -547,7 +550,7 @@ int main(int argc, char **argv)
             if (speed > 0) {
                 double target = wall0 + (double)(avr->cycle - cycle0) / (double)F_CPU / speed;
                 double ahead = target - now_s();
-                if (ahead > 2e-4) {
+                if (ahead > 1e-3) {      /* sleep in >= 1 ms pieces: fewer syscalls */
                     struct timespec ts = {0, (long)(ahead * 1e9)};
                     nanosleep(&ts, NULL);
                 } else if (ahead < -0.05) { /* far behind (descheduled): slip instead of racing */

@@ -3,7 +3,7 @@
 A :class:`FirmwareDevice` runs ``hardware/simavr/harness.c`` (built by ``make -C hardware/firmware
 sim``): an ATmega328P at 16 MHz executing the real firmware, two MPU6050 on its TWI bus, its UART
 on a pseudo-terminal (``path``, the port ``hardware run`` opens).  This module owns the physics:
-every 1 ms of AVR time the harness reports the H-bridge outputs (PWM duty of D9/D10, direction
+every tick (2 ms of AVR time by default) the harness reports the H-bridge outputs (PWM duty of D9/D10, direction
 pins) and waits; the device steps its :class:`~teleop_drake.hardware.emulator.EmulatedArm` (the
 simulation's Drake plant with motor and IMU models, the same as the Python emulator's) by the AVR
 time elapsed, and answers with the IMUs' physical readings, which the harness turns into MPU6050
@@ -76,13 +76,16 @@ class FirmwareDevice:
 
     ``start()`` spawns the harness and serves in a daemon thread; ``stop()`` ends both.  ``ticks``
     keeps (AVR time s, duty[2], bridge modes[2], last host byte time s) of every 1 ms tick when
-    ``record`` is set (tests, benchmarks).  ``speed``: AVR time per wall-clock time (0 = as
+    ``record`` is set (tests, benchmarks).  ``tick_us``: physics step and MPU6050 register update
+    period in AVR microseconds (default 2000, one per firmware sample; the chip's own output rate
+    is 1 kHz).  ``speed``: AVR time per wall-clock time (0 = as
     fast as simavr runs); ``lockstep``: the AVR waits for the physics after every tick
     (deterministic, slower), else it runs on with the latest IMU readings (at most a tick old).
     """
 
     def __init__(self, elf: str, arm, name: str = "arm", harness: str | None = None, speed: float = 1.0,
-                 reset_at: float | None = None, record: bool = False, lockstep: bool = False):
+                 reset_at: float | None = None, record: bool = False, lockstep: bool = False,
+                 tick_us: int = 2000):
         if arm.n != 2:
             raise ConfigError("arm", f"the firmware drives 2 joints, the arm has {arm.n}")
         self.elf = elf
@@ -92,6 +95,7 @@ class FirmwareDevice:
         self.harness = find_harness(elf, harness)
         self.speed = float(speed)
         self.lockstep = bool(lockstep)
+        self.tick_us = int(tick_us)
         self.reset_at = reset_at
         self.symbols = firmware_symbols(elf)
         for needed in ("loop", "_ZL7enabled", "_ZL7decoder"):
@@ -120,7 +124,8 @@ class FirmwareDevice:
     # ---- life cycle --------------------------------------------------------------------------
     def start(self) -> "FirmwareDevice":
         """Spawn the harness (it prints its pty) and serve the lock-step physics in a thread."""
-        cmd = [self.harness, self.elf, "--speed", repr(self.speed), "--loop", str(self.symbols["loop"][0]),
+        cmd = [self.harness, self.elf, "--speed", repr(self.speed), "--tick-us", str(self.tick_us),
+               "--loop", str(self.symbols["loop"][0]),
                "--watch", str(self.symbols["_ZL7enabled"][0])] + (["--lockstep"] if self.lockstep else [])
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      bufsize=0)

@@ -104,7 +104,7 @@ def test_protocol_vectors_decoded_by_the_firmware_in_simavr(built):
 
 
 def test_firmware_watchdog_cuts_the_motors_within_100_ms_of_host_silence(built):
-    dev = firmware_device(built, record=True)
+    dev = firmware_device(built, record=True, tick_us=1000)     # the bridges read back every 1 ms
     link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
     try:
         link.start(pose_q=[0.2, 0.3])
@@ -113,7 +113,7 @@ def test_firmware_watchdog_cuts_the_motors_within_100_ms_of_host_silence(built):
             link.send(p.Command((400, -300)))
             time.sleep(0.005)
         n_ticks = len(dev.ticks)
-        wait_for(lambda: len(dev.ticks) > n_ticks + 400, what="400 ms of AVR time")
+        wait_for(lambda: len(dev.ticks) > n_ticks + 400, what="400 ms of AVR time")   # 1 ms ticks
         link.poll()
         ticks = np.array(dev.ticks)
         last_rx = ticks[-1, 5]                        # AVR time of the last host byte
@@ -142,7 +142,7 @@ def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
         link.send(p.Enable(True, 1000))
         link.send(p.Command((300, 300)))
         n = len(dev.ticks)
-        wait_for(lambda: len(dev.ticks) > n + 20, what="20 ms of AVR time")
+        wait_for(lambda: len(dev.ticks) > n + 10, what="20 ms of AVR time")
         bad = bytearray(p.encode(p.Command((900, -900)), 77))
         bad[6] ^= 0x04                                # a flipped payload bit: CRC mismatch
         link.port.write(bytes(bad))
@@ -150,10 +150,10 @@ def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
             time.sleep(0.01)
             link.send(p.Command((300, 300)))
         n = len(dev.ticks)
-        wait_for(lambda: len(dev.ticks) > n + 20, what="20 ms of AVR time")
+        wait_for(lambda: len(dev.ticks) > n + 10, what="20 ms of AVR time")
         wait_for(lambda: (link.poll() or True) and link.device_rx_errors > 0, what="STATUS(rx-errors)")
         ticks = np.array(dev.ticks)
-        assert np.all(np.abs(ticks[-40:, 1] - 300 * 255 // 1000 / 255 * 1000) < 1)   # never 900
+        assert np.all(np.abs(ticks[-20:, 1] - 300 * 255 // 1000 / 255 * 1000) < 1)   # never 900
         assert link.device_rx_errors == 1
         assert "rx-errors" in [s.name for s in link.statuses]
         counters = dev.decoder_counters()
