@@ -129,7 +129,7 @@ def _validate_emulate(args) -> None:
     _number(args, "silent-after", nonnegative=True)
     _number(args, "reset-at", nonnegative=True)
     if args.firmware and not os.path.isfile(args.firmware):
-        raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware firmware)")
+        raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware sim)")
 
 
 def _validate_run(args) -> None:

@@ -112,7 +112,7 @@ class HardwareRun:
 
 
 class StreamLog:
-    """The run's trajectory streamed to ``log.csv`` while it runs (time, [q; qdot] and torque of
+    """The run's trajectory (the signals of Figs. 13-14) streamed to ``log.csv`` while it runs (time, [q; qdot] and torque of
     both arms, one row per control period), flushed every ``every`` rows, so a crash, Ctrl-C or a
     device fault keeps what was logged up to then."""
 

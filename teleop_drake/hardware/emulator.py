@@ -60,7 +60,7 @@ class FaultConfig:
     reset_at: float | None = None       # device reset: motors off, clock and seq restart, STATUS(boot)
 
     def validate(self) -> None:
-        """ConfigError naming the first bad option (rates in [0, 1], times >= 0)."""
+        """ConfigError naming the first bad option (rates in [0, 1], times >= 0); the fault cases of Section 4.2's rig."""
         from teleop_drake.errors import ConfigError
 
         for name in ("drop_rate", "corrupt_rate", "truncate_rate"):
@@ -207,7 +207,7 @@ class EmulatedArm:
         return self.context.get_time()
 
     def rearm(self) -> None:
-        """Back to rest at q0, held (the operator puts the arm back and holds it)."""
+        """Back to rest at q0, held (the operator puts the arm back and holds it, Section 4.2)."""
         self.held = True
         self.context.SetTime(0.0)
         self.plant.SetPositions(self.plant_context, self.q0)
@@ -215,13 +215,13 @@ class EmulatedArm:
         self._actuation.FixValue(self.context, np.zeros(self.n))
 
     def release(self) -> None:
-        """Let go of the arm at t = 0 (the first ENABLE of a run)."""
+        """Let go of the arm at t = 0 (the first ENABLE of a run): eqs. (1)-(2) run from here."""
         self.context.SetTime(0.0)
         self.simulator.Initialize()
         self.held = False
 
     def motor_torque(self, duty, enabled, v) -> np.ndarray:
-        """Joint torque of the drive minus the gearbox's viscous friction: motor.py's law on the
+        """Joint torque of the drive (Section 4.2 motor law of motor.py) minus the gearbox's viscous friction: the law on the
         joints whose bridge is driven (``enabled``: one flag, or one per joint), zero on the
         coasting ones (both bridge inputs low: no current, no back-EMF braking)."""
         v = np.asarray(v, dtype=float)
@@ -242,7 +242,7 @@ class EmulatedArm:
 
     # ---- IMUs ----------------------------------------------------------------------------------
     def imu_physical(self) -> np.ndarray:
-        """Per link (rows): specific force in the chip frame (g; x, y, z) and angular velocity in
+        """The MPU6050s of Section 4.2 (Fig. 11), per link (rows): specific force in the chip frame (g; x, y, z) and angular velocity in
         the chip frame (rad/s; x, y, z), with the ImuConfig's bias, mounting error and noise."""
         plant, ctx = self.plant, self.plant_context
         out = np.empty((len(self.mounts), 6))
@@ -271,7 +271,7 @@ class EmulatedArm:
         return out
 
     def imu_counts(self) -> tuple[tuple[int, int, int], ...]:
-        """Raw MPU6050 (ax, ay, gz) counts of each link at the firmware's full scale (+-4 g,
+        """Raw MPU6050 (ax, ay, gz) counts of each link (the inputs of eq. 54) at the firmware's full scale (+-4 g,
         +-1000 deg/s), as the SAMPLE frame carries them."""
         phys = self.imu_physical()
         out = []

@@ -72,7 +72,8 @@ def find_harness(elf: str, harness: str | None = None) -> str:
 
 
 class FirmwareDevice:
-    """One arm: the firmware in simavr, its peripherals, and an EmulatedArm (see the module doc).
+    """One arm of Section 4.2: the firmware in simavr, its peripherals, and an EmulatedArm
+    (eqs. 1-2 on the simulation's plant; see the module doc).
 
     ``start()`` spawns the harness and serves in a daemon thread; ``stop()`` ends both.  ``ticks``
     keeps (AVR time s, duty[2], bridge modes[2], last host byte time s) of every 1 ms tick when
@@ -343,7 +344,7 @@ class FirmwareDevice:
 def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, forces: bool = True,
                           reset_at: float | None = None, speed: float = 1.0, harness: str | None = None,
                           record: bool = False) -> list:
-    """Firmware-in-the-loop devices named local/remote on the same arms as
+    """Firmware-in-the-loop devices (Section 4.2) named local/remote on the same arms as
     :func:`teleop_drake.hardware.cli.make_emulated_devices` (simulation plant, true masses,
     start poses and scenario forces of ``config``)."""
     from .cli import make_emulated_arms
