@@ -128,6 +128,13 @@ def estimation_error(hw, truth_dir: str) -> dict:
     return out
 
 
+def device_priority_of(args) -> int:
+    """SCHED_FIFO priority of the emulator: --device-priority, else realtime-priority - 10 (or 0)."""
+    if args.device_priority is not None:
+        return args.device_priority
+    return max(1, args.realtime_priority - 10) if args.realtime_priority else 0
+
+
 def bench_run(args, elf) -> dict:
     """One emulate + run_hardware session, against the pure simulation."""
     from teleop_drake.config import load_config
@@ -147,8 +154,7 @@ def bench_run(args, elf) -> dict:
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
     else:
         extra += ["--latency-ms", str(args.latency_ms)]
-    device_priority = args.device_priority if args.device_priority is not None else (
-        max(1, args.realtime_priority - 10) if args.realtime_priority else 0)
+    device_priority = device_priority_of(args)
     if device_priority:
         extra += ["--realtime-priority", str(device_priority)]
     proc, paths = start_emulator(args.scenario, extra, env, args.device_nice)
@@ -213,6 +219,9 @@ def bench_trials(args, elf) -> dict:
     if elf:
         extra = ["--firmware", elf]
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
+    device_priority = device_priority_of(args)
+    if device_priority:
+        extra += ["--realtime-priority", str(device_priority)]
     for k in range(args.trials):
         proc, paths = start_emulator(args.scenario, extra, env, args.device_nice)
         out_dir = os.path.join(args.out, f"trial{k}")
@@ -241,6 +250,7 @@ def bench_trials(args, elf) -> dict:
               ("completed", "degraded", "fault", "interrupted", "error")}
     return {"device": "firmware in simavr" if elf else "python emulator", "trials": args.trials,
             "trial_duration": args.trial_duration, "realtime_priority": args.realtime_priority,
+            "device_priority": device_priority, "device_nice": args.device_nice,
             "counts": counts, "aborted_at_start": sum(o["aborted_at_start"] for o in outcomes),
             "lost": sum(1 for o in outcomes if o["outcome"] in ("fault", "error")),
             "load_average_at_end": os.getloadavg(), "outcomes": outcomes}

@@ -14,6 +14,7 @@ exception -- sends ENABLE(0) to both arms before closing them, and saves what wa
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses as dc
 import gc
@@ -112,34 +113,64 @@ class HardwareRun:
 
 
 class StreamLog:
-    """The run's trajectory (the signals of Figs. 13-14) streamed to ``log.csv`` while it runs (time, [q; qdot] and torque of
-    both arms, one row per control period), flushed every ``every`` rows, so a crash, Ctrl-C or a
-    device fault keeps what was logged up to then."""
+    """The run's trajectory (the signals of Figs. 13-14) streamed to ``log.csv`` while it runs:
+    time, [q; qdot] and torque of both arms, one row per control period.  The control loop only
+    appends the row's numbers to a queue; a writer thread formats and writes them every ``every``
+    rows (a write to a busy disk can block for tens of milliseconds, which the 100 ms device
+    watchdog must never see), so a crash, Ctrl-C or a device fault keeps what was logged up to
+    then (at most ``every`` periods are lost on a hard kill)."""
 
     def __init__(self, path: str, n: int, every: int = 20):
         self.path = path
         self.every = max(1, int(every))
-        self._fh = open(path, "w", buffering=1 << 16)
+        self._fh = open(path, "w")
         cols = ["t"] + [f"{k}_{s}{j}" for s in ("l", "r") for k in ("q", "v") for j in range(n)]
         cols += [f"tau_{s}{j}" for s in ("l", "r") for j in range(n)]
         self._fh.write(",".join(cols) + "\n")
         self._fh.flush()
         self.rows = 0
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._closing = False
+        self.error: str = ""
+        self._thread = threading.Thread(target=self._writer, name="stream-log", daemon=True)
+        self._thread.start()
 
     def write(self, t: float, x_l, x_r, tau_l, tau_r) -> None:
-        """Append one row; flush to the OS every ``every`` rows."""
-        values = [t, *x_l, *x_r, *tau_l, *tau_r]
-        self._fh.write(",".join(f"{float(v):.9g}" for v in values) + "\n")
+        """Queue one row (no I/O here); wake the writer every ``every`` rows."""
+        self._queue.append((t, *x_l, *x_r, *tau_l, *tau_r))
         self.rows += 1
         if self.rows % self.every == 0:
+            self._wake.set()
+
+    def _drain(self) -> None:
+        lines = []
+        while self._queue:
+            lines.append(",".join(f"{float(v):.9g}" for v in self._queue.popleft()))
+        if lines:
+            self._fh.write("\n".join(lines) + "\n")
             self._fh.flush()
 
+    def _writer(self) -> None:
+        try:
+            while not self._closing:
+                self._wake.wait(0.5)
+                self._wake.clear()
+                self._drain()
+        except (OSError, ValueError) as exc:
+            self.error = str(exc)
+            log.error("log.csv: %s", exc)
+
     def close(self) -> None:
-        """Flush and close (idempotent)."""
-        if self._fh is not None and not self._fh.closed:
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
+        """Write what is queued, flush, fsync and close (idempotent)."""
+        if self._fh.closed:
+            return
+        self._closing = True
+        self._wake.set()
+        self._thread.join(timeout=10.0)
+        self._drain()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
 
 
 @contextlib.contextmanager
@@ -234,9 +265,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         ResetIntegratorFromFlags(simulator, "runge_kutta2", period)
         context = simulator.get_mutable_context()
         simulator.Initialize()
-        if out_dir:
-            stream = StreamLog(os.path.join(out_dir, "log.csv"), systems.n, settings.stream_every)
         realtime = set_realtime_priority(settings.realtime_priority)
+        if out_dir:   # after the priority: its writer thread must not hold the GIL at a lower one
+            stream = StreamLog(os.path.join(out_dir, "log.csv"), systems.n, settings.stream_every)
         echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
              + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
         gc.collect()      # before the enable: a collection costs 50-100 ms, the device watchdog is 100 ms
