@@ -135,10 +135,35 @@ def device_priority_of(args) -> int:
     return max(1, args.realtime_priority - 10) if args.realtime_priority else 0
 
 
+def estimation_error_device_clock(links, truth_dir: str) -> dict:
+    """Estimate minus truth per SAMPLE, on the device clock (the frames' t_us against the
+    emulator's ``t_device``): exact even when an emulated AVR fell behind the wall clock."""
+    out = {}
+    for side, link in links.items():
+        path = os.path.join(truth_dir, f"{side}_truth.npz")
+        if not os.path.isfile(path) or not link.sample_log:
+            continue
+        truth = np.load(path)
+        if "t_device" not in truth.files or truth["t"].size < 2:
+            continue
+        log = np.asarray(link.sample_log)
+        t = log[:, 0] * 1e-6
+        sel = (t > truth["t_device"][0] + 0.05) & (t < truth["t_device"][-1])
+        res = {}
+        for key, col in (("q", 1), ("v", 3)):
+            d = np.stack([log[sel, col + j] - np.interp(t[sel], truth["t_device"], truth[key][:, j])
+                          for j in range(2)], axis=1)
+            res[key] = {"rms": np.sqrt(np.mean(d ** 2, axis=0)).tolist(), "max": np.max(np.abs(d), axis=0).tolist(),
+                        "median_abs": np.median(np.abs(d), axis=0).tolist()}
+        out[side] = res
+    return out
+
+
 def bench_run(args, elf) -> dict:
     """One emulate + run_hardware session, against the pure simulation."""
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
+    from teleop_drake.hardware.serial_arm import ArmLink
     from teleop_drake.hardware.settings import HardwareConfig
     from teleop_drake.simulate import save_run, simulate
 
@@ -162,8 +187,11 @@ def bench_run(args, elf) -> dict:
     try:
         settings = HardwareConfig(rate=args.rate, realtime_priority=args.realtime_priority, min_on_time=0.0,
                                   sample_timeout=args.timeout)
+        links = {side: ArmLink(paths[side], side, settings) for side in ("local", "remote")}
+        for link in links.values():
+            link.sample_log = []
         t0 = time.perf_counter()
-        hw = run_hardware(config, paths["local"], paths["remote"], settings, duration=args.duration,
+        hw = run_hardware(config, paths["local"], paths["remote"], settings, duration=args.duration, links=links,
                           out_dir=os.path.join(args.out, "hardware"), plot=True, echo=lambda s: None)
         hw_wall = time.perf_counter() - t0
         time.sleep(0.5)
@@ -196,6 +224,7 @@ def bench_run(args, elf) -> dict:
         },
         "hardware_minus_simulation": trajectory_difference(hw.result, sim),
         "estimation_error": estimation_error(hw.result, truth_dir),
+        "estimation_error_device_clock": estimation_error_device_clock(links, truth_dir),
         "emulator": emu,
     }
     if elf:

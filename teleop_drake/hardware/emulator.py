@@ -482,16 +482,17 @@ class EmulatedDevice:
         # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
         self.arm.step(dt, self.duty, [self.enabled and d != 0 for d in self.duty])
         if self.truth is not None and self.t_release is not None:
-            self.truth.append((self.arm.t, *self.arm.q, *self.arm.v))
+            self.truth.append((self.arm.t, *self.arm.q, *self.arm.v, self._t_us() * 1e-6))
         self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)
         self.stats["samples_sent"] += 1
         self._flush_out(now)
 
     def save_truth(self, path: str) -> None:
-        """Write the recorded true trajectory: ``t`` (s since release), ``q``, ``v``."""
+        """Write the recorded true trajectory: ``t`` (s since release), ``q``, ``v``, and
+        ``t_device`` (the device clock of the SAMPLE frames' t_us, s)."""
         n = self.n
-        data = np.asarray(self.truth or [], dtype=float).reshape(-1, 1 + 2 * n)
-        np.savez(path, t=data[:, 0], q=data[:, 1:1 + n], v=data[:, 1 + n:])
+        data = np.asarray(self.truth or [], dtype=float).reshape(-1, 2 + 2 * n)
+        np.savez(path, t=data[:, 0], q=data[:, 1:1 + n], v=data[:, 1 + n:1 + 2 * n], t_device=data[:, 1 + 2 * n])
 
     def run(self) -> None:
         """Serve until :meth:`stop`: one tick per sample period, paced to the wall clock."""
