@@ -15,7 +15,8 @@ from .outputs import OutputError
 SUBCOMMAND_MODULES = (
     "teleop_drake.stability.cli",
     "teleop_drake.hardware.cli",
-    "teleop_drake.reproduce",
+    "teleop_drake.study.cli",
+    "teleop_drake.teleop_cli",
 )
 
 
@@ -62,17 +63,33 @@ def _simulate(args) -> int:
 
     config = load_config(args.config or args.scenario)
     apply_run_options(config, args)
+    if args.realtime:
+        if not (args.meshcat or args.replay):
+            raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
+        config.simulation.simulator.target_realtime_rate = 1.0
     config.validate()
     make_teleop_station(config)          # every field and the memory checked before any work
-    spec = controllers.get(config.controller)
-    label = spec.describe(config)
+    label = controllers.get(config.controller).describe(config)
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
     out = open_output_dir(args.out)
+    meshcat = None
+    if args.meshcat or args.replay:
+        from .visualization import start_meshcat
+
+        meshcat = start_meshcat()
+        print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet, checkpoint=lambda partial: save_run(partial, out.path))
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay,
+                      checkpoint=lambda partial: save_run(partial, out.path))
     paths = save_run(result, out.path)
+    if args.replay:
+        from .visualization import write_replay
+
+        replay = os.path.join(out.path, "replay.html")
+        size = write_replay(meshcat, replay)
+        print(f"wrote {replay} ({size / 1e6:.1f} MB; open it in any browser)")
     m = result.metrics
     if m["status"] != "complete":
         print(f"{m['status']}: {m.get('stop_reason', '')}; the {result.stats['sim_time']:.1f} s computed are saved, "
@@ -110,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", action="store_true", help="write PNG figures like Figs. 3-10")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.add_argument("--dry-run", action="store_true", help="check the config and options, build the station, stop")
+    sim.add_argument("--meshcat", action="store_true", help="show the run in a Meshcat 3-D view (prints its URL)")
+    sim.add_argument("--realtime", action="store_true", help="pace the run to real time (with --meshcat)")
+    sim.add_argument("--replay", action="store_true",
+                     help="record the run and write OUT/replay.html (Meshcat's self-contained page)")
     sim.set_defaults(func=_simulate)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -9,21 +9,32 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
 
     local arm ──state──► forward delay T_l ──► remote controller ──torque──► remote arm
     remote arm ─state──► backward delay T_r ──► local controller ──torque──► local arm
-    human force (eq. 13) ──► local arm's applied_generalized_force  (+τ_h, eq. 1)
-    environment force (eq. 14) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. 2)
+    human force (eq. (13)) ──► local arm's applied_generalized_force  (+τ_h, eq. (1))
+    environment force (eq. (14)) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
 e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
 The controller is looked up in the registry (:mod:`teleop_drake.controllers`) by
 ``config.controller``.
+
+The simulated plants stand alone (no SceneGraph: the fast default) unless ``environment.contact``
+asks for a physical environment: then the remote arm is registered with its own SceneGraph
+("remote_scene_graph") holding the table, Drake point contact computes the contact torque τ_c,
+and the logged τ_e is eq. (14)'s term minus τ_c (eq. (2)); "contact_monitor" logs the largest
+contact force and the deepest penetration.  ``meshcat`` adds the 3-D view
+(:func:`teleop_drake.visualization.add_teleop_view`: both arms and the ghost q_l(t − T_l)), which
+has its own SceneGraph of display plants and never touches the dynamics.  ``operator=True``
+replaces the scripted human by the operator's hand towards the exported input ``operator_target``.
 """
 
 import dataclasses as dc
 
 import numpy as np
+from pydrake.geometry import SceneGraph
+from pydrake.multibody.plant import ContactModel
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Demultiplexer, Gain, VectorLogSink
+from pydrake.systems.primitives import Adder, Demultiplexer, Gain, VectorLogSink
 
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from . import controllers
@@ -31,9 +42,10 @@ from .config import TeleopConfig
 from .delay import VariableDelay
 from .delay_profiles import make_profile
 from .errors import ConfigError
-from .forces import interaction_force
-from .gains import resolve_gains
+from .forces import ContactMonitor, add_table, hand_force, interaction_force
+from .gains import load_gains
 from .nominal import NominalModel
+from .resources import check_resources
 
 SIDES = ("local", "remote")
 
@@ -53,6 +65,8 @@ class TeleopStation:
     nominal_masses: np.ndarray
     nominal_plant: object = None
     gains: object = None
+    scene_graphs: dict = dc.field(default_factory=dict)
+    view: object = None
 
 
 def run_seeds(config: TeleopConfig) -> list:
@@ -80,53 +94,15 @@ def delay_profiles(config: TeleopConfig) -> dict:
     }
 
 
-#: Memory the logs may take at most, as a fraction of the memory available at start.
-LOG_MEMORY_FRACTION = 0.5
-
-
-def log_memory_estimate(config: TeleopConfig, n: int) -> float:
-    """A lower bound on the bytes the run's logs (and random delay profiles) take: at least one sample per ``max_step_size``
-    (or per ``log_period``), eight loggers of [q; q̇] x 2, τ x 4 and T x 2 plus their times, with
-    the loggers' doubling growth."""
-    sim = config.simulation
-    spacing = sim.log_period if sim.log_period > 0 else sim.simulator.max_step_size
-    samples = sim.duration / spacing + 1
-    columns = 2 * (2 * n) + 4 * n + 2 + 8
-    knots = 0.0
-    for delay in (config.forward_delay, config.backward_delay):
-        segment = getattr(delay.profile, "segment", None)   # a random profile stores a knot per segment
-        if segment:
-            knots += (sim.duration + delay.h) / segment
-    return 2.0 * samples * columns * 8 + 100.0 * knots
-
-
-def available_memory() -> float:
-    """Bytes of memory available now (MemAvailable), or +inf if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return float("inf")
-
-
-def check_resources(config: TeleopConfig, n: int) -> None:
-    """ConfigError on ``simulation.duration`` if the logs could not fit in memory (checked before the run)."""
-    need, have = log_memory_estimate(config, n), available_memory()
-    if need > LOG_MEMORY_FRACTION * have:
-        raise ConfigError("simulation.duration",
-                          f"{config.simulation.duration:g} s needs at least {need / 2**30:.3g} GiB of logs "
-                          f"({have / 2**30:.3g} GiB available); shorten the run or set simulation.log_period")
-
-
-def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None):
+def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, meshcat=None,
+                        operator: bool = False):
     """Build the closed loop of eqs. (1)–(2) with the configured controller; returns (diagram, TeleopStation).
 
     ``hardware``: {"local": System, "remote": System} (``actuation`` in, ``state`` out) replacing
     the simulated plants; no force sources are added then.  ``meshcat``: a ``pydrake.geometry.Meshcat``
-    to draw the arms in (3-D view).
+    to draw the arms in (3-D view, :mod:`teleop_drake.visualization`).  ``operator``: the human
+    force is the operator's hand (:func:`teleop_drake.forces.hand_force`, eq. (13)'s form) pulling
+    towards the exported input ``operator_target`` (q*), for a live session.
     """
     config.validate()
     spec = controllers.get(config.controller)
@@ -134,20 +110,27 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     n = nominal_plant.num_velocities()
     config.validate(n)
     check_resources(config, n)
-    preset = resolve_gains(config.gains) if spec.uses_gain_preset else None
-    if meshcat is not None:
-        raise ConfigError("meshcat", "the 3-D view is not part of this build")
+    preset = load_gains(config.gains) if spec.uses_gain_preset else None
     builder = DiagramBuilder()
     hardware = hardware or {}
     simulated = not hardware
     if not simulated and set(hardware) != set(SIDES):
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
-    plants, arms = {}, {}
+    if operator and not simulated:
+        raise ConfigError("operator", "the operator's hand drives a simulated local arm; a hardware arm has a real one")
+    contact = config.environment.contact
+    touching = simulated and contact.enabled
+    plants, arms, scene_graphs = {}, {}, {}
     for side in SIDES:
         given = hardware.get(side)
-        arm = given if given is not None else make_arm_plant(config.arm)
+        if given is not None:
+            arm = given
+        elif side == "remote" and touching:
+            arm, scene_graphs[side] = _add_touching_arm(builder, config)
+        else:
+            arm = make_arm_plant(config.arm)
         arm.set_name(f"{side}_arm")
-        arms[side] = builder.AddSystem(arm)
+        arms[side] = arm if side in scene_graphs else builder.AddSystem(arm)
         if given is None:
             plants[side] = arm
     profiles = delay_profiles(config)
@@ -169,7 +152,10 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))
         delays[name] = delay
     if simulated:
-        human = builder.AddNamedSystem("human", interaction_force(n, config.human, "human"))
+        human = builder.AddNamedSystem("human", hand_force(n, config.human) if operator
+                                       else interaction_force(n, config.human, "human"))
+        if operator:
+            builder.ExportInput(human.GetInputPort("target"), "operator_target")
         env = builder.AddNamedSystem("environment", interaction_force(
             n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame))
         minus = builder.AddNamedSystem("environment_reaction", Gain(-1.0, n))
@@ -179,6 +165,22 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(env.GetOutputPort("force"), minus.get_input_port())
         builder.Connect(minus.get_output_port(), plants["remote"].get_applied_generalized_force_input_port())
         forces = {"human": human, "environment": env}
+        env_port = env.GetOutputPort("force")
+        if touching:
+            # τ_e = τ_e(eq. (14)) − τ_c: the plant applies the contact torque τ_c itself (eq. (2)'s −τ_e).
+            remote = plants["remote"]
+            contact_torque = builder.AddNamedSystem("contact_reaction", Gain(-1.0, n))
+            builder.Connect(remote.get_generalized_contact_forces_output_port(
+                _arm_instance(remote, config.arm.tip_frame)),
+                            contact_torque.get_input_port())
+            total = builder.AddNamedSystem("environment_total", Adder(2, n))
+            builder.Connect(env_port, total.get_input_port(0))
+            builder.Connect(contact_torque.get_output_port(), total.get_input_port(1))
+            env_port = total.get_output_port()
+            monitor = builder.AddNamedSystem("contact_monitor", ContactMonitor())
+            builder.Connect(remote.get_contact_results_output_port(), monitor.get_input_port())
+            forces["contact"] = monitor
+        forces["tau_e"] = env_port
     period = config.simulation.log_period
 
     def log(name, port):
@@ -193,7 +195,18 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     log("T_r", delays["backward"].GetOutputPort("delay"))
     if simulated:
         log("tau_h", forces["human"].GetOutputPort("force"))
-        log("tau_e", forces["environment"].GetOutputPort("force"))
+        log("tau_e", forces["tau_e"])
+        if "contact" in forces:
+            log("contact", forces["contact"].GetOutputPort("contact"))
+    view = None
+    if meshcat is not None:
+        from .visualization import add_teleop_view
+
+        view = add_teleop_view(builder, config, meshcat, {
+            "local": splitters["local"].get_output_port(0),
+            "remote": splitters["remote"].get_output_port(0),
+            "ghost": delays["forward"].GetOutputPort("delayed")},
+            forces=forces, delays=delays)
     for side in SIDES:
         builder.ExportOutput(arms[side].GetOutputPort("state"), f"{side}_state")
         builder.ExportOutput(controllers_[side].GetOutputPort("torque"), f"{side}_torque")
@@ -205,8 +218,31 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
-                            gains=preset)
+                            gains=preset, scene_graphs=scene_graphs, view=view)
     return diagram, systems
+
+
+def _arm_instance(plant, tip_frame: str):
+    """The model instance of the arm in a plant (the one that owns the tip frame)."""
+    return plant.GetFrameByName(tip_frame).model_instance()
+
+
+def _add_touching_arm(builder, config: TeleopConfig):
+    """The remote arm registered with its own SceneGraph, with the table of ``environment.contact``
+    welded to the world: Drake point contact computes the environment force (eq. (2))."""
+    scene_graph = builder.AddNamedSystem("remote_scene_graph", SceneGraph())
+    contact = config.environment.contact
+
+    def table(plant):
+        plant.set_contact_model(ContactModel.kPoint)
+        add_table(plant, contact)
+
+    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table)
+    plant.set_name("remote_arm")
+    builder.AddSystem(plant)
+    builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    builder.Connect(scene_graph.get_query_output_port(), plant.get_geometry_query_input_port())
+    return plant, scene_graph
 
 
 def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:
@@ -220,6 +256,18 @@ def set_initial_conditions(diagram, context, systems: TeleopStation, config: Tel
         set_masses(plant, plant_context, systems.true_masses[side])
         plant.SetPositions(plant_context, q)
         plant.SetVelocities(plant_context, v)
+
+
+def contact_metrics(systems: TeleopStation, context) -> dict:
+    """Largest contact force (N) and deepest penetration (m) over a run with a contact environment
+    (the physical τ_e of eq. (2)); empty without one."""
+    sink = systems.loggers.get("contact")
+    if sink is None:
+        return {}
+    data = sink.FindLog(context).data()
+    if data.shape[1] == 0:
+        return {"max_contact_force_N": 0.0, "max_penetration_depth_m": 0.0}
+    return {"max_contact_force_N": float(np.max(data[0])), "max_penetration_depth_m": float(np.max(data[1]))}
 
 
 def logged_arrays(systems: TeleopStation, context) -> dict:
