@@ -236,7 +236,7 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     assert run.stats["cycle"]["periods"] == 1999
     for side in ("local", "remote"):
         links, dev = run.stats["links"][side], stats[side]
-        assert links["resets"] == 0
+        assert links["faults"] == []                    # (a BOOT seen while connecting is no fault)
         # frames from the firmware arrive intact (a few may be cut when the loaded machine stalls
         # the host and the pty buffer overflows, like a full USB buffer: counted and skipped)
         assert links["crc_errors"] + links["payload_errors"] <= 0.01 * links["samples"]
