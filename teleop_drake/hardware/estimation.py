@@ -10,7 +10,7 @@ measured gravity reaction turns in the chip's x-y plane opposite to the link:
 with theta0 = pi/2 for the standard mounting (chip x along the link, outward; chip y perpendicular,
 up when the link is horizontal) and exactly measured by :func:`calibrate_static`.
 
-Errata item 13: an IMU on link 2 measures the absolute angle q1 + q2 and rate q1' + q2'.  The filter
+docs/errata.md §13: an IMU on link 2 measures the absolute angle q1 + q2 and rate q1' + q2'.  The filter
 (54) runs per link on absolute angles theta_i = q_1 + ... + q_i, and the estimator returns joint
 coordinates q_i = theta_i - theta_{i-1}, like the MultibodyPlant it replaces.
 """
@@ -127,7 +127,7 @@ def link_angles(imu_counts: np.ndarray, cal: Calibration) -> tuple[np.ndarray, n
 
 
 def absolute_to_joint(theta: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Errata 13: q_i = theta_i - theta_{i-1}, qdot_i = omega_i - omega_{i-1} (planar serial chain)."""
+    """docs/errata.md §13: q_i = theta_i - theta_{i-1}, qdot_i = omega_i - omega_{i-1} (planar serial chain)."""
     theta = np.asarray(theta, dtype=float)
     omega = np.asarray(omega, dtype=float)
     return np.diff(theta, prepend=0.0), np.diff(omega, prepend=0.0)
@@ -140,7 +140,7 @@ def joint_to_absolute(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 class ArmEstimator:
     """Joint state [q; qdot] of one arm from its raw IMU samples: eq. (54) per link on absolute
-    angles, then conversion to joint coordinates (errata 13).
+    angles, then conversion to joint coordinates (docs/errata.md §13).
 
     ``update(imu_counts, t_us)`` uses the device timestamps for T_s, so a dropped sample only
     lengthens one step instead of biasing the integration.
@@ -194,7 +194,7 @@ class ArmEstimator:
         self.samples += 1
 
     def state(self) -> np.ndarray:
-        """[q; qdot] in joint coordinates (the MultibodyPlant ``state`` port layout), errata 13."""
+        """[q; qdot] in joint coordinates (the MultibodyPlant ``state`` port layout), docs/errata.md §13."""
         n = self.n_links
         x = np.empty(2 * n)
         prev_t = prev_w = 0.0

@@ -64,7 +64,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
 
 
 class ArmLink:
-    """Host end of one arm: port, decoder, estimator (eq. 54 + errata 13), motor model, faults."""
+    """Host end of one arm: port, decoder, estimator (eq. 54 + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
                  calibration: Calibration | None = None, port=None):
@@ -365,7 +365,7 @@ class SerialArm(LeafSystem):
 
     Two periodic events at the control rate, both at offset 0:
 
-    * a discrete update polls every sample that arrived (eq. 54 estimator, errata 13 joint
+    * a discrete update polls every sample that arrived (eq. 54 estimator, docs/errata.md §13 joint
       coordinates), checks for faults/timeouts (raising :class:`HardwareFault`), and writes the
       ``state`` output (a discrete state, so no direct feedthrough, like the plant's);
     * a publish sends the ``actuation`` input through the motor model.

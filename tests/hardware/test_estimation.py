@@ -1,4 +1,4 @@
-"""Eq. (54) complementary filter, errata 13 joint coordinates, and the startup calibration."""
+"""Eq. (54) complementary filter, docs/errata.md §13 joint coordinates, and the startup calibration."""
 
 import math
 
@@ -74,7 +74,7 @@ def test_errata13_absolute_to_joint_roundtrip():
 
 
 def test_estimator_outputs_joint_coordinates_not_link_angles():
-    """The link-2 IMU sees q1 + q2 and q1' + q2'; the estimator returns q2 and q2' (errata 13)."""
+    """The link-2 IMU sees q1 + q2 and q1' + q2'; the estimator returns q2 and q2' (docs/errata.md §13)."""
     q, w = [0.4, 0.7], [0.2, -0.3]
     est = ArmEstimator(2, alpha=0.0)
     est.update(imu_at_rest(q, omega=w), 0)

@@ -62,7 +62,7 @@ def _ideal_imu():
 
 
 def test_emulated_imus_read_the_pose_at_rest():
-    """Ideal IMUs (no bias, noise, mounting error) at rest give back the joint pose (errata 13)."""
+    """Ideal IMUs (no bias, noise, mounting error) at rest give back the joint pose (docs/errata.md §13)."""
     for q in ((0.0, 0.0), (0.4, -0.9), (-1.2, 2.0)):
         arm = EmulatedArm(imu=_ideal_imu(), q0=q)
         est = ArmEstimator(2, alpha=0.0, calibration=Calibration.nominal(2))
