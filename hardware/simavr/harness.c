@@ -173,6 +173,7 @@ static void mpu_set(mpu6050_t *m, const float *phys)
 /* ---------------------------------------------------------------- UART <-> pty */
 static int pty_master = -1, pty_slave = -1;
 static char pty_name[64];
+#define TX_KEEP 256
 static uint8_t tx_buf[8192];
 static size_t tx_len;
 static uint8_t rx_buf[4096];
@@ -216,9 +217,12 @@ static void pty_pump(avr_t *avr)
             memmove(tx_buf, tx_buf + w, tx_len - (size_t)w);
             tx_len -= (size_t)w;
         } else if (w < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
-            if (tx_len > sizeof tx_buf / 2) { /* nobody reading: drop, like a full USB CDC buffer */
-                tx_dropped += (uint32_t)tx_len;
-                tx_len = 0;
+            /* nobody reading: keep only the newest TX_KEEP bytes, like the Uno's small USB-serial
+               buffer, so a host that opens the port later does not get seconds-old samples */
+            if (tx_len > TX_KEEP) {
+                tx_dropped += (uint32_t)(tx_len - TX_KEEP);
+                memmove(tx_buf, tx_buf + (tx_len - TX_KEEP), TX_KEEP);
+                tx_len = TX_KEEP;
             }
         }
     }
