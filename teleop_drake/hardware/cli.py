@@ -21,6 +21,7 @@ import json
 import logging
 import math
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -226,6 +227,11 @@ def _emulate(args) -> int:
     else:
         devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
                                         forces=not args.no_forces, latency=args.latency_ms * 1e-3)
+    def _terminate(signum, frame):
+        raise KeyboardInterrupt     # SIGTERM (or SIGINT when a shell started us in the background): stop cleanly
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _terminate)
     started = []
     try:
         for dev in devices:
