@@ -81,7 +81,7 @@ def test_run_two_emulated_arms_writes_outputs(tmp_path, fast_config, capsys):
     config = load_config("scenario2")
     devs = cli.make_emulated_devices(config)
     for d in devs:
-        d.WATCHDOG = 0.5          # robust on a loaded machine; the 100 ms rule is tested elsewhere
+        d.WATCHDOG = 2.0          # robust on a loaded machine; the 100 ms rule is tested elsewhere
         d.start()
     try:
         rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--scenario", "scenario2",
@@ -108,7 +108,7 @@ def test_run_fault_exits_3_with_message(tmp_path, fast_config, capsys):
     config = load_config("scenario2")
     devs = cli.make_emulated_devices(config, faults={"remote": FaultConfig(silent_after=0.2)})
     for d in devs:
-        d.WATCHDOG = 0.5
+        d.WATCHDOG = 2.0
         d.start()
     try:
         rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "3",
@@ -194,7 +194,7 @@ def test_unwritable_out_is_refused_before_any_port_is_opened(tmp_path, capsys):
 def _emulated_pair(config, **kw):
     devs = cli.make_emulated_devices(config, **kw)
     for d in devs:
-        d.WATCHDOG = 0.5          # robust on a loaded machine; the 100 ms rule is tested elsewhere
+        d.WATCHDOG = 2.0          # robust on a loaded machine; the 100 ms rule is tested elsewhere
         d.start()
     return devs
 

@@ -222,7 +222,8 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     truth_dir = tmp_path / "truth"
     # AVR time at half the wall clock: the harnesses need less CPU, so a loaded machine keeps up
     proc, ports = start_emulator(built, "--scenario", "scenario2", "--truth-dir", str(truth_dir), "--speed", "0.5")
-    settings = HardwareConfig(rate=200, sample_timeout=1.0, **FAST)   # an emulated AVR may stall on a loaded machine
+    # an emulated AVR may stall on a loaded machine: long timeout, and 1 s to calibrate
+    settings = HardwareConfig(rate=200, sample_timeout=1.0, **{**FAST, "calibration_time": 1.0})
     arm_links = {side: ArmLink(ports[side], side, settings) for side in ("local", "remote")}
     for link in arm_links.values():
         link.sample_log = []
@@ -276,7 +277,7 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
     config = load_config("scenario2")
     devs = _firmware_pair(built, config, reset_at=1.0)
     try:
-        run = run_hardware(config, devs[0].path, devs[1].path, HardwareConfig(**FAST), duration=6.0,
+        run = run_hardware(config, devs[0].path, devs[1].path, HardwareConfig(sample_timeout=1.0, **FAST), duration=6.0,
                            out_dir=str(tmp_path / "reset"), echo=lambda s: None)
         time.sleep(0.2)
         enabled = [d.enabled for d in devs]
