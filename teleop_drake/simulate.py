@@ -18,7 +18,8 @@ from pydrake.systems.framework import EventStatus
 from . import controllers, outputs
 from .config import TeleopConfig, dump_config, simulator_fields
 from .gains import as_matrix, gains_name
-from .metrics import diverged_reason, tracking_metrics
+from .divergence import DivergenceMonitor
+from .metrics import tracking_metrics
 from .nominal import NominalModel
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
@@ -92,10 +93,6 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
     ApplySimulatorConfig(applied, simulator)
 
 
-#: A run whose last STALL_WINDOW integrator steps advanced time by less than STALL_WINDOW x
-#: MIN_MEAN_STEP seconds can no longer progress (the step size collapsed): it is stopped.
-STALL_WINDOW = 2000
-MIN_MEAN_STEP = 1e-7
 #: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
 RATE_WINDOW = 20.0
 class Interrupt:
@@ -124,9 +121,11 @@ class Interrupt:
 
 def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,
              interrupt: Interrupt | None = None, meshcat=None, record: bool = False) -> SimResult:
-    """Simulate one run; stops early when the state leaves the bounds (``diverged``), when Ctrl-C
-    is pressed (``interrupted``) or when it can no longer progress (``stalled``: the step size
-    collapsed, or ``simulation.wall_time_limit`` passed).  ``metrics["status"]`` says which.
+    """Simulate one run; stops early when it diverges (bounds, growth or step collapse:
+    :class:`teleop_drake.divergence.DivergenceMonitor`), when Ctrl-C is pressed (``interrupted``)
+    or when it no longer progresses (``stalled``: real-time factor below
+    ``simulation.min_realtime_factor``, or ``simulation.wall_time_limit`` passed).
+    ``metrics["status"]`` says which.
 
     ``progress``: show a tqdm bar (it appears only if the run lasts more than 2 s of wall time).
     ``checkpoint(result)``: called with the partial result (status ``partial``) every
@@ -147,21 +146,13 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
     n = systems.n
     failure = {"reason": "", "status": "complete"}
     interrupt = interrupt or Interrupt()
-    integrator = simulator.get_integrator()
     start = time.perf_counter()
-    window = {"steps": 0, "time": 0.0, "wall": start, "rate_time": 0.0}
+    window = {"wall": start, "rate_time": 0.0}
 
     def progress_reason(t: float) -> str:
         if interrupt.requested:
             failure["status"] = "interrupted"
             return f"interrupted at t = {t:.3f} s"
-        steps = integrator.get_num_steps_taken()
-        if steps - window["steps"] >= STALL_WINDOW:
-            if t - window["time"] < STALL_WINDOW * MIN_MEAN_STEP:
-                failure["status"] = "stalled"
-                return (f"stalled at t = {t:.6g} s: {STALL_WINDOW} steps advanced {t - window['time']:.3g} s "
-                        f"(mean step below {MIN_MEAN_STEP:g} s)")
-            window.update(steps=steps, time=t)
         now = time.perf_counter()
         if now - window["wall"] >= RATE_WINDOW:
             rate = (t - window["rate_time"]) / (now - window["wall"])
@@ -175,13 +166,15 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
             return f"stopped at t = {t:.3f} s: simulation.wall_time_limit = {sim_cfg.wall_time_limit:g} s reached"
         return ""
 
+    watch = DivergenceMonitor(n, sim_cfg.q_bound, sim_cfg.v_bound)  # bounds, growth, step collapse
+
     def monitor(root_context):
         t = root_context.get_time()
         reason = progress_reason(t)
         if not reason:
             xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
             xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
-            reason = diverged_reason(xl[:n], xr[:n], xl[n:], xr[n:], sim_cfg.q_bound, sim_cfg.v_bound)
+            reason = watch.check(t, xl, xr)   # bounds, growth, step collapse
             if reason:
                 reason = f"{reason} at t = {t:.3f} s"
         if reason:

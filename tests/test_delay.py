@@ -166,3 +166,22 @@ def test_short_recorded_trace_warns(tmp_path):
     path.write_text("0,0.2\n1,0.3\n")
     with pytest.warns(UserWarning, match="ends at 1 s"):
         make_profile(DelayConfig(h=0.8, profile=Recorded(csv=str(path))), 5.0, 0)
+
+
+def test_history_copies_share_storage_but_never_samples():
+    """Drake copies the history at every step: copies share one buffer, yet each sees only its own samples."""
+    import copy
+    from teleop_drake.delay import History
+    h = History(1)
+    for k, tk in enumerate([0.0, 0.1, 0.2, 0.3, 0.4]):
+        h.append(tk, [float(k)], [0.0], keep_after=-1.0)
+    c = copy.deepcopy(h)
+    c.append(0.5, [50.0], [0.0], keep_after=-1.0)
+    h.append(0.5, [-50.0], [0.0], keep_after=-1.0)   # the original writes after its copy did
+    c.append(0.5, [51.0], [0.0], keep_after=-1.0)    # replaces the copy's own sample at t = 0.5
+    assert h.t == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    assert c.t == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    assert h._buf.u[h.end - 1] == [-50.0]
+    assert c._buf.u[c.end - 1] == [51.0]
+    assert h._buf.coeffs[h.end - 2][0][0] == 4.0  # interval [0.4, 0.5] starts at u = 4 in both
+    assert c._buf.coeffs[c.end - 2][0][0] == 4.0

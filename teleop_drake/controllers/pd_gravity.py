@@ -9,11 +9,11 @@ delayed PD loop is stable for bounded constant delays when 4 k_d,l k_d,r > (T_l�
 import dataclasses as dc
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
 
 from ..gains import as_matrix
 from ..nominal import NominalModel
 from . import ControllerSpec, register
+from ._symbolic import delayed_variables, law_diagram
 
 
 @dc.dataclass
@@ -25,31 +25,17 @@ class PdGravityParams:
 
 
 def pd_gravity_torque(q, v, e, g, kp, kd):
-    """τ* = ḡ(q) − k_p e − k_d q̇ (gravity compensation of eq. (5)'s ḡ plus a delayed PD)."""
+    """τ* = ḡ(q) − k_p e − k_d q̇ (gravity compensation with eq. (5)'s ḡ plus a delayed PD; floats or Expressions)."""
     return g - kp @ e - kd @ v
 
 
-class PdGravityController(LeafSystem):
-    """PD + gravity compensation of one side, ports as every registered controller."""
-
-    def __init__(self, nominal: NominalModel, kp, kd):
-        super().__init__()
-        n = self.n = nominal.n
-        self.nominal = nominal
-        self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self._delayed = self.DeclareVectorInputPort("delayed_position", n)
-        self.DeclareVectorOutputPort("torque", n, self._calc_torque)
-        self.DeclareVectorOutputPort("error", n, self._calc_error)
-
-    def _calc_error(self, context, output):
-        output.SetFromVector(self._state.Eval(context)[: self.n] - self._delayed.Eval(context))
-
-    def _calc_torque(self, context, output):
-        x = self._state.Eval(context)
-        q, v = x[: self.n], x[self.n:]
-        e = q - self._delayed.Eval(context)
-        output.SetFromVector(pd_gravity_torque(q, v, e, self.nominal.gravity(q), self.kp, self.kd))
+def PdGravityController(nominal: NominalModel, kp, kd):
+    """PD + gravity compensation of one side as a Drake Diagram from the symbolic ḡ; the registry's ports."""
+    terms = nominal.symbolic()
+    q_delayed = delayed_variables(nominal.n)
+    torque = pd_gravity_torque(terms.q, terms.v, terms.q - q_delayed, terms.g,
+                               np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
+    return law_diagram("pd_gravity", terms.q, terms.v, q_delayed, torque)
 
 
 def _gains(config, n):
