@@ -64,7 +64,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
 
 
 class ArmLink:
-    """Host end of one arm: port, decoder, estimator (eq. 54 + errata 13), motor model, faults."""
+    """Host end of one arm: port, decoder, estimator (eq. 54 + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
                  calibration: Calibration | None = None, port=None):
@@ -79,6 +79,7 @@ class ArmLink:
         self.decoder = p.FrameDecoder()
         self.port = port
         self.tx_seq = 0
+        self.frames_sent = 0
         self.enabled = False
         self.fault: str | None = None
         self.faults: list[str] = []
@@ -89,6 +90,8 @@ class ArmLink:
         self.stale_commands = 0
         self.commands = 0
         self.last_sample_wall: float | None = None
+        self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
+        self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -141,6 +144,7 @@ class ArmLink:
         """Encode and write one frame; a write error becomes a pending fault."""
         frame = p.encode(msg, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFF
+        self.frames_sent += 1
         try:
             if self._fd is not None:
                 view = memoryview(frame)
@@ -168,9 +172,9 @@ class ArmLink:
             self.send(p.Enable(False, 0))
         self.enabled = False
 
-    def command(self, tau) -> list[int]:
+    def command(self, tau) -> tuple[list[int], np.ndarray]:
         """Send the torques ``tau`` as duties (motor model); zero torque if the state is stale,
-        not finite, or a fault is pending.  Returns the duty counts sent."""
+        not finite, or a fault is pending.  Returns the duty counts sent and the torque they stand for."""
         tau = np.asarray(tau, dtype=float)
         x = self.estimator.state()
         now = time.perf_counter()
@@ -183,7 +187,12 @@ class ArmLink:
         duty = self.motor.torque_to_duty(tau, x[self.n:])
         self.send(p.Command(tuple(duty)))
         self.commands += 1
-        return duty
+        return duty, tau
+
+    def command_zero(self) -> None:
+        """A zero-duty COMMAND (sent right after ENABLE, so the device watchdog is fed at once)."""
+        self.send(p.Command((0,) * self.n))
+        self.commands += 1
 
     # ---- device -> host ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -240,6 +249,8 @@ class ArmLink:
         self._last_t_us = msg.t_us
         self.estimator.update(msg.imu, msg.t_us)
         self.samples += 1
+        if self.sample_log is not None:
+            self.sample_log.append((msg.t_us, *self.estimator.state()))
         self.last_sample_wall = time.perf_counter()
         if self._collect is not None:
             self._collect.append(msg.imu)
@@ -254,6 +265,9 @@ class ArmLink:
             self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
+        elif msg.code == p.STATUS_RX_ERRORS:
+            self.device_rx_errors = msg.detail
+            log.warning("%s arm: the device counted %d bad frames from the host", self.name, msg.detail)
 
     def _on_reset(self, why: str) -> None:
         self.resets += 1
@@ -263,6 +277,7 @@ class ArmLink:
         if self.settings.on_reset == "reenable":
             log.warning("%s arm: %s; re-enabling", self.name, why)
             self.enable()
+            self.command_zero()
         else:
             self._set_fault(f"{why} mid-run: motors off")
 
@@ -340,8 +355,8 @@ class ArmLink:
         d = self.decoder
         return {"port": self.url, "samples": self.samples, "dropped_frames": self.dropped,
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
-                "bytes_skipped": d.skipped, "commands": self.commands, "zero_torque_commands": self.stale_commands,
-                "resets": self.resets, "faults": list(self.faults),
+                "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
+                "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
                 "statuses": [s.name for s in self.statuses]}
 
 
@@ -350,7 +365,7 @@ class SerialArm(LeafSystem):
 
     Two periodic events at the control rate, both at offset 0:
 
-    * a discrete update polls every sample that arrived (eq. 54 estimator, errata 13 joint
+    * a discrete update polls every sample that arrived (eq. 54 estimator, docs/errata.md §13 joint
       coordinates), checks for faults/timeouts (raising :class:`HardwareFault`), and writes the
       ``state`` output (a discrete state, so no direct feedthrough, like the plant's);
     * a publish sends the ``actuation`` input through the motor model.
@@ -377,6 +392,8 @@ class SerialArm(LeafSystem):
         self._tick_cost = np.zeros(max_ticks)
         self._ticks = 0
         self._armed = False
+        self.last_time = 0.0                 # simulator time of the latest update
+        self.last_tau = np.zeros(n)          # torque of the latest command (after the zero-torque rules)
 
     def _on_init(self, context, discrete_state):
         self.link.poll()
@@ -388,6 +405,7 @@ class SerialArm(LeafSystem):
         link.poll()
         link.check()
         discrete_state.get_mutable_vector(self._x).SetFromVector(link.state())
+        self.last_time = context.get_time()
         k = self._ticks
         if k < self._tick_wall.size:
             self._tick_wall[k] = start
@@ -399,7 +417,7 @@ class SerialArm(LeafSystem):
         if not self._armed:          # nothing estimated yet in this run (e.g. at Initialize)
             return
         start = time.perf_counter()
-        self.link.command(self._actuation.Eval(context))
+        self.last_tau = self.link.command(self._actuation.Eval(context))[1]
         k = self._ticks - 1
         if 0 <= k < self._tick_cost.size:
             self._tick_cost[k] += time.perf_counter() - start
