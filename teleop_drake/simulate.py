@@ -133,6 +133,12 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
     ``meshcat``: draw the run there (:mod:`teleop_drake.visualization`); ``record``: also record it
     and publish the recording at the end (for ``replay.html``).
     """
+    interrupt = interrupt or Interrupt()
+    with interrupt:          # from the start: a Ctrl-C while the station is built also ends the run cleanly
+        return _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record)
+
+
+def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record) -> SimResult:
     diagram, systems = make_teleop_station(config, meshcat=meshcat)
     if record and systems.view is not None:
         systems.view.start_recording()
@@ -145,7 +151,6 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
     plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
     n = systems.n
     failure = {"reason": "", "status": "complete"}
-    interrupt = interrupt or Interrupt()
     start = time.perf_counter()
     window = {"wall": start, "rate_time": 0.0}
 
@@ -192,24 +197,23 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     chunk = sim_cfg.duration / 100.0
     last_checkpoint = time.perf_counter()
-    with interrupt:
-        try:
-            while context.get_time() < sim_cfg.duration and not failure["reason"]:
-                target = min(sim_cfg.duration, context.get_time() + chunk)
-                before = context.get_time()
-                try:
-                    simulator.AdvanceTo(target)
-                except RuntimeError as exc:  # e.g. the integrator's step size collapsed
-                    failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
-                if bar is not None:
-                    bar.update(context.get_time() - before)
-                if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \
-                        and not failure["reason"] and context.get_time() < sim_cfg.duration:
-                    checkpoint(_result(config, systems, context, simulator, scheme, start, failure, "partial"))
-                    last_checkpoint = time.perf_counter()
-        finally:
+    try:
+        while context.get_time() < sim_cfg.duration and not failure["reason"]:
+            target = min(sim_cfg.duration, context.get_time() + chunk)
+            before = context.get_time()
+            try:
+                simulator.AdvanceTo(target)
+            except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
             if bar is not None:
-                bar.close()
+                bar.update(context.get_time() - before)
+            if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \
+                    and not failure["reason"] and context.get_time() < sim_cfg.duration:
+                checkpoint(_result(config, systems, context, simulator, scheme, start, failure, "partial"))
+                last_checkpoint = time.perf_counter()
+    finally:
+        if bar is not None:
+            bar.close()
     if record and systems.view is not None:
         systems.view.publish_recording()
     return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])

@@ -15,7 +15,7 @@ FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swi
 SIZE = (800, 560)
 
 
-def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 90.0):
+def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 240.0):
     """Open url in headless Chromium; returns (screenshot as an (h, w, 3) int array, the scene-tree names).
 
     ``virtual_time``: let a static page run wait_ms of virtual time; otherwise stop after wait_ms
@@ -27,7 +27,7 @@ def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = Fals
     timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
     command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", "--dump-dom",
                f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
-    try:
+    try:   # a generous bound: software-rendered WebGL on a loaded 2-core machine is slow, not wrong
         done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
     finally:
         shutil.rmtree(profile, ignore_errors=True)

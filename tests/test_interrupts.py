@@ -34,8 +34,10 @@ def test_sigint_during_simulate_saves_the_simulated_part(tmp_path):
     out = tmp_path / "run"
     proc, log = _start(["simulate", "--duration", "1000", "--quiet", "--out", str(out)], tmp_path)
     try:
-        assert _wait_for(lambda: "simulating" in (tmp_path / "stdout.txt").read_text())
-        time.sleep(3.0)                      # let it simulate a while
+        # the first checkpoint (every 10 s of wall time) is written while the run goes on
+        assert _wait_for(lambda: (out / "metrics.json").exists(), timeout=300)
+        checkpoint = json.loads((out / "metrics.json").read_text())
+        assert checkpoint["status"] == "partial"
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=120) == 130
     finally:
@@ -45,7 +47,7 @@ def test_sigint_during_simulate_saves_the_simulated_part(tmp_path):
     assert metrics["status"] == "interrupted"
     assert metrics["verdict"] == "interrupted"
     data = np.load(out / "trajectory.npz")
-    assert 0 < data["t"][-1] < 1000
+    assert checkpoint["end_time"] <= data["t"][-1] < 1000     # at least what the checkpoint held
     assert data["t"][-1] == metrics["end_time"]
 
 

@@ -163,7 +163,7 @@ def make_emulated_arms(config=None, count: int = 2, seed: int = 0, forces: bool 
     With a TeleopConfig: the simulation's arm plant (``config.arm``, any URDF/SDF), link masses
     as the simulation draws them (same seed), start poses ``initial.q_l``/``q_r``, and
     (``forces``) the scenario's human force on the local arm and environment force/payload on the
-    remote arm, the simulation's own force systems (eqs. 13-14).  Without one: the Table I arm
+    remote arm, the simulation's own force systems (eqs. (13)–(14)).  Without one: the Table I arm
     hanging at (-pi/2, 0).
     """
     from .emulator import EmulatedArm, scenario_forces

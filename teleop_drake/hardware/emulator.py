@@ -6,7 +6,7 @@ firmware does: SAMPLE frames at a fixed rate (500 Hz), COMMAND duties saturated 
 limit, a 100 ms command watchdog, STATUS frames (boot, enabled, disabled, watchdog, rx-errors).
 Behind it runs an :class:`EmulatedArm`:
 
-* the arm is the simulation's MultibodyPlant (``teleop_drake.arm.make_arm_plant``, eqs. 1-2, any
+* the arm is the simulation's MultibodyPlant (``teleop_drake.arm.make_arm_plant``, eqs. (1)–(2), any
   URDF/SDF arm the simulation accepts), with the seeded true masses, stepped by a Drake Simulator;
   external torques are the simulation's own force systems (``teleop_drake.forces``: the human's
   tau_h of eq. (13) on the local arm, the environment's -tau_e of eq. (14) with the payload on the
@@ -143,7 +143,7 @@ def _cross(a, b) -> np.ndarray:
 
 
 class EmulatedArm:
-    """The simulation's arm plant (eqs. 1-2) in its own Drake Simulator, with the motor model,
+    """The simulation's arm plant (eqs. (1)–(2)) in its own Drake Simulator, with the motor model,
     gearbox friction and one MPU6050 per link (see the module doc).
 
     ``arm``: an :class:`~teleop_drake.arm.ArmConfig` (default: Table I 2-link arm).  ``masses``:
@@ -215,7 +215,7 @@ class EmulatedArm:
         self._actuation.FixValue(self.context, np.zeros(self.n))
 
     def release(self) -> None:
-        """Let go of the arm at t = 0 (the first ENABLE of a run): eqs. (1)-(2) run from here."""
+        """Let go of the arm at t = 0 (the first ENABLE of a run): eqs. (1)–(2) run from here."""
         self.context.SetTime(0.0)
         self.simulator.Initialize()
         self.held = False
@@ -230,7 +230,7 @@ class EmulatedArm:
         return tau - self.friction * v
 
     def step(self, dt: float, duty, enabled) -> None:
-        """Advance eqs. (1)-(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
+        """Advance eqs. (1)–(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
         torque held over each ``physics_step``; frozen while held."""
         if self.held or dt <= 0:
             return
@@ -271,7 +271,7 @@ class EmulatedArm:
         return out
 
     def imu_counts(self) -> tuple[tuple[int, int, int], ...]:
-        """Raw MPU6050 (ax, ay, gz) counts of each link (the inputs of eq. 54) at the firmware's full scale (+-4 g,
+        """Raw MPU6050 (ax, ay, gz) counts of each link (the inputs of eq. (54)) at the firmware's full scale (+-4 g,
         +-1000 deg/s), as the SAMPLE frame carries them."""
         phys = self.imu_physical()
         out = []
@@ -551,7 +551,7 @@ class EmulatedDevice:
 def scenario_forces(config, side: str):
     """The simulation's force systems for an emulated arm (``teleop_drake.forces``), as a
     ``callable(builder, plant) -> OutputPort`` for :class:`EmulatedArm`: the local arm feels
-    +tau_h (eq. 13), the remote arm -tau_e (eq. 14, payload included), with time counted from
+    +tau_h (eq. (13)), the remote arm -tau_e (eq. (14), payload included), with time counted from
     the release (the run's t = 0)."""
     from pydrake.systems.primitives import Gain
 

@@ -5,7 +5,7 @@ are used.  The IMU is mounted with its z axis along the joint axis ("mount sign"
 it points the other way), so its gyro z reads s times the *absolute* rate of its link, and the
 measured gravity reaction turns in the chip's x-y plane opposite to the link:
 
-    theta_a = theta0 - s * atan2(a_y, a_x)        (eq. 54's q_a = atan(a_y / a_x), up to mounting)
+    theta_a = theta0 - s * atan2(a_y, a_x)        (eq. (54)'s q_a = atan(a_y / a_x), up to mounting)
 
 with theta0 = pi/2 for the standard mounting (chip x along the link, outward; chip y perpendicular,
 up when the link is horizontal) and exactly measured by :func:`calibrate_static`.
@@ -114,7 +114,7 @@ class Calibration:
 
 
 def link_angles(imu_counts: np.ndarray, cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Absolute link angles from the accelerometers (q_a of eq. 54) and absolute link rates from
+    """Absolute link angles from the accelerometers (q_a of eq. (54)) and absolute link rates from
     the gyros, for raw counts ``imu_counts`` of shape (n_links, 3) = (ax, ay, gz)."""
     counts = np.asarray(imu_counts, dtype=float).reshape(-1, 3)
     bias = np.asarray(cal.accel_bias, dtype=float)

@@ -73,7 +73,7 @@ def find_harness(elf: str, harness: str | None = None) -> str:
 
 class FirmwareDevice:
     """One arm of Section 4.2: the firmware in simavr, its peripherals, and an EmulatedArm
-    (eqs. 1-2 on the simulation's plant; see the module doc).
+    (eqs. (1)–(2) on the simulation's plant; see the module doc).
 
     ``start()`` spawns the harness and serves in a daemon thread; ``stop()`` ends both.  ``ticks``
     keeps (AVR time s, duty[2], bridge modes[2], last host byte time s) of every 1 ms tick when

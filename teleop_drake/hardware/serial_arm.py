@@ -64,7 +64,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
 
 
 class ArmLink:
-    """Host end of one arm: port, decoder, estimator (eq. 54 + docs/errata.md §13), motor model, faults."""
+    """Host end of one arm: port, decoder, estimator (eq. (54) + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
                  calibration: Calibration | None = None, port=None):
@@ -313,7 +313,7 @@ class ArmLink:
             time.sleep(0.002)
 
     def calibrate(self, pose_q, duration: float | None = None) -> Calibration:
-        """Startup calibration (eq. 54's inputs): gyro bias and accelerometer offsets with the arm at
+        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
         rest in the known joint pose ``pose_q``, motors disabled.  Installs and returns it."""
         duration = self.settings.calibration_time if duration is None else duration
         self.disable()
@@ -365,7 +365,7 @@ class SerialArm(LeafSystem):
 
     Two periodic events at the control rate, both at offset 0:
 
-    * a discrete update polls every sample that arrived (eq. 54 estimator, docs/errata.md §13 joint
+    * a discrete update polls every sample that arrived (eq. (54) estimator, docs/errata.md §13 joint
       coordinates), checks for faults/timeouts (raising :class:`HardwareFault`), and writes the
       ``state`` output (a discrete state, so no direct feedthrough, like the plant's);
     * a publish sends the ``actuation`` input through the motor model.

@@ -80,7 +80,7 @@ def _as_block(value, n: int, field: str) -> np.ndarray:
 
 
 def full_dde(gains: LoopGains, theta_l, theta_r, beta_l=None, beta_r=None, n: int = 1):
-    """Eqs. (38)-(39) linearised at rest: X' = A0 X + A_Tl X(t - T_l) + A_Tr X(t - T_r).
+    """Eqs. (38)–(39) linearised at rest: X' = A0 X + A_Tl X(t - T_l) + A_Tr X(t - T_r).
 
     State X = [q_l, z_l, p_l, q_r, z_r, p_r] (blocks of n); theta_i = M_i^-1 and beta_i (default
     f22 / f56, Remark 1) are scalars or n x n matrices.  Returns (A0, A_Tl, A_Tr).

@@ -252,7 +252,7 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
         assert dev["max_abs_duty"] > 50                 # the controller drove the motors
         assert dev["rearms"] == 1
         assert dev["enabled_at_exit"] is False
-    # the host's estimate (eq. 54 on the firmware's MPU6050 registers) against the arm's truth,
+    # the host's estimate (eq. (54) on the firmware's MPU6050 registers) against the arm's truth,
     # both on the device clock (the SAMPLE frames' t_us is the AVR's micros())
     for side in ("local", "remote"):
         truth = np.load(truth_dir / f"{side}_truth.npz")
