@@ -114,14 +114,15 @@ class TeleopConfig:
     ``forward_delay`` is T_l (local -> remote, seen in e_r = q_r − q_l(t − T_l)); ``backward_delay``
     is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` (IDA-PBC) is a preset
     name, a YAML path, or the preset itself (``gains: !GainPreset {local: ..., remote: ...}``); the
-    default ``certified-uncertain`` is the synthesised set whose global certificate covers the
-    ±10 % mass uncertainty that the simulation draws (``teleop-drake stability check``).
+    default ``certified-uncertain-rigorous`` is the synthesised set whose global certificate
+    covers the ±10 % mass uncertainty that the simulation draws, with the mass mismatch as a
+    norm-bounded matrix input (gravity mismatch not covered; ``teleop-drake stability check``).
     """
 
     name: str = "custom"
     description: str = ""
     controller: str = "ida-pbc"
-    gains: typing.Union[str, GainPreset] = "certified-uncertain"
+    gains: typing.Union[str, GainPreset] = "certified-uncertain-rigorous"
     params: ControllerParams = dc.field(default_factory=ControllerParams)
     arm: ArmConfig = dc.field(default_factory=ArmConfig)
     forward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.8, mu=0.72))

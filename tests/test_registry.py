@@ -62,3 +62,15 @@ def test_bad_controller_parameters_name_the_field():
     with pytest.raises(ConfigError) as info:
         make_teleop_station(config)
     assert info.value.field == "params.pd_gravity.kd"
+
+
+def test_stability_says_when_the_certificate_does_not_cover_a_controller(tmp_path, capsys):
+    from teleop_drake.cli import main
+
+    path = tmp_path / "pdg.yaml"
+    path.write_text("controller: pd-gravity\n")
+    assert main(["stability", "check", "--config", str(path), "--method", "theorem1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "pd-gravity" in err[0]
+    assert "IDA-PBC" in err[0]

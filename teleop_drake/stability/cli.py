@@ -137,6 +137,13 @@ def resolve_inputs(args, need_gains: bool = True) -> Inputs:
             raise
         except Exception as exc:
             raise ConfigError("--config", f"{args.config}: not a valid TeleopConfig YAML ({type(exc).__name__})") from None
+    if cfg is not None and need_gains and not args.gains:
+        from teleop_drake import controllers
+
+        spec = controllers.get(cfg.controller)
+        if spec.certificate_gains is None:   # the registry says whether the certificate covers the law
+            raise ConfigError("controller", f"{spec.name}: the certificate covers IDA-PBC (eqs. (27)–(28)) "
+                              f"only; there is no stability verdict for this law")
     gains_name = args.gains or (cfg.gains if cfg is not None else TeleopConfig().gains)
     preset = _load_preset(gains_name) if need_gains else None
     # delays: options, else the config, else the paper's
