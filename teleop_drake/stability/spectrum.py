@@ -266,6 +266,27 @@ def arm_spectrum(gains: LoopGains, T_l: float, T_r: float, q2: float = 0.0, arm_
     return loop_spectrum(gains, T_l, T_r, theta, theta, n=n, N=N)
 
 
+
+def first_crossing(abscissa, taus, rel_tol: float, tau_max: float) -> float:
+    """The first delay at which ``abscissa(tau)`` (the rightmost non-structural root) reaches
+    Re s = 0: scanned over ``taus``, then bisected to ``rel_tol``; 0 if unstable without delay,
+    ``tau_max`` if stable over the whole scan."""
+    if abscissa(0.0) >= 0:
+        return 0.0
+    prev = 0.0
+    for tau in taus:
+        if abscissa(tau) >= 0:
+            lo, hi = prev, tau
+            while hi - lo > rel_tol * hi:
+                mid = 0.5 * (lo + hi)
+                if abscissa(mid) >= 0:
+                    hi = mid
+                else:
+                    lo = mid
+            return lo
+        prev = tau
+    return float(tau_max)
+
 def single_delay_margin(A0, A1, tau_max: float = 20.0, n_grid: int = 60, rel_tol: float = 1e-6, N: int = 40) -> float:
     """Exact constant-delay margin of x' = A0 x + A1 x(t - tau) (docs/theory.md §6): the first tau at
     which a characteristic root reaches Re s = 0, by a grid scan and bisection of the spectral
@@ -275,21 +296,7 @@ def single_delay_margin(A0, A1, tau_max: float = 20.0, n_grid: int = 60, rel_tol
         nn = int(max(N, 20 + 6 * tau))
         return dde_spectrum(A0, [(A1, tau)], N=nn, structural_zero=False).abscissa
 
-    if absc(0.0) >= 0:
-        return 0.0
-    prev = 0.0
-    for tau in np.linspace(tau_max / n_grid, tau_max, n_grid):
-        if absc(tau) >= 0:
-            lo, hi = prev, tau
-            while hi - lo > rel_tol * hi:
-                mid = 0.5 * (lo + hi)
-                if absc(mid) >= 0:
-                    hi = mid
-                else:
-                    lo = mid
-            return lo
-        prev = tau
-    return float(tau_max)
+    return first_crossing(absc, np.linspace(tau_max / n_grid, tau_max, n_grid), rel_tol, tau_max)
 
 
 def frozen_delay_margin(gains: LoopGains, theta_min: float, theta_max: float, tau_max: float = 4.0,
@@ -303,21 +310,7 @@ def frozen_delay_margin(gains: LoopGains, theta_min: float, theta_max: float, ta
         def absc(tau):
             return loop_spectrum(gains, tau / 2, tau / 2, theta, theta, N=N).abscissa
 
-        if absc(0.0) >= 0:
-            return 0.0
-        prev = 0.0
-        for tau in np.geomspace(1e-4, tau_max, 40):
-            if absc(tau) >= 0:
-                lo, hi = prev, tau
-                while hi - lo > rel_tol * hi:
-                    mid = 0.5 * (lo + hi)
-                    if absc(mid) >= 0:
-                        hi = mid
-                    else:
-                        lo = mid
-                return lo
-            prev = tau
-        return float(tau_max)
+        return first_crossing(absc, np.geomspace(1e-4, tau_max, 40), rel_tol, tau_max)
 
     thetas = list(np.geomspace(theta_min, theta_max, n_theta))
     values = [margin_at(t) for t in thetas]
