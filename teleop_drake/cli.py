@@ -5,6 +5,7 @@ import importlib
 import math
 import os
 import sys
+import warnings
 
 from . import controllers
 from .controllers import names as controller_names
@@ -141,10 +142,12 @@ def main(argv=None) -> int:
     """Entry point of the ``teleop-drake`` console script.
 
     Exit codes: 0 done; 1 not certified (``stability check``); 2 bad input (one line naming the
-    field or option); 3 an output could not be written; 130 interrupted (what was computed is saved).
+    field or option); 3 an output could not be written (``hardware run``: also a device fault);
+    4 a degraded hardware run (periods missed); 130 interrupted (what was computed is saved).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    warnings.formatwarning = lambda message, category, *rest, **kw: f"teleop-drake: warning: {message}\n"
     try:
         return int(args.func(args) or 0)
     except OutputError as exc:

@@ -399,19 +399,10 @@ def register(subparsers) -> None:
 
 def main(argv=None) -> int:
     """Stand-alone entry (``python -m teleop_drake.hardware.cli``), same commands under ``hardware``."""
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    parser = argparse.ArgumentParser(prog="teleop-drake")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    from teleop_drake.errors import ConfigError
+    from teleop_drake.cli import main as teleop_main
 
-    try:
-        return int(args.func(args) or 0)
-    except ConfigError as exc:
-        return _error(str(exc))
-    except KeyboardInterrupt:
-        print("teleop-drake: interrupted", file=sys.stderr)
-        return 130
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    return teleop_main(sys.argv[1:] if argv is None else argv)   # one parser, one error handling
 
 
 if __name__ == "__main__":

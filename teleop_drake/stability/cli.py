@@ -212,15 +212,14 @@ def _guard(func):
     def run(args):
         try:
             return func(args)
-        except ConfigError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        except ConfigError:
+            raise                      # the one handler in teleop_drake.cli.main prints it (exit 2)
         except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            return 2
+            print("teleop-drake: interrupted", file=sys.stderr)
+            return 130
         except Exception as exc:  # solver or numerical failure: a verdict, not a traceback
             first = str(exc).splitlines()[0] if str(exc) else ""
-            print(f"numerically inconclusive: {type(exc).__name__}: {first}", file=sys.stderr)
+            print(f"teleop-drake: numerically inconclusive: {type(exc).__name__}: {first}", file=sys.stderr)
             return 2
     run.__name__ = func.__name__
     run.__doc__ = func.__doc__
@@ -504,11 +503,11 @@ def register(subparsers) -> None:
 
 
 def main(argv=None) -> int:
-    """Run ``stability`` standalone: ``python -m teleop_drake.stability.cli check ...``."""
-    parser = argparse.ArgumentParser(prog="teleop-drake")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    """Run ``stability`` standalone: ``python -m teleop_drake.stability.cli check ...`` (the same
+    entry point and error handling as ``teleop-drake stability``)."""
+    from teleop_drake.cli import main as teleop_main
+
+    return teleop_main(["stability", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

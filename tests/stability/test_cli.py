@@ -1,16 +1,16 @@
-"""``teleop-drake stability`` registered on our own ArgumentParser (the project's CLI calls register).
+"""``teleop-drake stability`` through the project's entry point.
 
 Exit codes (cli module docstring): check 0 = certified, 1 = not certified, 2 = bad input or inconclusive.
 """
 
-import argparse
 import json
 import os
 
 import pytest
 
 from teleop_drake.config import TeleopConfig
-from teleop_drake.stability.cli import _check_out_dir, default_preset_dir, register
+from teleop_drake.cli import build_parser, main
+from teleop_drake.stability.cli import _check_out_dir, default_preset_dir
 
 PRESET_NO_SYSTEM = """name: plain
 local: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]}
@@ -19,10 +19,8 @@ remote: {position: [-1.0], damping: [-50.0], coupling: [-0.5], integral: [-0.01]
 
 
 def run(argv, capsys):
-    parser = argparse.ArgumentParser(prog="teleop-drake")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    code = args.func(args)
+    """The command through the project's one entry point (``teleop-drake``'s main)."""
+    code = main(argv)
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -115,7 +113,7 @@ def test_string_gain_names_the_field(capsys, tmp_path):
     path.write_text(PRESET_NO_SYSTEM.replace("position: [-1.0], damping", 'position: ["abc"], damping', 1))
     code, _, err = run(["stability", "check", "--gains", str(path)], capsys)
     assert code == 2
-    assert err.startswith("error: gains.local.position")
+    assert err.startswith("teleop-drake: error: gains.local.position")
     assert "inconclusive" not in err
     assert len(err.strip().splitlines()) == 1
 
@@ -126,7 +124,7 @@ def test_unreadable_gains_file_one_line(capsys, tmp_path, content):
     path.write_bytes(content)
     code, _, err = run(["stability", "check", "--gains", str(path)], capsys)
     assert code == 2
-    assert err.startswith("error: gains:")
+    assert err.startswith("teleop-drake: error: gains:")
     assert len(err.strip().splitlines()) == 1
 
 
@@ -168,8 +166,7 @@ def test_synthesize_bad_out_exits_2_before_work(capsys, tmp_path):
 
 
 def test_subcommands_exist():
-    parser = argparse.ArgumentParser()
-    register(parser.add_subparsers(dest="command"))
+    parser = build_parser()
     for cmd in ("check", "margin", "synthesize", "benchmark"):
         args = parser.parse_args(["stability", cmd])
         assert callable(args.func)
