@@ -287,6 +287,7 @@ def first_crossing(abscissa, taus, rel_tol: float, tau_max: float) -> float:
         prev = tau
     return float(tau_max)
 
+
 def single_delay_margin(A0, A1, tau_max: float = 20.0, n_grid: int = 60, rel_tol: float = 1e-6, N: int = 40) -> float:
     """Exact constant-delay margin of x' = A0 x + A1 x(t - tau) (docs/theory.md §6): the first tau at
     which a characteristic root reaches Re s = 0, by a grid scan and bisection of the spectral
@@ -342,19 +343,4 @@ def delay_margin(gains: LoopGains, uncertain: bool = False, tau_max: float = 4.0
     def absc(tau):
         return vertex_spectra(gains, tau / 2, tau / 2, uncertain, unc=unc, N=N).abscissa
 
-    if absc(0.0) >= 0:
-        return 0.0
-    grid = np.geomspace(1e-4, tau_max, n_grid)
-    prev = 0.0
-    for tau in grid:
-        if absc(tau) >= 0:
-            lo, hi = prev, tau
-            while hi - lo > rel_tol * hi:
-                mid = 0.5 * (lo + hi)
-                if absc(mid) >= 0:
-                    hi = mid
-                else:
-                    lo = mid
-            return lo
-        prev = tau
-    return float(tau_max)
+    return first_crossing(absc, np.geomspace(1e-4, tau_max, n_grid), rel_tol, tau_max)
