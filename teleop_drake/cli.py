@@ -147,6 +147,7 @@ def main(argv=None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    default_format = warnings.formatwarning
     warnings.formatwarning = lambda message, category, *rest, **kw: f"teleop-drake: warning: {message}\n"
     try:
         return int(args.func(args) or 0)
@@ -159,6 +160,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        warnings.formatwarning = default_format
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ def _wait_for(predicate, timeout=120.0):
 
 def test_sigint_during_simulate_saves_the_simulated_part(tmp_path):
     out = tmp_path / "run"
-    proc, log = _start(["simulate", "--duration", "1000", "--quiet", "--out", str(out)], tmp_path)
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
     try:
         # the first checkpoint (every 10 s of wall time) is written while the run goes on
         assert _wait_for(lambda: (out / "metrics.json").exists(), timeout=300)
@@ -47,7 +47,7 @@ def test_sigint_during_simulate_saves_the_simulated_part(tmp_path):
     assert metrics["status"] == "interrupted"
     assert metrics["verdict"] == "interrupted"
     data = np.load(out / "trajectory.npz")
-    assert checkpoint["end_time"] <= data["t"][-1] < 1000     # at least what the checkpoint held
+    assert checkpoint["end_time"] <= data["t"][-1] < 20000    # at least what the checkpoint held
     assert data["t"][-1] == metrics["end_time"]
 
 

@@ -33,8 +33,9 @@ def PdGravityController(nominal: NominalModel, kp, kd):
     """PD + gravity compensation of one side as a Drake Diagram from the symbolic ḡ; the registry's ports."""
     terms = nominal.symbolic()
     q_delayed = delayed_variables(nominal.n)
-    torque = pd_gravity_torque(terms.q, terms.v, terms.q - q_delayed, terms.g,
-                               np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
+    with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
+        torque = pd_gravity_torque(terms.q, terms.v, terms.q - q_delayed, terms.g,
+                                   np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
     return law_diagram("pd_gravity", terms.q, terms.v, q_delayed, torque)
 
 
