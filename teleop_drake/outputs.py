@@ -101,7 +101,7 @@ def write_text(path: str, text: str) -> None:
 
 
 def write_json(path: str, doc) -> None:
-    """Write a JSON document atomically (non-finite floats as null-free JSON strings are not used)."""
+    """Write a JSON document atomically (NumPy scalars and arrays as plain numbers and lists)."""
     write_text(path, json.dumps(doc, indent=2, default=_json_default) + "\n")
 
 

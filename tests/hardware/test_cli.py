@@ -164,7 +164,6 @@ def test_bad_numbers_are_one_line_errors_naming_the_option(argv, option, capsys)
     """Zero/negative/out-of-range values are refused before any work (no silent defaults)."""
     from teleop_drake.cli import main
 
-    start = time.perf_counter()
     rc = main(["hardware", *argv])
     err = capsys.readouterr().err.strip()
     assert rc == 2

@@ -1,6 +1,5 @@
 """Motor model: torque -> duty with limits and back-EMF compensation, and its inverse."""
 
-import numpy as np
 import pytest
 
 from teleop_drake.hardware.motor import MotorConfig, MotorModel

@@ -1,7 +1,6 @@
 """SerialArm / ArmLink against the pty emulator: ports like the plant's, estimation, and the
 failure behaviour of issue 5 (bad frames, timeout, reset, watchdog, Ctrl-C, missing/busy port)."""
 
-import math
 import time
 
 import numpy as np
