@@ -41,6 +41,8 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, REPO)
 FIRMWARE_DIR = os.path.join(REPO, "hardware", "firmware")
 
+from teleop_drake.hardware.cli import emulator_stats, read_emulator_ports  # noqa: E402
+
 
 def build_firmware(build_dir: str) -> str:
     """firmware.elf and simavr_harness into build_dir (make sim); returns the ELF path."""
@@ -62,15 +64,7 @@ def start_emulator(scenario: str, extra=(), env=None, nice: int = 0):
     cmd = [sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario", scenario, *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env,
                             preexec_fn=(lambda: os.nice(nice)) if nice else None)
-    paths = {}
-    deadline = time.time() + 60
-    while len(paths) < 2 and time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote"):
-            paths[name] = rest.strip()
+    paths = read_emulator_ports(proc.stdout)
     if len(paths) < 2:
         proc.kill()
         raise RuntimeError("the emulator did not print its ports: " + proc.stderr.read()[-500:])
@@ -85,12 +79,7 @@ def stop_emulator(proc) -> dict:
     except subprocess.TimeoutExpired:
         proc.kill()
         out, _ = proc.communicate()
-    stats = {}
-    for line in out.splitlines():
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote") and rest.startswith("{"):
-            stats[name] = json.loads(rest)
-    return stats
+    return emulator_stats(out)
 
 
 def trajectory_difference(hw, sim) -> dict:

@@ -27,14 +27,17 @@ import tempfile
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # no idle BLAS threads competing for the 2 cores
+import sys  # noqa: E402
+
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+import closed_form  # noqa: E402  (the independent closed-form arm, shared with the tests)
 from teleop_drake.config import load_config  # noqa: E402
 from teleop_drake.delay_profiles import Sinusoid  # noqa: E402
-from teleop_drake.gains import as_matrix, resolve_gains  # noqa: E402
+from teleop_drake.gains import as_matrix, load_gains  # noqa: E402
 from teleop_drake.simulate import simulate  # noqa: E402
 
-G = 9.81
 # The delays both solvers read: T(t) = mean + amplitude sin(2π f t + phase), inside (h, μ) of Section 4.
 SINUSOIDS = {"forward": Sinusoid(mean=0.45, amplitude=0.3, frequency=0.2, phase=0.0),
              "backward": Sinusoid(mean=0.42, amplitude=0.3, frequency=0.25, phase=1.0)}
@@ -99,18 +102,6 @@ def bench(name, controller, gains, duration):
 
 # --- --vs-jitcdde: the same loop in JiTCDDE ----------------------------------------------------------
 
-def _arm_terms(se, q, v, m1, m2, l1, l2):
-    """Closed-form M, Christoffel C (docs/errata.md §1) and g (§2) of the Table I arm, symbolically."""
-    c2, s2 = se.cos(q[1]), se.sin(q[1])
-    M = [[l2**2 * m2 + l1**2 * (m1 + m2) + 2 * l1 * l2 * m2 * c2, l2**2 * m2 + l1 * l2 * m2 * c2],
-         [l2**2 * m2 + l1 * l2 * m2 * c2, l2**2 * m2]]
-    h = -m2 * l1 * l2 * s2
-    C = [[h * v[1], h * (v[0] + v[1])], [-h * v[0], 0]]
-    c12 = se.cos(q[0] + q[1])
-    g = [G * ((m1 + m2) * l1 * se.cos(q[0]) + m2 * l2 * c12), G * m2 * l2 * c12]
-    return M, C, g
-
-
 def _piecewise_linear(se, t, times, values):
     """τ0(t) of a ForceConfig table, exactly, as v0 + Σ slope changes · relu(t − t_k) (held outside)."""
     times = [float(x) for x in times]
@@ -137,7 +128,7 @@ def jitcdde_model(config, true_masses, tmpdir):
     y, t = jitcdde.y, jitcdde.t
     arm, n = config.arm, 2
     nominal = (arm.m1, arm.m2)
-    preset = resolve_gains(config.gains)
+    preset = load_gains(config.gains)
     T = {name: s.mean + s.amplitude * se.sin(2 * np.pi * s.frequency * t + s.phase) for name, s in SINUSOIDS.items()}
     # state: q_l (0,1), v_l (2,3), q_r (4,5), v_r (6,7), z_l (8,9), z_r (10,11)
     ql, vl, qr, vr, zl, zr = ([y(i) for i in range(k, k + 2)] for k in range(0, 12, 2))
@@ -151,8 +142,8 @@ def jitcdde_model(config, true_masses, tmpdir):
 
     def side(q, v, z, q_other, tau_ext, true_m, gains):
         F = {k: np.asarray(m, dtype=float) for k, m in gains.matrices(n).items()}
-        M, C, g = _arm_terms(se, q, v, *true_m, arm.l1, arm.l2)
-        Mb, Cb, gb = _arm_terms(se, q, v, *nominal, arm.l1, arm.l2)
+        M, C, g = closed_form.arm_terms(q, v, *true_m, arm.l1, arm.l2, trig=se)
+        Mb, Cb, gb = closed_form.arm_terms(q, v, *nominal, arm.l1, arm.l2, trig=se)
         e = [q[i] - q_other[i] for i in range(n)]
         Mv = [sum(Mb[i][j] * v[j] for j in range(n)) for i in range(n)]
         tau = [gb[i] - sum(Cb[j][i] * v[j] for j in range(n))
@@ -195,7 +186,7 @@ def sinusoid_config(name, duration, max_step=None):
         config.simulation.simulator.max_step_size = max_step
     config.forward_delay.profile = copy.deepcopy(SINUSOIDS["forward"])
     config.backward_delay.profile = copy.deepcopy(SINUSOIDS["backward"])
-    config.gains = resolve_gains(config.gains)
+    config.gains = load_gains(config.gains)
     return config
 
 

@@ -6,6 +6,7 @@ which are the paper's (Section 4): Table I arm, h = 0.8/0.79 s, μ = 0.72/0.75, 
 q_l = q̇_l = q̇_r = 0, q_r = [0.1, 0.1].
 """
 
+import copy
 import copyreg
 import dataclasses as dc
 import math
@@ -20,7 +21,7 @@ from .arm import ArmConfig
 from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
-from .gains import GainPreset
+from .gains import GainPreset, load_gains
 from .typed_yaml import dump_typed, load_typed
 
 SCENARIOS_DIR = resources.files("teleop_drake") / "presets" / "scenarios"
@@ -188,6 +189,15 @@ class TeleopConfig:
                               f"must be >= 0 (0: as fast as possible), got {simulator.target_realtime_rate!r}")
         if simulator.start_time != 0:
             raise ConfigError("simulation.simulator.start_time", "runs start at t = 0")
+
+
+def with_gains_loaded(config: TeleopConfig) -> TeleopConfig:
+    """A copy of ``config`` whose ``gains`` is the loaded GainPreset itself (in memory): the preset
+    file is read once, and later changes to it cannot mix gains within one run or sweep."""
+    config = copy.deepcopy(config)
+    if controllers.get(config.controller).uses_gain_preset:
+        config.gains = load_gains(config.gains)
+    return config
 
 
 def scenario_names() -> list[str]:

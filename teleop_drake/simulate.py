@@ -16,7 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import EventStatus
 
 from . import controllers, outputs
-from .config import TeleopConfig, dump_config, simulator_fields
+from .config import TeleopConfig, dump_config, simulator_fields, with_gains_loaded
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
@@ -139,13 +139,14 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
 
 
 def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record) -> SimResult:
-    diagram, systems = make_teleop_station(config, meshcat=meshcat)
+    loaded = with_gains_loaded(config)      # the preset file is read once per run, not per use
+    diagram, systems = make_teleop_station(loaded, meshcat=meshcat)
     if record and systems.view is not None:
         systems.view.start_recording()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, config)
-    scheme = choose_integrator(config, systems)
+    scheme = choose_integrator(loaded, systems)
     configure_integrator(simulator, scheme, config.simulation)
     sim_cfg = config.simulation
     plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}

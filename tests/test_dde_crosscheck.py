@@ -6,6 +6,7 @@ constant non-passive forces, with true masses different from the nominal ones.  
 constant past (the initial state), as the delay block holds the initial value before t = 0.
 """
 
+import closed_form as cf
 import numpy as np
 
 import jitcdde  # in the test extra
@@ -16,21 +17,15 @@ from teleop_drake.delay_profiles import Constant
 from teleop_drake.forces import ForceConfig
 from teleop_drake.simulate import simulate
 
-L1, L2, G = 0.2, 0.18, 9.81
+L1, L2 = 0.2, 0.18
 F = dict(f21=-1.0, f22=-50.0, f23=-0.5, f24=-0.3)
 T_L, T_R = 0.3, 0.2                 # forward (local -> remote), backward (remote -> local)
 TAU_H, TAU_E = (0.2, 0.1), (0.05, -0.02)
 
 
 def arm_terms(q, v, m1, m2):
-    c2, s2 = se.cos(q[1]), se.sin(q[1])
-    M = [[L2**2 * m2 + L1**2 * (m1 + m2) + 2 * L1 * L2 * m2 * c2, L2**2 * m2 + L1 * L2 * m2 * c2],
-         [L2**2 * m2 + L1 * L2 * m2 * c2, L2**2 * m2]]
-    h = -m2 * L1 * L2 * s2
-    C = [[h * v[1], h * (v[0] + v[1])], [-h * v[0], 0]]
-    c12 = se.cos(q[0] + q[1])
-    g = [G * ((m1 + m2) * L1 * se.cos(q[0]) + m2 * L2 * c12), G * m2 * L2 * c12]
-    return M, C, g
+    """The closed form of tests/closed_form.py, symbolically."""
+    return cf.arm_terms(q, v, m1, m2, L1, L2, trig=se)
 
 
 def side_equations(q, v, z, q_other_delayed, tau_ext, true_m, nominal_m):

@@ -262,6 +262,31 @@ def _emulate(args) -> int:
     return 0
 
 
+def read_emulator_ports(stream, timeout: float = 60.0) -> dict:
+    """{name: port} from the lines ``hardware emulate`` prints at start (``local: /dev/pts/N``);
+    fewer than two entries if the stream ends or ``timeout`` seconds pass first."""
+    ports = {}
+    end = time.monotonic() + timeout
+    while len(ports) < 2 and time.monotonic() < end:
+        line = stream.readline()
+        if not line:
+            break
+        name, _, rest = line.partition(": ")
+        if name in ("local", "remote"):
+            ports[name] = rest.strip()
+    return ports
+
+
+def emulator_stats(text: str) -> dict:
+    """{name: stats} from the JSON lines ``hardware emulate`` prints when it stops."""
+    stats = {}
+    for line in text.splitlines():
+        name, _, rest = line.partition(": ")
+        if name in ("local", "remote") and rest.startswith("{"):
+            stats[name] = json.loads(rest)
+    return stats
+
+
 def _run(args) -> int:
     from .diagram import load_calibrations, run_hardware
     from .serial_arm import HardwareError

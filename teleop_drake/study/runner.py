@@ -195,10 +195,6 @@ def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
 
 def gains_snapshot(config):
     """A copy of ``config`` whose ``gains`` is the resolved GainPreset itself (in memory, no file)."""
-    from ..controllers import get
-    from ..gains import load_gains
+    from ..config import with_gains_loaded
 
-    config = copy.deepcopy(config)
-    if get(config.controller).uses_gain_preset:
-        config.gains = load_gains(config.gains)
-    return config
+    return with_gains_loaded(config)

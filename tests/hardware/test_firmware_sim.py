@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from teleop_drake.hardware import protocol as p
+from teleop_drake.hardware.cli import emulator_stats, read_emulator_ports
 from teleop_drake.hardware.emulator import EmulatedArm
 from teleop_drake.hardware.serial_arm import ArmLink
 from teleop_drake.hardware.settings import HardwareConfig
@@ -182,15 +183,7 @@ def start_emulator(built, *extra):
     env = dict(os.environ, TELEOP_SIMAVR_HARNESS=built["harness"])
     proc = subprocess.Popen([sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate",
                              "--firmware", built["elf"], *extra], stdout=subprocess.PIPE, text=True, env=env)
-    ports = {}
-    end = time.perf_counter() + 60
-    while len(ports) < 2 and time.perf_counter() < end:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote"):
-            ports[name] = rest.strip()
+    ports = read_emulator_ports(proc.stdout)
     if len(ports) < 2:
         proc.kill()
         raise AssertionError("the firmware emulator did not print its ports")
@@ -199,17 +192,11 @@ def start_emulator(built, *extra):
 
 def stop_emulator(proc) -> dict:
     """SIGINT: the emulator quits its harnesses and prints each device's final stats (JSON)."""
-    import json
     import signal
 
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
-    stats = {}
-    for line in out.splitlines():
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote") and rest.startswith("{"):
-            stats[name] = json.loads(rest)
-    return stats
+    return emulator_stats(out)
 
 
 def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
