@@ -20,7 +20,6 @@ from .config import TeleopConfig, dump_config, simulator_fields, with_gains_load
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
-from .nominal import NominalModel
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
@@ -63,7 +62,7 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
     """
     n = systems.n
     spec = controllers.get(config.controller)
-    nominal = NominalModel(systems.nominal_plant)
+    nominal = systems.nominal
     rng = np.random.default_rng(12345)
     configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
     configurations += list(rng.uniform(-np.pi, np.pi, size=(16, n)))

@@ -64,6 +64,7 @@ class TeleopStation:
     true_masses: dict
     nominal_masses: np.ndarray
     nominal_plant: object = None
+    nominal: object = None        # the NominalModel the controllers were built from
     gains: object = None
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
@@ -218,7 +219,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
-                            gains=preset, scene_graphs=scene_graphs, view=view)
+                            gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal)
     return diagram, systems
 
 
