@@ -23,14 +23,22 @@ def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = Fals
     Meshcat scene-tree panel in the DOM Chromium rendered.
     """
     assert os.path.exists(CHROMIUM), "headless Chromium is needed (Debian package chromium; .ci/run installs it)"
-    profile = tempfile.mkdtemp(prefix="chromium-")
     timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
-    command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", "--dump-dom",
-               f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
-    try:   # a generous bound: software-rendered WebGL on a loaded 2-core machine is slow, not wrong
-        done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout, check=False)
-    finally:
-        shutil.rmtree(profile, ignore_errors=True)
+    for attempt in (1, 2):
+        profile = tempfile.mkdtemp(prefix="chromium-")
+        command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", "--dump-dom",
+                   f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
+        try:   # a generous bound: software-rendered WebGL on a loaded 2-core machine is slow, not wrong
+            done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout,
+                                  check=False)
+            break
+        except subprocess.TimeoutExpired:
+            # a headless Chromium that stalls on a loaded machine is killed by run(); one fresh start
+            # is allowed, a second stall fails the test
+            if attempt == 2:
+                raise
+        finally:
+            shutil.rmtree(profile, ignore_errors=True)
     assert os.path.exists(out), f"Chromium wrote no screenshot of {url}"
     titles = re.findall(r'<li class="title">([^<]*)<', done.stdout.decode(errors="replace"))
     return np.asarray(Image.open(out).convert("RGB")).astype(int), titles
