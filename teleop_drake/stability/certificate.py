@@ -444,10 +444,19 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
                             uncertainty: str = "norm-bounded", sublevel: dict | None = None) -> list:
     """The assumptions a verdict rests on, as sentences (docs/theory.md §5); listed in every output."""
     th = unc.theta_range(uncertain)
-    out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 in "
-           f"[{th[0]:.5g}, {th[1]:.5g}] over {unc.n_configurations} configurations ({unc.source}); "
-           + ("exact for the built-in 2-link arm (M depends on cos q2 only, the grid holds q2 = 0 and pi)"
-              if unc.n == 2 and "built-in" in unc.source else "sampled on a grid, not an enclosure")]
+    if getattr(unc, "rigorous", False):
+        enc = unc.enclosure or {}
+        tol = enc.get("rel_tol", float("nan"))
+        how = (f"a rigorous enclosure over the joint box (interval arithmetic, {unc.n_configurations} cells, "
+               f"docs/theory.md §5.5), within {tol:g} relative of the sampled extremes"
+               + ("" if enc.get("converged", True) else " NOT reached: cell cap hit, the bound is looser"))
+        out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
+               f"in [{th[0]:.5g}, {th[1]:.5g}], {how} ({unc.source})"]
+    else:
+        out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
+               f"in [{th[0]:.5g}, {th[1]:.5g}] over {unc.n_configurations} configurations ({unc.source}); "
+               + ("exact for the built-in 2-link arm (M depends on cos q2 only, the grid holds q2 = 0 and pi)"
+                  if unc.n == 2 and "built-in" in unc.source else "sampled on a grid, not an enclosure")]
     if strength == "frozen":
         out.append("frozen inertia: theta_l = theta_r inside each cell (slow inertia variation, "
                    "linearisation at every equilibrium), not arbitrary motion")
@@ -479,6 +488,7 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
         out.append(f"Coriolis mismatch bound delta_C = {unc.delta_C:.4g} assumes |q_dot_k| <= {unc.v_max:g} rad/s "
                    "(not proved by this certificate)")
     kg = getattr(unc, "gravity_gradient", float("nan"))
-    out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, sampled) "
+    kind = "rigorous bound" if getattr(unc, "rigorous", False) else "sampled"
+    out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, {kind}) "
                "shifts the equilibrium and adds a position stiffness the reduced coordinates cannot carry")
     return out

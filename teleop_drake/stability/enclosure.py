@@ -382,7 +382,7 @@ def taylor_model(exprs, variables, box_lo, box_hi) -> TaylorModel:
                        np.asarray(box_lo, float), np.asarray(box_hi, float))
 
 
-def refine(cell_fn, box_lo, box_hi, active, senses, names, rel_tol: float = 1e-3, max_cells: int = 40000,
+def refine(cell_fn, box_lo, box_hi, active, senses, names, rel_tol: float = 1e-4, max_cells: int = 40000,
            initial: int = 8) -> list:
     """Adaptive bisection of the joint box (docs/theory.md §5.5).
 
@@ -537,8 +537,9 @@ def _mass_pieces(plant, masses0):
         # each call makes fresh Variables: rewrite the piece in the base's q, v
         env = {**dict(zip(other.q, base.q)), **dict(zip(other.v, base.v))}
         sub = np.vectorize(lambda e: _ex(e).Substitute(env), otypes=[object])
-        pieces.append(dc.replace(other, q=base.q, v=base.v, M=sub(other.M), C=sub(other.C), g=sub(other.g),
-                                 bias=sub(other.bias)))
+        with np.errstate(invalid="ignore", over="ignore"):
+            pieces.append(dc.replace(other, q=base.q, v=base.v, M=sub(other.M), C=sub(other.C), g=sub(other.g),
+                                     bias=sub(other.bias)))
     return base, pieces
 
 
@@ -587,7 +588,7 @@ def _norm_cells(model: TaylorModel, coefs, shape):
     return fn
 
 
-def arm_enclosure(plant, mass_fraction: float, v_max: float, rel_tol: float = 1e-3,
+def arm_enclosure(plant, mass_fraction: float, v_max: float, rel_tol: float = 1e-4,
                   max_cells: int = 20000) -> ArmEnclosure:
     """Rigorous eigenvalue range of M(q), delta_C and ||K_g|| of an arm over its joint box
     (docs/theory.md §5.5; module docstring for the method and what it rests on)."""

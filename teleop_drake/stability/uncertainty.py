@@ -1,7 +1,9 @@
 """The uncertainty description, computed from the arm model (issue 3 item 1).
 
 * inverse-inertia range theta = M(q)^-1 over the joint range (paper Property 1, docs/errata.md §4),
-  from the eigenvalues of the MultibodyPlant mass matrix on a grid of configurations;
+  by default a rigorous enclosure of the MultibodyPlant mass matrix over the joint box
+  (:mod:`.enclosure`, docs/theory.md §5.5), else (``method="sampled"``) from its eigenvalues on a grid
+  of configurations (the cross-check);
 * the mass mismatch of Section 4 (true masses within +-eps of the nominal ones) and the resulting
   bounds delta_M, delta_C (Assumption 3, eq. (8)) at the speed bound |q_dot_k| <= v_max;
 * the beta = (dC^T + f22 Mbar) M^-1 range of eq. (35) under a stated reading of delta_M (docs/errata.md §10);
@@ -60,11 +62,15 @@ class DelayBounds:
 class UncertaintySet:
     """Box of the parameters that vary along trajectories, computed by :func:`compute_uncertainty`.
 
-    ``lam_min``, ``lam_max``: eigenvalue range of the nominal M(q) over the joint grid;
+    ``lam_min``, ``lam_max``: eigenvalue range of the nominal M(q) over the joint box (rigorous
+    bounds for ``method == "enclosure"``, grid extremes for ``"sampled"``);
     ``theta_nominal``: range of the eigenvalues of M(q)^-1 for the nominal masses;
     ``theta_uncertain``: the same over the mass box (true masses within +-``mass_fraction``);
     ``ratio``: range of the eigenvalues of Mbar M^-1 (relative reading of delta_M, docs/errata.md §10);
-    ``delta_M``, ``delta_C``: absolute norm bounds of eq. (8) (2-norm) at |q_dot_k| <= ``v_max``.
+    ``delta_M``, ``delta_C``: absolute norm bounds of eq. (8) (2-norm) at |q_dot_k| <= ``v_max``;
+    ``method``: "enclosure" (interval arithmetic, docs/theory.md §5.5; ``n_configurations`` is then the
+    number of cells) or "sampled"; ``enclosure``: the enclosure's figures (sampled extremes, cells,
+    time) when ``method == "enclosure"``.
     """
 
     n: int
@@ -80,6 +86,13 @@ class UncertaintySet:
     source: str
     n_configurations: int
     gravity_gradient: float = float("nan")
+    method: str = "sampled"
+    enclosure: dict | None = None
+
+    @property
+    def rigorous(self) -> bool:
+        """True iff the ranges are a rigorous enclosure (not a sample)."""
+        return self.method == "enclosure"
 
     def theta_range(self, uncertain: bool) -> tuple:
         """(theta_min, theta_max) for the nominal or the uncertain system."""
@@ -87,8 +100,9 @@ class UncertaintySet:
 
     def summary(self) -> str:
         """Human-readable description of the box (printable, issue 3 item 1)."""
+        what = "cells" if self.rigorous else "configurations"
         lines = [
-            f"inertia (source: {self.source}, {self.n_configurations} configurations, n = {self.n}):",
+            f"inertia (source: {self.source}, {self.n_configurations} {what}, n = {self.n}):",
             f"  eig M(q) in [{self.lam_min:.6g}, {self.lam_max:.6g}]  (paper: 0.0006 I < M < 0.031 I)",
             f"  eig M(q)^-1 nominal   in [{self.theta_nominal[0]:.6g}, {self.theta_nominal[1]:.6g}]",
             f"  eig M(q)^-1 uncertain in [{self.theta_uncertain[0]:.6g}, {self.theta_uncertain[1]:.6g}]"
@@ -96,8 +110,14 @@ class UncertaintySet:
             f"  delta_M = {self.delta_M:.4g} (absolute, paper 0.0028), delta_C = {self.delta_C:.4g} "
             f"(|q_dot_k| <= {self.v_max:g} rad/s, paper 0.0012)",
             f"  relative reading: eig(Mbar M^-1) in [{self.ratio[0]:.5g}, {self.ratio[1]:.5g}]",
-            f"  gravity mismatch gradient ||d(g - gbar)/dq|| <= {self.gravity_gradient:.3g} N m/rad (sampled)",
+            f"  gravity mismatch gradient ||d(g - gbar)/dq|| <= {self.gravity_gradient:.3g} N m/rad "
+            f"({'rigorous bound' if self.rigorous else 'sampled'})",
         ]
+        if self.rigorous and self.enclosure:
+            e = self.enclosure
+            lines.append(f"  enclosure vs samples: eig M in [{e['lam'][0]:.6g}, {e['lam'][1]:.6g}] vs sampled "
+                         f"[{e['lam_sampled'][0]:.6g}, {e['lam_sampled'][1]:.6g}]; relative tolerance "
+                         f"{e['rel_tol']:g}{'' if e['converged'] else ' NOT reached (cell cap)'}")
         return "\n".join(lines)
 
 
@@ -122,18 +142,90 @@ def _joint_grid(plant, points_per_joint: int):
     return [lower + (upper - lower) * rng.random(n) for _ in range(points_per_joint ** 2)]
 
 
+METHODS = ("enclosure", "sampled")
+_ARM_CACHE: dict = {}
+
+
 def compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
-                        points_per_joint: int = 37) -> UncertaintySet:
-    """See :func:`_compute_uncertainty` (run with single-threaded BLAS: tiny matrices)."""
+                        points_per_joint: int = 37, method: str = "enclosure",
+                        rel_tol: float = 1e-4) -> UncertaintySet:
+    """The uncertainty box of an arm (docs/theory.md §2, §5.5), cached per arm and arguments.
+
+    ``method="enclosure"`` (default): rigorous bounds by interval arithmetic over the joint box, the
+    gap to the sampled extremes below ``rel_tol`` (:func:`_enclosed_uncertainty`);
+    ``method="sampled"``: eigenvalues on a joint grid of ``points_per_joint`` points per joint
+    (:func:`_compute_uncertainty`, the cross-check).  Runs with single-threaded BLAS (tiny matrices)."""
+    import os
+
     from ._blas import single_thread_blas
 
-    with single_thread_blas():
-        return _compute_uncertainty(arm_config, mass_fraction, v_max, points_per_joint)
+    if method not in METHODS:
+        raise ConfigError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
+    if not (isinstance(rel_tol, (int, float)) and 0 < rel_tol < 1):
+        raise ConfigError("rel_tol", f"must lie in (0, 1), got {rel_tol!r}")
+    model = getattr(arm_config, "model_file", "") if arm_config is not None else ""
+    stamp = os.path.getmtime(model) if model and os.path.isfile(model) else None
+    key = (repr(arm_config), stamp, mass_fraction, v_max, points_per_joint, method, rel_tol)
+    if key not in _ARM_CACHE:
+        with single_thread_blas():
+            if method == "enclosure":
+                _ARM_CACHE[key] = _enclosed_uncertainty(arm_config, mass_fraction, v_max, rel_tol)
+            else:
+                _ARM_CACHE[key] = _compute_uncertainty(arm_config, mass_fraction, v_max, points_per_joint)
+    return _ARM_CACHE[key]
+
+
+def _check_args(arm_config, mass_fraction, v_max):
+    from teleop_drake.arm import ArmConfig
+
+    if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0):
+        raise ConfigError("v_max", f"must be a positive finite number, got {v_max!r}")
+    arm_config = arm_config or ArmConfig()
+    eps = arm_config.mass_uncertainty if mass_fraction is None else mass_fraction
+    if not (isinstance(eps, (int, float)) and 0 <= eps < 1):
+        raise ConfigError("mass_fraction", f"must lie in [0, 1), got {eps!r}")
+    return arm_config, float(eps)
+
+
+def _enclosed_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
+                          rel_tol: float = 1e-4) -> UncertaintySet:
+    """The box of docs/theory.md §2 from a rigorous enclosure of the plant's M(q), C, g over the joint
+    box (:func:`.enclosure.arm_enclosure`, docs/theory.md §5.5).
+
+    Mass box: M = M_0 + sum_b m_b M_b with PSD pieces and M_0 >= 0 (mass-independent inertia; 0 for
+    rigid bodies), so (1 - eps) Mbar <= M <= (1 + eps) Mbar: the uncertain eigenvalue range is
+    [(1 - eps) lam_min, (1 + eps) lam_max], eig(Mbar M^-1) lies in [1/(1 + eps), 1/(1 - eps)] and
+    ||M - Mbar|| <= eps lam_max (all attained when M_0 = 0).  Every division and product is rounded
+    outward."""
+    from teleop_drake.arm import make_arm_plant
+
+    from .enclosure import arm_enclosure
+
+    arm_config, eps = _check_args(arm_config, mass_fraction, v_max)
+    plant = make_arm_plant(arm_config)
+    enc = arm_enclosure(plant, eps, v_max, rel_tol=rel_tol)
+    lam_lo, lam_hi = enc.lam
+    if not lam_lo > 0:
+        raise ConfigError("arm.model_file", f"the enclosure of M(q) is not positive definite (lambda_min >= "
+                          f"{lam_lo:.3g}); refine the tolerance or check the model")
+    down, up = (lambda x: np.nextafter(x, -np.inf)), (lambda x: np.nextafter(x, np.inf))
+    th_nom = (down(1 / lam_hi), up(1 / lam_lo))
+    th_unc = (down(1 / up(up(1 + eps) * lam_hi)), up(1 / down(down(1 - eps) * lam_lo)))
+    ratio = (down(1 / up(1 + eps)), up(1 / down(1 - eps)))
+    label = arm_config.model_file or "built-in 2-link arm"
+    return UncertaintySet(
+        n=enc.n, lam_min=float(lam_lo), lam_max=float(lam_hi), theta_nominal=tuple(map(float, th_nom)),
+        theta_uncertain=tuple(map(float, th_unc)), ratio=tuple(map(float, ratio)), mass_fraction=eps,
+        delta_M=float(up(up(eps * lam_hi))), delta_C=float(enc.delta_C), v_max=float(v_max),
+        source=f"MultibodyPlant ({label}); rigorous enclosure (interval arithmetic, {enc.cells} cells)",
+        n_configurations=enc.cells, gravity_gradient=float(enc.gravity_gradient), method="enclosure",
+        enclosure=enc.as_dict())
 
 
 def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_max: float = 1.5,
                          points_per_joint: int = 37) -> UncertaintySet:
-    """Compute the box of docs/theory.md §2 from the arm's MultibodyPlant (issue 3 item 1).
+    """Compute the box of docs/theory.md §2 from the arm's MultibodyPlant on a joint grid (the sampled
+    cross-check of the enclosure; issue 3 item 1).
 
     The mass matrix of a rigid multibody system is linear in the body masses with PSD terms, so the
     extreme eigenvalues over the mass box (each mass within +-eps) are attained at its vertices; the
@@ -142,17 +234,12 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
     (clipped to [-pi, pi]) of every joint but the first, on which M and C of a serial chain do not
     depend; exact extremes for the Table I arm, whose M depends on cos q2 only.
     """
-    if not (isinstance(v_max, (int, float)) and math.isfinite(v_max) and v_max > 0):
-        raise ConfigError("v_max", f"must be a positive finite number, got {v_max!r}")
     if points_per_joint < 3:
         raise ConfigError("points_per_joint", f"must be >= 3, got {points_per_joint!r}")
-    from teleop_drake.arm import ArmConfig, make_arm_plant, nominal_masses
+    from teleop_drake.arm import make_arm_plant, nominal_masses
     from teleop_drake.nominal import NominalModel
 
-    arm_config = arm_config or ArmConfig()
-    eps = arm_config.mass_uncertainty if mass_fraction is None else mass_fraction
-    if not (isinstance(eps, (int, float)) and 0 <= eps < 1):
-        raise ConfigError("mass_fraction", f"must lie in [0, 1), got {eps!r}")
+    arm_config, eps = _check_args(arm_config, mass_fraction, v_max)
     plant = make_arm_plant(arm_config)
     n = plant.num_velocities()
     nominal = NominalModel(plant)
@@ -190,8 +277,8 @@ def _compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_
         theta_uncertain=(float(th_lo_u), float(th_hi_u)),
         ratio=(float(r_lo), float(r_hi)), mass_fraction=float(eps),
         delta_M=float(d_m), delta_C=float(d_c), v_max=float(v_max),
-        source=f"MultibodyPlant ({arm_config.model_file or 'built-in 2-link arm'})",
-        n_configurations=len(grid), gravity_gradient=kg)
+        source=f"MultibodyPlant ({arm_config.model_file or 'built-in 2-link arm'}); sampled on a joint grid",
+        n_configurations=len(grid), gravity_gradient=kg, method="sampled")
 
 
 def _gravity_gradient(plant, nominal, true_models, points_per_joint: int, step: float = 1e-6) -> float:
@@ -223,7 +310,7 @@ _CACHE: dict = {}
 
 
 def default_uncertainty() -> UncertaintySet:
-    """:func:`compute_uncertainty` for the Table I arm, cached (it takes a fraction of a second)."""
+    """:func:`compute_uncertainty` for the Table I arm (rigorous enclosure), cached (about 0.1 s)."""
     if "default" not in _CACHE:
         _CACHE["default"] = compute_uncertainty()
     return _CACHE["default"]

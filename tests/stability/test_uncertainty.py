@@ -20,11 +20,23 @@ def closed_form_M(q2, m1=M1, m2=M2):
 
 
 def test_inertia_range_matches_closed_form():
+    """The default box is a rigorous enclosure (docs/theory.md §5.5): it contains the exact eigenvalue
+    range of the closed form (extremes at q2 in {0, pi}: M is affine in cos q2) and is within its
+    relative tolerance 1e-4 of it; the sampled cross-check hits the exact extremes (grid holds 0, pi)."""
     unc = default_uncertainty()
+    assert unc.rigorous and "rigorous enclosure" in unc.source
     ev = np.array([np.linalg.eigvalsh(closed_form_M(q2)) for q2 in np.linspace(-math.pi, math.pi, 2001)])
-    assert unc.lam_min == pytest.approx(ev.min(), rel=1e-6)
-    assert unc.lam_max == pytest.approx(ev.max(), rel=1e-6)
-    assert unc.theta_nominal == pytest.approx((1 / ev.max(), 1 / ev.min()), rel=1e-6)
+    exact = np.array([np.linalg.eigvalsh(closed_form_M(q2)) for q2 in (0.0, math.pi)])
+    lo, hi = exact[:, 0].min(), exact[:, 1].max()
+    assert lo == pytest.approx(ev.min(), rel=1e-12)
+    assert hi == pytest.approx(ev.max(), rel=1e-12)
+    assert lo * (1 - 1e-4) <= unc.lam_min <= lo
+    assert hi <= unc.lam_max <= hi * (1 + 1e-4)
+    assert unc.theta_nominal[0] <= 1 / hi and unc.theta_nominal[1] >= 1 / lo
+    assert unc.theta_nominal == pytest.approx((1 / hi, 1 / lo), rel=1e-4)
+    sampled = compute_uncertainty(method="sampled")
+    assert not sampled.rigorous
+    assert (sampled.lam_min, sampled.lam_max) == pytest.approx((lo, hi), rel=1e-9)
     # the paper's bound 0.0006 I < M < 0.031 I is valid but loose (docs/errata.md §4)
     assert 0.0006 < unc.lam_min
     assert unc.lam_max < 0.031
@@ -53,9 +65,12 @@ def test_gravity_gradient_matches_closed_form():
     grid = np.linspace(-math.pi, math.pi, 121)
     exact = max(np.linalg.norm(closed_form_gravity_gradient(q1, q2, e1, e2), 2)
                 for q1 in grid for q2 in grid for e1 in (-0.1, 0.1) for e2 in (-0.1, 0.1))
-    # a sample of the configurations: never above the continuum maximum, and within 1 % of it
-    assert unc.gravity_gradient <= exact * (1 + 1e-9)
-    assert unc.gravity_gradient >= 0.99 * exact
+    # the rigorous bound is above every sample and within 1e-3 of the grid's maximum (the grid's own
+    # spacing, 0.05 rad, misses the continuum maximum by less than that); the sampled path stays below
+    assert unc.gravity_gradient >= exact * (1 - 1e-12)
+    assert unc.gravity_gradient <= exact * (1 + 1e-3)
+    sampled = compute_uncertainty(method="sampled").gravity_gradient
+    assert 0.99 * exact <= sampled <= unc.gravity_gradient
 
 
 def test_sixteen_vertices_and_beta():
@@ -83,6 +98,10 @@ def test_bad_delays_name_field(kw, field):
 def test_bad_inputs():
     with pytest.raises(ValueError, match="v_max"):
         compute_uncertainty(v_max=0)
+    with pytest.raises(ValueError, match="method"):
+        compute_uncertainty(method="grid")
+    with pytest.raises(ValueError, match="rel_tol"):
+        compute_uncertainty(rel_tol=0)
     with pytest.raises(ValueError, match="reading"):
         beta_bounds(-1, default_uncertainty(), True, reading="other")
     with pytest.raises(ValueError, match="gains.local"):
