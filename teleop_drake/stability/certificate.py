@@ -7,9 +7,10 @@ delay channel on the velocity q_dot_i, Jensen's bound, and the parameter polytop
 
 Strengths, always reported by name:
 
-* ``global`` -- one (P, S, R) for independently and arbitrarily time-varying M_l^-1, M_r^-1 as 2x2
-  matrices (docs/theory.md §3): P (x) I_2, the non-commuting pair checked at the vertices of an
-  16-gon circumscribing the circle of rank-one directions (rigorous for n = 2).
+* ``global`` -- one (P, S, R) for independently and arbitrarily time-varying M_l^-1, M_r^-1 as n x n
+  matrices (docs/theory.md §3): P (x) I_n, the non-commuting pair checked on 2x2 blocks at the vertices
+  of a polygon (16-gon or finer) circumscribing the circle of rank-one directions; rigorous for n = 2
+  and, by the two-subspace reduction (docs/theory.md §3), for every n >= 2.
 * ``global-scalar`` -- the same with scalar theta (a per-joint analysis, labelled as such).
 * ``frozen`` -- frozen inertia (section 4): log-spaced theta cells with one (P, S, R) per cell and
   theta_l = theta_r inside a cell (nominal); for the uncertain system the two arms' true masses
@@ -47,19 +48,34 @@ def _rank_one(a: float, b: float, c: float, s: float) -> np.ndarray:
     return a * np.eye(2) + (b - a) * 0.5 * (np.eye(2) + np.array([[c, s], [s, -c]]))
 
 
+def polygon_size(theta_min: float, theta_max: float, n_poly: int = 16) -> int:
+    """Smallest even number of polygon vertices >= ``n_poly`` whose vertex matrices stay positive
+    semidefinite (docs/theory.md §3): a vertex of the circumscribing polygon is a I + (b - a)(I + r R)/2
+    with r = 1/cos(pi/N) > 1, eigenvalue a - (b - a)(r - 1)/2; it is kept >= a/2 so that theta^(1/2) of
+    the norm-bounded multipliers (docs/theory.md §5.2) is the exact square root at every vertex."""
+    a, b = theta_min, theta_max
+    N = n_poly
+    while N < 4096 and (b - a) * (1.0 / math.cos(math.pi / N) - 1.0) > a:
+        N += 2
+    return N
+
+
 def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 16) -> list:
     """The (theta_l, theta_r) vertex pairs of the global certificate (docs/theory.md §3).
 
-    Scalar: the 4 corners.  Matrix (n = 2): both scalar extremes a I, b I and the rank-one extreme
-    points; after a common rotation theta_l's rank-one direction is e1 and the other's direction is
-    any point (c, s) of the unit circle, covered by the ``n_poly`` vertices of a circumscribing polygon
-    (``n_poly`` even; only the vertices with s > 0 are kept, the others being mirror images).
+    Scalar: the 4 corners.  Matrix (2 x 2 blocks; by the two-subspace reduction of docs/theory.md §3
+    the same pairs certify any n >= 2): both scalar extremes a I, b I and the rank-one extreme points;
+    after a common rotation theta_l's rank-one direction is e1 and the other's direction is any point
+    (c, s) of the unit circle, covered by the vertices of a circumscribing polygon of
+    :func:`polygon_size` (>= ``n_poly``, even) vertices (only those with s > 0 are kept, the others
+    being mirror images).
     """
     if n_poly < 4 or n_poly % 2:
         raise ConfigError("n_poly", f"must be an even number >= 4, got {n_poly!r}")
     a, b = theta_min, theta_max
     if not matrix:
         return list(itertools.product((a, b), (a, b)))
+    n_poly = polygon_size(a, b, n_poly)
     scal = [a * np.eye(2), b * np.eye(2)]
     e1 = _rank_one(a, b, 1.0, 0.0)
     pairs = [(x, y) for x in scal for y in scal]
@@ -280,9 +296,10 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         bl = beta_bounds(gains.local[1], unc, uncertain, reading)
         br = beta_bounds(gains.remote[1], unc, uncertain, reading)
     if strength in ("global", "global-scalar"):
-        matrix = strength == "global"
-        if matrix and unc.n != 2:
-            raise ConfigError("strength", "the matrix global certificate is implemented for n = 2 joints")
+        matrix = strength == "global" and unc.n >= 2
+        # n >= 2 joints: the two-subspace reduction (docs/theory.md §3) makes the n-joint LMI at any pair
+        # of extreme points congruent to a direct sum of 1- and 2-joint LMIs, so the 2-joint problem with
+        # the n-joint range [a, b] is the n-joint global certificate; n = 1: matrix = scalar
         n = 2 if matrix else 1
         prob = teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix, n_poly), bl, br, n=n,
                               name=strength, functional=functional, constant=constant, nb=nb)
@@ -290,13 +307,17 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         detail = res.detail if res.verdict != CERTIFIED else (
             f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
         if matrix:
-            detail += f"; non-commuting 2x2 pair on a {n_poly}-gon"
+            detail += (f"; non-commuting 2x2 pair on a {polygon_size(th_min, th_max, n_poly)}-gon"
+                       + ("" if unc.n == 2 else f", valid for n = {unc.n} joints by the two-subspace reduction "
+                          "(docs/theory.md §3)"))
+        elif strength == "global":
+            detail += "; n = 1: the scalar problem is the matrix one"
         else:
             detail += "; per-joint scalar analysis"
         out = CertificateResult(strength, res.verdict, uncertain, delays, res.margin,
                                 time.perf_counter() - start, res.n_lmis, [], detail)
         if res.certified and nb is not None:
-            out.sublevel = velocity_sublevel(res, gains, unc, n)
+            out.sublevel = velocity_sublevel(res, gains, unc, unc.n if matrix else n)
         return out
     # frozen inertia: log-spaced cells, split failing cells
     kappa = (1 + unc.mass_fraction) / (1 - unc.mass_fraction) if uncertain else 1.0
@@ -447,11 +468,10 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
     if getattr(unc, "rigorous", False):
         enc = unc.enclosure or {}
         tol = enc.get("rel_tol", float("nan"))
-        how = (f"a rigorous enclosure over the joint box (interval arithmetic, {unc.n_configurations} cells, "
-               f"docs/theory.md §5.5), within {tol:g} relative of the sampled extremes"
-               + ("" if enc.get("converged", True) else " NOT reached: cell cap hit, the bound is looser"))
+        how = (f"{unc.source}, docs/theory.md §5.5; over the joint box, within {tol:g} relative of the sampled "
+               "extremes" + ("" if enc.get("converged", True) else " NOT reached: cell cap hit, the bound is looser"))
         out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
-               f"in [{th[0]:.5g}, {th[1]:.5g}], {how} ({unc.source})"]
+               f"in [{th[0]:.5g}, {th[1]:.5g}] ({how})"]
     else:
         out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
                f"in [{th[0]:.5g}, {th[1]:.5g}] over {unc.n_configurations} configurations ({unc.source}); "
@@ -465,6 +485,10 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
                        "equilibrium and need not commute (a stated simplification; exact for the nominal system)")
     elif strength == "global-scalar":
         out.append("per-joint scalar analysis: the n x n inverse inertias are treated as scalars")
+    elif strength == "global" and unc.n > 2:
+        out.append(f"n = {unc.n} joints: scalar-times-identity gains and decision matrices P (x) I_n; the "
+                   f"non-commuting {unc.n} x {unc.n} inverse inertias reduce to 1- and 2-joint blocks by the "
+                   "two-subspace theorem (docs/theory.md §3), so the 2-joint check covers them")
     if not uncertain:
         out.append("true masses equal the nominal ones (Mbar = M, beta = f22, Remark 1)")
         return out

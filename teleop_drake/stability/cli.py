@@ -236,11 +236,10 @@ def _check_common(args):
 
 
 def _strengths(args, n):
+    """Strengths run for ``--strength``: "all" is frozen and global, for every n (the n-joint global
+    certificate is the 2-joint check by the two-subspace reduction, docs/theory.md §3)."""
     if args.strength == "all":
-        return ("frozen", "global") if n == 2 else ("frozen",)
-    if args.strength == "global" and n != 2:
-        raise ConfigError("--strength", f"the common-matrix global certificate is implemented for n = 2 joints, "
-                          f"this arm has n = {n} (docs/theory.md §3); use frozen or global-scalar")
+        return ("frozen", "global")
     return (args.strength,)
 
 
@@ -300,11 +299,6 @@ def cmd_check(args) -> int:
             lines += [f"    assumption: {a}" for a in r.assumptions]
             ok = ok and r.certified
             inconclusive = inconclusive or r.verdict == "numerically inconclusive"
-        if inp.n != 2 and args.strength == "all":
-            msg = (f"global (common-matrix) certificate: not implemented for n = {inp.n} (the non-commuting "
-                   "inverse inertias, docs/theory.md §3); the verdict rests on the frozen certificate")
-            doc["certificate"]["global"] = {"verdict": "not run", "detail": msg}
-            lines.append(msg)
     if "spectrum" in methods:
         r = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = r.as_dict()
@@ -335,8 +329,7 @@ def cmd_margin(args) -> int:
     if not (0 < args.rel_tol < 1):
         raise ConfigError("--rel-tol", f"must lie in (0, 1), got {args.rel_tol!r}")
     inp = resolve_inputs(args)
-    strengths = _strengths(args, inp.n) if args.strength != "all" else (("frozen", "global") if inp.n == 2
-                                                                        else ("frozen",))
+    strengths = _strengths(args, inp.n)
     doc, lines = _header(inp, fn, args)
     found = False
     if args.method in ("certificate", "all"):
@@ -467,7 +460,7 @@ def register(subparsers) -> None:
     check.add_argument("--method", choices=METHODS, default="all")
     check.add_argument("--vertices", action="store_true", help="print the 16-vertex set of Remark 2")
     check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
-                       help="certificate strength (default: frozen and, for n = 2, global)")
+                       help="certificate strength (default: frozen and global)")
     check.set_defaults(func=cmd_check)
 
     margin = sub.add_parser("margin", help="largest certified h at mu, and the spectral delay margin")

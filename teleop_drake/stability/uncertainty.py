@@ -100,9 +100,9 @@ class UncertaintySet:
 
     def summary(self) -> str:
         """Human-readable description of the box (printable, issue 3 item 1)."""
-        what = "cells" if self.rigorous else "configurations"
+        count = "" if self.rigorous else f", {self.n_configurations} configurations"
         lines = [
-            f"inertia (source: {self.source}, {self.n_configurations} {what}, n = {self.n}):",
+            f"inertia (source: {self.source}{count}, n = {self.n}):",
             f"  eig M(q) in [{self.lam_min:.6g}, {self.lam_max:.6g}]  (paper: 0.0006 I < M < 0.031 I)",
             f"  eig M(q)^-1 nominal   in [{self.theta_nominal[0]:.6g}, {self.theta_nominal[1]:.6g}]",
             f"  eig M(q)^-1 uncertain in [{self.theta_uncertain[0]:.6g}, {self.theta_uncertain[1]:.6g}]"
