@@ -165,7 +165,9 @@ def compute_uncertainty(arm_config=None, mass_fraction: float | None = None, v_m
         raise ConfigError("rel_tol", f"must lie in (0, 1), got {rel_tol!r}")
     model = getattr(arm_config, "model_file", "") if arm_config is not None else ""
     stamp = os.path.getmtime(model) if model and os.path.isfile(model) else None
-    key = (repr(arm_config), stamp, mass_fraction, v_max, points_per_joint, method, rel_tol)
+    # the same file by a relative or an absolute path is the same arm
+    same = dc.replace(arm_config, model_file=os.path.abspath(model)) if model else arm_config
+    key = (repr(same), stamp, mass_fraction, v_max, points_per_joint, method, rel_tol)
     if key not in _ARM_CACHE:
         with single_thread_blas():
             if method == "enclosure":

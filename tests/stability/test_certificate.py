@@ -132,5 +132,5 @@ def test_three_link_arm_frozen_verdict_agrees_with_spectrum():
     res = certify(g, "frozen", unc=unc)
     assert res.certified
     assert vertex_spectra(g, 0.8, 0.79, unc=unc).abscissa < 0
-    with pytest.raises(ValueError, match="strength"):
-        certify(g, "global", unc=unc)
+    # n = 3: the global certificate is the 2-joint check with the 3-joint range (docs/theory.md §3)
+    assert "two-subspace reduction" in certify(g, "global", unc=unc).detail

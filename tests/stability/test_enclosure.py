@@ -222,3 +222,24 @@ def test_global_n3_uncertified_set_fails_somewhere(three_link):
     ok, worst, _ = _n3_check(bad, delays, pairs, scale, values)
     assert not ok
     assert worst > 0
+
+
+def test_cli_check_three_link_config_reports_global(capsys, monkeypatch):
+    """`stability check --config <3-DOF yaml> --method all --json`: n = 3, a global verdict (the
+    two-subspace reduction) besides frozen and spectrum, the enclosure named in the assumptions."""
+    import json
+
+    from teleop_drake.cli import main
+
+    monkeypatch.chdir(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    code = main(["stability", "check", "--config", CONFIG, "--system", "nominal", "--method", "all",
+                 "--gains", "certified-uncertain-rigorous", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n"] == 3
+    glob = doc["certificate"]["global"]
+    assert glob["verdict"] == "certified"
+    assert "two-subspace" in glob["detail"]
+    assert doc["certificate"]["frozen"]["verdict"] == "certified"
+    assert doc["spectrum"]["abscissa"] < 0
+    assert "rigorous enclosure" in glob["assumptions"][0]
+    assert code == 0
