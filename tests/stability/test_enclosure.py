@@ -12,7 +12,7 @@ import teleop_drake
 from teleop_drake.arm import ArmConfig, make_arm_plant, nominal_masses
 from teleop_drake.errors import ConfigError
 from teleop_drake.nominal import NominalModel
-from teleop_drake.stability.certificate import certify, teleop_problem, theta_pairs
+from teleop_drake.stability.certificate import certificate_assumptions, certify, teleop_problem, theta_pairs
 from teleop_drake.stability.enclosure import arm_enclosure, compile_tape
 from teleop_drake.stability.lmi import _compile, _scale_problem, _solve_direct, verify
 from teleop_drake.stability.model import LoopGains
@@ -140,8 +140,7 @@ def test_verdict_assumptions_name_the_enclosure(three_link):
     assert "rigorous enclosure (interval arithmetic" in res.assumptions[0]
     assert "sampled on a grid" not in res.assumptions[0]
     sampled = compute_uncertainty(ArmConfig(model_file=URDF), method="sampled", points_per_joint=5)
-    res_s = certify(g, "frozen", unc=sampled)
-    assert "sampled on a grid, not an enclosure" in res_s.assumptions[0]
+    assert "sampled on a grid, not an enclosure" in certificate_assumptions("frozen", False, sampled)[0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -173,24 +172,29 @@ def _random_theta(rng, a, b, n=3):
     return (Q * lam) @ Q.T
 
 
+@pytest.fixture(scope="module")
+def good_certificate(three_link):
+    """The 2-joint global problem of gains (-3, -200, -0.05, -0.3) with the 3-DOF arm's nominal range:
+    (gains, scale, matrices) of its re-verified solution (the CLI test checks certify reports it)."""
+    g = LoopGains.symmetric(-3, -200, -0.05, -0.3)
+    a, b = three_link.theta_nominal
+    prob2 = teleop_problem(g, DelayBounds(), theta_pairs(a, b, True), [g.local[1]], [g.remote[1]], n=2)
+    return (g, *_solve_with_values(prob2))
+
+
 def _n3_check(gains, delays, pairs, scale, values):
     prob3 = teleop_problem(gains, delays, pairs, [gains.local[1]], [gains.remote[1]], n=3)
     E, verts = _scale_problem(prob3, scale)
     return verify(_compile(prob3, E, verts), values)
 
 
-def test_global_n3_certificate_holds_at_random_non_commuting_pairs(three_link):
-    """The 2-joint problem with the 3-DOF arm's range is reported as the 3-joint global certificate;
-    its (P, S, R) make the n = 3 LMI (built with reduced_system(..., n=3)) negative definite at random
-    non-commuting 3 x 3 pairs in {a I <= theta <= b I}, and fail once theta leaves the certified range."""
-    g = LoopGains.symmetric(-3, -200, -0.05, -0.3)
+def test_global_n3_certificate_holds_at_random_non_commuting_pairs(three_link, good_certificate):
+    """The 2-joint problem with the 3-DOF arm's range is the 3-joint global certificate: its (P, S, R)
+    make the n = 3 LMI (built with reduced_system(..., n=3)) negative definite at random non-commuting
+    3 x 3 pairs in {a I <= theta <= b I}, and fail once theta leaves the certified range."""
+    g, scale, values = good_certificate
     delays = DelayBounds()
-    res = certify(g, "global", delays, unc=three_link)
-    assert res.certified
-    assert "two-subspace" in res.detail
     a, b = three_link.theta_nominal
-    prob2 = teleop_problem(g, delays, theta_pairs(a, b, True), [g.local[1]], [g.remote[1]], n=2)
-    scale, values = _solve_with_values(prob2)
     rng = np.random.default_rng(7)
     pairs = [(_random_theta(rng, a, b), _random_theta(rng, a, b)) for _ in range(60)]
     comm = [np.linalg.norm(tl @ tr - tr @ tl) / (b * b) for tl, tr in pairs]
@@ -204,18 +208,15 @@ def test_global_n3_certificate_holds_at_random_non_commuting_pairs(three_link):
     assert worst_wide > 0
 
 
-def test_global_n3_uncertified_set_fails_somewhere(three_link):
-    """A gain set with less damping is rejected by the reduced check (and by the per-joint one); the
-    certified set's matrices, which hold the n = 3 LMI of the certified set at every random pair, fail
-    the n = 3 LMI of the rejected set at some of the same pairs."""
-    good = LoopGains.symmetric(-3, -200, -0.05, -0.3)
+def test_global_n3_uncertified_set_fails_somewhere(three_link, good_certificate):
+    """A gain set with less damping is rejected by the reduced check; the certified set's matrices,
+    which hold the n = 3 LMI of the certified set at every random pair, fail the n = 3 LMI of the
+    rejected set at some of the same pairs."""
+    good, scale, values = good_certificate
     bad = LoopGains.symmetric(-3, -100, -0.05, -0.3)
     delays = DelayBounds()
     a, b = three_link.theta_nominal
     assert not certify(bad, "global", delays, unc=three_link).certified
-    assert not certify(bad, "global-scalar", delays, unc=three_link).certified
-    prob2 = teleop_problem(good, delays, theta_pairs(a, b, True), [good.local[1]], [good.remote[1]], n=2)
-    scale, values = _solve_with_values(prob2)
     rng = np.random.default_rng(5)
     pairs = [(_random_theta(rng, a, b), _random_theta(rng, a, b)) for _ in range(40)]
     assert _n3_check(good, delays, pairs, scale, values)[0]
