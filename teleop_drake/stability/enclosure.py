@@ -501,10 +501,25 @@ class ArmEnclosure:
 
 def joint_box(plant) -> tuple:
     """The joint box: the plant's position limits, clipped to one period [-pi, pi] (widened by one
-    ulp so that the float box holds the real interval)."""
+    ulp so that the float box holds the real interval; exact for revolute joints, whose terms are
+    2 pi-periodic).  Raises :class:`ConfigError` for a prismatic joint without finite limits (no
+    periodicity: its range must be stated in the model)."""
+    from pydrake.multibody.tree import JointIndex
+
     pi_up = _up(math.pi)
-    lower = np.maximum(plant.GetPositionLowerLimits(), -pi_up)
-    upper = np.minimum(plant.GetPositionUpperLimits(), pi_up)
+    lower = np.array(plant.GetPositionLowerLimits(), dtype=float)
+    upper = np.array(plant.GetPositionUpperLimits(), dtype=float)
+    for k in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(k))
+        if joint.num_positions() == 1 and joint.type_name() == "prismatic":
+            i = joint.position_start()
+            if not (math.isfinite(lower[i]) and math.isfinite(upper[i]) and abs(lower[i]) < 1e9 and abs(upper[i]) < 1e9):
+                raise ConfigError("arm.model_file", f"prismatic joint {joint.name()!r} needs finite position limits "
+                                  "for the inertia enclosure (docs/theory.md §5.5)")
+            continue
+        if joint.num_positions() == 1:
+            i = joint.position_start()
+            lower[i], upper[i] = max(lower[i], -pi_up), min(upper[i], pi_up)
     return lower, upper
 
 

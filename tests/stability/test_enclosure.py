@@ -244,3 +244,21 @@ def test_cli_check_three_link_config_reports_global(capsys, monkeypatch):
     assert doc["spectrum"]["abscissa"] < 0
     assert "rigorous enclosure" in glob["assumptions"][0]
     assert code == 0
+
+
+def test_prismatic_joint_without_limits_is_refused(tmp_path):
+    """A prismatic joint has no period: the enclosure needs its limits and says so (one line)."""
+    sdf = tmp_path / "slider.sdf"
+    sdf.write_text("""<?xml version="1.0"?>
+<sdf version="1.7"><model name="slider">
+  <link name="cart"><inertial><mass>0.5</mass><inertia><ixx>1e-3</ixx><iyy>1e-3</iyy><izz>1e-3</izz>
+    <ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial></link>
+  <link name="pole"><pose>0 0 0.1 0 0 0</pose><inertial><mass>0.1</mass><inertia><ixx>1e-4</ixx><iyy>1e-4</iyy>
+    <izz>1e-4</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial></link>
+  <link name="tip"/>
+  <joint name="slide" type="prismatic"><parent>world</parent><child>cart</child><axis><xyz>1 0 0</xyz></axis></joint>
+  <joint name="hinge" type="revolute"><parent>cart</parent><child>pole</child><axis><xyz>0 1 0</xyz></axis></joint>
+  <joint name="tip_weld" type="fixed"><parent>pole</parent><child>tip</child></joint>
+</model></sdf>""")
+    with pytest.raises(ConfigError, match="prismatic joint 'slide' needs finite position limits"):
+        compute_uncertainty(ArmConfig(model_file=str(sdf)))
