@@ -262,3 +262,23 @@ def test_prismatic_joint_without_limits_is_refused(tmp_path):
 </model></sdf>""")
     with pytest.raises(ConfigError, match="prismatic joint 'slide' needs finite position limits"):
         compute_uncertainty(ArmConfig(model_file=str(sdf)))
+
+
+def test_cell_cap_is_reported_and_the_bound_stays_rigorous():
+    """With a cap of 40 cells and a 1e-9 tolerance the refinement stops, says so, and the bounds still
+    enclose the exact 2-link range; the verdict's assumptions then say the tolerance was not reached."""
+    import dataclasses as dc
+
+    from teleop_drake.stability.uncertainty import default_uncertainty
+
+    plant = make_arm_plant(ArmConfig())
+    enc = arm_enclosure(plant, 0.1, 1.5, rel_tol=1e-9, max_cells=40)
+    assert not enc.converged
+    assert max(r.cells for r in enc.results) <= 40
+    ev = np.linalg.eigvalsh(NominalModel(plant).mass_matrix([0.0, 0.0]))
+    assert enc.lam[0] <= ev[0]
+    assert enc.lam[1] >= ev[-1]
+    unc = default_uncertainty()
+    capped = dc.replace(unc, enclosure={**unc.enclosure, "converged": False})
+    assert "NOT reached" in certificate_assumptions("frozen", False, capped)[0]
+    assert "NOT reached" in capped.summary()
