@@ -173,6 +173,10 @@ def compile_tape(exprs, variables) -> Tape:
     Supported: constants, the given variables, +, *, /, pow with an integer exponent, sin, cos.
     Anything else raises :class:`ConfigError` naming the expression kind."""
     var_index = {v.get_id(): k for k, v in enumerate(variables)}
+    names = [v.get_name() for v in variables]
+    if len(set(names)) != len(names):
+        # sub-expressions are shared by their printed form, which names variables by name only
+        raise ConfigError("variables", f"interval enclosure: variable names must be distinct, got {names}")
     ops, memo = [], {}
 
     def const(x: float):
