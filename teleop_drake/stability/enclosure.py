@@ -499,7 +499,7 @@ class ArmEnclosure:
         return {"lam": list(self.lam), "lam_sampled": list(self.lam_sampled), "delta_C": self.delta_C,
                 "delta_C_sampled": self.delta_C_sampled, "gravity_gradient": self.gravity_gradient,
                 "gravity_gradient_sampled": self.gravity_gradient_sampled, "seconds": self.seconds,
-                "rel_tol": self.rel_tol, "converged": self.converged,
+                "rel_tol": self.rel_tol, "converged": self.converged, "mass_independent": self.mass_independent,
                 "cells": {r.name: r.cells for r in self.results}}
 
 

@@ -207,6 +207,11 @@ def _enclosed_uncertainty(arm_config=None, mass_fraction: float | None = None, v
     plant = make_arm_plant(arm_config)
     enc = arm_enclosure(plant, eps, v_max, rel_tol=rel_tol)
     lam_lo, lam_hi = enc.lam
+    if enc.mass_independent > 1e-9 * lam_hi:
+        # a mass-independent inertia (e.g. reflected rotor inertia) is PSD: the sandwich still holds, say so
+        mi = f"; mass-independent inertia ||M_0||_F = {enc.mass_independent:.3g} taken as PSD"
+    else:
+        mi = ""
     if not lam_lo > 0:
         raise ConfigError("arm.model_file", f"the enclosure of M(q) is not positive definite (lambda_min >= "
                           f"{lam_lo:.3g}); refine the tolerance or check the model")
@@ -219,7 +224,7 @@ def _enclosed_uncertainty(arm_config=None, mass_fraction: float | None = None, v
         n=enc.n, lam_min=float(lam_lo), lam_max=float(lam_hi), theta_nominal=tuple(map(float, th_nom)),
         theta_uncertain=tuple(map(float, th_unc)), ratio=tuple(map(float, ratio)), mass_fraction=eps,
         delta_M=float(up(up(eps * lam_hi))), delta_C=float(enc.delta_C), v_max=float(v_max),
-        source=f"MultibodyPlant ({label}); rigorous enclosure (interval arithmetic, {enc.cells} cells)",
+        source=f"MultibodyPlant ({label}); rigorous enclosure (interval arithmetic, {enc.cells} cells){mi}",
         n_configurations=enc.cells, gravity_gradient=float(enc.gravity_gradient), method="enclosure",
         enclosure=enc.as_dict())
 
