@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 import closed_form  # noqa: E402  (the independent closed-form arm, shared with the tests)
-from teleop_drake.config import load_config  # noqa: E402
+from teleop_drake.config import load_config, with_gains_loaded  # noqa: E402
 from teleop_drake.delay_profiles import Sinusoid  # noqa: E402
 from teleop_drake.gains import as_matrix, load_gains  # noqa: E402
 from teleop_drake.simulate import simulate  # noqa: E402
@@ -98,6 +98,71 @@ def bench(name, controller, gains, duration):
           f"({best.stats['sim_time']:.0f} s in {best.stats['wall_time']:.2f} s, {best.stats['steps']} steps)  "
           f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.simulator.accuracy:g}, "
           f"RTF {ref.stats['realtime_factor']:.1f}x]  verdict {best.metrics['verdict']}", flush=True)
+
+
+# --- --sweep: integrator settings against one tight reference ------------------------------------
+
+SWEEP = ("radau3:1e-4", "radau3:3e-5", "radau3:1e-5", "radau3:fixed:0.05", "radau3:fixed:0.02",
+         "radau1:1e-4", "implicit_euler:1e-4", "runge_kutta3:1e-4", "runge_kutta3:1e-5",
+         "bogacki_shampine3:1e-4", "runge_kutta5:1e-4", "runge_kutta5:1e-5")
+
+
+def sweep_cases(duration):
+    """(label, config) per case: scenario 1 and 2 with their random delays, and with the sinusoids."""
+    cases = []
+    for name in ("scenario1", "scenario2"):
+        config = load_config(name)
+        config.simulation.duration = duration
+        cases.append((f"{name} random", config))
+        cases.append((f"{name} sinusoid", sinusoid_config(name, duration)))
+    return cases
+
+
+EXPLICIT = ("runge_kutta2", "runge_kutta3", "runge_kutta5", "bogacki_shampine3")
+
+
+def _stiffness(config):
+    from teleop_drake.simulate import stiffness_estimate
+    from teleop_drake.station import make_teleop_station
+
+    loaded = with_gains_loaded(config)
+    return stiffness_estimate(loaded, make_teleop_station(loaded)[1])
+
+
+def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_explicit_rate=500.0):
+    """Per case and setting: steps, evaluations, wall time (best of 2), max |q − q_ref|.
+
+    A setting is ``scheme:accuracy`` (error-controlled) or ``scheme:fixed:h`` (fixed step h).
+    Explicit schemes are skipped where the stiffness estimate exceeds ``max_explicit_rate``
+    (scenario 1, 1440 s⁻¹: runge_kutta3 needs 37 800 steps for 60 s, 10 s of wall time).
+    """
+    for label, config in sweep_cases(duration):
+        rate = _stiffness(config)
+        tight = copy.deepcopy(config)
+        tight.simulation.simulator.integration_scheme = ref_scheme
+        tight.simulation.simulator.accuracy = ref_accuracy
+        ref = simulate(tight)
+        print(f"{label} (stiffness estimate {rate:.0f} 1/s): reference {ref_scheme} accuracy {ref_accuracy:g} "
+              f"({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)", flush=True)
+        for setting in settings:
+            parts = setting.split(":")
+            scheme = parts[0]
+            if scheme in EXPLICIT and rate > max_explicit_rate:
+                continue
+            cfg = copy.deepcopy(config)
+            sim = cfg.simulation.simulator
+            sim.integration_scheme = scheme
+            if parts[1] == "fixed":
+                sim.use_error_control, sim.max_step_size = False, float(parts[2])
+                what = f"fixed h {float(parts[2]):g}"
+            else:
+                sim.accuracy = float(parts[1])
+                what = f"accuracy {float(parts[1]):.0e}"
+            run = best_of(2, lambda: (lambda r: {"wall_time": r.stats["wall_time"], "run": r})(simulate(copy.deepcopy(cfg))))["run"]
+            s = run.stats
+            print(f"  {scheme:18s} {what:16s}: {s['steps']:6d} steps {s['derivative_evaluations']:7d} "
+                  f"evaluations ({s['derivative_evaluations'] / max(s['steps'], 1):4.1f}/step) {s['wall_time']:6.2f} s "
+                  f"max |q − q_ref| {position_error(run, ref):.2e} rad  {run.metrics['verdict']}", flush=True)
 
 
 # --- --vs-jitcdde: the same loop in JiTCDDE ----------------------------------------------------------
@@ -293,13 +358,20 @@ def main():
     parser.add_argument("--vs-jitcdde", action="store_true", help="the Diagram against JiTCDDE, and Monte Carlo runs/s")
     parser.add_argument("--runs", type=int, default=20, help="Monte Carlo draws per gain set (with --vs-jitcdde)")
     parser.add_argument("--no-monte-carlo", action="store_true")
+    parser.add_argument("--sweep", action="store_true", help="integrator settings against one tight reference")
+    parser.add_argument("--settings", default=",".join(SWEEP), help="with --sweep: scheme:accuracy,...")
+    parser.add_argument("--ref-accuracy", type=float, default=1e-8, help="with --sweep: the reference's accuracy")
+    parser.add_argument("--ref-scheme", default="runge_kutta5",
+                        help="with --sweep: the reference's scheme (radau3 at 1e-7 needs 136 000 steps on scenario 1)")
     parser.add_argument("--max-step", type=float, default=None,
                         help="simulation.simulator.max_step_size for every Diagram run (default: the scenario's)")
     args = parser.parse_args()
     start = time.perf_counter()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min), "
           f"{os.cpu_count()} cores", flush=True)
-    if args.vs_jitcdde:
+    if args.sweep:
+        sweep(args.duration or 60.0, args.settings.split(","), args.ref_accuracy, args.ref_scheme)
+    elif args.vs_jitcdde:
         with tempfile.TemporaryDirectory() as tmpdir:
             for name in ("scenario1", "scenario2"):
                 vs_jitcdde(name, args.duration or 80.0, tmpdir, args.max_step)
