@@ -102,8 +102,7 @@ def bench(name, controller, gains, duration):
 
 # --- --sweep: integrator settings against one tight reference ------------------------------------
 
-SWEEP = ("radau3:1e-4", "radau3:3e-5", "radau3:1e-5", "radau3:fixed:0.05", "radau3:fixed:0.02",
-         "radau1:1e-4", "implicit_euler:1e-4", "runge_kutta3:1e-4", "runge_kutta3:1e-5",
+SWEEP = ("radau3:1e-4", "radau3:3e-5", "radau3:1e-5", "radau1:1e-4", "implicit_euler:1e-4", "runge_kutta3:1e-4", "runge_kutta3:1e-5",
          "bogacki_shampine3:1e-4", "runge_kutta5:1e-4", "runge_kutta5:1e-5")
 
 
@@ -132,7 +131,7 @@ def _stiffness(config):
 def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_explicit_rate=500.0):
     """Per case and setting: steps, evaluations, wall time (best of 2), max |q − q_ref|.
 
-    A setting is ``scheme:accuracy`` (error-controlled) or ``scheme:fixed:h`` (fixed step h).
+    A setting is ``scheme:accuracy`` (error control is required: config validation).
     Explicit schemes are skipped where the stiffness estimate exceeds ``max_explicit_rate``
     (scenario 1, 1440 s⁻¹: runge_kutta3 needs 37 800 steps for 60 s, 10 s of wall time).
     """
@@ -152,12 +151,8 @@ def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_expli
             cfg = copy.deepcopy(config)
             sim = cfg.simulation.simulator
             sim.integration_scheme = scheme
-            if parts[1] == "fixed":
-                sim.use_error_control, sim.max_step_size = False, float(parts[2])
-                what = f"fixed h {float(parts[2]):g}"
-            else:
-                sim.accuracy = float(parts[1])
-                what = f"accuracy {float(parts[1]):.0e}"
+            sim.accuracy = float(parts[1])
+            what = f"accuracy {float(parts[1]):.0e}"
             run = best_of(2, lambda: (lambda r: {"wall_time": r.stats["wall_time"], "run": r})(simulate(copy.deepcopy(cfg))))["run"]
             s = run.stats
             print(f"  {scheme:18s} {what:16s}: {s['steps']:6d} steps {s['derivative_evaluations']:7d} "

@@ -27,7 +27,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactResults, CoulombFriction
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, MatrixGain, PassThrough, TrajectorySource
+from pydrake.systems.primitives import Adder, Gain, MatrixGain, PassThrough, TrajectoryAffineSystem, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from .errors import ConfigError
@@ -172,10 +172,10 @@ class PayloadForce(LeafSystem):
         output.SetFromVector(self.force(self._state.Eval(context)[: self.n], context.get_time()))
 
 
-def tau0_trajectory(cfg: ForceConfig) -> PiecewisePolynomial:
-    """The τ0 table as a first-order-hold PiecewisePolynomial (held constant outside its times)."""
+def tau0_trajectory(cfg: ForceConfig, scale: float = 1.0) -> PiecewisePolynomial:
+    """The τ0 table (times ``scale``) as a first-order-hold PiecewisePolynomial (held constant outside its times)."""
     times = np.asarray(cfg.times, dtype=float)
-    values = np.asarray(cfg.values, dtype=float).T
+    values = scale * np.asarray(cfg.values, dtype=float).T
     if len(times) == 1:
         times = np.array([times[0], times[0] + 1.0])
         values = np.column_stack([values[:, 0], values[:, 0]])
@@ -183,33 +183,49 @@ def tau0_trajectory(cfg: ForceConfig) -> PiecewisePolynomial:
 
 
 def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
-                      plant=None, tip_frame: str = "tip") -> Diagram:
+                      plant=None, tip_frame: str = "tip", negate: bool = False) -> Diagram:
     """τ_h (side ``human``, eq. (13)) or τ_e (side ``environment``, eq. (14)) as a small Diagram.
 
-    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention.
-    Built from Drake primitives — τ0(t) a TrajectorySource, the spring-damper a MatrixGain
-    sign·[S D], summed by an Adder — plus a :class:`PayloadForce` for the environment if
-    ``payload.enabled`` (which needs the arm ``plant`` and its ``tip_frame``).
+    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention,
+    or its negative with ``negate`` (the −τ_e that eq. (2) applies to the remote arm).  Without a
+    payload it is one Drake C++ system, a stateless TrajectoryAffineSystem ``spring_damper``:
+    force = sign·[S D] [q; q̇] + τ0(t) (τ0 the first-order-hold table, held outside its times), so
+    a derivative evaluation runs one system instead of four (docs/theory.md §Speed).  With
+    ``payload.enabled`` (environment only; needs the arm ``plant`` and its ``tip_frame``): τ0(t) a
+    TrajectorySource, the spring-damper a MatrixGain, and a :class:`PayloadForce`, summed by an Adder.
     """
     if side not in ("human", "environment"):
         raise ValueError(f"side must be 'human' or 'environment', got {side!r}")
     S = as_matrix(cfg.stiffness, n, f"{side}.stiffness")
     D = as_matrix(cfg.damping, n, f"{side}.damping")
     sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
+    scale = -1.0 if negate else 1.0
+    hanging = payload is not None and payload.enabled and payload.mass > 0
+    if hanging and (side != "environment" or plant is None):
+        raise ValueError("a payload needs the environment side and the arm plant")
     builder = DiagramBuilder()
+    if not hanging:
+        law = builder.AddNamedSystem("spring_damper", spring_damper_system(
+            scale * sign * np.hstack([S, D]), tau0_trajectory(cfg, scale)))
+        builder.ExportInput(law.get_input_port(), "state")
+        builder.ExportOutput(law.get_output_port(), "force")
+        diagram = builder.Build()
+        diagram.set_name(side)
+        return diagram
     split = builder.AddNamedSystem("state", PassThrough(2 * n))
     builder.ExportInput(split.get_input_port(), "state")
-    terms = [builder.AddNamedSystem("tau0", TrajectorySource(tau0_trajectory(cfg))).get_output_port()]
+    terms = [builder.AddNamedSystem("tau0", TrajectorySource(tau0_trajectory(cfg, scale))).get_output_port()]
     if np.any(S) or np.any(D):
-        gain = builder.AddNamedSystem("spring_damper", MatrixGain(sign * np.hstack([S, D])))
+        gain = builder.AddNamedSystem("spring_damper", MatrixGain(scale * sign * np.hstack([S, D])))
         builder.Connect(split.get_output_port(), gain.get_input_port())
         terms.append(gain.get_output_port())
-    if payload is not None and payload.enabled and payload.mass > 0:
-        if side != "environment" or plant is None:
-            raise ValueError("a payload needs the environment side and the arm plant")
-        hanging = builder.AddNamedSystem("payload", PayloadForce(plant, payload, tip_frame))
-        builder.Connect(split.get_output_port(), hanging.get_input_port())
-        terms.append(hanging.get_output_port())
+    hanging = builder.AddNamedSystem("payload", PayloadForce(plant, payload, tip_frame))
+    builder.Connect(split.get_output_port(), hanging.get_input_port())
+    if negate:
+        minus = builder.AddNamedSystem("payload_reaction", Gain(-1.0, n))
+        builder.Connect(hanging.get_output_port(), minus.get_input_port())
+        hanging = minus
+    terms.append(hanging.get_output_port())
     adder = builder.AddNamedSystem("sum", Adder(len(terms), n))
     for k, port in enumerate(terms):
         builder.Connect(port, adder.get_input_port(k))
@@ -217,6 +233,17 @@ def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfi
     diagram = builder.Build()
     diagram.set_name(side)
     return diagram
+
+
+def spring_damper_system(K: np.ndarray, tau0: PiecewisePolynomial) -> TrajectoryAffineSystem:
+    """y = K x + τ0(t) as one stateless Drake TrajectoryAffineSystem (input x, output y), eqs. (13)–(14)."""
+    m, k = K.shape
+
+    def constant(matrix):
+        return PiecewisePolynomial(np.asarray(matrix, dtype=float).reshape(np.shape(matrix)))
+
+    return TrajectoryAffineSystem(constant(np.zeros((0, 0))), constant(np.zeros((0, k))),
+                                  constant(np.zeros((0, 1))), constant(np.zeros((m, 0))), constant(K), tau0)
 
 
 TABLE_COLOUR = (0.55, 0.42, 0.3, 1.0)

@@ -10,7 +10,8 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
     local arm ──state──► forward delay T_l ──► remote controller ──torque──► remote arm
     remote arm ─state──► backward delay T_r ──► local controller ──torque──► local arm
     human force (eq. (13)) ──► local arm's applied_generalized_force  (+τ_h, eq. (1))
-    environment force (eq. (14)) ──► −1 ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
+    environment force (eq. (14)) ──► log / view (τ_e)
+    environment reaction (−eq. (14)) ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
@@ -159,12 +160,16 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             builder.ExportInput(human.GetInputPort("target"), "operator_target")
         env = builder.AddNamedSystem("environment", interaction_force(
             n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame))
-        minus = builder.AddNamedSystem("environment_reaction", Gain(-1.0, n))
+        # −τ_e (eq. (2)) straight from the remote state: the logged τ_e ("environment") is then
+        # evaluated once per step for the log, not at every derivative evaluation.
+        minus = builder.AddNamedSystem("environment_reaction", interaction_force(
+            n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame,
+            negate=True))
         builder.Connect(plants["local"].get_state_output_port(), human.GetInputPort("state"))
         builder.Connect(plants["remote"].get_state_output_port(), env.GetInputPort("state"))
+        builder.Connect(plants["remote"].get_state_output_port(), minus.GetInputPort("state"))
         builder.Connect(human.GetOutputPort("force"), plants["local"].get_applied_generalized_force_input_port())
-        builder.Connect(env.GetOutputPort("force"), minus.get_input_port())
-        builder.Connect(minus.get_output_port(), plants["remote"].get_applied_generalized_force_input_port())
+        builder.Connect(minus.GetOutputPort("force"), plants["remote"].get_applied_generalized_force_input_port())
         forces = {"human": human, "environment": env}
         env_port = env.GetOutputPort("force")
         if touching:
