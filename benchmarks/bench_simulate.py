@@ -128,7 +128,7 @@ def _stiffness(config):
     return stiffness_estimate(loaded, make_teleop_station(loaded)[1])
 
 
-def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_explicit_rate=500.0):
+def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_explicit_rate=500.0, only=""):
     """Per case and setting: steps, evaluations, wall time (best of 2), max |q − q_ref|.
 
     A setting is ``scheme:accuracy`` (error control is required: config validation).
@@ -136,6 +136,8 @@ def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_expli
     (scenario 1, 1440 s⁻¹: runge_kutta3 needs 37 800 steps for 60 s, 10 s of wall time).
     """
     for label, config in sweep_cases(duration):
+        if only not in label:
+            continue
         rate = _stiffness(config)
         tight = copy.deepcopy(config)
         tight.simulation.simulator.integration_scheme = ref_scheme
@@ -356,6 +358,7 @@ def main():
     parser.add_argument("--sweep", action="store_true", help="integrator settings against one tight reference")
     parser.add_argument("--settings", default=",".join(SWEEP), help="with --sweep: scheme:accuracy,...")
     parser.add_argument("--ref-accuracy", type=float, default=1e-8, help="with --sweep: the reference's accuracy")
+    parser.add_argument("--cases", default="", help="with --sweep: only the cases whose label contains this")
     parser.add_argument("--ref-scheme", default="runge_kutta5",
                         help="with --sweep: the reference's scheme (radau3 at 1e-7 needs 136 000 steps on scenario 1)")
     parser.add_argument("--max-step", type=float, default=None,
@@ -365,7 +368,7 @@ def main():
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min), "
           f"{os.cpu_count()} cores", flush=True)
     if args.sweep:
-        sweep(args.duration or 60.0, args.settings.split(","), args.ref_accuracy, args.ref_scheme)
+        sweep(args.duration or 60.0, args.settings.split(","), args.ref_accuracy, args.ref_scheme, only=args.cases)
     elif args.vs_jitcdde:
         with tempfile.TemporaryDirectory() as tmpdir:
             for name in ("scenario1", "scenario2"):
