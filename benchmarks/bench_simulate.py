@@ -1,21 +1,26 @@
 """Benchmark: the teleoperator Diagram's speed and accuracy, alone or against JiTCDDE, and Monte Carlo runs/s.
 
 Default mode prints, per (scenario, controller): simulated seconds per wall second, integrator
-steps, and the max position error against the same run at 100x tighter accuracy.
+steps, and the max position error against the reference run (REFERENCE: RK5 at accuracy 1e-8).
 
 ``--vs-jitcdde`` runs the same closed loop — eqs. (1)–(2) with the IDA-PBC laws of eqs. (27)–(28),
 the scenario's forces (eqs. (13)–(14): τ0 tables, S, D), the scenario's gains, the drawn true
 masses, and sinusoidal delays T_l(t), T_r(t) that both can read — in the Diagram (``simulate``) and
 in JiTCDDE (the closed-form arm of docs/errata.md §1–§2, compiled to C, rtol 1e-6), paired in one
 process, best of 3, for scenario 1 and scenario 2.  It prints both wall times, their ratio, the max
-position difference between the two, and the Diagram's max position error against a 100x tighter
-Diagram run.  Then (unless ``--no-monte-carlo``) Monte Carlo runs/s for 20 scenario-2 draws of
-60 s on all cores, with the certified and with the paper gains.  Usage:
+position difference between the two, and the Diagram's max position error against the reference
+Diagram run (RK5, accuracy 1e-8).  Then (unless ``--no-monte-carlo``) Monte Carlo runs/s for 20
+scenario-2 draws of 60 s on all cores, with the certified and with the paper gains.
+
+``--sweep`` prints, per integrator setting (``scheme:accuracy``) and case (scenario 1 and 2, random
+and sinusoidal delays, default gains): steps, evaluations, evaluations/step, wall time and the max
+position error against the reference.  Usage:
 
     python benchmarks/bench_simulate.py [--scenario scenario2] [--gains PRESET] [--duration 60] [--also-scenario1]
     python benchmarks/bench_simulate.py --vs-jitcdde [--duration 80] [--runs 20] [--no-monte-carlo] [--max-step 0.1]
+    python benchmarks/bench_simulate.py --sweep [--cases scenario2] [--settings radau3:1e-4,runge_kutta3:1e-4]
 
-Position errors compare samples at the Diagram's own step times (it logs every step); the tighter
+Position errors compare samples at the Diagram's own step times (it logs every step); the reference
 Diagram run is read there by cubic Hermite interpolation with its logged velocities, JiTCDDE is
 integrated to exactly those times.
 """
@@ -66,6 +71,19 @@ def position_error(run, ref) -> float:
     return err
 
 
+#: The reference every error is measured against: RK5 at accuracy 1e-8 (>= 100x tighter than any
+#: default; radau3 at 1e-7 needs 136 000 steps and 126 s for 60 s of scenario 1, RK5 36 000 and 20 s).
+REFERENCE = {"scheme": "runge_kutta5", "accuracy": 1e-8}
+
+
+def reference_run(config):
+    """The config simulated with the REFERENCE integrator settings."""
+    tight = copy.deepcopy(config)
+    tight.simulation.simulator.integration_scheme = REFERENCE["scheme"]
+    tight.simulation.simulator.accuracy = REFERENCE["accuracy"]
+    return simulate(tight)
+
+
 def best_of(n, fn):
     """The result with the smallest ``wall_time`` among n calls of fn()."""
     best = None
@@ -90,13 +108,11 @@ def bench(name, controller, gains, duration):
         run = simulate(copy.deepcopy(config))
         if best is None or run.stats["wall_time"] < best.stats["wall_time"]:
             best = run
-    tight = copy.deepcopy(config)
-    tight.simulation.simulator.accuracy /= 100
-    ref = simulate(tight)
+    ref = reference_run(config)
     label = controller if controller == "pd" else f"ida-pbc/{config.gains}"
     print(f"{name:10s} {label:20s} {best.stats['integrator']:13s} RTF {best.stats['realtime_factor']:6.1f}x "
           f"({best.stats['sim_time']:.0f} s in {best.stats['wall_time']:.2f} s, {best.stats['steps']} steps)  "
-          f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: accuracy {tight.simulation.simulator.accuracy:g}, "
+          f"|q − q_ref| <= {position_error(best, ref):.2e} rad  [ref: {REFERENCE['scheme']} accuracy {REFERENCE['accuracy']:g}, "
           f"RTF {ref.stats['realtime_factor']:.1f}x]  verdict {best.metrics['verdict']}", flush=True)
 
 
@@ -131,7 +147,8 @@ def _stiffness(config):
 def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_explicit_rate=500.0, only=""):
     """Per case and setting: steps, evaluations, wall time (best of 2), max |q − q_ref|.
 
-    A setting is ``scheme:accuracy`` (error control is required: config validation).
+    A setting is ``scheme:accuracy`` or ``scheme:accuracy:max_step`` (error control is required:
+    config validation).
     Explicit schemes are skipped where the stiffness estimate exceeds ``max_explicit_rate``
     (scenario 1, 1440 s⁻¹: runge_kutta3 needs 37 800 steps for 60 s, 10 s of wall time).
     """
@@ -139,10 +156,8 @@ def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_expli
         if only not in label:
             continue
         rate = _stiffness(config)
-        tight = copy.deepcopy(config)
-        tight.simulation.simulator.integration_scheme = ref_scheme
-        tight.simulation.simulator.accuracy = ref_accuracy
-        ref = simulate(tight)
+        REFERENCE.update(scheme=ref_scheme, accuracy=ref_accuracy)
+        ref = reference_run(config)
         print(f"{label} (stiffness estimate {rate:.0f} 1/s): reference {ref_scheme} accuracy {ref_accuracy:g} "
               f"({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)", flush=True)
         for setting in settings:
@@ -155,9 +170,12 @@ def sweep(duration, settings, ref_accuracy, ref_scheme="runge_kutta5", max_expli
             sim.integration_scheme = scheme
             sim.accuracy = float(parts[1])
             what = f"accuracy {float(parts[1]):.0e}"
+            if len(parts) > 2:
+                sim.max_step_size = float(parts[2])
+                what += f" h<={float(parts[2]):g}"
             run = best_of(2, lambda: (lambda r: {"wall_time": r.stats["wall_time"], "run": r})(simulate(copy.deepcopy(cfg))))["run"]
             s = run.stats
-            print(f"  {scheme:18s} {what:16s}: {s['steps']:6d} steps {s['derivative_evaluations']:7d} "
+            print(f"  {scheme:18s} {what:24s}: {s['steps']:6d} steps {s['derivative_evaluations']:7d} "
                   f"evaluations ({s['derivative_evaluations'] / max(s['steps'], 1):4.1f}/step) {s['wall_time']:6.2f} s "
                   f"max |q − q_ref| {position_error(run, ref):.2e} rad  {run.metrics['verdict']}", flush=True)
 
@@ -273,9 +291,7 @@ def vs_jitcdde(name, duration, tmpdir, max_step=None):
         dde_cpu = min(dde_cpu, out["cpu_time"])
         if dde_best is None or out["wall_time"] < dde_best["wall_time"]:
             dde_best = out
-    tight = copy.deepcopy(config)
-    tight.simulation.simulator.accuracy /= 100
-    ref = simulate(tight)
+    ref = reference_run(config)
     keep = drake_best.t > 0
     index = np.searchsorted(times, drake_best.t[keep])
     if len(times) != len(np.unique(drake_best.t[keep])) or not np.array_equal(times[index], drake_best.t[keep]):
@@ -292,8 +308,8 @@ def vs_jitcdde(name, duration, tmpdir, max_step=None):
           f"  ratio Diagram / JiTCDDE = {ratio:.2f} (wall); CPU time (best of 3) Diagram {drake_cpu:.3f} s "
           f"(with build), JiTCDDE {dde_cpu:.3f} s, ratio {drake_cpu / dde_cpu:.2f}\n"
           f"  max |q_Diagram − q_JiTCDDE| = {diff:.2e} rad\n"
-          f"  max |q − q_ref| = {position_error(drake_best, ref):.2e} rad against the Diagram at accuracy "
-          f"{tight.simulation.simulator.accuracy:g} ({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)",
+          f"  max |q − q_ref| = {position_error(drake_best, ref):.2e} rad against the Diagram with "
+          f"{REFERENCE['scheme']} at accuracy {REFERENCE['accuracy']:g} ({ref.stats['steps']} steps, {ref.stats['wall_time']:.2f} s)",
           flush=True)
     return ratio
 
