@@ -72,7 +72,8 @@ class History:
 
     def append(self, t: float, u, du, keep_after: float) -> None:
         """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
-        u, du = [float(x) for x in u], [float(x) for x in du]
+        u = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
+        du = du.tolist() if isinstance(du, np.ndarray) else [float(x) for x in du]
         t = float(t)
         replace = self.end > self.start and t <= self._buf.t[self.end - 1]
         self._own(replace)

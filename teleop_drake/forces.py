@@ -190,7 +190,7 @@ def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfi
     or its negative with ``negate`` (the −τ_e that eq. (2) applies to the remote arm).  Without a
     payload it is one Drake C++ system, a stateless TrajectoryAffineSystem ``spring_damper``:
     force = sign·[S D] [q; q̇] + τ0(t) (τ0 the first-order-hold table, held outside its times), so
-    a derivative evaluation runs one system instead of four (docs/theory.md §Speed).  With
+    a derivative evaluation runs one system instead of four (docs/numerics.md).  With
     ``payload.enabled`` (environment only; needs the arm ``plant`` and its ``tip_frame``): τ0(t) a
     TrajectorySource, the spring-damper a MatrixGain, and a :class:`PayloadForce`, summed by an Adder.
     """
