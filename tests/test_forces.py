@@ -78,6 +78,35 @@ def test_payload_torque_is_gravity_through_the_tip_jacobian():
     np.testing.assert_array_equal(tau[2], 0)
 
 
+@pytest.mark.parametrize("side,sign", [("human", -1.0), ("environment", +1.0)])
+def test_force_and_its_reaction_match_eqs_13_14(side, sign):
+    """The one-system force equals eq. (13)/(14) written out (τ0 by profile_values, S, D full),
+    and ``negate`` gives exactly its negative (the −τ_e of eq. (2)); tolerance 1e-15."""
+    from teleop_drake.forces import profile_values
+
+    cfg = ForceConfig(times=[0, 1, 3], values=[[0, 0], [0.2, -0.1], [0.2, 0.3]],
+                      stiffness=[2.0, 0.3, -0.1, 1.0], damping=[0.5, 0.0, 0.1, 0.3])
+    S, D = np.array([[2.0, 0.3], [-0.1, 1.0]]), np.array([[0.5, 0.0], [0.1, 0.3]])
+    t, q, v = trajectory()
+    t, q, v = t[::500] - 1.0, q[::500], v[::500]          # also before and after the table
+    expected = profile_values(cfg.times, cfg.values, t) + sign * (q @ S.T + v @ D.T)
+    tau = force_along(interaction_force(N, cfg, side), t, q, v)
+    np.testing.assert_allclose(tau, expected, atol=1e-15)
+    np.testing.assert_array_equal(force_along(interaction_force(N, cfg, side, negate=True), t, q, v), -tau)
+
+
+def test_payload_reaction_is_the_negated_payload_force():
+    plant = make_arm_plant()
+    payload = PayloadConfig(enabled=True, mass=0.08, t_on=0.5, t_off=2.0)
+    cfg = ForceConfig(stiffness=[1.0], damping=[0.5])
+    t, q, v = [0.2, 1.0, 3.0], np.array([[0.3, 0.4]] * 3), np.array([[0.1, -0.2]] * 3)
+    tau = force_along(interaction_force(N, cfg, "environment", payload, plant, "tip"), t, q, v)
+    minus = force_along(interaction_force(N, cfg, "environment", payload, plant, "tip", negate=True), t, q, v)
+    np.testing.assert_array_equal(minus, -tau)
+    np.testing.assert_allclose(tau[1], q[1] + 0.5 * v[1] + 0.08 * GRAVITY * cf.tip_jacobian_z(q[1], 0.2, 0.18),
+                               atol=1e-12)
+
+
 @pytest.mark.parametrize("cfg,field", [
     (ForceConfig(times=[0, 1], values=[[0, 0]]), "human.values"),
     (ForceConfig(times=[1, 0], values=[[0, 0], [0, 0]]), "human.times"),
