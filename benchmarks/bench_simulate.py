@@ -330,10 +330,8 @@ def monte_carlo_rate(n_runs, duration, max_step=None):
     the rate an otherwise idle machine would reach.
     """
     import resource
-    try:
-        from teleop_drake.study import make_executor, monte_carlo
-    except ImportError:
-        from teleop_drake.montecarlo import make_executor, monte_carlo
+    from teleop_drake.study.montecarlo import monte_carlo
+    from teleop_drake.study.runner import make_executor
     base = load_config("scenario2")
     base.simulation.duration = duration
     if max_step:
@@ -371,6 +369,7 @@ def main():
     parser.add_argument("--vs-jitcdde", action="store_true", help="the Diagram against JiTCDDE, and Monte Carlo runs/s")
     parser.add_argument("--runs", type=int, default=20, help="Monte Carlo draws per gain set (with --vs-jitcdde)")
     parser.add_argument("--no-monte-carlo", action="store_true")
+    parser.add_argument("--only-monte-carlo", action="store_true", help="with --vs-jitcdde: Monte Carlo runs/s only")
     parser.add_argument("--sweep", action="store_true", help="integrator settings against one tight reference")
     parser.add_argument("--settings", default=",".join(SWEEP), help="with --sweep: scheme:accuracy,...")
     parser.add_argument("--ref-accuracy", type=float, default=1e-8, help="with --sweep: the reference's accuracy")
@@ -387,7 +386,7 @@ def main():
         sweep(args.duration or 60.0, args.settings.split(","), args.ref_accuracy, args.ref_scheme, only=args.cases)
     elif args.vs_jitcdde:
         with tempfile.TemporaryDirectory() as tmpdir:
-            for name in ("scenario1", "scenario2"):
+            for name in () if args.only_monte_carlo else ("scenario1", "scenario2"):
                 vs_jitcdde(name, args.duration or 80.0, tmpdir, args.max_step)
         if not args.no_monte_carlo:
             monte_carlo_rate(args.runs, 60.0, args.max_step)
