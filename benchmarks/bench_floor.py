@@ -6,7 +6,10 @@ Prints, for a scenario's station (default scenario 2, default gains) advanced to
     cache recomputed once, what an integrator's evaluation at a new (t, x) costs), and the same
     after only ``SetTime`` + ``SetContinuousState`` (the integrator's own invalidation);
 (b) each top-level subsystem alone (``diagram.GetSystems()``): its own caches out of date, its
-    derivatives (if it has continuous state) and all its outputs evaluated, upstream values cached;
+    derivatives (if it has continuous state) and all its vector outputs evaluated (a plant: its
+    state output only), upstream values cached.  Only the systems that the derivatives pull are on
+    the hot path (plants, controllers, delays, force sources); splitters and loggers are evaluated
+    once per step at most;
 (c) the station with both delay blocks replaced by constant sources (no Python on the hot path);
 (d) per Drake integrator (with error control at the scenario's accuracy and max step): steps,
     derivative evaluations, evaluations per step and wall time for a run of ``--duration`` s;
@@ -106,6 +109,8 @@ def subsystem_costs(diagram, context):
         sub = system.GetMyContextFromRoot(context)
         outputs = [system.get_output_port(i) for i in range(system.num_output_ports())
                    if system.get_output_port(i).get_data_type().name == "kVectorValued"]
+        if type(system).__name__ == "MultibodyPlant":   # only what the loop reads: derivatives, state
+            outputs = [system.get_state_output_port()]
         has_state = sub.num_continuous_states() > 0
 
         def call(system=system, sub=sub, outputs=outputs, has_state=has_state):
@@ -140,6 +145,7 @@ def main():
     parser.add_argument("--duration", type=float, default=80.0)
     parser.add_argument("--integrators", default="radau3,radau1,implicit_euler,runge_kutta3,bogacki_shampine3,runge_kutta5")
     parser.add_argument("--jitcdde-time", type=float, default=None, help="JiTCDDE's wall s for the same run")
+    parser.add_argument("--costs-only", action="store_true", help="only (a) and (c): per-evaluation costs")
     args = parser.parse_args()
     print(f"load: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1/5/15 min), {os.cpu_count()} cores", flush=True)
     config = load_config(args.scenario)
@@ -150,6 +156,10 @@ def main():
     print(f"(a) whole station ({len(diagram.GetSystems())} top-level systems, "
           f"{context.num_continuous_states()} continuous states): {full:.1f} µs per evaluation (all caches out of date), "
           f"{stage:.1f} µs (SetTime + SetContinuousState)", flush=True)
+    if args.costs_only:
+        d2, _, _, c2 = built(config, constant_delays=True)
+        print(f"(c) delays as constant sources: {whole_cost(d2, c2)[1]:.1f} µs (stage)")
+        return
     rows = subsystem_costs(diagram, context)
     print("(b) per subsystem (own caches out of date; derivatives + vector outputs):")
     for name, cls, us in sorted(rows, key=lambda r: -r[2]):
