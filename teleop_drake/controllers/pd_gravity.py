@@ -49,11 +49,7 @@ SPEC = register(ControllerSpec(
     summary="PD + gravity compensation baseline (not in the paper), k_p and k_d from TeleopConfig.params.pd_gravity",
     make_system=lambda config, nominal, side: PdGravityController(nominal, *_gains(config, nominal.n)),
     params=PdGravityParams,
-    # k_d (which acts through M⁻¹, ≈ 1400 s⁻¹) is left out of the stiffness estimate on purpose, as
-    # for P+d: measured on scenario-2 Monte Carlo draws at accuracy 3e-5, radau3 needs ≈ 25
-    # evaluations per step on this loop and RK3 (stability-limited steps) 22 % less CPU time, with
-    # the same divergence times to 0.01 s (docs/numerics.md).  Passive forces still make it radau3.
-    damping=None,
+    damping=lambda config, side, M: _gains(config, M.shape[0])[1],   # k_d acts through M⁻¹
     label=lambda config: "PD+gravity",
     validate=_gains,
 ))
