@@ -152,3 +152,15 @@ def test_quick_cli_end_to_end(tmp_path):
     text = (tmp_path / "REPORT.md").read_text()
     assert "teleop-drake reproduce --quick" in text
     assert (tmp_path / "figures" / "montecarlo.svg").is_file()
+
+
+def test_monte_carlo_draws_use_the_plan_accuracy_and_table3_the_default():
+    """Plan.mc_accuracy reaches every Monte Carlo config; Table III keeps the simulator default."""
+    from teleop_drake.config import TeleopConfig
+
+    p = plan.Plan.make(True)
+    sets = plan.gain_sets()
+    default = TeleopConfig().simulation.simulator.accuracy
+    assert p.mc_accuracy != default
+    assert {c.simulation.simulator.accuracy for c in plan.monte_carlo_configs(p, sets).values()} == {p.mc_accuracy}
+    assert {t.config.simulation.simulator.accuracy for t in plan.table3_tasks(p, sets)} == {default}

@@ -91,7 +91,12 @@ def gain_sets(presets=None) -> list:
 
 @dc.dataclass
 class Plan:
-    """Durations and sizes of one reproduction (``quick`` shortens everything for CI)."""
+    """Durations and sizes of one reproduction (``quick`` shortens everything for CI).
+
+    ``mc_accuracy``: the Monte Carlo draws' integrator accuracy.  Their figures are fractions
+    converged and error medians (0.01 rad thresholds), for which accuracy 1e-4 (position error
+    up to ≈ 5e-5 rad, docs/numerics.md) is ample and ≈ 30 % cheaper than the default 3e-5; the
+    Table III, payload and long runs keep the default.  None: the default for all."""
 
     quick: bool = False
     table3_duration: dict = dc.field(default_factory=lambda: {"scenario1": None, "scenario2": None})
@@ -101,6 +106,7 @@ class Plan:
     mc_scenario: str = "scenario2"
     mc_duration: float | None = None
     mc_base_seed: int = 1000
+    mc_accuracy: float | None = 1e-4
     long_duration: float | None = 1200.0
 
     @classmethod
@@ -177,7 +183,11 @@ def long_task(plan: Plan, sets: list):
 
 def monte_carlo_configs(plan: Plan, sets: list) -> dict:
     """Monte Carlo configs per gain set (``plan.mc_scenario``, shortened in quick mode)."""
-    return {gs.label: _config(plan.mc_scenario, gs, plan.mc_duration) for gs in sets}
+    configs = {gs.label: _config(plan.mc_scenario, gs, plan.mc_duration) for gs in sets}
+    if plan.mc_accuracy is not None:
+        for config in configs.values():
+            config.simulation.simulator.accuracy = float(plan.mc_accuracy)
+    return configs
 
 
 def payload_t_on(plan: Plan) -> float:

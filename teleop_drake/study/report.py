@@ -136,7 +136,9 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
         lines += [f"## Monte Carlo robustness ({plan.mc_runs} draws per gain set)", "",
                   f"Scenario {plan.mc_scenario}, {plan.mc_duration or 60:g} s per run; seeds {plan.mc_base_seed} ... "
                   f"{plan.mc_base_seed + plan.mc_runs - 1} (the same draws for every gain set; each seed draws the true link masses "
-                  "within ±10 % of Table I and fresh random delay profiles within h = 0.8/0.79 s, μ = 0.72/0.75). "
+                  "within ±10 % of Table I and fresh random delay profiles within h = 0.8/0.79 s, μ = 0.72/0.75)"
+                  + (f", integrator accuracy {plan.mc_accuracy:g} (`simulation.simulator.accuracy` in a config)"
+                     if getattr(plan, "mc_accuracy", None) is not None else "") + ". "
                   "Reproduce one draw with `teleop-drake simulate --scenario "
                   f"{plan.mc_scenario} --duration {plan.mc_duration or 60:g} --controller ida-pbc|pd --gains PRESET --seed SEED`.", "",
                   summary_markdown(mc_summary), ""]
