@@ -75,6 +75,39 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
     return pairs
 
 
+N_POLY_DIAGONAL = 16
+
+
+def theta_pairs_diagonal(theta_min: float, theta_max: float, n_poly: int = N_POLY_DIAGONAL) -> list:
+    """The (theta_l, theta_r) vertex pairs of the global certificate for diagonal (per-joint) gains, n = 2
+    (docs/theory.md §3.1).  Without the common-rotation reduction theta_l and theta_r each range over
+    {a I, b I} and the ``n_poly`` vertices of a polygon circumscribing the circle of rank-one extreme
+    points a I + (b - a) v v^T (affine in (cos 2phi, sin 2phi)), independently.  The common reflection
+    J = diag(1, -1) commutes with diagonal gains and maps the polygon onto itself; with J-invariant
+    decision matrices (``LKProblem.joint_pattern``) one pair of each mirror orbit is kept."""
+    if n_poly < 4 or n_poly % 2:
+        raise ConfigError("n_poly", f"must be an even number >= 4, got {n_poly!r}")
+    a, b = theta_min, theta_max
+    radius = 1.0 / math.cos(math.pi / n_poly)
+    pts = [a * np.eye(2), b * np.eye(2)]
+    for k in range(n_poly):
+        ang = 2 * math.pi * (k + 0.5) / n_poly
+        pts.append(_rank_one(a, b, radius * math.cos(ang), radius * math.sin(ang)))
+    if min(np.linalg.eigvalsh(x)[0] for x in pts) <= 0:
+        raise ConfigError("n_poly", f"a {n_poly}-gon reaches theta with a nonpositive eigenvalue for "
+                          f"[{a:.4g}, {b:.4g}]: use more vertices")
+
+    def mirror(i):  # index of J x J: scalars fixed, polygon vertex k (angle psi) -> n_poly - 1 - k (angle -psi)
+        return i if i < 2 else 2 + (n_poly - 1 - (i - 2))
+
+    pairs = []
+    for i in range(len(pts)):
+        for j in range(len(pts)):
+            if (i, j) <= (mirror(i), mirror(j)):
+                pairs.append((pts[i], pts[j]))
+    return pairs
+
+
 def _scalings(theta_min, theta_max, extra: int = 0, momentum_like: int = 0):
     """Diagonal congruence scalings of xi0 tried in turn (docs/theory.md §2.4, solver practice);
     ``extra`` trailing blocks (eta2, sigma(t - h) of the two-window functionals) keep scale 1, the
@@ -110,7 +143,7 @@ def _sqrt_psd(t):
 
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
                    n: int = 1, name: str = "", functional="jensen", constant: bool = False,
-                   nb: NormBounded | None = None) -> LKProblem:
+                   nb: NormBounded | None = None, full: bool | None = None) -> LKProblem:
     """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
     Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
@@ -121,7 +154,11 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     ``beta_l_range``, ``beta_r_range``: the vertex values of beta (scalars or n x n matrices).
     ``nb``: the mass mismatch as norm-bounded inputs instead of a beta range (docs/theory.md §5.2):
     xi0 gains u_l, u_r, w_l, w_r, p_i' gets f22 u_i + w_i, and S-procedure multipliers.
+    ``full`` (default: the gains are not all scalar): full decision matrices on the n-dim blocks
+    (block = 1) instead of P (x) I_n, invariant under the common reflection (docs/theory.md §3.1).
     """
+    if full is None:
+        full = not gains.is_scalar and n > 1
     fn = parse_functional(functional)
     two = fn.kind != "jensen" and not constant
     extra_range = 4 if two else 0
@@ -171,8 +208,8 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
         if nb is not None:
             u_l, u_r, w_l, w_r = (sel_extra(extra_range + j) for j in range(4))
             il, ir = IDX["p_l"] * n, IDX["p_r"] * n
-            F[il:il + n] += gains.local[1] * u_l + w_l
-            F[ir:ir + n] += gains.remote[1] * u_r + w_r
+            F[il:il + n] += gains.matrix("local", 1, n) @ u_l + w_l
+            F[ir:ir + n] += gains.matrix("remote", 1, n) @ u_r + w_r
             for side, th, sel_p, u, w, g in (("l", tl, sel_pl, u_l, w_l, g_l), ("r", tr, sel_pr, u_r, w_r, g_r)):
                 root = _sqrt_psd(th) if n > 1 else float(np.sqrt(th))
                 mults += [(f"u_{side}", root @ sel_p if n > 1 else root * sel_p, nb.eps_rel ** 2),
@@ -186,9 +223,13 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
         vertices.append(LKVertex(F, chans, multipliers=mults))
     thetas = [np.min(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     thetas_hi = [np.max(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
+    scalings = _scalings(max(min(thetas), 1e-12), max(thetas_hi), extra_range, extra_nb)
+    if full and n > 1:
+        return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=1,
+                         scalings=[np.kron(sc, np.ones(n)) for sc in scalings], name=name, functional=fn,
+                         constant=constant, joint_pattern=n if n == 2 else 0)
     return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=n,
-                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi), extra_range, extra_nb), name=name,
-                     functional=fn, constant=constant)
+                     scalings=scalings, name=name, functional=fn, constant=constant)
 
 
 @dc.dataclass
@@ -271,6 +312,9 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
     unc = unc or default_uncertainty()
     start = time.perf_counter()
     th_min, th_max = unc.theta_range(uncertain)
+    if not gains.is_scalar:
+        return _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant,
+                                 uncertainty, start)
     nb = None
     if uncertain and uncertainty == "norm-bounded":
         eps = unc.mass_fraction
@@ -333,6 +377,57 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         detail = f"cell theta in [{bad[0][0]:.4g}, {bad[0][1]:.4g}]: {bad[1]} (after {max_depth} splits)"
     return CertificateResult("frozen", verdict, uncertain, delays, worst if verdict == CERTIFIED else float("nan"),
                              time.perf_counter() - start, n_lmis, done, detail)
+
+
+def diagonal_global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc, functional="jensen",
+                            constant: bool = False, n_poly: int = N_POLY_DIAGONAL) -> LKProblem:
+    """The global certificate's LK problem with full (reflection-invariant) decision matrices on the 2-dim
+    joint blocks and the independent theta_l, theta_r vertex sets of :func:`theta_pairs_diagonal`
+    (docs/theory.md §3.1); nominal, or uncertain with the norm-bounded mismatch of docs/theory.md §5.2.
+    Valid for scalar gains too (then it is a second route to the Kronecker problem's verdict)."""
+    if unc.n != 2:
+        raise ConfigError("strength", "the global certificate for diagonal gains is implemented for n = 2 joints")
+    th_min, th_max = unc.theta_range(uncertain)
+    nb = None
+    if uncertain:
+        eps = unc.mass_fraction
+        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+    bl, br = [gains.matrix("local", 1, 2)], [gains.matrix("remote", 1, 2)]
+    return teleop_problem(gains, delays, theta_pairs_diagonal(th_min, th_max, n_poly), bl, br, n=2,
+                          name="global", functional=functional, constant=constant, nb=nb, full=True)
+
+
+def _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant, uncertainty, start):
+    """The strengths for diagonal (per-joint) gains (docs/theory.md §3.1): ``global`` with full decision
+    matrices; ``global-scalar`` as the worst of the per-joint scalar analyses (labelled); ``frozen`` is
+    not available (the linearisation at an equilibrium does not decouple along the eigenvectors of M(q0)
+    when the gains are not scalar)."""
+    if strength == "frozen":
+        raise ConfigError("strength", "the frozen certificate is not available for diagonal (per-joint) gains "
+                          "(docs/theory.md §3.1); use --strength global")
+    if uncertain and uncertainty == "scalar-beta":
+        raise ConfigError("uncertainty", "the scalar-beta reading is not available for diagonal gains; use norm-bounded")
+    if strength == "global-scalar":
+        n = gains.n_joints
+        parts = [_certify(gains.joint(j), "global-scalar", delays, uncertain, unc, reading, 16, 6, 2, functional,
+                          constant, uncertainty) for j in range(n)]
+        worst = min(parts, key=lambda r: (r.certified, r.margin if r.certified else -math.inf))
+        verdict = CERTIFIED if all(r.certified for r in parts) else worst.verdict
+        return CertificateResult("global-scalar", verdict, uncertain, delays,
+                                 min(r.margin for r in parts) if verdict == CERTIFIED else float("nan"),
+                                 time.perf_counter() - start, sum(r.n_lmis for r in parts), [],
+                                 f"per-joint scalar analysis with each joint's gains (worst: {worst.detail})")
+    prob = diagonal_global_problem(gains, delays, uncertain, unc, functional, constant)
+    res = solve_lk(prob)
+    detail = res.detail if res.verdict != CERTIFIED else (
+        f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
+    detail += (f"; diagonal gains: full reflection-invariant decision matrices, independent theta_l, theta_r "
+               f"on a {N_POLY_DIAGONAL}-gon")
+    out = CertificateResult("global", res.verdict, uncertain, delays, res.margin, time.perf_counter() - start,
+                            res.n_lmis, [], detail)
+    if res.certified and uncertain:
+        out.sublevel = velocity_sublevel(res, gains, unc, 2)
+    return out
 
 
 def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
@@ -400,10 +495,13 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
     Reported: c*, V(0) of the scenario start (q_l = ``q_l0``, q_r = ``q_r0``, integrals 0, no force),
     the largest equal offset |q_r - q_l| per joint certified from rest, and the largest constant
     force norm certified from rest at the unforced equilibrium."""
-    scale = res.scale if res.scale is not None else np.ones(len(XI))
-    d = np.kron(scale, np.ones(n))
-    nz = res.P.shape[0] * n
-    Pt = np.kron(res.P, np.eye(n)) if n > 1 else np.array(res.P)
+    full = res.P.shape[0] >= len(ZETA) * n and n > 1  # full decision matrices (docs/theory.md §3.1)
+    if res.scale is None:
+        d = np.ones(res.P.shape[0] * (1 if full else n) + 8 * n)
+    else:
+        d = np.asarray(res.scale, dtype=float) if full else np.kron(res.scale, np.ones(n))
+    nz = res.P.shape[0] * (1 if full else n)
+    Pt = np.kron(res.P, np.eye(n)) if (n > 1 and not full) else np.array(res.P)
     Pt = 0.5 * (Pt + Pt.T)
     dz = np.ones(nz)
     dz[:len(ZETA) * n] = d[:len(ZETA) * n]
@@ -421,13 +519,13 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
         z[:len(zeta)] = np.asarray(zeta, dtype=float) / dz[:len(zeta)]
         return float(z @ Pt @ z)
 
-    f21, f55 = gains.local[0], gains.remote[0]
+    f21, f55 = gains.diagonal("local", 0, n), gains.diagonal("remote", 0, n)
     q_l0 = np.resize(np.asarray(q_l0, dtype=float), n)
     q_r0 = np.resize(np.asarray(q_r0, dtype=float), n)
     zeta0 = np.concatenate([q_l0 - q_r0, f21 * q_l0, f55 * q_r0])
     v_start = V0(zeta0)
     # equal offset per joint: d0 = -r (1..1), s_r0 = f55 r (1..1), q_l = 0
-    unit = np.concatenate([-np.ones(n), np.zeros(n), f55 * np.ones(n)])
+    unit = np.concatenate([-np.ones(n), np.zeros(n), f55 * np.ones(n)])  # f55 per joint
     r_offset = math.sqrt(c_star / V0(unit))
     # constant forces from rest at the unforced equilibrium: zeta0 = [0, tau_h, -tau_e]
     ev = []

@@ -401,11 +401,17 @@ def cmd_synthesize(args) -> int:
         raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
     if not (isinstance(args.refine, int) and 0 <= args.refine <= 50):
         raise ConfigError("--refine", f"must be an integer 0..50, got {args.refine!r}")
+    from .synthesis import GAIN_STRUCTURES
+
+    if args.gain_structure not in GAIN_STRUCTURES:
+        raise ConfigError("--gain-structure", f"must be one of {', '.join(GAIN_STRUCTURES)}, got {args.gain_structure!r}")
     if args.name is not None and (not args.name or os.sep in args.name):
         raise ConfigError("--name", f"must be a plain file name, got {args.name!r}")
     out_dir = _check_out_dir(args.out or default_preset_dir())
     inp = resolve_inputs(argparse.Namespace(config=args.config, gains=None, h=args.h, mu=args.mu, system=None),
                          need_gains=False)
+    if args.gain_structure == "diagonal" and inp.n != 2:
+        raise ConfigError("--gain-structure", f"diagonal gains are synthesised for n = 2 joints, the arm has {inp.n}")
     grid = dict(DEFAULT_GRID)
     if args.quick:
         grid = {"position": (-1.0, -3.0, -10.0), "damping": (-50.0, -200.0), "coupling": (-0.25, -0.5),
@@ -421,10 +427,13 @@ def cmd_synthesize(args) -> int:
             from .synthesis import refine_best
 
             grid_best = res.best()
-            refined = refine_best(res, args.refine, args.sim_duration, unc=inp.unc, log=log)
+            refined = refine_best(res, args.refine, args.sim_duration, unc=inp.unc, log=log,
+                                  structure=args.gain_structure)
             if refined is not None:
-                doc.setdefault("refined", {})[system] = {"grid_best": grid_best.as_dict(), "refined": refined.as_dict()}
-                lines.append(f"[{system}] alternating refinement from {grid_best.gains.label()}: margin "
+                doc.setdefault("refined", {})[system] = {"grid_best": grid_best.as_dict(), "refined": refined.as_dict(),
+                                                         "gain_structure": args.gain_structure}
+                lines.append(f"[{system}] alternating refinement ({args.gain_structure} gains) from "
+                             f"{grid_best.gains.label()}: margin "
                              f"{grid_best.margin:.4g} -> {refined.margin:.4g}, abscissa {grid_best.abscissa:.4g} -> "
                              f"{refined.abscissa:.4g} 1/s, constant-delay grid max {refined.spectrum_grid_max:.4g}, "
                              f"simulation {refined.simulation.get('verdict', 'skipped')}")
@@ -490,6 +499,9 @@ def register(subparsers) -> None:
     syn.add_argument("--refine", type=int, default=0,
                      help="alternating convex iterations (asymmetric local/remote gains) from the grid's best "
                           "global set (docs/theory.md §7; default 0 = grid only)")
+    syn.add_argument("--gain-structure", default="scalar",
+                     help="gains searched by --refine: scalar (eight local/remote gains) or diagonal (per joint "
+                          "and side, n = 2, docs/theory.md §3.1; slower certificate)")
     syn.add_argument("--exhaustive", action="store_true",
                      help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")

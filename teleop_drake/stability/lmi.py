@@ -145,7 +145,10 @@ class LKProblem:
     matrix is P_small (x) I_block (the Kronecker structure of docs/theory.md §3, state blocks of size
     ``block``); ``scalings``: candidate diagonal congruence scalings of xi0 (vectors of length
     dim xi0 / block), tried in order until one verifies; ``functional``: a name or
-    :class:`Functional`; ``constant``: the delays are constant, T_k = h_k (one window).
+    :class:`Functional`; ``constant``: the delays are constant, T_k = h_k (one window);
+    ``joint_pattern`` k > 1 (with block = 1, state blocks of k joints): every decision matrix is restricted
+    to the entries (a, c) with a = c mod k, i.e. invariant under the per-joint sign change
+    I (x) diag(1, -1) (the common reflection of docs/theory.md §3.1, which lets half the vertices go).
     """
 
     E: np.ndarray
@@ -156,9 +159,12 @@ class LKProblem:
     name: str = ""
     functional: object = "jensen"
     constant: bool = False
+    joint_pattern: int = 0
 
     def __post_init__(self):
         self.functional = parse_functional(self.functional)
+        if self.joint_pattern > 1 and self.block != 1:
+            raise ConfigError("joint_pattern", "the reflection-invariant structure needs block = 1")
         for k, hk in enumerate(self.h):
             if not (math.isfinite(hk) and hk > 0):
                 raise ConfigError(f"h[{k}]", f"delay bound must be positive and finite, got {hk!r}")
@@ -197,6 +203,7 @@ class LKResult:
     functional: str = "jensen"
     size: int = 0
     scale: np.ndarray | None = None
+    values: dict | None = None
 
     @property
     def certified(self) -> bool:
@@ -223,16 +230,24 @@ class _Var:
     block: int
     symmetric: bool
     offset: int = 0
+    pattern: int = 0  # > 0: only entries (a, c) with a % pattern == c % pattern (LKProblem.joint_pattern)
+
+    def __post_init__(self):
+        if self.symmetric:
+            pairs = [(a, c) for a in range(self.m1) for c in range(a, self.m1)]
+        else:
+            pairs = [(a, c) for a in range(self.m1) for c in range(self.m2)]
+        if self.pattern > 1:
+            pairs = [(a, c) for a, c in pairs if a % self.pattern == c % self.pattern]
+        self._basis = pairs
 
     @property
     def size(self) -> int:
-        return self.m1 * (self.m1 + 1) // 2 if self.symmetric else self.m1 * self.m2
+        return len(self._basis)
 
     def basis(self):
         """(a, c) index pairs of the basis elements, in variable order."""
-        if self.symmetric:
-            return [(a, c) for a in range(self.m1) for c in range(a, self.m1)]
-        return [(a, c) for a in range(self.m1) for c in range(self.m2)]
+        return self._basis
 
     def unpack(self, x):
         V = np.zeros((self.m1, self.m2))
@@ -282,7 +297,7 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
     variables = {}
 
     def var(name, m1, m2=None, block=b, symmetric=True):
-        variables[name] = _Var(name, m1, m1 if m2 is None else m2, block, symmetric)
+        variables[name] = _Var(name, m1, m1 if m2 is None else m2, block, symmetric, pattern=problem.joint_pattern)
 
     if fn.kind == "jensen":
         var("P", nz0 // b)
@@ -413,8 +428,8 @@ def _multiplier_terms(vertex, variables, b, nxi):
     out = []
     for name, L, coef in vertex.multipliers:
         key = f"lam_{name}"
-        if key not in variables:
-            variables[key] = _Var(key, 1, 1, b, True)
+        if key not in variables:  # lambda times I_rows (rows = b in the Kronecker case)
+            variables[key] = _Var(key, 1, 1, L.shape[0], True)
         Lx = _shift(L, nxi)
         out.append(_Term(key, Lx, Lx, coef))
     return out
@@ -674,7 +689,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
                                 status="; ".join(statuses), scaling=k,
                                 seconds=time.perf_counter() - start, n_lmis=len(vertices),
                                 detail="re-verified in double precision", P=values["P"],
-                                functional=fname, size=size,
+                                functional=fname, size=size, values=values,
                                 scale=None if scale is None else np.asarray(scale, dtype=float))
             best_bad = (t_star, worst, cond)
     res = LKResult(INCONCLUSIVE, status="; ".join(statuses), seconds=time.perf_counter() - start,

@@ -19,52 +19,128 @@ from teleop_drake.errors import ConfigError
 SIDE_FIELDS = ("position", "damping", "coupling", "integral")
 
 
+def _gain_value(value, field: str):
+    """A gain entry: a finite number (scalar times I) or a 1-d sequence of finite numbers (diagonal); a
+    diagonal with equal entries is stored as the scalar."""
+    try:
+        arr = None if isinstance(value, (str, bytes, bool)) else np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.ndim > 1 or arr.size == 0:
+        raise ConfigError(field, f"must be a finite number or a list of per-joint numbers, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(field, f"must be a finite number, got {value!r}")
+    if arr.ndim == 0:
+        return float(arr)
+    if np.all(arr == arr[0]):
+        return float(arr[0])
+    return tuple(float(x) for x in arr)
+
+
 @dc.dataclass(frozen=True)
 class LoopGains:
-    """Scalar IDA-PBC gains (times identity) of both sides: local (f21, f22, f23, f24), remote (f55..f58)."""
+    """IDA-PBC gains of both sides: local (f21, f22, f23, f24), remote (f55..f58).
+
+    Each entry is a scalar (times identity) or a tuple of n per-joint values (a diagonal matrix,
+    docs/theory.md §3.1); all diagonal entries have the same length n.
+    """
 
     local: tuple
     remote: tuple
 
     def __post_init__(self):
+        lengths = set()
         for side in ("local", "remote"):
             values = getattr(self, side)
-            if len(values) != 4:
-                raise ConfigError(f"gains.{side}", f"needs 4 gains (position, damping, coupling, integral), "
-                                  f"got {len(values)}")
+            if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) != 4:
+                got = len(values) if hasattr(values, "__len__") else values
+                raise ConfigError(f"gains.{side}", f"needs 4 gains (position, damping, coupling, integral), got {got!r}")
+            out = []
             for name, value in zip(SIDE_FIELDS, values):
-                if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value)):
-                    raise ConfigError(f"gains.{side}.{name}", f"must be a finite number, got {value!r}")
-            if values[3] == 0:
+                v = _gain_value(value, f"gains.{side}.{name}")
+                if isinstance(v, tuple):
+                    lengths.add(len(v))
+                out.append(v)
+            if np.any(np.asarray(out[3]) == 0):
                 raise ConfigError(f"gains.{side}.integral", "must be nonzero (reduced coordinates, docs/theory.md §1)")
-        object.__setattr__(self, "local", tuple(float(x) for x in self.local))
-        object.__setattr__(self, "remote", tuple(float(x) for x in self.remote))
+            object.__setattr__(self, side, tuple(out))
+        if len(lengths) > 1:
+            raise ConfigError("gains", f"per-joint gains must all have the same length, got {sorted(lengths)}")
 
     @classmethod
     def symmetric(cls, f21, f22, f23, f24) -> "LoopGains":
         """The same four gains on both sides (as in Table II)."""
         return cls((f21, f22, f23, f24), (f21, f22, f23, f24))
 
+    @property
+    def is_scalar(self) -> bool:
+        """True iff every gain is a scalar times identity (the Kronecker case of docs/theory.md §3)."""
+        return all(not isinstance(v, tuple) for v in self.local + self.remote)
+
+    @property
+    def n_joints(self):
+        """Length of the per-joint (diagonal) gains, or None if every gain is scalar."""
+        for v in self.local + self.remote:
+            if isinstance(v, tuple):
+                return len(v)
+        return None
+
+    def diagonal(self, side: str, k: int, n: int) -> np.ndarray:
+        """Per-joint values (length n) of gain ``k`` (0..3) of ``side`` ("local" or "remote")."""
+        v = getattr(self, side)[k]
+        if isinstance(v, tuple):
+            if len(v) != n:
+                raise ConfigError(f"gains.{side}.{SIDE_FIELDS[k]}", f"has {len(v)} per-joint values for n = {n} joints")
+            return np.array(v)
+        return np.full(n, v)
+
+    def matrix(self, side: str, k: int, n: int) -> np.ndarray:
+        """Gain ``k`` of ``side`` as an n x n (diagonal) matrix."""
+        return np.diag(self.diagonal(side, k, n))
+
+    def joint(self, j: int) -> "LoopGains":
+        """The scalar gains of joint ``j`` (the j-th diagonal entries)."""
+        pick = [v[j] if isinstance(v, tuple) else v for v in self.local + self.remote]
+        return LoopGains(tuple(pick[:4]), tuple(pick[4:]))
+
+    def vector(self, n: int = 1) -> np.ndarray:
+        """All gains as one vector: local f21..f24 then remote f55..f58, each of n per-joint values
+        (gain-major: [f21_1..f21_n, f22_1, ...])."""
+        return np.concatenate([self.diagonal(side, k, n) for side in ("local", "remote") for k in range(4)])
+
+    @classmethod
+    def from_vector(cls, x, n: int = 1) -> "LoopGains":
+        """Inverse of :meth:`vector`."""
+        x = [float(v) for v in np.asarray(x, dtype=float).ravel()]
+        if len(x) != 8 * n:
+            raise ConfigError("gains", f"needs 8 x {n} values, got {len(x)}")
+        vals = [tuple(x[k * n:(k + 1) * n]) if n > 1 else x[k] for k in range(8)]
+        return cls(tuple(vals[:4]), tuple(vals[4:]))
+
     @classmethod
     def from_preset(cls, preset, n: int = 2) -> "LoopGains":
-        """From a :class:`teleop_drake.gains.GainPreset`; every gain must be scalar times identity."""
+        """From a :class:`teleop_drake.gains.GainPreset`; every gain must be scalar times identity or
+        diagonal (per joint)."""
         sides = {}
         for side in ("local", "remote"):
             values = []
             for field in SIDE_FIELDS:
                 mat = getattr(preset, side).matrix(field, n, prefix=f"gains.{side}")
-                scalar = mat[0, 0]
-                if not np.allclose(mat, scalar * np.eye(n)):
+                if not np.allclose(mat, np.diag(np.diag(mat))):
                     raise ConfigError(f"gains.{side}.{field}",
-                                      "the stability analysis supports scalar-times-identity gains only")
-                values.append(float(scalar))
+                                      "the stability analysis supports scalar or diagonal (per-joint) gains only")
+                diag = np.diag(mat)
+                values.append(float(diag[0]) if np.allclose(diag, diag[0]) else tuple(float(x) for x in diag))
             sides[side] = tuple(values)
         return cls(sides["local"], sides["remote"])
 
     def label(self) -> str:
-        """Compact text form, e.g. (-1, -50, -0.5, -0.01)."""
+        """Compact text form, e.g. (-1, -50, -0.5, -0.01); per-joint gains as [a b]."""
+        def one(x):
+            return "[" + " ".join(f"{v:g}" for v in x) + "]" if isinstance(x, tuple) else f"{x:g}"
+
         def fmt(t):
-            return "(" + ", ".join(f"{x:g}" for x in t) + ")"
+            return "(" + ", ".join(one(x) for x in t) + ")"
         if self.local == self.remote:
             return fmt(self.local)
         return f"local {fmt(self.local)} remote {fmt(self.remote)}"
@@ -83,10 +159,11 @@ def full_dde(gains: LoopGains, theta_l, theta_r, beta_l=None, beta_r=None, n: in
     """Eqs. (38)–(39) linearised at rest: X' = A0 X + A_Tl X(t - T_l) + A_Tr X(t - T_r).
 
     State X = [q_l, z_l, p_l, q_r, z_r, p_r] (blocks of n); theta_i = M_i^-1 and beta_i (default
-    f22 / f56, Remark 1) are scalars or n x n matrices.  Returns (A0, A_Tl, A_Tr).
+    f22 / f56, Remark 1) are scalars or n x n matrices; the gains scalar or diagonal (docs/theory.md §3.1).
+    Returns (A0, A_Tl, A_Tr).
     """
-    f21, f22, f23, f24 = gains.local
-    f55, f56, f57, f58 = gains.remote
+    f21, f22, f23, f24 = (gains.matrix("local", k, n) for k in range(4))
+    f55, f56, f57, f58 = (gains.matrix("remote", k, n) for k in range(4))
     tl = _as_block(theta_l, n, "theta_l")
     tr = _as_block(theta_r, n, "theta_r")
     bl = _as_block(f22 if beta_l is None else beta_l, n, "beta_l")
@@ -104,28 +181,28 @@ def full_dde(gains: LoopGains, theta_l, theta_r, beta_l=None, beta_r=None, n: in
     blk(a0, 0, 2, tl)
     blk(a0, 1, 0, eye)
     blk(a_tr, 1, 3, -eye)
-    blk(a0, 2, 0, (f21 + f23) * eye)
-    blk(a_tr, 2, 3, -f23 * eye)
-    blk(a0, 2, 1, f24 * eye)
+    blk(a0, 2, 0, f21 + f23)
+    blk(a_tr, 2, 3, -f23)
+    blk(a0, 2, 1, f24)
     blk(a0, 2, 2, bl)
     # remote
     blk(a0, 3, 5, tr)
     blk(a0, 4, 3, eye)
     blk(a_tl, 4, 0, -eye)
-    blk(a0, 5, 3, (f55 + f57) * eye)
-    blk(a_tl, 5, 0, -f57 * eye)
-    blk(a0, 5, 4, f58 * eye)
+    blk(a0, 5, 3, f55 + f57)
+    blk(a_tl, 5, 0, -f57)
+    blk(a0, 5, 4, f58)
     blk(a0, 5, 5, br)
     return a0, a_tl, a_tr
 
 
 def structural_zero_vectors(gains: LoopGains, n: int = 1) -> np.ndarray:
     """Columns spanning the equilibrium set of docs/errata.md §6 (the structural zero root, one per joint):
-    q_l = q_r = q0, z_l = -f21/f24 q0, z_r = -f55/f58 q0, p = 0."""
-    f21, _, _, f24 = gains.local
-    f55, _, _, f58 = gains.remote
-    base = np.array([1.0, -f21 / f24, 0.0, 1.0, -f55 / f58, 0.0])
-    return np.kron(base[:, None], np.eye(n))
+    q_l = q_r = q0, z_l = -f24^-1 f21 q0, z_r = -f58^-1 f55 q0, p = 0 (per joint for diagonal gains)."""
+    f21, f24 = gains.diagonal("local", 0, n), gains.diagonal("local", 3, n)
+    f55, f58 = gains.diagonal("remote", 0, n), gains.diagonal("remote", 3, n)
+    eye = np.eye(n)
+    return np.vstack([eye, -np.diag(f21 / f24), 0 * eye, eye, -np.diag(f55 / f58), 0 * eye])
 
 
 # reduced coordinates (docs/theory.md §1)
@@ -141,11 +218,12 @@ def reduced_system(gains: LoopGains, theta_l, theta_r, beta_l, beta_r, tdot_l, t
 
     eta_l = q_r - q_r(t - T_r) (so e_l = d + eta_l), eta_r = q_l - q_l(t - T_l) (e_r = -d + eta_r);
     eta_l' = q_dot_r - (1 - T_r') v_r, eta_r' = q_dot_l - (1 - T_l') v_l.  theta_i and beta_i are scalars
-    or n x n matrices (the matrix case of docs/theory.md §3: the scalar state names are blocks of n).
+    or n x n matrices (the matrix case of docs/theory.md §3: the scalar state names are blocks of n), the
+    gains scalar or diagonal (docs/theory.md §3.1: s_l = F21 q_l + F24 z_l still removes the zero mode).
     Returns (F, G_l, G_r), F of shape (7n, 9n).
     """
-    f21, _, f23, f24 = gains.local
-    f55, _, f57, f58 = gains.remote
+    f21, _, f23, f24 = (gains.matrix("local", k, n) for k in range(4))
+    f55, _, f57, f58 = (gains.matrix("remote", k, n) for k in range(4))
     tl = _as_block(theta_l, n, "theta_l")
     tr = _as_block(theta_r, n, "theta_r")
     bl = _as_block(beta_l, n, "beta_l")
@@ -161,19 +239,19 @@ def reduced_system(gains: LoopGains, theta_l, theta_r, beta_l, beta_r, tdot_l, t
 
     blk("d", "p_l", tl)
     blk("d", "p_r", -tr)
-    blk("s_l", "p_l", f21 * tl)
-    blk("s_l", "d", f24 * eye)
-    blk("s_l", "eta_l", f24 * eye)
-    blk("s_r", "p_r", f55 * tr)
-    blk("s_r", "d", -f58 * eye)
-    blk("s_r", "eta_r", f58 * eye)
+    blk("s_l", "p_l", f21 @ tl)
+    blk("s_l", "d", f24)
+    blk("s_l", "eta_l", f24)
+    blk("s_r", "p_r", f55 @ tr)
+    blk("s_r", "d", -f58)
+    blk("s_r", "eta_r", f58)
     blk("p_l", "s_l", eye)
-    blk("p_l", "d", f23 * eye)
-    blk("p_l", "eta_l", f23 * eye)
+    blk("p_l", "d", f23)
+    blk("p_l", "eta_l", f23)
     blk("p_l", "p_l", bl)
     blk("p_r", "s_r", eye)
-    blk("p_r", "d", -f57 * eye)
-    blk("p_r", "eta_r", f57 * eye)
+    blk("p_r", "d", -f57)
+    blk("p_r", "eta_r", f57)
     blk("p_r", "p_r", br)
     blk("eta_l", "p_r", tr)
     blk("eta_l", "v_r", -(1 - tdot_r) * eye)

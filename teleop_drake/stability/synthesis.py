@@ -61,7 +61,8 @@ class Candidate:
 
     def as_dict(self) -> dict:
         """JSON-ready dictionary of the result."""
-        return {"gains": {"local": list(self.gains.local), "remote": list(self.gains.remote)},
+        return {"gains": {"local": [list(v) if isinstance(v, tuple) else v for v in self.gains.local],
+                          "remote": [list(v) if isinstance(v, tuple) else v for v in self.gains.remote]},
                 "label": self.gains.label(), "strength": self.strength, "margin": self.margin,
                 "abscissa_at_bounds": self.abscissa, "spectrum_grid_max_abscissa": self.spectrum_grid_max,
                 "frozen": self.frozen, "global": self.global_, "simulation": self.simulation}
@@ -90,22 +91,75 @@ def candidate_grid(grid: dict | None = None) -> list:
                                                                  grid["coupling"], grid["integral"])]
 
 
+GAIN_STRUCTURES = ("scalar", "diagonal")
+
+
+def matrix_abscissa(gains: LoopGains, T_l: float, T_r: float, uncertain: bool = False, unc=None, N: int = 32,
+                    arm_q2=(0.0, 0.5 * math.pi, math.pi)) -> float:
+    """Spectral abscissa (worst case) of the 2-joint linearised loop (:func:`.model.full_dde`, n = 2) for
+    scalar or diagonal gains at constant delays (docs/theory.md §3.1, §6): theta_l, theta_r each over the
+    diagonal corners {a I, b I, diag(a, b), diag(b, a)} of the inverse-inertia range (with scalar gains this
+    contains the per-joint corners of :func:`.spectrum.vertex_spectra`) and, at equal theta, the arm's
+    M(q)^-1 at q2 in ``arm_q2`` (full matrices, the equilibria of the built-in arm); beta = f22 x (the
+    relative mass ratio ends) -+ delta_C theta_max when ``uncertain`` (the scalar-beta reading of
+    docs/theory.md §5.1, a spectrum sample, not a proof).  Structural zeros set aside."""
+    from teleop_drake.arm import ArmConfig, make_arm_plant
+    from teleop_drake.nominal import NominalModel
+
+    from .spectrum import loop_spectrum
+
+    unc = unc or default_uncertainty()
+    a, b = unc.theta_range(uncertain)
+    corners = [a * np.eye(2), b * np.eye(2), np.diag([a, b]), np.diag([b, a])]
+    pairs = [(x, y) for x in corners for y in corners]
+    if arm_q2:
+        nominal = NominalModel(make_arm_plant(ArmConfig()))
+        for q2 in arm_q2:
+            th = np.linalg.inv(nominal.mass_matrix(np.array([0.0, q2])))
+            pairs.append((th, th))
+    if uncertain:
+        lo_r, hi_r = unc.ratio
+        c_term = unc.delta_C * unc.theta_uncertain[1] * np.eye(2)
+        betas = {side: [gains.matrix(side, 1, 2) * r + sgn * c_term for r in (lo_r, hi_r) for sgn in (-1, 1)]
+                 for side in ("local", "remote")}
+    else:
+        betas = {side: [gains.matrix(side, 1, 2)] for side in ("local", "remote")}
+    worst = -math.inf
+    for tl, tr in pairs:
+        for bl in betas["local"]:
+            for br in betas["remote"]:
+                worst = max(worst, loop_spectrum(gains, T_l, T_r, tl, tr, bl, br, n=2, N=N).abscissa)
+    return float(worst)
+
+
+def abscissa_at(gains: LoopGains, T_l: float, T_r: float, uncertain: bool, unc=None) -> float:
+    """The worst spectral abscissa used for ranking: :func:`.spectrum.vertex_spectra` for scalar gains,
+    :func:`matrix_abscissa` for diagonal gains."""
+    if gains.is_scalar:
+        return vertex_spectra(gains, T_l, T_r, uncertain, unc=unc).abscissa
+    return matrix_abscissa(gains, T_l, T_r, uncertain, unc=unc)
+
+
 def confirm_spectrum(gains: LoopGains, delays: DelayBounds, uncertain: bool, n_grid: int = 3, unc=None) -> float:
     """Max spectral abscissa (every vertex) over an n_grid x n_grid grid of constant (T_l, T_r) in
-    [0, h_l] x [0, h_r]; negative means confirmed."""
+    [0, h_l] x [0, h_r]; negative means confirmed (:func:`abscissa_at`)."""
     worst = -math.inf
     for tl in np.linspace(0.0, delays.h_l, n_grid):
         for tr in np.linspace(0.0, delays.h_r, n_grid):
-            worst = max(worst, vertex_spectra(gains, float(tl), float(tr), uncertain, unc=unc).abscissa)
+            worst = max(worst, abscissa_at(gains, float(tl), float(tr), uncertain, unc=unc))
     return worst
 
 
 def gains_preset(gains: LoopGains, name: str, description: str, certificate: str, system: str = ""):
-    """A :class:`teleop_drake.gains.GainPreset` of scalar gains; ``system``: its mass-box metadata."""
+    """A :class:`teleop_drake.gains.GainPreset` of scalar or per-joint (diagonal) gains; ``system``: its
+    mass-box metadata."""
     from teleop_drake.gains import GainPreset, SideGains
 
+    def one(v):
+        return list(v) if isinstance(v, tuple) else [v]
+
     def side(t):
-        return SideGains(position=[t[0]], damping=[t[1]], coupling=[t[2]], integral=[t[3]])
+        return SideGains(position=one(t[0]), damping=one(t[1]), coupling=one(t[2]), integral=one(t[3]))
 
     return GainPreset(name=name, description=description, local=side(gains.local), remote=side(gains.remote),
                       certificate=certificate, system=system)
@@ -272,10 +326,16 @@ def save_synthesis(result: SynthesisResult, preset_name: str, out_dir: str):
     return preset_path, json_path
 
 
-def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc):
-    """The Jensen global certificate's LK problem (nominal or norm-bounded uncertain; docs/theory.md §3, §5.2)."""
-    from .certificate import NormBounded, teleop_problem, theta_pairs
+def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc, structure: str = "scalar",
+                    n_poly: int | None = None):
+    """The Jensen global certificate's LK problem (nominal or norm-bounded uncertain; docs/theory.md §3, §5.2);
+    ``structure`` "diagonal": full decision matrices and independent theta_l, theta_r (docs/theory.md §3.1)."""
+    from .certificate import NormBounded, diagonal_global_problem, teleop_problem, theta_pairs
 
+    if structure == "diagonal":
+        from .certificate import N_POLY_DIAGONAL
+
+        return diagonal_global_problem(gains, delays, uncertain, unc, n_poly=n_poly or N_POLY_DIAGONAL)
     th_min, th_max = unc.theta_range(uncertain)
     matrix = unc.n == 2
     nb = None
@@ -286,37 +346,41 @@ def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc)
                           n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb)
 
 
-def _as_vector(g: LoopGains):
-    return np.array(list(g.local) + list(g.remote), dtype=float)
-
-
-def _from_vector(x) -> LoopGains:
-    return LoopGains(tuple(float(v) for v in x[:4]), tuple(float(v) for v in x[4:]))
-
-
 def refine_alternating(start: LoopGains, delays: DelayBounds | None = None, uncertain: bool = False, unc=None,
-                       iterations: int = 6, box: float = 3.0, log=None):
+                       iterations: int = 6, box: float = 3.0, log=None, structure: str = "scalar",
+                       n_poly: int | None = None):
     """Synthesis beyond the grid (docs/theory.md §7): asymmetric local/remote gains by alternating convex
     steps started from ``start`` (e.g. the grid's best), for the Jensen global certificate.
 
+    ``structure`` "scalar": the eight scalar gains; "diagonal" (n = 2): the 2 x 8 per-joint, per-side
+    gains with the diagonal-gain certificate of docs/theory.md §3.1 (full decision matrices; ``n_poly``
+    its polygon, default ``certificate.N_POLY_DIAGONAL``).
     Step A: gains fixed, (P, S, R) by :func:`.lmi.solve_lk` (re-verified in double precision).
-    Step B: P fixed, the LMIs are affine in the eight gains: :func:`.lmi.gain_step` maximises the same
+    Step B: P fixed, the LMIs are affine in the gains: :func:`.lmi.gain_step` maximises the same
     margin t over gains, S, R within the box [box g0, g0 / box] (signs kept).  Each step's answer is
     feasible for the next, so t does not decrease (up to the solver's accuracy; the first certificate's
     coordinate scaling is kept, since t depends on it).  Returns a list of (LoopGains, certified margin)
     per certified iterate, in iteration order."""
     from .lmi import gain_step, solve_lk
 
+    if structure not in GAIN_STRUCTURES:
+        raise ConfigError("gain_structure", f"must be one of {', '.join(GAIN_STRUCTURES)}, got {structure!r}")
     delays = delays or DelayBounds()
     unc = unc or default_uncertainty()
+    if structure == "diagonal" and unc.n != 2:
+        raise ConfigError("gain_structure", "diagonal gain synthesis is implemented for n = 2 joints")
+    if structure == "scalar" and not start.is_scalar:
+        raise ConfigError("gain_structure", "scalar refinement needs scalar start gains")
     say = log or (lambda *_: None)
-    x0 = _as_vector(start)
+    nj = 2 if structure == "diagonal" else 1
+    x0 = start.vector(nj)
+    ng = len(x0)
     bounds = [(min(box * v, v / box), max(box * v, v / box)) for v in x0]
     g = start
     history = []
     scale0 = None
     for it in range(iterations):
-        prob = _global_problem(g, delays, uncertain, unc)
+        prob = _global_problem(g, delays, uncertain, unc, structure, n_poly)
         if scale0 is not None:  # the margin t depends on the coordinates: keep the first certificate's
             prob.scalings = [scale0] + [sc for sc in prob.scalings if not np.array_equal(sc, scale0)]
         res = solve_lk(prob)
@@ -326,20 +390,20 @@ def refine_alternating(start: LoopGains, delays: DelayBounds | None = None, unce
             say(f"iteration {it}: {g.label()} not certified ({res.verdict}); stop")
             break
         history.append((g, res.margin))
-        say(f"iteration {it}: {g.label()} certified, margin {res.margin:.4g}")
-        x = _as_vector(g)
+        say(f"iteration {it}: {g.label()} certified, margin {res.margin:.4g} ({res.seconds:.0f} s)")
+        x = g.vector(nj)
         base = [v.F for v in prob.vertices]
         Fk = []
-        for k in range(8):
+        for k in range(ng):  # F is affine in each gain: one difference per gain is exact
             xe = x.copy()
             xe[k] += 1.0 if abs(x[k]) < 1 else 0.1 * abs(x[k])
             step = xe[k] - x[k]
-            pk = _global_problem(_from_vector(xe), delays, uncertain, unc)
+            pk = _global_problem(LoopGains.from_vector(xe, nj), delays, uncertain, unc, structure, n_poly)
             Fk.append([(vk.F - b0) / step for vk, b0 in zip(pk.vertices, base)])
         maps = []
         for j, b0 in enumerate(base):
-            F_ks = [Fk[k][j] for k in range(8)]
-            maps.append((b0 - sum(x[k] * F_ks[k] for k in range(8)), F_ks))
+            F_ks = [Fk[k][j] for k in range(ng)]
+            maps.append((b0 - sum(x[k] * F_ks[k] for k in range(ng)), F_ks))
         t_b, x_new = gain_step(prob, res.scale, {"P": res.P}, maps, bounds)
         if x_new is None:
             say(f"iteration {it}: gain step failed; stop")
@@ -347,11 +411,12 @@ def refine_alternating(start: LoopGains, delays: DelayBounds | None = None, unce
         say(f"iteration {it}: gain step margin {t_b:.4g}")
         if np.allclose(x_new, x, rtol=1e-4, atol=1e-9):
             break
-        g = _from_vector(x_new)
+        g = LoopGains.from_vector(x_new, nj)
     return history
 
 
-def refine_best(result: SynthesisResult, iterations: int = 6, simulate_duration: float = 60.0, unc=None, log=None):
+def refine_best(result: SynthesisResult, iterations: int = 6, simulate_duration: float = 60.0, unc=None, log=None,
+                structure: str = "scalar"):
     """Refine the grid's best set (global strength) by :func:`refine_alternating` and confirm the result
     like the grid's sets (spectrum grid, scenario-2 run).  Returns a Candidate or None; it is also put
     first in ``result.ranked`` when it is confirmed and its margin beats the grid's best."""
@@ -359,13 +424,14 @@ def refine_best(result: SynthesisResult, iterations: int = 6, simulate_duration:
     if best is None or best.strength not in ("global", "global-scalar"):
         return None
     unc = unc or default_uncertainty()
-    hist = refine_alternating(best.gains, result.delays, result.uncertain, unc, iterations=iterations, log=log)
+    hist = refine_alternating(best.gains, result.delays, result.uncertain, unc, iterations=iterations, log=log,
+                              structure=structure)
     if not hist:
         return None
     g, margin = max(hist, key=lambda h: h[1])
     if g == best.gains:
         return None
-    c = Candidate(g, vertex_spectra(g, result.delays.h_l, result.delays.h_r, result.uncertain, unc=unc).abscissa,
+    c = Candidate(g, abscissa_at(g, result.delays.h_l, result.delays.h_r, result.uncertain, unc=unc),
                   strength=best.strength, margin=margin)
     c.spectrum_grid_max = confirm_spectrum(g, result.delays, result.uncertain, unc=unc)
     if simulate_duration > 0 and unc.n == 2:

@@ -134,3 +134,115 @@ def test_three_link_arm_frozen_verdict_agrees_with_spectrum():
     assert vertex_spectra(g, 0.8, 0.79, unc=unc).abscissa < 0
     with pytest.raises(ValueError, match="strength"):
         certify(g, "global", unc=unc)
+
+
+# --- diagonal (per-joint) gains: docs/theory.md §3.1 -----------------------------------------------
+
+DIAG = LoopGains((-3.0, (-200.0, -150.0), -0.05, (-0.3, -0.2)), ((-2.0, -4.0), -200.0, (-0.05, -0.1), -0.3))
+
+
+def _random_theta(rng, a, b):
+    """A random symmetric matrix with eigenvalues in [a, b] and a random eigenbasis."""
+    phi = rng.uniform(0, np.pi)
+    R = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    return R @ np.diag(rng.uniform(a, b, 2)) @ R.T
+
+
+def test_diagonal_reduced_coordinates_match_full_model():
+    """docs/theory.md §3.1: with diagonal gains and non-commuting 2x2 theta, beta, zeta' = F xi reproduces the
+    derivatives of the full loop (38)-(39), and the per-joint equilibrium set is the kernel of the full DDE
+    at s = 0 and maps to w = 0."""
+    from teleop_drake.stability.model import full_dde, structural_zero_vectors
+    from teleop_drake.stability.spectrum import loop_spectrum
+
+    rng = np.random.default_rng(5)
+    n = 2
+    tl, tr = _random_theta(rng, 40, 900), _random_theta(rng, 40, 900)
+    bl, br = rng.normal(size=(2, 2)) - 150 * np.eye(2), rng.normal(size=(2, 2)) - 200 * np.eye(2)
+    F, gl, gr = reduced_system(DIAG, tl, tr, bl, br, 0.0, 0.0, n=n)
+    f21, f22, f23, f24 = (DIAG.matrix("local", k, n) for k in range(4))
+    f55, f56, f57, f58 = (DIAG.matrix("remote", k, n) for k in range(4))
+    q_l, q_r, z_l, z_r, p_l, p_r, qrd, qld, vl, vr = rng.normal(size=(10, n))
+    e_l, e_r = q_l - qrd, q_r - qld
+    d, s_l, s_r = q_l - q_r, f21 @ q_l + f24 @ z_l, f55 @ q_r + f58 @ z_r
+    xi = np.concatenate([d, s_l, s_r, p_l, p_r, q_r - qrd, q_l - qld, vl, vr])
+    ql_dot, qr_dot = tl @ p_l, tr @ p_r
+    pl_dot = f21 @ q_l + f23 @ e_l + f24 @ z_l + bl @ p_l
+    pr_dot = f55 @ q_r + f57 @ e_r + f58 @ z_r + br @ p_r
+    expect = np.concatenate([ql_dot - qr_dot, f21 @ ql_dot + f24 @ e_l, f55 @ qr_dot + f58 @ e_r, pl_dot, pr_dot,
+                             qr_dot - vr, ql_dot - vl])
+    assert np.allclose(F @ xi, expect, rtol=1e-12, atol=1e-9)
+    # the same derivatives from full_dde (x = [q_l, z_l, p_l, q_r, z_r, p_r], constant delays)
+    a0, a_tl, a_tr = full_dde(DIAG, tl, tr, bl, br, n=n)
+    X, Xl, Xr = (np.concatenate([q_l, z_l, p_l, q_r, z_r, p_r]), np.concatenate([qld, 0 * z_l, 0 * p_l, 0 * q_r, 0 * z_r, 0 * p_r]),
+                 np.concatenate([0 * q_l, 0 * z_l, 0 * p_l, qrd, 0 * z_r, 0 * p_r]))
+    Xdot = a0 @ X + a_tl @ Xl + a_tr @ Xr
+    assert np.allclose(Xdot[4:6], pl_dot)
+    assert np.allclose(Xdot[10:12], pr_dot)
+    # equilibria: kernel of the full DDE at s = 0, one per joint, mapped to d = s_l = s_r = 0
+    Z = structural_zero_vectors(DIAG, n)
+    assert np.abs((a0 + a_tl + a_tr) @ Z).max() < 1e-12
+    w = np.vstack([Z[0:2] - Z[6:8], f21 @ Z[0:2] + f24 @ Z[2:4], f55 @ Z[6:8] + f58 @ Z[8:10]])
+    assert np.abs(w).max() < 1e-12
+    sp = loop_spectrum(DIAG, 0.3, 0.2, tl, tr, bl, br, n=n)
+    assert sp.nullity0 == 2
+    assert len(sp.structural) == 2
+
+
+def _small_unc():
+    import dataclasses
+
+    # a narrow inverse-inertia range keeps a coarse polygon (n_poly = 4) positive definite and the test fast
+    return dataclasses.replace(default_uncertainty(), theta_nominal=(300.0, 600.0), theta_uncertain=(280.0, 650.0))
+
+
+def test_diagonal_certificate_holds_at_random_non_commuting_pairs():
+    """docs/theory.md §3.1: the certificate found on the mirror-halved vertex set V x V is re-checked in double
+    precision at the mirror images and at random non-commuting pairs aI <= theta_l, theta_r <= bI."""
+    from teleop_drake.stability.certificate import diagonal_global_problem, teleop_problem
+    from teleop_drake.stability.lmi import _compile, _scale_problem, solve_lk, verify
+
+    unc = _small_unc()
+    delays = DelayBounds()
+    prob = diagonal_global_problem(DIAG, delays, False, unc, n_poly=4)
+    assert len(prob.vertices) == 4 * ((4 + 2) ** 2 + 4) // 2
+    res = solve_lk(prob)
+    assert res.verdict == CERTIFIED
+    rng = np.random.default_rng(11)
+    a, b = unc.theta_range(False)
+    J = np.diag([1.0, -1.0])
+    pairs = [(_random_theta(rng, a, b), _random_theta(rng, a, b)) for _ in range(12)]
+    pairs += [(J @ x @ J, J @ y @ J) for x, y in pairs[:3]]
+    check = teleop_problem(DIAG, delays, pairs, [DIAG.matrix("local", 1, 2)], [DIAG.matrix("remote", 1, 2)], n=2,
+                           full=True)
+    comp = _compile(check, *_scale_problem(check, res.scale))
+    ok, worst, _ = verify(comp, res.values)
+    assert ok
+    assert worst < -1e-11
+
+
+def test_scalar_gains_same_verdict_through_the_diagonal_route():
+    """docs/theory.md §3.1: for scalar gains the full-matrix route (independent theta_l, theta_r) agrees with
+    the Kronecker route of §3 (common rotation, P (x) I_2): certified for a damped set, not for Table II."""
+    from teleop_drake.stability.certificate import diagonal_global_problem, teleop_problem
+    from teleop_drake.stability.lmi import solve_lk
+
+    unc = _small_unc()
+    a, b = unc.theta_range(False)
+    for gains, expect in ((LoopGains.symmetric(-3, -200, -0.05, -0.3), True), (PAPER, False)):
+        kron = solve_lk(teleop_problem(gains, DelayBounds(), theta_pairs(a, b, True, 16), [gains.local[1]],
+                                       [gains.remote[1]], n=2))
+        full = solve_lk(diagonal_global_problem(gains, DelayBounds(), False, unc, n_poly=4))
+        assert kron.certified == expect
+        assert full.certified == expect
+
+
+def test_diagonal_gains_strength_dispatch():
+    with pytest.raises(ValueError, match="strength"):
+        certify(DIAG, "frozen")
+    with pytest.raises(ValueError, match="uncertainty"):
+        certify(DIAG, "global", uncertain=True, uncertainty="scalar-beta")
+    res = certify(DIAG, "global-scalar")  # the per-joint scalar analyses, each joint with its own gains
+    per_joint = [certify(DIAG.joint(j), "global-scalar") for j in range(2)]
+    assert res.certified == all(r.certified for r in per_joint)
+    assert "per-joint" in res.detail

@@ -2,6 +2,7 @@
 
 import os
 
+import numpy as np
 import pytest
 
 from teleop_drake.gains import load_gains
@@ -52,3 +53,27 @@ def test_alternating_refinement_never_lowers_the_margin():
     assert margins[-1] > margins[0]
     best = max(hist, key=lambda h: h[1])[0]
     assert best.local != best.remote
+
+
+def test_loop_gains_diagonal_presets_and_refusals():
+    """docs/theory.md §3.1: per-joint gains from a preset (diagonal lists), equal entries stored as scalars,
+    full matrices and mixed lengths refused with the field named."""
+    from teleop_drake.gains import GainPreset, SideGains
+    from teleop_drake.stability.synthesis import gains_preset
+
+    side = SideGains(position=[-3.0], damping=[-200.0, -150.0], coupling=[-0.05, -0.05], integral=[-0.3])
+    g = LoopGains.from_preset(GainPreset(local=side, remote=side), 2)
+    assert g.local == (-3.0, (-200.0, -150.0), -0.05, -0.3)
+    assert not g.is_scalar
+    assert g.n_joints == 2
+    assert np.allclose(g.matrix("local", 1, 2), np.diag([-200.0, -150.0]))
+    assert g.joint(1).local == (-3.0, -150.0, -0.05, -0.3)
+    assert LoopGains.from_vector(g.vector(2), 2) == g
+    assert LoopGains.from_preset(gains_preset(g, "x", "", ""), 2) == g  # round trip through a preset
+    full = SideGains(position=[-3.0], damping=[-200.0, 1.0, 1.0, -150.0], coupling=[-0.05], integral=[-0.3])
+    with pytest.raises(ValueError, match="gains.local.damping"):
+        LoopGains.from_preset(GainPreset(local=full, remote=side), 2)
+    with pytest.raises(ValueError, match="same length"):
+        LoopGains((-3.0, (-200.0, -150.0), -0.05, -0.3), (-3.0, (-2.0, -1.0, -4.0), -0.05, -0.3))
+    with pytest.raises(ValueError, match="gains.remote.integral"):
+        LoopGains((-3.0, -200.0, -0.05, -0.3), (-3.0, -200.0, -0.05, (0.0, -0.3)))
