@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses as dc
 import itertools
 import math
+import os
 import time
 
 import numpy as np
@@ -232,6 +233,22 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
                      scalings=scalings, name=name, functional=fn, constant=constant)
 
 
+def solve_many(problems: list) -> list:
+    """:func:`.lmi.solve_lk` for independent problems (e.g. the frozen certificate's cells, docs/theory.md §4)
+    on up to ``os.cpu_count()`` threads (Clarabel releases the GIL), BLAS single-threaded; results in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ._blas import single_thread_blas
+    from .lmi import _solve_lk
+
+    workers = min(len(problems), os.cpu_count() or 1)
+    with single_thread_blas():
+        if workers <= 1:
+            return [_solve_lk(p) for p in problems]
+        with ThreadPoolExecutor(workers) as ex:
+            return list(ex.map(_solve_lk, problems))
+
+
 @dc.dataclass
 class CertificateResult:
     """Verdict of one strength of the certificate, with margin and the per-cell detail."""
@@ -342,38 +359,44 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         if res.certified and nb is not None:
             out.sublevel = velocity_sublevel(res, gains, unc, n)
         return out
-    # frozen inertia: log-spaced cells, split failing cells
+    # frozen inertia: log-spaced cells, split failing cells; the cells of one round are independent LMI
+    # problems, solved on parallel threads (:func:`solve_many`)
     kappa = (1 + unc.mass_fraction) / (1 - unc.mass_fraction) if uncertain else 1.0
     edges = np.geomspace(th_min, th_max, cells + 1)
     todo = [(edges[k], edges[k + 1], 0) for k in range(cells)]
     done, n_lmis, worst = [], 0, math.inf
     verdict = CERTIFIED
-    while todo:
-        a, b, depth = todo.pop(0)
+    failed = None
+
+    def cell_problem(a, b):
         if kappa == 1.0:
             pairs = [(a, a), (b, b)]
         else:
             pairs = list(itertools.product((a, b), (max(a / kappa, th_min), min(b * kappa, th_max))))
-        res = solve_lk(teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen",
-                                     functional=functional, constant=constant, nb=nb))
-        n_lmis += res.n_lmis
-        if res.certified:
-            done.append(((a, b), res.verdict, res.margin))
-            worst = min(worst, res.margin)
-            continue
-        if depth < max_depth:
-            mid = math.sqrt(a * b)
-            todo[:0] = [(a, mid, depth + 1), (mid, b, depth + 1)]
-            continue
-        done.append(((a, b), res.verdict, res.margin))
-        verdict = INCONCLUSIVE if res.verdict == INCONCLUSIVE and verdict != NOT_FOUND else NOT_FOUND
-        break
+        return teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen", functional=functional,
+                              constant=constant, nb=nb)
+
+    while todo and failed is None:
+        batch, todo = todo, []
+        results = solve_many([cell_problem(a, b) for a, b, _ in batch])
+        for (a, b, depth), res in zip(batch, results):
+            n_lmis += res.n_lmis
+            if res.certified:
+                done.append(((a, b), res.verdict, res.margin))
+                worst = min(worst, res.margin)
+            elif depth < max_depth:
+                mid = math.sqrt(a * b)
+                todo += [(a, mid, depth + 1), (mid, b, depth + 1)]
+            elif failed is None:
+                failed = ((a, b), res.verdict, res.margin)
+                done.append(failed)
+                verdict = INCONCLUSIVE if res.verdict == INCONCLUSIVE else NOT_FOUND
     done.sort(key=lambda c: c[0][0])
     if verdict == CERTIFIED:
         detail = (f"{len(done)} theta cells (theta_l = theta_r{' up to kappa = %.3g' % kappa if kappa != 1 else ''}), "
                   f"per-joint; worst cell margin {worst:.3g}")
     else:
-        bad = done[-1]
+        bad = failed
         detail = f"cell theta in [{bad[0][0]:.4g}, {bad[0][1]:.4g}]: {bad[1]} (after {max_depth} splits)"
     return CertificateResult("frozen", verdict, uncertain, delays, worst if verdict == CERTIFIED else float("nan"),
                              time.perf_counter() - start, n_lmis, done, detail)

@@ -171,7 +171,8 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
     lead's :func:`teleop_drake.simulate.simulate`; true masses drawn within +-10 % when ``uncertain``.
 
     Returns the run's metrics (``diverged``, ``verdict``, final errors) plus ``confirmed``: not
-    diverged and the final speed below 1e-2 rad/s (the integral mode may still be closing e).
+    diverged and the final speed below 1e-2 rad/s (the integral mode may still be closing e), and
+    ``settle_time`` (:func:`settle_time`, |q_l - q_r| below ``SETTLE_TOL`` rad from then on).
     """
     from teleop_drake.config import load_config
     from teleop_drake.simulate import simulate
@@ -193,7 +194,23 @@ def confirm_by_simulation(gains: LoopGains, uncertain: bool, duration: float = 6
     out.update(duration=float(duration), seed=int(seed), uncertain=bool(uncertain),
                wall_time=float(m.get("wall_time", float("nan"))))
     out["confirmed"] = (not m["diverged"]) and m["final_speed_max"] < 1e-2
+    out["settle_time"] = settle_time(result.t, result.q_l - result.q_r, SETTLE_TOL)
+    out["settle_tol_rad"] = SETTLE_TOL
     return out
+
+
+SETTLE_TOL = 0.01
+
+
+def settle_time(t, err, tol: float = SETTLE_TOL) -> float:
+    """The scenario-2 convergence time (docs/theory.md §7): the first time after which every joint's
+    |q_l - q_r| stays below ``tol`` rad until the end of the run; nan if it never does."""
+    t = np.asarray(t, dtype=float)
+    bad = np.flatnonzero(np.max(np.abs(np.atleast_2d(np.asarray(err, dtype=float)).reshape(len(t), -1)), axis=1) >= tol)
+    if len(bad) == 0:
+        return float(t[0]) if len(t) else float("nan")
+    k = bad[-1] + 1
+    return float(t[k]) if k < len(t) else float("nan")
 
 
 @dc.dataclass

@@ -77,3 +77,36 @@ def test_loop_gains_diagonal_presets_and_refusals():
         LoopGains((-3.0, (-200.0, -150.0), -0.05, -0.3), (-3.0, (-2.0, -1.0, -4.0), -0.05, -0.3))
     with pytest.raises(ValueError, match="gains.remote.integral"):
         LoopGains((-3.0, -200.0, -0.05, -0.3), (-3.0, -200.0, -0.05, (0.0, -0.3)))
+
+
+def test_diagonal_refinement_never_lowers_the_margin():
+    """docs/theory.md §7: the alternating iteration over the 2 x 8 per-joint, per-side gains (diagonal-gain
+    certificate of docs/theory.md §3.1, here on a narrow inertia range and a coarse polygon to stay fast) keeps
+    the re-verified margin non-decreasing and leaves the scalar gains (the joints' gains differ)."""
+    import dataclasses
+
+    from teleop_drake.stability.synthesis import refine_alternating
+    from teleop_drake.stability.uncertainty import default_uncertainty
+
+    unc = dataclasses.replace(default_uncertainty(), theta_nominal=(300.0, 600.0))
+    start = LoopGains.symmetric(-3, -200, -0.1, -0.3)
+    hist = refine_alternating(start, unc=unc, iterations=2, structure="diagonal", n_poly=4)
+    margins = [m for _, m in hist]
+    assert len(margins) >= 2
+    assert all(b >= a * (1 - 1e-6) for a, b in zip(margins, margins[1:]))
+    assert margins[-1] > margins[0]
+    best = max(hist, key=lambda h: h[1])[0]
+    assert not best.is_scalar
+    with pytest.raises(ValueError, match="gain_structure"):
+        refine_alternating(start, unc=unc, iterations=1, structure="full")
+
+
+def test_cli_gain_structure_bad_value_is_one_line(capsys, tmp_path):
+    from teleop_drake.cli import main
+
+    rc = main(["stability", "synthesize", "--refine", "1", "--gain-structure", "full", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--gain-structure" in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # refused before anything is written
