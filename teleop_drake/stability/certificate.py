@@ -144,7 +144,8 @@ def _sqrt_psd(t):
 
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
                    n: int = 1, name: str = "", functional="jensen", constant: bool = False,
-                   nb: NormBounded | None = None, full: bool | None = None) -> LKProblem:
+                   nb: NormBounded | None = None, full: bool | None = None,
+                   split_diagonal: bool = True) -> LKProblem:
     """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
     Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
@@ -157,9 +158,42 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     xi0 gains u_l, u_r, w_l, w_r, p_i' gets f22 u_i + w_i, and S-procedure multipliers.
     ``full`` (default: the gains are not all scalar): full decision matrices on the n-dim blocks
     (block = 1) instead of P (x) I_n, invariant under the common reflection (docs/theory.md §3.1).
+    ``split_diagonal`` (Kronecker case, n > 1): a pair of diagonal theta (with scalar beta) decouples into
+    per-joint scalar LMIs (exact: Phi is then a permuted direct sum of the joints' Phi), which go into a
+    block-1 companion problem (``LKProblem.small``, duplicates dropped) instead of one LMI of size 9n.
     """
     if full is None:
         full = not gains.is_scalar and n > 1
+    if split_diagonal and not full and n > 1:
+        def is_diag(x):
+            x = np.atleast_2d(np.asarray(x, dtype=float))
+            return x.shape == (n, n) and np.array_equal(x, np.diag(np.diag(x)))
+
+        def is_scalar_eye(x):
+            x = np.atleast_2d(np.asarray(x, dtype=float))
+            return x.size == 1 or np.array_equal(x, x[0, 0] * np.eye(x.shape[0]))
+
+        scalar_beta = all(is_scalar_eye(x) for x in list(beta_l_range) + list(beta_r_range))
+        diag = [p for p in theta_pairs_list if scalar_beta and is_diag(p[0]) and is_diag(p[1])]
+        rest = [p for p in theta_pairs_list if not any(p is q for q in diag)]
+        if diag and rest:
+            per_joint = []
+            for tl, tr in diag:
+                for j in range(n):
+                    pair = (float(np.asarray(tl)[j, j]), float(np.asarray(tr)[j, j]))
+                    if pair not in per_joint:
+                        per_joint.append(pair)
+
+            def scalar(b):
+                return [float(np.atleast_2d(np.asarray(x, dtype=float))[0, 0]) for x in b]
+
+            small = teleop_problem(gains, delays, per_joint, scalar(beta_l_range), scalar(beta_r_range), n=1,
+                                   name=name, functional=functional, constant=constant, nb=nb, full=False,
+                                   split_diagonal=False)
+            main = teleop_problem(gains, delays, rest, beta_l_range, beta_r_range, n=n, name=name,
+                                  functional=functional, constant=constant, nb=nb, full=False, split_diagonal=False)
+            main.small = small
+            return main
     fn = parse_functional(functional)
     two = fn.kind != "jensen" and not constant
     extra_range = 4 if two else 0

@@ -148,7 +148,10 @@ class LKProblem:
     :class:`Functional`; ``constant``: the delays are constant, T_k = h_k (one window);
     ``joint_pattern`` k > 1 (with block = 1, state blocks of k joints): every decision matrix is restricted
     to the entries (a, c) with a = c mod k, i.e. invariant under the per-joint sign change
-    I (x) diag(1, -1) (the common reflection of docs/theory.md §3.1, which lets half the vertices go).
+    I (x) diag(1, -1) (the common reflection of docs/theory.md §3.1, which lets half the vertices go);
+    ``small``: a companion problem with block = 1 whose vertex LMIs use the same decision matrices
+    unexpanded (P_small instead of P_small (x) I_block): the per-joint LMIs into which a vertex with
+    diagonal parameters decouples in the Kronecker case (docs/theory.md §3), solved together with these.
     """
 
     E: np.ndarray
@@ -160,6 +163,7 @@ class LKProblem:
     functional: object = "jensen"
     constant: bool = False
     joint_pattern: int = 0
+    small: "LKProblem | None" = None
 
     def __post_init__(self):
         self.functional = parse_functional(self.functional)
@@ -267,6 +271,7 @@ class _Term:
     R: np.ndarray
     coef: float = 1.0
     he: bool = False
+    block: int | None = None  # overrides the variable's block (LMIs of LKProblem.small: V itself)
 
 
 @dc.dataclass
@@ -447,7 +452,9 @@ def _stack_blocks(maps, b):
 
 def _term_block(term, variables, psd_small):
     """Block size used by a term: small PSD constraints act on unexpanded variables."""
-    return 1 if psd_small else variables[term.var].block
+    if psd_small:
+        return 1
+    return variables[term.var].block if term.block is None else term.block
 
 
 def _eval_terms(terms, values, variables, psd_small=False):
@@ -534,7 +541,7 @@ def _solve_direct(comp: _Compiled, solver_opts):
         A = np.zeros((nsv, nvar))
         for t in terms:
             v = comp.variables[t.var]
-            b = 1 if psd_small else v.block
+            b = _term_block(t, comp.variables, psd_small)
             A[:, v.offset:v.offset + v.size] += _term_columns(t, v, b, dim)
         return A
 
@@ -635,6 +642,21 @@ def _scale_problem(problem: LKProblem, scale):
     return E, vertices
 
 
+def compile_problem(problem: LKProblem, scale) -> _Compiled:
+    """The LMIs of ``problem`` (and of its ``small`` companion, sharing the decision matrices) in the
+    coordinates of the diagonal scaling ``scale`` (docs/theory.md §2.4)."""
+    comp = _compile(problem, *_scale_problem(problem, scale))
+    if problem.small is not None:
+        sc = _compile(problem.small, *_scale_problem(problem.small, scale))
+        for name, v in sc.variables.items():
+            main = comp.variables.get(name)
+            if main is None or (main.m1, main.m2, main.symmetric) != (v.m1, v.m2, v.symmetric):
+                raise ConfigError("small", f"decision matrix {name} of the companion problem does not match")
+        for terms, dim in sc.lmis:
+            comp.lmis.append(([dc.replace(t, block=1) for t in terms], dim))
+    return comp
+
+
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
              t_floor: float = 1e-9) -> LKResult:
     """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small)."""
@@ -664,10 +686,11 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
     attempts = [(k, s, opts) for k, s in enumerate(problem.scalings)]
     attempts += [(k, s, {**opts, "equilibrate_enable": False}) for k, s in enumerate(problem.scalings)]
     size = 0
+    n_lmis = 0
     for k, scale, run_opts in attempts:
-        E, vertices = _scale_problem(problem, scale)
-        comp = _compile(problem, E, vertices)
+        comp = compile_problem(problem, scale)
         size = comp.lmis[0][1]
+        n_lmis = len(comp.lmis)
         try:
             status, sol = _solve_direct(comp, run_opts)
         except Exception as exc:  # solver failure: a verdict, never a traceback
@@ -679,7 +702,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
         t_star, values = sol
         if status == "optimal" and t_star <= t_floor:
             return LKResult(NOT_FOUND, margin=t_star, status="; ".join(statuses), scaling=k,
-                            seconds=time.perf_counter() - start, n_lmis=len(vertices),
+                            seconds=time.perf_counter() - start, n_lmis=n_lmis,
                             detail=f"optimal margin t* = {t_star:.3g} <= {t_floor:g} (solver accuracy)",
                             functional=fname, size=size)
         if t_star > 0:
@@ -687,7 +710,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
             if ok:
                 return LKResult(CERTIFIED, margin=t_star, max_rel_eig=worst, cond_P=cond,
                                 status="; ".join(statuses), scaling=k,
-                                seconds=time.perf_counter() - start, n_lmis=len(vertices),
+                                seconds=time.perf_counter() - start, n_lmis=n_lmis,
                                 detail="re-verified in double precision", P=values["P"],
                                 functional=fname, size=size, values=values,
                                 scale=None if scale is None else np.asarray(scale, dtype=float))
@@ -814,6 +837,8 @@ def gain_step(problem: LKProblem, scale, values: dict, gain_maps: list, bounds: 
 
     if problem.functional.kind != "jensen":
         raise ConfigError("functional", "the alternating gain step is implemented for the Jensen functional")
+    if problem.small is not None:
+        raise ConfigError("small", "the gain step takes a problem without a decoupled companion (split_diagonal=False)")
     E, vertices = _scale_problem(problem, scale)
     d = None if scale is None else np.kron(np.asarray(scale, dtype=float), np.ones(problem.block))
     comp = _compile(problem, E, vertices)

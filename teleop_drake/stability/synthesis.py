@@ -360,7 +360,8 @@ def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc,
         eps = unc.mass_fraction
         nb = NormBounded(eps / (1 - eps), unc.delta_C)
     return teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix), [gains.local[1]], [gains.remote[1]],
-                          n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb)
+                          n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb,
+                          split_diagonal=False)  # the gain step maps one F per vertex
 
 
 def refine_alternating(start: LoopGains, delays: DelayBounds | None = None, uncertain: bool = False, unc=None,

@@ -246,3 +246,26 @@ def test_diagonal_gains_strength_dispatch():
     per_joint = [certify(DIAG.joint(j), "global-scalar") for j in range(2)]
     assert res.certified == all(r.certified for r in per_joint)
     assert "per-joint" in res.detail
+
+
+def test_diagonal_pairs_split_into_per_joint_lmis_exactly():
+    """docs/theory.md §3: with P (x) I_2 and diagonal theta the vertex LMI is a permuted direct sum of the two
+    joints' scalar LMIs; the split problem (LKProblem.small) gives the same margin, and its certificate passes
+    the unsplit 2x2 LMIs in double precision."""
+    from teleop_drake.stability.certificate import teleop_problem
+    from teleop_drake.stability.lmi import compile_problem, solve_lk, verify
+
+    unc = default_uncertainty()
+    a, b = unc.theta_range(False)
+    pairs = theta_pairs(a, b, True, 16)
+    split = teleop_problem(STRONG, DelayBounds(), pairs, [-200.0], [-200.0], n=2)
+    whole = teleop_problem(STRONG, DelayBounds(), pairs, [-200.0], [-200.0], n=2, split_diagonal=False)
+    assert split.small is not None
+    assert len(split.vertices) + len(split.small.vertices) < len(whole.vertices)
+    rs, rw = solve_lk(split), solve_lk(whole)
+    assert rs.certified
+    assert rw.certified
+    assert abs(rs.margin - rw.margin) <= 0.02 * rw.margin  # the same optimum, up to the solver's accuracy
+    ok, worst, _ = verify(compile_problem(whole, rs.scale), rs.values)
+    assert ok
+    assert worst < -1e-11
