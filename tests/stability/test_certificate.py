@@ -269,3 +269,20 @@ def test_diagonal_pairs_split_into_per_joint_lmis_exactly():
     ok, worst, _ = verify(compile_problem(whole, rs.scale), rs.values)
     assert ok
     assert worst < -1e-11
+
+
+def test_diagonal_certificate_cannot_tell_the_joints_apart():
+    """docs/theory.md §3.1: the eigenvalue-range inertia set is invariant under exchanging the joints, so
+    diag(g1, g2) and diag(g2, g1) get the same margin (up to the solver's accuracy)."""
+    from teleop_drake.stability.certificate import diagonal_global_problem
+    from teleop_drake.stability.lmi import solve_lk
+
+    unc = _small_unc()
+    swapped = LoopGains(*[tuple(v[::-1] if isinstance(v, tuple) else v for v in side)
+                          for side in (DIAG.local, DIAG.remote)])
+    assert swapped != DIAG
+    r1 = solve_lk(diagonal_global_problem(DIAG, DelayBounds(), False, unc, n_poly=4))
+    r2 = solve_lk(diagonal_global_problem(swapped, DelayBounds(), False, unc, n_poly=4))
+    assert r1.certified
+    assert r2.certified
+    assert abs(r1.margin - r2.margin) <= 1e-3 * r1.margin
