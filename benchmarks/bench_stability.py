@@ -46,6 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--synthesis", action="store_true", help="also time a full synthesis (minutes)")
     ap.add_argument("--literature", action="store_true", help="also run the literature benchmark (minutes)")
+    ap.add_argument("--gravity", action="store_true",
+                    help="also print the gravity-mismatch root table (docs/theory.md §5.4)")
     args = ap.parse_args(argv)
     from teleop_drake.stability.benchmark import machine_note
 
@@ -83,6 +85,16 @@ def main(argv=None) -> int:
         from teleop_drake.stability.benchmark import run_benchmark
 
         run_benchmark(log=print)
+    if args.gravity:
+        from teleop_drake.stability.benchmark import gravity_mismatch_roots
+
+        t = time.perf_counter()
+        gains = LoopGains.symmetric(-3, -200, -0.05, -0.3)
+        print(f"gravity mismatch at equilibria, {gains.label()}, T = (0.8, 0.79), masses all -10 % / all +10 % per arm:")
+        for r in gravity_mismatch_roots(gains):
+            print(f"  q0 = ({r['q0'][0]:.3f}, {r['q0'][1]:.3f}): max ||K_g|| {r['max_norm_K']:.4f} N m/rad, roots at 0: "
+                  f"{r['structural_zeros']}, abscissa {r['abscissa_without']:.5f} -> {r['abscissa_with_mismatch']:.5f} 1/s")
+        print(f"  ({time.perf_counter() - t:.1f} s)")
     if args.synthesis:
         from teleop_drake.stability.synthesis import synthesize
 

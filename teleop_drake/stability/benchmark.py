@@ -112,3 +112,58 @@ def run_benchmark(quick: bool = False, log=None):
     doc = {"machine": machine_note(), "textbook": {"exact_constant_delay_limit": exact, "rows": tb},
            "teleoperator_frozen_constant_delay": tele}
     return doc, lines
+
+
+def gravity_mismatch_roots(gains, q2_values=(0.0, 0.5 * 3.141592653589793, 3.141592653589793),
+                           q1_values=(0.0, 0.5 * 3.141592653589793), T_l: float = 0.8, T_r: float = 0.79,
+                           mass_fraction: float = 0.1, step: float = 1e-6, N: int = 48,
+                           all_corners: bool = False) -> list:
+    """docs/theory.md §5.4: the 2-joint linearisation at equilibria q0 = (q1, q2) of the built-in arm with
+    each arm's true masses at a corner of the +-``mass_fraction`` box (local and remote independently), its
+    gravity-mismatch gradient K_i = d(g_true - gbar)/dq (central differences) and inverse inertia
+    theta_i = M_true,i(q0)^-1, beta nominal (f22), constant delays (T_l, T_r).  Per configuration: max ||K||,
+    the number of roots at s = 0 (structural, expected n = 2 for every K) and the rightmost non-structural
+    root with and without the mismatch (worst over the corner pairs).  By default the two corners with all
+    masses low or all high (where ||K|| is largest: Delta g is linear in the masses); ``all_corners``: every
+    corner of the mass box for each arm (slow)."""
+    import itertools
+
+    import numpy as np
+
+    from teleop_drake.arm import ArmConfig, make_arm_plant, nominal_masses
+    from teleop_drake.nominal import NominalModel
+
+    from .model import full_dde, gravity_mismatch_dde
+    from .spectrum import dde_spectrum
+
+    plant = make_arm_plant(ArmConfig())
+    nominal = NominalModel(plant)
+    m0 = nominal_masses(plant)
+    signs = itertools.product((-1.0, 1.0), repeat=len(m0)) if all_corners else ((-1.0,) * len(m0), (1.0,) * len(m0))
+    models = [NominalModel(plant, masses=m0 * (1 + mass_fraction * np.array(s))) for s in signs]
+    rows = []
+    for q1, q2 in itertools.product(q1_values, q2_values):
+        q0 = np.array([q1, q2])
+        per_model = []
+        for model in models:
+            K = np.zeros((2, 2))
+            for j in range(2):
+                e = np.zeros(2)
+                e[j] = step
+                K[:, j] = ((model.gravity(q0 + e) - nominal.gravity(q0 + e))
+                           - (model.gravity(q0 - e) - nominal.gravity(q0 - e))) / (2 * step)
+            per_model.append((K, np.linalg.inv(model.mass_matrix(q0))))
+        worst, worst0, n_zero, kmax = -np.inf, -np.inf, set(), 0.0
+        for (K_l, th_l), (K_r, th_r) in itertools.product(per_model, per_model):
+            kmax = max(kmax, np.linalg.norm(K_l, 2))
+            scale = np.ones(12)
+            scale[4:6] = scale[10:12] = 1.0 / np.sqrt(max(np.linalg.eigvalsh(th_l)[-1], 1.0))
+            a0, al, ar = gravity_mismatch_dde(gains, th_l, th_r, K_l, K_r, n=2)
+            sp = dde_spectrum(a0, [(al, T_l), (ar, T_r)], N=N, balance_scale=scale)
+            a0n, aln, arn = full_dde(gains, th_l, th_r, n=2)
+            sp0 = dde_spectrum(a0n, [(aln, T_l), (arn, T_r)], N=N, balance_scale=scale)
+            worst, worst0 = max(worst, sp.abscissa), max(worst0, sp0.abscissa)
+            n_zero.add(len(sp.structural))
+        rows.append({"q0": (float(q1), float(q2)), "max_norm_K": float(kmax), "structural_zeros": sorted(n_zero),
+                     "abscissa_with_mismatch": float(worst), "abscissa_without": float(worst0)})
+    return rows

@@ -271,3 +271,40 @@ def selector(names, n: int = 1, basis=XI) -> np.ndarray:
         c = basis.index(name)
         rows[r * n:(r + 1) * n, c * n:(c + 1) * n] = np.eye(n)
     return rows
+
+
+def gravity_mismatch_dde(gains: LoopGains, theta_l, theta_r, K_l, K_r, beta_l=None, beta_r=None, n: int = 1):
+    """docs/theory.md §5.4: :func:`full_dde` with the linearised gravity mismatch of each arm,
+    p_i' += -K_i (q_i - q0), K_i = d(g_true - gbar)/dq at the equilibrium q0 (n x n, any matrix; the
+    constant -dg(q0) only shifts the integral state).  In full coordinates this is F21 -> F21 - K_l,
+    F55 -> F55 - K_r exactly.  Returns (A0, A_Tl, A_Tr)."""
+    a0, a_tl, a_tr = full_dde(gains, theta_l, theta_r, beta_l, beta_r, n=n)
+    a0[2 * n:3 * n, 0:n] -= _as_block(K_l, n, "K_l")
+    a0[5 * n:6 * n, 3 * n:4 * n] -= _as_block(K_r, n, "K_r")
+    return a0, a_tl, a_tr
+
+
+def gravity_equilibria(gains: LoopGains, K_l, K_r, n: int = 1) -> np.ndarray:
+    """docs/theory.md §5.4: columns spanning the kernel of A0 + A_Tl + A_Tr of :func:`gravity_mismatch_dde`:
+    q_l = q_r = q0, z_l = F24^-1 (K_l - F21) q0, z_r = F58^-1 (K_r - F55) q0, p = 0 -- the equilibrium line
+    persists for every K (the integral states absorb the gravity stiffness), so the structural zero root
+    stays at s = 0."""
+    eye = np.eye(n)
+    f21, f24 = gains.matrix("local", 0, n), gains.matrix("local", 3, n)
+    f55, f58 = gains.matrix("remote", 0, n), gains.matrix("remote", 3, n)
+    z_l = np.linalg.solve(f24, _as_block(K_l, n, "K_l") - f21)
+    z_r = np.linalg.solve(f58, _as_block(K_r, n, "K_r") - f55)
+    return np.vstack([eye, z_l, 0 * eye, eye, z_r, 0 * eye])
+
+
+def root_shift_estimate(A0, delayed, s0: complex, B) -> complex:
+    """First-order shift of a simple characteristic root s0 of Delta(s) = s I - A0 - sum A_k e^{-s tau_k}
+    when A0 -> A0 + B (docs/theory.md §5.4): ds = w^H B v / (w^H Delta'(s0) v), v, w the right and left
+    null vectors of Delta(s0), Delta'(s) = I + sum tau_k A_k e^{-s tau_k}."""
+    d = A0.shape[0]
+    delta = s0 * np.eye(d) - A0 - sum(A * np.exp(-s0 * tau) for A, tau in delayed)
+    ddelta = np.eye(d) + sum(tau * A * np.exp(-s0 * tau) for A, tau in delayed)
+    u, _, vh = np.linalg.svd(delta)
+    v = vh.conj()[-1]
+    w = u[:, -1]
+    return complex((w.conj() @ B @ v) / (w.conj() @ ddelta @ v))

@@ -286,3 +286,38 @@ def test_diagonal_certificate_cannot_tell_the_joints_apart():
     assert r1.certified
     assert r2.certified
     assert abs(r1.margin - r2.margin) <= 1e-3 * r1.margin
+
+
+def test_gravity_mismatch_keeps_the_common_mode_at_zero():
+    """docs/theory.md §5.4: with the linearised gravity mismatch p_i' += -K_i q_i (random, non-symmetric K of
+    norm up to 10x the sampled bound) the equilibrium line persists (kernel of Delta(0) = gravity_equilibria,
+    two roots at s = 0), and the rightmost other root moves as the first-order closed form predicts
+    (error O(||K||^2): within 10 % of the shift at the sampled bound ||K|| = 0.084)."""
+    from teleop_drake.stability.model import full_dde, gravity_equilibria, gravity_mismatch_dde, root_shift_estimate
+    from teleop_drake.stability.spectrum import dde_spectrum
+
+    rng = np.random.default_rng(2)
+    g = LoopGains.symmetric(-3, -200, -0.05, -0.3)
+    th_l, th_r = _random_theta(rng, 40, 900), _random_theta(rng, 40, 900)
+    T = [0.8, 0.79]
+    scale = np.ones(12)
+    scale[4:6] = scale[10:12] = 1 / 30.0
+    for k in (0.084, 0.84):
+        K_l, K_r = rng.normal(size=(2, 2)), rng.normal(size=(2, 2))
+        K_l, K_r = k * K_l / np.linalg.norm(K_l, 2), k * K_r / np.linalg.norm(K_r, 2)
+        a0, al, ar = gravity_mismatch_dde(g, th_l, th_r, K_l, K_r, n=2)
+        Z = gravity_equilibria(g, K_l, K_r, n=2)
+        assert np.abs((a0 + al + ar) @ Z).max() < 1e-10
+        sp = dde_spectrum(a0, [(al, T[0]), (ar, T[1])], N=48, balance_scale=scale)
+        assert sp.nullity0 == 2
+        assert len(sp.structural) == 2
+    # closed-form first-order shift of the rightmost non-structural root, scalar K at the sampled bound
+    a0, al, ar = full_dde(g, 300.0, 300.0)
+    delayed = [(al, T[0]), (ar, T[1])]
+    s0 = dde_spectrum(a0, delayed, N=60).roots[0]
+    B = np.zeros((6, 6))
+    B[2, 0] = B[5, 3] = -0.084
+    est = root_shift_estimate(a0, delayed, s0, B)
+    s1 = dde_spectrum(a0 + B, delayed, N=60).roots[0]
+    assert abs(est) > 1e-3  # a visible shift
+    assert abs((s1 - s0) - est) < 0.1 * abs(est)
