@@ -128,10 +128,13 @@ def _scalings(theta_min, theta_max, extra: int = 0, momentum_like: int = 0):
 class NormBounded:
     """The matrix-valued mass mismatch as norm-bounded inputs (docs/theory.md §5.2):
     u = (Mbar - M) q_dot with u^T M^-1 u <= eps_rel^2 q_dot^T M q_dot, eps_rel = eps / (1 - eps), and
-    w = dC^T q_dot with |w| <= delta_C |q_dot| (valid while |q_dot_k| <= v_max)."""
+    w = dC^T q_dot with |w| <= delta_C |q_dot| (valid while |q_dot_k| <= v_max); ``k_g`` > 0: also the gravity
+    mismatch, carried by s_i = F21 q_i + F24 z_i - dg_i(q_i) as g_i = K_g(q_i) q_dot_i entering s_i' with
+    |g_i| <= k_g |q_dot_i| (docs/theory.md §5.4)."""
 
     eps_rel: float
     delta_C: float
+    k_g: float = 0.0
 
 
 def _sqrt_psd(t):
@@ -197,7 +200,7 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     fn = parse_functional(functional)
     two = fn.kind != "jensen" and not constant
     extra_range = 4 if two else 0
-    extra_nb = 4 if nb is not None else 0
+    extra_nb = (6 if nb.k_g > 0 else 4) if nb is not None else 0
     extra = extra_range + extra_nb
     nblk = len(XI) + extra
     E = np.hstack([selector(ZETA, n), np.zeros((len(ZETA) * n, extra * n))])
@@ -250,6 +253,13 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
                 mults += [(f"u_{side}", root @ sel_p if n > 1 else root * sel_p, nb.eps_rel ** 2),
                           (f"u_{side}", root @ u if n > 1 else root * u, -1.0),
                           (f"w_{side}", g, nb.delta_C ** 2), (f"w_{side}", w, -1.0)]
+            if nb.k_g > 0:  # s_i' gets -g_i, |g_i| <= k_g |q_dot_i| (docs/theory.md §5.4)
+                gv_l, gv_r = sel_extra(extra_range + 4), sel_extra(extra_range + 5)
+                sl, sr = IDX["s_l"] * n, IDX["s_r"] * n
+                F[sl:sl + n] -= gv_l
+                F[sr:sr + n] -= gv_r
+                mults += [("g_l", g_l, nb.k_g ** 2), ("g_l", gv_l, -1.0),
+                          ("g_r", g_r, nb.k_g ** 2), ("g_r", gv_r, -1.0)]
         if two:
             chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl, s_hdel=sel_extra(2), r_int2=sel_extra(0), T=Tl),
                      ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr, s_hdel=sel_extra(3), r_int2=sel_extra(1), T=Tr)]
@@ -332,28 +342,32 @@ class CertificateResult:
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded") -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
     """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
     with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.
     ``uncertainty`` (uncertain system only): "norm-bounded" (the matrix-valued mismatch as
     norm-bounded inputs, docs/theory.md §5.2) or "scalar-beta" (beta a scalar times I on its
     interval, docs/theory.md §5.1).  The result lists the assumptions the verdict rests on, and for
-    the global norm-bounded certificate the sublevel set on which the speed bound is proved."""
+    the global norm-bounded certificate the sublevel set on which the speed bound is proved.
+    ``gravity`` (uncertain, norm-bounded): also cover the gravity mismatch as a norm-bounded input with the
+    sampled gradient bound ``unc.gravity_gradient`` (docs/theory.md §5.4)."""
     if uncertainty not in UNCERTAINTY_MODELS:
         raise ConfigError("uncertainty", f"must be one of {', '.join(UNCERTAINTY_MODELS)}, got {uncertainty!r}")
     fn = parse_functional(functional)
     unc = unc or default_uncertainty()
+    if gravity and not (uncertain and uncertainty == "norm-bounded"):
+        raise ConfigError("gravity", "the gravity mismatch is covered by the uncertain norm-bounded certificate only")
     res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant,
-                   uncertainty)
+                   uncertainty, gravity)
     res.functional, res.constant = fn.name, bool(constant)
-    res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel)
+    res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel, gravity)
     return res
 
 
 def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded") -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
     """:func:`certify` without the assumption list."""
     if strength not in STRENGTHS:
         raise ConfigError("strength", f"must be one of {', '.join(STRENGTHS)}, got {strength!r}")
@@ -364,12 +378,14 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
     start = time.perf_counter()
     th_min, th_max = unc.theta_range(uncertain)
     if not gains.is_scalar:
+        if gravity:
+            raise ConfigError("gravity", "the gravity mismatch is not covered for diagonal gains")
         return _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant,
                                  uncertainty, start)
     nb = None
     if uncertain and uncertainty == "norm-bounded":
         eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+        nb = NormBounded(eps / (1 - eps), unc.delta_C, unc.gravity_gradient if gravity else 0.0)
         bl, br = [gains.local[1]], [gains.remote[1]]
     else:
         bl = beta_bounds(gains.local[1], unc, uncertain, reading)
@@ -596,7 +612,8 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
 
 
 def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative",
-                            uncertainty: str = "norm-bounded", sublevel: dict | None = None) -> list:
+                            uncertainty: str = "norm-bounded", sublevel: dict | None = None,
+                            gravity: bool = False) -> list:
     """The assumptions a verdict rests on, as sentences (docs/theory.md §5); listed in every output."""
     th = unc.theta_range(uncertain)
     out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 in "
@@ -634,6 +651,11 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
         out.append(f"Coriolis mismatch bound delta_C = {unc.delta_C:.4g} assumes |q_dot_k| <= {unc.v_max:g} rad/s "
                    "(not proved by this certificate)")
     kg = getattr(unc, "gravity_gradient", float("nan"))
+    if gravity:
+        out.append(f"gravity mismatch g - gbar covered as a norm-bounded input |K_g(q) q_dot| <= {kg:.3g} |q_dot| in "
+                   "s_i = F21 q_i + F24 z_i - dg_i(q_i) (docs/theory.md §5.4); the gradient bound is sampled on the "
+                   "joint grid and the mass-box corners, not an enclosure")
+        return out
     out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, sampled) "
                "shifts the equilibrium and adds a position stiffness the reduced coordinates cannot carry")
     return out

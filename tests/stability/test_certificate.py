@@ -321,3 +321,27 @@ def test_gravity_mismatch_keeps_the_common_mode_at_zero():
     s1 = dde_spectrum(a0 + B, delayed, N=60).roots[0]
     assert abs(est) > 1e-3  # a visible shift
     assert abs((s1 - s0) - est) < 0.1 * abs(est)
+
+
+def test_gravity_input_reproduces_the_mismatched_loop():
+    """docs/theory.md §5.4: with s_i = (F21 - K_i) q_i + F24 z_i (the linearised s_i = F21 q_i + F24 z_i - dg_i) and
+    the input g_i = K_i q_dot_i, the certificate's zeta' = F xi reproduces the derivatives of the loop with
+    the gravity mismatch (gravity_mismatch_dde) in the rows d, s_l, s_r, p_l, p_r."""
+    from teleop_drake.stability.certificate import NormBounded, teleop_problem
+    from teleop_drake.stability.model import gravity_mismatch_dde
+
+    rng = np.random.default_rng(4)
+    g = LoopGains((-3.0, -200.0, -0.05, -0.3), (-2.0, -150.0, -0.1, -0.2))
+    th_l, th_r, K_l, K_r = 300.0, 700.0, 0.084, -0.05
+    prob = teleop_problem(g, DelayBounds(), [(th_l, th_r)], [-200.0], [-150.0], n=1,
+                          nb=NormBounded(0.1, 0.001, 0.084))
+    F = prob.vertices[0].F
+    assert F.shape == (7, 15)  # xi = [zeta, v_l, v_r, u_l, u_r, w_l, w_r, g_l, g_r]
+    q_l, z_l, p_l, q_r, z_r, p_r, qrd, qld, vl, vr = rng.normal(size=10)
+    x = np.array([q_l, z_l, p_l, q_r, z_r, p_r])
+    a0, a_tl, a_tr = gravity_mismatch_dde(g, th_l, th_r, K_l, K_r, beta_l=-200.0, beta_r=-150.0)
+    xd = a0 @ x + a_tl @ np.array([qld, 0, 0, 0, 0, 0]) + a_tr @ np.array([0, 0, 0, qrd, 0, 0])
+    xi = np.array([q_l - q_r, (-3.0 - K_l) * q_l - 0.3 * z_l, (-2.0 - K_r) * q_r - 0.2 * z_r, p_l, p_r, q_r - qrd,
+                   q_l - qld, vl, vr, 0.0, 0.0, 0.0, 0.0, K_l * th_l * p_l, K_r * th_r * p_r])
+    expect = [xd[0] - xd[3], (-3.0 - K_l) * xd[0] - 0.3 * xd[1], (-2.0 - K_r) * xd[3] - 0.2 * xd[4], xd[2], xd[5]]
+    assert np.allclose((F @ xi)[:5], expect, rtol=1e-12, atol=1e-10)
