@@ -271,11 +271,25 @@ def cmd_check(args) -> int:
     strengths = _strengths(args, inp.n)
     delays, unc, gains, uncertain = inp.delays, inp.unc, inp.gains, inp.uncertain
     methods = ("theorem1", "certificate", "spectrum") if args.method == "all" else (args.method,)
+    notes = []
+    if not gains.is_scalar:  # diagonal (per-joint) gains, docs/theory.md §3.1
+        if args.strength == "all":
+            strengths = ("global",)
+            if "certificate" in methods:
+                notes.append("frozen certificate: not available for diagonal gains (docs/theory.md §3.1)")
+        if "theorem1" in methods:
+            if methods == ("theorem1",):
+                raise ConfigError("--method", "Theorem 1 as printed takes scalar gains")
+            methods = tuple(m for m in methods if m != "theorem1")
+            notes.append("Theorem 1 as printed: not run (scalar gains only)")
     if "theorem1" in methods and inp.n != 2:
         methods = tuple(m for m in methods if m != "theorem1")
         if not methods:
             raise ConfigError("--method", "Theorem 1 as printed is written for the paper's 2-DOF arm")
     doc, lines = _header(inp, fn, args)
+    lines += notes
+    if notes:
+        doc["notes"] = notes
     if args.vertices:
         from .uncertainty import enumerate_vertices, format_vertices
 
@@ -305,7 +319,18 @@ def cmd_check(args) -> int:
                    "inverse inertias, docs/theory.md §3); the verdict rests on the frozen certificate")
             doc["certificate"]["global"] = {"verdict": "not run", "detail": msg}
             lines.append(msg)
-    if "spectrum" in methods:
+    if "spectrum" in methods and not gains.is_scalar:
+        from .synthesis import matrix_abscissa
+
+        a = matrix_abscissa(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
+        doc["spectrum"] = {"T_l": delays.h_l, "T_r": delays.h_r, "abscissa": a,
+                           "assumptions": ["constant delays T = (h_l, h_r)", "linearised loop about rest",
+                                           "2-joint loop, theta at the diagonal corners of its range and the arm's "
+                                           "M(q)^-1 at q2 = 0, pi/2, pi (docs/theory.md §3.1)"]}
+        lines.append(f"spectrum at constant T = ({delays.h_l:g}, {delays.h_r:g}): abscissa {a:.5g} 1/s "
+                     "(2-joint loop, diagonal gains)")
+        ok = ok and a < 0
+    elif "spectrum" in methods:
         r = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = r.as_dict()
         doc["spectrum"]["assumptions"] = ["constant delays T = (h_l, h_r)", "linearised loop about rest",
@@ -353,7 +378,11 @@ def cmd_margin(args) -> int:
                          f"(round trip {d.h_l + d.h_r:.4g} s; {solves} certificate runs{', search cap' if capped else ''})"
                          if d else f"{s} certificate: no certified h >= 1e-4 x the bounds ({solves} runs)")
             found = found or d is not None
-    if args.method in ("spectrum", "all"):
+    if args.method in ("spectrum", "all") and not inp.gains.is_scalar:
+        msg = "spectrum delay margin: not available for diagonal gains (per-joint scalar scan; docs/theory.md §3.1)"
+        doc["spectrum"] = {"verdict": "not run", "detail": msg}
+        lines.append(msg)
+    elif args.method in ("spectrum", "all"):
         tau = delay_margin(inp.gains, inp.uncertain, tau_max=args.tau_max, unc=inp.unc)
         doc["spectral_round_trip_margin"] = tau
         lines.append(f"spectrum: constant round-trip delay margin T_l + T_r = {tau:.4g} s"

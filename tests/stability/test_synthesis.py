@@ -110,3 +110,24 @@ def test_cli_gain_structure_bad_value_is_one_line(capsys, tmp_path):
     assert "--gain-structure" in err
     assert len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_cli_check_takes_a_diagonal_preset(tmp_path, capsys):
+    """A per-joint preset passes through `stability check`: spectrum of the 2-joint loop (docs/theory.md §3.1),
+    Theorem 1 as printed and the frozen strength reported as not available instead of failing."""
+    from teleop_drake.cli import main
+
+    path = tmp_path / "diag.yaml"
+    path.write_text("name: diag\ndescription: test\n"
+                    "local: {position: [-3.0], damping: [-200.0, -150.0], coupling: [-0.05], integral: [-0.3]}\n"
+                    "remote: {position: [-3.0], damping: [-200.0, -150.0], coupling: [-0.05], integral: [-0.3]}\n"
+                    "certificate: ''\nsystem: nominal\n")
+    rc = main(["stability", "check", "--gains", str(path), "--method", "spectrum"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "[-200 -150]" in out
+    assert "diagonal gains" in out
+    rc = main(["stability", "check", "--gains", str(path), "--method", "theorem1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--method" in err
