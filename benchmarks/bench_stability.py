@@ -6,7 +6,7 @@ bounds < 5 s; the spectrum at one delay pair < 1 s; synthesis < 10 min.  Prints 
 machine's load (the machine may be shared).  ``--literature`` also runs
 ``teleop-drake stability benchmark`` (textbook problem per functional, teleoperator margins).
 
-    python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature]
+    python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature] [--diagonal] [--gravity]
 """
 
 from __future__ import annotations
@@ -46,6 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--synthesis", action="store_true", help="also time a full synthesis (minutes)")
     ap.add_argument("--literature", action="store_true", help="also run the literature benchmark (minutes)")
+    ap.add_argument("--diagonal", action="store_true",
+                    help="also time the diagonal-gain global certificate (docs/theory.md §3.1; a minute or more)")
     ap.add_argument("--gravity", action="store_true",
                     help="also print the gravity-mismatch root table (docs/theory.md §5.4)")
     args = ap.parse_args(argv)
@@ -85,6 +87,13 @@ def main(argv=None) -> int:
         from teleop_drake.stability.benchmark import run_benchmark
 
         run_benchmark(log=print)
+    if args.diagonal:
+        diag = LoopGains((-3.0, (-200.0, -150.0), -0.05, -0.3), (-3.0, (-200.0, -150.0), -0.05, -0.3))
+        for uncertain in (False, True):
+            t = time.perf_counter()
+            r = certify(diag, "global", uncertain=uncertain)
+            print(f"{'certificate global, diagonal gains ' + diag.label() + (' uncertain' if uncertain else ' nominal'):60s} "
+                  f"{time.perf_counter() - t:8.3f} {5.0:7.1f}  {r.verdict}", flush=True)
     if args.gravity:
         from teleop_drake.stability.benchmark import gravity_mismatch_roots
 
