@@ -460,10 +460,16 @@ def _term_block(term, variables, psd_small):
 def _eval_terms(terms, values, variables, psd_small=False):
     """Dense value of sum(terms) for numeric variable values (double precision)."""
     out = None
+    kron = {}
     for t in terms:
         V = values[t.var]
         b = _term_block(t, variables, psd_small)
-        K = V if b == 1 else np.kron(V, np.eye(b))
+        if b == 1:
+            K = V
+        else:
+            if (t.var, b) not in kron:
+                kron[(t.var, b)] = np.kron(V, np.eye(b))
+            K = kron[(t.var, b)]
         M = t.coef * (t.L.T @ K @ t.R)
         M = M + M.T if t.he else 0.5 * (M + M.T)
         out = M if out is None else out + M
