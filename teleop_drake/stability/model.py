@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 
 import numpy as np
 
