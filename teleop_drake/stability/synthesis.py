@@ -437,7 +437,10 @@ def refine_best(result: SynthesisResult, iterations: int = 6, simulate_duration:
                 structure: str = "scalar"):
     """Refine the grid's best set (global strength) by :func:`refine_alternating` and confirm the result
     like the grid's sets (spectrum grid, scenario-2 run).  Returns a Candidate or None; it is also put
-    first in ``result.ranked`` when it is confirmed and its margin beats the grid's best."""
+    first in ``result.ranked`` when it is confirmed and its margin beats the grid's best.  ``structure``
+    "diagonal": per-joint gains with the certificate of docs/theory.md §3.1, whose margins are on that
+    certificate's scale (more conservative than the grid's Kronecker margin, so a diagonal result rarely
+    replaces the grid's best)."""
     best = result.best()
     if best is None or best.strength not in ("global", "global-scalar"):
         return None
