@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses as dc
 import itertools
 import math
+import os
 import time
 
 import numpy as np
@@ -91,6 +92,39 @@ def theta_pairs(theta_min: float, theta_max: float, matrix: bool, n_poly: int = 
     return pairs
 
 
+N_POLY_DIAGONAL = 16
+
+
+def theta_pairs_diagonal(theta_min: float, theta_max: float, n_poly: int = N_POLY_DIAGONAL) -> list:
+    """The (theta_l, theta_r) vertex pairs of the global certificate for diagonal (per-joint) gains, n = 2
+    (docs/theory.md §3.1).  Without the common-rotation reduction theta_l and theta_r each range over
+    {a I, b I} and the ``n_poly`` vertices of a polygon circumscribing the circle of rank-one extreme
+    points a I + (b - a) v v^T (affine in (cos 2phi, sin 2phi)), independently.  The common reflection
+    J = diag(1, -1) commutes with diagonal gains and maps the polygon onto itself; with J-invariant
+    decision matrices (``LKProblem.joint_pattern``) one pair of each mirror orbit is kept."""
+    if n_poly < 4 or n_poly % 2:
+        raise ConfigError("n_poly", f"must be an even number >= 4, got {n_poly!r}")
+    a, b = theta_min, theta_max
+    radius = 1.0 / math.cos(math.pi / n_poly)
+    pts = [a * np.eye(2), b * np.eye(2)]
+    for k in range(n_poly):
+        ang = 2 * math.pi * (k + 0.5) / n_poly
+        pts.append(_rank_one(a, b, radius * math.cos(ang), radius * math.sin(ang)))
+    if min(np.linalg.eigvalsh(x)[0] for x in pts) <= 0:
+        raise ConfigError("n_poly", f"a {n_poly}-gon reaches theta with a nonpositive eigenvalue for "
+                          f"[{a:.4g}, {b:.4g}]: use more vertices")
+
+    def mirror(i):  # index of J x J: scalars fixed, polygon vertex k (angle psi) -> n_poly - 1 - k (angle -psi)
+        return i if i < 2 else 2 + (n_poly - 1 - (i - 2))
+
+    pairs = []
+    for i in range(len(pts)):
+        for j in range(len(pts)):
+            if (i, j) <= (mirror(i), mirror(j)):
+                pairs.append((pts[i], pts[j]))
+    return pairs
+
+
 def _scalings(theta_min, theta_max, extra: int = 0, momentum_like: int = 0):
     """Diagonal congruence scalings of xi0 tried in turn (docs/theory.md §2.4, solver practice);
     ``extra`` trailing blocks (eta2, sigma(t - h) of the two-window functionals) keep scale 1, the
@@ -110,10 +144,13 @@ def _scalings(theta_min, theta_max, extra: int = 0, momentum_like: int = 0):
 class NormBounded:
     """The matrix-valued mass mismatch as norm-bounded inputs (docs/theory.md §5.2):
     u = (Mbar - M) q_dot with u^T M^-1 u <= eps_rel^2 q_dot^T M q_dot, eps_rel = eps / (1 - eps), and
-    w = dC^T q_dot with |w| <= delta_C |q_dot| (valid while |q_dot_k| <= v_max)."""
+    w = dC^T q_dot with |w| <= delta_C |q_dot| (valid while |q_dot_k| <= v_max); ``k_g`` > 0: also the gravity
+    mismatch, carried by s_i = F21 q_i + F24 z_i - dg_i(q_i) as g_i = K_g(q_i) q_dot_i entering s_i' with
+    |g_i| <= k_g |q_dot_i| (docs/theory.md §5.4)."""
 
     eps_rel: float
     delta_C: float
+    k_g: float = 0.0
 
 
 def _sqrt_psd(t):
@@ -126,7 +163,8 @@ def _sqrt_psd(t):
 
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
                    n: int = 1, name: str = "", functional="jensen", constant: bool = False,
-                   nb: NormBounded | None = None) -> LKProblem:
+                   nb: NormBounded | None = None, full: bool | None = None,
+                   split_diagonal: bool = True) -> LKProblem:
     """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
     Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
@@ -137,11 +175,48 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     ``beta_l_range``, ``beta_r_range``: the vertex values of beta (scalars or n x n matrices).
     ``nb``: the mass mismatch as norm-bounded inputs instead of a beta range (docs/theory.md §5.2):
     xi0 gains u_l, u_r, w_l, w_r, p_i' gets f22 u_i + w_i, and S-procedure multipliers.
+    ``full`` (default: the gains are not all scalar): full decision matrices on the n-dim blocks
+    (block = 1) instead of P (x) I_n, invariant under the common reflection (docs/theory.md §3.1).
+    ``split_diagonal`` (Kronecker case, n > 1): a pair of diagonal theta (with scalar beta) decouples into
+    per-joint scalar LMIs (exact: Phi is then a permuted direct sum of the joints' Phi), which go into a
+    block-1 companion problem (``LKProblem.small``, duplicates dropped) instead of one LMI of size 9n.
     """
+    if full is None:
+        full = not gains.is_scalar and n > 1
+    if split_diagonal and not full and n > 1:
+        def is_diag(x):
+            x = np.atleast_2d(np.asarray(x, dtype=float))
+            return x.shape == (n, n) and np.array_equal(x, np.diag(np.diag(x)))
+
+        def is_scalar_eye(x):
+            x = np.atleast_2d(np.asarray(x, dtype=float))
+            return x.size == 1 or np.array_equal(x, x[0, 0] * np.eye(x.shape[0]))
+
+        scalar_beta = all(is_scalar_eye(x) for x in list(beta_l_range) + list(beta_r_range))
+        diag = [p for p in theta_pairs_list if scalar_beta and is_diag(p[0]) and is_diag(p[1])]
+        rest = [p for p in theta_pairs_list if not any(p is q for q in diag)]
+        if diag and rest:
+            per_joint = []
+            for tl, tr in diag:
+                for j in range(n):
+                    pair = (float(np.asarray(tl)[j, j]), float(np.asarray(tr)[j, j]))
+                    if pair not in per_joint:
+                        per_joint.append(pair)
+
+            def scalar(b):
+                return [float(np.atleast_2d(np.asarray(x, dtype=float))[0, 0]) for x in b]
+
+            small = teleop_problem(gains, delays, per_joint, scalar(beta_l_range), scalar(beta_r_range), n=1,
+                                   name=name, functional=functional, constant=constant, nb=nb, full=False,
+                                   split_diagonal=False)
+            main = teleop_problem(gains, delays, rest, beta_l_range, beta_r_range, n=n, name=name,
+                                  functional=functional, constant=constant, nb=nb, full=False, split_diagonal=False)
+            main.small = small
+            return main
     fn = parse_functional(functional)
     two = fn.kind != "jensen" and not constant
     extra_range = 4 if two else 0
-    extra_nb = 4 if nb is not None else 0
+    extra_nb = (6 if nb.k_g > 0 else 4) if nb is not None else 0
     extra = extra_range + extra_nb
     nblk = len(XI) + extra
     E = np.hstack([selector(ZETA, n), np.zeros((len(ZETA) * n, extra * n))])
@@ -187,13 +262,20 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
         if nb is not None:
             u_l, u_r, w_l, w_r = (sel_extra(extra_range + j) for j in range(4))
             il, ir = IDX["p_l"] * n, IDX["p_r"] * n
-            F[il:il + n] += gains.local[1] * u_l + w_l
-            F[ir:ir + n] += gains.remote[1] * u_r + w_r
+            F[il:il + n] += gains.matrix("local", 1, n) @ u_l + w_l
+            F[ir:ir + n] += gains.matrix("remote", 1, n) @ u_r + w_r
             for side, th, sel_p, u, w, g in (("l", tl, sel_pl, u_l, w_l, g_l), ("r", tr, sel_pr, u_r, w_r, g_r)):
                 root = _sqrt_psd(th) if n > 1 else float(np.sqrt(th))
                 mults += [(f"u_{side}", root @ sel_p if n > 1 else root * sel_p, nb.eps_rel ** 2),
                           (f"u_{side}", root @ u if n > 1 else root * u, -1.0),
                           (f"w_{side}", g, nb.delta_C ** 2), (f"w_{side}", w, -1.0)]
+            if nb.k_g > 0:  # s_i' gets -g_i, |g_i| <= k_g |q_dot_i| (docs/theory.md §5.4)
+                gv_l, gv_r = sel_extra(extra_range + 4), sel_extra(extra_range + 5)
+                sl, sr = IDX["s_l"] * n, IDX["s_r"] * n
+                F[sl:sl + n] -= gv_l
+                F[sr:sr + n] -= gv_r
+                mults += [("g_l", g_l, nb.k_g ** 2), ("g_l", gv_l, -1.0),
+                          ("g_r", g_r, nb.k_g ** 2), ("g_r", gv_r, -1.0)]
         if two:
             chans = [ChannelTerms(g_l, sel_vl, g_l, sel_etar, dl, s_hdel=sel_extra(2), r_int2=sel_extra(0), T=Tl),
                      ChannelTerms(g_r, sel_vr, g_r, sel_etal, dr, s_hdel=sel_extra(3), r_int2=sel_extra(1), T=Tr)]
@@ -202,9 +284,29 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
         vertices.append(LKVertex(F, chans, multipliers=mults))
     thetas = [np.min(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
     thetas_hi = [np.max(np.linalg.eigvalsh(np.atleast_2d(t))) for pair in theta_pairs_list for t in pair]
+    scalings = _scalings(max(min(thetas), 1e-12), max(thetas_hi), extra_range, extra_nb)
+    if full and n > 1:
+        return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=1,
+                         scalings=[np.kron(sc, np.ones(n)) for sc in scalings], name=name, functional=fn,
+                         constant=constant, joint_pattern=n if n == 2 else 0)
     return LKProblem(E=E, vertices=vertices, h=[delays.h_l, delays.h_r], block=n,
-                     scalings=_scalings(max(min(thetas), 1e-12), max(thetas_hi), extra_range, extra_nb), name=name,
-                     functional=fn, constant=constant)
+                     scalings=scalings, name=name, functional=fn, constant=constant)
+
+
+def solve_many(problems: list) -> list:
+    """:func:`.lmi.solve_lk` for independent problems (e.g. the frozen certificate's cells, docs/theory.md §4)
+    on up to ``os.cpu_count()`` threads (Clarabel releases the GIL), BLAS single-threaded; results in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ._blas import single_thread_blas
+    from .lmi import _solve_lk
+
+    workers = min(len(problems), os.cpu_count() or 1)
+    with single_thread_blas():
+        if workers <= 1:
+            return [_solve_lk(p) for p in problems]
+        with ThreadPoolExecutor(workers) as ex:
+            return list(ex.map(_solve_lk, problems))
 
 
 @dc.dataclass
@@ -256,28 +358,32 @@ class CertificateResult:
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded") -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
     """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
     with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.
     ``uncertainty`` (uncertain system only): "norm-bounded" (the matrix-valued mismatch as
     norm-bounded inputs, docs/theory.md §5.2) or "scalar-beta" (beta a scalar times I on its
     interval, docs/theory.md §5.1).  The result lists the assumptions the verdict rests on, and for
-    the global norm-bounded certificate the sublevel set on which the speed bound is proved."""
+    the global norm-bounded certificate the sublevel set on which the speed bound is proved.
+    ``gravity`` (uncertain, norm-bounded): also cover the gravity mismatch as a norm-bounded input with the
+    sampled gradient bound ``unc.gravity_gradient`` (docs/theory.md §5.4)."""
     if uncertainty not in UNCERTAINTY_MODELS:
         raise ConfigError("uncertainty", f"must be one of {', '.join(UNCERTAINTY_MODELS)}, got {uncertainty!r}")
     fn = parse_functional(functional)
     unc = unc or default_uncertainty()
+    if gravity and not (uncertain and uncertainty == "norm-bounded"):
+        raise ConfigError("gravity", "the gravity mismatch is covered by the uncertain norm-bounded certificate only")
     res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant,
-                   uncertainty)
+                   uncertainty, gravity)
     res.functional, res.constant = fn.name, bool(constant)
-    res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel)
+    res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel, gravity)
     return res
 
 
 def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded") -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
     """:func:`certify` without the assumption list."""
     if strength not in STRENGTHS:
         raise ConfigError("strength", f"must be one of {', '.join(STRENGTHS)}, got {strength!r}")
@@ -287,10 +393,15 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
     unc = unc or default_uncertainty()
     start = time.perf_counter()
     th_min, th_max = unc.theta_range(uncertain)
+    if not gains.is_scalar:
+        if gravity:
+            raise ConfigError("gravity", "the gravity mismatch is not covered for diagonal gains")
+        return _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant,
+                                 uncertainty, start)
     nb = None
     if uncertain and uncertainty == "norm-bounded":
         eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+        nb = NormBounded(eps / (1 - eps), unc.delta_C, unc.gravity_gradient if gravity else 0.0)
         bl, br = [gains.local[1]], [gains.remote[1]]
     else:
         bl = beta_bounds(gains.local[1], unc, uncertain, reading)
@@ -319,41 +430,98 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         if res.certified and nb is not None:
             out.sublevel = velocity_sublevel(res, gains, unc, unc.n if matrix else n)
         return out
-    # frozen inertia: log-spaced cells, split failing cells
+    # frozen inertia: log-spaced cells, split failing cells; the cells of one round are independent LMI
+    # problems, solved on parallel threads (:func:`solve_many`)
     kappa = (1 + unc.mass_fraction) / (1 - unc.mass_fraction) if uncertain else 1.0
     edges = np.geomspace(th_min, th_max, cells + 1)
     todo = [(edges[k], edges[k + 1], 0) for k in range(cells)]
     done, n_lmis, worst = [], 0, math.inf
     verdict = CERTIFIED
-    while todo:
-        a, b, depth = todo.pop(0)
+    failed = None
+
+    def cell_problem(a, b):
         if kappa == 1.0:
             pairs = [(a, a), (b, b)]
         else:
             pairs = list(itertools.product((a, b), (max(a / kappa, th_min), min(b * kappa, th_max))))
-        res = solve_lk(teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen",
-                                     functional=functional, constant=constant, nb=nb))
-        n_lmis += res.n_lmis
-        if res.certified:
-            done.append(((a, b), res.verdict, res.margin))
-            worst = min(worst, res.margin)
-            continue
-        if depth < max_depth:
-            mid = math.sqrt(a * b)
-            todo[:0] = [(a, mid, depth + 1), (mid, b, depth + 1)]
-            continue
-        done.append(((a, b), res.verdict, res.margin))
-        verdict = INCONCLUSIVE if res.verdict == INCONCLUSIVE and verdict != NOT_FOUND else NOT_FOUND
-        break
+        return teleop_problem(gains, delays, pairs, bl, br, n=1, name="frozen", functional=functional,
+                              constant=constant, nb=nb)
+
+    while todo and failed is None:
+        batch, todo = todo, []
+        results = solve_many([cell_problem(a, b) for a, b, _ in batch])
+        for (a, b, depth), res in zip(batch, results):
+            n_lmis += res.n_lmis
+            if res.certified:
+                done.append(((a, b), res.verdict, res.margin))
+                worst = min(worst, res.margin)
+            elif depth < max_depth:
+                mid = math.sqrt(a * b)
+                todo += [(a, mid, depth + 1), (mid, b, depth + 1)]
+            elif failed is None:
+                failed = ((a, b), res.verdict, res.margin)
+                done.append(failed)
+                verdict = INCONCLUSIVE if res.verdict == INCONCLUSIVE else NOT_FOUND
     done.sort(key=lambda c: c[0][0])
     if verdict == CERTIFIED:
         detail = (f"{len(done)} theta cells (theta_l = theta_r{' up to kappa = %.3g' % kappa if kappa != 1 else ''}), "
                   f"per-joint; worst cell margin {worst:.3g}")
     else:
-        bad = done[-1]
+        bad = failed
         detail = f"cell theta in [{bad[0][0]:.4g}, {bad[0][1]:.4g}]: {bad[1]} (after {max_depth} splits)"
     return CertificateResult("frozen", verdict, uncertain, delays, worst if verdict == CERTIFIED else float("nan"),
                              time.perf_counter() - start, n_lmis, done, detail)
+
+
+def diagonal_global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc, functional="jensen",
+                            constant: bool = False, n_poly: int = N_POLY_DIAGONAL) -> LKProblem:
+    """The global certificate's LK problem with full (reflection-invariant) decision matrices on the 2-dim
+    joint blocks and the independent theta_l, theta_r vertex sets of :func:`theta_pairs_diagonal`
+    (docs/theory.md §3.1); nominal, or uncertain with the norm-bounded mismatch of docs/theory.md §5.2.
+    Valid for scalar gains too (then it is a second route to the Kronecker problem's verdict)."""
+    if unc.n != 2:
+        raise ConfigError("strength", "the global certificate for diagonal gains is implemented for n = 2 joints")
+    th_min, th_max = unc.theta_range(uncertain)
+    nb = None
+    if uncertain:
+        eps = unc.mass_fraction
+        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+    bl, br = [gains.matrix("local", 1, 2)], [gains.matrix("remote", 1, 2)]
+    return teleop_problem(gains, delays, theta_pairs_diagonal(th_min, th_max, n_poly), bl, br, n=2,
+                          name="global", functional=functional, constant=constant, nb=nb, full=True)
+
+
+def _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant, uncertainty, start):
+    """The strengths for diagonal (per-joint) gains (docs/theory.md §3.1): ``global`` with full decision
+    matrices; ``global-scalar`` as the worst of the per-joint scalar analyses (labelled); ``frozen`` is
+    not available (the linearisation at an equilibrium does not decouple along the eigenvectors of M(q0)
+    when the gains are not scalar)."""
+    if strength == "frozen":
+        raise ConfigError("strength", "the frozen certificate is not available for diagonal (per-joint) gains "
+                          "(docs/theory.md §3.1); use --strength global")
+    if uncertain and uncertainty == "scalar-beta":
+        raise ConfigError("uncertainty", "the scalar-beta reading is not available for diagonal gains; use norm-bounded")
+    if strength == "global-scalar":
+        n = gains.n_joints
+        parts = [_certify(gains.joint(j), "global-scalar", delays, uncertain, unc, reading, 16, 6, 2, functional,
+                          constant, uncertainty) for j in range(n)]
+        worst = min(parts, key=lambda r: (r.certified, r.margin if r.certified else -math.inf))
+        verdict = CERTIFIED if all(r.certified for r in parts) else worst.verdict
+        return CertificateResult("global-scalar", verdict, uncertain, delays,
+                                 min(r.margin for r in parts) if verdict == CERTIFIED else float("nan"),
+                                 time.perf_counter() - start, sum(r.n_lmis for r in parts), [],
+                                 f"per-joint scalar analysis with each joint's gains (worst: {worst.detail})")
+    prob = diagonal_global_problem(gains, delays, uncertain, unc, functional, constant)
+    res = solve_lk(prob)
+    detail = res.detail if res.verdict != CERTIFIED else (
+        f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
+    detail += (f"; diagonal gains: full reflection-invariant decision matrices, independent theta_l, theta_r "
+               f"on a {N_POLY_DIAGONAL}-gon")
+    out = CertificateResult("global", res.verdict, uncertain, delays, res.margin, time.perf_counter() - start,
+                            res.n_lmis, [], detail)
+    if res.certified and uncertain:
+        out.sublevel = velocity_sublevel(res, gains, unc, 2)
+    return out
 
 
 def max_certified_h(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
@@ -421,10 +589,13 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
     Reported: c*, V(0) of the scenario start (q_l = ``q_l0``, q_r = ``q_r0``, integrals 0, no force),
     the largest equal offset |q_r - q_l| per joint certified from rest, and the largest constant
     force norm certified from rest at the unforced equilibrium."""
-    scale = res.scale if res.scale is not None else np.ones(len(XI))
-    d = np.kron(scale, np.ones(n))
-    nz = res.P.shape[0] * n
-    Pt = np.kron(res.P, np.eye(n)) if n > 1 else np.array(res.P)
+    full = res.P.shape[0] >= len(ZETA) * n and n > 1  # full decision matrices (docs/theory.md §3.1)
+    if res.scale is None:
+        d = np.ones(res.P.shape[0] * (1 if full else n) + 8 * n)
+    else:
+        d = np.asarray(res.scale, dtype=float) if full else np.kron(res.scale, np.ones(n))
+    nz = res.P.shape[0] * (1 if full else n)
+    Pt = np.kron(res.P, np.eye(n)) if (n > 1 and not full) else np.array(res.P)
     Pt = 0.5 * (Pt + Pt.T)
     dz = np.ones(nz)
     dz[:len(ZETA) * n] = d[:len(ZETA) * n]
@@ -442,13 +613,13 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
         z[:len(zeta)] = np.asarray(zeta, dtype=float) / dz[:len(zeta)]
         return float(z @ Pt @ z)
 
-    f21, f55 = gains.local[0], gains.remote[0]
+    f21, f55 = gains.diagonal("local", 0, n), gains.diagonal("remote", 0, n)
     q_l0 = np.resize(np.asarray(q_l0, dtype=float), n)
     q_r0 = np.resize(np.asarray(q_r0, dtype=float), n)
     zeta0 = np.concatenate([q_l0 - q_r0, f21 * q_l0, f55 * q_r0])
     v_start = V0(zeta0)
     # equal offset per joint: d0 = -r (1..1), s_r0 = f55 r (1..1), q_l = 0
-    unit = np.concatenate([-np.ones(n), np.zeros(n), f55 * np.ones(n)])
+    unit = np.concatenate([-np.ones(n), np.zeros(n), f55 * np.ones(n)])  # f55 per joint
     r_offset = math.sqrt(c_star / V0(unit))
     # constant forces from rest at the unforced equilibrium: zeta0 = [0, tau_h, -tau_e]
     ev = []
@@ -462,7 +633,8 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
 
 
 def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative",
-                            uncertainty: str = "norm-bounded", sublevel: dict | None = None) -> list:
+                            uncertainty: str = "norm-bounded", sublevel: dict | None = None,
+                            gravity: bool = False) -> list:
     """The assumptions a verdict rests on, as sentences (docs/theory.md §5); listed in every output."""
     th = unc.theta_range(uncertain)
     if getattr(unc, "rigorous", False):
@@ -513,6 +685,10 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
                    "(not proved by this certificate)")
     kg = getattr(unc, "gravity_gradient", float("nan"))
     kind = "rigorous bound" if getattr(unc, "rigorous", False) else "sampled"
+    if gravity:
+        out.append(f"gravity mismatch g - gbar covered as a norm-bounded input |K_g(q) q_dot| <= {kg:.3g} |q_dot| in "
+                   f"s_i = F21 q_i + F24 z_i - dg_i(q_i) (docs/theory.md §5.4); the gradient bound: {kind}")
+        return out
     out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, {kind}) "
                "shifts the equilibrium and adds a position stiffness the reduced coordinates cannot carry")
     return out

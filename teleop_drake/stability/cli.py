@@ -270,11 +270,25 @@ def cmd_check(args) -> int:
     strengths = _strengths(args, inp.n)
     delays, unc, gains, uncertain = inp.delays, inp.unc, inp.gains, inp.uncertain
     methods = ("theorem1", "certificate", "spectrum") if args.method == "all" else (args.method,)
+    notes = []
+    if not gains.is_scalar:  # diagonal (per-joint) gains, docs/theory.md §3.1
+        if args.strength == "all":
+            strengths = ("global",)
+            if "certificate" in methods:
+                notes.append("frozen certificate: not available for diagonal gains (docs/theory.md §3.1)")
+        if "theorem1" in methods:
+            if methods == ("theorem1",):
+                raise ConfigError("--method", "Theorem 1 as printed takes scalar gains")
+            methods = tuple(m for m in methods if m != "theorem1")
+            notes.append("Theorem 1 as printed: not run (scalar gains only)")
     if "theorem1" in methods and inp.n != 2:
         methods = tuple(m for m in methods if m != "theorem1")
         if not methods:
             raise ConfigError("--method", "Theorem 1 as printed is written for the paper's 2-DOF arm")
     doc, lines = _header(inp, fn, args)
+    lines += notes
+    if notes:
+        doc["notes"] = notes
     if args.vertices:
         from .uncertainty import enumerate_vertices, format_vertices
 
@@ -299,7 +313,18 @@ def cmd_check(args) -> int:
             lines += [f"    assumption: {a}" for a in r.assumptions]
             ok = ok and r.certified
             inconclusive = inconclusive or r.verdict == "numerically inconclusive"
-    if "spectrum" in methods:
+    if "spectrum" in methods and not gains.is_scalar:
+        from .synthesis import matrix_abscissa
+
+        a = matrix_abscissa(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
+        doc["spectrum"] = {"T_l": delays.h_l, "T_r": delays.h_r, "abscissa": a,
+                           "assumptions": ["constant delays T = (h_l, h_r)", "linearised loop about rest",
+                                           "2-joint loop, theta at the diagonal corners of its range and the arm's "
+                                           "M(q)^-1 at q2 = 0, pi/2, pi (docs/theory.md §3.1)"]}
+        lines.append(f"spectrum at constant T = ({delays.h_l:g}, {delays.h_r:g}): abscissa {a:.5g} 1/s "
+                     "(2-joint loop, diagonal gains)")
+        ok = ok and a < 0
+    elif "spectrum" in methods:
         r = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = r.as_dict()
         doc["spectrum"]["assumptions"] = ["constant delays T = (h_l, h_r)", "linearised loop about rest",
@@ -346,7 +371,11 @@ def cmd_margin(args) -> int:
                          f"(round trip {d.h_l + d.h_r:.4g} s; {solves} certificate runs{', search cap' if capped else ''})"
                          if d else f"{s} certificate: no certified h >= 1e-4 x the bounds ({solves} runs)")
             found = found or d is not None
-    if args.method in ("spectrum", "all"):
+    if args.method in ("spectrum", "all") and not inp.gains.is_scalar:
+        msg = "spectrum delay margin: not available for diagonal gains (per-joint scalar scan; docs/theory.md §3.1)"
+        doc["spectrum"] = {"verdict": "not run", "detail": msg}
+        lines.append(msg)
+    elif args.method in ("spectrum", "all"):
         tau = delay_margin(inp.gains, inp.uncertain, tau_max=args.tau_max, unc=inp.unc)
         doc["spectral_round_trip_margin"] = tau
         lines.append(f"spectrum: constant round-trip delay margin T_l + T_r = {tau:.4g} s"
@@ -394,11 +423,17 @@ def cmd_synthesize(args) -> int:
         raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
     if not (isinstance(args.refine, int) and 0 <= args.refine <= 50):
         raise ConfigError("--refine", f"must be an integer 0..50, got {args.refine!r}")
+    from .synthesis import GAIN_STRUCTURES
+
+    if args.gain_structure not in GAIN_STRUCTURES:
+        raise ConfigError("--gain-structure", f"must be one of {', '.join(GAIN_STRUCTURES)}, got {args.gain_structure!r}")
     if args.name is not None and (not args.name or os.sep in args.name):
         raise ConfigError("--name", f"must be a plain file name, got {args.name!r}")
     out_dir = _check_out_dir(args.out or default_preset_dir())
     inp = resolve_inputs(argparse.Namespace(config=args.config, gains=None, h=args.h, mu=args.mu, system=None),
                          need_gains=False)
+    if args.gain_structure == "diagonal" and inp.n != 2:
+        raise ConfigError("--gain-structure", f"diagonal gains are synthesised for n = 2 joints, the arm has {inp.n}")
     grid = dict(DEFAULT_GRID)
     if args.quick:
         grid = {"position": (-1.0, -3.0, -10.0), "damping": (-50.0, -200.0), "coupling": (-0.25, -0.5),
@@ -414,10 +449,13 @@ def cmd_synthesize(args) -> int:
             from .synthesis import refine_best
 
             grid_best = res.best()
-            refined = refine_best(res, args.refine, args.sim_duration, unc=inp.unc, log=log)
+            refined = refine_best(res, args.refine, args.sim_duration, unc=inp.unc, log=log,
+                                  structure=args.gain_structure)
             if refined is not None:
-                doc.setdefault("refined", {})[system] = {"grid_best": grid_best.as_dict(), "refined": refined.as_dict()}
-                lines.append(f"[{system}] alternating refinement from {grid_best.gains.label()}: margin "
+                doc.setdefault("refined", {})[system] = {"grid_best": grid_best.as_dict(), "refined": refined.as_dict(),
+                                                         "gain_structure": args.gain_structure}
+                lines.append(f"[{system}] alternating refinement ({args.gain_structure} gains) from "
+                             f"{grid_best.gains.label()}: margin "
                              f"{grid_best.margin:.4g} -> {refined.margin:.4g}, abscissa {grid_best.abscissa:.4g} -> "
                              f"{refined.abscissa:.4g} 1/s, constant-delay grid max {refined.spectrum_grid_max:.4g}, "
                              f"simulation {refined.simulation.get('verdict', 'skipped')}")
@@ -483,6 +521,9 @@ def register(subparsers) -> None:
     syn.add_argument("--refine", type=int, default=0,
                      help="alternating convex iterations (asymmetric local/remote gains) from the grid's best "
                           "global set (docs/theory.md §7; default 0 = grid only)")
+    syn.add_argument("--gain-structure", default="scalar",
+                     help="gains searched by --refine: scalar (eight local/remote gains) or diagonal (per joint "
+                          "and side, n = 2, docs/theory.md §3.1; slower certificate)")
     syn.add_argument("--exhaustive", action="store_true",
                      help="certify every spectrally stable candidate (default: best 24 by abscissa + most damped)")
     syn.add_argument("--sim-duration", type=float, default=60.0, help="scenario-2 confirmation run length, 0 = skip")

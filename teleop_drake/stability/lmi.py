@@ -145,7 +145,13 @@ class LKProblem:
     matrix is P_small (x) I_block (the Kronecker structure of docs/theory.md §3, state blocks of size
     ``block``); ``scalings``: candidate diagonal congruence scalings of xi0 (vectors of length
     dim xi0 / block), tried in order until one verifies; ``functional``: a name or
-    :class:`Functional`; ``constant``: the delays are constant, T_k = h_k (one window).
+    :class:`Functional`; ``constant``: the delays are constant, T_k = h_k (one window);
+    ``joint_pattern`` k > 1 (with block = 1, state blocks of k joints): every decision matrix is restricted
+    to the entries (a, c) with a = c mod k, i.e. invariant under the per-joint sign change
+    I (x) diag(1, -1) (the common reflection of docs/theory.md §3.1, which lets half the vertices go);
+    ``small``: a companion problem with block = 1 whose vertex LMIs use the same decision matrices
+    unexpanded (P_small instead of P_small (x) I_block): the per-joint LMIs into which a vertex with
+    diagonal parameters decouples in the Kronecker case (docs/theory.md §3), solved together with these.
     """
 
     E: np.ndarray
@@ -156,9 +162,13 @@ class LKProblem:
     name: str = ""
     functional: object = "jensen"
     constant: bool = False
+    joint_pattern: int = 0
+    small: "LKProblem | None" = None
 
     def __post_init__(self):
         self.functional = parse_functional(self.functional)
+        if self.joint_pattern > 1 and self.block != 1:
+            raise ConfigError("joint_pattern", "the reflection-invariant structure needs block = 1")
         for k, hk in enumerate(self.h):
             if not (math.isfinite(hk) and hk > 0):
                 raise ConfigError(f"h[{k}]", f"delay bound must be positive and finite, got {hk!r}")
@@ -197,6 +207,7 @@ class LKResult:
     functional: str = "jensen"
     size: int = 0
     scale: np.ndarray | None = None
+    values: dict | None = None
 
     @property
     def certified(self) -> bool:
@@ -223,16 +234,24 @@ class _Var:
     block: int
     symmetric: bool
     offset: int = 0
+    pattern: int = 0  # > 0: only entries (a, c) with a % pattern == c % pattern (LKProblem.joint_pattern)
+
+    def __post_init__(self):
+        if self.symmetric:
+            pairs = [(a, c) for a in range(self.m1) for c in range(a, self.m1)]
+        else:
+            pairs = [(a, c) for a in range(self.m1) for c in range(self.m2)]
+        if self.pattern > 1:
+            pairs = [(a, c) for a, c in pairs if a % self.pattern == c % self.pattern]
+        self._basis = pairs
 
     @property
     def size(self) -> int:
-        return self.m1 * (self.m1 + 1) // 2 if self.symmetric else self.m1 * self.m2
+        return len(self._basis)
 
     def basis(self):
         """(a, c) index pairs of the basis elements, in variable order."""
-        if self.symmetric:
-            return [(a, c) for a in range(self.m1) for c in range(a, self.m1)]
-        return [(a, c) for a in range(self.m1) for c in range(self.m2)]
+        return self._basis
 
     def unpack(self, x):
         V = np.zeros((self.m1, self.m2))
@@ -252,6 +271,7 @@ class _Term:
     R: np.ndarray
     coef: float = 1.0
     he: bool = False
+    block: int | None = None  # overrides the variable's block (LMIs of LKProblem.small: V itself)
 
 
 @dc.dataclass
@@ -282,7 +302,7 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
     variables = {}
 
     def var(name, m1, m2=None, block=b, symmetric=True):
-        variables[name] = _Var(name, m1, m1 if m2 is None else m2, block, symmetric)
+        variables[name] = _Var(name, m1, m1 if m2 is None else m2, block, symmetric, pattern=problem.joint_pattern)
 
     if fn.kind == "jensen":
         var("P", nz0 // b)
@@ -413,8 +433,8 @@ def _multiplier_terms(vertex, variables, b, nxi):
     out = []
     for name, L, coef in vertex.multipliers:
         key = f"lam_{name}"
-        if key not in variables:
-            variables[key] = _Var(key, 1, 1, b, True)
+        if key not in variables:  # lambda times I_rows (rows = b in the Kronecker case)
+            variables[key] = _Var(key, 1, 1, L.shape[0], True)
         Lx = _shift(L, nxi)
         out.append(_Term(key, Lx, Lx, coef))
     return out
@@ -432,16 +452,24 @@ def _stack_blocks(maps, b):
 
 def _term_block(term, variables, psd_small):
     """Block size used by a term: small PSD constraints act on unexpanded variables."""
-    return 1 if psd_small else variables[term.var].block
+    if psd_small:
+        return 1
+    return variables[term.var].block if term.block is None else term.block
 
 
 def _eval_terms(terms, values, variables, psd_small=False):
     """Dense value of sum(terms) for numeric variable values (double precision)."""
     out = None
+    kron = {}
     for t in terms:
         V = values[t.var]
         b = _term_block(t, variables, psd_small)
-        K = V if b == 1 else np.kron(V, np.eye(b))
+        if b == 1:
+            K = V
+        else:
+            if (t.var, b) not in kron:
+                kron[(t.var, b)] = np.kron(V, np.eye(b))
+            K = kron[(t.var, b)]
         M = t.coef * (t.L.T @ K @ t.R)
         M = M + M.T if t.he else 0.5 * (M + M.T)
         out = M if out is None else out + M
@@ -519,7 +547,7 @@ def _solve_direct(comp: _Compiled, solver_opts):
         A = np.zeros((nsv, nvar))
         for t in terms:
             v = comp.variables[t.var]
-            b = 1 if psd_small else v.block
+            b = _term_block(t, comp.variables, psd_small)
             A[:, v.offset:v.offset + v.size] += _term_columns(t, v, b, dim)
         return A
 
@@ -620,6 +648,21 @@ def _scale_problem(problem: LKProblem, scale):
     return E, vertices
 
 
+def compile_problem(problem: LKProblem, scale) -> _Compiled:
+    """The LMIs of ``problem`` (and of its ``small`` companion, sharing the decision matrices) in the
+    coordinates of the diagonal scaling ``scale`` (docs/theory.md §2.4)."""
+    comp = _compile(problem, *_scale_problem(problem, scale))
+    if problem.small is not None:
+        sc = _compile(problem.small, *_scale_problem(problem.small, scale))
+        for name, v in sc.variables.items():
+            main = comp.variables.get(name)
+            if main is None or (main.m1, main.m2, main.symmetric) != (v.m1, v.m2, v.symmetric):
+                raise ConfigError("small", f"decision matrix {name} of the companion problem does not match")
+        for terms, dim in sc.lmis:
+            comp.lmis.append(([dc.replace(t, block=1) for t in terms], dim))
+    return comp
+
+
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
              t_floor: float = 1e-9) -> LKResult:
     """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small)."""
@@ -649,10 +692,11 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
     attempts = [(k, s, opts) for k, s in enumerate(problem.scalings)]
     attempts += [(k, s, {**opts, "equilibrate_enable": False}) for k, s in enumerate(problem.scalings)]
     size = 0
+    n_lmis = 0
     for k, scale, run_opts in attempts:
-        E, vertices = _scale_problem(problem, scale)
-        comp = _compile(problem, E, vertices)
+        comp = compile_problem(problem, scale)
         size = comp.lmis[0][1]
+        n_lmis = len(comp.lmis)
         try:
             status, sol = _solve_direct(comp, run_opts)
         except Exception as exc:  # solver failure: a verdict, never a traceback
@@ -664,7 +708,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
         t_star, values = sol
         if status == "optimal" and t_star <= t_floor:
             return LKResult(NOT_FOUND, margin=t_star, status="; ".join(statuses), scaling=k,
-                            seconds=time.perf_counter() - start, n_lmis=len(vertices),
+                            seconds=time.perf_counter() - start, n_lmis=n_lmis,
                             detail=f"optimal margin t* = {t_star:.3g} <= {t_floor:g} (solver accuracy)",
                             functional=fname, size=size)
         if t_star > 0:
@@ -672,9 +716,9 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
             if ok:
                 return LKResult(CERTIFIED, margin=t_star, max_rel_eig=worst, cond_P=cond,
                                 status="; ".join(statuses), scaling=k,
-                                seconds=time.perf_counter() - start, n_lmis=len(vertices),
+                                seconds=time.perf_counter() - start, n_lmis=n_lmis,
                                 detail="re-verified in double precision", P=values["P"],
-                                functional=fname, size=size,
+                                functional=fname, size=size, values=values,
                                 scale=None if scale is None else np.asarray(scale, dtype=float))
             best_bad = (t_star, worst, cond)
     res = LKResult(INCONCLUSIVE, status="; ".join(statuses), seconds=time.perf_counter() - start,
@@ -799,6 +843,8 @@ def gain_step(problem: LKProblem, scale, values: dict, gain_maps: list, bounds: 
 
     if problem.functional.kind != "jensen":
         raise ConfigError("functional", "the alternating gain step is implemented for the Jensen functional")
+    if problem.small is not None:
+        raise ConfigError("small", "the gain step takes a problem without a decoupled companion (split_diagonal=False)")
     E, vertices = _scale_problem(problem, scale)
     d = None if scale is None else np.kron(np.asarray(scale, dtype=float), np.ones(problem.block))
     comp = _compile(problem, E, vertices)

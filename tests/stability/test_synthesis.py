@@ -2,6 +2,7 @@
 
 import os
 
+import numpy as np
 import pytest
 
 from teleop_drake.gains import load_gains
@@ -52,3 +53,81 @@ def test_alternating_refinement_never_lowers_the_margin():
     assert margins[-1] > margins[0]
     best = max(hist, key=lambda h: h[1])[0]
     assert best.local != best.remote
+
+
+def test_loop_gains_diagonal_presets_and_refusals():
+    """docs/theory.md §3.1: per-joint gains from a preset (diagonal lists), equal entries stored as scalars,
+    full matrices and mixed lengths refused with the field named."""
+    from teleop_drake.gains import GainPreset, SideGains
+    from teleop_drake.stability.synthesis import gains_preset
+
+    side = SideGains(position=[-3.0], damping=[-200.0, -150.0], coupling=[-0.05, -0.05], integral=[-0.3])
+    g = LoopGains.from_preset(GainPreset(local=side, remote=side), 2)
+    assert g.local == (-3.0, (-200.0, -150.0), -0.05, -0.3)
+    assert not g.is_scalar
+    assert g.n_joints == 2
+    assert np.allclose(g.matrix("local", 1, 2), np.diag([-200.0, -150.0]))
+    assert g.joint(1).local == (-3.0, -150.0, -0.05, -0.3)
+    assert LoopGains.from_vector(g.vector(2), 2) == g
+    assert LoopGains.from_preset(gains_preset(g, "x", "", ""), 2) == g  # round trip through a preset
+    full = SideGains(position=[-3.0], damping=[-200.0, 1.0, 1.0, -150.0], coupling=[-0.05], integral=[-0.3])
+    with pytest.raises(ValueError, match="gains.local.damping"):
+        LoopGains.from_preset(GainPreset(local=full, remote=side), 2)
+    with pytest.raises(ValueError, match="same length"):
+        LoopGains((-3.0, (-200.0, -150.0), -0.05, -0.3), (-3.0, (-2.0, -1.0, -4.0), -0.05, -0.3))
+    with pytest.raises(ValueError, match="gains.remote.integral"):
+        LoopGains((-3.0, -200.0, -0.05, -0.3), (-3.0, -200.0, -0.05, (0.0, -0.3)))
+
+
+def test_diagonal_refinement_never_lowers_the_margin():
+    """docs/theory.md §7: the alternating iteration over the 2 x 8 per-joint, per-side gains (diagonal-gain
+    certificate of docs/theory.md §3.1, here on a narrow inertia range and a coarse polygon to stay fast) keeps
+    the re-verified margin non-decreasing and leaves the scalar gains (the joints' gains differ)."""
+    import dataclasses
+
+    from teleop_drake.stability.synthesis import refine_alternating
+    from teleop_drake.stability.uncertainty import default_uncertainty
+
+    unc = dataclasses.replace(default_uncertainty(), theta_nominal=(300.0, 600.0))
+    start = LoopGains.symmetric(-3, -200, -0.1, -0.3)
+    hist = refine_alternating(start, unc=unc, iterations=2, structure="diagonal", n_poly=4)
+    margins = [m for _, m in hist]
+    assert len(margins) >= 2
+    assert all(b >= a * (1 - 1e-6) for a, b in zip(margins, margins[1:]))
+    assert margins[-1] > margins[0]
+    best = max(hist, key=lambda h: h[1])[0]
+    assert not best.is_scalar
+    with pytest.raises(ValueError, match="gain_structure"):
+        refine_alternating(start, unc=unc, iterations=1, structure="full")
+
+
+def test_cli_gain_structure_bad_value_is_one_line(capsys, tmp_path):
+    from teleop_drake.cli import main
+
+    rc = main(["stability", "synthesize", "--refine", "1", "--gain-structure", "full", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--gain-structure" in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_cli_check_takes_a_diagonal_preset(tmp_path, capsys):
+    """A per-joint preset passes through `stability check`: spectrum of the 2-joint loop (docs/theory.md §3.1),
+    Theorem 1 as printed and the frozen strength reported as not available instead of failing."""
+    from teleop_drake.cli import main
+
+    path = tmp_path / "diag.yaml"
+    path.write_text("name: diag\ndescription: test\n"
+                    "local: {position: [-3.0], damping: [-200.0, -150.0], coupling: [-0.05], integral: [-0.3]}\n"
+                    "remote: {position: [-3.0], damping: [-200.0, -150.0], coupling: [-0.05], integral: [-0.3]}\n"
+                    "certificate: ''\nsystem: nominal\n")
+    rc = main(["stability", "check", "--gains", str(path), "--method", "spectrum"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "[-200 -150]" in out
+    assert "diagonal gains" in out
+    rc = main(["stability", "check", "--gains", str(path), "--method", "theorem1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert "--method" in err
