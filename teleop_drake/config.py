@@ -118,15 +118,15 @@ class TeleopConfig:
     ``forward_delay`` is T_l (local -> remote, seen in e_r = q_r − q_l(t − T_l)); ``backward_delay``
     is T_r (remote -> local, seen in e_l = q_l − q_r(t − T_r)).  ``gains`` (IDA-PBC) is a preset
     name, a YAML path, or the preset itself (``gains: !GainPreset {local: ..., remote: ...}``); the
-    default ``certified-uncertain-rigorous`` is the synthesised set whose global certificate
-    covers the ±10 % mass uncertainty that the simulation draws, with the mass mismatch as a
-    norm-bounded matrix input (gravity mismatch not covered; ``teleop-drake stability check``).
+    default ``certified-robust`` is the synthesised set whose global certificate covers the ±10 %
+    mass uncertainty that the simulation draws, with the mass mismatch and the gravity mismatch's
+    gradient as norm-bounded inputs (docs/theory.md §5.2, §5.4; ``teleop-drake stability check``).
     """
 
     name: str = "custom"
     description: str = ""
     controller: str = "ida-pbc"
-    gains: typing.Union[str, GainPreset] = "certified-uncertain-rigorous"
+    gains: typing.Union[str, GainPreset] = "certified-robust"
     params: ControllerParams = dc.field(default_factory=ControllerParams)
     arm: ArmConfig = dc.field(default_factory=ArmConfig)
     forward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.8, mu=0.72))

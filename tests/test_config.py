@@ -23,7 +23,7 @@ def test_shipped_scenarios_load_with_the_paper_defaults():
         assert (c.forward_delay.h, c.forward_delay.mu, c.backward_delay.h, c.backward_delay.mu) == (0.8, 0.72, 0.79, 0.75)
         assert c.initial.q_l == [0, 0]
         assert c.initial.q_r == [0.1, 0.1]
-        assert c.gains == "certified-uncertain-rigorous"
+        assert c.gains == "certified-robust"
 
 
 def test_config_round_trips_through_yaml(tmp_path):

@@ -53,7 +53,7 @@ def test_default_certified_gains_converge_in_scenario_2():
     """The default preset (globally certified over ±10 % masses at the paper's h, μ) converges:
     its slowest non-structural root is ≈ −0.06 s⁻¹, so 120 s take the error from 0.1 rad to < 1e-2."""
     result = simulate(scenario("scenario2", duration=120.0))
-    assert result.config.gains == "certified-uncertain-rigorous"
+    assert result.config.gains == "certified-robust"
     assert result.metrics["verdict"] == "converged", result.metrics
 
 

@@ -358,19 +358,23 @@ class CertificateResult:
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool | None = None) -> CertificateResult:
     """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
     with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.
     ``uncertainty`` (uncertain system only): "norm-bounded" (the matrix-valued mismatch as
     norm-bounded inputs, docs/theory.md §5.2) or "scalar-beta" (beta a scalar times I on its
     interval, docs/theory.md §5.1).  The result lists the assumptions the verdict rests on, and for
     the global norm-bounded certificate the sublevel set on which the speed bound is proved.
-    ``gravity`` (uncertain, norm-bounded): also cover the gravity mismatch as a norm-bounded input with the
-    sampled gradient bound ``unc.gravity_gradient`` (docs/theory.md §5.4)."""
+    ``gravity``: cover the gravity mismatch as a norm-bounded input with the gradient bound
+    ``unc.gravity_gradient`` (a rigorous enclosure by default; docs/theory.md §5.4).  None (default):
+    on for the uncertain norm-bounded certificate of scalar gains, where it applies; False leaves it
+    out (the verdict then says it is not covered)."""
     if uncertainty not in UNCERTAINTY_MODELS:
         raise ConfigError("uncertainty", f"must be one of {', '.join(UNCERTAINTY_MODELS)}, got {uncertainty!r}")
     fn = parse_functional(functional)
     unc = unc or default_uncertainty()
+    if gravity is None:
+        gravity = bool(uncertain and uncertainty == "norm-bounded" and getattr(gains, "is_scalar", True))
     if gravity and not (uncertain and uncertainty == "norm-bounded"):
         raise ConfigError("gravity", "the gravity mismatch is covered by the uncertain norm-bounded certificate only")
     res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant,
@@ -677,8 +681,10 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
         out.append(f"Coriolis mismatch |dC^T q_dot| <= delta_C |q_dot|, delta_C = {unc.delta_C:.4g}, valid for "
                    f"|q_dot_k| <= {unc.v_max:g} rad/s: proved on the sublevel set V <= c* = {sublevel['c_star']:.3g} "
                    f"(from rest: equal offsets |q_r - q_l| <= {sublevel['max_equal_offset_rad']:.3g} rad per joint, "
-                   f"or constant forces of norm <= {sublevel['max_constant_force_norm_Nm']:.3g} N m; the scenario "
-                   f"start has V(0) = {sublevel['V0_scenario_start']:.3g}: "
+                   f"or constant forces of norm <= {sublevel['max_constant_force_norm_Nm']:.3g} N m"
+                   + (", the gravity mismatch at the start counted in that force (docs/theory.md §5.4)" if gravity else "")
+                   + f"; the scenario start{' (gravity mismatch aside)' if gravity else ''} has "
+                   f"V(0) = {sublevel['V0_scenario_start']:.3g}: "
                    f"{'inside' if sublevel['scenario_start_certified'] else 'OUTSIDE'})")
     else:
         out.append(f"Coriolis mismatch bound delta_C = {unc.delta_C:.4g} assumes |q_dot_k| <= {unc.v_max:g} rad/s "
@@ -689,6 +695,6 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
         out.append(f"gravity mismatch g - gbar covered as a norm-bounded input |K_g(q) q_dot| <= {kg:.3g} |q_dot| in "
                    f"s_i = F21 q_i + F24 z_i - dg_i(q_i) (docs/theory.md §5.4); the gradient bound: {kind}")
         return out
-    out.append(f"NOT covered: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, {kind}) "
-               "shifts the equilibrium and adds a position stiffness the reduced coordinates cannot carry")
+    out.append(f"NOT covered by this verdict: the gravity mismatch g - gbar (gradient up to ||K_g|| = {kg:.3g} N m/rad, "
+               f"{kind}); it is covered by the uncertain norm-bounded certificate of scalar gains (docs/theory.md §5.4)")
     return out

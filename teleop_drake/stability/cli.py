@@ -198,7 +198,15 @@ def _common(p):
     p.add_argument("--uncertainty", choices=("norm-bounded", "scalar-beta"), default="norm-bounded",
                    help="uncertain system: matrix mismatch as norm-bounded inputs (default) or the scalar-beta "
                         "reading (docs/theory.md §5)")
+    p.add_argument("--no-gravity", action="store_true",
+                   help="uncertain system: leave the gravity mismatch out of the certificate (default: covered as "
+                        "a norm-bounded input, docs/theory.md §5.4; the verdict then says it is not covered)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of text")
+
+
+def _gravity(args):
+    """certify's ``gravity`` from --no-gravity: False, or None (the certificate's default)."""
+    return False if getattr(args, "no_gravity", False) else None
 
 
 def _emit(args, doc, lines):
@@ -307,7 +315,7 @@ def cmd_check(args) -> int:
         doc["certificate"] = {}
         for s in strengths:
             r = certify(gains, s, delays, uncertain, unc=unc, functional=fn, constant=args.constant_delay,
-                        max_depth=args.max_depth, uncertainty=args.uncertainty)
+                        max_depth=args.max_depth, uncertainty=args.uncertainty, gravity=_gravity(args))
             doc["certificate"][s] = r.as_dict()
             lines.append(r.summary())
             lines += [f"    assumption: {a}" for a in r.assumptions]
@@ -362,7 +370,8 @@ def cmd_margin(args) -> int:
         for s in strengths:
             d, res, solves = max_certified_h(inp.gains, s, inp.delays, inp.uncertain, rel_tol=args.rel_tol,
                                              unc=inp.unc, functional=fn, constant=args.constant_delay,
-                                             max_depth=args.max_depth)
+                                             max_depth=args.max_depth, uncertainty=args.uncertainty,
+                                             gravity=_gravity(args))
             capped = h_is_capped(d, inp.delays)
             doc["certified"][s] = {"h_l": d.h_l if d else 0.0, "h_r": d.h_r if d else 0.0, "solves": solves,
                                    "margin": res.margin if res else None, "search_cap_reached": capped,

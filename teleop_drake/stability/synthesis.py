@@ -73,7 +73,7 @@ class Candidate:
         sim_txt = (f"scenario-2 simulation {sim.get('duration', 0):g} s: {sim.get('verdict', 'not run')}, "
                    f"final |e| {sim.get('final_error_max', float('nan')):.2g} rad, final |q_dot| "
                    f"{sim.get('final_speed_max', float('nan')):.2g} rad/s") if sim else "simulation: not run"
-        box = ("uncertain masses, matrix mismatch as norm-bounded inputs, gravity mismatch not covered"
+        box = ("uncertain masses, matrix mismatch and gravity-mismatch gradient as norm-bounded inputs"
                if uncertain else "nominal")
         return (f"{self.strength} certificate ({box}) at "
                 f"h = {delays.h_l:g}/{delays.h_r:g}, mu = {delays.mu_l:g}/{delays.mu_r:g}, margin {self.margin:.3g}; "
@@ -288,7 +288,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
     pool += [c for c in frozen[:n_global] if c not in pool]
     n_glob = 0
     for c in pool:
-        sname = "global" if unc.n == 2 else "global-scalar"
+        sname = "global" if unc.n >= 2 else "global-scalar"
         r = certify(c.gains, sname, delays, uncertain, unc=unc, functional=functional)
         c.global_ = r.as_dict()
         if r.certified:
@@ -354,11 +354,11 @@ def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc,
 
         return diagonal_global_problem(gains, delays, uncertain, unc, n_poly=n_poly or N_POLY_DIAGONAL)
     th_min, th_max = unc.theta_range(uncertain)
-    matrix = unc.n == 2
+    matrix = unc.n >= 2
     nb = None
-    if uncertain:
+    if uncertain:  # as certify's default: the gravity mismatch included (docs/theory.md §5.4)
         eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+        nb = NormBounded(eps / (1 - eps), unc.delta_C, unc.gravity_gradient)
     return teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix), [gains.local[1]], [gains.remote[1]],
                           n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb,
                           split_diagonal=False)  # the gain step maps one F per vertex

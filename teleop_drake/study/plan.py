@@ -16,7 +16,7 @@ from .runner import Task, gains_snapshot
 
 
 #: The IDA-PBC presets compared when none are given: the paper's Table II gains and the certified sets.
-DEFAULT_PRESETS = ("paper", "certified-uncertain-rigorous", "certified-uncertain")
+DEFAULT_PRESETS = ("paper", "certified-robust", "certified-uncertain-rigorous")
 
 
 @dc.dataclass

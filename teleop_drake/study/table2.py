@@ -37,6 +37,7 @@ ROWS = [  # (preset, system, paper's claim)
     ("certified", "nominal", "- (synthesised)"),
     ("certified-uncertain", "uncertain", "- (synthesised)"),
     ("certified-uncertain-rigorous", "uncertain", "- (synthesised, norm-bounded mismatch)"),
+    ("certified-robust", "uncertain", "- (synthesised, norm-bounded mismatch and gravity gradient)"),
 ]
 
 
@@ -141,7 +142,8 @@ def plots(rows, delays, out_dir, quick=False):
     paths = [p1, p2]
     tv = np.linspace(0.0, 0.8, 5 if quick else 9)
     for r in rows:
-        if r["preset"] not in ("paper", "certified", "certified-uncertain", "certified-uncertain-rigorous"):
+        if r["preset"] not in ("paper", "certified", "certified-uncertain", "certified-uncertain-rigorous",
+                              "certified-robust"):
             continue
         g = LoopGains.from_preset(load_gains(r["preset"]))
         grid = abscissa_grid(g, tv, r["system"] == "uncertain")

@@ -1,6 +1,8 @@
 """The shipped presets pass what their certificate text claims (re-run, not trusted), on the box their
 ``system`` metadata names."""
 
+import dataclasses as dc
+
 import pytest
 
 from teleop_drake.config import TeleopConfig
@@ -8,11 +10,13 @@ from teleop_drake.gains import load_gains
 from teleop_drake.stability.certificate import certify
 from teleop_drake.stability.model import LoopGains
 from teleop_drake.stability.spectrum import vertex_spectra
+from teleop_drake.stability.uncertainty import default_uncertainty
 
 
 @pytest.mark.parametrize("name,system", [("certified", "nominal"), ("certified-uncertain", "uncertain"),
                                          ("damped", "nominal"), ("paper", "nominal"),
-                                         ("paper-uncertain", "uncertain"), ("certified-uncertain-rigorous", "uncertain")])
+                                         ("paper-uncertain", "uncertain"), ("certified-uncertain-rigorous", "uncertain"),
+                                         ("certified-robust", "uncertain")])
 def test_presets_state_their_system(name, system):
     assert load_gains(name).system == system
 
@@ -35,17 +39,27 @@ def test_default_preset_frozen_certified_and_spectrum():
     res = certify(g, "frozen", uncertain=uncertain)
     assert res.certified
     assert any("norm-bounded" in a for a in res.assumptions)
-    assert any("NOT covered: the gravity mismatch" in a for a in res.assumptions)
+    assert any("gravity mismatch" in a and "norm-bounded input" in a for a in res.assumptions)
     assert vertex_spectra(g, 0.8, 0.79, uncertain=True).abscissa < 0
 
 
-def test_rigorous_uncertain_preset_globally_certified():
-    """certified-uncertain-rigorous: the global 2x2 certificate with the matrix mismatch as norm-bounded
-    inputs at +-10 % masses (docs/theory.md §5.2), the speed bound proved on a sublevel set."""
-    preset = load_gains("certified-uncertain-rigorous")
+def test_robust_preset_globally_certified():
+    """certified-robust: the global 2x2 certificate with the matrix mismatch and the gravity-mismatch
+    gradient as norm-bounded inputs at +-10 % masses (docs/theory.md §5.2, §5.4), the speed bound
+    proved on a sublevel set."""
+    preset = load_gains("certified-robust")
     g = LoopGains.from_preset(preset)
     res = certify(g, "global", uncertain=preset.system == "uncertain")
     assert res.certified
     assert res.sublevel["c_star"] > 0
     assert res.sublevel["max_equal_offset_rad"] > 0
     assert vertex_spectra(g, 0.8, 0.79, uncertain=True).abscissa < 0
+
+
+def test_rigorous_preset_certified_only_without_gravity():
+    """certified-uncertain-rigorous keeps what its text claims (global, gravity mismatch not covered)
+    and loses it once the gravity gradient is included (docs/theory.md §5.4)."""
+    g = LoopGains.from_preset(load_gains("certified-uncertain-rigorous"))
+    unc = default_uncertainty()
+    assert certify(g, "global", uncertain=True, unc=dc.replace(unc, gravity_gradient=0.0)).certified
+    assert not certify(g, "global", uncertain=True, unc=unc).certified
