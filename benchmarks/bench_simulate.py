@@ -10,7 +10,8 @@ in JiTCDDE (the closed-form arm of docs/errata.md §1–§2, compiled to C, rtol
 process, best of 3, for scenario 1 and scenario 2.  It prints both wall times, their ratio, the max
 position difference between the two, and the Diagram's max position error against the reference
 Diagram run (RK5, accuracy 1e-8).  Then (unless ``--no-monte-carlo``) Monte Carlo runs/s for 20
-scenario-2 draws of 60 s on all cores, with the certified and with the paper gains.
+scenario-2 draws of 60 s on all cores, with the default and with the paper gains, at the study's
+Monte Carlo accuracy (``Plan.mc_accuracy``).
 
 ``--sweep`` prints, per integrator setting (``scheme:accuracy``) and case (scenario 1 and 2, random
 and sinusoidal delays, default gains): steps, evaluations, evaluations/step, wall time and the max
@@ -77,11 +78,18 @@ REFERENCE = {"scheme": "runge_kutta5", "accuracy": 1e-8}
 
 
 def reference_run(config):
-    """The config simulated with the REFERENCE integrator settings."""
+    """The config simulated with the REFERENCE integrator settings, max step at most 0.01 s (RK5's
+    first trial step of 0.1 s overflows on scenario 1's −1440 s⁻¹ root, and Drake then stops at the
+    NaN force).  A reference that does not reach the end is an error, not a zero."""
     tight = copy.deepcopy(config)
     tight.simulation.simulator.integration_scheme = REFERENCE["scheme"]
     tight.simulation.simulator.accuracy = REFERENCE["accuracy"]
-    return simulate(tight)
+    tight.simulation.simulator.max_step_size = min(tight.simulation.simulator.max_step_size, 0.01)
+    ref = simulate(tight)
+    if ref.metrics.get("end_time", 0.0) < tight.simulation.duration - 1e-9:
+        raise RuntimeError(f"the reference run stopped at t = {ref.metrics.get('end_time')} s: "
+                           f"{ref.metrics.get('diverged_reason', ref.metrics.get('status'))}")
+    return ref
 
 
 def best_of(n, fn):
@@ -332,12 +340,16 @@ def monte_carlo_rate(n_runs, duration, max_step=None):
     import resource
     from teleop_drake.study.montecarlo import monte_carlo
     from teleop_drake.study.runner import make_executor
+    from teleop_drake.config import TeleopConfig
+    from teleop_drake.study.plan import Plan
     base = load_config("scenario2")
     base.simulation.duration = duration
     if max_step:
         base.simulation.simulator.max_step_size = max_step
+    if Plan().mc_accuracy is not None:  # as the study's Monte Carlo draws
+        base.simulation.simulator.accuracy = Plan().mc_accuracy
     cores = os.cpu_count() or 1
-    for label in ("certified-uncertain", "paper"):
+    for label in (TeleopConfig().gains, "paper"):
         config = copy.deepcopy(base)
         config.gains = label
         before = resource.getrusage(resource.RUSAGE_CHILDREN)

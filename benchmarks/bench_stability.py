@@ -18,6 +18,8 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from teleop_drake.config import TeleopConfig  # noqa: E402
+from teleop_drake.gains import load_gains  # noqa: E402
 from teleop_drake.stability.certificate import certify  # noqa: E402
 from teleop_drake.stability.model import LoopGains  # noqa: E402
 from teleop_drake.stability.spectrum import vertex_spectra  # noqa: E402
@@ -28,6 +30,7 @@ PAPER = LoopGains.symmetric(-1, -12, -1.5, -0.01)
 PAPER_U = LoopGains.symmetric(-1.3, -14, -1.5, -0.01)
 DAMPED = LoopGains.symmetric(-1, -50, -0.5, -0.01)
 STRONG = LoopGains.symmetric(-10, -200, -0.5, -0.01)
+DEFAULT = LoopGains.from_preset(load_gains(TeleopConfig().gains))  # the gains `simulate` runs
 
 
 def best_of(fn, repeat):
@@ -56,7 +59,7 @@ def main(argv=None) -> int:
     print(machine_note())
     t = time.perf_counter()
     compute_uncertainty()
-    print(f"uncertainty box from the MultibodyPlant (37 configurations): {time.perf_counter() - t:.2f} s")
+    print(f"uncertainty box from the MultibodyPlant (rigorous enclosure): {time.perf_counter() - t:.2f} s")
     default_uncertainty()
     check_theorem1(PAPER)  # warm-up (cvxpy import)
     rows = [
@@ -67,6 +70,8 @@ def main(argv=None) -> int:
         ("certificate global 2x2, nominal, (-10,-200,-0.5,-0.01)", lambda: certify(STRONG, "global"), 5.0),
         ("certificate global 2x2, uncertain norm-bounded, (-10,-200,-0.5,-0.01)",
          lambda: certify(STRONG, "global", uncertain=True), 5.0),
+        ("certificate global 2x2, uncertain, default gains (gravity included)",
+         lambda: certify(DEFAULT, "global", uncertain=True), 5.0),
         ("certificate global 2x2, uncertain scalar-beta, (-10,-200,-0.5,-0.01)",
          lambda: certify(STRONG, "global", uncertain=True, uncertainty="scalar-beta"), 5.0),
         ("certificate frozen, nominal, damped, wirtinger", lambda: certify(DAMPED, "frozen", functional="wirtinger"),
