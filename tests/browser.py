@@ -23,19 +23,24 @@ def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = Fals
     Meshcat scene-tree panel in the DOM Chromium rendered.
     """
     assert os.path.exists(CHROMIUM), "headless Chromium is needed (Debian package chromium; .ci/run installs it)"
-    timing = f"--virtual-time-budget={wait_ms}" if virtual_time else f"--timeout={wait_ms}"
-    for attempt in (1, 2):
+    # Attempts: headless Chromium now and then never finishes a --virtual-time-budget screenshot (seen
+    # on an idle machine: a hang, not slowness), so a stalled attempt is killed and retried, the last
+    # one with a real-time budget instead; a stall of the last attempt fails the test.
+    if virtual_time:
+        attempts = [(f"--virtual-time-budget={wait_ms}", 90.0), (f"--virtual-time-budget={wait_ms}", 90.0),
+                    (f"--timeout={2 * wait_ms}", timeout)]
+    else:
+        attempts = [(f"--timeout={wait_ms}", timeout), (f"--timeout={wait_ms}", timeout)]
+    for k, (timing, limit) in enumerate(attempts):
         profile = tempfile.mkdtemp(prefix="chromium-")
         command = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", "--dump-dom",
                    f"--window-size={SIZE[0]},{SIZE[1]}", timing, url]
         try:   # a generous bound: software-rendered WebGL on a loaded 2-core machine is slow, not wrong
-            done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=timeout,
+            done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=limit,
                                   check=False)
             break
         except subprocess.TimeoutExpired:
-            # a headless Chromium that stalls on a loaded machine is killed by run(); one fresh start
-            # is allowed, a second stall fails the test
-            if attempt == 2:
+            if k == len(attempts) - 1:
                 raise
         finally:
             shutil.rmtree(profile, ignore_errors=True)
