@@ -152,6 +152,13 @@ class NormBounded:
     delta_C: float
     k_g: float = 0.0
 
+    @classmethod
+    def from_uncertainty(cls, unc, gravity: bool) -> "NormBounded":
+        """The bounds of an uncertainty set: eps_rel = eps / (1 - eps), delta_C, and k_g = the gravity
+        gradient bound when ``gravity`` (docs/theory.md §5.2, §5.4), else 0."""
+        eps = unc.mass_fraction
+        return cls(eps / (1 - eps), unc.delta_C, unc.gravity_gradient if gravity else 0.0)
+
 
 def _sqrt_psd(t):
     t = np.atleast_2d(np.asarray(t, dtype=float))
@@ -404,8 +411,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
                                  uncertainty, start)
     nb = None
     if uncertain and uncertainty == "norm-bounded":
-        eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C, unc.gravity_gradient if gravity else 0.0)
+        nb = NormBounded.from_uncertainty(unc, gravity)
         bl, br = [gains.local[1]], [gains.remote[1]]
     else:
         bl = beta_bounds(gains.local[1], unc, uncertain, reading)
@@ -487,9 +493,8 @@ def diagonal_global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bo
         raise ConfigError("strength", "the global certificate for diagonal gains is implemented for n = 2 joints")
     th_min, th_max = unc.theta_range(uncertain)
     nb = None
-    if uncertain:
-        eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C)
+    if uncertain:  # diagonal gains do not carry the gravity input (docs/theory.md §3.1)
+        nb = NormBounded.from_uncertainty(unc, gravity=False)
     bl, br = [gains.matrix("local", 1, 2)], [gains.matrix("remote", 1, 2)]
     return teleop_problem(gains, delays, theta_pairs_diagonal(th_min, th_max, n_poly), bl, br, n=2,
                           name="global", functional=functional, constant=constant, nb=nb, full=True)

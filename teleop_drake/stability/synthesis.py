@@ -357,8 +357,7 @@ def _global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc,
     matrix = unc.n >= 2
     nb = None
     if uncertain:  # as certify's default: the gravity mismatch included (docs/theory.md §5.4)
-        eps = unc.mass_fraction
-        nb = NormBounded(eps / (1 - eps), unc.delta_C, unc.gravity_gradient)
+        nb = NormBounded.from_uncertainty(unc, gravity=True)
     return teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix), [gains.local[1]], [gains.remote[1]],
                           n=2 if matrix else 1, name="global" if matrix else "global-scalar", nb=nb,
                           split_diagonal=False)  # the gain step maps one F per vertex
