@@ -29,7 +29,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from .config import TeleopConfig
 from .errors import ConfigError
 from .metrics import diverged_reason, tracking_metrics
-from .simulate import SimResult, configure_integrator, choose_integrator
+from .simulate import Interrupt, SimResult, configure_integrator, choose_integrator
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 PERIOD = 0.01            # s: the session's clock tick (on-time statistics)
@@ -174,6 +174,7 @@ class TeleopSession:
         self.config = config
         self.meshcat = meshcat
         self.options = options
+        self._interrupt = Interrupt()
         builder = DiagramBuilder()
         station, systems = make_teleop_station(config, meshcat=meshcat, operator=True)
         self.systems = systems
@@ -248,6 +249,8 @@ class TeleopSession:
             return
         deadline = time.monotonic() + self.options.connect_timeout
         while self.meshcat.GetNumActiveConnections() == 0:
+            if self._interrupt.requested:
+                return
             if time.monotonic() > deadline:
                 raise ConfigError("--connect-timeout", f"no browser opened {self.meshcat.web_url()} within "
                                                        f"{self.options.connect_timeout:g} s (open it, or run with --headless)")
@@ -265,6 +268,8 @@ class TeleopSession:
         """Why the session must end now ('' to go on): buttons, a closed tab, divergence, duration."""
         if self._diverged:
             return f"diverged: {self._diverged}"
+        if self._interrupt.requested:
+            return f"interrupted at t = {self.context.get_time():.2f} s"
         if self.context.get_time() >= self.options.duration - 1e-9:
             return "duration reached"
         if self.meshcat is not None:
@@ -316,15 +321,20 @@ class TeleopSession:
         return reason
 
     def run(self, out: str | None = None) -> str:
-        """Run until the session ends (see :meth:`check`); Ctrl-C ends it too.  Saves to ``out`` at the end."""
+        """Run until the session ends (see :meth:`check`); Ctrl-C ends it too.  Saves to ``out`` at the end.
+
+        The first Ctrl-C only sets a flag that the loop honours between chunks: a KeyboardInterrupt raised
+        inside a Drake callback can surface as an unrelated error (pybind11 drops it while converting an
+        argument), so it is never raised there.  A second Ctrl-C raises at once."""
         self._out = out
         try:
-            self.start()  # draws the initial pose, so a browser that connects sees both arms at once
-            self.wait_for_browser()
-            self.simulator.ResetStatistics()  # real-time pacing counts from now, not from the wait
-            self.clock.samples.clear()
-            self._wall_start = time.perf_counter()
-            self.advance_to(self.options.duration)
+            with self._interrupt:
+                self.start()  # draws the initial pose, so a browser that connects sees both arms at once
+                self.wait_for_browser()
+                self.simulator.ResetStatistics()  # real-time pacing counts from now, not from the wait
+                self.clock.samples.clear()
+                self._wall_start = time.perf_counter()
+                self.advance_to(self.options.duration)
             if not self.end_reason:
                 self.end_reason = "duration reached"
         except KeyboardInterrupt:

@@ -16,7 +16,7 @@ import browser
 from teleop_drake.cli import main
 from teleop_drake.config import load_config
 from teleop_drake.errors import ConfigError
-from teleop_drake.teleop import SessionOptions, TeleopSession, prepare_config, read_operator_file
+from teleop_drake.teleop import CHUNK, SessionOptions, TeleopSession, prepare_config, read_operator_file
 from teleop_drake.visualization import start_meshcat
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -150,6 +150,32 @@ def test_live_session_in_chromium_draws_both_arms_and_saves_when_interrupted(tmp
     assert metrics["session"]["end_reason"].startswith("interrupted")
     assert metrics["end_time"] > 0
     assert len(np.load(out / "trajectory.npz")["t"]) > 10
+
+
+def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
+    """SIGINT delivered while Drake is stepping (here from the step monitor, so the handler runs inside the
+    integrator's callbacks): the session ends "interrupted", saves, and no callback sees the exception."""
+    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.3, 0.0)])
+    config = prepare_config(load_config("wall"), 5.0)
+    session = TeleopSession(config, None, SessionOptions(duration=5.0, operator_file=trace, headless=True,
+                                                         realtime_rate=0.0))
+    monitor, sent = session._monitor, []
+
+    def monitor_that_presses_ctrl_c(root_context):
+        if root_context.get_time() > 0.3 and not sent:
+            sent.append(root_context.get_time())
+            os.kill(os.getpid(), signal.SIGINT)
+        return monitor(root_context)
+
+    session.simulator.set_monitor(monitor_that_presses_ctrl_c)
+    reason = session.run(str(tmp_path / "out"))
+    assert sent, "the monitor never ran past t = 0.3 s"
+    assert reason.startswith("interrupted"), reason
+    t_end = json.loads((tmp_path / "out" / "metrics.json").read_text())["end_time"]
+    # honoured between chunks, not raised mid-step: the run stops on the first chunk boundary after the press
+    assert sent[0] <= t_end <= sent[0] + CHUNK + 1e-9, (sent, t_end)
+    assert t_end / CHUNK == pytest.approx(round(t_end / CHUNK), abs=1e-6), t_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the handler is restored
 
 
 def test_closing_the_browser_tab_ends_the_session_and_saves(tmp_path):

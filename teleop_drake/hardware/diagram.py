@@ -175,8 +175,8 @@ class StreamLog:
 
 @contextlib.contextmanager
 def deferred_sigint():
-    """While cleaning up (disable the arms, restore scheduling, save the logs), a further Ctrl-C
-    is noted instead of raised, so it cannot cut the cleanup short.  Main thread only."""
+    """While in the control loop or cleaning up (disable the arms, restore scheduling, save the logs), a
+    Ctrl-C is noted instead of raised, so it cannot cut a step or the cleanup short.  Main thread only."""
     if threading.current_thread() is not threading.main_thread():
         yield []
         return
@@ -277,16 +277,21 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             links[side].command_zero()
         start = time.perf_counter()
         local, remote = arms["local"], arms["remote"]
-        for k in range(steps):
-            sleep_until(start + k * period)
-            t0, c0 = time.perf_counter(), time.thread_time()
-            simulator.AdvanceTo((k + 1) * period)
-            compute[k] = time.perf_counter() - t0
-            cpu[k] = time.thread_time() - c0
-            done = k + 1
-            if stream is not None:
-                stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
-                             remote.last_tau)
+        # Ctrl-C in the loop is noted and honoured at the next period: raised inside a Drake callback,
+        # a KeyboardInterrupt can surface as an unrelated error (pybind11 drops it in argument conversion).
+        with deferred_sigint() as pressed:
+            for k in range(steps):
+                if pressed:
+                    raise KeyboardInterrupt
+                sleep_until(start + k * period)
+                t0, c0 = time.perf_counter(), time.thread_time()
+                simulator.AdvanceTo((k + 1) * period)
+                compute[k] = time.perf_counter() - t0
+                cpu[k] = time.thread_time() - c0
+                done = k + 1
+                if stream is not None:
+                    stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
+                                 remote.last_tau)
     except HardwareFault as exc:
         stop_reason, fault = "fault", str(exc)
         log.error("%s", exc)
