@@ -168,6 +168,7 @@ def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
         return monitor(root_context)
 
     session.simulator.set_monitor(monitor_that_presses_ctrl_c)
+    handler = signal.getsignal(signal.SIGINT)
     reason = session.run(str(tmp_path / "out"))
     assert sent, "the monitor never ran past t = 0.3 s"
     assert reason.startswith("interrupted"), reason
@@ -175,7 +176,7 @@ def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
     # honoured between chunks, not raised mid-step: the run stops on the first chunk boundary after the press
     assert sent[0] <= t_end <= sent[0] + CHUNK + 1e-9, (sent, t_end)
     assert t_end / CHUNK == pytest.approx(round(t_end / CHUNK), abs=1e-6), t_end
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the handler is restored
+    assert signal.getsignal(signal.SIGINT) is handler   # the previous handler is restored
 
 
 def test_closing_the_browser_tab_ends_the_session_and_saves(tmp_path):

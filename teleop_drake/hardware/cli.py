@@ -230,8 +230,7 @@ def _emulate(args) -> int:
     def _terminate(signum, frame):
         raise KeyboardInterrupt     # SIGTERM (or SIGINT when a shell started us in the background): stop cleanly
 
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, _terminate)
+    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGINT)}
     started = []
     try:
         for dev in devices:
@@ -254,6 +253,8 @@ def _emulate(args) -> int:
     finally:
         for dev in started:
             dev.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     for dev in started:
         if args.truth_dir:
             os.makedirs(args.truth_dir, exist_ok=True)
