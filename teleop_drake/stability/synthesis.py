@@ -37,7 +37,7 @@ DEFAULT_GRID = {
     "position": (-1.0, -3.0, -10.0),
     "damping": (-25.0, -50.0, -100.0, -200.0),
     "coupling": (-0.1, -0.25, -0.5, -1.0),
-    "integral": (-0.01, -0.03, -0.1, -0.3),
+    "integral": (-0.01, -0.03, -0.1, -0.3, -1.0),
 }
 STRENGTH_RANK = {"global": 3, "global-scalar": 2, "frozen": 1, "none": 0}
 
@@ -243,6 +243,12 @@ class SynthesisResult:
                 "certified_not_confirmed": [c.as_dict() for c in self.unconfirmed]}
 
 
+def _heaviness(c: Candidate) -> tuple:
+    """Order of the global stage (docs/theory.md §7): most damping first, then the stiffest position
+    spring, then the fastest slowest root (the gains are negative, so ascending means heavier)."""
+    return (float(np.min(c.gains.local[1])), float(np.min(c.gains.local[0])), c.abscissa)
+
+
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
                unc=None, candidates: list | None = None, confirm_grid: int = 3,
@@ -267,9 +273,10 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
             stable.append(Candidate(g, a))
     say(f"spectrum at the bounds: {len(stable)}/{len(cands)} stable")
     # frozen certificate in order of performance (spectral abscissa), until n_frozen are certified;
-    # the n_global most strongly damped stable sets are always tried (global needs large |f22|)
+    # the n_global heaviest stable sets are always tried: the global certificate needs large |f22|, and
+    # with the gravity-mismatch input also a large |f21| (the position spring must dominate ||K_g||)
     stable.sort(key=lambda c: c.abscissa)
-    heavy = sorted(stable, key=lambda c: (c.gains.local[1], c.abscissa))[:n_global]
+    heavy = sorted(stable, key=_heaviness)[:n_global]
     frozen, tried = [], 0
     for c in stable:
         if n_frozen is not None and len(frozen) >= n_frozen and c not in heavy:
@@ -282,9 +289,9 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
             frozen.append(c)
     say(f"frozen-inertia certificate: {len(frozen)}/{tried} tried certified "
         f"(tried in order of spectral abscissa{'' if n_frozen is None else f', up to {n_frozen} certified'})")
-    # global certificate for the strongest-damped frozen sets (global needs large |f22|) and the best ranked
+    # global certificate for the heaviest frozen sets and the best ranked
     frozen.sort(key=Candidate.sort_key)
-    pool = sorted(frozen, key=lambda c: c.gains.local[1])[:n_global]
+    pool = sorted(frozen, key=_heaviness)[:n_global]
     pool += [c for c in frozen[:n_global] if c not in pool]
     n_glob = 0
     for c in pool:

@@ -35,6 +35,22 @@ def test_tiny_grid_synthesis(tmp_path):
     assert "h = 0.8/0.79" in preset.certificate
 
 
+def test_global_stage_tries_the_stiffest_damped_set_first():
+    """With the gravity-mismatch input the global certificate needs a stiff position spring as well as
+    heavy damping: of two equally damped sets, the faster one (f21 = -3, abscissa -0.20) has no global
+    uncertain certificate and the stiffer one (f21 = -10, abscissa -0.06) has; with n_global = 1 (the
+    heaviest set plus the best-ranked one get a global try), synthesis must try the stiffer set and rank
+    it first."""
+    fast, stiff = LoopGains.symmetric(-3, -200, -0.1, -0.3), LoopGains.symmetric(-10, -200, -0.1, -0.3)
+    res = synthesize(candidates=[fast, stiff], uncertain=True, n_global=1, n_confirm=1, simulate_duration=0.0,
+                     confirm_grid=2)
+    tried = {c.gains.label(): c.global_ for c in res.ranked + res.unconfirmed}
+    assert tried[fast.label()].get("verdict") != "certified"   # tried as the best-ranked set, or not at all
+    assert tried[stiff.label()].get("verdict") == "certified", tried[stiff.label()]
+    assert "gravity" in " ".join(tried[stiff.label()]["assumptions"]).lower()
+    assert res.best().gains == stiff and res.best().strength == "global"
+
+
 def test_grid_validation():
     with pytest.raises(ValueError, match="grid.damping"):
         candidate_grid({"position": (-1,), "damping": (), "coupling": (-1,), "integral": (-1,)})
