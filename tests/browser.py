@@ -18,17 +18,18 @@ SIZE = (800, 560)
 def open_page(url: str, out: str, wait_ms: int = 4000, virtual_time: bool = False, timeout: float = 240.0):
     """Open url in headless Chromium; returns (screenshot as an (h, w, 3) int array, the scene-tree names).
 
-    ``virtual_time``: let a static page run wait_ms of virtual time; otherwise stop after wait_ms
-    of real time (a live page, whose websocket keeps it loading).  The names are those of the
+    ``virtual_time``: a static page (it finishes loading: stop after 2 wait_ms of real time, or on
+    load, with wait_ms of virtual time as the fallback); otherwise stop after wait_ms of real time
+    (a live page, whose websocket keeps it loading).  The names are those of the
     Meshcat scene-tree panel in the DOM Chromium rendered.
     """
     assert os.path.exists(CHROMIUM), "headless Chromium is needed (Debian package chromium; .ci/run installs it)"
-    # Attempts: headless Chromium now and then never finishes a --virtual-time-budget screenshot (seen
-    # on an idle machine: a hang, not slowness), so a stalled attempt is killed and retried, the last
-    # one with a real-time budget instead; a stall of the last attempt fails the test.
+    # Attempts: this Chromium hangs on a --virtual-time-budget screenshot of the replay page more often
+    # than not (idle machine: killed at 120 s, while a real-time budget draws both arms in 2.5 s), so a
+    # static page gets a real-time budget first and virtual time only as the fallback of a stalled
+    # attempt; a stall of the last attempt fails the test.
     if virtual_time:
-        attempts = [(f"--virtual-time-budget={wait_ms}", 90.0), (f"--virtual-time-budget={wait_ms}", 90.0),
-                    (f"--timeout={2 * wait_ms}", timeout)]
+        attempts = [(f"--timeout={2 * wait_ms}", timeout), (f"--virtual-time-budget={wait_ms}", 90.0)]
     else:
         attempts = [(f"--timeout={wait_ms}", timeout), (f"--timeout={wait_ms}", timeout)]
     for k, (timing, limit) in enumerate(attempts):
