@@ -69,7 +69,8 @@ def test_certified_uncertain_preset_is_frozen_only_as_its_text_says():
     """certified-uncertain (the 192-set synthesis' uncertain pick) claims the frozen certificate and no
     global one on the uncertain box with the gravity input; both halves are re-run."""
     preset = load_gains("certified-uncertain")
-    assert preset.certificate.startswith("frozen certificate") and "no global" in preset.certificate
+    assert preset.certificate.startswith("frozen certificate")
+    assert "no global" in preset.certificate
     g = LoopGains.from_preset(preset)
     assert certify(g, "frozen", uncertain=True).certified
     assert not certify(g, "global", uncertain=True).certified

@@ -48,7 +48,8 @@ def test_global_stage_tries_the_stiffest_damped_set_first():
     assert tried[fast.label()].get("verdict") != "certified"   # tried as the best-ranked set, or not at all
     assert tried[stiff.label()].get("verdict") == "certified", tried[stiff.label()]
     assert "gravity" in " ".join(tried[stiff.label()]["assumptions"]).lower()
-    assert res.best().gains == stiff and res.best().strength == "global"
+    assert res.best().gains == stiff
+    assert res.best().strength == "global"
 
 
 def test_grid_validation():
