@@ -425,7 +425,7 @@ def cmd_synthesize(args) -> int:
     """Search gains that the certificate accepts, confirm them, save the best as presets in the
     directory the user names (docs/theory.md §7)."""
     from .lmi import parse_functional
-    from .synthesis import DEFAULT_GRID, save_synthesis, synthesize
+    from .synthesis import DEFAULT_GRID, default_workers, save_synthesis, synthesize
 
     fn = parse_functional(args.functional)
     if not (math.isfinite(args.sim_duration) and args.sim_duration >= 0):
@@ -452,7 +452,8 @@ def cmd_synthesize(args) -> int:
     for system in systems:
         log = None if args.json else (lambda s, system=system: print(f"[{system}] {s}", flush=True))
         res = synthesize(inp.delays, system == "uncertain", grid=grid, simulate_duration=args.sim_duration, log=log,
-                         n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn)
+                         n_frozen=None if args.exhaustive else 24, unc=inp.unc, functional=fn,
+                         workers=default_workers())
         refined = None
         if args.refine > 0:
             from .synthesis import refine_best

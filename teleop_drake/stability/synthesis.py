@@ -243,6 +243,47 @@ class SynthesisResult:
                 "certified_not_confirmed": [c.as_dict() for c in self.unconfirmed]}
 
 
+def _bound_abscissa(job) -> float:
+    gains, h_l, h_r, uncertain, unc = job
+    return vertex_spectra(gains, h_l, h_r, uncertain, unc=unc, N=32).abscissa
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle; workers just end
+
+
+def default_workers() -> int:
+    """Processes for the spectrum stage of a command-line synthesis: the CPU count, at most 4."""
+    return min(os.cpu_count() or 1, 4)
+
+
+def bound_abscissae(cands: list, delays: DelayBounds, uncertain: bool, unc, workers: int = 1) -> list:
+    """Spectral abscissa at the delay bounds (every vertex, :func:`vertex_spectra`) of each candidate,
+    on ``workers`` processes (one below 16 candidates, where starting processes costs more than it
+    saves).  The spectra are independent, so the result is the sequential one, in order.  More than
+    one worker spawns processes, which re-import the caller's main module: a script needs the
+    ``if __name__ == "__main__":`` guard (the command line has it)."""
+    jobs = [(g, delays.h_l, delays.h_r, uncertain, unc) for g in cands]
+    if workers <= 1 or len(jobs) < 16:
+        return [_bound_abscissa(job) for job in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint)
+    try:
+        result = list(pool.map(_bound_abscissa, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+    except BaseException:      # Ctrl-C or a failed worker: drop the queued work instead of waiting for it
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        raise
+    pool.shutdown()
+    return result
+
+
 def _heaviness(c: Candidate) -> tuple:
     """Order of the global stage (docs/theory.md §7): most damping first, then the stiffest position
     spring, then the fastest slowest root (the gains are negative, so ascending means heavier)."""
@@ -252,11 +293,12 @@ def _heaviness(c: Candidate) -> tuple:
 def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid: dict | None = None,
                n_global: int = 6, n_confirm: int = 3, simulate_duration: float = 60.0, log=None,
                unc=None, candidates: list | None = None, confirm_grid: int = 3,
-               n_frozen: int | None = 24, functional="jensen") -> SynthesisResult:
+               n_frozen: int | None = 24, functional="jensen", workers: int = 1) -> SynthesisResult:
     """Search, certify, rank and confirm (module docstring).  ``log``: optional callable for progress;
     ``candidates``: explicit LoopGains list instead of the grid; ``confirm_grid``: points per delay
     axis of the constant-delay spectrum confirmation; ``n_frozen``: stop certifying (frozen) after
-    this many successes, candidates being tried best-abscissa first (None: try all)."""
+    this many successes, candidates being tried best-abscissa first (None: try all); ``workers``:
+    processes for the spectrum stage (:func:`bound_abscissae`)."""
     start = time.perf_counter()
     delays = delays or DelayBounds()
     unc = unc or default_uncertainty()
@@ -266,11 +308,7 @@ def synthesize(delays: DelayBounds | None = None, uncertain: bool = False, grid:
         say(f"n = {unc.n}: scenario-2 simulation confirmation skipped (spectrum confirmation only)")
         simulate_duration = 0.0
     cands = list(candidates) if candidates is not None else candidate_grid(grid)
-    stable = []
-    for g in cands:
-        a = vertex_spectra(g, delays.h_l, delays.h_r, uncertain, unc=unc, N=32).abscissa
-        if a < 0:
-            stable.append(Candidate(g, a))
+    stable = [Candidate(g, a) for g, a in zip(cands, bound_abscissae(cands, delays, uncertain, unc, workers)) if a < 0]
     say(f"spectrum at the bounds: {len(stable)}/{len(cands)} stable")
     # frozen certificate in order of performance (spectral abscissa), until n_frozen are certified;
     # the n_global heaviest stable sets are always tried: the global certificate needs large |f22|, and

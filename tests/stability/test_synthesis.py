@@ -52,6 +52,69 @@ def test_global_stage_tries_the_stiffest_damped_set_first():
     assert res.best().strength == "global"
 
 
+def test_spectrum_stage_on_processes_equals_the_sequential_one():
+    """bound_abscissae on two processes returns the sequential abscissae, in order (16 candidates: the
+    smallest batch that is spread over processes)."""
+    from teleop_drake.stability.synthesis import bound_abscissae
+    from teleop_drake.stability.uncertainty import DelayBounds, default_uncertainty
+
+    cands = candidate_grid()[::15]
+    assert len(cands) == 16
+    delays, unc = DelayBounds(), default_uncertainty()
+    sequential = bound_abscissae(cands, delays, False, unc, workers=1)
+    assert bound_abscissae(cands, delays, False, unc, workers=2) == sequential
+    assert any(a < 0 for a in sequential)   # the sample holds stable sets ...
+    assert any(a > 0 for a in sequential)   # ... and unstable ones
+
+
+def _children(pid: int) -> list:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(c) for c in f.read().split()]
+    except OSError:
+        return []
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return "zombie" not in f.read()
+    except OSError:
+        return False
+
+
+def test_ctrl_c_during_the_spectrum_stage_stops_the_workers(tmp_path):
+    """Ctrl-C while the spectrum stage runs on worker processes (the command line uses the CPU count,
+    2 here): the command answers "interrupted" (exit 130) and leaves no worker behind (the queued
+    spectra are dropped, not awaited)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "stability", "synthesize", "--system",
+                             "uncertain", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while len(_children(proc.pid)) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        workers = _children(proc.pid)
+        assert len(workers) >= 2, "the spectrum stage never started its workers"
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert "Traceback" not in err
+    time.sleep(1.0)
+    assert [w for w in workers if _running(w)] == []
+    assert os.listdir(tmp_path) == []        # nothing saved: the search did not finish
+
+
 def test_grid_validation():
     with pytest.raises(ValueError, match="grid.damping"):
         candidate_grid({"position": (-1,), "damping": (), "coupling": (-1,), "integral": (-1,)})
