@@ -243,7 +243,7 @@ def _check_common(args):
     return fn
 
 
-def _strengths(args, n):
+def _strengths(args):
     """Strengths run for ``--strength``: "all" is frozen and global, for every n (the n-joint global
     certificate is the 2-joint check by the two-subspace reduction, docs/theory.md §3)."""
     if args.strength == "all":
@@ -275,7 +275,7 @@ def cmd_check(args) -> int:
 
     fn = _check_common(args)
     inp = resolve_inputs(args)
-    strengths = _strengths(args, inp.n)
+    strengths = _strengths(args)
     delays, unc, gains, uncertain = inp.delays, inp.unc, inp.gains, inp.uncertain
     methods = ("theorem1", "certificate", "spectrum") if args.method == "all" else (args.method,)
     notes = []
@@ -362,7 +362,7 @@ def cmd_margin(args) -> int:
     if not (0 < args.rel_tol < 1):
         raise ConfigError("--rel-tol", f"must lie in (0, 1), got {args.rel_tol!r}")
     inp = resolve_inputs(args)
-    strengths = _strengths(args, inp.n)
+    strengths = _strengths(args)
     doc, lines = _header(inp, fn, args)
     found = False
     if args.method in ("certificate", "all"):

@@ -248,12 +248,6 @@ def _bound_abscissa(job) -> float:
     return vertex_spectra(gains, h_l, h_r, uncertain, unc=unc, N=32).abscissa
 
 
-def _ignore_sigint() -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's to handle; workers just end
-
-
 def default_workers() -> int:
     """Processes for the spectrum stage of a command-line synthesis: the CPU count, at most 4."""
     return min(os.cpu_count() or 1, 4)
@@ -262,23 +256,18 @@ def default_workers() -> int:
 def bound_abscissae(cands: list, delays: DelayBounds, uncertain: bool, unc, workers: int = 1) -> list:
     """Spectral abscissa at the delay bounds (every vertex, :func:`vertex_spectra`) of each candidate,
     on ``workers`` processes (one below 16 candidates, where starting processes costs more than it
-    saves).  The spectra are independent, so the result is the sequential one, in order.  More than
-    one worker spawns processes, which re-import the caller's main module: a script needs the
-    ``if __name__ == "__main__":`` guard (the command line has it)."""
+    saves; :func:`teleop_drake.workers.spawn_pool`, whose workers need the caller's ``__main__``
+    guard).  The spectra are independent, so the result is the sequential one, in order."""
     jobs = [(g, delays.h_l, delays.h_r, uncertain, unc) for g in cands]
     if workers <= 1 or len(jobs) < 16:
         return [_bound_abscissa(job) for job in jobs]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from teleop_drake.workers import spawn_pool, stop_workers
 
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint)
+    pool = spawn_pool(workers, ignore_sigint=True)
     try:
         result = list(pool.map(_bound_abscissa, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
     except BaseException:      # Ctrl-C or a failed worker: drop the queued work instead of waiting for it
-        processes = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.terminate()
+        stop_workers(pool)
         raise
     pool.shutdown()
     return result

@@ -10,12 +10,13 @@ import concurrent.futures as cf
 import contextlib
 import copy
 import dataclasses as dc
-import multiprocessing
 import os
 import time
 import traceback
 
 import numpy as np
+
+from ..workers import spawn_pool, stop_workers
 
 
 #: Keys of the per-run record returned by :func:`run_task`.
@@ -97,8 +98,7 @@ def make_executor(scheduler: str | None = None, workers: int | None = None):
     ``Client.get_executor()``; Dask is imported only here.
     """
     if scheduler is None:
-        n = workers or os.cpu_count() or 1
-        with cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn")) as ex:
+        with spawn_pool(workers) as ex:
             yield ex
         return
     try:
@@ -123,17 +123,6 @@ class Interrupted(Exception):
     def __init__(self, records: list):
         super().__init__("interrupted")
         self.records = records
-
-
-def _stop_workers(executor) -> None:
-    """Cancel what has not started and end the local worker processes at once."""
-    processes = list((getattr(executor, "_processes", None) or {}).values())   # shutdown() forgets them
-    for process in processes:
-        try:
-            process.terminate()
-        except (OSError, AttributeError):
-            pass
-    executor.shutdown(wait=False, cancel_futures=True)
 
 
 def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs",
@@ -176,7 +165,7 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt:
-        _stop_workers(executor)
+        stop_workers(executor)
         for i, task in enumerate(tasks):
             if records[i] is None:
                 records[i] = _failed_record(task, "interrupted")

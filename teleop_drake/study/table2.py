@@ -39,6 +39,8 @@ ROWS = [  # (preset, system, paper's claim)
     ("certified-uncertain-rigorous", "uncertain", "- (synthesised, norm-bounded mismatch)"),
     ("certified-robust", "uncertain", "- (synthesised, norm-bounded mismatch and gravity gradient)"),
 ]
+#: Rows without a (T_l, T_r) abscissa-grid plot: the paper's gains are drawn once (nominal), the errata example not.
+NO_GRID_PLOT = ("paper-uncertain", "damped")
 
 
 def row(preset_name, system, claim, delays, sim=True, quick=False):
@@ -142,8 +144,7 @@ def plots(rows, delays, out_dir, quick=False):
     paths = [p1, p2]
     tv = np.linspace(0.0, 0.8, 5 if quick else 9)
     for r in rows:
-        if r["preset"] not in ("paper", "certified", "certified-uncertain", "certified-uncertain-rigorous",
-                              "certified-robust"):
+        if r["preset"] in NO_GRID_PLOT:
             continue
         g = LoopGains.from_preset(load_gains(r["preset"]))
         grid = abscissa_grid(g, tv, r["system"] == "uncertain")
