@@ -57,9 +57,8 @@ def apply_run_options(config, args) -> None:
 
 def _simulate(args) -> int:
     from .config import load_config
-    from .outputs import open_output_dir
-    from .plots import plot_run
-    from .simulate import save_run, simulate
+    from .outputs import start_run
+    from .simulate import Interrupt
     from .station import make_teleop_station
 
     config = load_config(args.config or args.scenario)
@@ -74,7 +73,31 @@ def _simulate(args) -> int:
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
-    out = open_output_dir(args.out)
+    interrupt = Interrupt()
+    with interrupt, start_run(args.out, RUN_LAYOUT, "metrics.json", run_is_complete) as run:
+        # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and
+        # what was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked
+        code = _simulate_run(args, config, label, run, interrupt)
+    if run.message:
+        print(f"teleop-drake: note: {run.message}", file=sys.stderr)
+    return EXIT_INTERRUPTED if interrupt.requested else code
+
+
+#: What ``simulate`` (and ``teleop``) write into ``--out`` (teleop_drake.outputs.start_run).
+RUN_LAYOUT = ("config.yaml", "trajectory.npz", "replay.html", "*.png", "*.svg")
+
+
+def run_is_complete(path: str) -> bool:
+    """Whether ``path`` holds a complete simulate/teleop result (``metrics.json`` status complete)."""
+    from .outputs import json_status
+
+    return json_status(path) == "complete"
+
+
+def _simulate_run(args, config, label, run, interrupt) -> int:
+    from .plots import plot_run
+    from .simulate import save_run, simulate
+
     meshcat = None
     if args.meshcat or args.replay:
         from .visualization import start_meshcat
@@ -82,16 +105,18 @@ def _simulate(args) -> int:
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay,
-                      checkpoint=lambda partial: save_run(partial, out.path))
-    paths = save_run(result, out.path)
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
+                      checkpoint=lambda partial: save_run(partial, run.path))
+    m = result.metrics
+    written = ["trajectory.npz", "metrics.json", "config.yaml"]
     if args.replay:
         from .visualization import write_replay
 
-        replay = os.path.join(out.path, "replay.html")
-        size = write_replay(meshcat, replay)
-        print(f"wrote {replay} ({size / 1e6:.1f} MB; open it in any browser)")
-    m = result.metrics
+        size = write_replay(meshcat, os.path.join(run.path, "replay.html"))
+        written.append(f"replay.html ({size / 1e6:.1f} MB; open it in any browser)")
+    figures = plot_run(result, run.path, label=label) if args.plot and len(result.t) > 1 else []
+    save_run(result, run.path)            # metrics.json last: it marks the result (status)
+    where = run.finish(m["status"] == "complete")
     if m["status"] != "complete":
         print(f"{m['status']}: {m.get('stop_reason', '')}; the {result.stats['sim_time']:.1f} s computed are saved, "
               f"marked status = {m['status']!r}")
@@ -103,11 +128,9 @@ def _simulate(args) -> int:
     print(f"  final max |q̇| = {m['final_speed_max']:.3g} rad/s; "
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
-    print(f"wrote {paths['trajectory']}, {paths['metrics']}")
-    if args.plot and len(result.t) > 1:
-        figures = plot_run(result, out.path, label=label)
+    print("wrote " + ", ".join(os.path.join(where, name) for name in written))
+    if figures:
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
-    out.close()
     return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
 
 

@@ -1,23 +1,43 @@
-"""Output directories and files: checked before work starts, locked, written atomically.
+"""Output directories and files: checked before work starts, locked, written atomically, never mixed.
 
 :func:`open_output_dir` creates the directory, proves it writable and takes an exclusive lock
-(``.teleop-drake.lock``, released when the process ends) so two runs cannot interleave their
-files.  Every file is written to a temporary name and renamed, so a reader sees a whole file or
-none; a full disk is a one-line :class:`OutputError` naming the file.
+(``.teleop-drake.lock``, removed when the run ends) so two runs cannot interleave their files.
+Every file is written to a temporary name and renamed, so a reader sees a whole file or none; a
+full disk is a one-line :class:`OutputError` naming the file.
+
+:func:`start_run` adds the rule that a directory holds one run, and that a complete result is
+never replaced by a partial one.  A run writes into the staging directory ``OUT/partial/``
+(checkpoints included); :meth:`Run.finish` then
+
+* moves the run's files into ``OUT`` if the run is complete, or if ``OUT`` holds no complete
+  result: files of an earlier run that this one did not write (the command's ``layout``: e.g. a
+  figure of an earlier ``--plot``) are removed first, and the file that marks a run complete
+  (``marker``: ``metrics.json``, ``REPORT.md``) is moved last, so a reader never sees a complete
+  marker over a mixture;
+* else keeps the partial run in ``OUT/partial/`` beside the complete result, and says so.
+
+Entries of ``OUT`` outside the layout (e.g. ``analysis/out/table2/``, another command's output)
+are never touched.  Termination signals are held back while the files move.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import fnmatch
 import io
 import json
 import os
+import shutil
+import signal
+import warnings
 
 import numpy as np
 
 from .errors import ConfigError
 
 LOCK_NAME = ".teleop-drake.lock"
+STAGING = "partial"
 
 
 class OutputError(ConfigError):
@@ -25,7 +45,8 @@ class OutputError(ConfigError):
 
 
 class OutputDir:
-    """A checked, locked output directory; :meth:`close` (or process exit) releases the lock."""
+    """A checked, locked output directory; :meth:`close` (or process exit) releases the lock and
+    removes the lock file."""
 
     def __init__(self, path: str, lock_file):
         self.path = path
@@ -36,8 +57,10 @@ class OutputDir:
         return os.path.join(self.path, name)
 
     def close(self) -> None:
-        """Release the lock."""
+        """Remove the lock file and release the lock."""
         if self._lock is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(self.path, LOCK_NAME))   # while still holding it (see _lock_dir)
             self._lock.close()
             self._lock = None
 
@@ -46,6 +69,30 @@ class OutputDir:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _lock_dir(path: str, option: str):
+    """The locked lock file of ``path``.  The file is removed by its holder before release, so a
+    lock taken on a file that was meanwhile unlinked is retried on the new one."""
+    name = os.path.join(path, LOCK_NAME)
+    for _ in range(100):
+        lock = open(name, "a")
+        try:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            raise OutputError(option, f"{path} is in use by another teleop-drake run (lock {LOCK_NAME})") from None
+        try:
+            same = os.stat(name).st_ino == os.fstat(lock.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            lock.truncate(0)
+            lock.write(f"{os.getpid()}\n")
+            lock.flush()
+            return lock
+        lock.close()
+    raise OutputError(option, f"{path}: cannot take the lock {LOCK_NAME}")
 
 
 def open_output_dir(path: str, option: str = "--out") -> OutputDir:
@@ -65,15 +112,133 @@ def open_output_dir(path: str, option: str = "--out") -> OutputDir:
         os.unlink(probe)
     except OSError as exc:
         raise OutputError(option, f"{path} is not writable: {exc.strerror}") from None
-    lock = open(os.path.join(path, LOCK_NAME), "w")
+    return OutputDir(path, _lock_dir(path, option))
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Hold SIGINT, SIGTERM and SIGHUP back (delivered when the block ends): for the few renames
+    that must not stop halfway."""
+    held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
     try:
-        fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        lock.close()
-        raise OutputError(option, f"{path} is in use by another teleop-drake run (lock {LOCK_NAME})") from None
-    lock.write(f"{os.getpid()}\n")
-    lock.flush()
-    return OutputDir(path, lock)
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, ValueError, OSError):   # not the main thread / no pthread_sigmask
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _remove(path: str) -> None:
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+
+
+def _has_files(path: str) -> bool:
+    for _, _, files in os.walk(path):
+        if files:
+            return True
+    return False
+
+
+class Run:
+    """One run's output directory (module docstring): write into :attr:`path` (``OUT/partial/``),
+    then :meth:`finish`.  :attr:`out` is ``OUT``; :attr:`result_dir` where the result ended up."""
+
+    def __init__(self, out: OutputDir, layout, marker: str, is_complete):
+        self.out = out.path
+        self._dir = out
+        self.layout = tuple(layout) + (marker,)
+        self.marker = marker
+        self.is_complete = is_complete
+        self.path = os.path.join(out.path, STAGING)
+        self.result_dir = None
+        self.message = ""
+        if os.path.lexists(self.path):
+            if _has_files(self.path):
+                warnings.warn(f"{self.path}: removing the partial result of an earlier run (this run replaces it)")
+            _remove(self.path)
+        os.makedirs(self.path)
+
+    def owns(self, name: str) -> bool:
+        """Whether an entry of OUT named ``name`` belongs to this command's layout."""
+        return name not in (STAGING, LOCK_NAME) and any(fnmatch.fnmatch(name, p) for p in self.layout)
+
+    def finish(self, complete: bool) -> str:
+        """Place the run (module docstring) and release the directory; returns where the result is
+        (OUT, OUT/partial, or "" if the run wrote nothing).  :attr:`message` says what was done."""
+        if self.result_dir is not None:
+            return self.result_dir
+        with signals_held():
+            try:
+                if not _has_files(self.path):
+                    _remove(self.path)
+                    self.result_dir, self.message = "", f"nothing was computed; {self.out} is unchanged"
+                elif complete or not self.is_complete(self.out):
+                    self._commit()
+                    self.result_dir = self.out
+                    self.message = "" if complete else f"{self.out} holds this run's partial result, marked as such"
+                else:
+                    self.result_dir = self.path
+                    self.message = (f"{self.out} holds a complete result, kept as it was; this run's partial "
+                                    f"result is in {self.path}")
+            finally:
+                self._dir.close()
+        return self.result_dir
+
+    def _commit(self) -> None:
+        new = [n for n in os.listdir(self.path) if self.owns(n)]
+        marker = os.path.join(self.out, self.marker)
+        _remove(marker)                               # no complete marker over a mixture, even if cut here
+        for name in os.listdir(self.out):
+            if self.owns(name) and name not in new:
+                _remove(os.path.join(self.out, name))  # an earlier run's file that this run did not write
+        for name in sorted(new, key=lambda n: n == self.marker):
+            src, dst = os.path.join(self.path, name), os.path.join(self.out, name)
+            if os.path.isdir(dst) and not os.path.islink(dst):
+                old = os.path.join(self.out, f".old-{os.getpid()}-{name}")
+                os.replace(dst, old)
+                os.replace(src, dst)
+                _remove(old)
+            else:
+                os.replace(src, dst)
+        _remove(self.path)
+
+    def close(self) -> None:
+        """End the run as partial if :meth:`finish` was not called (e.g. on an exception)."""
+        self.finish(False)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def start_run(path: str, layout, marker: str, is_complete, option: str = "--out") -> Run:
+    """Open, lock and stage the output directory ``path`` of one run (module docstring).
+    ``layout``: glob patterns of the entries the command writes; ``marker``: the entry written last
+    that marks a run complete; ``is_complete(dir)``: whether ``dir`` holds a complete result."""
+    out = open_output_dir(path, option)
+    try:
+        return Run(out, layout, marker, is_complete)
+    except OSError as exc:
+        out.close()
+        raise OutputError(option, f"cannot create {os.path.join(path, STAGING)}: {exc.strerror}") from None
+
+
+def json_status(path: str, name: str = "metrics.json") -> str:
+    """The ``status`` of the JSON file ``name`` in ``path`` ("" if it is missing or unreadable)."""
+    try:
+        with open(os.path.join(path, name)) as f:
+            return str(json.load(f).get("status", ""))
+    except (OSError, ValueError, AttributeError):
+        return ""
 
 
 def write_bytes_atomic(path: str, data: bytes) -> None:

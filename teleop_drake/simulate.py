@@ -101,6 +101,7 @@ class Interrupt:
     def __init__(self):
         self.requested = False
         self._previous = None
+        self._depth = 0
 
     def _handle(self, signum, frame):
         if self.requested:
@@ -108,13 +109,16 @@ class Interrupt:
         self.requested = True
 
     def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
+        self._depth += 1          # re-entrant: a command may hold it around a whole run and its saving
+        if self._depth == 1 and threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handle)
         return self
 
     def __exit__(self, *exc):
-        if self._previous is not None:
+        self._depth -= 1
+        if self._depth == 0 and self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
         return False
 
 
