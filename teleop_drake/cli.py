@@ -57,7 +57,7 @@ def apply_run_options(config, args) -> None:
 
 def _simulate(args) -> int:
     from .config import load_config
-    from .outputs import start_run
+    from .outputs import start_trajectory_run
     from .simulate import Interrupt
     from .station import make_teleop_station
 
@@ -74,24 +74,13 @@ def _simulate(args) -> int:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
     interrupt = Interrupt()
-    with interrupt, start_run(args.out, RUN_LAYOUT, "metrics.json", run_is_complete) as run:
+    with interrupt, start_trajectory_run(args.out) as run:
         # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and
         # what was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked
         code = _simulate_run(args, config, label, run, interrupt)
     if run.message:
         print(f"teleop-drake: note: {run.message}", file=sys.stderr)
     return EXIT_INTERRUPTED if interrupt.requested else code
-
-
-#: What ``simulate`` (and ``teleop``) write into ``--out`` (teleop_drake.outputs.start_run).
-RUN_LAYOUT = ("config.yaml", "trajectory.npz", "replay.html", "*.png", "*.svg")
-
-
-def run_is_complete(path: str) -> bool:
-    """Whether ``path`` holds a complete simulate/teleop result (``metrics.json`` status complete)."""
-    from .outputs import json_status
-
-    return json_status(path) == "complete"
 
 
 def _simulate_run(args, config, label, run, interrupt) -> int:

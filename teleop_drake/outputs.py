@@ -241,6 +241,16 @@ def json_status(path: str, name: str = "metrics.json") -> str:
         return ""
 
 
+#: What ``simulate`` and ``teleop`` write into ``--out`` (``save_run``, ``--plot``, ``--replay``);
+#: ``metrics.json`` (its ``status``) marks the result.
+RUN_LAYOUT = ("config.yaml", "trajectory.npz", "replay.html", "*.png", "*.svg")
+
+
+def start_trajectory_run(path: str, option: str = "--out") -> Run:
+    """:func:`start_run` for ``simulate`` / ``teleop``: complete means ``metrics.json`` says so."""
+    return start_run(path, RUN_LAYOUT, "metrics.json", lambda d: json_status(d) == "complete", option)
+
+
 def write_bytes_atomic(path: str, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temporary file, fsync and rename (OutputError on failure)."""
     tmp = f"{path}.partial-{os.getpid()}"

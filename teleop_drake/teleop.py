@@ -57,10 +57,12 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
     strictly increasing, every target inside the joint range [lower, upper].
     """
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
     except OSError as exc:
         raise ConfigError(option, f"cannot read {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise ConfigError(option, f"{path}: not a CSV text file") from None
     if len(rows) < 2:
         raise ConfigError(option, f"{path}: needs a header row and at least one data row")
     header, data = rows[0], rows[1:]
@@ -170,11 +172,11 @@ class TeleopSession:
     the sliders through Meshcat's Python API), then :meth:`result` / :meth:`save`.
     """
 
-    def __init__(self, config: TeleopConfig, meshcat, options: SessionOptions):
+    def __init__(self, config: TeleopConfig, meshcat, options: SessionOptions, interrupt: Interrupt | None = None):
         self.config = config
         self.meshcat = meshcat
         self.options = options
-        self._interrupt = Interrupt()
+        self._interrupt = interrupt or Interrupt()   # a caller's: a stop asked before the session counts
         builder = DiagramBuilder()
         station, systems = make_teleop_station(config, meshcat=meshcat, operator=True)
         self.systems = systems
@@ -355,6 +357,8 @@ class TeleopSession:
                    **self.clock.statistics()}
         metrics["session"] = session
         metrics["wall_time"] = wall
+        metrics["status"] = ("interrupted" if self.end_reason.startswith("interrupted") else
+                             "complete" if self.end_reason else "partial")
         sim_time = self.context.get_time()
         stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
                  "steps": self.simulator.get_integrator().get_num_steps_taken(), "integrator": self.scheme}

@@ -9,45 +9,43 @@ DEFAULT_OUT = os.path.join("out", "teleop")
 
 
 def _teleop(args) -> int:
+    from .cli import positive_float
     from .config import load_config
+    from .outputs import start_trajectory_run
+    from .simulate import Interrupt
     from .teleop import SessionOptions, TeleopSession, prepare_config
-    from .visualization import start_meshcat
 
     config = load_config(args.config or args.scenario)
     if args.controller:
         config.controller = args.controller
     if args.gains:
         config.gains = args.gains
-    if args.duration is not None and not args.duration > 0:
-        raise ConfigError("--duration", f"must be > 0 s, got {args.duration:g}")
-    if args.connect_timeout <= 0:
-        raise ConfigError("--connect-timeout", f"must be > 0 s, got {args.connect_timeout:g}")
+    if args.duration is not None:
+        positive_float("--duration", args.duration)
+    positive_float("--connect-timeout", args.connect_timeout)
+    for option, value in (("--hand-stiffness", args.hand_stiffness), ("--hand-damping", args.hand_damping)):
+        if value is not None:
+            positive_float(option, value, allow_zero=True)
     if args.operator and not os.path.isfile(args.operator):
         raise ConfigError("--operator", f"no such file: {args.operator}")
     duration = args.duration
-    if duration is None:
-        duration = 120.0
-        if args.operator:
-            from .teleop import read_operator_file
+    if args.operator:                   # the file's format, before anything starts (its range: in the session)
+        from .teleop import read_operator_file
 
-            times, _ = read_operator_file(args.operator, len(config.initial.q_l), [-1e9] * 99, [1e9] * 99)
-            duration = float(times[-1]) + 5.0
+        times, _ = read_operator_file(args.operator, len(config.initial.q_l), [-1e9] * 99, [1e9] * 99)
+        duration = float(times[-1]) + 5.0 if duration is None else duration
+    duration = 120.0 if duration is None else duration
     if args.hand_stiffness is not None:
         config.human.stiffness = [args.hand_stiffness]
     if args.hand_damping is not None:
         config.human.damping = [args.hand_damping]
     config = prepare_config(config, duration)
-    meshcat = start_meshcat(args.port)
-    options = SessionOptions(duration=duration, operator_file=args.operator, headless=args.headless,
-                             connect_timeout=args.connect_timeout)
-    session = TeleopSession(config, meshcat, options)
-    who = f"operator trace {args.operator}" if args.operator else "the browser's sliders (keys Q/A, W/S, ...)"
-    print(f"teleop {config.name}: {config.controller}, up to {duration:g} s, driven by {who}")
-    print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
-                                            f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
-    sys.stdout.flush()
-    reason = session.run(args.out)
-    result = session.result()
+    interrupt = Interrupt()
+    # the output directory is checked and staged before the session; a stop signal from here on
+    # ends the session at its next step, and what was logged is saved and marked
+    with interrupt, start_trajectory_run(args.out) as run:
+        result, reason = _session(args, config, duration, run, interrupt, SessionOptions, TeleopSession)
+        where = run.finish(result.metrics["status"] == "complete")
     s = result.metrics["session"]
     print(f"session ended: {reason}")
     print(f"  {result.stats['sim_time']:.1f} s simulated, real-time ratio {s['realtime_ratio']:.3f}, "
@@ -56,8 +54,27 @@ def _teleop(args) -> int:
     if "max_penetration_depth_m" in result.metrics:
         print(f"  contact: largest force {result.metrics['max_contact_force_N']:.3g} N, "
               f"deepest penetration {1e3 * result.metrics['max_penetration_depth_m']:.3g} mm")
-    print(f"wrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'metrics.json')}")
-    return 130 if reason.startswith("interrupted") else 0
+    if where:
+        print(f"wrote {os.path.join(where, 'trajectory.npz')}, {os.path.join(where, 'metrics.json')}")
+    if run.message:
+        print(f"teleop-drake: note: {run.message}", file=sys.stderr)
+    return 130 if reason.startswith("interrupted") or interrupt.requested else 0
+
+
+def _session(args, config, duration, run, interrupt, SessionOptions, TeleopSession):
+    from .visualization import start_meshcat
+
+    meshcat = start_meshcat(args.port)
+    options = SessionOptions(duration=duration, operator_file=args.operator, headless=args.headless,
+                             connect_timeout=args.connect_timeout)
+    session = TeleopSession(config, meshcat, options, interrupt=interrupt)
+    who = f"operator trace {args.operator}" if args.operator else "the browser's sliders (keys Q/A, W/S, ...)"
+    print(f"teleop {config.name}: {config.controller}, up to {duration:g} s, driven by {who}")
+    print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
+                                            f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
+    sys.stdout.flush()
+    reason = session.run(run.path)
+    return session.result(), reason
 
 
 def register(subparsers) -> None:

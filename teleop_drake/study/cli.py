@@ -63,6 +63,8 @@ def _summary(outcome) -> int:
               f"{s['diverged']} diverged, {s['failed']} failed")
     if failed:
         print(f"warning: {len(failed)} study runs failed: " + ", ".join(r["label"] for r in failed), file=sys.stderr)
+    if getattr(outcome, "note", ""):
+        print(f"teleop-drake: note: {outcome.note}", file=sys.stderr)
     if outcome.status == "interrupted":
         print("interrupted: the finished runs are in the report, marked interrupted", file=sys.stderr)
         return 130

@@ -1,7 +1,9 @@
 """The whole study as one pipeline: plan -> runs (one executor) -> saved state -> claims, figures, report.
 
 Each finished run is appended to ``runs.partial.pkl`` as it arrives, so an interrupted study keeps
-its finished runs; the complete state is ``runs.pkl``.
+its finished runs; the complete state is ``runs.pkl``.  The study is written into ``OUT/partial/``
+and moved into ``OUT`` when it is complete, or when ``OUT`` holds no complete report: an
+interrupted study never replaces a complete ``REPORT.md`` (:func:`teleop_drake.outputs.start_run`).
 """
 
 import datetime
@@ -13,7 +15,7 @@ import time
 from .. import outputs
 from .montecarlo import monte_carlo_tasks
 from .plan import Plan, _cost, gain_sets, long_task, monte_carlo_configs, payload_tasks, table3_tasks
-from .report import Outcome, render, write_report
+from .report import TABLE2_MD, Outcome, render, write_report
 from .runner import Interrupted, make_executor, run_tasks
 
 
@@ -35,6 +37,9 @@ PARTIAL_FILE = "runs.partial.pkl"
 #: Where ``--quick`` writes by default: never the committed full report in analysis/out.
 QUICK_OUT = os.path.join("out", "reproduce-quick")
 FULL_OUT = os.path.join("analysis", "out")
+#: What the study writes into its output directory (the rest, e.g. ``table2/``, is other commands').
+STUDY_LAYOUT = ("results.json", "montecarlo.json", "montecarlo.csv", "figures", "replays", RUNS_FILE, PARTIAL_FILE)
+REPORT_FILE = "REPORT.md"
 
 
 def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None = None, progress: bool = True,
@@ -94,10 +99,24 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
             "timings": {"runs": time.perf_counter() - t0, "executor": executor_name}}
 
 
+def _replay_paths(state: dict, convert) -> dict:
+    """A shallow copy of ``state`` whose records' replay paths went through ``convert``."""
+    records = {}
+    for label, r in state.get("records", {}).items():
+        if r.get("replay"):
+            r = {**r, "replay": {**r["replay"], "path": convert(r["replay"]["path"])}}
+        records[label] = r
+    return {**state, "records": records}
+
+
 def save_runs(out_dir: str, state: dict) -> str:
-    """Pickle the study state (``runs.pkl``, atomically) so the report can be re-rendered without simulating."""
+    """Pickle the study state (``runs.pkl``, atomically) so the report can be re-rendered without
+    simulating; file paths in it are relative to ``out_dir`` (the directory may move)."""
     path = os.path.join(out_dir, RUNS_FILE)
-    outputs.write_bytes_atomic(path, pickle.dumps(state))
+    relative = _replay_paths(state, lambda p: os.path.relpath(p, out_dir) if os.path.isabs(p) or
+                             os.path.commonpath([os.path.abspath(p), os.path.abspath(out_dir)]) ==
+                             os.path.abspath(out_dir) else p)
+    outputs.write_bytes_atomic(path, pickle.dumps(relative))
     return path
 
 
@@ -106,9 +125,19 @@ def load_runs(out_dir: str) -> dict:
     path = os.path.join(out_dir, RUNS_FILE)
     try:
         with open(path, "rb") as f:
-            return pickle.load(f)
+            state = pickle.load(f)
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
         raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {exc}") from None
+    return _replay_paths(state, lambda p: p if os.path.isabs(p) else os.path.join(out_dir, p))
+
+
+def is_complete_study(out_dir: str) -> bool:
+    """Whether ``out_dir`` holds the REPORT.md of a study that was not interrupted."""
+    try:
+        with open(os.path.join(out_dir, REPORT_FILE)) as f:
+            return not any(line.startswith("- status: **interrupted**") for line in f)
+    except OSError:
+        return False
 
 
 def is_full_report(out_dir: str) -> bool:
@@ -142,22 +171,31 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
                                   f"(default {QUICK_OUT})")
     sets = gain_sets(presets)
     plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
-    lock = outputs.open_output_dir(out_dir)
-    try:
+    with outputs.start_run(out_dir, STUDY_LAYOUT, REPORT_FILE, is_complete_study) as run:
+        stage = run.path
+        table2 = os.path.join(out_dir, os.path.dirname(TABLE2_MD))
+        if os.path.isdir(table2):       # read by the report; not part of the study's own files
+            os.symlink(os.path.abspath(table2), os.path.join(stage, os.path.dirname(TABLE2_MD)))
         state = simulate_study(plan, sets, scheduler, workers, progress, parts,
-                               partial_path=os.path.join(out_dir, PARTIAL_FILE),
-                               replay_dir=os.path.join(out_dir, "replays") if replays else None)
+                               partial_path=os.path.join(stage, PARTIAL_FILE),
+                               replay_dir=os.path.join(stage, "replays") if replays else None)
         state["command"] = command or "teleop-drake reproduce" + (" --quick" if quick else "")
-        save_runs(out_dir, state)
-        interrupted = state["status"] == "interrupted"
-        outcome = render(out_dir, state, () if interrupted else formats)   # Ctrl-C: the text report at once
+        save_runs(stage, state)
+        try:
+            outcome = render(stage, state, () if state["status"] == "interrupted" else formats)
+        except KeyboardInterrupt:       # Ctrl-C while the figures are drawn: the text report at once
+            state["status"] = "interrupted"
+            outcome = render(stage, state, ())
         outcome.timings["total"] = time.perf_counter() - t0
         state["timings"] = {**state["timings"], "figures": outcome.timings["figures"], "total": outcome.timings["total"]}
-        save_runs(out_dir, state)
-        write_report(out_dir, state, outcome.mc_summary, outcome.claims, outcome.figures, outcome.timings)
-        if state["status"] == "complete":
-            os.unlink(os.path.join(out_dir, PARTIAL_FILE))
-    finally:
-        lock.close()
+        with outputs.signals_held():    # the report, its status and its place agree
+            save_runs(stage, state)
+            write_report(stage, state, outcome.mc_summary, outcome.claims, outcome.figures, outcome.timings)
+            complete = state["status"] == "complete"
+            if complete:
+                os.unlink(os.path.join(stage, PARTIAL_FILE))
+            where = run.finish(complete)
+        outcome.report = os.path.join(where, REPORT_FILE)
+        outcome.note = run.message
     outcome.status = state["status"]
     return outcome

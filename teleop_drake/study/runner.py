@@ -98,8 +98,13 @@ def make_executor(scheduler: str | None = None, workers: int | None = None):
     ``Client.get_executor()``; Dask is imported only here.
     """
     if scheduler is None:
-        with spawn_pool(workers) as ex:
+        ex = spawn_pool(workers, ignore_sigint=True)   # Ctrl-C is the parent's: it stops the workers
+        try:
             yield ex
+        except BaseException:
+            stop_workers(ex)            # never wait for the queued runs (shutdown() would)
+            raise
+        ex.shutdown()
         return
     try:
         from distributed import Client
@@ -142,18 +147,18 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
             return run_tasks(tasks, ex, progress, desc, on_record)
     records: list = [None] * len(tasks)
     futures = {}
-    for i, task in enumerate(tasks):
-        try:
-            futures[executor.submit(run_task, task)] = i
-        except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
-            records[i] = _failed_record(task, f"submit failed: {exc!r}")
     bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc=desc, unit="run")
-        bar.update(sum(r is not None for r in records))
     try:
+        for i, task in enumerate(tasks):
+            try:
+                futures[executor.submit(run_task, task)] = i
+            except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
+                records[i] = _failed_record(task, f"submit failed: {exc!r}")
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(tasks), desc=desc, unit="run")
+            bar.update(sum(r is not None for r in records))
         for future in cf.as_completed(futures):
             i = futures[future]
             try:
