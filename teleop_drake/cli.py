@@ -11,6 +11,7 @@ from . import controllers
 from .controllers import names as controller_names
 from .errors import ConfigError
 from .outputs import OutputError
+from .signals import forwarded
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -150,7 +151,8 @@ def main(argv=None) -> int:
     default_format = warnings.formatwarning
     warnings.formatwarning = lambda message, category, *rest, **kw: f"teleop-drake: warning: {message}\n"
     try:
-        return int(args.func(args) or 0)
+        with forwarded():     # SIGTERM and SIGHUP end every command as Ctrl-C does (teleop_drake/signals.py)
+            return int(args.func(args) or 0)
     except OutputError as exc:
         print(f"teleop-drake: error: {exc}", file=sys.stderr)
         return EXIT_OUTPUT

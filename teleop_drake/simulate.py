@@ -7,8 +7,6 @@ with an error-controlled integrator, divergence monitor) -> VectorLogSink logs -
 
 import dataclasses as dc
 import os
-import signal
-import threading
 import time
 
 import numpy as np
@@ -20,6 +18,7 @@ from .config import TeleopConfig, dump_config, simulator_fields, with_gains_load
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
+from .signals import Deferred
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
@@ -94,28 +93,8 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
 
 #: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
 RATE_WINDOW = 20.0
-class Interrupt:
-    """Ctrl-C as a request: the first SIGINT sets a flag that the run's monitor honours at the next
-    step (the logged part is kept, marked ``interrupted``); a second one raises KeyboardInterrupt."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = None
-
-    def _handle(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-        return False
+#: Ctrl-C, SIGTERM or SIGHUP as a request honoured at the next step (:mod:`teleop_drake.signals`).
+Interrupt = Deferred
 
 
 def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,

@@ -11,17 +11,36 @@ import os
 import signal
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel sends this process SIGTERM when its parent ends, however the parent ends
+    (even SIGKILL), so no worker outlives the command that started it.  Elsewhere a no-op."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:      # the parent already ended before prctl took effect
+        os._exit(1)
+
+
+def _init_worker(ignore_sigint: bool) -> None:
+    _die_with_parent()
+    if ignore_sigint:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def spawn_pool(workers: int | None = None, ignore_sigint: bool = False) -> cf.ProcessPoolExecutor:
     """A ``ProcessPoolExecutor`` of ``workers`` spawned processes (default: all cores).
     ``ignore_sigint``: the workers ignore Ctrl-C, leaving it to the parent (which then calls
-    :func:`stop_workers`), so they print no traceback of their own."""
+    :func:`stop_workers`), so they print no traceback of their own.  Workers always die with the
+    parent (:func:`_die_with_parent`)."""
     return cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                   mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_ignore_sigint if ignore_sigint else None)
+                                  initializer=_init_worker, initargs=(ignore_sigint,))
 
 
 def stop_workers(executor) -> None:

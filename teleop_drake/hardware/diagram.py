@@ -15,18 +15,17 @@ exception -- sends ENABLE(0) to both arms before closing them, and saves what wa
 from __future__ import annotations
 
 import collections
-import contextlib
 import dataclasses as dc
 import gc
 import logging
 import os
-import signal
 import tempfile
 import threading
 import time
 
 import numpy as np
 
+from ..signals import Deferred
 from .estimation import Calibration
 from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm
 from .settings import HardwareConfig
@@ -173,23 +172,11 @@ class StreamLog:
         self._fh.close()
 
 
-@contextlib.contextmanager
 def deferred_sigint():
     """While in the control loop or cleaning up (disable the arms, restore scheduling, save the logs), a
-    Ctrl-C is noted instead of raised, so it cannot cut a step or the cleanup short.  Main thread only."""
-    if threading.current_thread() is not threading.main_thread():
-        yield []
-        return
-    pressed = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(time.perf_counter()))
-    except (ValueError, OSError):
-        yield pressed
-        return
-    try:
-        yield pressed
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    termination signal (Ctrl-C, SIGTERM, SIGHUP: :mod:`teleop_drake.signals`) is noted instead of
+    raised, so it cannot cut a step or the cleanup short.  Main thread only."""
+    return Deferred(escalate=False)
 
 
 def _best_effort(action, what: str) -> None:
