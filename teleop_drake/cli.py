@@ -11,6 +11,7 @@ from . import controllers
 from .controllers import names as controller_names
 from .errors import ConfigError
 from .outputs import OutputError
+from .signals import forwarded
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -58,6 +59,7 @@ def apply_run_options(config, args) -> None:
 def _simulate(args) -> int:
     from .config import load_config
     from .outputs import start_trajectory_run
+    from .signals import Deferred
     from .simulate import Interrupt
     from .station import make_teleop_station
 
@@ -73,17 +75,18 @@ def _simulate(args) -> int:
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
-    interrupt = Interrupt()
-    with interrupt, start_trajectory_run(args.out) as run:
-        # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and
-        # what was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked
-        code = _simulate_run(args, config, label, run, interrupt)
+    # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and what
+    # was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked.  ``stop`` holds
+    # the request outside the simulation (Meshcat start, saving, plotting), ``interrupt`` inside it.
+    with Deferred() as stop, start_trajectory_run(args.out) as run:
+        interrupt = Interrupt()
+        code = _simulate_run(args, config, label, run, interrupt, stop)
     if run.message:
         print(f"teleop-drake: note: {run.message}", file=sys.stderr)
-    return EXIT_INTERRUPTED if interrupt.requested else code
+    return EXIT_INTERRUPTED if stop.requested or interrupt.requested else code
 
 
-def _simulate_run(args, config, label, run, interrupt) -> int:
+def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     from .plots import plot_run
     from .simulate import save_run, simulate
 
@@ -94,6 +97,8 @@ def _simulate_run(args, config, label, run, interrupt) -> int:
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
+    if stop.requested:                  # asked before the simulation started: it stops at its first step
+        interrupt.request(stop.signal or "request")
     result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
                       checkpoint=lambda partial: save_run(partial, run.path))
     m = result.metrics
@@ -162,7 +167,8 @@ def main(argv=None) -> int:
     default_format = warnings.formatwarning
     warnings.formatwarning = lambda message, category, *rest, **kw: f"teleop-drake: warning: {message}\n"
     try:
-        return int(args.func(args) or 0)
+        with forwarded():     # SIGTERM and SIGHUP end every command as Ctrl-C does (teleop_drake/signals.py)
+            return int(args.func(args) or 0)
     except OutputError as exc:
         print(f"teleop-drake: error: {exc}", file=sys.stderr)
         return EXIT_OUTPUT

@@ -12,6 +12,7 @@ def _teleop(args) -> int:
     from .cli import positive_float
     from .config import load_config
     from .outputs import start_trajectory_run
+    from .signals import Deferred
     from .simulate import Interrupt
     from .teleop import SessionOptions, TeleopSession, prepare_config
 
@@ -40,11 +41,12 @@ def _teleop(args) -> int:
     if args.hand_damping is not None:
         config.human.damping = [args.hand_damping]
     config = prepare_config(config, duration)
-    interrupt = Interrupt()
     # the output directory is checked and staged before the session; a stop signal from here on
-    # ends the session at its next step, and what was logged is saved and marked
-    with interrupt, start_trajectory_run(args.out) as run:
-        result, reason = _session(args, config, duration, run, interrupt, SessionOptions, TeleopSession)
+    # ends the session at its next step, and what was logged is saved and marked (``stop`` holds a
+    # request outside the session, the session's ``interrupt`` inside it)
+    with Deferred() as stop, start_trajectory_run(args.out) as run:
+        interrupt = Interrupt()
+        result, reason = _session(args, config, duration, run, interrupt, stop, SessionOptions, TeleopSession)
         where = run.finish(result.metrics["status"] == "complete")
     s = result.metrics["session"]
     print(f"session ended: {reason}")
@@ -58,10 +60,10 @@ def _teleop(args) -> int:
         print(f"wrote {os.path.join(where, 'trajectory.npz')}, {os.path.join(where, 'metrics.json')}")
     if run.message:
         print(f"teleop-drake: note: {run.message}", file=sys.stderr)
-    return 130 if reason.startswith("interrupted") or interrupt.requested else 0
+    return 130 if reason.startswith("interrupted") or stop.requested else 0
 
 
-def _session(args, config, duration, run, interrupt, SessionOptions, TeleopSession):
+def _session(args, config, duration, run, interrupt, stop, SessionOptions, TeleopSession):
     from .visualization import start_meshcat
 
     meshcat = start_meshcat(args.port)
@@ -73,6 +75,8 @@ def _session(args, config, duration, run, interrupt, SessionOptions, TeleopSessi
     print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
                                             f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
     sys.stdout.flush()
+    if stop.requested:                  # asked while the session was built: it ends at its first step
+        interrupt.request(stop.signal or "request")
     reason = session.run(run.path)
     return session.result(), reason
 
