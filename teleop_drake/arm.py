@@ -71,7 +71,11 @@ def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "") -> li
     """
     parser = Parser(plant, prefix) if prefix else Parser(plant)
     if arm.model_file:
-        instances = parser.AddModels(os.path.abspath(arm.model_file))
+        try:
+            instances = parser.AddModels(os.path.abspath(arm.model_file))
+        except RuntimeError as exc:     # not XML, truncated, not URDF/SDF, ...: Drake's parser says which
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise ConfigError("arm.model_file", f"{arm.model_file}: not a loadable URDF/SDF model ({first})") from None
     else:
         instances = parser.AddModelsFromString(render_two_link_sdf(arm), "sdf")
     for i in range(plant.num_joints()):
@@ -99,6 +103,8 @@ def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str =
     if before_finalize is not None:
         before_finalize(plant)
     plant.Finalize()
+    if plant.num_velocities() == 0:
+        raise ConfigError("arm.model_file", "the model has no moving joint (every link is welded)")
     if plant.num_actuated_dofs() != plant.num_velocities() or plant.num_positions() != plant.num_velocities():
         raise ConfigError("arm.model_file",
                           "every degree of freedom must be a 1-DOF revolute/prismatic joint "

@@ -55,6 +55,13 @@ def _rebuild_simulator_config(fields: dict) -> SimulatorConfig:
 copyreg.pickle(SimulatorConfig, lambda cfg: (_rebuild_simulator_config, (simulator_fields(cfg),)))
 
 
+#: Smallest relative accuracy: below it the error-controlled steps collapse in double precision
+#: (scenario 2: 1e-10 stalls at 0.002 sim s per wall s, 1e-12 collapses; 1e-9 runs at 0.06x real time).
+MIN_ACCURACY = 1e-9
+#: Largest q_bound / v_bound: a divergence bound beyond it never stops a diverging run in time.
+MAX_BOUND = 1e6
+
+
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
@@ -176,6 +183,13 @@ class TeleopConfig:
             raise ConfigError("simulation.seed", f"must be an integer in [0, 2^63), got {sim.seed!r}")
         if simulator.accuracy >= 1:
             raise ConfigError("simulation.simulator.accuracy", f"a relative accuracy must be < 1, got {simulator.accuracy!r}")
+        if simulator.accuracy < MIN_ACCURACY:
+            raise ConfigError("simulation.simulator.accuracy", f"must be >= {MIN_ACCURACY:g}: tighter, the error-"
+                              f"controlled steps collapse in double precision (got {simulator.accuracy!r})")
+        for field, value, unit in (("simulation.q_bound", sim.q_bound, "rad"), ("simulation.v_bound", sim.v_bound, "rad/s")):
+            if value > MAX_BOUND:
+                raise ConfigError(field, f"must be at most {MAX_BOUND:g} {unit} (a divergence bound; larger lets "
+                                  f"a diverging run go on for minutes), got {value!r}")
         if simulator.max_step_size > self.forward_delay.h / 2 or simulator.max_step_size > self.backward_delay.h / 2:
             h = min(self.forward_delay.h, self.backward_delay.h)
             raise ConfigError("simulation.simulator.max_step_size",

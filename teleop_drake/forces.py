@@ -99,6 +99,8 @@ class ForceConfig:
         self.contact.validate(f"{prefix}.contact")
         if len(self.times) != len(self.values) or not self.times:
             raise ConfigError(f"{prefix}.values", f"needs one row per entry of times ({len(self.times)}), got {len(self.values)}")
+        if not all(isinstance(t, (int, float)) and math.isfinite(t) for t in self.times):
+            raise ConfigError(f"{prefix}.times", f"entries must be finite numbers, got {self.times!r}")
         if any(b <= a for a, b in zip(self.times, self.times[1:])):
             raise ConfigError(f"{prefix}.times", "must be strictly increasing")
         for k, row in enumerate(self.values):
@@ -107,7 +109,10 @@ class ForceConfig:
             if not all(math.isfinite(x) for x in row):
                 raise ConfigError(f"{prefix}.values[{k}]", "entries must be finite")
         for name in ("stiffness", "damping"):
-            as_matrix(getattr(self, name), n, f"{prefix}.{name}")
+            matrix = as_matrix(getattr(self, name), n, f"{prefix}.{name}")
+            if np.min(np.linalg.eigvalsh((matrix + matrix.T) / 2)) < -1e-12:
+                raise ConfigError(f"{prefix}.{name}", f"must be positive semidefinite (a passive termination, "
+                                  f"eqs. (13)-(14)), got {getattr(self, name)!r}")
 
 
 @dc.dataclass

@@ -128,7 +128,7 @@ def load_gains(name_or_path) -> GainPreset:
     if not isinstance(name_or_path, str):
         raise ConfigError("gains", f"must be a preset name, a YAML path or a gain preset, got {name_or_path!r}")
     path = resolve_preset_path(name_or_path)
-    preset = load_typed(GainPreset, path, "gains")
+    preset = load_typed(GainPreset, path, "gains", empty="error")   # an empty preset is no gain set
     preset.check_values()
     return preset
 

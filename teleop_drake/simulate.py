@@ -152,15 +152,36 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
 
     watch = DivergenceMonitor(n, sim_cfg.q_bound, sim_cfg.v_bound)  # bounds, growth, step collapse
 
+    def speed() -> float:
+        xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
+        xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
+        return float(max(np.max(np.abs(xl[n:])), np.max(np.abs(xr[n:]))))
+
+    def integrator_failure(what: str) -> str:
+        """A failing integrator with the state well inside the bounds is the integrator's failure
+        (e.g. an accuracy beyond double precision), not the loop's divergence: the run is stalled."""
+        v = speed()
+        if not (np.isfinite(v) and v < watch.floor):
+            return what
+        failure["status"] = "stalled"
+        return (f"integrator failure, not divergence ({what}; max |q̇| = {v:.3g} rad/s, well inside "
+                f"simulation.v_bound): simulation.simulator.accuracy = {sim_cfg.simulator.accuracy:g} "
+                f"is likely too tight for {scheme}")
+
     def monitor(root_context):
         t = root_context.get_time()
         reason = progress_reason(t)
+        if reason.startswith("stalled") and speed() > 50.0:   # the default v_bound: it was diverging
+            reason += (f"; |q̇| had reached {speed():.3g} rad/s, diverging unchecked by simulation.v_bound = "
+                       f"{sim_cfg.v_bound:g}")
         if not reason:
             xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
             xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
             reason = watch.check(t, xl, xr)   # bounds, growth, step collapse
             if reason:
                 reason = f"{reason} at t = {t:.3f} s"
+                if reason.startswith("step size collapsed"):
+                    reason = integrator_failure(reason)
         if reason:
             failure["reason"] = reason
             return EventStatus.ReachedTermination(diagram, reason)
@@ -183,7 +204,8 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
             try:
                 simulator.AdvanceTo(target)
             except RuntimeError as exc:  # e.g. the integrator's step size collapsed
-                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                failure["reason"] = integrator_failure(f"integrator failure at t = {context.get_time():.3f} s: {first}")
             if bar is not None:
                 bar.update(context.get_time() - before)
             if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \

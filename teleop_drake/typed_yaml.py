@@ -23,8 +23,9 @@ def _construct_tagged(loader, suffix, node):
 _AnyTagLoader.add_multi_constructor("!", _construct_tagged)
 
 
-def load_typed(schema, path: str, field: str):
-    """Read ``path`` as ``schema``; any unreadable, non-YAML or mistyped file is a ConfigError on ``field``."""
+def load_typed(schema, path: str, field: str, empty: str = "defaults"):
+    """Read ``path`` as ``schema``; any unreadable, non-YAML or mistyped file is a ConfigError on ``field``.
+    An empty document (no fields) means every default, or with ``empty="error"`` a ConfigError."""
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -41,8 +42,10 @@ def load_typed(schema, path: str, field: str):
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(field, f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    if document is None:
-        document = {}
+    if document is None or document == {}:
+        if empty == "error":
+            raise ConfigError(field, f"{path}: the file is empty (no fields)")
+        document, text = {}, "{}"
     if not isinstance(document, dict):
         raise ConfigError(field, f"{path}: expected a mapping of fields, got a {type(document).__name__}")
     try:

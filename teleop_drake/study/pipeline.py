@@ -149,6 +149,26 @@ def is_full_report(out_dir: str) -> bool:
         return False
 
 
+def check_gain_sets(sets: list) -> None:
+    """Every IDA-PBC preset of the study fits the study's arm (the scenarios' 2-DOF arm), checked
+    before any run starts: ConfigError on ``--gains`` naming the preset and its field."""
+    from ..config import load_config
+    from ..errors import ConfigError
+    from ..gains import load_gains
+
+    n = len(load_config(FULL_SCENARIO).initial.q_l)
+    for gs in sets:
+        if gs.gains:
+            try:
+                load_gains(gs.gains).validate(n)
+            except ConfigError as exc:
+                raise ConfigError("--gains", f"{gs.gains}: {exc}") from None
+
+
+#: The scenario whose arm every study run uses (Table III, payload and Monte Carlo share it).
+FULL_SCENARIO = "scenario2"
+
+
 def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None = None,
               scheduler=None, workers: int | None = None, progress: bool = True, command: str = "",
               parts=("table3", "payload", "montecarlo", "long"), mc_scenario: str = "scenario2",
@@ -170,6 +190,7 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
         raise outputs.OutputError("--out", f"{out_dir} holds a full study's report; a --quick run writes elsewhere "
                                   f"(default {QUICK_OUT})")
     sets = gain_sets(presets)
+    check_gain_sets(sets)
     plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
     with outputs.start_run(out_dir, STUDY_LAYOUT, REPORT_FILE, is_complete_study) as run:
         stage = run.path
