@@ -23,6 +23,10 @@ from .errors import ConfigError
 MODELS_DIR = resources.files("teleop_drake") / "models"
 
 
+#: Physical ranges of the built-in arm's masses (kg) and lengths (m), by first letter of the field.
+ARM_RANGE = {"m": (1e-6, 1e4, "kg"), "l": (1e-4, 1e2, "m")}
+
+
 @dc.dataclass
 class ArmConfig:
     """Arm model.  Defaults are Table I of the paper (m1 = 0.11 kg, m2 = 0.14 kg, l1 = 0.2 m, l2 = 0.18 m).
@@ -47,6 +51,9 @@ class ArmConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{prefix}.{name}", f"must be a positive finite number, got {value!r}")
+            low, high, unit = ARM_RANGE[name[0]]
+            if not low <= value <= high:      # beyond, the dynamics overflow or lose every digit
+                raise ConfigError(f"{prefix}.{name}", f"must lie in [{low:g}, {high:g}] {unit}, got {value!r}")
         if not (0.0 <= self.mass_uncertainty < 1.0):
             raise ConfigError(f"{prefix}.mass_uncertainty",
                               f"must lie in [0, 1), got {self.mass_uncertainty!r}")

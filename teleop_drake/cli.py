@@ -43,6 +43,20 @@ def seed_value(option: str, value) -> int:
     raise ConfigError(option, f"must be an integer in [0, 2^63), got {value!r}")
 
 
+#: The config field each run option sets (an error on the field then names the option too).
+OPTION_FIELDS = {"simulation.duration": "duration", "simulation.seed": "seed", "controller": "controller"}
+
+
+def option_error(exc: ConfigError, args) -> ConfigError:
+    """``exc`` on a field that an option of ``args`` set, renamed to that option (the cause)."""
+    option = OPTION_FIELDS.get(exc.field)
+    if exc.field.startswith("gains"):
+        option = "gains"
+    if option and getattr(args, option, None) is not None:
+        return ConfigError(f"--{option}", str(exc))
+    return exc
+
+
 def apply_run_options(config, args) -> None:
     """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
     if getattr(args, "controller", None):
@@ -70,7 +84,10 @@ def _simulate(args) -> int:
             raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
         config.simulation.simulator.target_realtime_rate = 1.0
     config.validate()
-    make_teleop_station(config)          # every field and the memory checked before any work
+    try:
+        make_teleop_station(config)      # every field and the memory checked before any work
+    except ConfigError as exc:
+        raise option_error(exc, args) from None
     label = controllers.get(config.controller).describe(config)
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")

@@ -58,6 +58,8 @@ copyreg.pickle(SimulatorConfig, lambda cfg: (_rebuild_simulator_config, (simulat
 #: Smallest relative accuracy: below it the error-controlled steps collapse in double precision
 #: (scenario 2: 1e-10 stalls at 0.002 sim s per wall s, 1e-12 collapses; 1e-9 runs at 0.06x real time).
 MIN_ACCURACY = 1e-9
+#: Smallest max_step_size (s): below it a run's logs and steps explode for no accuracy gained.
+MIN_STEP = 1e-6
 #: Largest q_bound / v_bound: a divergence bound beyond it never stops a diverging run in time.
 MAX_BOUND = 1e6
 
@@ -183,6 +185,11 @@ class TeleopConfig:
             raise ConfigError("simulation.seed", f"must be an integer in [0, 2^63), got {sim.seed!r}")
         if simulator.accuracy >= 1:
             raise ConfigError("simulation.simulator.accuracy", f"a relative accuracy must be < 1, got {simulator.accuracy!r}")
+        if 0 < sim.log_period < MIN_STEP:
+            raise ConfigError("simulation.log_period", f"must be 0 (every step) or >= {MIN_STEP:g} s, got {sim.log_period!r}")
+        if simulator.max_step_size < MIN_STEP:
+            raise ConfigError("simulation.simulator.max_step_size", f"must be >= {MIN_STEP:g} s (a bound on the "
+                              f"error-controlled steps, not a fixed step), got {simulator.max_step_size!r}")
         if simulator.accuracy < MIN_ACCURACY:
             raise ConfigError("simulation.simulator.accuracy", f"must be >= {MIN_ACCURACY:g}: tighter, the error-"
                               f"controlled steps collapse in double precision (got {simulator.accuracy!r})")
@@ -201,7 +208,8 @@ class TeleopConfig:
         if not simulator.use_error_control:
             raise ConfigError("simulation.simulator.use_error_control",
                               "must be true: the divergence checks and the accuracy contract need error control")
-        if not (_is_number(simulator.target_realtime_rate) and simulator.target_realtime_rate >= 0):
+        if not (_is_number(simulator.target_realtime_rate) and math.isfinite(simulator.target_realtime_rate)
+                and simulator.target_realtime_rate >= 0):
             raise ConfigError("simulation.simulator.target_realtime_rate",
                               f"must be >= 0 (0: as fast as possible), got {simulator.target_realtime_rate!r}")
         if simulator.start_time != 0:

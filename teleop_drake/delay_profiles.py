@@ -261,6 +261,10 @@ class Recorded:
 DelayKind = typing.Union[tuple(DELAY_KINDS.values())]
 
 
+#: Largest delay bound h (s): the delay history it needs stays in memory.
+MAX_DELAY = 1e4
+
+
 @dc.dataclass
 class DelayConfig:
     """One direction of the channel: bounds h (max T, s) and mu (max |Ṫ|), and the profile kind.
@@ -276,6 +280,8 @@ class DelayConfig:
         """Raise ConfigError naming the first bad field (h <= 0, mu outside [0, 1), ...)."""
         if not (isinstance(self.h, (int, float)) and math.isfinite(self.h) and self.h > 0):
             raise ConfigError(f"{prefix}.h", f"the delay bound must be > 0, got {self.h!r}")
+        if self.h > MAX_DELAY:
+            raise ConfigError(f"{prefix}.h", f"the delay bound must be at most {MAX_DELAY:g} s, got {self.h!r}")
         if not (isinstance(self.mu, (int, float)) and math.isfinite(self.mu) and 0 <= self.mu < 1):
             raise ConfigError(f"{prefix}.mu", f"the delay-rate bound must satisfy 0 <= mu < 1, got {self.mu!r}")
         if type(self.profile).__name__ not in DELAY_KINDS:

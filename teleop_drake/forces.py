@@ -101,8 +101,8 @@ class ForceConfig:
             raise ConfigError(f"{prefix}.values", f"needs one row per entry of times ({len(self.times)}), got {len(self.values)}")
         if not all(isinstance(t, (int, float)) and math.isfinite(t) for t in self.times):
             raise ConfigError(f"{prefix}.times", f"entries must be finite numbers, got {self.times!r}")
-        if any(b <= a for a, b in zip(self.times, self.times[1:])):
-            raise ConfigError(f"{prefix}.times", "must be strictly increasing")
+        if any(b - a < 1e-9 for a, b in zip(self.times, self.times[1:])):
+            raise ConfigError(f"{prefix}.times", "must be strictly increasing (entries at least 1e-9 s apart)")
         for k, row in enumerate(self.values):
             if len(row) != n:
                 raise ConfigError(f"{prefix}.values[{k}]", f"needs {n} entries (one per joint), got {len(row)}")
@@ -128,6 +128,10 @@ class PayloadConfig:
         """ConfigError naming the first bad field."""
         if not (self.mass >= 0 and math.isfinite(self.mass)):
             raise ConfigError(f"{prefix}.mass", f"must be >= 0, got {self.mass!r}")
+        for name in ("t_on", "t_off"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{prefix}.{name}", f"must be a finite time >= 0 s, got {value!r}")
         if not self.t_off > self.t_on:
             raise ConfigError(f"{prefix}.t_off", f"must be after t_on = {self.t_on}, got {self.t_off!r}")
 
