@@ -22,6 +22,7 @@ are never touched.  Termination signals are held back while the files move.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import fcntl
 import fnmatch
@@ -112,7 +113,9 @@ def open_output_dir(path: str, option: str = "--out") -> OutputDir:
         os.unlink(probe)
     except OSError as exc:
         raise OutputError(option, f"{path} is not writable: {exc.strerror}") from None
-    return OutputDir(path, _lock_dir(path, option))
+    out = OutputDir(path, _lock_dir(path, option))
+    atexit.register(out.close)          # the lock file goes even if the command ends by an exception
+    return out
 
 
 @contextlib.contextmanager

@@ -233,3 +233,59 @@ def test_hostile_number_in_a_simulate_option_names_it(tmp_path, capsys, option, 
 def test_hostile_number_in_a_reproduce_option_names_it(tmp_path, capsys, option, value):
     code, err = _cli(["reproduce", "--quick", option, value, "--out", str(tmp_path)], capsys)
     _assert_one_line_error(code, err, option)
+
+
+@SETTINGS
+@given(case=_file_class("gains"))
+def test_hostile_gains_file_in_stability(tmp_path, case):
+    from teleop_drake.stability.cli import _load_preset
+
+    kind, data = case
+    path = tmp_path / "g.yaml"
+    path.write_bytes(data)
+    try:
+        _load_preset(str(path))
+    except ConfigError as exc:
+        assert exc.field.startswith("gains")
+        assert "\n" not in str(exc)
+    else:
+        assert kind in ("truncated", "wrong size")          # sizes are checked against the arm later
+
+
+@SETTINGS
+@given(data=st.one_of(st.binary(max_size=64), st.sampled_from([b"", b"\x80\x04N.", b"\x80\x04]\x94."])))
+def test_hostile_saved_runs_file(tmp_path, data):
+    from teleop_drake.outputs import OutputError
+    from teleop_drake.study.pipeline import RUNS_FILE, load_runs
+
+    (tmp_path / RUNS_FILE).write_bytes(data)
+    with pytest.raises(OutputError) as info:
+        load_runs(str(tmp_path))
+    assert "\n" not in str(info.value)
+
+
+def test_an_integrator_that_fails_with_the_state_bounded_is_not_divergence(monkeypatch):
+    """An accuracy beyond double precision collapses the steps at once with the arms at rest: that is
+    the integrator's failure (status stalled, naming the accuracy), not the controller diverging."""
+    import teleop_drake.config as config_module
+    from teleop_drake.config import load_config
+    from teleop_drake.simulate import simulate
+
+    monkeypatch.setattr(config_module, "MIN_ACCURACY", 0.0)    # past the load-time check, to the run's own
+    config = load_config("scenario2")
+    config.simulation.duration = 1.0
+    config.simulation.simulator.accuracy = 1e-12
+    metrics = simulate(config).metrics
+    assert metrics["status"] == "stalled"
+    assert not metrics["diverged"]
+    assert "simulation.simulator.accuracy" in metrics["stop_reason"]
+
+
+def test_accuracy_beyond_double_precision_is_refused_on_its_field():
+    from teleop_drake.config import load_config
+
+    config = load_config("scenario2")
+    config.simulation.simulator.accuracy = 1e-12
+    with pytest.raises(ConfigError) as info:
+        config.validate()
+    assert info.value.field == "simulation.simulator.accuracy"

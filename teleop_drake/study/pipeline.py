@@ -126,8 +126,11 @@ def load_runs(out_dir: str) -> dict:
     try:
         with open(path, "rb") as f:
             state = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 -- any unreadable or foreign file: one line naming it
+        raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:120]}") from None
+    if not isinstance(state, dict) or "records" not in state:
+        raise outputs.OutputError("--out", f"{path} is not the saved runs of a study")
     return _replay_paths(state, lambda p: p if os.path.isabs(p) else os.path.join(out_dir, p))
 
 
