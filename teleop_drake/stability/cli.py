@@ -472,7 +472,10 @@ def cmd_synthesize(args) -> int:
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
         if args.name and len(systems) > 1:
             name = f"{args.name}-{system}"
-        preset_path, json_path = save_synthesis(res, name, out_dir)
+        from teleop_drake.outputs import signals_held
+
+        with signals_held():    # the preset and its ranking are written as a pair (a stop waits for both)
+            preset_path, json_path = save_synthesis(res, name, out_dir)
         doc[system] = res.as_dict()
         doc[system]["preset"] = preset_path
         best = res.best()
