@@ -100,6 +100,20 @@ def test_sigterm_as_simulate_starts_saves_a_marked_result(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
 
 
+def test_two_quick_sigterms_during_simulate_still_leave_a_marked_result(tmp_path):
+    out = tmp_path / "run"
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
+    try:
+        assert _wait_for(lambda: (out / PARTIAL / "metrics.json").exists())
+        proc.send_signal(signal.SIGTERM)
+        assert _stop(proc, signal.SIGTERM) == 130           # the second one raises: no waiting for the step
+    finally:
+        proc.kill()
+        log.close()
+    assert json.loads((out / "metrics.json").read_text())["status"] in ("partial", "interrupted")
+    assert not (out / ".teleop-drake.lock").exists()
+
+
 def test_sighup_over_a_complete_result_keeps_it_and_the_partial_beside(tmp_path):
     out = tmp_path / "run"
     assert subprocess.run(CLI + ["simulate", "--duration", "1", "--quiet", "--plot", "--out", str(out)],
@@ -144,6 +158,18 @@ def test_sigterm_during_teleop_saves_the_session(tmp_path):
     assert metrics["session"]["end_reason"].startswith("interrupted")
 
 
+def test_sigterm_while_teleop_waits_for_a_browser_saves_the_start(tmp_path):
+    out = tmp_path / "session"
+    proc, log = _start(["teleop", "--connect-timeout", "600", "--out", str(out)], tmp_path)
+    try:
+        assert _wait_for(_printed(tmp_path, "waiting up to"))
+        assert _stop(proc, signal.SIGTERM) == 130
+    finally:
+        proc.kill()
+        log.close()
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+
+
 def test_teleop_out_that_cannot_be_created_is_refused_before_the_session(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -182,6 +208,18 @@ def test_sigterm_during_reproduce_keeps_the_finished_runs_and_no_worker(tmp_path
     assert [r for r in records if r["ok"]]                 # the runs done before the signal are kept
     assert any(r.get("interrupted") for r in records)      # the rest are marked, not silently dropped
     assert "interrupted" in (out / "REPORT.md").read_text()
+
+
+def test_sigterm_as_reproduce_starts_its_pool_leaves_a_marked_report(tmp_path):
+    out = tmp_path / "study"
+    proc, log = _start(["reproduce", "--quick", "--no-replays", "--workers", "2", "--out", str(out)], tmp_path)
+    try:
+        assert _wait_for(_printed(tmp_path, "reproduce: "))   # printed as the executor starts
+        assert _stop(proc, signal.SIGTERM) == 130
+    finally:
+        proc.kill()
+        log.close()
+    assert "- status: **interrupted**" in (out / "REPORT.md").read_text()
 
 
 def test_interrupted_reproduce_never_replaces_a_complete_report(tmp_path):
