@@ -225,7 +225,7 @@ class Run:
 
 def start_run(path: str, layout, marker: str, is_complete, option: str = "--out") -> Run:
     """Open, lock and stage the output directory ``path`` of one run (module docstring).
-    ``layout``: glob patterns of the entries the command writes; ``marker``: the entry written last
+    ``layout``: the names (or glob patterns) of the entries the command writes; ``marker``: the entry written last
     that marks a run complete; ``is_complete(dir)``: whether ``dir`` holds a complete result."""
     out = open_output_dir(path, option)
     try:
@@ -245,8 +245,11 @@ def json_status(path: str, name: str = "metrics.json") -> str:
 
 
 #: What ``simulate`` and ``teleop`` write into ``--out`` (``save_run``, ``--plot``, ``--replay``);
-#: ``metrics.json`` (its ``status``) marks the result.
-RUN_LAYOUT = ("config.yaml", "trajectory.npz", "replay.html", "*.png", "*.svg")
+#: ``metrics.json`` (its ``status``) marks the result.  Exact names, no wildcards: a user's own
+#: files in the directory (``--out .``) are never taken for an earlier run's.
+RUN_LAYOUT = ("config.yaml", "trajectory.npz", "replay.html",
+              *(f"{name}.{ext}" for name in ("delays", "forces", "positions", "velocities", "torques")
+                for ext in ("png", "svg")))
 
 
 def start_trajectory_run(path: str, option: str = "--out") -> Run:

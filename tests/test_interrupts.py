@@ -132,12 +132,14 @@ def test_sighup_over_a_complete_result_keeps_it_and_the_partial_beside(tmp_path)
     assert "holds a complete result" in (tmp_path / "stdout.txt").read_text()
 
 
-def test_a_complete_rerun_leaves_no_file_of_the_earlier_run(tmp_path):
+def test_a_complete_rerun_leaves_no_file_of_the_earlier_run_and_the_users_own(tmp_path):
     out = tmp_path / "run"
+    out.mkdir()
+    (out / "photo.png").write_bytes(b"the user's own")
     for extra in (["--plot"], []):
         assert subprocess.run(CLI + ["simulate", "--duration", "1", "--quiet", "--out", str(out), *extra],
                               capture_output=True, cwd=tmp_path).returncode == 0
-    assert sorted(os.listdir(out)) == ["config.yaml", "metrics.json", "trajectory.npz"]
+    assert sorted(os.listdir(out)) == ["config.yaml", "metrics.json", "photo.png", "trajectory.npz"]
 
 
 # --------------------------------------------------------------------------- teleop
