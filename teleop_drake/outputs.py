@@ -39,6 +39,7 @@ from .errors import ConfigError
 
 LOCK_NAME = ".teleop-drake.lock"
 STAGING = "partial"
+STAGING_MARK = ".teleop-drake-staging"     # inside OUT/partial/: the directory is a run's, not the user's
 
 
 class OutputError(ConfigError):
@@ -143,8 +144,8 @@ def _remove(path: str) -> None:
 
 
 def _has_files(path: str) -> bool:
-    for _, _, files in os.walk(path):
-        if files:
+    for root, _, files in os.walk(path):
+        if [f for f in files if not (root == path and f == STAGING_MARK)]:
             return True
     return False
 
@@ -163,14 +164,19 @@ class Run:
         self.result_dir = None
         self.message = ""
         if os.path.lexists(self.path):
+            if not os.path.isfile(os.path.join(self.path, STAGING_MARK)):   # e.g. the user's own, with --out .
+                raise OutputError("--out", f"{self.path} exists and is not a teleop-drake run's staging directory; "
+                                  f"move it or choose another --out")
             if _has_files(self.path):
                 warnings.warn(f"{self.path}: removing the partial result of an earlier run (this run replaces it)")
             _remove(self.path)
         os.makedirs(self.path)
+        with open(os.path.join(self.path, STAGING_MARK), "w") as f:
+            f.write(f"{os.getpid()}\n")
 
     def owns(self, name: str) -> bool:
         """Whether an entry of OUT named ``name`` belongs to this command's layout."""
-        return name not in (STAGING, LOCK_NAME) and any(fnmatch.fnmatch(name, p) for p in self.layout)
+        return name not in (STAGING, LOCK_NAME, STAGING_MARK) and any(fnmatch.fnmatch(name, p) for p in self.layout)
 
     def finish(self, complete: bool) -> str:
         """Place the run (module docstring) and release the directory; returns where the result is
@@ -233,6 +239,9 @@ def start_run(path: str, layout, marker: str, is_complete, option: str = "--out"
     except OSError as exc:
         out.close()
         raise OutputError(option, f"cannot create {os.path.join(path, STAGING)}: {exc.strerror}") from None
+    except BaseException:
+        out.close()
+        raise
 
 
 def json_status(path: str, name: str = "metrics.json") -> str:

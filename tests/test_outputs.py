@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from teleop_drake.outputs import LOCK_NAME, STAGING, OutputError, json_status, start_run
+from teleop_drake.outputs import LOCK_NAME, STAGING, STAGING_MARK, OutputError, json_status, start_run
 
 LAYOUT = ("data.npz", "*.png", "figures")
 
@@ -41,7 +41,7 @@ def _run_ids(directory):
     for root, dirs, files in os.walk(directory):
         dirs[:] = [d for d in dirs if d != STAGING]
         for name in files:
-            if name == "foreign.txt" or root.endswith("foreign"):
+            if name in ("foreign.txt", STAGING_MARK) or root.endswith("foreign"):
                 continue
             with open(os.path.join(root, name)) as f:
                 text = f.read()
@@ -113,3 +113,12 @@ def test_the_directory_is_locked_during_a_run(tmp_path):
         start_run(str(tmp_path), LAYOUT, "metrics.json", _complete)
     run.finish(True)
     start_run(str(tmp_path), LAYOUT, "metrics.json", _complete).finish(True)   # released
+
+
+def test_a_users_own_partial_directory_is_never_removed(tmp_path):
+    (tmp_path / STAGING).mkdir()
+    (tmp_path / STAGING / "thesis.tex").write_text("the user's own")
+    with pytest.raises(OutputError, match="not a teleop-drake run's"):
+        start_run(str(tmp_path), LAYOUT, "metrics.json", _complete)
+    assert (tmp_path / STAGING / "thesis.tex").read_text() == "the user's own"
+    assert not (tmp_path / LOCK_NAME).exists()
