@@ -145,15 +145,20 @@ def load_delay_csv(path: str, field: str = "delay.csv") -> PiecewiseLinearDelay:
                     continue  # a header row
                 if not (math.isfinite(t) and math.isfinite(T)):
                     raise ConfigError(field, f"{path}: non-finite value in row {row!r}")
+                if len([c for c in row if c.strip()]) != 2:
+                    raise ConfigError(field, f"{path}: row {row!r} needs 2 fields (time, delay)")
                 rows.append((t, T))
     except OSError as exc:
         raise ConfigError(field, f"cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
+    except (UnicodeDecodeError, csv.Error):
         raise ConfigError(field, f"{path}: not a text CSV file") from None
     if not rows:
         raise ConfigError(field, f"{path}: no (time, delay) rows")
     t, T = zip(*rows)
-    return PiecewiseLinearDelay(t, T)
+    try:
+        return PiecewiseLinearDelay(t, T)
+    except ConfigError as exc:          # named by the config field that gave the file
+        raise ConfigError(field, f"{path}: {str(exc).split(': ', 1)[-1]}") from None
 
 
 DELAY_KINDS: dict = {}

@@ -27,6 +27,7 @@ VALID = {
     "config": "simulation: {duration: 5.0}\nforward_delay: {h: 0.8, mu: 0.5}\n",
     "gains": (GAINS_DIR / "damped.yaml").read_text(),
     "operator": "time,q1,q2\n0,0,0\n1,0.1,0.2\n2,0.2,0.1\n",
+    "delay": "time,delay\n0,0.3\n1,0.35\n2,0.3\n",
     "model": ('<?xml version="1.0"?>\n<robot name="one"><link name="world"/><link name="a"><inertial><mass value="0.1"/>'
               '<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial></link>'
               '<joint name="j" type="revolute"><parent link="world"/><child link="a"/><axis xyz="0 0 1"/>'
@@ -38,6 +39,7 @@ WRONG_SIZE = {
     "config": "initial: {q_l: [0.0, 0.0, 0.0]}\n",
     "gains": "local: {position: [-1, -1, -1]}\nremote: {position: [-1, -1, -1]}\n",
     "operator": "time,q1,q2,q3\n0,0,0,0\n1,0.1,0.1,0.1\n",
+    "delay": "time,delay\n0,0.3,0.1\n1,0.35,0.1\n",
     "model": None,      # a model has its own size (n is read from it)
 }
 
@@ -289,3 +291,16 @@ def test_accuracy_beyond_double_precision_is_refused_on_its_field():
     with pytest.raises(ConfigError) as info:
         config.validate()
     assert info.value.field == "simulation.simulator.accuracy"
+
+
+@SETTINGS
+@given(case=_file_class("delay"))
+def test_hostile_recorded_delay_file(tmp_path, capsys, case):
+    kind, data = case
+    trace = tmp_path / "delay.csv"
+    trace.write_bytes(data)
+    config = tmp_path / "c.yaml"
+    config.write_text(f"forward_delay: {{h: 0.8, mu: 0.5, profile: !Recorded {{csv: {trace}}}}}\n")
+    code, err = _cli(["simulate", "--dry-run", "--config", str(config), "--out", str(tmp_path / "o")], capsys)
+    if code != 0 or kind != "truncated":                  # a cut after a whole row is still a trace
+        _assert_one_line_error(code, err, "forward_delay.profile.csv")
