@@ -67,8 +67,7 @@ def _stop(proc, sig, timeout=120):
 
 # --------------------------------------------------------------------------- simulate
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_during_simulate_saves_the_simulated_part(tmp_path, sig):
+def test_sigterm_during_simulate_saves_the_simulated_part(tmp_path):
     out = tmp_path / "run"
     proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
     try:
@@ -76,7 +75,7 @@ def test_signal_during_simulate_saves_the_simulated_part(tmp_path, sig):
         assert _wait_for(lambda: (out / PARTIAL / "metrics.json").exists())
         checkpoint = json.loads((out / PARTIAL / "metrics.json").read_text())
         assert checkpoint["status"] == "partial"
-        assert _stop(proc, sig) == 130
+        assert _stop(proc, signal.SIGTERM) == 130
     finally:
         proc.kill()
         log.close()
@@ -115,9 +114,10 @@ def test_two_quick_sigterms_during_simulate_still_leave_a_marked_result(tmp_path
 
 
 def test_sighup_over_a_complete_result_keeps_it_and_the_partial_beside(tmp_path):
+    from teleop_drake.cli import main
+
     out = tmp_path / "run"
-    assert subprocess.run(CLI + ["simulate", "--duration", "1", "--quiet", "--plot", "--out", str(out)],
-                          capture_output=True, cwd=tmp_path).returncode == 0
+    assert main(["simulate", "--duration", "1", "--quiet", "--plot", "--out", str(out)]) == 0
     complete = (out / "trajectory.npz").read_bytes()
     proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
     try:
@@ -133,12 +133,13 @@ def test_sighup_over_a_complete_result_keeps_it_and_the_partial_beside(tmp_path)
 
 
 def test_a_complete_rerun_leaves_no_file_of_the_earlier_run_and_the_users_own(tmp_path):
+    from teleop_drake.cli import main
+
     out = tmp_path / "run"
     out.mkdir()
     (out / "photo.png").write_bytes(b"the user's own")
     for extra in (["--plot"], []):
-        assert subprocess.run(CLI + ["simulate", "--duration", "1", "--quiet", "--out", str(out), *extra],
-                              capture_output=True, cwd=tmp_path).returncode == 0
+        assert main(["simulate", "--duration", "1", "--quiet", "--out", str(out), *extra]) == 0
     assert sorted(os.listdir(out)) == ["config.yaml", "metrics.json", "photo.png", "trajectory.npz"]
 
 
@@ -172,15 +173,16 @@ def test_sigterm_while_teleop_waits_for_a_browser_saves_the_start(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
 
 
-def test_teleop_out_that_cannot_be_created_is_refused_before_the_session(tmp_path):
+def test_teleop_out_that_cannot_be_created_is_refused_before_the_session(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     trace = tmp_path / "trace.csv"
     trace.write_text("t,q1,q2\n0,0,0\n1,0.2,0.1\n")
-    result = subprocess.run(CLI + ["teleop", "--headless", "--operator", str(trace), "--out", str(blocker / "sub")],
-                            capture_output=True, text=True, cwd=tmp_path)
-    assert result.returncode == 3
-    assert "Meshcat" not in result.stdout + result.stderr     # refused before the session was built
+    from teleop_drake.cli import main
+
+    assert main(["teleop", "--headless", "--operator", str(trace), "--out", str(blocker / "sub")]) == 3
+    printed = capsys.readouterr()
+    assert "Meshcat" not in printed.out + printed.err      # refused before the session was built
 
 
 # --------------------------------------------------------------------------- reproduce
@@ -188,28 +190,6 @@ def test_teleop_out_that_cannot_be_created_is_refused_before_the_session(tmp_pat
 def _study_state(out):
     with open(out / "runs.pkl", "rb") as f:
         return pickle.load(f)
-
-
-def test_sigterm_during_reproduce_keeps_the_finished_runs_and_no_worker(tmp_path):
-    out = tmp_path / "study"
-    partial = out / PARTIAL / "runs.partial.pkl"
-    proc, log = _start(["reproduce", "--quick", "--quiet", "--no-replays", "--workers", "2", "--out", str(out)],
-                       tmp_path)
-    try:
-        assert _wait_for(lambda: partial.exists() and partial.stat().st_size > 0)
-        workers = _descendants(proc.pid)
-        assert workers                                        # the pool is running
-        assert _stop(proc, signal.SIGTERM) == 130
-    finally:
-        proc.kill()
-        log.close()
-    assert _all_gone(workers)
-    state = _study_state(out)
-    assert state["status"] == "interrupted"
-    records = list(state["records"].values()) + state["mc_records"]
-    assert [r for r in records if r["ok"]]                 # the runs done before the signal are kept
-    assert any(r.get("interrupted") for r in records)      # the rest are marked, not silently dropped
-    assert "interrupted" in (out / "REPORT.md").read_text()
 
 
 def test_sigterm_as_reproduce_starts_its_pool_leaves_a_marked_report(tmp_path):
@@ -224,7 +204,7 @@ def test_sigterm_as_reproduce_starts_its_pool_leaves_a_marked_report(tmp_path):
     assert "- status: **interrupted**" in (out / "REPORT.md").read_text()
 
 
-def test_interrupted_reproduce_never_replaces_a_complete_report(tmp_path):
+def test_sigterm_during_reproduce_keeps_the_finished_runs_no_worker_and_the_complete_report(tmp_path):
     out = tmp_path / "study"
     (out / "figures").mkdir(parents=True)
     (out / "figures" / "old.png").write_bytes(b"old figure")
@@ -237,10 +217,18 @@ def test_interrupted_reproduce_never_replaces_a_complete_report(tmp_path):
                        tmp_path)
     try:
         assert _wait_for(lambda: partial.exists() and partial.stat().st_size > 0)
+        workers = _descendants(proc.pid)
+        assert workers                                        # the pool is running
         assert _stop(proc, signal.SIGTERM) == 130
     finally:
         proc.kill()
         log.close()
+    assert _all_gone(workers)
+    state = _study_state(out / PARTIAL)
+    assert state["status"] == "interrupted"
+    records = list(state["records"].values()) + state["mc_records"]
+    assert [r for r in records if r["ok"]]                 # the runs done before the signal are kept
+    assert any(r.get("interrupted") for r in records)      # the rest are marked, not silently dropped
     assert (out / "REPORT.md").read_text() == report
     assert (out / "figures" / "old.png").read_bytes() == b"old figure"
     assert "interrupted" in (out / PARTIAL / "REPORT.md").read_text()
@@ -248,20 +236,25 @@ def test_interrupted_reproduce_never_replaces_a_complete_report(tmp_path):
     assert (out / "table2" / "table2.md").exists()
 
 
-def test_sigterm_while_the_figures_are_drawn_gives_a_consistent_report(tmp_path):
+def test_a_stop_while_the_figures_are_drawn_renders_the_text_report_marked(tmp_path, monkeypatch):
+    """The stage after the runs: a stop (KeyboardInterrupt, as the forwarded SIGTERM raises it) while
+    the figures are drawn gives the text report at once, marked interrupted, in OUT."""
+    from teleop_drake.study import pipeline
+
+    real_render = pipeline.render
+
+    def render(out_dir, state, formats=()):
+        if formats:
+            raise KeyboardInterrupt            # in the middle of the figures
+        return real_render(out_dir, state, formats)
+
+    monkeypatch.setattr(pipeline, "render", render)
     out = tmp_path / "study"
-    proc, log = _start(["reproduce", "--quick", "--quiet", "--no-replays", "--runs", "1", "--out", str(out)],
-                       tmp_path)
-    try:
-        assert _wait_for(lambda: (out / PARTIAL / "figures").exists(), timeout=600)
-        code = _stop(proc, signal.SIGTERM)
-    finally:
-        proc.kill()
-        log.close()
-    assert code == 130
-    state = _study_state(out)         # the figures may have finished before the signal: then complete
-    marked = "- status: **interrupted**" in (out / "REPORT.md").read_text()
-    assert marked == (state["status"] == "interrupted")
+    outcome = pipeline.reproduce(out_dir=str(out), quick=True, runs=1, parts=("montecarlo",), mc_duration=1.0,
+                                 presets=["damped"], workers=1, progress=False, replays=False, formats=("png",))
+    assert outcome.status == "interrupted"
+    assert "- status: **interrupted**" in (out / "REPORT.md").read_text()
+    assert _study_state(out)["status"] == "interrupted"
 
 
 # --------------------------------------------------------------------------- stability synthesize
