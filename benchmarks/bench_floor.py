@@ -10,7 +10,7 @@ Prints, for a scenario's station (default scenario 2, default gains) advanced to
     state output only), upstream values cached.  Only the systems that the derivatives pull are on
     the hot path (plants, controllers, delays, force sources); splitters and loggers are evaluated
     once per step at most;
-(c) the station with both delay blocks replaced by constant sources (no Python on the hot path);
+(c) the station with the delay channel (both directions) replaced by constant sources (no Python on the hot path);
 (d) per Drake integrator (with error control at the scenario's accuracy and max step): steps,
     derivative evaluations, evaluations per step and wall time for a run of ``--duration`` s;
 
@@ -53,13 +53,13 @@ def per_call(fn, repeat=2000):
 def built(config, t_end=5.0, constant_delays=False):
     """(diagram, systems, simulator, context) advanced to t_end."""
     loaded = with_gains_loaded(config)
-    original = station_module.VariableDelay
+    original = station_module.DelayChannel
     if constant_delays:
-        station_module.VariableDelay = ConstantDelayBlock
+        station_module.DelayChannel = ConstantDelayChannel
     try:
         diagram, systems = make_teleop_station(loaded)
     finally:
-        station_module.VariableDelay = original
+        station_module.DelayChannel = original
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_conditions(diagram, context, systems, loaded)
@@ -69,17 +69,20 @@ def built(config, t_end=5.0, constant_delays=False):
     return diagram, systems, simulator, context
 
 
-def ConstantDelayBlock(n, profile):
-    """Stand-in for VariableDelay with its ports: inputs swallowed, ``delayed`` = 0, ``delay`` = T(0)."""
+def ConstantDelayChannel(n, profiles):
+    """Stand-in for the DelayChannel with its ports: inputs swallowed, every delayed output 0, T = T(0)."""
     builder = DiagramBuilder()
-    for name in ("u", "u_dot"):
-        sink = builder.AddNamedSystem(f"{name}_in", PassThrough(n))
-        builder.ExportInput(sink.get_input_port(), name)
-    delayed = builder.AddNamedSystem("delayed_value", ConstantVectorSource(np.zeros(n)))
-    delay = builder.AddNamedSystem("delay_value", ConstantVectorSource([float(profile.delay(0.0))]))
-    builder.ExportOutput(delayed.get_output_port(), "delayed")
-    builder.ExportOutput(delay.get_output_port(), "delay")
+    for name in profiles:
+        sink = builder.AddNamedSystem(f"{name}_in", PassThrough(2 * n))
+        builder.ExportInput(sink.get_input_port(), f"{name}_state")
+        delayed = builder.AddNamedSystem(f"{name}_delayed_value", ConstantVectorSource(np.zeros(n)))
+        delay = builder.AddNamedSystem(f"{name}_delay_value", ConstantVectorSource([float(profiles[name].delay(0.0))]))
+        builder.ExportOutput(delayed.get_output_port(), f"{name}_delayed")
+        builder.ExportOutput(delay.get_output_port(), f"{name}_delay")
+    both = builder.AddNamedSystem("delayed_value", ConstantVectorSource(np.zeros(2 * n)))
+    builder.ExportOutput(both.get_output_port(), "delayed")
     diagram = builder.Build()
+    diagram.profiles = profiles
     return diagram
 
 
@@ -168,7 +171,7 @@ def main():
     d2, _, _, c2 = built(config, constant_delays=True)
     full_c, stage_c = whole_cost(d2, c2)
     print(f"(c) delays as constant sources: {full_c:.1f} µs (all out of date), {stage_c:.1f} µs (stage); "
-          f"the two Python delay blocks cost ≈ {stage - stage_c:.1f} µs per evaluation", flush=True)
+          f"the Python delay channel (both directions) costs ≈ {stage - stage_c:.1f} µs per evaluation", flush=True)
     print(f"(d) integrators on {args.scenario}, {args.duration:g} s, accuracy {config.simulation.simulator.accuracy:g}, "
           f"max_step {config.simulation.simulator.max_step_size:g} s:")
     best = None

@@ -1,16 +1,24 @@
-"""The delay block: a Drake LeafSystem with history state that outputs u(t − T(t)) (eqs. (9)–(10)).
+"""The delay blocks: Drake LeafSystems with history state that output u(t − T(t)) (eqs. (9)–(10)).
 
 The delay profiles T(t) and their typed configs live in :mod:`teleop_drake.delay_profiles`.
 
-Per evaluation the block does one cached interval lookup and one cubic in plain Python floats
-(no numpy allocation); the Hermite coefficients of every history interval are computed once, when
-its right end is recorded (once per integrator step), and copying the history (Drake does it at
-every step) costs O(1).  Drake's integrators set the time at every derivative evaluation, which
-invalidates the output's cache whatever its declared prerequisites, so the block runs once per
-evaluation; that Python call (≈ 5 µs) is what remains of Python on the hot path.
+:class:`VariableDelay` is one direction (ports ``u``, ``u_dot`` in; ``delayed``, ``delay`` out);
+:class:`DelayChannel` is both directions of the channel in one block (per direction an input
+``<d>_state`` = [u; u̇], e.g. an arm's [q; q̇], and outputs ``<d>_delayed``, ``<d>_delay``), with
+one more output ``delayed`` = [forward; backward] that serves both directions in one evaluation;
+the station wires that one (docs/numerics.md: every Python callback costs ≈ 4 µs before it does
+anything, and reading the abstract-state history ≈ 2–3 µs more).
+
+Per evaluation a block does one cached interval lookup and one cubic per component in plain
+Python floats, written straight into the output's memory (no list or numpy allocation); the
+Hermite coefficients of every history interval are computed once, when its right end is
+recorded (once per integrator step), and copying the history (Drake does it twice per step)
+costs O(1).  Drake's integrators set the time at every derivative evaluation, which invalidates
+the output's cache whatever its declared prerequisites, so the block runs once per evaluation.
 """
 
 import bisect
+import copy
 import math
 
 import numpy as np
@@ -33,14 +41,16 @@ class History:
     """Samples (t_k, u_k, u̇_k) of a signal, oldest first, as the window [start, end) of a buffer.
 
     ``coeffs[k]`` holds, per component, the cubic (a, b, c, d) of the Hermite interpolant on
-    [t_k, t_{k+1}] in s = (t − t_k)/(t_{k+1} − t_k), and ``inv_dt[k]`` = 1/(t_{k+1} − t_k).
+    [t_k, t_{k+1}] in s = (t − t_k)/(t_{k+1} − t_k) (``cubic=False``: the linear interpolant,
+    c = d = 0), and ``inv_dt[k]`` = 1/(t_{k+1} − t_k).
     Copies share the buffer (Drake copies abstract state at every unrestricted update, i.e. every
     step): a copy costs O(1), and a History that is not the buffer's latest writer takes its own
     buffer before it writes, so no copy ever sees another's samples.
     """
 
-    def __init__(self, size: int):
+    def __init__(self, size: int, cubic: bool = True):
         self.size = size
+        self.cubic = cubic
         self._buf = _Buffer()
         self.start = 0
         self.end = 0
@@ -49,6 +59,7 @@ class History:
     def __deepcopy__(self, memo):
         other = History.__new__(History)
         other.size, other._buf, other.start, other.end, other.hint = self.size, self._buf, self.start, self.end, self.hint
+        other.cubic = self.cubic
         return other
 
     def __len__(self):
@@ -84,7 +95,8 @@ class History:
             del buf.coeffs[max(self.end - 1, 0):], buf.inv_dt[max(self.end - 1, 0):]
         if self.end > self.start:
             last = self.end - 1
-            buf.coeffs.append(hermite_coefficients(buf.t[last], buf.u[last], buf.du[last], t, u, du))
+            buf.coeffs.append(hermite_coefficients(buf.t[last], buf.u[last], buf.du[last], t, u, du) if self.cubic
+                              else [(x0, x1 - x0, 0.0, 0.0) for x0, x1 in zip(buf.u[last], u)])
             buf.inv_dt.append(1.0 / (t - buf.t[last]))
         elif buf.coeffs and len(buf.coeffs) >= self.end:  # keep interval k at index k
             del buf.coeffs[self.end:], buf.inv_dt[self.end:]
@@ -146,6 +158,47 @@ def scalar_delay(profile: DelayProfile):
     return lambda t: float(profile.delay(t))
 
 
+def _fill(history, t, tq, out, j):
+    """Write the history's value at tq into out[j:j + size]; False if tq lies past the last sample
+    (the caller closes that interval with the current input).  Cubic Hermite if the history holds
+    derivatives (``coeffs``), else linear."""
+    buf, first, end = history._buf, history.start, history.end
+    ts = buf.t
+    if end == first:
+        return False
+    if tq <= ts[first]:
+        for x in buf.u[first]:
+            out[j] = x
+            j += 1
+        return True
+    if tq >= ts[end - 1]:
+        return False
+    k = history.hint
+    if not (first <= k < end - 1 and ts[k] <= tq < ts[k + 1]):
+        k = history.hint = bisect.bisect_right(ts, tq, first, end) - 1
+    s = (tq - ts[k]) * buf.inv_dt[k]
+    for a, b, c, d in buf.coeffs[k]:
+        out[j] = a + s * (b + s * (c + s * d))
+        j += 1
+    return True
+
+
+def _close(history, t, tq, u1, d1, out, j, cubic=True) -> None:
+    """The query lies between the last sample and now (or no sample yet): interpolate with the
+    current input u1 (derivative d1), written into out[j:j + len(u1)]."""
+    if history.end == history.start:
+        out[j:j + len(u1)] = u1
+        return
+    last = history.end - 1
+    buf = history._buf
+    t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
+    if cubic:
+        out[j:j + len(u1)] = hermite(t0, u0, d0, t, np.asarray(u1), np.asarray(d1), tq)
+    else:
+        s = 0.0 if t <= t0 else (tq - t0) / (t - t0)
+        out[j:j + len(u1)] = (1 - s) * u0 + s * np.asarray(u1)
+
+
 class VariableDelay(LeafSystem):
     """Delay block: output ``delayed`` = u(t − T(t)) (the delayed terms of eqs. (16)–(17), (27)–(28)).
 
@@ -166,7 +219,7 @@ class VariableDelay(LeafSystem):
         self._u = self.DeclareVectorInputPort("u", self.size)
         self._du = self.DeclareVectorInputPort("u_dot", self.size) if with_derivative else None
         self._zeros = [0.0] * self.size
-        self._history = self.DeclareAbstractState(AbstractValue.Make(History(self.size)))
+        self._history = int(self.DeclareAbstractState(AbstractValue.Make(History(self.size, with_derivative))))
         self.DeclareVectorOutputPort("delayed", self.size, self._calc_delayed)
         self.DeclareVectorOutputPort("delay", 1, self._calc_delay,
                                      prerequisites_of_calc={self.time_ticket()})
@@ -188,34 +241,82 @@ class VariableDelay(LeafSystem):
         t = context.get_time()
         tq = t - self._delay(t)
         history = context.get_abstract_state(self._history).get_value()
-        buf, first, end = history._buf, history.start, history.end
-        if end == first:
-            output.SetFromVector(self._u.Eval(context))
-            return
-        ts = buf.t
-        if tq <= ts[first]:
-            output.SetFromVector(buf.u[first])
-            return
-        if tq >= ts[end - 1]:
-            self._closing_interval(context, history, t, tq, output)
-            return
-        k = history.hint
-        if not (first <= k < end - 1 and ts[k] <= tq < ts[k + 1]):
-            k = history.hint = bisect.bisect_right(ts, tq, first, end) - 1
-        s = (tq - ts[k]) * buf.inv_dt[k]
-        if self._du is not None:
-            output.SetFromVector([a + s * (b + s * (c + s * d)) for a, b, c, d in buf.coeffs[k]])
-        else:
-            output.SetFromVector([x0 + s * (x1 - x0) for x0, x1 in zip(buf.u[k], buf.u[k + 1])])
+        out = output.get_mutable_value()
+        if not _fill(history, t, tq, out, 0):
+            _close(history, t, tq, self._u.Eval(context), self._derivative(context), out, 0, self._du is not None)
 
-    def _closing_interval(self, context, history, t, tq, output):
-        """The query lies between the last sample and now: interpolate with the current input."""
-        last = history.end - 1
-        buf = history._buf
-        t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
-        u1 = self._u.Eval(context)
-        if self._du is not None:
-            output.SetFromVector(hermite(t0, u0, d0, t, u1, self._du.Eval(context), tq))
-        else:
-            s = 0.0 if t <= t0 else (tq - t0) / (t - t0)
-            output.SetFromVector((1 - s) * u0 + s * u1)
+
+#: The channel's two directions: forward (local -> remote, T_l) and backward (remote -> local, T_r).
+DIRECTIONS = ("forward", "backward")
+
+
+class _Histories:
+    """The histories of a DelayChannel's directions as one abstract-state value (one read serves both)."""
+
+    __slots__ = ("items",)
+
+    def __init__(self, items):
+        self.items = tuple(items)
+
+    def __deepcopy__(self, memo):
+        return _Histories(copy.deepcopy(h, memo) for h in self.items)
+
+
+class DelayChannel(LeafSystem):
+    """Both directions of the channel in one block: u_d(t − T_d(t)) for d = forward (T_l) and
+    backward (T_r), the delayed terms of eqs. (16)–(17), (27)–(28), each with cubic Hermite
+    interpolation of its history as in :class:`VariableDelay` (same samples, same values).
+
+    Ports, per direction d in ("forward", "backward"): input ``<d>_state`` = [u; u̇] (size 2m,
+    e.g. the sending arm's [q; q̇]); outputs ``<d>_delayed`` (m) and ``<d>_delay`` (T_d(t)).
+    Output ``delayed`` (2m) = [forward delayed; backward delayed]: one evaluation for both
+    directions, the port the station's controllers read (through a Demultiplexer).
+    """
+
+    def __init__(self, size: int, profiles: dict):
+        super().__init__()
+        self.size = m = int(size)
+        self.profiles = {d: profiles[d] for d in DIRECTIONS}
+        self._delays = tuple(scalar_delay(self.profiles[d]) for d in DIRECTIONS)
+        self._keep = tuple(p.h + 1e-9 for p in self.profiles.values())
+        self._inputs = tuple(self.DeclareVectorInputPort(f"{d}_state", 2 * m) for d in DIRECTIONS)
+        self._history = int(self.DeclareAbstractState(AbstractValue.Make(
+            _Histories(History(m) for _ in DIRECTIONS))))
+        self.DeclareVectorOutputPort("delayed", 2 * m, self._calc_both)
+        for i, d in enumerate(DIRECTIONS):
+            self.DeclareVectorOutputPort(f"{d}_delayed", m, lambda c, o, i=i: self._calc_one(c, o, i))
+            self.DeclareVectorOutputPort(f"{d}_delay", 1, lambda c, o, i=i: o.SetAtIndex(0, self._delays[i](c.get_time())),
+                                         prerequisites_of_calc={self.time_ticket()})
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._record)
+        self.DeclarePerStepUnrestrictedUpdateEvent(self._record)
+
+    def _record(self, context, state):
+        t = context.get_time()
+        histories = state.get_mutable_abstract_state(self._history).get_mutable_value().items
+        m = self.size
+        for history, port, keep in zip(histories, self._inputs, self._keep):
+            x = port.Eval(context).tolist()
+            history.append(t, x[:m], x[m:], t - keep)
+
+    def _close(self, context, history, t, tq, i, out, j):
+        x = self._inputs[i].Eval(context)
+        _close(history, t, tq, x[:self.size], x[self.size:], out, j)
+
+    def _calc_both(self, context, output):
+        t = context.get_time()
+        histories = context.get_abstract_state(self._history).get_value().items
+        out = output.get_mutable_value()
+        j = 0
+        for i, history in enumerate(histories):
+            tq = t - self._delays[i](t)
+            if not _fill(history, t, tq, out, j):
+                self._close(context, history, t, tq, i, out, j)
+            j += self.size
+
+    def _calc_one(self, context, output, i):
+        t = context.get_time()
+        history = context.get_abstract_state(self._history).get_value().items[i]
+        tq = t - self._delays[i](t)
+        out = output.get_mutable_value()
+        if not _fill(history, t, tq, out, 0):
+            self._close(context, history, t, tq, i, out, 0)

@@ -94,6 +94,10 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
 
 #: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
 RATE_WINDOW = 20.0
+#: Wall seconds between progress-bar refreshes.
+BAR_PERIOD = 0.2
+
+
 class Interrupt:
     """Ctrl-C as a request: the first SIGINT sets a flag that the run's monitor honours at the next
     step (the logged part is kept, marked ``interrupted``); a second one raises KeyboardInterrupt."""
@@ -148,75 +152,102 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
     scheme = choose_integrator(loaded, systems)
     configure_integrator(simulator, scheme, config.simulation)
     sim_cfg = config.simulation
-    plant_contexts = {s: p.GetMyContextFromRoot(context) for s, p in systems.plants.items()}
-    n = systems.n
     failure = {"reason": "", "status": "complete"}
     start = time.perf_counter()
-    window = {"wall": start, "rate_time": 0.0}
-
-    def progress_reason(t: float) -> str:
-        if interrupt.requested:
-            failure["status"] = "interrupted"
-            return f"interrupted at t = {t:.3f} s"
-        now = time.perf_counter()
-        if now - window["wall"] >= RATE_WINDOW:
-            rate = (t - window["rate_time"]) / (now - window["wall"])
-            if rate < sim_cfg.min_realtime_factor:
-                failure["status"] = "stalled"
-                return (f"stalled at t = {t:.4g} s: {rate:.2g} sim s per wall s over the last {RATE_WINDOW:g} s, "
-                        f"below simulation.min_realtime_factor = {sim_cfg.min_realtime_factor:g}")
-            window.update(wall=now, rate_time=t)
-        if sim_cfg.wall_time_limit > 0 and now - start > sim_cfg.wall_time_limit:
-            failure["status"] = "stalled"
-            return f"stopped at t = {t:.3f} s: simulation.wall_time_limit = {sim_cfg.wall_time_limit:g} s reached"
-        return ""
-
-    watch = DivergenceMonitor(n, sim_cfg.q_bound, sim_cfg.v_bound)  # bounds, growth, step collapse
-
-    def monitor(root_context):
-        t = root_context.get_time()
-        reason = progress_reason(t)
-        if not reason:
-            xl = systems.plants["local"].GetPositionsAndVelocities(plant_contexts["local"])
-            xr = systems.plants["remote"].GetPositionsAndVelocities(plant_contexts["remote"])
-            reason = watch.check(t, xl, xr)   # bounds, growth, step collapse
-            if reason:
-                reason = f"{reason} at t = {t:.3f} s"
-        if reason:
-            failure["reason"] = reason
-            return EventStatus.ReachedTermination(diagram, reason)
-        return EventStatus.DidNothing()
-
-    simulator.set_monitor(monitor)
-    simulator.Initialize()
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
-    chunk = sim_cfg.duration / 100.0
-    last_checkpoint = time.perf_counter()
+    watch = RunMonitor(diagram, systems, sim_cfg, interrupt, start, bar,
+                       checkpoint=None if checkpoint is None else
+                       (lambda: checkpoint(_result(config, systems, context, simulator, scheme, start, failure,
+                                                   "partial"))),
+                       checkpoint_every=checkpoint_every, failure=failure)
+    simulator.set_monitor(watch)
     try:
-        while context.get_time() < sim_cfg.duration and not failure["reason"]:
-            target = min(sim_cfg.duration, context.get_time() + chunk)
-            before = context.get_time()
-            try:
-                simulator.AdvanceTo(target)
-            except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+        simulator.Initialize()
+        try:
+            # One AdvanceTo: the integrator's steps are its own (progress, checkpoints, Ctrl-C and the
+            # divergence checks all run in the per-step monitor, which never cuts a step).
+            simulator.AdvanceTo(sim_cfg.duration)
+        except RuntimeError as exc:  # e.g. the integrator's step size collapsed
+            if not failure["reason"]:
                 failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
-            if bar is not None:
-                bar.update(context.get_time() - before)
-            if checkpoint is not None and time.perf_counter() - last_checkpoint > checkpoint_every \
-                    and not failure["reason"] and context.get_time() < sim_cfg.duration:
-                checkpoint(_result(config, systems, context, simulator, scheme, start, failure, "partial"))
-                last_checkpoint = time.perf_counter()
+        watch.finish(context.get_time())
     finally:
         if bar is not None:
             bar.close()
     if record and systems.view is not None:
         systems.view.publish_recording()
     return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])
+
+
+class RunMonitor:
+    """The Simulator's monitor of one run (called after every step; it never shortens one): Ctrl-C,
+    stall (real-time factor, wall-time limit), divergence (:class:`DivergenceMonitor`), the
+    progress bar and the partial-result checkpoints.  Records the reason in ``failure``."""
+
+    def __init__(self, diagram, systems, sim_cfg, interrupt, start, bar, checkpoint, checkpoint_every, failure):
+        self.diagram, self.sim_cfg, self.interrupt = diagram, sim_cfg, interrupt
+        self.failure, self.bar, self.checkpoint = failure, bar, checkpoint
+        self.checkpoint_every = float(checkpoint_every)
+        self.start = start
+        self.window_wall, self.window_time = start, 0.0
+        self.last_checkpoint = start
+        self.shown = 0.0        # simulated time shown on the bar
+        self.bar_wall = start
+        self.plants = [systems.plants[s] for s in ("local", "remote")]
+        self.watch = DivergenceMonitor(systems.n, sim_cfg.q_bound, sim_cfg.v_bound)
+        self._contexts = None
+
+    def __call__(self, root_context):
+        t = root_context.get_time()
+        reason = self._progress(t)
+        if not reason:
+            if self._contexts is None:
+                self._contexts = [p.GetMyContextFromRoot(root_context) for p in self.plants]
+            local, remote = self.plants
+            reason = self.watch.check(t, local.GetPositionsAndVelocities(self._contexts[0]),
+                                      remote.GetPositionsAndVelocities(self._contexts[1]))
+            if reason:
+                reason = f"{reason} at t = {t:.3f} s"
+        if reason:
+            self.failure["reason"] = reason
+            return EventStatus.ReachedTermination(self.diagram, reason)
+        return EventStatus.DidNothing()
+
+    def _progress(self, t: float) -> str:
+        if self.interrupt.requested:
+            self.failure["status"] = "interrupted"
+            return f"interrupted at t = {t:.3f} s"
+        now = time.perf_counter()
+        sim_cfg = self.sim_cfg
+        if now - self.window_wall >= RATE_WINDOW:
+            rate = (t - self.window_time) / (now - self.window_wall)
+            if rate < sim_cfg.min_realtime_factor:
+                self.failure["status"] = "stalled"
+                return (f"stalled at t = {t:.4g} s: {rate:.2g} sim s per wall s over the last {RATE_WINDOW:g} s, "
+                        f"below simulation.min_realtime_factor = {sim_cfg.min_realtime_factor:g}")
+            self.window_wall, self.window_time = now, t
+        if sim_cfg.wall_time_limit > 0 and now - self.start > sim_cfg.wall_time_limit:
+            self.failure["status"] = "stalled"
+            return f"stopped at t = {t:.3f} s: simulation.wall_time_limit = {sim_cfg.wall_time_limit:g} s reached"
+        if self.bar is not None and now - self.bar_wall >= BAR_PERIOD:
+            self.bar.update(t - self.shown)
+            self.shown, self.bar_wall = t, now
+        if self.checkpoint is not None and now - self.last_checkpoint > self.checkpoint_every \
+                and t < sim_cfg.duration:
+            self.checkpoint()
+            self.last_checkpoint = time.perf_counter()
+        return ""
+
+    def finish(self, t: float) -> None:
+        """Bring the progress bar to the time reached."""
+        if self.bar is not None:
+            self.bar.update(t - self.shown)
+            self.shown = t
 
 
 def _result(config, systems, context, simulator, scheme, start, failure, status) -> SimResult:

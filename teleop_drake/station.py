@@ -35,12 +35,13 @@ import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import ContactModel
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, Demultiplexer, Gain, VectorLogSink
+from pydrake.systems.primitives import Adder, Demultiplexer, Gain, Multiplexer, VectorLogSink
 
+from .breakpoints import StepBreaks, force_kinks
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig
-from .delay import VariableDelay
+from .delay import DelayChannel
 from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import ContactMonitor, add_table, hand_force, interaction_force
@@ -69,6 +70,33 @@ class TeleopStation:
     gains: object = None
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
+    log_layout: dict = dc.field(default_factory=dict)   # rows of loggers["run"] per logged signal (x_l, tau_l, ...)
+
+
+class DelayDirection:
+    """One direction of the station's :class:`teleop_drake.delay.DelayChannel`, with the ports of a
+    single delay block: ``GetOutputPort("delayed")`` (u(t − T(t))), ``GetOutputPort("delay")``
+    (T(t)), ``GetInputPort("state")`` ([u; u̇]); ``system`` is the channel, ``profile`` T(t)."""
+
+    def __init__(self, channel, direction: str):
+        self.system, self.direction = channel, direction
+        self.profile = channel.profiles[direction]
+
+    def GetOutputPort(self, name: str):
+        """The channel's ``<direction>_<name>`` output port (``delayed`` or ``delay``)."""
+        return self.system.GetOutputPort(f"{self.direction}_{name}")
+
+    def GetInputPort(self, name: str):
+        """The channel's ``<direction>_<name>`` input port (``state``)."""
+        return self.system.GetInputPort(f"{self.direction}_{name}")
+
+    def GetMyContextFromRoot(self, root_context):
+        """The channel's context within the station's root context."""
+        return self.system.GetMyContextFromRoot(root_context)
+
+    def get_name(self) -> str:
+        """The channel's name."""
+        return self.system.get_name()
 
 
 def run_seeds(config: TeleopConfig) -> list:
@@ -136,23 +164,24 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         if given is None:
             plants[side] = arm
     profiles = delay_profiles(config)
-    controllers_, delays, forces, loggers = {}, {}, {}, {}
-    splitters = {}
+    controllers_, forces, loggers = {}, {}, {}
     nominal = NominalModel(nominal_plant)  # one model: its symbolic terms are derived once per build
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
-        splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
-        builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
         builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
         builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
-    # forward: local -> remote (T_l); backward: remote -> local (T_r)
-    for name, src, dst in (("forward", "local", "remote"), ("backward", "remote", "local")):
-        delay = builder.AddNamedSystem(f"{name}_delay", VariableDelay(n, profiles[name]))
-        builder.Connect(splitters[src].get_output_port(0), delay.GetInputPort("u"))
-        builder.Connect(splitters[src].get_output_port(1), delay.GetInputPort("u_dot"))
-        builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))
-        delays[name] = delay
+    # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
+    # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
+    # each controller its part.
+    channel = builder.AddNamedSystem("delay_channel", DelayChannel(n, profiles))
+    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([n, n]))
+    builder.Connect(channel.GetOutputPort("delayed"), delayed.get_input_port(0))
+    delays = {}
+    for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
+        builder.Connect(arms[src].GetOutputPort("state"), channel.GetInputPort(f"{name}_state"))
+        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
+        delays[name] = DelayDirection(channel, name)
     if simulated:
         human = builder.AddNamedSystem("human", hand_force(n, config.human) if operator
                                        else interaction_force(n, config.human, "human"))
@@ -187,27 +216,38 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             builder.Connect(remote.get_contact_results_output_port(), monitor.get_input_port())
             forces["contact"] = monitor
         forces["tau_e"] = env_port
-    period = config.simulation.log_period
-
-    def log(name, port):
-        sink = builder.AddNamedSystem(f"log_{name}", VectorLogSink(port.size(), period))
-        builder.Connect(port, sink.get_input_port())
-        loggers[name] = sink
-
-    for side, tag in zip(SIDES, ("l", "r")):
-        log(f"x_{tag}", arms[side].GetOutputPort("state"))
-        log(f"tau_{tag}", controllers_[side].GetOutputPort("torque"))
-    log("T_l", delays["forward"].GetOutputPort("delay"))
-    log("T_r", delays["backward"].GetOutputPort("delay"))
+        kinks = [t for t in force_kinks(config) if t > 0]
+        if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
+            builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
+    # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
+    # and subscriptions for Drake to notify at each evaluation.  T_l, T_r are not logged: they are
+    # the profiles' values at the logged times (logged_arrays), exactly what the blocks output.
+    signals = [(f"x_{tag}", arms[side].GetOutputPort("state")) for side, tag in zip(SIDES, ("l", "r"))]
+    signals += [(f"tau_{tag}", controllers_[side].GetOutputPort("torque")) for side, tag in zip(SIDES, ("l", "r"))]
     if simulated:
-        log("tau_h", forces["human"].GetOutputPort("force"))
-        log("tau_e", forces["tau_e"])
-        if "contact" in forces:
-            log("contact", forces["contact"].GetOutputPort("contact"))
+        signals += [("tau_h", forces["human"].GetOutputPort("force")), ("tau_e", forces["tau_e"])]
+    period = config.simulation.log_period
+    sizes = [port.size() for _, port in signals]
+    mux = builder.AddNamedSystem("log_signals", Multiplexer(sizes))
+    for k, (_, port) in enumerate(signals):
+        builder.Connect(port, mux.get_input_port(k))
+    loggers["run"] = builder.AddNamedSystem("log", VectorLogSink(sum(sizes), period))
+    builder.Connect(mux.get_output_port(0), loggers["run"].get_input_port())
+    layout, offset = {}, 0
+    for (name, _), size in zip(signals, sizes):
+        layout[name] = slice(offset, offset + size)
+        offset += size
+    if "contact" in forces:
+        loggers["contact"] = builder.AddNamedSystem("log_contact", VectorLogSink(2, period))
+        builder.Connect(forces["contact"].GetOutputPort("contact"), loggers["contact"].get_input_port())
     view = None
     if meshcat is not None:
         from .visualization import add_teleop_view
 
+        splitters = {}
+        for side in SIDES:   # positions for the view only: off the derivative path
+            splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
+            builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
         view = add_teleop_view(builder, config, meshcat, {
             "local": splitters["local"].get_output_port(0),
             "remote": splitters["remote"].get_output_port(0),
@@ -224,7 +264,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
-                            gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal)
+                            gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal,
+                            log_layout=layout)
     return diagram, systems
 
 
@@ -279,23 +320,17 @@ def contact_metrics(systems: TeleopStation, context) -> dict:
 def logged_arrays(systems: TeleopStation, context) -> dict:
     """The station's logs as the arrays of ``trajectory.npz`` (t, q_l, v_l, q_r, v_r, tau_*, T_l, T_r).
 
+    T_l, T_r are the delay profiles at the logged times (the blocks' ``delay`` outputs, exactly).
     Forces that a station does not log (hardware: the real τ_h, τ_e are not measured) are zeros.
     """
     n = systems.n
-
-    def log(name):
-        sink = systems.loggers.get(name)
-        if sink is None:
-            return None
-        found = sink.FindLog(context)
-        return found.sample_times(), found.data().T
-
-    t, xl = log("x_l")
-    _, xr = log("x_r")
+    found = systems.loggers["run"].FindLog(context)
+    t, rows = found.sample_times(), found.data()
+    layout = systems.log_layout
+    xl, xr = rows[layout["x_l"]].T, rows[layout["x_r"]].T
     data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
     for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
-        logged = log(name)
-        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
-    for name in ("T_l", "T_r"):
-        data[name] = log(name)[1][:, 0]
+        data[name] = rows[layout[name]].T if name in layout else np.zeros((len(t), n))
+    for name, direction in (("T_l", "forward"), ("T_r", "backward")):
+        data[name] = np.asarray(systems.delays[direction].profile.delay(t), dtype=float).reshape(len(t))
     return data

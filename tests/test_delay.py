@@ -185,3 +185,58 @@ def test_history_copies_share_storage_but_never_samples():
     assert c._buf.u[c.end - 1] == [51.0]
     assert h._buf.coeffs[h.end - 2][0][0] == 4.0  # interval [0.4, 0.5] starts at u = 4 in both
     assert c._buf.coeffs[c.end - 2][0][0] == 4.0
+
+
+class StackedSignal(LeafSystem):
+    """[u(t); u̇(t)] of two known functions as one output ``x`` (an arm's [q; q̇] stand-in)."""
+
+    def __init__(self, f, df):
+        super().__init__()
+        self.DeclareVectorOutputPort("x", 4, lambda c, o: o.SetFromVector(np.concatenate([f(c.get_time()),
+                                                                                          df(c.get_time())])))
+
+
+def test_delay_channel_equals_two_delay_blocks_and_the_shifted_signals():
+    """The two-direction DelayChannel gives, per direction, the very values of a VariableDelay fed the
+    same samples (one diagram, so the same steps), on its own port and in its stacked ``delayed``
+    port, and both match u(t − T(t)) within the Hermite bound of the first test."""
+    from teleop_drake.delay import DelayChannel
+    profiles = {"forward": SinusoidDelay(0.45, 0.3, 0.2), "backward": random_delay(0.8, 0.72, 0.1, 10.0, seed=3)}
+    signals = {"forward": (sine, dsine), "backward": (lambda t: -sine(t + 1.0), lambda t: -dsine(t + 1.0))}
+    builder = DiagramBuilder()
+    channel = builder.AddNamedSystem("channel", DelayChannel(2, profiles))
+    logs = {}
+    for d, (f, df) in signals.items():
+        stacked = builder.AddNamedSystem(f"{d}_stacked", StackedSignal(f, df))
+        single = builder.AddNamedSystem(f"{d}_signal", Signal(f, df))
+        block = builder.AddNamedSystem(f"{d}_block", VariableDelay(2, profiles[d]))
+        builder.Connect(stacked.GetOutputPort("x"), channel.GetInputPort(f"{d}_state"))
+        builder.Connect(single.GetOutputPort("u"), block.GetInputPort("u"))
+        builder.Connect(single.GetOutputPort("u_dot"), block.GetInputPort("u_dot"))
+        for name, port in ((f"{d}_channel", channel.GetOutputPort(f"{d}_delayed")),
+                           (f"{d}_block", block.GetOutputPort("delayed"))):
+            logs[name] = builder.AddNamedSystem(f"log_{name}", VectorLogSink(2, 0.01))
+            builder.Connect(port, logs[name].get_input_port())
+    logs["both"] = builder.AddNamedSystem("log_both", VectorLogSink(4, 0.01))
+    builder.Connect(channel.GetOutputPort("delayed"), logs["both"].get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(6.0)
+    context = simulator.get_context()
+    data = {k: v.FindLog(context).data().T for k, v in logs.items()}
+    t = logs["both"].FindLog(context).sample_times()
+    for k, d in enumerate(signals):
+        np.testing.assert_array_equal(data[f"{d}_channel"], data[f"{d}_block"])
+        np.testing.assert_array_equal(data["both"][:, 2 * k:2 * k + 2], data[f"{d}_block"])
+        np.testing.assert_allclose(data[f"{d}_channel"], expected(profiles[d], signals[d][0], t), atol=1e-9)
+
+
+def test_delay_channel_reports_each_directions_delay():
+    """``<d>_delay`` is T_d(t) of that direction's profile."""
+    from teleop_drake.delay import DelayChannel
+    profiles = {"forward": ConstantDelay(0.3), "backward": SinusoidDelay(0.45, 0.3, 0.2)}
+    channel = DelayChannel(1, profiles)
+    context = channel.CreateDefaultContext()
+    context.SetTime(1.7)
+    assert channel.GetOutputPort("forward_delay").Eval(context)[0] == 0.3
+    assert channel.GetOutputPort("backward_delay").Eval(context)[0] == pytest.approx(profiles["backward"].delay(1.7))

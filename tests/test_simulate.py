@@ -24,9 +24,10 @@ def scenario(name, **simulation):
 def test_diagram_systems_are_named_and_logged():
     diagram, systems = make_teleop_station(load_config("scenario2"))
     names = {s.get_name() for s in diagram.GetSystems()}
-    assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "forward_delay",
-            "backward_delay", "human", "environment"} <= names
-    assert {"x_l", "x_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r"} == set(systems.loggers)
+    assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "delay_channel",
+            "human", "environment"} <= names
+    assert systems.delays["forward"].GetOutputPort("delayed").get_name() == "forward_delayed"
+    assert {"x_l", "x_r", "tau_l", "tau_r", "tau_h", "tau_e"} == set(systems.log_layout)
     m = systems.true_masses
     assert not np.allclose(m["local"], m["remote"])
     assert np.all(np.abs(m["local"] / systems.nominal_masses - 1) <= 0.1)
