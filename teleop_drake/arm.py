@@ -4,14 +4,22 @@ The default arm is the paper's planar 2-link arm with point masses m1 at the end
 at the end of link 2 (docs/errata.md §2), rendered from ``models/two_link_arm.sdf`` with the numbers of
 :class:`ArmConfig` (Table I).  Any other URDF/SDF arm loads through the same function by setting
 ``model_file``; every revolute/prismatic joint without an actuator gets one.
+
+The true (drawn) masses of a run are the plant's *defaults* (``make_arm_plant(..., masses=...)``):
+the model's ``<inertial>`` mass and inertia of each massive link are scaled before parsing, which is
+what ``RigidBody.SetMass`` does to a context (centre of mass kept, inertia scaled with the mass), so
+a default context of the plant already holds them.
 """
 
 
 import dataclasses as dc
+import importlib.util
 import math
 import os
 from importlib import resources
 from string import Template
+from xml.dom import minidom
+from xml.parsers.expat import ExpatError
 
 import numpy as np
 from pydrake.multibody.parsing import Parser
@@ -27,8 +35,10 @@ MODELS_DIR = resources.files("teleop_drake") / "models"
 class ArmConfig:
     """Arm model.  Defaults are Table I of the paper (m1 = 0.11 kg, m2 = 0.14 kg, l1 = 0.2 m, l2 = 0.18 m).
 
-    ``model_file``: empty for the built-in 2-link arm, else a URDF/SDF path (relative paths are taken
-    from the working directory).  ``tip_frame``: frame at which a payload hangs (Section 4.2).
+    ``model_file``: empty for the built-in 2-link arm, else a URDF/SDF path: absolute, relative to
+    the directory of the config file it is read from (:func:`teleop_drake.config.load_config` makes
+    it absolute; in code, relative to the working directory), or ``package://PKG/path`` (PKG a Python
+    package such as ``teleop_drake``, or a package Drake's PackageMap knows).  ``tip_frame``: frame at which a payload hangs (Section 4.2).
     ``mass_uncertainty``: the true masses are drawn uniformly within +-this fraction of the nominal
     ones (Section 4: 10 %).
     """
@@ -50,8 +60,32 @@ class ArmConfig:
         if not (0.0 <= self.mass_uncertainty < 1.0):
             raise ConfigError(f"{prefix}.mass_uncertainty",
                               f"must lie in [0, 1), got {self.mass_uncertainty!r}")
-        if self.model_file and not os.path.isfile(self.model_file):
-            raise ConfigError(f"{prefix}.model_file", f"no such file: {self.model_file}")
+        if self.model_file and not os.path.isfile(model_path(self.model_file, f"{prefix}.model_file")):
+            raise ConfigError(f"{prefix}.model_file", f"no such file: {model_path(self.model_file)}")
+
+
+def model_path(model_file: str, field: str = "arm.model_file", base_dir: str | None = None) -> str:
+    """The absolute path of ``model_file``: a ``package://PKG/path`` URI (Python package or Drake
+    PackageMap), an absolute path, or a path relative to ``base_dir`` (None: the working directory)."""
+    if model_file.startswith("package://"):
+        package, _, rest = model_file[len("package://"):].partition("/")
+        try:
+            found = importlib.util.find_spec(package) if package.isidentifier() else None
+        except (ImportError, ValueError):
+            found = None
+        if found is not None and found.submodule_search_locations:
+            return os.path.join(str(resources.files(package)), rest)
+        from pydrake.multibody.parsing import PackageMap
+
+        packages = PackageMap()
+        if package and packages.Contains(package):
+            return os.path.join(packages.GetPath(package), rest)
+        raise ConfigError(field, f"unknown package {package!r} in {model_file!r} (neither a Python package nor "
+                                 "one of Drake's PackageMap)")
+    path = os.path.expanduser(model_file)
+    if not os.path.isabs(path) and base_dir is not None:
+        path = os.path.join(base_dir, path)
+    return os.path.abspath(path)
 
 
 def render_two_link_sdf(arm: ArmConfig) -> str:
@@ -62,18 +96,29 @@ def render_two_link_sdf(arm: ArmConfig) -> str:
                                      half_l1=repr(float(arm.l1) / 2), half_l2=repr(float(arm.l2) / 2))
 
 
-def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "") -> list:
+def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "", scales: dict | None = None) -> list:
     """Parse the arm's model into a (not yet finalized) plant, actuating every 1-DOF joint (eqs. (1)–(2)).
 
     If the plant is registered with a SceneGraph, the model's visual and collision geometry is
     registered too.  ``prefix`` scopes the model instance names (e.g. ``local::two_link_arm``).
-    Returns the added model instances.
+    ``scales``: {link name: factor} multiplying those links' mass and inertia in the model
+    (:func:`scale_inertias`).  Returns the added model instances.
     """
     parser = Parser(plant, prefix) if prefix else Parser(plant)
-    if arm.model_file:
-        instances = parser.AddModels(os.path.abspath(arm.model_file))
+    if arm.model_file and not scales:
+        instances = parser.AddModels(model_path(arm.model_file))
+    elif arm.model_file:
+        path = model_path(arm.model_file)
+        kind = os.path.splitext(path)[1].lower().lstrip(".")
+        if kind not in ("urdf", "sdf"):
+            raise ConfigError("arm.model_file", f"drawn true masses need a URDF or SDF model, got {path} "
+                                                "(set arm.mass_uncertainty: 0 or simulation.true_masses: false)")
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        instances = parser.AddModelsFromString(scale_inertias(text, kind, scales, os.path.dirname(path)), kind)
     else:
-        instances = parser.AddModelsFromString(render_two_link_sdf(arm), "sdf")
+        text = render_two_link_sdf(arm)
+        instances = parser.AddModelsFromString(scale_inertias(text, "sdf", scales) if scales else text, "sdf")
     for i in range(plant.num_joints()):
         joint = plant.get_joint(JointIndex(i))
         if joint.num_velocities() == 1 and not _has_actuator(plant, joint):
@@ -81,21 +126,68 @@ def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "") -> li
     return instances
 
 
+def scale_inertias(text: str, kind: str, scales: dict, base_dir: str | None = None) -> str:
+    """URDF/SDF ``text`` with the mass and inertia of each link named in ``scales`` multiplied by its
+    factor (the centre of mass kept: what ``RigidBody.SetMass`` does), and, if ``base_dir`` is given,
+    relative mesh/include paths made absolute (the text is parsed without its file's directory)."""
+    try:
+        doc = minidom.parseString(text)
+    except ExpatError as exc:
+        raise ConfigError("arm.model_file", f"not valid XML: {exc}") from None
+
+    def scaled(value: str, factor: float) -> str:
+        return repr(float(value) * factor)
+
+    for link in doc.getElementsByTagName("link"):
+        factor = scales.get(link.getAttribute("name"))
+        if factor is None:
+            continue
+        for inertial in (c for c in link.childNodes if getattr(c, "tagName", None) == "inertial"):
+            for node in (c for c in inertial.childNodes if getattr(c, "tagName", None) in ("mass", "inertia")):
+                if kind == "urdf":
+                    for attr in (("value",) if node.tagName == "mass" else ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")):
+                        if node.hasAttribute(attr):
+                            node.setAttribute(attr, scaled(node.getAttribute(attr), factor))
+                else:
+                    leaves = [node] if node.tagName == "mass" else [c for c in node.childNodes if c.nodeType == c.ELEMENT_NODE]
+                    for leaf in leaves:
+                        value = "".join(t.data for t in leaf.childNodes if t.nodeType == t.TEXT_NODE).strip()
+                        if value:
+                            for t in list(leaf.childNodes):
+                                leaf.removeChild(t)
+                            leaf.appendChild(doc.createTextNode(scaled(value, factor)))
+    if base_dir is not None:
+        def absolute(ref: str) -> str:
+            return ref if "://" in ref or os.path.isabs(ref) or not ref else os.path.join(base_dir, ref)
+
+        for node in doc.getElementsByTagName("*"):
+            if node.hasAttribute("filename"):
+                node.setAttribute("filename", absolute(node.getAttribute("filename")))
+            if node.tagName == "uri":
+                for t in node.childNodes:
+                    if t.nodeType == t.TEXT_NODE and t.data.strip():
+                        t.data = absolute(t.data.strip())
+    return doc.toxml()
+
+
 def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str = "",
-                   before_finalize=None) -> MultibodyPlant:
+                   before_finalize=None, masses=None) -> MultibodyPlant:
     """A finalized continuous-time MultibodyPlant of the arm (eqs. (1)–(2)): ports ``actuation``, ``state``.
 
     Joints without actuators get one each, so the actuation vector equals the generalized force.
     ``scene_graph``: register the plant (and the model's visual/collision geometry) with this
     SceneGraph (for contact or a 3-D view); None keeps it standalone, the fast default.
     ``before_finalize(plant)``: adds more to the plant (e.g. the environment's table) before Finalize.
+    ``masses``: the masses of :func:`massive_bodies` (e.g. a run's drawn true masses) as the plant's
+    default parameters (None: the model's nominal ones); checked against the finalized plant.
     """
     arm = arm or ArmConfig()
     arm.validate()
+    scales = _mass_scales(arm, masses) if masses is not None else None
     plant = MultibodyPlant(time_step=0.0)
     if scene_graph is not None:
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    add_arm_model(plant, arm, prefix)
+    add_arm_model(plant, arm, prefix, scales)
     if before_finalize is not None:
         before_finalize(plant)
     plant.Finalize()
@@ -106,7 +198,23 @@ def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str =
                           f"{plant.num_actuated_dofs()} actuated)")
     if not plant.HasFrameNamed(arm.tip_frame):
         raise ConfigError("arm.tip_frame", f"the model has no frame named {arm.tip_frame!r}")
+    if masses is not None and not np.allclose(nominal_masses(plant), masses, rtol=1e-12, atol=0.0):
+        raise ConfigError("arm.model_file", f"the drawn masses {list(masses)} could not be written into the model's "
+                                            f"links (got {nominal_masses(plant).tolist()}; links inside <include>s?)")
     return plant
+
+
+def _mass_scales(arm: ArmConfig, masses) -> dict:
+    """{link name: true/nominal mass} for the massive bodies of the arm's model."""
+    nominal = make_arm_plant(arm)
+    bodies = massive_bodies(nominal)
+    masses = np.asarray(masses, dtype=float)
+    if masses.shape != (len(bodies),) or not np.all(np.isfinite(masses)) or np.any(masses <= 0):
+        raise ConfigError("masses", f"expected {len(bodies)} positive masses, got {masses.tolist()}")
+    names = [b.name() for b in bodies]
+    if len(set(names)) != len(names):
+        raise ConfigError("arm.model_file", f"massive links need distinct names to take drawn masses, got {names}")
+    return {name: float(m) / b.default_mass() for name, m, b in zip(names, masses, bodies)}
 
 
 def _has_actuator(plant: MultibodyPlant, joint) -> bool:

@@ -4,6 +4,11 @@ Scenarios ship as YAML files in ``presets/scenarios/`` (``scenario1``, ``scenari
 ``payload``); any YAML file with the same schema works.  Unset fields keep the defaults below,
 which are the paper's (Section 4): Table I arm, h = 0.8/0.79 s, μ = 0.72/0.75, initial state
 q_l = q̇_l = q̇_r = 0, q_r = [0.1, 0.1].
+
+Defaults are sized to the arm (:func:`size_to_arm`): for an n-joint ``arm.model_file``, the initial
+state and force tables left at their defaults take n entries, so another arm is one edit.  A value
+that was set with the wrong size is a one-line error naming the field.  A relative
+``arm.model_file`` is taken from the config file's directory.
 """
 
 import copy
@@ -17,7 +22,7 @@ from importlib import resources
 from pydrake.systems.analysis import SimulatorConfig
 
 from . import controllers
-from .arm import ArmConfig
+from .arm import ArmConfig, model_path
 from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
@@ -81,6 +86,8 @@ class SimulationConfig:
     at the default gains in scenarios 1 and 2, docs/numerics.md) and a ``max_step`` that also
     bounds the spacing of the delay-history samples.
     ``log_period`` 0 logs every integrator step (no extra step boundaries); > 0 logs periodically.
+    Building the station resolves ``auto`` in place (so ``simulator`` is a valid Drake
+    ``SimulatorConfig`` for ``ApplySimulatorConfig``) and ``scheme_reason`` says which and why.
     A run is *diverged* when the state is non-finite or
     |q| > q_bound (default 2π rad, the rig's physical limit) or |q̇| > v_bound on any joint; it then
     stops at once.  ``seed`` draws the true masses and the random delay profiles.
@@ -95,6 +102,7 @@ class SimulationConfig:
     true_masses: bool = True
     wall_time_limit: float = 0.0
     min_realtime_factor: float = 0.01
+    scheme_reason: str = ""
 
 
 def _default_human() -> ForceConfig:
@@ -208,8 +216,58 @@ def scenario_names() -> list[str]:
     return sorted(p.name[:-5] for p in SCENARIOS_DIR.iterdir() if p.name.endswith(".yaml"))
 
 
+def _table(times: list, rows: list, n: int) -> ForceConfig:
+    return ForceConfig(times=list(times), values=[[r[i] if i < len(r) else 0.0 for i in range(n)] for r in rows])
+
+
+#: The default τ0 tables (TeleopConfig's human and environment, ForceConfig's zero table), as
+#: (times, 2-joint rows); for n joints the first two columns are kept and the rest are zero.
+_DEFAULT_TABLES = [(f.times, f.values) for f in (_default_human(), _default_environment(), ForceConfig())]
+
+
+def _unset_table(force: ForceConfig):
+    """The default table that ``force``'s (times, values) equals at its own width, or None."""
+    if not force.values or not all(isinstance(r, list) and len(r) == len(force.values[0]) for r in force.values):
+        return None
+    width = len(force.values[0])
+    for times, rows in _DEFAULT_TABLES:
+        sized = _table(times, rows, width)
+        if force.times == sized.times and force.values == sized.values:
+            return times, rows
+    return None
+
+
+_INITIAL_DEFAULTS = {"q_l": 0.0, "v_l": 0.0, "q_r": 0.1, "v_r": 0.0}
+
+
+def size_to_arm(config: TeleopConfig, n: int) -> TeleopConfig:
+    """Size the defaults to an n-joint arm, in place: an initial-state field left at its default
+    (q_l = q̇_l = q̇_r = 0, q_r = 0.1 per joint; or empty) gets n entries, and a force table left at a
+    default (τ_h0, τ_e0 of Section 4, or ForceConfig's zero table) keeps its first two columns and
+    is zero on the other joints.  Set values are left alone (``validate(n)`` then names a wrong size)."""
+    for name, value in _INITIAL_DEFAULTS.items():
+        current = getattr(config.initial, name)
+        if isinstance(current, list) and all(x == value for x in current) and len(current) != n:
+            setattr(config.initial, name, [value] * n)
+    for force in (config.human, config.environment):
+        default = _unset_table(force)
+        if default is not None and len(force.values[0]) != n:
+            force.values = _table(*default, n).values
+    return config
+
+
+def arm_dof(arm: ArmConfig) -> int:
+    """The number of joints (generalized velocities) of the arm's model."""
+    from .arm import make_arm_plant
+
+    return make_arm_plant(arm).num_velocities()
+
+
 def load_config(name_or_path: str) -> TeleopConfig:
-    """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file."""
+    """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file.
+
+    A relative ``arm.model_file`` is taken from the file's directory (and made absolute); the
+    defaults are sized to the arm's joint count (:func:`size_to_arm`)."""
     if os.path.isfile(name_or_path):
         path = name_or_path
     elif (SCENARIOS_DIR / f"{name_or_path}.yaml").is_file():
@@ -217,7 +275,12 @@ def load_config(name_or_path: str) -> TeleopConfig:
     else:
         raise ConfigError("scenario", f"unknown scenario or file {name_or_path!r}; scenarios: {', '.join(scenario_names())}")
     config = load_typed(TeleopConfig, path, "config")
+    model = config.arm.model_file
+    if isinstance(model, str) and model and not model.startswith("package://"):
+        config.arm.model_file = model_path(model, "arm.model_file", os.path.dirname(os.path.abspath(path)))
     config.validate()
+    if config.arm.model_file:
+        size_to_arm(config, arm_dof(config.arm))
     return config
 
 

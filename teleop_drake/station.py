@@ -30,6 +30,7 @@ replaces the scripted human by the operator's hand towards the exported input ``
 """
 
 import dataclasses as dc
+import warnings
 
 import numpy as np
 from pydrake.geometry import SceneGraph
@@ -39,7 +40,7 @@ from pydrake.systems.primitives import Adder, Demultiplexer, Gain, VectorLogSink
 
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from . import controllers
-from .config import TeleopConfig
+from .config import TeleopConfig, size_to_arm
 from .delay import VariableDelay
 from .delay_profiles import make_profile
 from .errors import ConfigError
@@ -110,6 +111,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     spec = controllers.get(config.controller)
     nominal_plant = make_arm_plant(config.arm)
     n = nominal_plant.num_velocities()
+    size_to_arm(config, n)
     config.validate(n)
     check_resources(config, n)
     preset = load_gains(config.gains) if spec.uses_gain_preset else None
@@ -123,14 +125,15 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
+    masses = draw_true_masses(config, nominal_plant)
     for side in SIDES:
         given = hardware.get(side)
         if given is not None:
             arm = given
         elif side == "remote" and touching:
-            arm, scene_graphs[side] = _add_touching_arm(builder, config)
+            arm, scene_graphs[side] = _add_touching_arm(builder, config, masses[side])
         else:
-            arm = make_arm_plant(config.arm)
+            arm = make_arm_plant(config.arm, masses=masses[side])
         arm.set_name(f"{side}_arm")
         arms[side] = arm if side in scene_graphs else builder.AddSystem(arm)
         if given is None:
@@ -220,11 +223,11 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     builder.ExportOutput(delays["backward"].GetOutputPort("delay"), "backward_delay")
     diagram = builder.Build()
     diagram.set_name("teleop_station")
-    masses = draw_true_masses(config, nominal_plant)
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
                             gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal)
+    write_defaults(config, systems)
     return diagram, systems
 
 
@@ -233,9 +236,9 @@ def _arm_instance(plant, tip_frame: str):
     return plant.GetFrameByName(tip_frame).model_instance()
 
 
-def _add_touching_arm(builder, config: TeleopConfig):
-    """The remote arm registered with its own SceneGraph, with the table of ``environment.contact``
-    welded to the world: Drake point contact computes the environment force (eq. (2))."""
+def _add_touching_arm(builder, config: TeleopConfig, masses):
+    """The remote arm (true ``masses``) registered with its own SceneGraph, with the table of
+    ``environment.contact`` welded to the world: Drake point contact computes the environment force (eq. (2))."""
     scene_graph = builder.AddNamedSystem("remote_scene_graph", SceneGraph())
     contact = config.environment.contact
 
@@ -243,7 +246,7 @@ def _add_touching_arm(builder, config: TeleopConfig):
         plant.set_contact_model(ContactModel.kPoint)
         add_table(plant, contact)
 
-    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table)
+    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table, masses=masses)
     plant.set_name("remote_arm")
     builder.AddSystem(plant)
     builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
@@ -251,8 +254,52 @@ def _add_touching_arm(builder, config: TeleopConfig):
     return plant, scene_graph
 
 
+def write_defaults(config: TeleopConfig, systems: TeleopStation) -> None:
+    """Make the station's *default* context the configured run (what ``Simulator(diagram)`` starts from).
+
+    The drawn true masses are already the plants' default parameters (built into their models,
+    :func:`teleop_drake.arm.make_arm_plant`); this sets the initial positions q_l, q_r (Section
+    4.1.1) as the plants' default positions and resolves ``simulation.simulator.integration_scheme:
+    auto`` in ``config`` (:func:`resolve_integrator`), so ``ApplySimulatorConfig(config.simulation.simulator,
+    simulator)`` applies the run's integrator.  The delay histories start from the arms' state at
+    initialization (their Initialize events), so they need no default of their own.  Drake's
+    MultibodyPlant has no default velocities: nonzero ``initial.v_l``/``v_r`` are written by
+    :func:`set_initial_conditions` only, and a warning says so.
+    """
+    init = config.initial
+    for side, q in (("local", init.q_l), ("remote", init.q_r)):
+        plant = systems.plants.get(side)
+        if plant is not None:
+            plant.SetDefaultPositions(np.asarray(q, dtype=float))
+    if systems.plants and (np.any(init.v_l) or np.any(init.v_r)):
+        warnings.warn("initial.v_l/v_r are nonzero: a MultibodyPlant has no default velocities, so the station's "
+                      "default context starts at rest; call teleop_drake.station.set_initial_conditions on the "
+                      "context to start with them", stacklevel=3)
+    resolve_integrator(config, systems)
+
+
+def resolve_integrator(config: TeleopConfig, systems: TeleopStation) -> str:
+    """Resolve ``integration_scheme: auto`` in ``config`` (in place) to a Drake scheme and say why in
+    ``simulation.scheme_reason``: radau3 if the loop is stiff (stiffness estimate above STIFF_RATE,
+    :func:`teleop_drake.simulate.stiffness_estimate`), else runge_kutta3.  Returns the scheme."""
+    from .simulate import STIFF_RATE, stiffness_estimate
+
+    simulator = config.simulation.simulator
+    if simulator.integration_scheme != "auto":
+        return simulator.integration_scheme
+    rate = stiffness_estimate(config, systems)
+    stiff = rate > STIFF_RATE
+    simulator.integration_scheme = "radau3" if stiff else "runge_kutta3"
+    config.simulation.scheme_reason = (
+        f"auto: the loop's fastest damping rate max λ(M⁻¹D) ≈ {rate:.3g} 1/s is "
+        f"{'above' if stiff else 'at most'} {STIFF_RATE:g} 1/s, so {simulator.integration_scheme}"
+        f"{' (implicit: the explicit steps would be stability-limited)' if stiff else ' (explicit, error-controlled)'}")
+    return simulator.integration_scheme
+
+
 def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:
-    """True masses into the plants' parameters, and the initial state of Section 4.1.1."""
+    """True masses into the plants' parameters, and the initial state of Section 4.1.1, in any
+    ``context`` (the default context already holds them, except nonzero velocities: :func:`write_defaults`)."""
     init = config.initial
     for side, (q, v) in zip(SIDES, ((init.q_l, init.v_l), (init.q_r, init.v_r))):
         plant = systems.plants.get(side)

@@ -1,6 +1,6 @@
 name: three_link
-description: "3-DOF spatial arm (teleop_drake/models/three_link_arm.urdf, paths relative\
-  \ to the repository root): scenario 2 with 3-joint initial states and forces; used\
+description: "3-DOF spatial arm (package://teleop_drake/models/three_link_arm.urdf, a package\
+  \ path): scenario 2 with 3-joint initial states and forces; used\
   \ by stability check/margin/synthesize --config (docs/theory.md \xA73, \xA75.5)."
 controller: ida-pbc
 gains: certified-uncertain-rigorous
@@ -12,7 +12,7 @@ params:
     kp: [1.0]
     kd: [1.0]
 arm:
-  model_file: teleop_drake/models/three_link_arm.urdf
+  model_file: package://teleop_drake/models/three_link_arm.urdf
   m1: 0.11
   m2: 0.14
   l1: 0.2
