@@ -216,43 +216,31 @@ def scenario_names() -> list[str]:
     return sorted(p.name[:-5] for p in SCENARIOS_DIR.iterdir() if p.name.endswith(".yaml"))
 
 
-def _table(times: list, rows: list, n: int) -> ForceConfig:
-    return ForceConfig(times=list(times), values=[[r[i] if i < len(r) else 0.0 for i in range(n)] for r in rows])
+def _table(times: list, rows: list, n: int) -> list:
+    return [[r[i] if i < len(r) else 0.0 for i in range(n)] for r in rows]
 
 
 #: The default τ0 tables (TeleopConfig's human and environment, ForceConfig's zero table), as
-#: (times, 2-joint rows); for n joints the first two columns are kept and the rest are zero.
+#: (times, rows) of the 2-joint arm; for n joints the first two columns are kept, the others zero.
 _DEFAULT_TABLES = [(f.times, f.values) for f in (_default_human(), _default_environment(), ForceConfig())]
-
-
-def _unset_table(force: ForceConfig):
-    """The default table that ``force``'s (times, values) equals at its own width, or None."""
-    if not force.values or not all(isinstance(r, list) and len(r) == len(force.values[0]) for r in force.values):
-        return None
-    width = len(force.values[0])
-    for times, rows in _DEFAULT_TABLES:
-        sized = _table(times, rows, width)
-        if force.times == sized.times and force.values == sized.values:
-            return times, rows
-    return None
-
-
-_INITIAL_DEFAULTS = {"q_l": 0.0, "v_l": 0.0, "q_r": 0.1, "v_r": 0.0}
+_DEFAULT_INITIAL = dc.asdict(InitialConfig())
 
 
 def size_to_arm(config: TeleopConfig, n: int) -> TeleopConfig:
     """Size the defaults to an n-joint arm, in place: an initial-state field left at its default
-    (q_l = q̇_l = q̇_r = 0, q_r = 0.1 per joint; or empty) gets n entries, and a force table left at a
-    default (τ_h0, τ_e0 of Section 4, or ForceConfig's zero table) keeps its first two columns and
-    is zero on the other joints.  Set values are left alone (``validate(n)`` then names a wrong size)."""
-    for name, value in _INITIAL_DEFAULTS.items():
+    (q_l = q̇_l = q̇_r = [0, 0], q_r = [0.1, 0.1]; or empty) becomes n entries (0, or 0.1 for q_r), and
+    a force table left at a default (τ_h0, τ_e0 of Section 4, or ForceConfig's zero table) keeps its
+    first two columns, zero on the other joints.  A value written equal to the 2-joint default counts
+    as left at it; any other value is left alone (``validate(n)`` then names a wrong size)."""
+    for name, default in _DEFAULT_INITIAL.items():
         current = getattr(config.initial, name)
-        if isinstance(current, list) and all(x == value for x in current) and len(current) != n:
-            setattr(config.initial, name, [value] * n)
+        if current in (default, []) and len(current) != n:
+            setattr(config.initial, name, [default[0]] * n)
     for force in (config.human, config.environment):
-        default = _unset_table(force)
-        if default is not None and len(force.values[0]) != n:
-            force.values = _table(*default, n).values
+        for times, rows in _DEFAULT_TABLES:
+            if force.times == times and force.values == rows and len(rows[0]) != n:
+                force.values = _table(times, rows, n)
+                break
     return config
 
 
