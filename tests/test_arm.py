@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import closed_form as cf
-from teleop_drake.arm import ArmConfig, make_arm_plant, massive_bodies, set_masses
+from teleop_drake.arm import ArmConfig, make_arm_plant, massive_bodies, nominal_masses, scale_inertias, set_masses
 from teleop_drake.errors import ConfigError
 from teleop_drake.nominal import NominalModel
 
@@ -68,3 +68,53 @@ def test_bad_arm_config_names_the_field(field, kwargs, match):
         make_arm_plant(ArmConfig(**kwargs))
     assert info.value.field == field
     assert str(info.value).startswith(field)
+
+
+# --- drawn masses as the plant's defaults -----------------------------------------------------
+
+def _sdf_arm(tmp_path):
+    """A 1-joint SDF pendulum with a distributed inertia (the SDF path of scale_inertias)."""
+    path = tmp_path / "pendulum.sdf"
+    path.write_text("""<?xml version="1.0"?>
+<sdf version="1.7"><model name="pendulum">
+  <link name="rod"><inertial><pose>0.1 0 0 0 0 0</pose><mass>0.2</mass>
+    <inertia><ixx>1e-5</ixx><iyy>7e-4</iyy><izz>7e-4</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia>
+  </inertial></link>
+  <frame name="tip" attached_to="rod"><pose>0.2 0 0 0 0 0</pose></frame>
+  <joint name="pivot" type="revolute"><parent>world</parent><child>rod</child>
+    <axis><xyz>0 1 0</xyz></axis></joint>
+</model></sdf>
+""")
+    return str(path)
+
+
+@pytest.mark.parametrize("kind", ["builtin", "urdf", "sdf"])
+def test_drawn_masses_as_defaults_equal_drakes_setmass(tmp_path, kind):
+    """The plant built with ``masses`` has, in its default context, the mass matrix and gravity of
+    the nominal plant after RigidBody.SetMass (Drake's own parameter path: centre of mass kept)."""
+    arm = ArmConfig(model_file={"builtin": "", "urdf": THREE_LINK, "sdf": _sdf_arm(tmp_path)}[kind])
+    nominal = make_arm_plant(arm)
+    masses = nominal_masses(nominal) * np.linspace(0.91, 1.08, len(nominal_masses(nominal)))
+    plant = make_arm_plant(arm, masses=masses)
+    q = np.linspace(0.4, -0.9, plant.num_positions())
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q)
+    reference = nominal.CreateDefaultContext()
+    set_masses(nominal, reference, masses)
+    nominal.SetPositions(reference, q)
+    np.testing.assert_allclose(plant.CalcMassMatrix(context), nominal.CalcMassMatrix(reference), rtol=1e-13, atol=1e-18)
+    np.testing.assert_allclose(plant.CalcGravityGeneralizedForces(context),
+                               nominal.CalcGravityGeneralizedForces(reference), rtol=1e-13, atol=1e-18)
+
+
+def test_wrong_number_of_masses_is_named():
+    with pytest.raises(ConfigError) as info:
+        make_arm_plant(ArmConfig(), masses=[0.1])
+    assert info.value.field == "masses"
+
+
+def test_relative_mesh_paths_are_made_absolute_when_the_model_is_rewritten():
+    text = ('<robot name="r"><link name="a"><inertial><mass value="1"/></inertial><visual><geometry>'
+            '<mesh filename="meshes/a.obj"/></geometry></visual></link></robot>')
+    out = scale_inertias(text, "urdf", {"a": 2.0}, "/models/r")
+    assert 'filename="/models/r/meshes/a.obj"' in out

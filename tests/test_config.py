@@ -1,8 +1,13 @@
 """Scenario files and config validation: one-line errors naming the field."""
 
+import os
+import shutil
+
 import pytest
 
-from teleop_drake.config import dump_config, load_config, scenario_names
+import teleop_drake
+from teleop_drake.arm import ArmConfig
+from teleop_drake.config import TeleopConfig, dump_config, load_config, scenario_names
 from teleop_drake.delay_profiles import Sinusoid
 from teleop_drake.station import make_teleop_station
 from teleop_drake.errors import ConfigError
@@ -81,3 +86,91 @@ def test_gain_presets_of_the_paper_are_table_II_as_printed():
     assert load_gains("paper-uncertain").local.position == [-1.3]
     with pytest.raises(ConfigError, match="unknown preset"):
         load_gains("nonesuch")
+
+
+# --- another arm is one edit --------------------------------------------------------------------
+
+THREE_LINK = os.path.join(os.path.dirname(teleop_drake.__file__), "models", "three_link_arm.urdf")
+
+
+def _arm_dir(tmp_path):
+    """A config directory with its own copy of the 3-link URDF beside it."""
+    folder = tmp_path / "rig"
+    (folder / "models").mkdir(parents=True)
+    shutil.copy(THREE_LINK, folder / "models" / "arm.urdf")
+    return folder
+
+
+def test_model_file_is_relative_to_the_config_file(tmp_path, monkeypatch):
+    folder = _arm_dir(tmp_path)
+    (folder / "c.yaml").write_text("arm: {model_file: models/arm.urdf}\n")
+    monkeypatch.chdir(tmp_path)                       # the working directory has no models/arm.urdf
+    config = load_config(str(folder / "c.yaml"))
+    assert config.arm.model_file == str(folder / "models" / "arm.urdf")
+
+
+def test_model_file_relative_to_the_working_directory_only_is_an_error_naming_it(tmp_path, monkeypatch):
+    folder = _arm_dir(tmp_path)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "c.yaml").write_text("arm: {model_file: rig/models/arm.urdf}\n")
+    monkeypatch.chdir(tmp_path)                       # rig/models/arm.urdf exists relative to the cwd
+    with pytest.raises(ConfigError) as info:
+        load_config(str(tmp_path / "elsewhere" / "c.yaml"))
+    assert info.value.field == "arm.model_file"
+    assert folder.exists()
+
+
+def test_absolute_and_package_model_files_keep_working(tmp_path):
+    for model in (THREE_LINK, "package://teleop_drake/models/three_link_arm.urdf"):
+        (tmp_path / "c.yaml").write_text(f"arm: {{model_file: '{model}'}}\n")
+        _, station = make_teleop_station(load_config(str(tmp_path / "c.yaml")))
+        assert station.n == 3
+
+
+def test_unknown_package_is_named(tmp_path):
+    (tmp_path / "c.yaml").write_text("arm: {model_file: 'package://no_such_pkg_xyz/arm.urdf'}\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(str(tmp_path / "c.yaml"))
+    assert info.value.field == "arm.model_file"
+
+
+def test_a_three_joint_arm_is_one_edit(tmp_path):
+    """Only arm.model_file set: the initial state and both force tables take 3 entries."""
+    folder = _arm_dir(tmp_path)
+    (folder / "c.yaml").write_text("arm: {model_file: models/arm.urdf}\n")
+    config = load_config(str(folder / "c.yaml"))
+    _, station = make_teleop_station(config)
+    assert station.n == 3
+    assert config.initial.q_r == [0.1, 0.1, 0.1]
+    assert config.initial.v_l == [0.0, 0.0, 0.0]
+    assert {len(row) for row in config.human.values + config.environment.values} == {3}
+
+
+def test_sized_force_tables_keep_the_papers_first_two_joints():
+    config = TeleopConfig(arm=ArmConfig(model_file=THREE_LINK))       # in code: sized at the build
+    make_teleop_station(config)
+    assert config.human.values[2] == [0.4, 0.2, 0.0]
+    assert config.environment.values[-1] == [0.1, 0.05, 0.0]
+
+
+def test_sized_config_round_trips(tmp_path):
+    folder = _arm_dir(tmp_path)
+    (folder / "c.yaml").write_text("arm: {model_file: models/arm.urdf}\n")
+    config = load_config(str(folder / "c.yaml"))
+    (tmp_path / "dump.yaml").write_text(dump_config(config))
+    assert dump_config(load_config(str(tmp_path / "dump.yaml"))) == dump_config(config)
+
+
+@pytest.mark.parametrize("text,field", [
+    ("initial: {q_r: [0.2, 0.1]}", "initial.q_r"),
+    ("initial: {q_l: [0.0, 0.3]}", "initial.q_l"),
+    ("human: {times: [0.0], values: [[0.2, 0.1]]}", "human.values[0]"),
+    ("environment: {times: [0.0, 1.0], values: [[0.0, 0.0, 0.0], [0.1, 0.0]]}", "environment.values[1]"),
+])
+def test_a_set_value_of_the_wrong_size_names_the_field(tmp_path, text, field):
+    folder = _arm_dir(tmp_path)
+    (folder / "c.yaml").write_text(f"arm: {{model_file: models/arm.urdf}}\n{text}\n")
+    with pytest.raises(ConfigError) as info:
+        make_teleop_station(load_config(str(folder / "c.yaml")))
+    assert info.value.field == field
+    assert "3" in str(info.value)
