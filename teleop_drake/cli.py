@@ -58,9 +58,9 @@ def apply_run_options(config, args) -> None:
 
 def _simulate(args) -> int:
     from .config import load_config
-    from .outputs import open_output_dir
-    from .plots import plot_run
-    from .simulate import save_run, simulate
+    from .outputs import start_trajectory_run
+    from .signals import Deferred
+    from .simulate import Interrupt
     from .station import make_teleop_station
 
     config = load_config(args.config or args.scenario)
@@ -75,7 +75,21 @@ def _simulate(args) -> int:
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
-    out = open_output_dir(args.out)
+    # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and what
+    # was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked.  ``stop`` holds
+    # the request outside the simulation (Meshcat start, saving, plotting), ``interrupt`` inside it.
+    with Deferred() as stop, start_trajectory_run(args.out) as run:
+        interrupt = Interrupt()
+        code = _simulate_run(args, config, label, run, interrupt, stop)
+    if run.message:
+        print(f"teleop-drake: note: {run.message}", file=sys.stderr)
+    return EXIT_INTERRUPTED if stop.requested or interrupt.requested else code
+
+
+def _simulate_run(args, config, label, run, interrupt, stop) -> int:
+    from .plots import plot_run
+    from .simulate import save_run, simulate
+
     meshcat = None
     if args.meshcat or args.replay:
         from .visualization import start_meshcat
@@ -83,16 +97,20 @@ def _simulate(args) -> int:
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay,
-                      checkpoint=lambda partial: save_run(partial, out.path))
-    paths = save_run(result, out.path)
+    if stop.requested:                  # asked before the simulation started: it stops at its first step
+        interrupt.request(stop.signal or "request")
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
+                      checkpoint=lambda partial: save_run(partial, run.path))
+    m = result.metrics
+    written = ["trajectory.npz", "metrics.json", "config.yaml"]
     if args.replay:
         from .visualization import write_replay
 
-        replay = os.path.join(out.path, "replay.html")
-        size = write_replay(meshcat, replay)
-        print(f"wrote {replay} ({size / 1e6:.1f} MB; open it in any browser)")
-    m = result.metrics
+        size = write_replay(meshcat, os.path.join(run.path, "replay.html"))
+        written.append(f"replay.html ({size / 1e6:.1f} MB; open it in any browser)")
+    figures = plot_run(result, run.path, label=label) if args.plot and len(result.t) > 1 else []
+    save_run(result, run.path)            # metrics.json last: it marks the result (status)
+    where = run.finish(m["status"] == "complete")
     if m["status"] != "complete":
         print(f"{m['status']}: {m.get('stop_reason', '')}; the {result.stats['sim_time']:.1f} s computed are saved, "
               f"marked status = {m['status']!r}")
@@ -104,11 +122,9 @@ def _simulate(args) -> int:
     print(f"  final max |q̇| = {m['final_speed_max']:.3g} rad/s; "
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
-    print(f"wrote {paths['trajectory']}, {paths['metrics']}")
-    if args.plot and len(result.t) > 1:
-        figures = plot_run(result, out.path, label=label)
+    print("wrote " + ", ".join(os.path.join(where, name) for name in written))
+    if figures:
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
-    out.close()
     return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
 
 
