@@ -598,7 +598,9 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
     Reported: c*, V(0) of the scenario start (q_l = ``q_l0``, q_r = ``q_r0``, integrals 0, no force),
     the largest equal offset |q_r - q_l| per joint certified from rest, and the largest constant
     force norm certified from rest at the unforced equilibrium."""
-    full = res.P.shape[0] >= len(ZETA) * n and n > 1  # full decision matrices (docs/theory.md §3.1)
+    # full decision matrices (docs/theory.md §3.1) iff the problem was solved with block = 1 for n > 1 joints;
+    # the size of P says nothing (Bessel-Legendre moments enlarge the Kronecker P beyond 7n)
+    full = n > 1 and int(getattr(res, "block", n)) == 1
     if res.scale is None:
         d = np.ones(res.P.shape[0] * (1 if full else n) + 8 * n)
     else:

@@ -208,6 +208,7 @@ class LKResult:
     size: int = 0
     scale: np.ndarray | None = None
     values: dict | None = None
+    block: int = 1  # the problem's Kronecker block (1: full decision matrices)
 
     @property
     def certified(self) -> bool:
@@ -719,7 +720,8 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
                                 seconds=time.perf_counter() - start, n_lmis=n_lmis,
                                 detail="re-verified in double precision", P=values["P"],
                                 functional=fname, size=size, values=values,
-                                scale=None if scale is None else np.asarray(scale, dtype=float))
+                                scale=None if scale is None else np.asarray(scale, dtype=float),
+                                block=problem.block)
             best_bad = (t_star, worst, cond)
     res = LKResult(INCONCLUSIVE, status="; ".join(statuses), seconds=time.perf_counter() - start,
                    n_lmis=len(problem.vertices), functional=fname, size=size)

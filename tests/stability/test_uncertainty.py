@@ -178,3 +178,59 @@ def test_sublevel_set_bounds_the_speed():
         zt_star = np.sqrt(sub["c_star"]) * Pinv @ e / np.sqrt(e @ Pinv @ e)
         best = max(best, theta_max * np.linalg.norm((zt_star * D)[i:i + n]))
     assert best == pytest.approx(unc.v_max, rel=1e-9)
+
+
+@pytest.mark.parametrize("functional,constant", [("bessel-legendre:3", False), ("bessel-legendre:4", True)])
+def test_sublevel_kronecker_with_moment_states(functional, constant):
+    """Scalar gains, n = 2: the decision matrix is P (x) I_2 even when the Bessel-Legendre moments make
+    P larger than 2 x 7 (N >= 3 time-varying, N >= 4 constant: P is 15 x 15).  c* must be the one of the
+    Kronecker ellipsoid (docs/theory.md §5.3), computed here independently from (P (x) I_2)^-1, and equal
+    to the 1-joint reading of the same P (the Kronecker p-block of the inverse is [P^-1]_pp (x) I)."""
+    import types
+
+    from teleop_drake.stability.certificate import velocity_sublevel
+    from teleop_drake.stability.model import IDX, XI, ZETA
+
+    N = int(functional.split(":")[1])
+    nP = len(ZETA) + (4 * (N - 1) if not constant else 2 * N)
+    assert nP >= 2 * len(ZETA)  # the case the shape test misread as full matrices
+    rng = np.random.default_rng(7)
+    n = 2
+    A = rng.normal(size=(nP, nP))
+    P_small = A @ A.T + 0.5 * np.eye(nP)
+    extra = (0 if constant else 4) + 6
+    scale = np.ones(len(XI) + extra)
+    scale[IDX["p_l"]] = scale[IDX["p_r"]] = 1 / 300.0
+    unc = default_uncertainty()
+    gains = LoopGains.symmetric(-10, -200, -0.03, -1)
+    res = types.SimpleNamespace(P=P_small, scale=scale, block=n)
+    sub = velocity_sublevel(res, gains, unc, n)
+    Pinv = np.linalg.inv(np.kron(P_small, np.eye(n)))
+    dz = np.ones(nP * n)
+    dz[:len(ZETA) * n] = np.kron(scale[:len(ZETA)], np.ones(n))
+    worst = 0.0
+    for k in ("p_l", "p_r"):
+        i = IDX[k] * n
+        blk = Pinv[i:i + n, i:i + n] * np.outer(dz[i:i + n], dz[i:i + n])
+        worst = max(worst, np.linalg.eigvalsh(blk)[-1])
+    expected = unc.v_max ** 2 / (unc.theta_uncertain[1] ** 2 * worst)
+    assert sub["c_star"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_sublevel_kronecker_equals_one_joint_reading():
+    """The same Kronecker certificate read for n = 1 and n = 2 gives the same c* (moment states present)."""
+    import types
+
+    from teleop_drake.stability.certificate import velocity_sublevel
+    from teleop_drake.stability.model import IDX, XI
+
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(15, 15))
+    P_small = A @ A.T + 0.5 * np.eye(15)
+    scale = np.ones(len(XI) + 10)
+    scale[IDX["p_l"]] = scale[IDX["p_r"]] = 1 / 300.0
+    unc = default_uncertainty()
+    gains = LoopGains.symmetric(-10, -200, -0.03, -1)
+    two = velocity_sublevel(types.SimpleNamespace(P=P_small, scale=scale, block=2), gains, unc, 2)
+    one = velocity_sublevel(types.SimpleNamespace(P=P_small, scale=scale, block=1), gains, unc, 1)
+    assert two["c_star"] == pytest.approx(one["c_star"], rel=1e-9)
