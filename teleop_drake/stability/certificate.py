@@ -300,20 +300,25 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
                      scalings=scalings, name=name, functional=fn, constant=constant)
 
 
-def solve_many(problems: list) -> list:
+def solve_many(problems: list, solver: str = "clarabel") -> list:
     """:func:`.lmi.solve_lk` for independent problems (e.g. the frozen certificate's cells, docs/theory.md §4)
-    on up to ``os.cpu_count()`` threads (Clarabel releases the GIL), BLAS single-threaded; results in order."""
+    on up to ``os.cpu_count()`` threads (Clarabel releases the GIL), BLAS single-threaded; results in order.
+    ``solver``: "clarabel", "cvxopt" or "both" (:func:`.solvers.cross_check`)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from ._blas import single_thread_blas
     from .lmi import _solve_lk
+    from .solvers import cross_check
+
+    def one(p):
+        return cross_check(p)[0] if solver == "both" else _solve_lk(p, solver=solver)
 
     workers = min(len(problems), os.cpu_count() or 1)
     with single_thread_blas():
         if workers <= 1:
-            return [_solve_lk(p) for p in problems]
+            return [one(p) for p in problems]
         with ThreadPoolExecutor(workers) as ex:
-            return list(ex.map(_solve_lk, problems))
+            return list(ex.map(one, problems))
 
 
 @dc.dataclass
@@ -333,6 +338,8 @@ class CertificateResult:
     constant: bool = False
     assumptions: list = dc.field(default_factory=list)
     sublevel: dict = dc.field(default_factory=dict)
+    solver: str = "clarabel"      # the interior-point code whose re-verified answer gives the margin
+    solvers: dict = dc.field(default_factory=dict)  # both codes' figures when cross-checked
 
     @property
     def certified(self) -> bool:
@@ -347,6 +354,7 @@ class CertificateResult:
                 "n_lmis": self.n_lmis, "detail": self.detail, "functional": self.functional,
                 "delay": "constant T = h" if self.constant else "time-varying 0 <= T <= h, |T'| <= mu",
                 "assumptions": list(self.assumptions), "sublevel": dict(self.sublevel),
+                "solver": self.solver, "solvers": dict(self.solvers),
                 "cells": [{"theta": c[0], "verdict": c[1], "margin": c[2]} for c in self.cells]}
 
     def summary(self) -> str:
@@ -356,7 +364,10 @@ class CertificateResult:
         s = (f"{self.strength} certificate [{self.functional}] ({'uncertain' if self.uncertain else 'nominal'}, "
              f"h = {d.h_l:g}/{d.h_r:g}, {delay}): {self.verdict}")
         if self.certified:
-            s += f", margin {self.margin:.3g}"
+            s += f", margin {self.margin:.3g} ({self.solver}"
+            other = [f"{k} {v['margin']:.3g}" if v.get("verdict") == CERTIFIED else f"{k}: {v.get('verdict')}"
+                     for k, v in self.solvers.items() if k != self.solver and isinstance(v, dict) and "verdict" in v]
+            s += (f"; {', '.join(other)}" if other else "") + ")"
         if self.detail:
             s += f" [{self.detail}]"
         return s
@@ -365,7 +376,8 @@ class CertificateResult:
 def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded", gravity: bool | None = None) -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool | None = None,
+            solver: str = "clarabel") -> CertificateResult:
     """Run one strength of the correct certificate (docs/theory.md §2-§4) at the given delay bounds,
     with the named functional (docs/theory.md §2); ``constant``: constant delays T = h.
     ``uncertainty`` (uncertain system only): "norm-bounded" (the matrix-valued mismatch as
@@ -375,7 +387,13 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
     ``gravity``: cover the gravity mismatch as a norm-bounded input with the gradient bound
     ``unc.gravity_gradient`` (a rigorous enclosure by default; docs/theory.md §5.4).  None (default):
     on for the uncertain norm-bounded certificate of scalar gains, where it applies; False leaves it
-    out (the verdict then says it is not covered)."""
+    out (the verdict then says it is not covered).  ``solver``: "clarabel", "cvxopt" or "both" (both
+    interior-point codes, each answer re-verified; the margin is the larger verified one and the result
+    names its solver and keeps both figures, docs/theory.md §2.4)."""
+    from .solvers import SOLVER_CHOICES
+
+    if solver not in SOLVER_CHOICES:
+        raise ConfigError("solver", f"must be one of {', '.join(SOLVER_CHOICES)}, got {solver!r}")
     if uncertainty not in UNCERTAINTY_MODELS:
         raise ConfigError("uncertainty", f"must be one of {', '.join(UNCERTAINTY_MODELS)}, got {uncertainty!r}")
     fn = parse_functional(functional)
@@ -385,7 +403,7 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
     if gravity and not (uncertain and uncertainty == "norm-bounded"):
         raise ConfigError("gravity", "the gravity mismatch is covered by the uncertain norm-bounded certificate only")
     res = _certify(gains, strength, delays, uncertain, unc, reading, n_poly, cells, max_depth, fn, constant,
-                   uncertainty, gravity)
+                   uncertainty, gravity, solver)
     res.functional, res.constant = fn.name, bool(constant)
     res.assumptions = certificate_assumptions(strength, uncertain, unc, reading, uncertainty, res.sublevel, gravity)
     return res
@@ -394,7 +412,7 @@ def certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | No
 def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | None = None,
             uncertain: bool = False, unc=None, reading: str = "relative", n_poly: int = 16,
             cells: int = 6, max_depth: int = 2, functional="jensen", constant: bool = False,
-            uncertainty: str = "norm-bounded", gravity: bool = False) -> CertificateResult:
+            uncertainty: str = "norm-bounded", gravity: bool = False, solver: str = "clarabel") -> CertificateResult:
     """:func:`certify` without the assumption list."""
     if strength not in STRENGTHS:
         raise ConfigError("strength", f"must be one of {', '.join(STRENGTHS)}, got {strength!r}")
@@ -408,7 +426,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         if gravity:
             raise ConfigError("gravity", "the gravity mismatch is not covered for diagonal gains")
         return _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant,
-                                 uncertainty, start)
+                                 uncertainty, start, solver)
     nb = None
     if uncertain and uncertainty == "norm-bounded":
         nb = NormBounded.from_uncertainty(unc, gravity)
@@ -424,7 +442,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         n = 2 if matrix else 1
         prob = teleop_problem(gains, delays, theta_pairs(th_min, th_max, matrix, n_poly), bl, br, n=n,
                               name=strength, functional=functional, constant=constant, nb=nb)
-        res = solve_lk(prob)
+        res = solve_lk(prob, solver=solver)
         detail = res.detail if res.verdict != CERTIFIED else (
             f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
         if matrix:
@@ -436,7 +454,8 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         else:
             detail += "; per-joint scalar analysis"
         out = CertificateResult(strength, res.verdict, uncertain, delays, res.margin,
-                                time.perf_counter() - start, res.n_lmis, [], detail)
+                                time.perf_counter() - start, res.n_lmis, [], detail, solver=res.solver,
+                                solvers=res.cross or {})
         if res.certified and nb is not None:
             out.sublevel = velocity_sublevel(res, gains, unc, unc.n if matrix else n)
         return out
@@ -446,6 +465,7 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
     edges = np.geomspace(th_min, th_max, cells + 1)
     todo = [(edges[k], edges[k + 1], 0) for k in range(cells)]
     done, n_lmis, worst = [], 0, math.inf
+    won = {}  # certified cells per solver whose answer gave the cell's margin
     verdict = CERTIFIED
     failed = None
 
@@ -459,10 +479,11 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
 
     while todo and failed is None:
         batch, todo = todo, []
-        results = solve_many([cell_problem(a, b) for a, b, _ in batch])
+        results = solve_many([cell_problem(a, b) for a, b, _ in batch], solver=solver)
         for (a, b, depth), res in zip(batch, results):
             n_lmis += res.n_lmis
             if res.certified:
+                won[res.solver] = won.get(res.solver, 0) + 1
                 done.append(((a, b), res.verdict, res.margin))
                 worst = min(worst, res.margin)
             elif depth < max_depth:
@@ -480,7 +501,9 @@ def _certify(gains: LoopGains, strength: str = "frozen", delays: DelayBounds | N
         bad = failed
         detail = f"cell theta in [{bad[0][0]:.4g}, {bad[0][1]:.4g}]: {bad[1]} (after {max_depth} splits)"
     return CertificateResult("frozen", verdict, uncertain, delays, worst if verdict == CERTIFIED else float("nan"),
-                             time.perf_counter() - start, n_lmis, done, detail)
+                             time.perf_counter() - start, n_lmis, done, detail,
+                             solver=solver if solver != "both" else "per cell, the larger of both",
+                             solvers={"certified_cells_by_solver": won} if solver == "both" else {})
 
 
 def diagonal_global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bool, unc, functional="jensen",
@@ -500,7 +523,8 @@ def diagonal_global_problem(gains: LoopGains, delays: DelayBounds, uncertain: bo
                           name="global", functional=functional, constant=constant, nb=nb, full=True)
 
 
-def _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant, uncertainty, start):
+def _certify_diagonal(gains, strength, delays, uncertain, unc, reading, functional, constant, uncertainty, start,
+                      solver="clarabel"):
     """The strengths for diagonal (per-joint) gains (docs/theory.md §3.1): ``global`` with full decision
     matrices; ``global-scalar`` as the worst of the per-joint scalar analyses (labelled); ``frozen`` is
     not available (the linearisation at an equilibrium does not decouple along the eigenvectors of M(q0)
@@ -521,13 +545,13 @@ def _certify_diagonal(gains, strength, delays, uncertain, unc, reading, function
                                  time.perf_counter() - start, sum(r.n_lmis for r in parts), [],
                                  f"per-joint scalar analysis with each joint's gains (worst: {worst.detail})")
     prob = diagonal_global_problem(gains, delays, uncertain, unc, functional, constant)
-    res = solve_lk(prob)
+    res = solve_lk(prob, solver=solver)
     detail = res.detail if res.verdict != CERTIFIED else (
         f"{res.n_lmis} vertex LMIs, max eig/norm {res.max_rel_eig:.2e}, cond P {res.cond_P:.2e}")
     detail += (f"; diagonal gains: full reflection-invariant decision matrices, independent theta_l, theta_r "
                f"on a {N_POLY_DIAGONAL}-gon")
     out = CertificateResult("global", res.verdict, uncertain, delays, res.margin, time.perf_counter() - start,
-                            res.n_lmis, [], detail)
+                            res.n_lmis, [], detail, solver=res.solver, solvers=res.cross or {})
     if res.certified and uncertain:
         out.sublevel = velocity_sublevel(res, gains, unc, 2)
     return out

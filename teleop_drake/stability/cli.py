@@ -25,6 +25,7 @@ from teleop_drake.errors import ConfigError
 
 METHODS = ("theorem1", "certificate", "spectrum", "all")
 STRENGTH_CHOICES = ("frozen", "global", "global-scalar", "all")
+SOLVER_CHOICES = ("clarabel", "cvxopt", "both")
 
 
 @dc.dataclass
@@ -315,7 +316,8 @@ def cmd_check(args) -> int:
         doc["certificate"] = {}
         for s in strengths:
             r = certify(gains, s, delays, uncertain, unc=unc, functional=fn, constant=args.constant_delay,
-                        max_depth=args.max_depth, uncertainty=args.uncertainty, gravity=_gravity(args))
+                        max_depth=args.max_depth, uncertainty=args.uncertainty, gravity=_gravity(args),
+                        solver=args.solver)
             doc["certificate"][s] = r.as_dict()
             lines.append(r.summary())
             lines += [f"    assumption: {a}" for a in r.assumptions]
@@ -371,7 +373,7 @@ def cmd_margin(args) -> int:
             d, res, solves = max_certified_h(inp.gains, s, inp.delays, inp.uncertain, rel_tol=args.rel_tol,
                                              unc=inp.unc, functional=fn, constant=args.constant_delay,
                                              max_depth=args.max_depth, uncertainty=args.uncertainty,
-                                             gravity=_gravity(args))
+                                             gravity=_gravity(args), solver=args.solver)
             capped = h_is_capped(d, inp.delays)
             doc["certified"][s] = {"h_l": d.h_l if d else 0.0, "h_r": d.h_r if d else 0.0, "solves": solves,
                                    "margin": res.margin if res else None, "search_cap_reached": capped,
@@ -506,6 +508,9 @@ def register(subparsers) -> None:
     check = sub.add_parser("check", help="judge one gain set (exit 0 certified, 1 not, 2 bad input/inconclusive)")
     _common(check)
     check.add_argument("--method", choices=METHODS, default="all")
+    check.add_argument("--solver", choices=SOLVER_CHOICES, default="both",
+                       help="interior-point code: clarabel, cvxopt or both (default: both, each answer re-verified "
+                            "in double precision; the verdict names the solver whose margin it reports)")
     check.add_argument("--vertices", action="store_true", help="print the 16-vertex set of Remark 2")
     check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
                        help="certificate strength (default: frozen and global)")
@@ -514,6 +519,8 @@ def register(subparsers) -> None:
     margin = sub.add_parser("margin", help="largest certified h at mu, and the spectral delay margin")
     _common(margin)
     margin.add_argument("--method", choices=("certificate", "spectrum", "all"), default="all")
+    margin.add_argument("--solver", choices=SOLVER_CHOICES, default="clarabel",
+                        help="interior-point code for the bisection (default clarabel; both = cross-check each step)")
     margin.add_argument("--strength", choices=STRENGTH_CHOICES, default="frozen")
     margin.add_argument("--rel-tol", type=float, default=0.02, help="bisection relative tolerance")
     margin.add_argument("--tau-max", type=float, default=4.0, help="round-trip delay scan limit (s)")

@@ -209,6 +209,8 @@ class LKResult:
     scale: np.ndarray | None = None
     values: dict | None = None
     block: int = 1  # the problem's Kronecker block (1: full decision matrices)
+    solver: str = "clarabel"  # the interior-point code whose answer this is (docs/theory.md §2.4)
+    cross: dict | None = None  # both solvers' figures when cross-checked (:func:`.solvers.cross_check`)
 
     @property
     def certified(self) -> bool:
@@ -220,7 +222,8 @@ class LKResult:
         return {"verdict": self.verdict, "margin": self.margin, "max_rel_eig": self.max_rel_eig,
                 "cond_P": self.cond_P, "status": self.status, "scaling": self.scaling,
                 "seconds": self.seconds, "n_lmis": self.n_lmis, "lmi_size": self.size,
-                "functional": self.functional, "detail": self.detail}
+                "functional": self.functional, "detail": self.detail, "solver": self.solver,
+                "solvers": self.cross}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -513,9 +516,10 @@ def _term_columns(term, var, b, dim):
     return term.coef * (cols[:, rows, cidx] * w).T
 
 
-def _solve_direct(comp: _Compiled, solver_opts):
-    """The margin problem assembled directly for Clarabel: s = b - A x in the product cone."""
-    import clarabel
+def assemble_margin(comp: _Compiled):
+    """The margin problem of docs/theory.md §2.4 as s = b - A x in a product of cones: returns
+    (A csc, b, cones, nvar, index of t), cones a list of ("nn", k) and ("psd", dim) (PSD blocks as
+    Clarabel's svec: upper triangle by columns, off-diagonals x sqrt 2); the objective is max t."""
     import scipy.sparse as sp
 
     off = 0
@@ -534,14 +538,14 @@ def _solve_direct(comp: _Compiled, solver_opts):
                 row[v.offset + j] = v.block  # trace of V (x) I_block
     blocks.append(sp.csr_matrix(row[None, :]))
     bvec.append(np.array([comp.trace_rhs]))
-    cones.append(clarabel.NonnegativeConeT(1))
+    cones.append(("nn", 1))
     for name, lo, hi in comp.bounds:  # lo <= x <= hi for scalar variables: x - lo >= 0, hi - x >= 0
         j = comp.variables[name].offset
         rows = np.zeros((2, nvar))
         rows[0, j], rows[1, j] = -1.0, 1.0
         blocks.append(sp.csr_matrix(rows))
         bvec.append(np.array([-lo, hi]))
-        cones.append(clarabel.NonnegativeConeT(2))
+        cones.append(("nn", 2))
 
     def assemble(terms, dim, psd_small):
         nsv = dim * (dim + 1) // 2
@@ -558,15 +562,23 @@ def _solve_direct(comp: _Compiled, solver_opts):
             A[:, it] = _svec(np.eye(dim))
         blocks.append(sp.csr_matrix(A))
         bvec.append(np.zeros(A.shape[0]))
-        cones.append(clarabel.PSDTriangleConeT(dim) if dim > 1 else clarabel.NonnegativeConeT(1))
+        cones.append(("psd", dim) if dim > 1 else ("nn", 1))
     for terms, dim in comp.lmis:
         A = assemble(terms, dim, False)
         A[:, it] = _svec(np.eye(dim))
         blocks.append(sp.csr_matrix(A))
         bvec.append(np.zeros(A.shape[0]))
-        cones.append(clarabel.PSDTriangleConeT(dim))
-    A = sp.vstack(blocks).tocsc()
-    b = np.concatenate(bvec)
+        cones.append(("psd", dim))
+    return sp.vstack(blocks).tocsc(), np.concatenate(bvec), cones, nvar, it
+
+
+def _solve_direct(comp: _Compiled, solver_opts):
+    """The margin problem (:func:`assemble_margin`) solved by Clarabel; returns (status, (t, values) or None)."""
+    import clarabel
+    import scipy.sparse as sp
+
+    A, b, cone_spec, nvar, it = assemble_margin(comp)
+    cones = [clarabel.NonnegativeConeT(k) if kind == "nn" else clarabel.PSDTriangleConeT(k) for kind, k in cone_spec]
     q = np.zeros(nvar)
     q[it] = -1.0
     settings = clarabel.DefaultSettings()
@@ -665,16 +677,22 @@ def compile_problem(problem: LKProblem, scale) -> _Compiled:
 
 
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
-             t_floor: float = 1e-9) -> LKResult:
-    """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small)."""
+             t_floor: float = 1e-9, solver: str = "clarabel") -> LKResult:
+    """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small).  ``solver``:
+    "clarabel" (default) or "cvxopt" (:mod:`.solvers`); "both" runs :func:`.solvers.cross_check`."""
     from ._blas import single_thread_blas
 
+    if solver == "both":
+        from .solvers import cross_check
+
+        with single_thread_blas():
+            return cross_check(problem, tol=tol)[0]
     with single_thread_blas():
-        return _solve_lk(problem, tol, solver_opts, t_floor)
+        return _solve_lk(problem, tol, solver_opts, t_floor, solver)
 
 
 def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
-              t_floor: float = 1e-9) -> LKResult:
+              t_floor: float = 1e-9, solver: str = "clarabel") -> LKResult:
     """Margin maximisation + double-precision re-verification over the problem's scalings
     (docs/theory.md §2.4).
 
@@ -682,16 +700,23 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
     ``no certificate found`` if the solver reports an optimal t* <= ``t_floor`` (zero within the
     solver's accuracy, under the trace normalisation); otherwise ``numerically inconclusive``
     (solver errors, or positive t* that fails re-verification).  A second pass without Clarabel's
-    equilibration follows the scalings (it helps on numerical errors).
+    equilibration follows the scalings (it helps on numerical errors).  ``solver="cvxopt"``: the same
+    problem by CVXOPT (:func:`.solvers.solve_cvxopt`), over the scalings; the result names its solver.
     """
+    from .solvers import SOLVERS, solve_cvxopt
+
+    if solver not in SOLVERS:
+        raise ConfigError("solver", f"must be one of {', '.join(SOLVERS)} or both, got {solver!r}")
     start = time.perf_counter()
-    opts = {"max_iter": 400}
+    opts = {"max_iter": 400} if solver == "clarabel" else {}
     opts.update(solver_opts or {})
     statuses = []
     best_bad = None
     fname = problem.functional.name
     attempts = [(k, s, opts) for k, s in enumerate(problem.scalings)]
-    attempts += [(k, s, {**opts, "equilibrate_enable": False}) for k, s in enumerate(problem.scalings)]
+    if solver == "clarabel":
+        attempts += [(k, s, {**opts, "equilibrate_enable": False}) for k, s in enumerate(problem.scalings)]
+    backend = _solve_direct if solver == "clarabel" else solve_cvxopt
     size = 0
     n_lmis = 0
     for k, scale, run_opts in attempts:
@@ -699,7 +724,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
         size = comp.lmis[0][1]
         n_lmis = len(comp.lmis)
         try:
-            status, sol = _solve_direct(comp, run_opts)
+            status, sol = backend(comp, run_opts)
         except Exception as exc:  # solver failure: a verdict, never a traceback
             statuses.append(f"scaling {k}: solver error {type(exc).__name__}: {str(exc)[:120]}")
             continue
@@ -711,7 +736,7 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
             return LKResult(NOT_FOUND, margin=t_star, status="; ".join(statuses), scaling=k,
                             seconds=time.perf_counter() - start, n_lmis=n_lmis,
                             detail=f"optimal margin t* = {t_star:.3g} <= {t_floor:g} (solver accuracy)",
-                            functional=fname, size=size)
+                            functional=fname, size=size, solver=solver)
         if t_star > 0:
             ok, worst, cond = verify(comp, values, tol=tol)
             if ok:
@@ -721,10 +746,10 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
                                 detail="re-verified in double precision", P=values["P"],
                                 functional=fname, size=size, values=values,
                                 scale=None if scale is None else np.asarray(scale, dtype=float),
-                                block=problem.block)
+                                block=problem.block, solver=solver)
             best_bad = (t_star, worst, cond)
     res = LKResult(INCONCLUSIVE, status="; ".join(statuses), seconds=time.perf_counter() - start,
-                   n_lmis=len(problem.vertices), functional=fname, size=size)
+                   n_lmis=len(problem.vertices), functional=fname, size=size, solver=solver)
     if best_bad is not None:
         res.margin, res.max_rel_eig, res.cond_P = best_bad
         res.detail = "solver margin > 0 but the double-precision re-verification failed"
