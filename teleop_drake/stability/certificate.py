@@ -667,6 +667,15 @@ def velocity_sublevel(res, gains: LoopGains, unc, n: int, q_r0=(0.1, 0.1), q_l0=
             "max_equal_offset_rad": r_offset, "max_constant_force_norm_Nm": r_force}
 
 
+_MODEL_WORDS = {
+    "global": "nonlinear arm through the exact reduced model (docs/theory.md §1: eqs. (32)–(33) in d, s, p, eta, "
+              "no linearisation), inverse inertias arbitrarily time-varying in their range; with uncertain masses "
+              "regional in the state (the sublevel set below), without them global",
+    "global-scalar": "nonlinear arm through the exact reduced model (docs/theory.md §1), per joint",
+    "frozen": "linearisation at an equilibrium (eqs. (38)–(39) with the inertia frozen per cell)",
+}
+
+
 def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = "relative",
                             uncertainty: str = "norm-bounded", sublevel: dict | None = None,
                             gravity: bool = False) -> list:
@@ -677,10 +686,10 @@ def certificate_assumptions(strength: str, uncertain: bool, unc, reading: str = 
         tol = enc.get("rel_tol", float("nan"))
         how = (f"{unc.source}, docs/theory.md §5.5; over the joint box, within {tol:g} relative of the sampled "
                "extremes" + ("" if enc.get("converged", True) else " NOT reached: cell cap hit, the bound is looser"))
-        out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
+        out = [f"{_MODEL_WORDS[strength]}; inertia range from the plant's mass matrix: eig M(q)^-1 "
                f"in [{th[0]:.5g}, {th[1]:.5g}] ({how})"]
     else:
-        out = [f"linearised loop about rest (eqs. (38)–(39)); inertia range from the plant's mass matrix: eig M(q)^-1 "
+        out = [f"{_MODEL_WORDS[strength]}; inertia range from the plant's mass matrix: eig M(q)^-1 "
                f"in [{th[0]:.5g}, {th[1]:.5g}] over {unc.n_configurations} configurations ({unc.source}); "
                + ("exact for the built-in 2-link arm (M depends on cos q2 only, the grid holds q2 = 0 and pi)"
                   if unc.n == 2 and "built-in" in unc.source else "sampled on a grid, not an enclosure")]

@@ -40,6 +40,7 @@ class Inputs:
     unc: object
     n: int
     config_file: str = ""
+    config: object = None  # the TeleopConfig of --config / --scenario, if any
 
 
 def _number_list(values, option):
@@ -129,7 +130,15 @@ def resolve_inputs(args, need_gains: bool = True) -> Inputs:
     from .uncertainty import DelayBounds, compute_uncertainty, default_uncertainty
 
     cfg = None
-    if getattr(args, "config", None):
+    if getattr(args, "config", None) and getattr(args, "scenario", None):
+        raise ConfigError("--scenario", "give --scenario NAME or --config FILE, not both")
+    if getattr(args, "scenario", None):
+        from teleop_drake.config import scenario_names
+
+        if args.scenario not in scenario_names():
+            raise ConfigError("--scenario", f"unknown scenario {args.scenario!r}; scenarios: {', '.join(scenario_names())}")
+        cfg = load_config(args.scenario)
+    elif getattr(args, "config", None):
         if not os.path.isfile(args.config):
             raise ConfigError("--config", f"no such file {args.config!r}")
         try:
@@ -182,7 +191,8 @@ def resolve_inputs(args, need_gains: bool = True) -> Inputs:
     else:
         unc = default_uncertainty()
     gains = LoopGains.from_preset(preset, unc.n) if preset is not None else None
-    return Inputs(preset, gains, uncertain, source, delays, unc, unc.n, getattr(args, "config", "") or "")
+    return Inputs(preset, gains, uncertain, source, delays, unc, unc.n,
+                  getattr(args, "config", "") or getattr(args, "scenario", "") or "", cfg)
 
 
 def _common(p):
@@ -328,7 +338,7 @@ def cmd_check(args) -> int:
 
         a = matrix_abscissa(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = {"T_l": delays.h_l, "T_r": delays.h_r, "abscissa": a,
-                           "assumptions": ["constant delays T = (h_l, h_r)", "linearised loop about rest",
+                           "assumptions": ["constant delays T = (h_l, h_r)", "loop linearised at an equilibrium (eqs. (38)–(39))",
                                            "2-joint loop, theta at the diagonal corners of its range and the arm's "
                                            "M(q)^-1 at q2 = 0, pi/2, pi (docs/theory.md §3.1)"]}
         lines.append(f"spectrum at constant T = ({delays.h_l:g}, {delays.h_r:g}): abscissa {a:.5g} 1/s "
@@ -337,13 +347,23 @@ def cmd_check(args) -> int:
     elif "spectrum" in methods:
         r = vertex_spectra(gains, delays.h_l, delays.h_r, uncertain, unc=unc)
         doc["spectrum"] = r.as_dict()
-        doc["spectrum"]["assumptions"] = ["constant delays T = (h_l, h_r)", "linearised loop about rest",
+        doc["spectrum"]["assumptions"] = ["constant delays T = (h_l, h_r)", "loop linearised at an equilibrium (eqs. (38)–(39))",
                                           "per-joint scalar inverse inertia at the vertices of its range"]
         root = r.per_vertex[0][1].roots[0]
         lines.append(f"spectrum at constant T = ({delays.h_l:g}, {delays.h_r:g}): abscissa {r.abscissa:.5g} 1/s "
                      f"(rightmost non-structural root {root:.5g} at vertex theta = ({r.worst_vertex.theta_l:.4g}, "
                      f"{r.worst_vertex.theta_r:.4g})); structural zero root one per joint: {r.structural_ok}")
         ok = ok and r.abscissa < 0
+    if inp.config is not None and args.scenario_check:
+        from .scenario import check_scenario
+
+        if not gains.is_scalar:
+            raise ConfigError("gains", "the scenario certificate (docs/theory.md §8) takes scalar gains")
+        v = check_scenario(inp.config, gains, uncertain, delays, gravity=_gravity(args) is None)
+        doc["scenario"] = v.as_dict()
+        lines += [f"    scenario assumption: {a}" for a in v.assumptions]
+        lines += [f"    scenario not covered: {r}" for r in v.reasons]
+        lines.append(v.line())
     doc["ok"] = ok
     code = 0 if ok else (2 if inconclusive else 1)
     doc["exit_code"] = code
@@ -512,6 +532,10 @@ def register(subparsers) -> None:
                        help="interior-point code: clarabel, cvxopt or both (default: both, each answer re-verified "
                             "in double precision; the verdict names the solver whose margin it reports)")
     check.add_argument("--vertices", action="store_true", help="print the 16-vertex set of Remark 2")
+    check.add_argument("--scenario", help="a shipped scenario by name: judge the run as configured (its start, tau0 "
+                                          "tables, S, D, mass box and delays; docs/theory.md §8)")
+    check.add_argument("--no-scenario-check", dest="scenario_check", action="store_false",
+                       help="with --scenario/--config: skip the scenario block (the run-level certificate)")
     check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
                        help="certificate strength (default: frozen and global)")
     check.set_defaults(func=cmd_check)

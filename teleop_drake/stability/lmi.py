@@ -164,9 +164,14 @@ class LKProblem:
     constant: bool = False
     joint_pattern: int = 0
     small: "LKProblem | None" = None
+    alpha: float = 0.0  # decay rate of the exponentially weighted Jensen functional (docs/theory.md §8)
 
     def __post_init__(self):
         self.functional = parse_functional(self.functional)
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ConfigError("alpha", f"must be a finite number >= 0, got {self.alpha!r}")
+        if self.alpha > 0 and self.functional.kind != "jensen":
+            raise ConfigError("alpha", "the exponentially weighted functional is implemented for jensen only")
         if self.joint_pattern > 1 and self.block != 1:
             raise ConfigError("joint_pattern", "the reflection-invariant structure needs block = 1")
         for k, hk in enumerate(self.h):
@@ -311,15 +316,19 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
     if fn.kind == "jensen":
         var("P", nz0 // b)
         lmis = []
+        al = problem.alpha  # V' + 2 alpha V <= ...: exponential weights e^{2 alpha (s - t)} (docs/theory.md §8)
         for v in vertices:
             terms = [_Term("P", E, v.F, 1.0, True)]
+            if al > 0:
+                terms.append(_Term("P", E, E, 2 * al))
             for k, (c, hk) in enumerate(zip(v.channels, h)):
                 my = c.s_sig.shape[0] // b
                 if f"S{k}" not in variables:
                     var(f"S{k}", my)
                     var(f"R{k}", c.r_sig.shape[0] // b)
-                terms += [_Term(f"S{k}", c.s_sig, c.s_sig), _Term(f"S{k}", c.s_del, c.s_del, -(1 - c.tdot)),
-                          _Term(f"R{k}", c.r_sig, c.r_sig, hk), _Term(f"R{k}", c.r_int, c.r_int, -1 / hk)]
+                w = math.exp(-2 * al * hk)
+                terms += [_Term(f"S{k}", c.s_sig, c.s_sig), _Term(f"S{k}", c.s_del, c.s_del, -(1 - c.tdot) * w),
+                          _Term(f"R{k}", c.r_sig, c.r_sig, hk), _Term(f"R{k}", c.r_int, c.r_int, -w / hk)]
             terms += _multiplier_terms(v, variables, b, nxi0)
             lmis.append((terms, nxi0))
         psd = [([_Term(n, np.eye(variables[n].m1), np.eye(variables[n].m1))], variables[n].m1, n == "P")

@@ -1,0 +1,261 @@
+"""The certificate for a run as configured: its start, its tau0 tables and S, D, its mass box, its delays
+(docs/theory.md §8).
+
+:func:`check_scenario` searches the speed bound v_max (on which delta_C rests) and, for each, solves the
+dissipation certificate of :mod:`.dissipativity` with the level needed by the run minimised; the
+run is *covered* when the whole-run level L is below the level c*(v_max) on which that v_max is proved.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import itertools
+import math
+import time
+
+import numpy as np
+
+from teleop_drake.errors import ConfigError
+
+from .dissipativity import Forces, amplitude, dissipation_problem, rate_energy, solve_level
+from .model import LoopGains
+from .uncertainty import DelayBounds
+
+V_MAX_GRID = (1.5, 3.0, 6.0)
+
+
+def _scalar(matrix, field: str) -> float:
+    m = np.asarray(matrix, dtype=float)
+    if not np.allclose(m, m[0, 0] * np.eye(m.shape[0])):
+        raise ConfigError(field, "the scenario certificate takes a scalar-times-identity spring/damper")
+    return float(m[0, 0])
+
+
+def forces_of(cfg, n: int) -> Forces:
+    """The :class:`.dissipativity.Forces` of a TeleopConfig (eqs. (13)-(14); ``active`` flips S, D)."""
+    from teleop_drake.gains import as_matrix
+
+    out = {}
+    for side, key in (("human", "l"), ("environment", "r")):
+        fc = getattr(cfg, side)
+        sign = -1.0 if fc.active else 1.0
+        out[f"S_{key}"] = sign * _scalar(as_matrix(fc.stiffness, n, f"{side}.stiffness"), f"{side}.stiffness")
+        out[f"D_{key}"] = sign * _scalar(as_matrix(fc.damping, n, f"{side}.damping"), f"{side}.damping")
+    return Forces(tuple(cfg.human.times), tuple(map(tuple, cfg.human.values)), tuple(cfg.environment.times),
+                  tuple(map(tuple, cfg.environment.values)), **out)
+
+
+def not_covered_parts(cfg) -> list:
+    """Parts of the configuration outside the certificate's model (listed as reasons, never ignored)."""
+    out = []
+    if cfg.payload.enabled:
+        out.append("payload: a point mass switched on at t_on (a step in tau_e through the tip Jacobian)")
+    if cfg.environment.contact.enabled:
+        out.append("environment.contact: Drake point contact with a table (not a spring-damper of eq. (14))")
+    if cfg.controller != "ida-pbc":
+        out.append(f"controller {cfg.controller}: the certificate covers IDA-PBC (eqs. (27)-(28)) only")
+    return out
+
+
+def start_states(cfg, gains: LoopGains, forces: Forces, form: str, uncertain: bool, scale: float = 1.0) -> list:
+    """Reduced start states zeta0 = [d, s~_l, s~_r, p_l, p_r, eta_l = 0, eta_r = 0] (blocks of n) of the run,
+    one per corner of the two arms' mass boxes (V(0) is convex in the masses, which enter M(q0) and
+    dg(q0) linearly, so its maximum over the box is at a corner).  The delay history is the held start
+    (the delay block holds the initial value), so eta = 0 and the integral terms vanish; z(0) = 0.
+    ``scale`` multiplies the tau0 tables (rate form: s~ carries tau0(0))."""
+    from teleop_drake.arm import make_arm_plant, nominal_masses
+    from teleop_drake.forces import profile_values
+    from teleop_drake.nominal import NominalModel
+
+    plant = make_arm_plant(cfg.arm)
+    n = plant.num_velocities()
+    m0 = nominal_masses(plant)
+    eps = cfg.arm.mass_uncertainty if uncertain else 0.0
+    nominal = NominalModel(plant)
+    q_l, q_r = np.asarray(cfg.initial.q_l, float), np.asarray(cfg.initial.q_r, float)
+    v_l, v_r = np.asarray(cfg.initial.v_l, float), np.asarray(cfg.initial.v_r, float)
+    f21, f24 = gains.local[0], gains.local[3]
+    f55 = gains.remote[0]
+    corners = [m0 * (1 + eps * np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=len(m0))] if eps else [m0]
+    side = {}
+    for key, q, v in (("l", q_l, v_l), ("r", q_r, v_r)):
+        side[key] = []
+        for m in corners:
+            model = NominalModel(plant, masses=m)
+            dg = model.gravity(q) - nominal.gravity(q)
+            side[key].append((dg, model.mass_matrix(q) @ v))
+    th0 = scale * profile_values(forces.h_times, forces.h_values, 0.0)
+    te0 = scale * profile_values(forces.e_times, forces.e_values, 0.0)
+    del f24  # z(0) = 0
+    out = []
+    for (dg_l, p_l), (dg_r, p_r) in itertools.product(side["l"], side["r"]):
+        s_l = f21 * q_l - dg_l - forces.S_l * q_l
+        s_r = f55 * q_r - dg_r - forces.S_r * q_r
+        if form == "rate":
+            s_l = s_l + th0
+            s_r = s_r - te0
+        z = np.concatenate([q_l - q_r, s_l, s_r, p_l, p_r, np.zeros(n), np.zeros(n)])
+        out.append(z)
+    return out
+
+
+@dc.dataclass
+class ScenarioVerdict:
+    """The ``scenario`` block of ``stability check --scenario`` (docs/theory.md §8)."""
+
+    covered: bool
+    start_level: float
+    certified_level: float
+    v_max: float
+    force_bound: float
+    force_amplitude: float
+    error_bound: float
+    speed_bound: float
+    run_level: float
+    gamma: tuple
+    energy: tuple
+    form: str
+    assumptions: list
+    reasons: list
+    candidates: list = dc.field(default_factory=list)
+    seconds: float = 0.0
+
+    def as_dict(self) -> dict:
+        """JSON-ready form (the fields the issue names first)."""
+        return {"covered": self.covered, "start_level": self.start_level, "certified_level": self.certified_level,
+                "v_max": self.v_max, "force_bound": self.force_bound, "error_bound": self.error_bound,
+                "speed_bound": self.speed_bound, "assumptions": list(self.assumptions),
+                "force_amplitude": self.force_amplitude, "run_level": self.run_level, "form": self.form,
+                "gamma": list(self.gamma), "rate_energy": list(self.energy), "not_covered": list(self.reasons),
+                "v_max_candidates": self.candidates, "seconds": self.seconds}
+
+    def line(self) -> str:
+        """The closing line of the human output."""
+        word = "COVERED" if self.covered else "NOT covered"
+        return (f"scenario: {word} - start level {self.start_level:.3g}, run level {self.run_level:.3g} vs certified "
+                f"level {self.certified_level:.3g} at v_max = {self.v_max:g} rad/s; force bound {self.force_bound:.3g} "
+                f"N m (scenario {self.force_amplitude:.3g}); |q_l - q_r| <= {self.error_bound:.3g} rad, "
+                f"|q_dot| <= {self.speed_bound:.3g} rad/s" + ("" if self.covered else " (bounds not proved: outside)"))
+
+
+def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: float, speed_limited: bool = True):
+    """Figures of one verified rate-form certificate (module docstring of :mod:`.dissipativity`);
+    ``speed_limited`` False (nominal masses: no delta_C): c* is infinite."""
+    kap_p = max(level.kappa("p_l"), level.kappa("p_r"))
+    kap_d = level.kappa("d")
+    c_star = v_max ** 2 / (theta_max ** 2 * kap_p) if speed_limited else math.inf
+    gE = level.gamma_h * energy[0] + level.gamma_e * energy[1]
+
+    def run_level(k):
+        return max(level.level(z) for z in starts_of(k)) + k * k * gE
+
+    v0 = max(level.level(z) for z in starts_of(1.0))
+    L = run_level(1.0)
+    # largest scale k of the tau0 profile still covered: run_level is increasing in k for k >= 0 when
+    # tau0(0) = 0; in general bisect on [0, 1e6]
+    lo, hi = 0.0, 1.0
+    if run_level(0.0) >= c_star:
+        k_max = 0.0
+    else:
+        while run_level(hi) < c_star and hi < 1e6:  # stops at 1e6 when c* is infinite
+            lo, hi = hi, hi * 2
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if run_level(mid) < c_star else (lo, mid)
+        k_max = lo
+    covered = L < c_star
+    Lb = L
+    return {"covered": covered, "start_level": v0, "certified_level": c_star, "run_level": L,
+            "error_bound": math.sqrt(Lb * kap_d), "speed_bound": theta_max * math.sqrt(Lb * kap_p),
+            "force_bound": k_max * amp, "gamma": (level.gamma_h, level.gamma_e)}
+
+
+def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
+                   v_grid=V_MAX_GRID, gravity: bool = True, log=None) -> ScenarioVerdict:
+    """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
+    ``v_grid``: the enclosure at that speed (delta_C), a margin solve for a feasible interior point, then
+    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; the v_max
+    with the largest ratio c*/L is reported."""
+    from .certificate import polygon_size
+    from .lmi import solve_lk
+    from .uncertainty import compute_uncertainty
+
+    start = time.perf_counter()
+    if not gains.is_scalar:
+        raise ConfigError("gains", "the scenario certificate takes scalar-times-identity gains")
+    delays = delays or DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu,
+                                   cfg.backward_delay.mu)
+    reasons = not_covered_parts(cfg)
+    unc0 = compute_uncertainty(cfg.arm)
+    n = unc0.n
+    forces = forces_of(cfg, n)
+    energy = (rate_energy(forces.h_times, forces.h_values), rate_energy(forces.e_times, forces.e_values))
+    amp = max(amplitude(forces.h_values), amplitude(forces.e_values))
+    base = start_states(cfg, gains, forces, "rate", uncertain, scale=0.0)
+    ones = start_states(cfg, gains, forces, "rate", uncertain, scale=1.0)
+
+    def starts_of(k):
+        return [b + k * (o - b) for b, o in zip(base, ones)]
+
+    grid = tuple(v_grid) if uncertain else (v_grid[0],)
+    best, cands = None, []
+    for v in grid:
+        unc = compute_uncertainty(cfg.arm, v_max=v)
+        theta_max = unc.theta_range(uncertain)[1]
+        prob = dissipation_problem(gains, delays, unc, forces, "rate", 0.0, uncertain, gravity)
+        res = solve_lk(prob)
+        if not res.certified:
+            cands.append({"v_max": v, "verdict": res.verdict})
+            if log:
+                log(f"v_max = {v:g}: margin problem {res.verdict}")
+            continue
+        d = res.scale if res.scale is not None else np.ones(len(res.P))
+        Pi = np.linalg.inv(0.5 * (res.P + res.P.T))
+        from .model import IDX
+
+        k = max(d[IDX[p]] ** 2 * Pi[IDX[p], IDX[p]] for p in ("p_l", "p_r"))
+        t_min = 0.1 * k * res.margin
+        level = solve_level(prob, starts_of(1.0), energy, t_min, scale_index=max(res.scaling, 0))
+        if not level.ok:
+            cands.append({"v_max": v, "verdict": level.detail})
+            if log:
+                log(f"v_max = {v:g}: level problem {level.detail}")
+            continue
+        fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+        fig["v_max"] = v
+        cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
+                                             "error_bound", "speed_bound", "force_bound")})
+        if log:
+            log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g}")
+        if best is None or fig["certified_level"] / fig["run_level"] > best["certified_level"] / best["run_level"]:
+            best = fig
+    th = unc0.theta_range(uncertain)
+    assumptions = scenario_assumptions(uncertain, delays, unc0, gravity, th, polygon_size(*th))
+    if best is None:
+        return ScenarioVerdict(False, math.nan, math.nan, math.nan, 0.0, amp, math.inf, math.inf, math.nan,
+                               (math.nan, math.nan), energy, "rate", assumptions, reasons + ["no certificate found"],
+                               cands, time.perf_counter() - start)
+    covered = best["covered"] and not reasons
+    return ScenarioVerdict(covered, best["start_level"], best["certified_level"], best["v_max"], best["force_bound"],
+                           amp, best["error_bound"], best["speed_bound"], best["run_level"], best["gamma"], energy,
+                           "rate", assumptions, reasons, cands, time.perf_counter() - start)
+
+
+def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
+    """What the scenario verdict rests on, as sentences (docs/theory.md §8)."""
+    out = [f"delays: 0 <= T_l(t) <= {delays.h_l:g} s, 0 <= T_r(t) <= {delays.h_r:g} s, |T_l'| <= {delays.mu_l:g}, "
+           f"|T_r'| <= {delays.mu_r:g}, the history before t = 0 held at the start",
+           f"nonlinear arm, exact reduced model (docs/theory.md §1, §8); inverse inertia eig M(q)^-1 in "
+           f"[{th[0]:.5g}, {th[1]:.5g}] ({unc.source}), arbitrarily time-varying, non-commuting 2x2 pair on a "
+           f"{npoly}-gon (n = {unc.n}: two-subspace reduction)",
+           "tau0 continuous and piecewise linear (the configured table); springs S and dampers D scalar times I",
+           "whole-run level L = max V(0) over the mass-box corners + gamma_h int|tau_h0'|^2 + gamma_e int|tau_e0'|^2"]
+    if uncertain:
+        out.append(f"true masses within +-{100 * unc.mass_fraction:.3g} % (each body's mass and rotational inertia "
+                   "together), mass and Coriolis mismatch as norm-bounded inputs; delta_C valid for |q_dot_k| <= "
+                   "v_max, proved on {V <= c*} (never assumed)")
+        out.append("gravity mismatch covered as a norm-bounded input (docs/theory.md §5.4)" if gravity else
+                   "NOT covered: the gravity mismatch")
+    else:
+        out.append("true masses equal the nominal ones (no speed bound needed: c* is infinite)")
+    return out
