@@ -44,6 +44,7 @@ class SimResult:
     metrics: dict
     true_masses: dict
     stats: dict
+    extra: dict = dc.field(default_factory=dict)  # further logged arrays, e.g. a session's q_target
 
     def arrays(self) -> dict:
         """The trajectory arrays by their ``trajectory.npz`` key."""
@@ -256,7 +257,9 @@ def save_run(result: SimResult, out_dir: str) -> dict:
              "metrics": os.path.join(out_dir, "metrics.json"),
              "config": os.path.join(out_dir, "config.yaml")}
     outputs.write_text(paths["config"], dump_config(result.config))
-    outputs.write_npz(paths["trajectory"], result.arrays())
+    from .kinematics import record_arrays  # + tip_l, tip_r and (with a hand target) q_target
+
+    outputs.write_npz(paths["trajectory"], {**result.arrays(), **record_arrays(result)})
     outputs.write_json(paths["metrics"], {**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
                                           "scenario": result.config.name, "controller": result.config.controller,
                                           "gains": _gains_label(result.config)})

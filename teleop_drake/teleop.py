@@ -1,17 +1,20 @@
 """A live teleoperation session: a person drives the local arm from the browser, paced to real time.
 
-The operator moves a target q* — Meshcat joint sliders (:class:`pydrake.multibody.meshcat.JointSliders`),
-their keyboard keys, or the browser gamepad's sticks — and the local arm is pulled towards it by the
-operator's hand, a spring-damper whose torque is τ_h (eq. (13)'s form, :func:`teleop_drake.forces.hand_force`).
+The operator moves a target q* — joint sliders, or in tip mode a target for the local arm's tip solved
+to joint targets by Drake's inverse kinematics; sliders, held keys or the browser gamepad's sticks
+(:mod:`teleop_drake.operator_input`) — and the local arm is pulled towards it by the operator's hand,
+a spring-damper whose torque is τ_h (eq. (13)'s form, :func:`teleop_drake.forces.hand_force`).
 The remote arm follows through the delay blocks (eqs. (9)–(10)) with the configured controller
 (eqs. (27)–(28) or the P+d law) and meets the scenario's environment (by default the table of
 scenario ``wall``, a Drake contact).  ``operator_file`` replays a recorded target trace instead
-(CSV: a header row, then time and one joint target per joint).
+(CSV: a header row, then time and one joint target per joint; or the header ``time,x,z`` and tip
+targets in metres, solved to joint targets as in tip mode).
 
 The session ends at its duration, on the browser's "Stop and save" button, when the browser tab
 closes, when the state diverges, or on Ctrl-C; whatever ends it, what was logged is saved
-(``trajectory.npz``, ``metrics.json``, ``config.yaml`` as :func:`teleop_drake.simulate.save_run`),
-with the session's timing in ``metrics.json["session"]``.
+(``trajectory.npz`` with the operator's target ``q_target`` and both tips ``tip_l``, ``tip_r``;
+``metrics.json`` with ``status`` and the session's timing and end in ``metrics.json["session"]``;
+``config.yaml``; and with a Meshcat view the session's ``replay.html``).
 """
 
 import csv
@@ -20,23 +23,24 @@ import math
 import time
 
 import numpy as np
-from pydrake.multibody.meshcat import JointSliders
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
-from pydrake.systems.primitives import TrajectorySource
+from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
 from .config import TeleopConfig
 from .errors import ConfigError
+from .kinematics import TipSolver
 from .metrics import diverged_reason, tracking_metrics
+from .operator_input import OperatorPanel, OperatorTarget
 from .simulate import Interrupt, SimResult, configure_integrator, choose_integrator
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 PERIOD = 0.01            # s: the session's clock tick (on-time statistics)
 CHUNK = 0.05             # s of simulated time between checks of the buttons and the connection
 DEFAULT_HAND = (2.0, 0.1)  # S_l (N·m/rad), D_l (N·m·s/rad) when the scenario's human has no spring
-INCREMENT_KEYS = ("KeyQ", "KeyW", "KeyE", "KeyR", "KeyT", "KeyY")
-DECREMENT_KEYS = ("KeyA", "KeyS", "KeyD", "KeyF", "KeyG", "KeyH")
+TIP_COLUMNS = ("time", "x", "z")   # header of a tip trace (planar arms: the vertical x-z plane)
+TIP_SAMPLE = 0.02                  # s: a moving tip trace is solved to joint targets at this spacing
 STOP_BUTTON = "Stop and save"
 SAVE_BUTTON = "Save now"
 
@@ -49,12 +53,19 @@ def joint_range(plant, q_bound: float = math.pi) -> tuple:
     return lower, upper
 
 
+def is_tip_header(header) -> bool:
+    """Whether a trace's header row names tip columns (``time,x,z``) rather than joints."""
+    return [c.strip().lower() for c in header] == list(TIP_COLUMNS)
+
+
 def read_operator_file(path: str, n: int, lower, upper, option: str = "--operator") -> tuple:
-    """(times, targets (k, n)) of a recorded operator target q*(t) (the hand's target, eq. (13)'s form);
+    """(times, targets) of a recorded operator target (the hand's target, eq. (13)'s form);
     ConfigError naming the file's first bad row.
 
     Format: CSV with a header row, then rows ``time, q1*, ..., qn*`` (s, rad), times >= 0 and
-    strictly increasing, every target inside the joint range [lower, upper].
+    strictly increasing, every target inside the joint range [lower, upper]; targets (k, n).
+    With the header ``time,x,z``: rows ``time, x, z`` (s, m), the local tip's target in the arm's
+    vertical plane; targets (k, 2) (solved to joint targets by :func:`operator_trace`).
     """
     try:
         with open(path, newline="") as f:
@@ -65,11 +76,16 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
         raise ConfigError(option, f"{path}: needs a header row and at least one data row")
     header, data = rows[0], rows[1:]
     if all(_is_number(c) for c in header):
-        raise ConfigError(option, f"{path}: the first row must be a header (time, then one name per joint)")
+        raise ConfigError(option, f"{path}: the first row must be a header (time, then one name per joint, "
+                                  f"or time,x,z)")
+    tip = is_tip_header(header)
+    width = 2 if tip else n
+    what = "tip targets x, z" if tip else "joint targets"
     times, targets = [], []
     for k, row in enumerate(data, start=2):
-        if len(row) != n + 1:
-            raise ConfigError(option, f"{path} line {k}: needs {n + 1} fields (time and {n} joint targets), got {len(row)}")
+        if len(row) != width + 1:
+            raise ConfigError(option, f"{path} line {k}: needs {width + 1} fields (time and {width} {what}), "
+                                      f"got {len(row)}")
         try:
             values = [float(c) for c in row]
         except ValueError:
@@ -79,7 +95,7 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
         t, q = values[0], np.array(values[1:])
         if t < 0 or (times and t <= times[-1]):
             raise ConfigError(option, f"{path} line {k}: time {t:g} must be >= 0 and after the previous row's")
-        outside = [j for j in range(n) if not lower[j] <= q[j] <= upper[j]]
+        outside = [] if tip else [j for j in range(n) if not lower[j] <= q[j] <= upper[j]]
         if outside:
             j = outside[0]
             raise ConfigError(option, f"{path} line {k}: joint {j + 1} target {q[j]:g} rad is outside the "
@@ -87,6 +103,37 @@ def read_operator_file(path: str, n: int, lower, upper, option: str = "--operato
         times.append(t)
         targets.append(q)
     return np.array(times), np.array(targets)
+
+
+def operator_trace(path: str, arm, lower, upper, q0, option: str = "--operator") -> tuple:
+    """(times, joint targets (k, n), tip targets (k, 2) or None) of a trace file (:func:`read_operator_file`).
+
+    A tip trace is linearly interpolated at TIP_SAMPLE where it moves and each point is solved to joint
+    targets by Drake's inverse kinematics (:class:`teleop_drake.kinematics.TipSolver`, warm-started
+    along the trace from q0), so the tip target, not the joint target, moves in straight lines."""
+    n = len(lower)
+    times, values = read_operator_file(path, n, lower, upper, option)
+    if values.shape[1] != 2 or n == 2 and not _tip_file(path):
+        return times, values, None
+    dense_t, dense_p = [times[0]], [values[0]]
+    for k in range(1, len(times)):
+        moving = np.any(values[k] != values[k - 1])
+        steps = max(1, int(math.ceil((times[k] - times[k - 1]) / TIP_SAMPLE))) if moving else 1
+        for s in range(1, steps + 1):
+            a = s / steps
+            dense_t.append(times[k - 1] + a * (times[k] - times[k - 1]))
+            dense_p.append((1 - a) * values[k - 1] + a * values[k])
+    solver = TipSolver(arm, lower, upper, q0)
+    joints = np.array([solver.solve(p) for p in dense_p])
+    return np.array(dense_t), joints, np.array(dense_p)
+
+
+def _tip_file(path: str) -> bool:
+    with open(path, newline="") as f:
+        for row in csv.reader(f):
+            if row and any(c.strip() for c in row):
+                return is_tip_header(row)
+    return False
 
 
 def _is_number(text: str) -> bool:
@@ -120,10 +167,10 @@ class SessionClock(LeafSystem):
 
     def statistics(self) -> dict:
         """Achieved real-time ratio and the fraction of 10 ms periods reached no later than one
-        period after their real-time deadline (lag <= 10 ms)."""
+        period after their real-time deadline (lag <= 10 ms); None (never NaN) before two periods."""
         if len(self.samples) < 2:
-            return {"realtime_ratio": float("nan"), "periods": len(self.samples), "on_time_fraction": float("nan"),
-                    "max_lag_s": float("nan"), "median_lag_s": float("nan"), "p95_lag_s": float("nan")}
+            return {"realtime_ratio": None, "periods": len(self.samples), "on_time_fraction": None,
+                    "max_lag_s": None, "median_lag_s": None, "p95_lag_s": None}
         t, w = np.array(self.samples).T
         lag = (w - w[0]) - (t - t[0])
         return {"realtime_ratio": float((t[-1] - t[0]) / (w[-1] - w[0])), "periods": int(len(t) - 1),
@@ -139,7 +186,9 @@ class SessionOptions:
     ``integrator``: the scheme for the session; ``auto`` (default) picks by the loop's stiffness
     estimate (:func:`teleop_drake.simulate.choose_integrator`) even where the scenario names one,
     because for a live session short explicit runge_kutta3 steps pace more evenly than radau3's long
-    ones with Jacobian updates unless the loop is stiff; "" keeps the scenario's."""
+    ones with Jacobian updates unless the loop is stiff; "" keeps the scenario's.
+    ``target``: what the browser's controls move, ``joint`` (one slider per joint) or ``tip`` (the
+    local tip's x, z, solved by inverse kinematics); a trace file says its own (its header)."""
 
     duration: float = 120.0
     operator_file: str | None = None
@@ -147,6 +196,7 @@ class SessionOptions:
     connect_timeout: float = 30.0
     realtime_rate: float = 1.0
     integrator: str = "auto"
+    target: str = "joint"
 
 
 def prepare_config(config: TeleopConfig, duration: float) -> TeleopConfig:
@@ -185,20 +235,34 @@ class TeleopSession:
         q0 = np.asarray(config.initial.q_l, dtype=float)
         if np.any(q0 < self.lower) or np.any(q0 > self.upper):
             raise ConfigError("initial.q_l", f"{q0.tolist()} is outside the joint range")
-        self.sliders = None
+        self.panel = None
+        self.tip_trace = None
+        if options.target not in ("joint", "tip"):
+            raise ConfigError("--target", f"must be joint or tip, got {options.target!r}")
         if options.operator_file:
-            times, targets = read_operator_file(options.operator_file, n, self.lower, self.upper)
+            times, targets, self.tip_trace = operator_trace(options.operator_file, config.arm, self.lower,
+                                                            self.upper, q0)
             self.trace = (times, targets)
             source = builder.AddNamedSystem("operator_trace", TrajectorySource(target_trajectory(times, targets)))
         else:
             if meshcat is None:
                 raise ConfigError("--operator", "without a Meshcat view a session needs a recorded operator file")
             self.trace = None
-            source = builder.AddNamedSystem("operator_sliders", JointSliders(
-                meshcat, display, initial_value=q0, lower_limit=self.lower, upper_limit=self.upper, step=0.005,
-                decrement_keycodes=list(DECREMENT_KEYS[:n]), increment_keycodes=list(INCREMENT_KEYS[:n])))
-            self.sliders = source
+            solver = TipSolver(config.arm, self.lower, self.upper, q0) if options.target == "tip" else None
+            names = [display.get_joint(index).name() for index in display.GetJointIndices()
+                     if display.get_joint(index).num_positions() == 1]
+            self.panel = OperatorPanel(meshcat, options.target, names, self.lower, self.upper, q0, solver)
+            source = builder.AddNamedSystem("operator_target", OperatorTarget(q0))
+        self.source = source
         builder.Connect(source.get_output_port(), station.GetInputPort("operator_target"))
+        self.target_log = builder.AddNamedSystem("log_q_target", VectorLogSink(n, config.simulation.log_period))
+        builder.Connect(source.get_output_port(), self.target_log.get_input_port())
+        self.operator_view = None
+        if meshcat is not None:
+            from .operator_view import add_operator_view
+
+            self.operator_view = add_operator_view(builder, config, meshcat, systems.view, station,
+                                                   source.get_output_port())
         self.clock = builder.AddNamedSystem("session_clock", SessionClock())
         self.diagram = builder.Build()
         self.diagram.set_name("teleop_session")
@@ -215,7 +279,7 @@ class TeleopSession:
         self._diverged = ""
         self._plant_contexts = {s: p.GetMyContextFromRoot(self.context) for s, p in systems.plants.items()}
         self.simulator.set_monitor(self._monitor)
-        self.slider_names = self._slider_names()
+        self.slider_names = [a.slider for a in self.panel.axes] if self.panel else []
         if meshcat is not None:
             meshcat.AddButton(STOP_BUTTON, "Escape")
             meshcat.AddButton(SAVE_BUTTON)
@@ -224,13 +288,7 @@ class TeleopSession:
         self._wall_start = None
         self._saves = 0
         self._out = None
-
-    def _slider_names(self) -> list:
-        if self.sliders is None:
-            return []
-        display = self.systems.view.plants["local"]
-        return [display.get_joint(index).name() for index in display.GetJointIndices()
-                if display.get_joint(index).num_positions() == 1]
+        self._final = False
 
     def _monitor(self, root_context):
         sim = self.config.simulation
@@ -258,8 +316,10 @@ class TeleopSession:
         self._had_browser = True
 
     def start(self) -> None:
-        """Initialize the simulator (t = 0)."""
+        """Initialize the simulator (t = 0); with a view, start recording it for ``replay.html``."""
         if not self._started:
+            if self.systems.view is not None:
+                self.systems.view.start_recording()
             self.simulator.Initialize()
             self._wall_start = time.perf_counter()
             self._started = True
@@ -282,18 +342,10 @@ class TeleopSession:
                 return f"the browser tab closed at t = {self.context.get_time():.2f} s"
         return ""
 
-    def poll_gamepad(self, dt: float) -> None:
-        """Browser gamepad: left stick x/y and right stick y nudge the first joints' targets (1 rad/s at full tilt)."""
-        if self.sliders is None:
-            return
-        pad = self.meshcat.GetGamepad()
-        if pad.index is None or not pad.axes:
-            return
-        axes = [pad.axes[0], -pad.axes[1]] + ([-pad.axes[3]] if len(pad.axes) > 3 else [])
-        for name, axis, lo, hi in zip(self.slider_names, axes, self.lower, self.upper):
-            if abs(axis) > 0.1:
-                value = self.meshcat.GetSliderValue(name) + axis * dt
-                self.meshcat.SetSliderValue(name, float(np.clip(value, lo, hi)))
+    def poll_operator(self, dt: float) -> None:
+        """The browser's controls (:class:`teleop_drake.operator_input.OperatorPanel`) to the target q*."""
+        if self.panel is not None:
+            self.source.set(self.panel.poll(time.perf_counter(), dt))
 
     def advance_to(self, t: float) -> str:
         """Advance to simulated time t in CHUNK steps, handling the browser; returns the end reason ('' if none)."""
@@ -311,10 +363,10 @@ class TeleopSession:
             try:
                 self.simulator.AdvanceTo(target)
             except RuntimeError as exc:
-                self.end_reason = f"integrator failure at t = {self.context.get_time():.3f} s: {exc}"
+                self._diverged = f"integrator failure at t = {self.context.get_time():.3f} s: {exc}"
+                self.end_reason = f"diverged: {self._diverged}"
                 return self.end_reason
-            if self.meshcat is not None:
-                self.poll_gamepad(CHUNK)
+            self.poll_operator(CHUNK)
         reason = self.check()
         if reason:
             self.end_reason = reason
@@ -330,7 +382,11 @@ class TeleopSession:
         try:
             with self._interrupt:
                 self.start()  # draws the initial pose, so a browser that connects sees both arms at once
-                self.wait_for_browser()
+                try:
+                    self.wait_for_browser()
+                except ConfigError as exc:
+                    self.end_reason = f"no browser connected ({exc})"
+                    raise
                 self.simulator.ResetStatistics()  # real-time pacing counts from now, not from the wait
                 self.clock.samples.clear()
                 self._wall_start = time.perf_counter()
@@ -340,29 +396,86 @@ class TeleopSession:
         except KeyboardInterrupt:
             self.end_reason = f"interrupted at t = {self.context.get_time():.2f} s"
         finally:
+            self._final = True
             if out and self._started:
                 self.save(out)
         return self.end_reason
 
+    def status(self) -> str:
+        """``metrics.json["status"]``: complete (ended by its duration, the browser or divergence),
+        interrupted (Ctrl-C), no-browser (none connected in time: nothing was simulated), or
+        partial (saved while the session runs)."""
+        reason = self.end_reason
+        if reason.startswith("interrupted"):
+            return "interrupted"
+        if reason.startswith("no browser"):
+            return "no-browser"
+        return "complete" if reason and self._final else "partial"
+
     def result(self) -> SimResult:
-        """The logged session as a :class:`SimResult` (same arrays and metrics as a simulation)."""
+        """The logged session as a :class:`SimResult` (same arrays and metrics as a simulation), with the
+        operator's target q* (``extra["q_target"]``, at the logged times)."""
         data = logged_arrays(self.systems, self.context)
         metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], self._diverged)
         metrics.update(contact_metrics(self.systems, self.context))
+        status = self.status()
+        metrics["status"] = status
+        if status != "complete":
+            metrics["verdict"] = status
+            metrics["stop_reason"] = self.end_reason or "saved while running"
         wall = time.perf_counter() - self._wall_start if self._wall_start else 0.0
-        session = {"end_reason": self.end_reason or "running", "operator": self.options.operator_file or "browser",
+        session = {"end_reason": self.end_reason or "running (saved while the session runs)",
+                   "operator": self.options.operator_file or f"browser ({self.options.target} target)",
                    "hand_stiffness": list(self.config.human.stiffness), "hand_damping": list(self.config.human.damping),
-                   **self.clock.statistics()}
+                   "browser_connected": self._had_browser, **self.clock.statistics()}
+        if self.tip_trace is not None:
+            session["tip_tracking"] = self.tip_tracking(data)
         metrics["session"] = session
         metrics["wall_time"] = wall
         sim_time = self.context.get_time()
-        stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
+        stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else None,
                  "steps": self.simulator.get_integrator().get_num_steps_taken(), "integrator": self.scheme}
+        target = self.target_log.FindLog(self.context)
+        q_target = target.data().T
+        if len(target.sample_times()) != len(data["t"]):
+            q_target = np.column_stack([np.interp(data["t"], target.sample_times(), q_target[:, j])
+                                        if len(target.sample_times()) else np.full(len(data["t"]), self.source_value(j))
+                                        for j in range(self.systems.n)])
         return SimResult(config=self.config, metrics=metrics,
-                         true_masses={k: v.tolist() for k, v in self.systems.true_masses.items()}, stats=stats, **data)
+                         true_masses={k: v.tolist() for k, v in self.systems.true_masses.items()}, stats=stats,
+                         extra={"q_target": q_target}, **data)
+
+    def source_value(self, j: int) -> float:
+        """Joint j of the operator's target at the start (before anything was logged)."""
+        return float(self.config.initial.q_l[j])
+
+    def tip_tracking(self, data) -> dict:
+        """How the local tip followed a tip trace: RMS, largest and final distance (m) of the tip to the
+        trace's target, and the largest after the trace's last row (settled)."""
+        from .kinematics import tip_positions
+
+        t_trace, p_trace = self.trace[0], self.tip_trace
+        target = np.column_stack([np.interp(data["t"], t_trace, p_trace[:, 0]), np.zeros(len(data["t"])),
+                                  np.interp(data["t"], t_trace, p_trace[:, 1])])
+        tips = tip_positions(self.systems.plants["local"], self.config.arm.tip_frame, data["q_l"])
+        error = np.linalg.norm(tips - target, axis=1)
+        late = data["t"] >= t_trace[-1]
+        return {"rms_m": float(np.sqrt(np.mean(error ** 2))), "max_m": float(np.max(error)),
+                "final_m": float(error[-1]),
+                "settled_max_m": float(np.max(error[late])) if late.any() else None}
 
     def save(self, out: str) -> dict:
-        """Write trajectory.npz, metrics.json and config.yaml of what was logged so far."""
+        """Write trajectory.npz, metrics.json and config.yaml of what was logged so far; at the end of
+        the session (with a view) also the session's ``replay.html``."""
+        import os
+
         from .simulate import save_run
 
-        return save_run(self.result(), out)
+        paths = save_run(self.result(), out)
+        if self._final and self.systems.view is not None:
+            from .visualization import write_replay
+
+            self.systems.view.publish_recording()
+            paths["replay"] = os.path.join(out, "replay.html")
+            write_replay(self.meshcat, paths["replay"])
+        return paths

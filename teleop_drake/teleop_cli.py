@@ -39,9 +39,14 @@ def _teleop(args) -> int:
     config = prepare_config(config, duration)
     meshcat = start_meshcat(args.port)
     options = SessionOptions(duration=duration, operator_file=args.operator, headless=args.headless,
-                             connect_timeout=args.connect_timeout)
+                             connect_timeout=args.connect_timeout, target=args.target)
     session = TeleopSession(config, meshcat, options)
-    who = f"operator trace {args.operator}" if args.operator else "the browser's sliders (keys Q/A, W/S, ...)"
+    if args.operator:
+        who = f"operator {'tip' if session.tip_trace is not None else 'joint'} trace {args.operator}"
+    elif args.target == "tip":
+        who = "the browser's tip target (sliders tip x, tip z; arrow keys, held to move)"
+    else:
+        who = "the browser's joint sliders (keys Q/A, W/S, ..., held to move)"
     print(f"teleop {config.name}: {config.controller}, up to {duration:g} s, driven by {who}")
     print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
                                             f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
@@ -49,14 +54,20 @@ def _teleop(args) -> int:
     reason = session.run(args.out)
     result = session.result()
     s = result.metrics["session"]
-    print(f"session ended: {reason}")
-    print(f"  {result.stats['sim_time']:.1f} s simulated, real-time ratio {s['realtime_ratio']:.3f}, "
-          f"{100 * s['on_time_fraction']:.1f} % of {s['periods']} 10 ms periods on time "
-          f"(lag median {1e3 * s['median_lag_s']:.0f} ms, 95 % {1e3 * s['p95_lag_s']:.0f} ms)")
+    print(f"session ended: {reason} (status {result.metrics['status']})")
+    if s["realtime_ratio"] is not None:
+        print(f"  {result.stats['sim_time']:.1f} s simulated, real-time ratio {s['realtime_ratio']:.3f}, "
+              f"{100 * s['on_time_fraction']:.1f} % of {s['periods']} 10 ms periods on time "
+              f"(lag median {1e3 * s['median_lag_s']:.0f} ms, 95 % {1e3 * s['p95_lag_s']:.0f} ms)")
+    if "tip_tracking" in s:
+        tt = s["tip_tracking"]
+        print(f"  tip tracking: RMS {1e3 * tt['rms_m']:.1f} mm, final {1e3 * tt['final_m']:.1f} mm "
+              f"from the trace's target")
     if "max_penetration_depth_m" in result.metrics:
         print(f"  contact: largest force {result.metrics['max_contact_force_N']:.3g} N, "
               f"deepest penetration {1e3 * result.metrics['max_penetration_depth_m']:.3g} mm")
-    print(f"wrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'metrics.json')}")
+    names = ["trajectory.npz", "metrics.json", "config.yaml"] + (["replay.html"] if session.systems.view else [])
+    print("wrote " + ", ".join(os.path.join(args.out, name) for name in names))
     return 130 if reason.startswith("interrupted") else 0
 
 
@@ -70,8 +81,11 @@ def register(subparsers) -> None:
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
     p.add_argument("--controller", choices=controller_names(), help="a registered controller (default: the scenario's)")
     p.add_argument("--gains", help="IDA-PBC gain preset name or YAML file")
-    p.add_argument("--operator", help="CSV operator trace (header row; time, one joint target per joint) "
-                                      "instead of the browser")
+    p.add_argument("--operator", help="CSV operator trace instead of the browser: a header row, then time and "
+                                      "one joint target per joint (rad), or with the header time,x,z the "
+                                      "local tip's target (m, solved by inverse kinematics)")
+    p.add_argument("--target", choices=("joint", "tip"), default="joint",
+                   help="what the browser moves: joint targets (default) or the local tip's x, z")
     p.add_argument("--headless", action="store_true", help="do not wait for a browser")
     p.add_argument("--duration", type=float, help="session length in s (default 120, or the trace's end + 5 s)")
     p.add_argument("--out", default=DEFAULT_OUT, help="output directory")

@@ -5,13 +5,17 @@ a translucent blue ghost draws the command the remote controller receives, the d
 q_l(t − T_l) of eq. (28), so the delay is visible.  The table of a contact environment
 (``environment.contact``) is drawn under the remote arm.  Arrows at the tips show the operator's
 force (from τ_h, eq. (13)) and the environment's force on the remote arm (from τ_e, eqs. (2),
-(14)), and read-outs in the control panel give T_l, T_r and the two forces.
+(14)), and read-outs in the control panel give T_l, T_r and the two forces.  A live session adds
+(:func:`add_operator_view`) a green ghost of the operator's target q* on the local side and the
+force reflected to the operator (the local controller's torque τ*_l at the tip) as a green arrow
+and a read-out.
 
 The view is its own SceneGraph ("view_scene_graph") of display plants (one per drawn arm) driven
 by ``MultibodyPositionToGeometryPose`` from the station's position signals, so it never touches
 the dynamics: the simulated plants stay standalone unless a contact environment needs geometry.
 A ``MeshcatVisualizer`` draws it; :func:`write_replay` saves a recording as Meshcat's static
-HTML page (``replay.html``), which any browser opens without Python.
+HTML page (``replay.html``), which any browser opens without Python; the page gets a legend of the
+colours and the read-outs (T_l, T_r, forces) as recorded, following the animation's time.
 """
 
 import contextlib
@@ -43,6 +47,16 @@ DRAWN = {"local": ("local", "local", 1.0), "remote": ("remote", "remote", 1.0),
 PREFIX = "teleop"
 ARROW_SCALE = 0.08     # m of arrow per N
 ARROW_MAX = 0.3        # m
+TARGET_RGB = (0.1, 0.7, 0.25)
+ENVIRONMENT_RGB = (0.85, 0.1, 0.1)
+LEGEND = (("#2970e0", "local arm (operator side)"), ("#ee7819", "remote arm"),
+          ("#9dbcf0", "ghost on the remote side: q_l(t − T_l), the command the remote receives"),
+          ("#2970e0", "arrow at the local tip: the operator's hand force (from τ_h)"),
+          ("#d91a1a", "arrow at the remote tip: the environment's force (from τ_e)"))
+SESSION_LEGEND = (("#1ab340", "green ghost on the local side: the operator's target q*"),
+                  ("#1ab340", "green arrow at the local tip: force reflected to the operator (τ*_l)"))
+#: What write_replay adds to a Meshcat's page: {id(meshcat): {"readouts": [systems], "legend": [...]}}.
+_PAGE_EXTRAS = {}
 
 
 def start_meshcat(port: int | None = None, option: str = "--port") -> Meshcat:
@@ -201,6 +215,7 @@ class TeleopReadout(LeafSystem):
             meshcat.SetProperty(path, "visible", False)
             self._arrow_paths[name] = path
         self.last = {}
+        self.history = []
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
 
@@ -244,6 +259,7 @@ class TeleopReadout(LeafSystem):
             lo, hi = self.readouts[label]
             self.meshcat.SetSliderValue(label, float(np.clip(x, lo, hi)))
         self.last = {"t": t, **numbers}
+        self.history.append(self.last)
 
 
 def set_default_camera(meshcat) -> None:
@@ -271,6 +287,8 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
         builder.Connect(to_pose.get_output_port(), shift.get_input_port())
         builder.Connect(shift.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
     meshcat.Delete(f"/{PREFIX}_forces")
+    meshcat.Delete(f"/{PREFIX}_operator")
+    _PAGE_EXTRAS[id(meshcat)] = {"readouts": [], "legend": list(LEGEND)}
     visualizer = MeshcatVisualizer.AddToBuilder(
         builder, scene_graph, meshcat,
         MeshcatVisualizerParams(prefix=PREFIX, publish_period=publish_period, role=Role.kIllustration))
@@ -287,17 +305,53 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
         builder.Connect(forces["tau_e"], readout.GetInputPort("tau_e"))
         builder.Connect(delays["forward"].GetOutputPort("delay"), readout.GetInputPort("T_l"))
         builder.Connect(delays["backward"].GetOutputPort("delay"), readout.GetInputPort("T_r"))
+        _PAGE_EXTRAS[id(meshcat)]["readouts"].append(readout)
     return TeleopView(meshcat=meshcat, visualizer=visualizer, scene_graph=scene_graph, plants=plants,
                       readout=readout)
 
 
 def write_replay(meshcat: Meshcat, path: str) -> int:
-    """Write the published recording as Meshcat's self-contained static HTML page; returns its size in bytes."""
+    """Write the published recording as Meshcat's self-contained static HTML page, with the legend and
+    the recorded read-outs (:func:`page_extras`); returns its size in bytes."""
     from .outputs import write_text
 
     html = meshcat.StaticHtml()
+    extras = page_extras(meshcat)
+    if extras and "</body>" in html:
+        at = html.rindex("</body>")
+        html = html[:at] + extras + html[at:]
     write_text(path, html)
     return len(html.encode())
+
+
+def page_extras(meshcat: Meshcat) -> str:
+    """HTML for a replay page: a legend of the colours and a read-out box that shows T_l, T_r and the
+    forces recorded at the animation's current time (Meshcat's static page has no controls)."""
+    import json
+
+    extras = _PAGE_EXTRAS.get(id(meshcat))
+    if not extras:
+        return ""
+    rows = {}
+    for system in extras["readouts"]:
+        for entry in system.history:
+            rows.setdefault(round(entry["t"], 6), {}).update({k: v for k, v in entry.items() if k != "t"})
+    times = sorted(rows)
+    labels = sorted({k for r in rows.values() for k in r}, key=lambda k: (not k.startswith("T_"), k))
+    series = {"t": times, "labels": labels,
+              "values": [[rows[t].get(k) for k in labels] for t in times]}
+    legend = "".join(f'<div><span style="color:{c}">&#9632;</span> {text}</div>' for c, text in extras["legend"])
+    box = "position:fixed;background:rgba(255,255,255,0.88);font:13px sans-serif;padding:6px 9px;border-radius:4px"
+    return (f'<div id="teleop-legend" style="{box};left:8px;bottom:8px"><b>legend</b>{legend}</div>\n'
+            f'<div id="teleop-readout" style="{box};left:8px;top:8px;white-space:pre"></div>\n'
+            "<script>(function(){const d=" + json.dumps(series, allow_nan=False) + ";"
+            "const el=document.getElementById('teleop-readout');"
+            "function at(t){let lo=0,hi=d.t.length-1;if(hi<0)return -1;while(lo<hi){const m=(lo+hi+1)>>1;"
+            "if(d.t[m]<=t)lo=m;else hi=m-1;}return lo;}"
+            "function show(){let t=0;try{const a=viewer.animator;if(a.actions.length)t=a.actions[0].time;}"
+            "catch(e){}const k=at(t);if(k>=0){let s='t = '+d.t[k].toFixed(2)+' s';"
+            "d.labels.forEach((l,i)=>{const v=d.values[k][i];if(v!==null)s+='\\n'+l+' = '+v.toFixed(3);});"
+            "el.textContent=s;}requestAnimationFrame(show);}requestAnimationFrame(show);})();</script>\n")
 
 
 def replay_run(config, path: str, meshcat: Meshcat | None = None):

@@ -99,7 +99,7 @@ def test_cli_simulate_writes_trajectory_and_metrics(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "3", "--seed", "4", "--out", str(out), "--quiet", "--plot"]) == 0
     data = np.load(out / "trajectory.npz")
-    assert set(data.files) == set(TRAJECTORY_KEYS)
+    assert set(data.files) == set(TRAJECTORY_KEYS) | {"tip_l", "tip_r"}  # scenario 2: no hand spring, no q_target
     samples = len(data["t"])
     assert data["q_l"].shape == (samples, 2)
     assert data["T_l"].shape == (samples,)

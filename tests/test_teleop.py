@@ -34,6 +34,11 @@ def tip_height(q, l1=0.2, l2=0.18):
     return l1 * np.sin(q[..., 0]) + l2 * np.sin(q[..., 0] + q[..., 1])
 
 
+def tip_xz(q, l1=0.2, l2=0.18):
+    """The planar 2-link tip in closed form (x along the stretched arm, z up): independent of Drake."""
+    return np.stack([l1 * np.cos(q[..., 0]) + l2 * np.cos(q[..., 0] + q[..., 1]), tip_height(q, l1, l2)], axis=-1)
+
+
 @pytest.fixture(scope="module")
 def pushed_to_the_wall(tmp_path_factory):
     """A scripted operator pulls the local shoulder down at t = 1 s; the session runs 7 s unpaced."""
@@ -76,8 +81,9 @@ def test_session_saves_the_same_files_as_simulate_with_its_timing(pushed_to_the_
     session, reason, out = pushed_to_the_wall
     from teleop_drake.simulate import TRAJECTORY_KEYS
 
-    assert set(np.load(out / "trajectory.npz").files) == set(TRAJECTORY_KEYS)
+    assert set(np.load(out / "trajectory.npz").files) == set(TRAJECTORY_KEYS) | {"q_target", "tip_l", "tip_r"}
     metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "complete"
     assert metrics["session"]["end_reason"] == "duration reached"
     assert metrics["session"]["periods"] >= 690  # one clock tick per 10 ms of the 7 s
     assert os.path.exists(out / "config.yaml")
@@ -91,6 +97,48 @@ def test_hand_torque_is_the_spring_damper_towards_the_target(pushed_to_the_wall)
     target = np.column_stack([np.interp(t, [0, 1.0, 1.3, 7], [0, 0, DOWN, DOWN]), np.zeros_like(t)])
     S, D = session.config.human.stiffness[0], session.config.human.damping[0]
     np.testing.assert_allclose(data["tau_h"], S * (target - data["q_l"]) - D * data["v_l"], atol=1e-9)
+
+
+def test_session_record_holds_the_target_and_both_tips(pushed_to_the_wall):
+    """q_target is the trace's first-order hold; tip_l, tip_r are the closed-form tips of q_l, q_r."""
+    _, _, out = pushed_to_the_wall
+    data = np.load(out / "trajectory.npz")
+    t = data["t"]
+    np.testing.assert_allclose(data["q_target"][:, 0], np.interp(t, [0, 1.0, 1.3, 7], [0, 0, DOWN, DOWN]), atol=1e-12)
+    np.testing.assert_allclose(data["tip_l"][:, [0, 2]], tip_xz(data["q_l"]), atol=1e-12)
+    np.testing.assert_allclose(data["tip_r"][:, [0, 2]], tip_xz(data["q_r"]), atol=1e-12)
+    np.testing.assert_array_equal(data["tip_r"][:, 1], 0.0)   # the planar arm stays in its x-z plane
+
+
+@pytest.fixture(scope="module")
+def tip_trace_session(tmp_path_factory):
+    """A tip trace (header time,x,z) lowers the local tip to a point above the table, unpaced, 8 s."""
+    out = tmp_path_factory.mktemp("tip_session")
+    trace = write_trace(out / "tip.csv", [(0, 0.38, 0.0), (1.0, 0.38, 0.0), (3.0, 0.25, -0.1), (8.0, 0.25, -0.1)],
+                        header="time,x,z")
+    config = prepare_config(load_config("wall"), 8.0)
+    session = TeleopSession(config, None, SessionOptions(duration=8.0, operator_file=trace, headless=True,
+                                                         realtime_rate=0.0))
+    session.run(str(out))
+    return session, out
+
+
+def test_tip_trace_is_solved_to_joint_targets_that_put_the_tip_on_it(tip_trace_session):
+    """Inverse kinematics (Drake) against the closed-form forward kinematics: the joint target of every
+    sample of the trace puts the tip within 0.1 mm of the trace's point."""
+    session, _ = tip_trace_session
+    times, joints = session.trace
+    np.testing.assert_allclose(tip_xz(joints), session.tip_trace, atol=1e-4)
+    assert len(times) > 100   # the moving part is sampled every 20 ms, not joined in joint space
+
+
+def test_tip_trace_drives_the_local_tip_to_the_target(tip_trace_session):
+    session, out = tip_trace_session
+    data = np.load(out / "trajectory.npz")
+    final = tip_xz(data["q_l"][-1])
+    assert np.linalg.norm(final - [0.25, -0.1]) < 0.01
+    tracking = json.loads((out / "metrics.json").read_text())["session"]["tip_tracking"]
+    assert tracking["final_m"] == pytest.approx(np.linalg.norm(final - [0.25, -0.1]), abs=1e-9)
 
 
 def test_sliders_set_through_meshcat_move_the_local_arm_and_the_remote_follows():
@@ -268,3 +316,25 @@ def test_cli_browser_never_connects_is_one_line(tmp_path, capsys):
     err = _one_line_error(capsys, ["teleop", "--connect-timeout", "0.5", "--duration", "1",
                                    "--out", str(tmp_path / "o")], "--connect-timeout")
     assert "no browser opened" in err
+
+
+def test_a_session_no_browser_joined_says_so_without_nan(tmp_path, capsys):
+    assert main(["teleop", "--connect-timeout", "0.5", "--duration", "1", "--out", str(tmp_path / "o")]) == 2
+    text = (tmp_path / "o" / "metrics.json").read_text()
+    assert "NaN" not in text
+    metrics = json.loads(text)
+    assert metrics["status"] == "no-browser"
+    assert metrics["session"]["end_reason"].startswith("no browser connected")
+
+
+def test_cli_headless_trace_session_leaves_its_replay_and_record(tmp_path, capsys):
+    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.4, 0.2)])
+    out = tmp_path / "o"
+    assert main(["teleop", "--headless", "--operator", trace, "--duration", "1.5", "--out", str(out)]) == 0
+    assert "replay.html" in capsys.readouterr().out
+    html = (out / "replay.html").read_text()
+    assert "teleop-legend" in html            # the page explains the colours
+    assert "operator force (N)" in html       # ... and carries the recorded read-outs
+    data = np.load(out / "trajectory.npz")
+    np.testing.assert_allclose(data["q_target"][-1], [-0.4, 0.2])
+    assert json.loads((out / "metrics.json").read_text())["status"] == "complete"
