@@ -28,14 +28,14 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from pydrake.systems.analysis import Simulator  # noqa: E402
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough  # noqa: E402
 
 from teleop_drake import station as station_module  # noqa: E402
 from teleop_drake.config import load_config, with_gains_loaded  # noqa: E402
-from teleop_drake.simulate import choose_integrator, configure_integrator, simulate  # noqa: E402
-from teleop_drake.station import make_teleop_station, set_initial_conditions  # noqa: E402
+from teleop_drake.simulate import simulate  # noqa: E402
+from teleop_drake.station import make_teleop_station  # noqa: E402
 
 
 def per_call(fn, repeat=2000):
@@ -60,10 +60,9 @@ def built(config, t_end=5.0, constant_delays=False):
         diagram, systems = make_teleop_station(loaded)
     finally:
         station_module.DelayChannel = original
-    simulator = Simulator(diagram)
+    simulator = Simulator(diagram)          # the default context is the configured run
     context = simulator.get_mutable_context()
-    set_initial_conditions(diagram, context, systems, loaded)
-    configure_integrator(simulator, choose_integrator(loaded, systems), loaded.simulation)
+    ApplySimulatorConfig(loaded.simulation.simulator, simulator)   # ``auto`` resolved by the build
     simulator.Initialize()
     simulator.AdvanceTo(t_end)
     return diagram, systems, simulator, context

@@ -7,8 +7,6 @@ with an error-controlled integrator, divergence monitor) -> VectorLogSink logs -
 
 import dataclasses as dc
 import os
-import signal
-import threading
 import time
 
 import numpy as np
@@ -20,6 +18,7 @@ from .config import TeleopConfig, dump_config, simulator_fields, with_gains_load
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
+from .signals import Deferred
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
@@ -44,6 +43,7 @@ class SimResult:
     metrics: dict
     true_masses: dict
     stats: dict
+    extra: dict = dc.field(default_factory=dict)  # further logged arrays, e.g. a session's q_target
 
     def arrays(self) -> dict:
         """The trajectory arrays by their ``trajectory.npz`` key."""
@@ -97,29 +97,8 @@ RATE_WINDOW = 20.0
 #: Wall seconds between progress-bar refreshes.
 BAR_PERIOD = 0.2
 
-
-class Interrupt:
-    """Ctrl-C as a request: the first SIGINT sets a flag that the run's monitor honours at the next
-    step (the logged part is kept, marked ``interrupted``); a second one raises KeyboardInterrupt."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = None
-
-    def _handle(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-        return False
+#: Ctrl-C, SIGTERM or SIGHUP as a request honoured at the next step (:mod:`teleop_drake.signals`).
+Interrupt = Deferred
 
 
 def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, checkpoint_every: float = 10.0,
@@ -143,14 +122,17 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
 
 def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record) -> SimResult:
     loaded = with_gains_loaded(config)      # the preset file is read once per run, not per use
+    # Drake's own path: the station's default context is the configured run (initial positions,
+    # drawn masses; ``auto`` resolved in ``loaded``), Simulator(diagram), ApplySimulatorConfig, one AdvanceTo.
     diagram, systems = make_teleop_station(loaded, meshcat=meshcat)
     if record and systems.view is not None:
         systems.view.start_recording()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    set_initial_conditions(diagram, context, systems, config)
-    scheme = choose_integrator(loaded, systems)
-    configure_integrator(simulator, scheme, config.simulation)
+    if np.any(loaded.initial.v_l) or np.any(loaded.initial.v_r):   # a plant has no default velocities
+        set_initial_conditions(diagram, context, systems, loaded)
+    ApplySimulatorConfig(loaded.simulation.simulator, simulator)
+    scheme = loaded.simulation.simulator.integration_scheme
     sim_cfg = config.simulation
     failure = {"reason": "", "status": "complete"}
     start = time.perf_counter()
@@ -287,7 +269,9 @@ def save_run(result: SimResult, out_dir: str) -> dict:
              "metrics": os.path.join(out_dir, "metrics.json"),
              "config": os.path.join(out_dir, "config.yaml")}
     outputs.write_text(paths["config"], dump_config(result.config))
-    outputs.write_npz(paths["trajectory"], result.arrays())
+    from .kinematics import record_arrays  # + tip_l, tip_r and (with a hand target) q_target
+
+    outputs.write_npz(paths["trajectory"], {**result.arrays(), **record_arrays(result)})
     outputs.write_json(paths["metrics"], {**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
                                           "scenario": result.config.name, "controller": result.config.controller,
                                           "gains": _gains_label(result.config)})
