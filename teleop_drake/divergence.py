@@ -44,12 +44,18 @@ class DivergenceMonitor:
         self._checkpoint = None
 
     def check(self, t: float, x_l, x_r) -> str:
-        """The reason to stop at time t with arm states x_l, x_r ([q; q̇] each), or ""."""
+        """The reason to stop at time t with arm states x_l, x_r ([q; q̇] each), or "".
+
+        Plain Python floats (it runs after every integrator step): a NaN or an infinity anywhere
+        makes the sum non-finite, which the bounds check alone would not see."""
         n = self.n
-        x_l, x_r = np.asarray(x_l), np.asarray(x_r)
-        q_max = max(float(np.max(np.abs(x_l[:n]))), float(np.max(np.abs(x_r[:n]))))
-        v_max = max(float(np.max(np.abs(x_l[n:]))), float(np.max(np.abs(x_r[n:]))))
-        if not (q_max <= self.q_bound and v_max <= self.v_bound):  # also catches NaN
+        xl = x_l.tolist() if hasattr(x_l, "tolist") else [float(x) for x in x_l]
+        xr = x_r.tolist() if hasattr(x_r, "tolist") else [float(x) for x in x_r]
+        q, v = xl[:n] + xr[:n], xl[n:] + xr[n:]
+        total = sum(q) + sum(v)
+        q_max, v_max = max(map(abs, q)), max(map(abs, v))
+        if total - total != 0.0 or q_max > self.q_bound or v_max > self.v_bound:
+            x_l, x_r = np.asarray(xl), np.asarray(xr)
             return diverged_reason(x_l[:n], x_r[:n], x_l[n:], x_r[n:], self.q_bound, self.v_bound)
         reason = self._growth(t, v_max)
         return reason or self._collapse(t)

@@ -47,8 +47,10 @@ def test_slow_growth_below_the_floor_is_left_to_the_bounds():
 
 
 def test_hard_bounds_keep_the_project_definition():
-    """|q| > q_bound, |q̇| > v_bound and NaN give exactly metrics.diverged_reason's text."""
-    for x in (np.array([7.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 51.0, 0.0]), np.array([np.nan, 0.0, 0.0, 0.0])):
+    """|q| > q_bound, |q̇| > v_bound, NaN and ∞ (anywhere in the state) give exactly
+    metrics.diverged_reason's text."""
+    for x in (np.array([7.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 51.0, 0.0]), np.array([np.nan, 0.0, 0.0, 0.0]),
+              np.array([0.0, 0.0, 0.0, np.nan]), np.array([0.0, 0.1, np.nan, 0.0]), np.array([0.0, np.inf, 0.0, 0.0])):
         monitor = DivergenceMonitor(N, Q_BOUND, V_BOUND)
         reason = monitor.check(0.1, x, np.zeros(4))
         assert reason == diverged_reason(x[:2], np.zeros(2), x[2:], np.zeros(2), Q_BOUND, V_BOUND)
