@@ -265,7 +265,11 @@ def load_config(name_or_path: str) -> TeleopConfig:
     config = load_typed(TeleopConfig, path, "config")
     model = config.arm.model_file
     if isinstance(model, str) and model and not model.startswith("package://"):
-        config.arm.model_file = model_path(model, "arm.model_file", os.path.dirname(os.path.abspath(path)))
+        base = os.path.dirname(os.path.abspath(path))
+        config.arm.model_file = model_path(model, "arm.model_file", base)
+        if not os.path.isfile(config.arm.model_file):
+            raise ConfigError("arm.model_file", f"no such file: {config.arm.model_file} (a relative model_file is "
+                                                f"taken from the config file's directory, {base})")
     config.validate()
     if config.arm.model_file:
         size_to_arm(config, arm_dof(config.arm))

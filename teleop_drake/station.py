@@ -13,6 +13,9 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
     environment force (eq. (14)) ──► log / view (τ_e)
     environment reaction (−eq. (14)) ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
+The Diagram's *default* context is the configured run (:func:`write_defaults`): the drawn true
+masses and the initial positions are the plants' defaults, and ``integration_scheme: auto`` is
+resolved in the config, so ``Simulator(diagram)`` + ``ApplySimulatorConfig`` is the run.
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
 e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
