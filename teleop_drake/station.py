@@ -109,6 +109,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     to draw the arms in (3-D view, :mod:`teleop_drake.visualization`).  ``operator``: the human
     force is the operator's hand (:func:`teleop_drake.forces.hand_force`, eq. (13)'s form) pulling
     towards the exported input ``operator_target`` (q*), for a live session.
+    ``config`` is completed in place: defaults sized to the arm (:func:`teleop_drake.config.size_to_arm`)
+    and ``integration_scheme: auto`` resolved (:func:`write_defaults`).
     """
     config.validate()
     spec = controllers.get(config.controller)
@@ -294,7 +296,7 @@ def resolve_integrator(config: TeleopConfig, systems: TeleopStation) -> str:
     stiff = rate > STIFF_RATE
     simulator.integration_scheme = "radau3" if stiff else "runge_kutta3"
     config.simulation.scheme_reason = (
-        f"auto: the loop's fastest damping rate max λ(M⁻¹D) ≈ {rate:.3g} 1/s is "
+        f"auto: the loop's fastest damping rate max |eig(M^-1 D)| = {rate:.3g} 1/s is "
         f"{'above' if stiff else 'at most'} {STIFF_RATE:g} 1/s, so {simulator.integration_scheme}"
         f"{' (implicit: the explicit steps would be stability-limited)' if stiff else ' (explicit, error-controlled)'}")
     return simulator.integration_scheme
