@@ -31,6 +31,10 @@ from .errors import ConfigError
 MODELS_DIR = resources.files("teleop_drake") / "models"
 
 
+#: Physical ranges of the built-in arm's masses (kg) and lengths (m), by first letter of the field.
+ARM_RANGE = {"m": (1e-6, 1e4, "kg"), "l": (1e-4, 1e2, "m")}
+
+
 @dc.dataclass
 class ArmConfig:
     """Arm model.  Defaults are Table I of the paper (m1 = 0.11 kg, m2 = 0.14 kg, l1 = 0.2 m, l2 = 0.18 m).
@@ -57,6 +61,9 @@ class ArmConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{prefix}.{name}", f"must be a positive finite number, got {value!r}")
+            low, high, unit = ARM_RANGE[name[0]]
+            if not low <= value <= high:      # beyond, the dynamics overflow or lose every digit
+                raise ConfigError(f"{prefix}.{name}", f"must lie in [{low:g}, {high:g}] {unit}, got {value!r}")
         if not (0.0 <= self.mass_uncertainty < 1.0):
             raise ConfigError(f"{prefix}.mass_uncertainty",
                               f"must lie in [0, 1), got {self.mass_uncertainty!r}")
@@ -105,17 +112,21 @@ def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "", scale
     (:func:`scale_inertias`).  Returns the added model instances.
     """
     parser = Parser(plant, prefix) if prefix else Parser(plant)
-    if arm.model_file and not scales:
-        instances = parser.AddModels(model_path(arm.model_file))
-    elif arm.model_file:
-        path = model_path(arm.model_file)
-        kind = os.path.splitext(path)[1].lower().lstrip(".")
-        if kind not in ("urdf", "sdf"):
-            raise ConfigError("arm.model_file", f"drawn true masses need a URDF or SDF model, got {path} "
-                                                "(set arm.mass_uncertainty: 0 or simulation.true_masses: false)")
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-        instances = parser.AddModelsFromString(scale_inertias(text, kind, scales, os.path.dirname(path)), kind)
+    try:
+        if arm.model_file and not scales:
+            instances = parser.AddModels(model_path(arm.model_file))
+        elif arm.model_file:
+            path = model_path(arm.model_file)
+            kind = os.path.splitext(path)[1].lower().lstrip(".")
+            if kind not in ("urdf", "sdf"):
+                raise ConfigError("arm.model_file", f"drawn true masses need a URDF or SDF model, got {path} "
+                                                    "(set arm.mass_uncertainty: 0 or simulation.true_masses: false)")
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+            instances = parser.AddModelsFromString(scale_inertias(text, kind, scales, os.path.dirname(path)), kind)
+    except (RuntimeError, UnicodeDecodeError) as exc:   # not XML, truncated, not URDF/SDF, ...: the parser says which
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ConfigError("arm.model_file", f"{arm.model_file}: not a loadable URDF/SDF model ({first})") from None
     else:
         text = render_two_link_sdf(arm)
         instances = parser.AddModelsFromString(scale_inertias(text, "sdf", scales) if scales else text, "sdf")
@@ -191,6 +202,8 @@ def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str =
     if before_finalize is not None:
         before_finalize(plant)
     plant.Finalize()
+    if plant.num_velocities() == 0:
+        raise ConfigError("arm.model_file", "the model has no moving joint (every link is welded)")
     if plant.num_actuated_dofs() != plant.num_velocities() or plant.num_positions() != plant.num_velocities():
         raise ConfigError("arm.model_file",
                           "every degree of freedom must be a 1-DOF revolute/prismatic joint "
