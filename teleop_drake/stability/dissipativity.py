@@ -253,7 +253,7 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
     status = str(sol.status).split(".")[-1]
     x = np.asarray(sol.x)
     if status not in ("Solved", "AlmostSolved") or not np.all(np.isfinite(x)):
-        return LevelResult(False, status=status, detail="solver gave no usable answer")
+        return LevelResult(False, status=status, detail=f"solver gave no usable answer ({status})")
     values = {name: v.unpack(x) for name, v in comp.variables.items()}
     ok, worst, _ = verify(comp, values)
     if not ok:
