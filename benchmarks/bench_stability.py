@@ -7,6 +7,7 @@ machine's load (the machine may be shared).  ``--literature`` also runs
 ``teleop-drake stability benchmark`` (textbook problem per functional, teleoperator margins).
 
     python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature] [--diagonal] [--gravity]
+    python benchmarks/bench_stability.py --scenario scenario2 [--draws 5]   (run-level certificate, §8)
 """
 
 from __future__ import annotations
@@ -53,10 +54,16 @@ def main(argv=None) -> int:
                     help="also time the diagonal-gain global certificate (docs/theory.md §3.1; a minute or more)")
     ap.add_argument("--gravity", action="store_true",
                     help="also print the gravity-mismatch root table (docs/theory.md §5.4)")
+    ap.add_argument("--scenario", action="append", default=[],
+                    help="run-level certificate of a scenario name or config file (docs/theory.md §8): CPU time of "
+                         "one check (target 30 s), the verdict, and --draws simulations' max |q_l - q_r|, max |q_dot|")
+    ap.add_argument("--draws", type=int, default=5, help="simulations per --scenario (seeds 0..draws-1)")
     args = ap.parse_args(argv)
     from teleop_drake.stability.benchmark import machine_note
 
     print(machine_note())
+    if args.scenario:
+        return bench_scenarios(args.scenario, args.draws)
     t = time.perf_counter()
     compute_uncertainty()
     print(f"uncertainty box from the MultibodyPlant (rigorous enclosure): {time.perf_counter() - t:.2f} s")
@@ -119,6 +126,39 @@ def main(argv=None) -> int:
             print(f"synthesis ({'uncertain' if uncertain else 'nominal'}): {time.perf_counter() - t:.1f} s "
                   f"(target 600 s), {res.n_candidates} candidates, best "
                   f"{best.gains.label() if best else None} [{best.strength if best else '-'}]", flush=True)
+    return 0
+
+
+def bench_scenarios(names, draws) -> int:
+    """The run-level certificate per scenario against simulations (docs/theory.md §8)."""
+    import copy
+
+    import numpy as np
+
+    from teleop_drake.config import load_config
+    from teleop_drake.simulate import simulate
+    from teleop_drake.stability.scenario import check_scenario
+
+    for name in names:
+        cfg = load_config(name)
+        gains = LoopGains.from_preset(load_gains(cfg.gains))
+        uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
+        t = time.process_time()
+        v = check_scenario(cfg, gains, uncertain)
+        cpu = time.process_time() - t
+        print(f"{name}: check {cpu:.1f} s CPU (target 30 s)  {v.line()}")
+        for c in v.candidates:
+            print(f"    v_max candidate: {c}")
+        dmax, vmax = 0.0, 0.0
+        for seed in range(draws):
+            c = copy.deepcopy(cfg)
+            c.simulation.seed = seed
+            r = simulate(c)
+            dmax = max(dmax, float(np.abs(r.q_l - r.q_r).max()))
+            vmax = max(vmax, float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max())))
+        print(f"    simulated over {draws} draws: max |q_l - q_r| = {dmax:.4g} rad (certified {v.error_bound:.4g}, "
+              f"ratio {v.error_bound / dmax:.3g}), max |q_dot| = {vmax:.4g} rad/s (certified {v.speed_bound:.4g})",
+              flush=True)
     return 0
 
 
