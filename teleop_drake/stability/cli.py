@@ -450,6 +450,8 @@ def cmd_synthesize(args) -> int:
     from .synthesis import DEFAULT_GRID, default_workers, save_synthesis, synthesize
 
     fn = parse_functional(args.functional)
+    if args.scenario:
+        return _synthesize_scenario(args)
     if not (math.isfinite(args.sim_duration) and args.sim_duration >= 0):
         raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
     if not (isinstance(args.refine, int) and 0 <= args.refine <= 50):
@@ -508,6 +510,29 @@ def cmd_synthesize(args) -> int:
     return 0 if ok else 1
 
 
+def _synthesize_scenario(args) -> int:
+    """``synthesize --scenario NAME``: gains whose run-level certificate covers the run (docs/theory.md §8).
+    Nothing is written: a covered set is reported for review (it must also pass the spectrum and a
+    simulation before it becomes a preset)."""
+    from teleop_drake.config import load_config, scenario_names
+
+    from .scenario import synthesize_for_scenario
+
+    if args.scenario not in scenario_names() and not os.path.isfile(args.scenario):
+        raise ConfigError("--scenario", f"unknown scenario {args.scenario!r}; scenarios: {', '.join(scenario_names())}")
+    cfg = load_config(args.scenario)
+    uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
+    log = None if args.json else (lambda s: print(s, flush=True))
+    res = synthesize_for_scenario(cfg, uncertain, log=log)
+    lines = [f"best: {res['best']['gains']} c*/L = {res['best']['ratio']:.3g} "
+             f"(start level {res['best']['start_level']:.3g}, run level {res['best']['run_level']:.3g}, certified level "
+             f"{res['best']['certified_level']:.3g} at v_max = {res['best']['v_max']:g} rad/s)",
+             f"binding constraint: {res['binding']}",
+             f"covered sets: {', '.join(r['gains'] for r in res['covered']) or 'none'}"]
+    _emit(args, {"scenario": args.scenario, **res}, lines)
+    return 0 if res["covered"] else 1
+
+
 @_guard
 def cmd_benchmark(args) -> int:
     """The literature problems (docs/theory.md §6): the textbook system per functional against the exact
@@ -552,6 +577,9 @@ def register(subparsers) -> None:
 
     syn = sub.add_parser("synthesize", help="search certified gains and save presets")
     syn.add_argument("--config", help="TeleopConfig YAML: arm, delays and masses")
+    syn.add_argument("--scenario", help="search gains whose run-level certificate covers this scenario (name or "
+                                        "file; docs/theory.md §8); reports the best level reached and the binding "
+                                        "constraint, writes nothing")
     syn.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79)")
     syn.add_argument("--mu", type=float, nargs="+", help="delay-rate bounds mu_l [mu_r] (default 0.72 0.75)")
     syn.add_argument("--system", choices=("nominal", "uncertain", "both"), default="both")

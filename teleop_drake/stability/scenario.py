@@ -259,3 +259,43 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
     else:
         out.append("true masses equal the nominal ones (no speed bound needed: c* is infinite)")
     return out
+
+
+SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0), "coupling": (-0.03,), "integral": (-0.3, -1.0)}
+
+
+def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0,), log=None) -> dict:
+    """Search symmetric scalar gains whose run-level certificate covers the configured run (docs/theory.md §8):
+    every set of ``grid`` (plus the configured gains) is checked by :func:`check_scenario`; returns the
+    ranking by c*/L, the best set, and the binding constraint (start or force rates, at the speed bound)."""
+    from teleop_drake.gains import load_gains
+
+    grid = grid or SYNTH_GRID
+    cands = [LoopGains.from_preset(load_gains(cfg.gains))]
+    for f in itertools.product(grid["position"], grid["damping"], grid["coupling"], grid["integral"]):
+        g = LoopGains.symmetric(*f)
+        if g not in cands:
+            cands.append(g)
+    rows = []
+    for g in cands:
+        v = check_scenario(cfg, g, uncertain, v_grid=v_grid)
+        ratio = v.certified_level / v.run_level if v.run_level and math.isfinite(v.run_level) else 0.0
+        start_share = v.start_level / v.run_level if ratio else math.nan
+        rows.append({"gains": g.label(), "vector": g.vector(1).tolist(), "covered": v.covered, "ratio": ratio,
+                     "start_level": v.start_level, "run_level": v.run_level, "certified_level": v.certified_level,
+                     "v_max": v.v_max, "start_share_of_run_level": start_share, "seconds": v.seconds,
+                     "error_bound": v.error_bound, "speed_bound": v.speed_bound})
+        if log:
+            log(f"{g.label()}: {'covered' if v.covered else 'not covered'}, c*/L = {ratio:.3g}")
+    rows.sort(key=lambda r: -r["ratio"])
+    best = rows[0]
+    if best["covered"]:
+        binding = "none (covered)"
+    elif not best["ratio"]:
+        binding = "no verified dissipation certificate for any candidate"
+    else:
+        part = "the start" if best["start_share_of_run_level"] > 0.5 else "the force rates"
+        binding = (f"the speed bound: the run needs L = {best['run_level']:.3g}, the level on which |q_dot| <= "
+                   f"{best['v_max']:g} rad/s is proved is c* = {best['certified_level']:.3g} ({1 / best['ratio']:.3g} x "
+                   f"short), dominated by {part} ({100 * best['start_share_of_run_level']:.0f} % of L from V(0))")
+    return {"candidates": rows, "best": best, "covered": [r for r in rows if r["covered"]], "binding": binding}
