@@ -170,3 +170,29 @@ def test_subcommands_exist():
     for cmd in ("check", "margin", "synthesize", "benchmark"):
         args = parser.parse_args(["stability", cmd])
         assert callable(args.func)
+
+
+def test_check_unknown_scenario_is_one_line_error(capsys):
+    code, _, err = run(["stability", "check", "--scenario", "nosuch", "--method", "spectrum"], capsys)
+    assert code == 2
+    assert "--scenario" in err
+
+
+def test_check_scenario_and_config_exclusive(capsys):
+    here = os.path.join(os.path.dirname(__file__), "covered_scenario.yaml")
+    code, _, err = run(["stability", "check", "--scenario", "scenario2", "--config", here, "--method", "spectrum"],
+                       capsys)
+    assert code == 2
+    assert "not both" in err
+
+
+def test_synthesize_unknown_scenario_is_one_line_error(capsys):
+    code, _, err = run(["stability", "synthesize", "--scenario", "nosuch"], capsys)
+    assert code == 2
+    assert "--scenario" in err
+
+
+def test_check_unknown_solver_refused_by_the_parser(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["stability", "check", "--solver", "scs"])
+    assert exc.value.code == 2
