@@ -156,6 +156,18 @@ class LevelResult:
     status: str = ""
     form: str = "rate"
     detail: str = ""
+    S: tuple = ()  # per delay channel (l, r): the S_k, R_k of the functional (physical, times I_n)
+    R: tuple = ()
+    delays: tuple = ()  # (h_l, h_r)
+
+    def functional(self, zeta, qdot_windows) -> float:
+        """V = zeta^T P zeta + sum_k int_{t-T_k}^t S_k |q_dot_k|^2 + sum_k int_{t-h_k}^t (s - t + h_k) R_k |q_dot_k|^2
+        (docs/theory.md §2.1) from the reduced state and, per channel, (int over [t - T_k, t] of |q_dot_k|^2,
+        int over [t - h_k, t] of (s - t + h_k) |q_dot_k|^2)."""
+        v = self.level(zeta)
+        for k, (a, b) in enumerate(qdot_windows):
+            v += self.S[k] * a + self.R[k] * b
+        return v
 
     def kappa(self, name: str) -> float:
         """lambda_max of the ``name`` block (e.g. p_l, d) of P^-1: max |x|^2 over {zeta^T P zeta <= 1}."""
@@ -264,4 +276,7 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
     P_phys = Pk / np.outer(dk, dk)
     gh = max(float(values["lam_gam_h"][0, 0]), 0.0)
     ge = max(float(values["lam_gam_e"][0, 0]), 0.0)
-    return LevelResult(True, P_phys, gh, ge, problem.alpha, worst, status, detail="re-verified in double precision")
+    S = tuple(max(float(values[f"S{k}"][0, 0]), 0.0) for k in range(2))
+    R = tuple(max(float(values[f"R{k}"][0, 0]), 0.0) for k in range(2))
+    return LevelResult(True, P_phys, gh, ge, problem.alpha, worst, status, detail="re-verified in double precision",
+                       S=S, R=R, delays=tuple(problem.h))

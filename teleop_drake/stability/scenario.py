@@ -21,7 +21,7 @@ from .dissipativity import Forces, amplitude, dissipation_problem, rate_energy, 
 from .model import LoopGains
 from .uncertainty import DelayBounds
 
-V_MAX_GRID = (1.5, 3.0, 6.0)
+V_MAX_GRID = (3.0, 4.5, 6.0)
 
 
 def _scalar(matrix, field: str) -> float:
@@ -119,6 +119,7 @@ class ScenarioVerdict:
     reasons: list
     candidates: list = dc.field(default_factory=list)
     seconds: float = 0.0
+    certificate: object = None  # the verified LevelResult behind the figures (not in the JSON)
 
     def as_dict(self) -> dict:
         """JSON-ready form (the fields the issue names first)."""
@@ -216,6 +217,11 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
         k = max(d[IDX[p]] ** 2 * Pi[IDX[p], IDX[p]] for p in ("p_l", "p_r"))
         t_min = 0.1 * k * res.margin
         level = solve_level(prob, starts_of(1.0), energy, t_min, scale_index=max(res.scaling, 0))
+        for backoff in (0.3, 0.9):  # closer to the max-margin point when the re-verification fails
+            if level.ok:
+                break
+            level = solve_level(prob, starts_of(1.0), energy, backoff * k * res.margin,
+                                scale_index=max(res.scaling, 0))
         if not level.ok:
             cands.append({"v_max": v, "verdict": level.detail})
             if log:
@@ -223,6 +229,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
         fig["v_max"] = v
+        fig["level"] = level
         cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
                                              "error_bound", "speed_bound", "force_bound")})
         if log:
@@ -238,7 +245,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     covered = best["covered"] and not reasons
     return ScenarioVerdict(covered, best["start_level"], best["certified_level"], best["v_max"], best["force_bound"],
                            amp, best["error_bound"], best["speed_bound"], best["run_level"], best["gamma"], energy,
-                           "rate", assumptions, reasons, cands, time.perf_counter() - start)
+                           "rate", assumptions, reasons, cands, time.perf_counter() - start, best["level"])
 
 
 def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:

@@ -98,3 +98,104 @@ def test_start_state_carries_the_gravity_mismatch_corners():
     s_l = np.array([z[2:4] for z in starts])
     # at q = 0 the gravity mismatch of joint 1 is +-10 % of g1(0) = 9.81 (0.25 * 0.2 + 0.14 * 0.18)
     assert np.abs(s_l[:, 0]).max() == pytest.approx(0.1 * 9.81 * (0.25 * 0.2 + 0.14 * 0.18), rel=1e-6)
+
+
+def _functional_along(cfg, verdict, result):
+    """V(t) of the verified certificate along a full-station trajectory, reconstructed from the logs:
+    z by integrating e = q - q_other(t - T), eta by interpolation, p = M_true(q) q_dot, dg = g_true - gbar,
+    the S and R integrals by quadrature (rest history before t = 0)."""
+    from teleop_drake.arm import make_arm_plant
+    from teleop_drake.forces import profile_values
+    from teleop_drake.nominal import NominalModel
+    from scipy.integrate import cumulative_trapezoid
+
+    gains = LoopGains.from_preset(load_gains(cfg.gains), 2)
+    cert = verdict.certificate
+    plant = make_arm_plant(cfg.arm)
+    nominal = NominalModel(plant)
+    true = {side: NominalModel(plant, masses=np.asarray(m)) for side, m in result.true_masses.items()}
+    t = result.t
+    ql, qr, vl, vr = result.q_l, result.q_r, result.v_l, result.v_r
+
+    def delayed(q, T):
+        return np.stack([np.interp(t - T, t, q[:, j], left=q[0, j]) for j in range(q.shape[1])], axis=1)
+
+    el = ql - delayed(qr, result.T_r)
+    er = qr - delayed(ql, result.T_l)
+    zl = cumulative_trapezoid(el, t, axis=0, initial=0.0)
+    zr = cumulative_trapezoid(er, t, axis=0, initial=0.0)
+    th = profile_values(cfg.human.times, cfg.human.values, t)
+    te = profile_values(cfg.environment.times, cfg.environment.values, t)
+    f21, f24 = gains.local[0], gains.local[3]
+    f55, f58 = gains.remote[0], gains.remote[3]
+    sides = sorted(true)
+    local, remote = true[sides[0]], true[sides[1]]
+    if "local" in true:
+        local, remote = true["local"], true["remote"]
+    V = np.zeros(len(t))
+    sq = [np.sum(vl ** 2, axis=1), np.sum(vr ** 2, axis=1)]
+    cum = [cumulative_trapezoid(s, t, initial=0.0) for s in sq]
+    cum_ts = [cumulative_trapezoid(s * t, t, initial=0.0) for s in sq]
+    Ts = [result.T_l, result.T_r]
+    for i in range(len(t)):
+        dgl = local.gravity(ql[i]) - nominal.gravity(ql[i])
+        dgr = remote.gravity(qr[i]) - nominal.gravity(qr[i])
+        zeta = np.concatenate([ql[i] - qr[i], f21 * ql[i] + f24 * zl[i] - dgl + th[i],
+                               f55 * qr[i] + f58 * zr[i] - dgr - te[i],
+                               local.mass_matrix(ql[i]) @ vl[i], remote.mass_matrix(qr[i]) @ vr[i],
+                               qr[i] - delayed(qr, result.T_r)[i], ql[i] - delayed(ql, result.T_l)[i]])
+        windows = []
+        for k in range(2):
+            a = t[i] - Ts[k][i]
+            h = cert.delays[k]
+            lo = max(t[i] - h, 0.0)
+            A = cum[k][i] - np.interp(max(a, 0.0), t, cum[k])
+            # int_lo^t (s - t + h) f ds = int s f - (t - h) int f
+            B = (cum_ts[k][i] - np.interp(lo, t, cum_ts[k])) - (t[i] - h) * (cum[k][i] - np.interp(lo, t, cum[k]))
+            windows.append((A, B))
+        V[i] = cert.functional(zeta, windows)
+    return t, V
+
+
+def _cumulative_rate_energy(times, values, t):
+    """int_0^t |tau0'|^2 ds of a piecewise-linear table at each t (slopes times overlaps)."""
+    times = np.asarray(times, float)
+    values = np.asarray(values, float)
+    out = np.zeros(len(t))
+    for k in range(len(times) - 1):
+        slope2 = np.sum(((values[k + 1] - values[k]) / (times[k + 1] - times[k])) ** 2)
+        out += slope2 * np.clip(t - times[k], 0.0, times[k + 1] - times[k])
+    return out
+
+
+def test_dissipation_inequality_along_the_full_station(covered):
+    """V(t) <= V(0) + gamma_h int_0^t |tau_h0'|^2 + gamma_e int_0^t |tau_e0'|^2 along a simulated trajectory
+    (true masses, random delays), and V(0) <= the certified start level (max over the mass-box corners)."""
+    from teleop_drake.simulate import simulate
+
+    cfg, verdict = covered
+    c = copy.deepcopy(cfg)
+    c.simulation.seed = 3
+    c.simulation.log_period = 0.002
+    r = simulate(c)
+    t, V = _functional_along(c, verdict, r)
+    cert = verdict.certificate
+    rate_h = _cumulative_rate_energy(c.human.times, c.human.values, t)
+    rate_e = _cumulative_rate_energy(c.environment.times, c.environment.values, t)
+    supply = V[0] + cert.gamma_h * rate_h + cert.gamma_e * rate_e
+    assert V[0] <= verdict.start_level * (1 + 1e-9)
+    assert np.max(V - supply) <= 1e-3 * V[0]
+
+
+def test_functional_decreases_after_the_forces_settle(covered):
+    """Once tau0 is constant (t >= 1.7 s) the functional decreases (strict LMI, no input)."""
+    from teleop_drake.simulate import simulate
+
+    cfg, verdict = covered
+    c = copy.deepcopy(cfg)
+    c.simulation.seed = 5
+    c.simulation.log_period = 0.002
+    r = simulate(c)
+    t, V = _functional_along(c, verdict, r)
+    late = V[t >= 1.7]
+    assert late[-1] < 0.5 * late[0]
