@@ -8,8 +8,9 @@ so the panel is the key help; further labelled buttons are the legend of the vie
 
 *Rate control*: a held key moves its coordinate at ``RATE`` (joint: 0.5 rad/s; tip: 0.1 m/s) for as
 long as the browser's key repeat keeps sending key-downs; a single press moves it by ``TAP``.
-The browser sends only key-downs (first one, a pause of ≈ 0.5 s, then repeats at ≈ 30 Hz), so a
-key counts as held while its last key-down is less than ``HOLD`` = 0.6 s old.
+The browser sends only key-downs (the first, a pause of ≈ 0.5 s, then repeats at ≈ 30 Hz), so a
+key-down less than ``HOLD`` = 0.6 s after the previous one of the same key means the key was held
+in between: the coordinate moves RATE × that time (the motion does not depend on the repeat rate).
 The gamepad's sticks move the same coordinates at RATE × tilt (dead zone 0.1):
 left stick x → coordinate 1 (joint 1, or tip x), left stick y (up) → coordinate 2 (joint 2, or tip z),
 right stick y (up) → coordinate 3 (joint 3).
@@ -28,10 +29,12 @@ TAP = {"joint": 0.02, "tip": 0.004}    # rad, m for one short press
 HOLD = 0.6                              # s after a key-down during which the key counts as held
 DEAD_ZONE = 0.1
 GAMEPAD_AXES = ("left stick x", "left stick y (up +)", "right stick y (up +)")
-LEGEND = ("colours: blue arm = local (yours), orange arm = remote",
-          "pale blue ghost on the remote side = q_l(t − T_l), what the remote receives",
-          "green ghost on the local side = your target q*",
-          "arrows: blue = your hand's force, green = force reflected to you, red = environment")
+LEGEND = ("legend: blue arm = local (yours), orange arm = remote",
+          "legend: pale blue ghost on the remote side = q_l(t − T_l), what the remote receives",
+          "legend: green ghost on the local side = your target q*",
+          "legend: arrows: blue = your hand force, green = force reflected to you, red = environment")
+#: Meshcat embeds a button's label in JavaScript: a label with a quote or backslash would not appear.
+FORBIDDEN = ("'", '"', "\\", "`")
 
 
 def _key_label(code: str) -> str:
@@ -105,6 +108,8 @@ class OperatorPanel:
                          for axis in self.axes}
         pad = ", ".join(f"{a} → {axis.slider.split(' (')[0]}" for a, axis in zip(GAMEPAD_AXES, self.axes))
         self.legend = [f"gamepad: {pad}", *LEGEND]
+        for text in self.key_help + self.legend:
+            assert not any(c in text for c in FORBIDDEN), text
         for text in self.legend:
             meshcat.AddButton(text)
         self._last_slider = self.value.copy()
@@ -113,16 +118,18 @@ class OperatorPanel:
         """The labels of the panel's sliders, key buttons and legend lines."""
         return [a.slider for a in self.axes] + self.key_help + self.legend
 
-    def _key_motion(self, axis, now: float, dt: float) -> float:
-        """The signed motion (rad or m) of one coordinate from its two keys over the last dt seconds."""
+    def _key_motion(self, axis, now: float) -> float:
+        """The signed motion (rad or m) of one coordinate from its two keys since the last poll: a new
+        key-down less than HOLD after the previous one (a held key) moves it at RATE for the time
+        between them; a first key-down moves it by TAP."""
         motion = 0.0
         names = self._buttons[id(axis)]
         clicks, last = list(axis.clicks), list(axis.last_press)
         for k, (name, sign) in enumerate(zip(names, (1.0, -1.0))):
             count = self.meshcat.GetButtonClicks(name)
             if count > clicks[k]:
-                held = now - last[k] < HOLD
-                motion += sign * (RATE[self.mode] * dt if held else TAP[self.mode])
+                held = now - last[k]
+                motion += sign * (RATE[self.mode] * held if held < HOLD else TAP[self.mode])
                 clicks[k], last[k] = count, now
         axis.clicks, axis.last_press = tuple(clicks), tuple(last)
         return motion
@@ -134,7 +141,7 @@ class OperatorPanel:
             slider = self.meshcat.GetSliderValue(axis.slider)
             if abs(slider - self._last_slider[k]) > 1e-9:   # dragged in the browser
                 value[k] = slider
-        value += np.array([self._key_motion(axis, now, dt) for axis in self.axes])
+        value += np.array([self._key_motion(axis, now) for axis in self.axes])
         pad = self.meshcat.GetGamepad()
         if pad.index is not None and pad.axes:
             sticks = [pad.axes[0], -pad.axes[1]] + ([-pad.axes[3]] if len(pad.axes) > 3 else [])

@@ -13,26 +13,15 @@ Both publish into the Meshcat recording (times are simulated time), so the repla
 import numpy as np
 from pydrake.geometry import Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform
-from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer
 
 from .arm import make_arm_plant
 from .visualization import (_PAGE_EXTRAS, ARROW_MAX, ARROW_SCALE, PREFIX, SESSION_LEGEND, TARGET_RGB,
-                            VIEW_OFFSETS, _arrow_rotation)
+                            VIEW_OFFSETS, _arrow_rotation, chain_points)
 
 PATH = f"/{PREFIX}_operator"
 READOUT = "reflected force (N)"
-
-
-def chain_points(plant, context, tip_frame: str) -> np.ndarray:
-    """World positions of the moving bodies' origins (joint order) and the tip: the arm as a stick figure."""
-    welded = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
-    points = [plant.EvalBodyPoseInWorld(context, plant.get_body(BodyIndex(i))).translation()
-              for i in range(1, plant.num_bodies()) if BodyIndex(i) not in welded]
-    points.append(plant.CalcPointsPositions(context, plant.GetFrameByName(tip_frame), np.zeros(3),
-                                            plant.world_frame())[:, 0])
-    return np.array(points)
 
 
 class TargetGhost(LeafSystem):

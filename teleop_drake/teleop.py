@@ -434,8 +434,6 @@ class TeleopSession:
             session["tip_tracking"] = self.tip_tracking(data)
         metrics["session"] = session
         metrics["wall_time"] = wall
-        metrics["status"] = ("interrupted" if self.end_reason.startswith("interrupted") else
-                             "complete" if self.end_reason else "partial")
         sim_time = self.context.get_time()
         stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else None,
                  "steps": self.simulator.get_integrator().get_num_steps_taken(), "integrator": self.scheme}

@@ -86,6 +86,9 @@ def _session(args, config, duration, run, interrupt, stop, SessionOptions, Teleo
     print(f"teleop {config.name}: {config.controller}, up to {duration:g} s, driven by {who}")
     print(f"Meshcat: {meshcat.web_url()}" + ("" if args.headless else
                                             f"  (waiting up to {args.connect_timeout:g} s for a browser)"))
+    if session.panel is not None:
+        print("  in the page: open Controls (top right); " + "; ".join(session.panel.key_help)
+              + "; " + session.panel.legend[0])
     sys.stdout.flush()
     if stop.requested:                  # asked while the session was built: it ends at its first step
         interrupt.request(stop.signal or "request")

@@ -262,10 +262,49 @@ class TeleopReadout(LeafSystem):
         self.history.append(self.last)
 
 
-def set_default_camera(meshcat) -> None:
-    """Look at the vertical x-z plane of both arms from the front (−y), a little from above."""
+#: Meshcat's default vertical field of view (degrees) and the narrowest page aspect framed (width/height).
+CAMERA_FOV = 75.0
+CAMERA_ASPECT = 1.4
+
+
+def chain_points(plant, context, tip_frame: str) -> np.ndarray:
+    """World positions of the moving bodies' origins (joint order) and the tip: the arm as a stick figure."""
+    welded = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
+    points = [plant.EvalBodyPoseInWorld(context, plant.get_body(BodyIndex(i))).translation()
+              for i in range(1, plant.num_bodies()) if BodyIndex(i) not in welded]
+    points.append(plant.CalcPointsPositions(context, plant.GetFrameByName(tip_frame), np.zeros(3),
+                                            plant.world_frame())[:, 0])
+    return np.array(points)
+
+
+def arm_reach(plant, tip_frame: str) -> float:
+    """The arm's reach (m) from its first joint: the summed segment lengths of its stick figure."""
+    points = chain_points(plant, plant.CreateDefaultContext(), tip_frame)
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+def camera_pose(reach: float, table_top: float | None = None) -> tuple:
+    """(camera, target) in the view's world frame: the arms' vertical plane seen from the front (−y) and
+    a little above, at the distance that fits both arms' reach circles (and the table) into a page of
+    aspect CAMERA_ASPECT with Meshcat's field of view."""
+    left = VIEW_OFFSETS["local"][0] - reach
+    right = VIEW_OFFSETS["remote"][0] + reach
+    base = VIEW_OFFSETS["local"][2]
+    low = base - reach if table_top is None else min(base - reach, base + table_top - 0.03)
+    high = base + reach
+    centre = np.array([(left + right) / 2, 0.0, (low + high) / 2])
+    half = np.tan(np.radians(CAMERA_FOV) / 2)
+    distance = 1.08 * max((right - left) / 2 / (half * CAMERA_ASPECT), (high - low) / 2 / half)
+    elevation = np.radians(12.0)
+    camera = centre + distance * np.array([0.0, -np.cos(elevation), np.sin(elevation)])
+    return camera, centre
+
+
+def set_default_camera(meshcat, reach: float = 0.38, table_top: float | None = None) -> None:
+    """Frame both arms (:func:`camera_pose`); hide the axes."""
     meshcat.SetProperty("/Axes", "visible", False)
-    meshcat.SetCameraPose(np.array([0.1, -1.1, 0.62]), np.array([0.1, 0.0, 0.36]))
+    camera, target = camera_pose(reach, table_top)
+    meshcat.SetCameraPose(camera, target)
 
 
 def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | None = None,
@@ -293,7 +332,9 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
         builder, scene_graph, meshcat,
         MeshcatVisualizerParams(prefix=PREFIX, publish_period=publish_period, role=Role.kIllustration))
     visualizer.set_name("meshcat_visualizer")
-    set_default_camera(meshcat)
+    contact = config.environment.contact
+    set_default_camera(meshcat, arm_reach(plants["local"], config.arm.tip_frame),
+                       contact.top if contact.enabled else None)
     readout = None
     if forces and "tau_e" in forces and delays:
         n = plants["local"].num_positions()
