@@ -125,7 +125,26 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     print("wrote " + ", ".join(os.path.join(where, name) for name in written))
     if figures:
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
+    if args.meshcat and not stop.requested and not interrupt.requested:
+        _keep_serving(meshcat, stop)
     return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
+
+
+def _keep_serving(meshcat, stop) -> None:
+    """``--meshcat``: keep the server (the page stays live) until Enter, Ctrl-C or end of input; at once
+    when stdin is not a terminal (a script or a test cannot press Enter).  A stop asked here only
+    ends the wait: the run itself was complete."""
+    import select
+
+    if sys.stdin is None or not sys.stdin.isatty():
+        return
+    print(f"Meshcat still serving {meshcat.web_url()}: press Enter (or Ctrl-C) to exit", flush=True)
+    while not stop.requested:
+        ready, _, _ = select.select([sys.stdin], [], [], 0.2)
+        if ready:
+            sys.stdin.readline()
+            break
+    stop.requested = False
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -283,14 +283,17 @@ def arm_reach(plant, tip_frame: str) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
 
-def camera_pose(reach: float, table_top: float | None = None) -> tuple:
+def camera_pose(reach: float, table=None) -> tuple:
     """(camera, target) in the view's world frame: the arms' vertical plane seen from the front (−y) and
-    a little above, at the distance that fits both arms' reach circles (and the table) into a page of
-    aspect CAMERA_ASPECT with Meshcat's field of view."""
+    a little above, at the distance that fits both arms' reach circles (and the remote side's table,
+    ``table``: a ContactConfig) into a page of aspect CAMERA_ASPECT with Meshcat's field of view."""
     left = VIEW_OFFSETS["local"][0] - reach
     right = VIEW_OFFSETS["remote"][0] + reach
     base = VIEW_OFFSETS["local"][2]
-    low = base - reach if table_top is None else min(base - reach, base + table_top - 0.03)
+    low = base - reach
+    if table is not None:
+        right = max(right, VIEW_OFFSETS["remote"][0] + table.center[0] + table.size[0] / 2)
+        low = min(low, base + table.top - table.size[2])
     high = base + reach
     centre = np.array([(left + right) / 2, 0.0, (low + high) / 2])
     half = np.tan(np.radians(CAMERA_FOV) / 2)
@@ -300,10 +303,10 @@ def camera_pose(reach: float, table_top: float | None = None) -> tuple:
     return camera, centre
 
 
-def set_default_camera(meshcat, reach: float = 0.38, table_top: float | None = None) -> None:
-    """Frame both arms (:func:`camera_pose`); hide the axes."""
+def set_default_camera(meshcat, reach: float = 0.38, table=None) -> None:
+    """Frame both arms and the table (:func:`camera_pose`); hide the axes."""
     meshcat.SetProperty("/Axes", "visible", False)
-    camera, target = camera_pose(reach, table_top)
+    camera, target = camera_pose(reach, table)
     meshcat.SetCameraPose(camera, target)
 
 
@@ -334,7 +337,7 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
     visualizer.set_name("meshcat_visualizer")
     contact = config.environment.contact
     set_default_camera(meshcat, arm_reach(plants["local"], config.arm.tip_frame),
-                       contact.top if contact.enabled else None)
+                       contact if contact.enabled else None)
     readout = None
     if forces and "tau_e" in forces and delays:
         n = plants["local"].num_positions()

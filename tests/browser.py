@@ -172,15 +172,16 @@ class Page:
         if not repeat:
             self.call("Input.dispatchKeyEvent", type="keyUp", code=code, key=key, windowsVirtualKeyCode=key_code)
 
-    def hold(self, code: str, key: str, key_code: int, seconds: float, rate: float = 30.0) -> int:
-        """Hold a key like a keyboard does: a key-down, a 0.5 s pause, then repeats at ``rate`` Hz, for
-        ``seconds`` of wall time; returns the number of key-downs sent."""
+    def hold(self, code: str, key: str, key_code: int, seconds: float, rate: float = 30.0,
+             delay: float = 0.4) -> int:
+        """Hold a key like a keyboard does: a key-down, a ``delay`` pause, then repeats at ``rate`` Hz,
+        for ``seconds`` of wall time; returns the number of key-downs sent."""
         import time
 
         start = time.monotonic()
         self.call("Input.dispatchKeyEvent", type="keyDown", code=code, key=key, windowsVirtualKeyCode=key_code)
         sent = 1
-        time.sleep(min(0.5, seconds))
+        time.sleep(min(delay, seconds))
         while time.monotonic() - start < seconds:
             self.call("Input.dispatchKeyEvent", type="keyDown", code=code, key=key, windowsVirtualKeyCode=key_code,
                       autoRepeat=True)
@@ -190,11 +191,12 @@ class Page:
         return sent
 
     def click_text(self, text: str) -> bool:
-        """Click the control-panel element whose label is ``text``; whether one was found."""
+        """Click the control-panel element whose label is ``text`` (or the panel's "Open Controls");
+        whether one was found."""
         import json
 
         return bool(self.evaluate(
-            "(() => { for (const el of document.querySelectorAll('.property-name')) {"
+            "(() => { for (const el of document.querySelectorAll('.property-name, .close-button')) {"
             f" if (el.textContent === {json.dumps(text)}) {{ el.parentElement.click(); return true; }} }}"
             " return false; })()"))
 

@@ -133,3 +133,60 @@ def test_one_meshcat_serves_successive_stations(meshcat):
         diagram, systems = make_teleop_station(config, meshcat=meshcat)
         assert systems.view.readout is not None
     assert {"T_l (s)", "T_r (s)"} <= set(meshcat.GetSliderNames())
+
+
+def test_simulate_meshcat_keeps_serving_until_enter(tmp_path):
+    """simulate --meshcat from a terminal: after the run the page stays served (its port still accepts)
+    until Enter is pressed; then the command exits 0."""
+    import os
+    import pty
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    controller, terminal = pty.openpty()
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "simulate", "--duration", "0.5", "--quiet",
+                                "--meshcat", "--out", str(tmp_path / "run")], cwd=root, stdin=terminal,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               env={**os.environ, "PYTHONPATH": root})
+    os.close(terminal)
+    try:
+        lines = []
+        while not any("press Enter" in line for line in lines):
+            line = process.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        url = next(line.split()[1] for line in lines if line.startswith("Meshcat:"))
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        time.sleep(6.0)            # longer than the ≈ 5 s a finished run used to keep the server
+        with socket.socket() as s:
+            assert s.connect_ex(("localhost", port)) == 0, "the server closed before Enter"
+        assert process.poll() is None
+        os.write(controller, b"\n")
+        assert process.wait(timeout=60) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        os.close(controller)
+
+
+def test_replay_page_shows_the_legend_and_the_recorded_readouts(tmp_path):
+    """The replay page (Chromium over the DevTools protocol) carries a legend of the colours and a
+    read-out box that follows the animation: the T_l it shows at time t is the logged T_l(t)."""
+    import re
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "wall", "--duration", "2", "--replay", "--quiet", "--out", str(out)]) == 0
+    with browser.Page(f"file://{out / 'replay.html'}") as page:
+        text = page.wait_for("(() => { const t = document.getElementById('teleop-readout').textContent;"
+                             " return t.includes('T_l') && !t.startsWith('t = 0.00') ? t : ''; })()", timeout=120)
+        legend = page.evaluate("document.getElementById('teleop-legend').textContent")
+    assert "remote arm" in legend
+    assert "q_l(t − T_l)" in legend
+    t = float(re.search(r"t = ([0-9.]+) s", text).group(1))
+    shown = float(re.search(r"T_l \(s\) = ([0-9.]+)", text).group(1))
+    data = np.load(out / "trajectory.npz")
+    assert shown == pytest.approx(np.interp(t, data["t"], data["T_l"]), abs=2e-3), (text, t)

@@ -200,6 +200,53 @@ def test_live_session_in_chromium_draws_both_arms_and_saves_when_interrupted(tmp
     assert len(np.load(out / "trajectory.npz")["t"]) > 10
 
 
+def _labels(page) -> list:
+    return page.evaluate("Array.from(document.querySelectorAll('.property-name')).map(e => e.textContent)")
+
+
+def test_tip_target_session_in_chromium_key_help_legend_held_key_and_ghost(tmp_path):
+    """A tip-mode session served to Chromium (driven over the DevTools protocol): the panel names every
+    key and explains the colours; holding ↑ for 1.5 s raises the tip target at the held-key rate
+    (not a fixed step per key-down); the green target ghost is drawn on the local side; the page's
+    "Stop and save" ends the session, which records the target."""
+    from teleop_drake.operator_input import RATE, TAP
+
+    port = _free_port()
+    out = tmp_path / "tip"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless", "--target", "tip",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.click_text("Open Controls")
+            sent = page.hold("ArrowUp", "ArrowUp", 38, 1.5)
+            time.sleep(1.0)
+            ghost = browser.green_pixels(page.screenshot(str(tmp_path / "tip.png")))
+            assert page.click_text("Stop and save")
+            output, _ = process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert "tip z +  [key ↑, hold to move]" in labels, labels
+    assert "tip x −  [key ←, hold to move]" in labels, labels
+    assert any(label.startswith("gamepad: left stick x → tip x") for label in labels), labels
+    assert "legend: green ghost on the local side = your target q*" in labels, labels
+    assert any(label.startswith("legend: blue arm = local") for label in labels), labels
+    assert "session ended: stopped from the browser" in output, output
+    w = ghost.shape[1]
+    assert ghost[:, : w // 2].sum() > 30      # the target ghost, on the local (left) side
+    data = np.load(out / "trajectory.npz")
+    z = tip_xz(data["q_target"])[:, 1]
+    rise = z[-1] - z[0]
+    # held 1.5 s at RATE (the first 0.4 s is the keyboard's repeat delay, credited as held); a fixed
+    # step per key-down (the old 0.005 rad) would give sent × step, far less
+    assert rise > 0.5 * RATE["tip"] * 1.5, (rise, sent)
+    assert rise <= RATE["tip"] * 1.5 + TAP["tip"] + 1e-3, (rise, sent)
+
+
 def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
     """SIGINT delivered while Drake is stepping (here from the step monitor, so the handler runs inside the
     integrator's callbacks): the session ends "interrupted", saves, and no callback sees the exception."""
