@@ -1,10 +1,18 @@
-"""Figures like the paper's Figs. 3-10 and 13-14, from one or more runs side by side.
+"""Figures like the paper's Figs. 3-10 and 13-14, laid out for a page, from one or more runs side by side.
 
-Every function takes a list of runs (``SimResult`` or dicts of trajectory arrays) with labels
-and draws one panel column per run, as the paper puts each controller in its own panel.
+Every function takes a list of runs (``SimResult`` or dicts of trajectory arrays) with labels and
+draws one panel column per run, as the paper puts each controller in its own panel.  Sizes are a
+paper's: one column (3.5 in) for one run, the full page width (7.16 in) for several; the panels of
+a row share their y axis and all share the time axis; one legend serves the figure; ``title``
+names the scenario, the seed and the gains.  ``marks`` (one :class:`Marks` per run) adds a red ×
+where a run diverged (its lines end there) and dotted lines at events (payload on, a fault).
+A start transient much larger than the rest of a velocity or torque trace is left off-scale and
+its extent written in the panel, so the rest is readable.
 """
 
+import dataclasses as dc
 import os
+import textwrap
 
 import matplotlib
 
@@ -12,113 +20,331 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+ONE_COLUMN = 3.5     # in: a paper's column
+TWO_COLUMNS = 7.16   # in: a two-column page's text width
+STYLE = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7.5,
+         "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.0, "axes.grid": True,
+         "grid.alpha": 0.3, "figure.dpi": 100, "savefig.dpi": 300, "svg.fonttype": "none"}
+#: A start transient is clipped when the whole trace spans more than this many times its later part.
+CLIP_RATIO = 4.0
+ERROR_LABEL = "$e_k = q_{kl} - q_{kr}$ [rad]"
+
+
+@dc.dataclass
+class Marks:
+    """What to mark on one run's panels: ``diverged_at`` (s; the run diverged there) and ``events``
+    [(time in s, label)], e.g. (60.0, "payload on") or (3.2, "fault: timeout")."""
+
+    diverged_at: float | None = None
+    events: list = dc.field(default_factory=list)
+
 
 def _arrays(run) -> dict:
     return run.arrays() if hasattr(run, "arrays") else run
 
 
-def save_figure(fig, path: str, formats=("png",)) -> list:
+def save_figure(fig, path: str, formats=("png", "svg")) -> list:
     """Save fig as path with each extension in formats (dirs created), close it; returns the paths."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     base, _ = os.path.splitext(path)
     paths = []
     for fmt in formats:
         p = f"{base}.{fmt}"
-        fig.savefig(p, dpi=120, bbox_inches="tight")
+        fig.savefig(p, dpi=STYLE["savefig.dpi"] if fmt == "png" else None, metadata=_metadata(fmt))
         paths.append(p)
     plt.close(fig)
     return paths
 
 
-def _columns(runs, rows, height=2.4):
-    fig, axes = plt.subplots(rows, len(runs), figsize=(5.2 * len(runs), height * rows),
-                             squeeze=False, sharex="col")
+def _metadata(fmt: str):
+    # no creation date in SVG/PDF: the same data give the same file
+    return {"Date": None} if fmt in ("svg", "pdf") else None
+
+
+def _grid(n_runs: int, rows: int, row_height: float = 1.25, sharey="row"):
+    width = ONE_COLUMN if n_runs == 1 else TWO_COLUMNS
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(rows, n_runs, figsize=(width, 0.9 + row_height * rows), squeeze=False,
+                                 sharex=True, sharey=sharey, layout="constrained")
     return fig, axes
 
 
-def plot_delays(run, path, formats=("png",)):
+def _titles(fig, axes, labels, title: str) -> None:
+    n = len(labels)
+    width = (ONE_COLUMN if n == 1 else TWO_COLUMNS) / n
+    chars = max(14, int(width * 15))
+    for ax, label in zip(axes[0], labels):
+        if n > 1 or not title:       # one run: its label is in the figure's title
+            ax.set_title(textwrap.fill(label, chars), fontsize=STYLE["axes.titlesize"])
+    if title:
+        fig.suptitle(textwrap.fill(title, 110 if n > 1 else 60), fontsize=8.5)
+
+
+def _legend(fig, handles, labels) -> None:
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), frameon=False)
+
+
+def _note(ax, text, xy, **kw):
+    """An annotation that the constrained layout ignores (it must not squeeze the panels)."""
+    note = ax.annotate(text, xy, **kw)
+    note.set_in_layout(False)
+    return note
+
+
+def _mark(ax, marks: Marks | None, label_events: bool = True) -> None:
+    if marks is None:
+        return
+    for t, label in marks.events:
+        ax.axvline(t, color="0.35", ls=":", lw=0.9)
+        if label_events:
+            _note(ax, label, (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
+                        textcoords="offset points", va="top", ha="left", fontsize=6.5, color="0.25")
+    if marks.diverged_at is not None:
+        ax.axvline(marks.diverged_at, color="tab:red", ls="--", lw=0.8)
+
+
+def _diverged_end(ax, t, y, marks: Marks | None) -> None:
+    """A red × at the last point of a diverged run, pinned to the panel's y range when off-scale."""
+    if marks is None or marks.diverged_at is None or len(t) == 0:
+        return
+    lo, hi = ax.get_ylim()
+    finite = np.isfinite(y)
+    if not finite.any():
+        return
+    k = np.flatnonzero(finite)[-1]
+    ax.plot([t[k]], [np.clip(y[k], lo, hi)], marker="x", color="tab:red", ms=6, mew=1.5, clip_on=False, zorder=5)
+
+
+def _diverged_note(ax, marks: Marks | None) -> None:
+    if marks is not None and marks.diverged_at is not None:
+        _note(ax, f"diverged at {marks.diverged_at:.3g} s", (0.98, 0.04), xycoords="axes fraction",
+                    ha="right", va="bottom", fontsize=6.5, color="tab:red")
+
+
+def _limits(series, ok) -> tuple | None:
+    """(low, high) over the runs that did not diverge (all runs when every one diverged), padded 5 %."""
+    chosen = [y for y, good in zip(series, ok) if good] or list(series)
+    values = np.concatenate([np.ravel(y)[np.isfinite(np.ravel(y))] for y in chosen]) if chosen else np.zeros(0)
+    if values.size == 0:
+        return None
+    lo, hi = float(values.min()), float(values.max())
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1e-3) * 0.1
+    return lo - pad, hi + pad
+
+
+def _start_clip(t, y) -> tuple:
+    """(later part's (low, high), whole (low, high)) of a trace; the later part starts after 3 % of the
+    run (at least 0.5 s)."""
+    y = np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    finite = np.isfinite(y).all(axis=1) if y.ndim > 1 else np.isfinite(y)
+    t, y = t[finite], y[finite]
+    if len(t) < 3:
+        return None, None
+    later = t >= t[0] + max(0.5, 0.03 * (t[-1] - t[0]))
+    if later.sum() < 2:
+        return None, None
+    return (float(y[later].min()), float(y[later].max())), (float(y.min()), float(y.max()))
+
+
+def _clip_row(axes_row, runs_t, runs_y, ok, unit: str) -> None:
+    """Clip a shared row's y range to the later part when the start transient dwarfs it, noting the
+    transient's extent in every panel of a run that did not diverge and has one off-scale."""
+    parts = [_start_clip(t, y) for t, y in zip(runs_t, runs_y)]
+    later = [p[0] for p, good in zip(parts, ok) if p[0] is not None and good]
+    whole = [p[1] for p, good in zip(parts, ok) if p[1] is not None and good]
+    if not later:
+        return
+    lo, hi = min(p[0] for p in later), max(p[1] for p in later)
+    wlo, whi = min(p[0] for p in whole), max(p[1] for p in whole)
+    span = max(hi - lo, 1e-6)
+    if (whi - wlo) <= CLIP_RATIO * span:
+        return
+    pad = 0.25 * span
+    axes_row[0].set_ylim(lo - pad, hi + pad)
+    for ax, part, good in zip(axes_row, parts, ok):
+        if part[1] is None or not good:
+            continue
+        plo, phi = part[1]
+        if plo < lo - pad or phi > hi + pad:
+            _note(ax, f"start off-scale:\n{plo:.2g} to {phi:.2g} {unit}", (0.98, 0.04),
+                        xycoords="axes fraction", ha="right", va="bottom", fontsize=6.5, color="0.3",
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+
+
+def plot_delays(run, path, formats=("png", "svg"), title: str = ""):
     """Fig. 3: forward T_l(t) and backward T_r(t) delays."""
     a = _arrays(run)
-    fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(a["t"], a["T_l"], label="forward $T_l$ (local→remote)")
-    ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
-    ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]"), ax.legend(), ax.grid(alpha=0.3)
-    ax.set_title("Communication delays (cf. Fig. 3)")
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(ONE_COLUMN, 2.3), layout="constrained")
+        ax.plot(a["t"], a["T_l"], label="forward $T_l$ (local→remote)")
+        ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
+        ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]")
+        ax.legend(loc="best")
+        ax.set_title(textwrap.fill(title or "Communication delays (cf. Fig. 3)", 60))
     return save_figure(fig, path, formats)
 
 
-def plot_forces(run, path, formats=("png",)):
+def plot_forces(run, path, formats=("png", "svg"), title: str = "", marks: Marks | None = None):
     """Fig. 4: the interaction forces τ_h (human, local) and τ_e (environment, remote)."""
     a = _arrays(run)
     n = a["tau_h"].shape[1]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3), sharey=True)
-    for ax, key, title in zip(axes, ("tau_h", "tau_e"), ("human $\\tau_h$", "environment $\\tau_e$")):
-        for j in range(n):
-            ax.plot(a["t"], a[key][:, j], label=f"joint {j + 1}")
-        ax.set_title(f"{title} (cf. Fig. 4)"), ax.set_xlabel("time [s]"), ax.grid(alpha=0.3)
-    axes[0].set_ylabel("torque [N·m]"), axes[0].legend()
-    return save_figure(fig, path, formats)
-
-
-def plot_positions(runs, labels, path, formats=("png",)):
-    """Figs. 5/8/13: joint positions of both arms and the errors e_k = q_kl − q_kr, one column per run."""
-    n = _arrays(runs[0])["q_l"].shape[1]
-    fig, axes = _columns(runs, n + 1)
-    for c, (run, label) in enumerate(zip(runs, labels)):
-        a = _arrays(run)
-        for j in range(n):
-            ax = axes[j, c]
-            ax.plot(a["t"], a["q_l"][:, j], label=f"$q_{{{j + 1}l}}$ local")
-            ax.plot(a["t"], a["q_r"][:, j], "--", label=f"$q_{{{j + 1}r}}$ remote")
-            ax.set_ylabel(f"joint {j + 1} [rad]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        ax = axes[n, c]
-        for j in range(n):
-            ax.plot(a["t"], a["q_l"][:, j] - a["q_r"][:, j], label=f"$e_{j + 1}$")
-        ax.set_ylabel("error [rad]"), ax.set_xlabel("time [s]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        axes[0, c].set_title(label)
-    return save_figure(fig, path, formats)
-
-
-def plot_velocities(runs, labels, path, formats=("png",)):
-    """Figs. 6/9/14: joint velocities of both arms, one column per run."""
-    n = _arrays(runs[0])["v_l"].shape[1]
-    fig, axes = _columns(runs, n)
-    for c, (run, label) in enumerate(zip(runs, labels)):
-        a = _arrays(run)
-        for j in range(n):
-            ax = axes[j, c]
-            ax.plot(a["t"], a["v_l"][:, j], label="local")
-            ax.plot(a["t"], a["v_r"][:, j], "--", label="remote")
-            ax.set_ylabel(f"$\\dot q_{j + 1}$ [rad/s]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        axes[-1, c].set_xlabel("time [s]")
-        axes[0, c].set_title(label)
-    return save_figure(fig, path, formats)
-
-
-def plot_torques(runs, labels, path, formats=("png",)):
-    """Figs. 7/10: control torques τ*_l, τ*_r, one column per run."""
-    n = _arrays(runs[0])["tau_l"].shape[1]
-    fig, axes = _columns(runs, 2)
-    for c, (run, label) in enumerate(zip(runs, labels)):
-        a = _arrays(run)
-        for r, (key, name) in enumerate((("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$"))):
-            ax = axes[r, c]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(TWO_COLUMNS, 2.3), sharey=True, sharex=True, layout="constrained")
+        for ax, key, name in zip(axes, ("tau_h", "tau_e"), ("human $\\tau_h$ (local arm)",
+                                                           "environment $\\tau_e$ (remote arm)")):
             for j in range(n):
                 ax.plot(a["t"], a[key][:, j], label=f"joint {j + 1}")
-            ax.set_ylabel(f"{name} [N·m]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        axes[-1, c].set_xlabel("time [s]")
-        axes[0, c].set_title(label)
+            ax.set_title(name), ax.set_xlabel("time [s]")
+            _mark(ax, marks)
+        axes[0].set_ylabel("torque [N·m]"), axes[0].legend(loc="best")
+        if title:
+            fig.suptitle(textwrap.fill(title, 110), fontsize=8.5)
     return save_figure(fig, path, formats)
 
 
-def plot_run(run, out_dir, label=None, formats=("png",)) -> list:
+def _ok(marks, n):
+    marks = marks or [None] * n
+    return marks, [m is None or m.diverged_at is None for m in marks]
+
+
+def plot_positions(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
+    """Figs. 5/8/13: joint positions of both arms and the errors e_k = q_kl − q_kr, one column per run."""
+    n = _arrays(runs[0])["q_l"].shape[1]
+    marks, ok = _ok(marks, len(runs))
+    fig, axes = _grid(len(runs), n + 1)
+    arrays = [_arrays(r) for r in runs]
+    handles = []
+    with plt.rc_context(STYLE):
+        for c, (a, m) in enumerate(zip(arrays, marks)):
+            for j in range(n):
+                ax = axes[j, c]
+                hl, = ax.plot(a["t"], a["q_l"][:, j], color="tab:blue")
+                hr, = ax.plot(a["t"], a["q_r"][:, j], "--", color="tab:orange")
+                _mark(ax, m, j == 0)
+                if not handles:
+                    handles = [hl, hr]
+            ax = axes[n, c]
+            err = []
+            for j in range(n):
+                h, = ax.plot(a["t"], a["q_l"][:, j] - a["q_r"][:, j], color=f"C{2 + j}")
+                err.append(h)
+            _mark(ax, m, False)
+            if c == 0:
+                handles += err
+        for j in range(n + 1):
+            series = [np.concatenate([a["q_l"][:, j], a["q_r"][:, j]]) if j < n else a["q_l"] - a["q_r"]
+                      for a in arrays]
+            limits = _limits(series, ok)
+            if limits:
+                axes[j, 0].set_ylim(*limits)
+            axes[j, 0].set_ylabel(f"joint {j + 1} [rad]" if j < n else ERROR_LABEL)
+        for c, (a, m) in enumerate(zip(arrays, marks)):
+            for j in range(n):
+                _diverged_end(axes[j, c], a["t"], a["q_r"][:, j], m)
+            _diverged_note(axes[n, c], m)
+            axes[n, c].set_xlabel("time [s]")
+        _titles(fig, axes, labels, title)
+        names = ["local $q_{kl}$", "remote $q_{kr}$"] + [f"$e_{j + 1}$" for j in range(n)]
+        _legend(fig, handles, names)
+    return save_figure(fig, path, formats)
+
+
+def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
+    """Figs. 6/9/14: joint velocities of both arms, one column per run (a start spike left off-scale)."""
+    n = _arrays(runs[0])["v_l"].shape[1]
+    marks, ok = _ok(marks, len(runs))
+    fig, axes = _grid(len(runs), n)
+    arrays = [_arrays(r) for r in runs]
+    handles = []
+    with plt.rc_context(STYLE):
+        for c, (a, m) in enumerate(zip(arrays, marks)):
+            for j in range(n):
+                ax = axes[j, c]
+                hl, = ax.plot(a["t"], a["v_l"][:, j], color="tab:blue")
+                hr, = ax.plot(a["t"], a["v_r"][:, j], "--", color="tab:orange")
+                _mark(ax, m, j == 0)
+                handles = handles or [hl, hr]
+        for j in range(n):
+            limits = _limits([np.concatenate([a["v_l"][:, j], a["v_r"][:, j]]) for a in arrays], ok)
+            if limits:
+                axes[j, 0].set_ylim(*limits)
+            _clip_row(axes[j], [a["t"] for a in arrays],
+                      [np.column_stack([a["v_l"][:, j], a["v_r"][:, j]]) for a in arrays], ok, "rad/s")
+            axes[j, 0].set_ylabel(f"$\\dot q_{j + 1}$ [rad/s]")
+            for c, (a, m) in enumerate(zip(arrays, marks)):
+                _diverged_end(axes[j, c], a["t"], a["v_r"][:, j], m)
+        for c, m in enumerate(marks):
+            _diverged_note(axes[-1, c], m)
+            axes[-1, c].set_xlabel("time [s]")
+        _titles(fig, axes, labels, title)
+        _legend(fig, handles, ["local $\\dot q_{kl}$", "remote $\\dot q_{kr}$"])
+    return save_figure(fig, path, formats)
+
+
+def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
+    """Figs. 7/10: control torques τ*_l, τ*_r, one column per run (a start spike left off-scale)."""
+    n = _arrays(runs[0])["tau_l"].shape[1]
+    marks, ok = _ok(marks, len(runs))
+    fig, axes = _grid(len(runs), 2)
+    arrays = [_arrays(r) for r in runs]
+    handles = []
+    with plt.rc_context(STYLE):
+        for c, (a, m) in enumerate(zip(arrays, marks)):
+            for r, key in enumerate(("tau_l", "tau_r")):
+                ax = axes[r, c]
+                hs = [ax.plot(a["t"], a[key][:, j], color=f"C{j}")[0] for j in range(n)]
+                _mark(ax, m, r == 0)
+                handles = handles or hs
+        for r, (key, name) in enumerate((("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$"))):
+            limits = _limits([a[key] for a in arrays], ok)
+            if limits:
+                axes[r, 0].set_ylim(*limits)
+            _clip_row(axes[r], [a["t"] for a in arrays], [a[key] for a in arrays], ok, "N·m")
+            axes[r, 0].set_ylabel(f"{name} [N·m]")
+            for c, (a, m) in enumerate(zip(arrays, marks)):
+                _diverged_end(axes[r, c], a["t"], a[key][:, 0], m)
+        for c, m in enumerate(marks):
+            _diverged_note(axes[-1, c], m)
+            axes[-1, c].set_xlabel("time [s]")
+        _titles(fig, axes, labels, title)
+        _legend(fig, handles, [f"joint {j + 1}" for j in range(n)])
+    return save_figure(fig, path, formats)
+
+
+def run_title(config, label: str) -> str:
+    """'scenario2, seed 0: IDA-PBC (certified-robust)' — the scenario, the seed and the controller/gains."""
+    if config is None:
+        return label
+    return f"{config.name}, seed {config.simulation.seed}: {label}"
+
+
+def marks_of(run) -> Marks:
+    """The marks of one SimResult: where it diverged (its metrics), when a payload went on and off."""
+    metrics = getattr(run, "metrics", None) or {}
+    config = getattr(run, "config", None)
+    marks = Marks(diverged_at=metrics.get("end_time") if metrics.get("diverged") else None)
+    if config is not None and config.payload.enabled and config.payload.mass > 0:
+        t_end = float(np.asarray(run.t)[-1]) if len(run.t) else 0.0
+        for t, label in ((config.payload.t_on, "payload on"), (config.payload.t_off, "payload off")):
+            if t <= t_end:
+                marks.events.append((t, label))
+    return marks
+
+
+def plot_run(run, out_dir, label=None, formats=("png", "svg"), marks: Marks | None = None) -> list:
     """All figures of one run into out_dir (delays, forces, positions, velocities, torques)."""
     label = label or "run"
-    paths = plot_delays(run, os.path.join(out_dir, "delays.png"), formats)
+    title = run_title(getattr(run, "config", None), label)
+    marks = marks or marks_of(run)
+    paths = plot_delays(run, os.path.join(out_dir, "delays.png"), formats, title=f"{title}: delays (cf. Fig. 3)")
     a = _arrays(run)
     if np.any(a["tau_h"]) or np.any(a["tau_e"]):
-        paths += plot_forces(run, os.path.join(out_dir, "forces.png"), formats)
-    paths += plot_positions([run], [label], os.path.join(out_dir, "positions.png"), formats)
-    paths += plot_velocities([run], [label], os.path.join(out_dir, "velocities.png"), formats)
-    paths += plot_torques([run], [label], os.path.join(out_dir, "torques.png"), formats)
+        paths += plot_forces(run, os.path.join(out_dir, "forces.png"), formats, title=f"{title}: forces (cf. Fig. 4)",
+                             marks=marks)
+    for name, plot, what in (("positions", plot_positions, "joint positions and errors"),
+                             ("velocities", plot_velocities, "joint velocities"),
+                             ("torques", plot_torques, "control torques")):
+        paths += plot([run], [label], os.path.join(out_dir, f"{name}.png"), formats, title=f"{title}: {what}",
+                      marks=[marks])
     return paths

@@ -93,7 +93,7 @@ def test_report_contents(quick):
         assert os.path.isfile(os.path.join(out, name))
     assert any(c["verdict"] == "does not hold" and "Table II gains" in c["claim"] for c in outcome.claims)
     for scenario in ("scenario1", "scenario2"):         # one Meshcat replay per Table III run, linked
-        page = f"replays/table3_{scenario}_certified.html"
+        page = f"replays/table3_{scenario}_certified-robust.html"   # named after the preset
         assert f"]({page})" in text
         assert "meshcat" in open(os.path.join(out, page)).read(5000).lower()
 

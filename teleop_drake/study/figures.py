@@ -8,35 +8,76 @@ from .measures import _fmt, integral_time_constant
 from .plan import LONG_SET
 
 
+SCENARIO_NAMES = {"scenario1": "Scenario 1 (Section 4.1.1, passive forces)",
+                  "scenario2": "Scenario 2 (Section 4.1.2, non-passive forces)",
+                  "payload": "Payload (Section 4.2)"}
+
+
+def run_marks(record: dict, payload: bool = False):
+    """:class:`teleop_drake.plots.Marks` of a study record: where it diverged (its metrics), and for
+    the payload runs when the payload went on (the first sample with τ_e ≠ 0: in that scenario the
+    payload is the only environment force)."""
+    from ..plots import Marks
+
+    metrics = record.get("metrics") or {}
+    marks = Marks(diverged_at=metrics.get("end_time") if metrics.get("diverged") else None)
+    if payload:
+        a = record["arrays"]
+        on = np.flatnonzero(np.any(np.asarray(a["tau_e"]) != 0, axis=1))
+        if on.size:
+            marks.events.append((float(a["t"][on[0]]), "payload on"))
+    return marks
+
+
+def figure_title(scenario: str, what: str, arrays) -> str:
+    """'Scenario 2 (…), seed 0, 20 s: what' — the scenario, its seed (the configs' own, as Table III
+    uses) and the run length."""
+    from ..config import load_config
+
+    seed = load_config(scenario).simulation.seed
+    length = max(float(a["t"][-1]) for a in arrays)
+    return f"{SCENARIO_NAMES.get(scenario, scenario)}, seed {seed}, {length:g} s: {what}"
+
+
 def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")) -> dict:
-    """Figures like Figs. 3-10 (both scenarios) and 13-14 (payload); returns {name: [paths]}."""
+    """Figures like Figs. 3-10 (both scenarios) and 13-14 (payload); returns {name: [paths]}.
+
+    One column per controller (its gains in the column title), for a two-column page; a red × and
+    "diverged at" where a run diverged; a dotted line where the payload goes on."""
     from .. import plots
 
     figs = {}
     labels = [g.label for g in sets]
-    for scenario, nums in (("scenario1", (5, 6, 7)), ("scenario2", (8, 9, 10))):
+    what = {"positions": "joint positions $q_{kl}$ (local), $q_{kr}$ (remote) and errors $e_k = q_{kl} - q_{kr}$",
+            "velocities": "joint velocities", "torques": "control torques $\\tau^*_l$, $\\tau^*_r$"}
+    for scenario in ("scenario1", "scenario2"):
         runs = [records.get(f"table3/{scenario}/{g.key}") for g in sets]
-        ok = [(r["arrays"], lab) for r, lab in zip(runs, labels) if r and r["ok"]]
+        ok = [(r, lab) for r, lab in zip(runs, labels) if r and r["ok"]]
         if not ok:
             continue
-        arrays, labs = zip(*ok)
+        recs, labs = zip(*ok)
+        arrays = [r["arrays"] for r in recs]
+        marks = [run_marks(r) for r in recs]
         longest = max(arrays, key=lambda a: a["t"][-1])
-        figs[f"{scenario}_delays"] = plots.plot_delays(longest, os.path.join(fig_dir, f"{scenario}_delays.png"), formats)
-        figs[f"{scenario}_forces"] = plots.plot_forces(longest, os.path.join(fig_dir, f"{scenario}_forces.png"), formats)
-        figs[f"{scenario}_positions"] = plots.plot_positions(
-            list(arrays), [f"{lab}" for lab in labs], os.path.join(fig_dir, f"{scenario}_positions.png"), formats)
-        figs[f"{scenario}_velocities"] = plots.plot_velocities(
-            list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_velocities.png"), formats)
-        figs[f"{scenario}_torques"] = plots.plot_torques(
-            list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_torques.png"), formats)
+        figs[f"{scenario}_delays"] = plots.plot_delays(
+            longest, os.path.join(fig_dir, f"{scenario}_delays.png"), formats,
+            title=figure_title(scenario, "delays (cf. Fig. 3)", [longest]))
+        figs[f"{scenario}_forces"] = plots.plot_forces(
+            longest, os.path.join(fig_dir, f"{scenario}_forces.png"), formats,
+            title=figure_title(scenario, "interaction forces (cf. Fig. 4)", [longest]))
+        for kind, plot in (("positions", plots.plot_positions), ("velocities", plots.plot_velocities),
+                           ("torques", plots.plot_torques)):
+            figs[f"{scenario}_{kind}"] = plot(list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_{kind}.png"),
+                                              formats, title=figure_title(scenario, what[kind], arrays), marks=marks)
     runs = [(records.get(f"payload/{g.key}"), g.label) for g in sets]
-    ok = [(r["arrays"], lab) for r, lab in runs if r and r["ok"]]
+    ok = [(r, lab) for r, lab in runs if r and r["ok"]]
     if ok:
-        arrays, labs = zip(*ok)
-        figs["payload_positions"] = plots.plot_positions(list(arrays), list(labs),
-                                                         os.path.join(fig_dir, "payload_positions.png"), formats)
-        figs["payload_velocities"] = plots.plot_velocities(list(arrays), list(labs),
-                                                           os.path.join(fig_dir, "payload_velocities.png"), formats)
+        recs, labs = zip(*ok)
+        arrays = [r["arrays"] for r in recs]
+        marks = [run_marks(r, payload=True) for r in recs]
+        for kind, plot in (("positions", plots.plot_positions), ("velocities", plots.plot_velocities)):
+            figs[f"payload_{kind}"] = plot(list(arrays), list(labs), os.path.join(fig_dir, f"payload_{kind}.png"),
+                                           formats, title=figure_title("payload", what[kind], arrays), marks=marks)
     lr = records.get("long/certified")
     if lr and lr["ok"]:
         figs["long_error"] = plot_long_error(lr["arrays"], LONG_SET.label,

@@ -95,45 +95,60 @@ def summary_markdown(summary: dict) -> str:
 
 
 def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
-    """Monte Carlo plot: per gain set, MSE(e_k) and max|e_k| per draw (log scale; diverged runs in red,
-    failed runs listed in the title) -- the robustness counterpart of Table III."""
+    """Monte Carlo plot: per gain set (one row), MSE(e_k) and max|e_k| of e_k = q_kl − q_kr per draw
+    (log scale; the colour is the draw's verdict, only verdicts that occur are in the legend; failed
+    runs counted in the title) -- the robustness counterpart of Table III.  Page width, shared rows."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import ticker
+    from matplotlib.lines import Line2D
+
+    from ..plots import STYLE, TWO_COLUMNS
 
     labels = list(dict.fromkeys(r["label"] for r in records))
-    fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
+    colours = (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red"))
     metrics = (("mse", 0, "MSE($e_1$) [rad²]"), ("mse", 1, "MSE($e_2$) [rad²]"),
                ("max_abs_error", 0, "max $|e_1|$ [rad]"), ("max_abs_error", 1, "max $|e_2|$ [rad]"))
     rng = np.random.default_rng(0)
-    for ax, (key, k, title) in zip(axes, metrics):
-        for i, label in enumerate(labels):
-            ok = [r for r in records if r["label"] == label and r["ok"] and len(r["metrics"].get(key, [])) > k]
-            for status, colour in (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red")):
-                ys = [r["metrics"][key][k] for r in ok if r["metrics"]["verdict"] == status]
-                if ys:
-                    xs = i + rng.uniform(-0.18, 0.18, len(ys))
-                    ax.scatter(xs, np.maximum(ys, 1e-12), s=9, color=colour, alpha=0.6,
-                               label=None)
-            vals = [r["metrics"][key][k] for r in ok]
-            if vals:
-                ax.hlines([np.median(vals), np.percentile(vals, 95)], i - 0.3, i + 0.3,
-                          colors=["k", "k"], linestyles=["-", "--"])
-        ax.set_xticks(range(len(labels)))
-        ax.set_xticklabels(labels, rotation=20, ha="right", fontsize=8)
-        ax.set_yscale("log"), ax.set_title(title, fontsize=10), ax.grid(alpha=0.3, which="both")
-    from matplotlib.lines import Line2D
-
-    handles = [Line2D([], [], marker="o", ls="", color=c, label=s) for s, c in
-               (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red"))]
-    handles += [Line2D([], [], color="k", label="median"), Line2D([], [], color="k", ls="--", label="95th pct")]
-    axes[0].legend(handles=handles, fontsize=7, loc="best")
-    failed = sum(not r["ok"] for r in records)
-    n = len({r["seed"] for r in records})
-    fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays)"
-                 + (f"; {failed} failed runs not shown" if failed else ""), fontsize=11)
-    fig.tight_layout()
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 4, figsize=(TWO_COLUMNS, 1.2 + 0.42 * len(labels)), sharey=True,
+                                 layout="constrained")
+        for ax, (key, k, title) in zip(axes, metrics):
+            for i, label in enumerate(labels):
+                ok = [r for r in records if r["label"] == label and r["ok"] and len(r["metrics"].get(key, [])) > k]
+                for status, colour in colours:
+                    xs = [r["metrics"][key][k] for r in ok if r["metrics"]["verdict"] == status]
+                    if xs:
+                        ys = i + rng.uniform(-0.18, 0.18, len(xs))
+                        ax.scatter(np.maximum(xs, 1e-12), ys, s=7, color=colour, alpha=0.6)
+                vals = [r["metrics"][key][k] for r in ok]
+                if vals:
+                    ax.vlines([np.median(vals), np.percentile(vals, 95)], i - 0.3, i + 0.3,
+                              colors=["k", "k"], linestyles=["-", "--"])
+            ax.set_xscale("log"), ax.set_title(title), ax.grid(alpha=0.3, which="both")
+            lo, hi = ax.get_xlim()
+            if hi > lo > 0 and np.log10(hi / lo) < 1.0:   # under a decade: a linear axis reads better
+                ax.set_xscale("linear")
+                ax.xaxis.set_major_locator(ticker.MaxNLocator(4))
+            else:
+                ax.xaxis.set_major_locator(ticker.LogLocator(base=10, numticks=6))
+            ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda x, _: f"{x:.2g}"))
+            ax.xaxis.set_minor_formatter(ticker.NullFormatter())
+        axes[0].set_yticks(range(len(labels)))
+        axes[0].set_yticklabels([textwrap.fill(lab, 30) for lab in labels], fontsize=6.5)
+        axes[0].invert_yaxis()
+        present = {r["metrics"].get("verdict") for r in records if r["ok"]}   # no legend entry for an empty class
+        handles = [Line2D([], [], marker="o", ls="", color=c, label=s) for s, c in colours if s in present]
+        handles += [Line2D([], [], color="k", label="median"), Line2D([], [], color="k", ls="--", label="95th pct")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
+        failed = sum(not r["ok"] for r in records)
+        n = len({r["seed"] for r in records})
+        fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays); $e_k = q_{{kl}} - q_{{kr}}$"
+                     + (f"; {failed} failed runs not shown" if failed else ""), fontsize=8.5)
     from ..plots import save_figure
 
     return save_figure(fig, path, formats)

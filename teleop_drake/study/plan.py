@@ -147,7 +147,8 @@ def table3_tasks(plan: Plan, sets: list, replay_dir: str | None = None) -> list:
     with ``replay_dir`` each run also writes a Meshcat replay page there."""
     tasks = [Task(label=f"table3/{scenario}/{gs.key}", config=_config(scenario, gs, plan.table3_duration[scenario]),
                   keep_arrays=True, name=f"Table III {scenario} {gs.label}",
-                  replay=os.path.join(replay_dir, f"table3_{scenario}_{gs.key}.html") if replay_dir else "")
+                  replay=os.path.join(replay_dir, f"table3_{scenario}_{gs.gains or gs.key}.html")  # the preset's name
+                  if replay_dir else "")
              for scenario in ("scenario1", "scenario2") for gs in sets]
     for t in tasks:
         t.config = gains_snapshot(t.config)
