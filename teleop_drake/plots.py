@@ -97,8 +97,11 @@ def _mark(ax, marks: Marks | None, label_events: bool = True) -> None:
     for t, label in marks.events:
         ax.axvline(t, color="0.35", ls=":", lw=0.9)
         if label_events:
-            _note(ax, label, (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
-                        textcoords="offset points", va="top", ha="left", fontsize=6.5, color="0.25")
+            lo, hi = ax.get_xlim()
+            right = t > lo + 0.6 * (hi - lo)      # near the end: the label goes left of the line
+            _note(ax, label, (t, 1.0), xycoords=("data", "axes fraction"), xytext=(-2 if right else 2, -2),
+                  textcoords="offset points", va="top", ha="right" if right else "left", fontsize=6.5,
+                  color="0.25")
     if marks.diverged_at is not None:
         ax.axvline(marks.diverged_at, color="tab:red", ls="--", lw=0.8)
 

@@ -365,15 +365,25 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
 
 
 def plot_hardware(result, out_dir: str) -> list:
-    """Figures like Figs. 13-14 (angular positions and velocities of both arms) and the torques."""
+    """Figures like Figs. 13-14 (angular positions and velocities of both arms) and the torques, titled
+    with the scenario, seed and controller; a device fault that stopped the run is marked where the
+    log ends (a dotted line labelled with the fault, from ``metrics["fault"]``)."""
     import os
 
-    from teleop_drake.plots import plot_positions, plot_torques, plot_velocities
+    from teleop_drake.plots import Marks, plot_positions, plot_torques, plot_velocities, run_title
 
-    label = "hardware"
-    paths = plot_positions([result], [label], os.path.join(out_dir, "positions.png"))
-    paths += plot_velocities([result], [label], os.path.join(out_dir, "velocities.png"))
-    paths += plot_torques([result], [label], os.path.join(out_dir, "torques.png"))
+    marks = Marks()
+    fault = str(result.metrics.get("fault") or "")
+    if fault and len(result.t):
+        marks.events.append((float(result.t[-1]), "fault: " + (fault if len(fault) <= 48 else fault[:45] + "...")))
+    label = f"hardware, {result.config.controller}"
+    title = run_title(result.config, label)
+    paths = []
+    for name, plot, what in (("positions", plot_positions, "joint positions and errors"),
+                             ("velocities", plot_velocities, "joint velocities"),
+                             ("torques", plot_torques, "control torques")):
+        paths += plot([result], [label], os.path.join(out_dir, f"{name}.png"), title=f"{title}: {what}",
+                      marks=[marks])
     return paths
 
 
