@@ -28,6 +28,7 @@ HEADER = """\
 #
 # fields are the canonical integers of the message (Message.fields() / fc_payload_to_fields):
 #   COMMAND(1): n, duty...   ENABLE(2): enable, limit   SAMPLE(129): t_us, flags, n, (ax, ay, gz)...
+#   LIMITS(3): n, (cone_x, cone_y, cone_cos, rate)...   ESTOP(4): (none)
 #   STATUS(130): code, flags, detail, t_us
 """
 
@@ -59,6 +60,9 @@ def main() -> None:
         ("command_empty", p.Command(()), 4),
         ("enable_on", p.Enable(True, 800), 5),
         ("enable_off", p.Enable(False, 0), 6),
+        ("limits_two_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0))), 9),
+        ("limits_no_links", p.Limits(()), 10),
+        ("estop", p.EStop(), 11),
         ("sample_two_links", p.Sample(1234567, p.FLAG_ENABLED, ((8192, -12, -33), (5793, 5793, 1640))), 7),
         ("sample_no_links", p.Sample(0, 0, ()), 8),
         ("sample_four_links", p.Sample(4294967295, 0x0F, ((-32768, 32767, 0), (1, -1, 2), (-2, 3, -3),
@@ -67,6 +71,8 @@ def main() -> None:
         ("status_watchdog", p.Status(p.STATUS_WATCHDOG, p.FLAG_WATCHDOG, 100, 2000000000), 42),
         ("status_imu_fault", p.Status(p.STATUS_IMU_FAULT, p.FLAG_IMU_FAULT, 0x0002, 3000000000), 128),
         ("status_rx_errors", p.Status(p.STATUS_RX_ERRORS, p.FLAG_ENABLED, 3, 123456), 7),
+        ("status_limit", p.Status(p.STATUS_LIMIT, p.FLAG_ENABLED | p.FLAG_LIMIT, 0x0021, 5000000), 12),
+        ("status_estop", p.Status(p.STATUS_ESTOP, p.FLAG_ESTOP, 0, 6000000), 13),
     ]
     for name, msg, seq in good:
         lines.append(frame_ok(name, msg, seq))
@@ -95,6 +101,10 @@ def main() -> None:
     lines.append(f"frame command_n_too_big {p.encode_frame(p.TYPE_COMMAND, 1, bytes([5]) + bytes(10)).hex().upper()}"
                  " reject payload")
     lines.append(f"frame sample_len_mismatch {p.encode_frame(p.TYPE_SAMPLE, 1, bytes(6 + 6 * 2 - 1)).hex().upper()}"
+                 " reject payload")
+    lines.append(f"frame limits_len_mismatch {p.encode_frame(p.TYPE_LIMITS, 1, bytes([2]) + bytes(15)).hex().upper()}"
+                 " reject payload")
+    lines.append(f"frame estop_with_payload {p.encode_frame(p.TYPE_ESTOP, 1, bytes([1])).hex().upper()}"
                  " reject payload")
     enable_short = p.encode_frame(p.TYPE_ENABLE, 1, bytes([1]))
     lines.append(f"frame enable_short {enable_short.hex().upper()} reject payload")

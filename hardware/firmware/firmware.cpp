@@ -10,13 +10,21 @@
  *  - the AVR hardware watchdog resets the board if the loop hangs (motors off at reset);
  *  - STATUS(boot) at start, so the host can see a reset mid-run;
  *  - STATUS(rx-errors) with the count of bad frames received (CRC, length, payload errors) when
- *    it changes, at most every RX_REPORT_MS (100 ms).
+ *    it changes, at most every RX_REPORT_MS (100 ms);
+ *  - safety (docs/hardware.md): the duty limit of ENABLE is capped at DUTY_LIMIT_MAX (800 per
+ *    mille by default, from the motor data); after every ENABLE(1), and after a soft limit
+ *    clears, the limit ramps up linearly over RAMP_MS (500 ms); soft limits on each link's gyro
+ *    rate (RATE_LIMIT_COUNTS, or the tighter one of LIMITS) and on its accelerometer direction
+ *    (a cone sent by the host with LIMITS) cut the motors and say which link and why
+ *    (STATUS(limit)); ESTOP cuts them and refuses ENABLE(1) until ENABLE(0); STATUS(disabled)
+ *    reports the largest duty applied since the last ENABLE(1).
  * Frames are encoded and decoded by frame_codec.c, the same C the host test builds.
  * Wire protocol: hardware/PROTOCOL.md.
  */
 #include <Arduino.h>
 #include <Wire.h>
 #include <avr/wdt.h>
+#include <math.h>
 
 #include "frame_codec.h"
 
@@ -27,8 +35,20 @@
 #define SAMPLE_PERIOD_US 2000UL /* 500 Hz */
 #endif
 #define WATCHDOG_MS 100UL
+#ifndef DUTY_LIMIT_MAX
+#define DUTY_LIMIT_MAX 800 /* per mille: stall current 1.28 A instead of 1.6 A (docs/hardware.md) */
+#endif
+#ifndef RAMP_MS
+#define RAMP_MS 500UL /* duty limit ramp after every enable */
+#endif
+#ifndef RATE_LIMIT_COUNTS
+#define RATE_LIMIT_COUNTS 28185 /* 15 rad/s = 859 deg/s at 32.8 LSB/(deg/s): link rate soft limit (2x no-load speed) */
+#endif
 #define RX_REPORT_MS 100UL
 #define N_LINKS 2
+/* the direction cone is judged only while |a| lies within 0.85..1.15 g (8192 counts per g) */
+#define CONE_MIN_G2 (0.7225f * 8192.0f * 8192.0f)
+#define CONE_MAX_G2 (1.3225f * 8192.0f * 8192.0f)
 
 /* MPU6050 registers */
 #define MPU_SMPLRT_DIV 0x19
@@ -50,8 +70,16 @@ static bool enabled;
 static bool watchdog_tripped;
 static bool saturated;
 static uint8_t imu_fault_mask;
-static int16_t duty_limit = FC_DUTY_FULL_SCALE;
+static int16_t duty_limit = DUTY_LIMIT_MAX;
 static int16_t duty[N_LINKS];
+static bool estopped;
+static uint8_t limit_mask;        /* bit i: link i outside its direction cone; bit 4 + i: too fast */
+static unsigned long ramp_start_ms;
+static uint16_t max_duty_applied; /* largest |duty| written to a bridge since the last ENABLE(1) */
+/* soft limits per link: accelerometer direction cone (unit vector and cosine of the half-width,
+   Q14; cos_q14 = -16384: no cone) and gyro rate (counts) */
+static int16_t cone_x[N_LINKS], cone_y[N_LINKS], cone_cos[N_LINKS] = {-16384, -16384};
+static uint16_t rate_limit[N_LINKS] = {RATE_LIMIT_COUNTS, RATE_LIMIT_COUNTS};
 static unsigned long last_command_ms;
 static unsigned long next_sample_us;
 static uint32_t reported_rx_errors;
@@ -60,7 +88,8 @@ static unsigned long last_rx_report_ms;
 static uint8_t flags(void)
 {
     return (uint8_t)((enabled ? FC_FLAG_ENABLED : 0) | (watchdog_tripped ? FC_FLAG_WATCHDOG : 0) |
-                     (imu_fault_mask ? FC_FLAG_IMU_FAULT : 0) | (saturated ? FC_FLAG_SATURATED : 0));
+                     (imu_fault_mask ? FC_FLAG_IMU_FAULT : 0) | (saturated ? FC_FLAG_SATURATED : 0) |
+                     (limit_mask ? FC_FLAG_LIMIT : 0) | (estopped ? FC_FLAG_ESTOP : 0));
 }
 
 static void send_frame(uint8_t type, const uint8_t *payload, uint8_t len, bool droppable)
@@ -90,9 +119,10 @@ static void send_status(uint8_t code, uint16_t detail)
 static void motor_write(uint8_t i, int16_t d)
 {
     uint16_t mag = (uint16_t)(d < 0 ? -d : d);
-    if (mag > FC_DUTY_FULL_SCALE) mag = FC_DUTY_FULL_SCALE;
-    digitalWrite(PIN_IN_A[i], d > 0 ? HIGH : LOW);
-    digitalWrite(PIN_IN_B[i], d < 0 ? HIGH : LOW);
+    if (mag > (uint16_t)duty_limit) mag = (uint16_t)duty_limit; /* never above the (capped) limit */
+    if (mag > max_duty_applied) max_duty_applied = mag;
+    digitalWrite(PIN_IN_A[i], d > 0 && mag ? HIGH : LOW);
+    digitalWrite(PIN_IN_B[i], d < 0 && mag ? HIGH : LOW);
     analogWrite(PIN_PWM[i], (int)(((uint32_t)mag * 255u) / FC_DUTY_FULL_SCALE));
 }
 
@@ -105,17 +135,31 @@ static void motors_off(void)
     }
 }
 
-static int16_t saturate(int16_t d)
+/* The duty limit now: duty_limit, ramped linearly from 0 over RAMP_MS after an enable. */
+static int16_t ramp_limit(void)
 {
-    if (d > duty_limit) {
+    unsigned long t = millis() - ramp_start_ms;
+    if (t >= RAMP_MS) return duty_limit;
+    return (int16_t)(((uint32_t)duty_limit * t) / RAMP_MS);
+}
+
+static int16_t saturate(int16_t d, int16_t lim)
+{
+    if (d > lim) {
         saturated = true;
-        return duty_limit;
+        return lim;
     }
-    if (d < -duty_limit) {
+    if (d < -lim) {
         saturated = true;
-        return (int16_t)-duty_limit;
+        return (int16_t)-lim;
     }
     return d;
+}
+
+static void disable_motors(void)
+{
+    motors_off();
+    enabled = false;
 }
 
 static void on_frame(const fc_frame_t *f, void *ctx)
@@ -126,21 +170,74 @@ static void on_frame(const fc_frame_t *f, void *ctx)
         if (f->payload[0] != N_LINKS) return; /* wrong arm size: ignored, watchdog keeps running */
         last_command_ms = millis();
         saturated = false;
-        for (i = 0; i < N_LINKS; ++i) duty[i] = saturate((int16_t)fc_get_u16(f->payload + 1 + 2 * i));
-        if (enabled) {
+        {
+            int16_t lim = ramp_limit();
+            for (i = 0; i < N_LINKS; ++i) duty[i] = saturate((int16_t)fc_get_u16(f->payload + 1 + 2 * i), lim);
+        }
+        if (enabled && !limit_mask) {
             for (i = 0; i < N_LINKS; ++i) motor_write(i, duty[i]);
         }
     } else if (f->type == FC_TYPE_ENABLE) {
         uint16_t limit = fc_get_u16(f->payload + 1);
-        duty_limit = (int16_t)(limit > FC_DUTY_FULL_SCALE ? FC_DUTY_FULL_SCALE : limit);
+        duty_limit = (int16_t)(limit > DUTY_LIMIT_MAX ? DUTY_LIMIT_MAX : limit);
         motors_off(); /* start from zero duty either way; commands follow */
-        enabled = f->payload[0] != 0;
-        if (enabled) {
+        if (f->payload[0] == 0) {
+            estopped = false; /* a deliberate ENABLE(0) re-arms after an e-stop */
+            enabled = false;
+            send_status(FC_STATUS_DISABLED, max_duty_applied);
+        } else if (estopped) {
+            send_status(FC_STATUS_ESTOP, 1); /* refused: ENABLE(0) first */
+        } else {
+            enabled = true;
             watchdog_tripped = false;
             last_command_ms = millis();
+            ramp_start_ms = millis();
+            max_duty_applied = 0;
+            send_status(FC_STATUS_ENABLED, (uint16_t)duty_limit);
         }
-        send_status(enabled ? FC_STATUS_ENABLED : FC_STATUS_DISABLED, (uint16_t)duty_limit);
+    } else if (f->type == FC_TYPE_ESTOP) {
+        disable_motors();
+        estopped = true;
+        send_status(FC_STATUS_ESTOP, 0);
+    } else if (f->type == FC_TYPE_LIMITS) {
+        if (f->payload[0] != N_LINKS) return;
+        for (i = 0; i < N_LINKS; ++i) {
+            const uint8_t *q = f->payload + 1 + 8 * i;
+            uint16_t rate = fc_get_u16(q + 6);
+            cone_x[i] = (int16_t)fc_get_u16(q);
+            cone_y[i] = (int16_t)fc_get_u16(q + 2);
+            cone_cos[i] = (int16_t)fc_get_u16(q + 4);
+            rate_limit[i] = rate && rate < RATE_LIMIT_COUNTS ? rate : RATE_LIMIT_COUNTS; /* only tighter */
+        }
     }
+}
+
+/* Soft limits of link i from its raw readings: bit 0 outside the direction cone, bit 1 too fast. */
+static uint8_t link_limits(uint8_t i, int16_t ax, int16_t ay, int16_t gz)
+{
+    uint8_t out = 0;
+    uint16_t rate = (uint16_t)(gz < 0 ? -(int32_t)gz : gz);
+    if (rate > rate_limit[i]) out |= 2;
+    if (cone_cos[i] > -16384) {
+        float n2 = (float)ax * (float)ax + (float)ay * (float)ay;
+        if (n2 >= CONE_MIN_G2 && n2 <= CONE_MAX_G2) { /* mostly gravity: the direction is the link's */
+            float dot = (float)ax * (float)cone_x[i] + (float)ay * (float)cone_y[i];
+            if (dot < (float)cone_cos[i] * sqrtf(n2)) out |= 1;
+        } else if (limit_mask & (1u << i)) {
+            out |= 1; /* no verdict while the link accelerates hard: keep the last one */
+        }
+    }
+    return out;
+}
+
+static void check_limits(uint8_t mask)
+{
+    if (mask && enabled && (mask & ~limit_mask)) {
+        motors_off();
+        send_status(FC_STATUS_LIMIT, mask);
+    }
+    if (!mask && limit_mask) ramp_start_ms = millis(); /* back inside: ramp up again */
+    limit_mask = mask;
 }
 
 static void imu_write(uint8_t addr, uint8_t reg, uint8_t value)
@@ -177,12 +274,16 @@ static bool imu_read(uint8_t addr, int16_t *ax, int16_t *ay, int16_t *gz)
 
 static void send_sample(void)
 {
-    uint8_t p[6 + 6 * N_LINKS], i, fault = 0;
+    uint8_t p[6 + 6 * N_LINKS], i, fault = 0, limits = 0;
     fc_put_u32(p, micros());
     p[5] = N_LINKS;
     for (i = 0; i < N_LINKS; ++i) {
         int16_t ax = 0, ay = 0, gz = 0;
         if (!imu_read(IMU_ADDR[i], &ax, &ay, &gz)) fault |= (uint8_t)(1u << i);
+        else {
+            uint8_t l = link_limits(i, ax, ay, gz);
+            limits |= (uint8_t)(((l & 1) << i) | ((l >> 1) << (4 + i)));
+        }
         fc_put_u16(p + 6 + 6 * i, (uint16_t)ax);
         fc_put_u16(p + 8 + 6 * i, (uint16_t)ay);
         fc_put_u16(p + 10 + 6 * i, (uint16_t)gz);
@@ -192,6 +293,7 @@ static void send_sample(void)
         send_status(FC_STATUS_IMU_FAULT, fault);
     }
     imu_fault_mask = fault;
+    check_limits(limits);
     p[4] = flags();
     send_frame(FC_TYPE_SAMPLE, p, sizeof p, true);
 }
@@ -240,8 +342,7 @@ void loop(void)
         }
     }
     if (enabled && (unsigned long)(millis() - last_command_ms) > WATCHDOG_MS) {
-        motors_off();
-        enabled = false;
+        disable_motors();
         watchdog_tripped = true;
         send_status(FC_STATUS_WATCHDOG, (uint16_t)WATCHDOG_MS);
     }

@@ -45,6 +45,10 @@ int fc_payload_valid(uint8_t type, const uint8_t *payload, uint8_t len)
         return len >= 1 && payload[0] <= FC_MAX_LINKS && len == 1u + 2u * payload[0];
     case FC_TYPE_ENABLE:
         return len == 3;
+    case FC_TYPE_LIMITS:
+        return len >= 1 && payload[0] <= FC_MAX_LINKS && len == 1u + 8u * payload[0];
+    case FC_TYPE_ESTOP:
+        return len == 0;
     case FC_TYPE_SAMPLE:
         return len >= 6 && payload[5] <= FC_MAX_LINKS && len == 6u + 6u * payload[5];
     case FC_TYPE_STATUS:
@@ -165,6 +169,19 @@ int fc_payload_to_fields(uint8_t type, const uint8_t *payload, uint8_t len, int3
         fields[k++] = payload[0];
         fields[k++] = fc_get_u16(payload + 1);
         return k;
+    case FC_TYPE_LIMITS:
+        if (cap < 1 + 4 * payload[0]) return -1;
+        fields[k++] = payload[0];
+        for (i = 0; i < payload[0]; ++i) {
+            const uint8_t *q = payload + 1 + 8 * i;
+            fields[k++] = (int16_t)fc_get_u16(q);
+            fields[k++] = (int16_t)fc_get_u16(q + 2);
+            fields[k++] = (int16_t)fc_get_u16(q + 4);
+            fields[k++] = fc_get_u16(q + 6);
+        }
+        return k;
+    case FC_TYPE_ESTOP:
+        return 0;
     case FC_TYPE_SAMPLE:
         if (cap < 3 + 3 * payload[5]) return -1;
         /* t_us can exceed INT32_MAX: stored as its two's-complement bits, compared as uint32 */
@@ -205,6 +222,23 @@ int fc_fields_to_payload(uint8_t type, const int32_t *f, int nf, uint8_t *p, int
         p[0] = (uint8_t)f[0];
         fc_put_u16(p + 1, (uint16_t)f[1]);
         return 3;
+    case FC_TYPE_LIMITS:
+        if (nf < 1 || !in_range(f[0], 0, FC_MAX_LINKS) || nf != 1 + 4 * f[0] || cap < 1 + 8 * f[0]) return -1;
+        n = f[0];
+        p[0] = (uint8_t)n;
+        for (i = 0; i < n; ++i) {
+            const int32_t *g = f + 1 + 4 * i;
+            if (!in_range(g[0], -32768, 32767) || !in_range(g[1], -32768, 32767) ||
+                !in_range(g[2], -32768, 32767) || !in_range(g[3], 0, 65535))
+                return -1;
+            fc_put_u16(p + 1 + 8 * i, (uint16_t)(int16_t)g[0]);
+            fc_put_u16(p + 3 + 8 * i, (uint16_t)(int16_t)g[1]);
+            fc_put_u16(p + 5 + 8 * i, (uint16_t)(int16_t)g[2]);
+            fc_put_u16(p + 7 + 8 * i, (uint16_t)g[3]);
+        }
+        return 1 + 8 * n;
+    case FC_TYPE_ESTOP:
+        return nf == 0 ? 0 : -1;
     case FC_TYPE_SAMPLE:
         if (nf < 3 || !in_range(f[2], 0, FC_MAX_LINKS) || nf != 3 + 3 * f[2] || cap < 6 + 6 * f[2]) return -1;
         if (!in_range(f[1], 0, 255)) return -1;

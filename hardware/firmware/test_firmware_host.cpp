@@ -4,6 +4,7 @@
  * the IMU registers, ENABLE/COMMAND with saturation to the limit, the 100 ms watchdog, and the
  * IMU fault report, and the STATUS(rx-errors) count of bad frames received.  Prints "N passed, N failed".
  */
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -134,19 +135,35 @@ int main(void)
         CHECK(bad == 0, "samples 2 ms apart (device timestamps)");
     }
 
+    set_imu(1, -8192, 7, -300); /* link 2 below the rate limit from here on */
+    run_for(5000);
+
     /* command while disabled: ignored */
     send_command(500, 500);
     run_for(5000);
     CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0, "no motor output while disabled");
 
-    /* enable with a 500 per mille limit, command beyond it: saturated */
+    /* enable with a 500 per mille limit: the limit ramps up over 500 ms, then saturates */
     frames.clear();
     send_enable(1, 500);
     run_for(3000);
     CHECK(count(FC_TYPE_STATUS, FC_STATUS_ENABLED) == 1, "STATUS(enabled)");
-    send_command(800, -200);
-    run_for(3000);
-    CHECK(mock_pin_pwm[9] == 500 * 255 / 1000, "motor 1 saturated to the limit (PWM 127)");
+    {
+        /* command 800 every 5 ms; PWM at 100 ms, 240 ms (first half of the ramp) and after it */
+        int pwm_100 = -1, pwm_240 = -1, max_first_half = 0;
+        for (int k = 0; k < 120; ++k) {
+            send_command(800, -200);
+            run_for(5000);
+            unsigned long since = (unsigned long)(k + 1) * 5 + 3;
+            if (since <= 250 && mock_pin_pwm[9] > max_first_half) max_first_half = mock_pin_pwm[9];
+            if (k == 19) pwm_100 = mock_pin_pwm[9];
+            if (k == 47) pwm_240 = mock_pin_pwm[9];
+        }
+        CHECK(pwm_100 > 0 && pwm_100 <= 255 * 500 / 1000 * 110 / 500 + 1, "ramp: at ~100 ms at most ~22 % of the limit");
+        CHECK(pwm_240 > pwm_100, "ramp rises");
+        CHECK(max_first_half <= 255 * 250 / 1000 + 1, "first half of the ramp: at most half the limit (PWM 63)");
+    }
+    CHECK(mock_pin_pwm[9] == 500 * 255 / 1000, "motor 1 saturated to the limit (PWM 127) after the ramp");
     CHECK(mock_pin_digital[7] == HIGH && mock_pin_digital[8] == LOW, "motor 1 forward");
     CHECK(mock_pin_pwm[10] == 200 * 255 / 1000, "motor 2 duty 200 (PWM 51)");
     CHECK(mock_pin_digital[11] == LOW && mock_pin_digital[12] == HIGH, "motor 2 reverse");
@@ -174,14 +191,123 @@ int main(void)
     run_for(5000);
     CHECK(mock_pin_pwm[9] == 0, "commands after a trip need a new ENABLE");
 
-    /* disable message: motors off at once */
+    /* a limit of 1000 is capped at DUTY_LIMIT_MAX (800); ENABLE(0) reports the largest duty applied */
+    frames.clear();
     send_enable(1, 1000);
-    send_command(1000, 1000);
     run_for(3000);
-    CHECK(mock_pin_pwm[9] == 255, "full duty with limit 1000");
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(st && st->payload[0] == FC_STATUS_ENABLED && fc_get_u16(st->payload + 2) == 800,
+              "STATUS(enabled) reports the capped limit 800");
+    }
+    for (int k = 0; k < 120; ++k) {
+        send_command(1000, -1000);
+        run_for(5000);
+    }
+    CHECK(mock_pin_pwm[9] == 800 * 255 / 1000, "full command gives 80 % (PWM 204), never 100 %");
+    frames.clear();
     send_enable(0, 0);
     run_for(3000);
-    CHECK(mock_pin_pwm[9] == 0 && count(FC_TYPE_STATUS, FC_STATUS_DISABLED) >= 1, "ENABLE(0) stops the motors");
+    CHECK(mock_pin_pwm[9] == 0 && count(FC_TYPE_STATUS, FC_STATUS_DISABLED) == 1, "ENABLE(0) stops the motors");
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(st && fc_get_u16(st->payload + 2) == 800, "STATUS(disabled) detail = max duty applied (800)");
+    }
+
+    /* e-stop: motors off at once, ENABLE(1) refused until ENABLE(0) */
+    send_enable(1, 800);
+    for (int k = 0; k < 120; ++k) {
+        send_command(600, 600);
+        run_for(5000);
+    }
+    CHECK(mock_pin_pwm[9] == 600 * 255 / 1000, "driving before the e-stop");
+    frames.clear();
+    host_send(FC_TYPE_ESTOP, NULL, 0);
+    run_for(1000);
+    CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0, "ESTOP: motors off");
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_ESTOP) == 1, "STATUS(estop)");
+    send_enable(1, 800);
+    send_command(600, 600);
+    run_for(3000);
+    CHECK(mock_pin_pwm[9] == 0 && count(FC_TYPE_STATUS, FC_STATUS_ENABLED) == 0, "ENABLE(1) refused while e-stopped");
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_ESTOP) == 2, "the refusal is reported");
+    s = last(FC_TYPE_SAMPLE);
+    CHECK(s && (s->payload[4] & FC_FLAG_ESTOP) && !(s->payload[4] & FC_FLAG_ENABLED), "flags e-stop, disabled");
+    send_enable(0, 0);
+    run_for(3000);
+    send_enable(1, 800);
+    run_for(3000);
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_ENABLED) == 1, "ENABLE(0) then ENABLE(1) re-arms");
+
+    /* soft limits: link 2 faster than the firmware's 15 rad/s (28185 counts) */
+    for (int k = 0; k < 120; ++k) {
+        send_command(600, 600);
+        run_for(5000);
+    }
+    CHECK(mock_pin_pwm[9] == 153, "driving at 60 % inside the limits");
+    frames.clear();
+    set_imu(1, -8192, 7, -30000);
+    send_command(600, 600);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0, "rate limit: motors off");
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(st && st->payload[0] == FC_STATUS_LIMIT && fc_get_u16(st->payload + 2) == 0x20,
+              "STATUS(limit) names link 2's rate (bit 5)");
+    }
+    send_command(600, 600);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 0, "commands stay cut while outside the limit");
+    set_imu(1, -8192, 7, -300);
+    run_for(3000);
+    send_command(600, 600);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] > 0 && mock_pin_pwm[9] < 153 * 30 / 500 + 2, "back inside: the ramp starts again");
+    CHECK(count(FC_TYPE_STATUS, FC_STATUS_WATCHDOG) == 0 && count(FC_TYPE_STATUS, FC_STATUS_LIMIT) == 1,
+          "one limit report, no watchdog");
+    /* the host's cone for link 1 around its reading (7530, -3232) = 1 g, half-width 10 deg */
+    set_imu(0, 7530, -3232, 500);
+    {
+        uint8_t p[17] = {2};
+        double n = sqrt(7530.0 * 7530.0 + 3232.0 * 3232.0);
+        int16_t cx = (int16_t)lrint(16384 * 7530.0 / n), cy = (int16_t)lrint(-16384 * 3232.0 / n);
+        int16_t c = (int16_t)lrint(16384 * cos(10 * M_PI / 180));
+        fc_put_u16(p + 1, (uint16_t)cx);
+        fc_put_u16(p + 3, (uint16_t)cy);
+        fc_put_u16(p + 5, (uint16_t)c);
+        fc_put_u16(p + 7, 0);
+        fc_put_u16(p + 9, 0);
+        fc_put_u16(p + 11, 0);
+        fc_put_u16(p + 13, (uint16_t)(int16_t)-16384); /* no cone on link 2 */
+        fc_put_u16(p + 15, 0);
+        host_send(FC_TYPE_LIMITS, p, 17);
+    }
+    for (int k = 0; k < 120; ++k) {
+        send_command(600, 600);
+        run_for(5000);
+    }
+    CHECK(mock_pin_pwm[9] == 153, "inside the cone: driving");
+    frames.clear();
+    set_imu(0, 5000, 0, 500); /* 23 deg away from the axis, but 0.61 g: accelerating, no verdict */
+    send_command(600, 600);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 153, "a reading far from 1 g is not judged");
+    set_imu(0, 8192, 0, 500); /* 1 g, 23 deg away from the cone's axis */
+    send_command(600, 600);
+    run_for(5000);
+    {
+        const fc_frame_t *st = last(FC_TYPE_STATUS);
+        CHECK(mock_pin_pwm[9] == 0, "outside the cone: motors off");
+        CHECK(st && st->payload[0] == FC_STATUS_LIMIT && fc_get_u16(st->payload + 2) == 0x01,
+              "STATUS(limit) names link 1's position (bit 0)");
+    }
+    set_imu(0, 5000, 0, 500);
+    send_command(600, 600);
+    run_for(5000);
+    CHECK(mock_pin_pwm[9] == 0, "no verdict while accelerating: the limit holds");
+    set_imu(0, 4660, -2000, 500);
+    send_enable(0, 0);
+    run_for(3000);
 
     /* a corrupted command is skipped */
     send_enable(1, 1000);

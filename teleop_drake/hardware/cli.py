@@ -6,6 +6,12 @@
 * ``run``: the teleoperation diagram on two serial arms in real time (paper Section 4.2), writing
   ``trajectory.npz`` / ``metrics.json`` (+ loop timing) and Figs. 13-14-like plots.
 * ``calibrate``: gyro bias and accelerometer offsets of one arm at rest, to a JSON file.
+* ``monitor`` / ``jog``: bring-up tools (``teleop_drake/hardware/bringup.py``): live IMU angles and
+  link counters with the motors off; a bounded torque pulse on one joint with its direction checked.
+
+A termination signal (Ctrl-C, SIGTERM, SIGHUP) during ``run`` disables both arms first, then saves
+``trajectory.npz`` / ``metrics.json`` marked interrupted (exit 130); the e-stop key (space, e, q)
+on a terminal e-stops both arms (exit 3).
 
 Errors (bad option, unwritable --out, missing/busy port, silent device) print one line naming the
 option or port and exit with 2, before any arm is enabled; a fault during a run exits with 3; a run
@@ -21,7 +27,6 @@ import json
 import logging
 import math
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -77,6 +82,8 @@ def _settings_from(args, HardwareConfig, load_hardware_config):
         settings.realtime_priority = args.realtime_priority
     if getattr(args, "min_on_time", None) is not None:
         settings.min_on_time = args.min_on_time
+    if getattr(args, "pace", None) is not None:
+        settings.pace = args.pace
     settings.validate()
     return settings
 
@@ -129,14 +136,30 @@ def _validate_emulate(args) -> None:
         _number(args, option, nonnegative=True, at_most=1.0)
     _number(args, "silent-after", nonnegative=True)
     _number(args, "reset-at", nonnegative=True)
+    _number(args, "watchdog-ms", positive=True)
+    _number(args, "host-gate-ms", nonnegative=True, at_most=90.0)
+    if args.watchdog_ms != 100.0 and args.firmware:
+        raise ConfigError("--watchdog-ms", "applies to the Python device; the firmware's watchdog is 100 ms")
     if args.firmware and not os.path.isfile(args.firmware):
         raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware sim)")
 
 
+FIRMWARE_SAMPLE_RATE = 500.0    # SAMPLE frames per second (firmware.cpp SAMPLE_PERIOD_US = 2 ms)
+MIN_RATE = 20.0                 # a period of at most half the device's 100 ms watchdog
+
+
 def _validate_run(args) -> None:
     """Numeric options and the output directory of ``hardware run``, before any port is opened."""
+    from teleop_drake.errors import ConfigError
+
     for option in ("rate", "timeout", "duration", "baud"):
         _number(args, option, positive=True)
+    if args.rate is not None and args.rate > FIRMWARE_SAMPLE_RATE:
+        raise ConfigError("--rate", f"{args.rate:g} Hz is above the firmware's sample rate ({FIRMWARE_SAMPLE_RATE:g} Hz: "
+                                    "one SAMPLE every 2 ms); each control period needs a new sample")
+    if args.rate is not None and args.rate < MIN_RATE:
+        raise ConfigError("--rate", f"{args.rate:g} Hz is below {MIN_RATE:g} Hz: the period must stay under half "
+                                    "the device's 100 ms command watchdog")
     _number(args, "realtime-priority", nonnegative=True, at_most=99)
     _number(args, "min-on-time", nonnegative=True, at_most=1.0)
     check_writable_dir(args.out, "--out")
@@ -221,40 +244,40 @@ def _emulate(args) -> int:
 
         try:
             devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
-                                            forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed)
+                                            forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed,
+                                            host_gate_ms=args.host_gate_ms, lockstep=args.lockstep)
         except RuntimeError as exc:
             return _error(str(exc))
     else:
         devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
                                         forces=not args.no_forces, latency=args.latency_ms * 1e-3)
-    def _terminate(signum, frame):
-        raise KeyboardInterrupt     # SIGTERM (or SIGINT when a shell started us in the background): stop cleanly
-
-    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGINT)}
-    started = []
-    try:
         for dev in devices:
-            if args.truth_dir:
-                dev.truth = []
-            dev.start()
-            started.append(dev)
-            print(f"{dev.name}: {dev.path}", flush=True)
-        print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "") + "; Ctrl-C to stop",
-              flush=True)
-        start = time.perf_counter()
-        while args.duration is None or time.perf_counter() - start < args.duration:
-            time.sleep(0.05)
-            if any(not dev.alive() for dev in started):
-                print("teleop-drake: error: a device stopped: "
-                      + "; ".join(dev.failure() for dev in started if not dev.alive()), file=sys.stderr)
-                break
-    except KeyboardInterrupt:
-        pass
+            dev.WATCHDOG = args.watchdog_ms * 1e-3
+    from teleop_drake.signals import Deferred
+
+    started = []
+    stop = Deferred(escalate=False)     # Ctrl-C, SIGTERM, SIGHUP (teleop_drake.signals): stop serving
+    try:
+        with stop:
+            for dev in devices:
+                if args.truth_dir:
+                    dev.truth = []
+                dev.start()
+                started.append(dev)
+                print(f"{dev.name}: {dev.path}", flush=True)
+            print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "")
+                  + "; Ctrl-C to stop", flush=True)
+            start = time.perf_counter()
+            while not stop.requested and (args.duration is None or time.perf_counter() - start < args.duration):
+                time.sleep(0.05)
+                if any(not dev.alive() for dev in started):
+                    print("teleop-drake: error: a device stopped: "
+                          + "; ".join(dev.failure() for dev in started if not dev.alive()), file=sys.stderr)
+                    break
     finally:
-        for dev in started:
-            dev.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        with Deferred(escalate=False):
+            for dev in started:
+                dev.stop()
     for dev in started:
         if args.truth_dir:
             os.makedirs(args.truth_dir, exist_ok=True)
@@ -297,8 +320,14 @@ def _run(args) -> int:
     try:
         settings = _hardware_settings(args)
         calibrations = load_calibrations(args.calibration_local, args.calibration_remote)
-        run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
-                           calibrations=calibrations, plot=not args.no_plot)
+        keys = _estop_keys() if not args.no_estop_key else None
+        try:
+            run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
+                               calibrations=calibrations, plot=not args.no_plot, dry_run=args.dry_run,
+                               estop_keys=keys)
+        finally:
+            if keys is not None:
+                keys.__exit__(None, None, None)
     except HardwareError as exc:
         return _error(str(exc))
     cyc = run.stats["cycle"]
@@ -312,6 +341,15 @@ def _run(args) -> int:
         print(f"{side}: {s['samples']} samples, {s['dropped_frames']} frames lost, "
               f"{s['crc_errors'] + s['length_errors'] + s['payload_errors']} bad frames, resets {s['resets']}")
     m = run.result.metrics
+    safety = m["safety"]
+    duty = safety["max_abs_duty"]
+    print(f"safety: max |tau| sent {safety['max_abs_tau_sent']:.3f} N m (tau_max {safety['tau_max']:g}, "
+          f"{safety['max_abs_tau_sent_first_half_ramp']:.3f} in the first half of the {safety['ramp_s']:g} s ramp), "
+          f"controller asked up to {safety['max_abs_tau_cmd']:.3f}; firmware max duty "
+          + (f"{duty:.3f}" if duty is not None else "not reported") + f" (limit {safety['duty_limit']:g}); "
+          f"{len(safety['limits_hit'])} soft-limit events")
+    for hit in safety["limits_hit"][:5]:
+        print("  limit: " + json.dumps(hit))
     if len(run.result.t):
         print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
               + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
@@ -321,9 +359,21 @@ def _run(args) -> int:
         print(f"teleop-drake: {run.message}", file=sys.stderr)
     if run.stop_reason == "interrupted":
         return 130
-    if run.stop_reason == "fault":
+    if run.stop_reason in ("fault", "estop"):
         return EXIT_FAULT
     return EXIT_DEGRADED if run.degraded else 0
+
+
+def _estop_keys():
+    """A started :class:`~teleop_drake.hardware.keys.KeyWatch` on stdin when it is a terminal, else None."""
+    from .keys import KeyWatch
+
+    try:
+        if not sys.stdin.isatty():
+            return None
+    except (AttributeError, ValueError, OSError):
+        return None
+    return KeyWatch().__enter__()
 
 
 def _calibrate(args) -> int:
@@ -383,6 +433,14 @@ def register(subparsers) -> None:
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
                                        "the Python device; build it with make -C hardware/firmware sim")
+    em.add_argument("--watchdog-ms", type=float, default=100.0,
+                    help="Python device: command watchdog in ms (default 100, the firmware's)")
+    em.add_argument("--host-gate-ms", type=float, default=0.0,
+                    help="with --firmware: while enabled, the AVR runs at most this far past the host's last byte, "
+                         "then waits for it (for hardware run --pace device on a loaded machine; default 0 = off)")
+    em.add_argument("--lockstep", action="store_true",
+                    help="with --firmware: the AVR waits for the physics after every tick (deterministic, slower; "
+                         "default: up to 4 ticks of lag)")
     em.add_argument("--speed", type=float, default=1.0,
                     help="with --firmware: AVR time per wall-clock second (default 1 = real time; "
                          "below 1 = slow motion for loaded machines)")
@@ -409,6 +467,13 @@ def register(subparsers) -> None:
     run.add_argument("--seed", type=int, default=None, help="seed of the random delay profiles")
     run.add_argument("--out", default=os.path.join("out", "hardware"), help="output directory")
     run.add_argument("--no-plot", action="store_true", help="skip the figures")
+    run.add_argument("--dry-run", action="store_true",
+                     help="the whole loop with zero torque (devices enabled with a duty limit of 0)")
+    run.add_argument("--pace", choices=("wall", "device"), default=None,
+                     help="wall (default): periods on the wall clock; device: on the devices' sample clock "
+                          "(emulated devices that can stall)")
+    run.add_argument("--no-estop-key", action="store_true",
+                     help="do not watch the terminal for the e-stop key (space, e or q)")
     run.set_defaults(func=_run)
 
     cal = sub.add_parser("calibrate", help="gyro bias and accelerometer offsets of one arm at rest")
@@ -421,6 +486,10 @@ def register(subparsers) -> None:
     cal.add_argument("--hardware-config", help="YAML file with HardwareConfig fields")
     cal.add_argument("--out", default=os.path.join("out", "hardware", "calibration.json"))
     cal.set_defaults(func=_calibrate)
+
+    from .bringup import register_bringup
+
+    register_bringup(sub, _hardware_settings, _error)
 
 
 def main(argv=None) -> int:

@@ -14,84 +14,24 @@ exception -- sends ENABLE(0) to both arms before closing them, and saves what wa
 
 from __future__ import annotations
 
-import collections
 import dataclasses as dc
 import gc
 import logging
 import os
 import tempfile
-import threading
 import time
 
 import numpy as np
 
 from ..signals import Deferred
 from .estimation import Calibration
-from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm
+from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
+                   restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
+from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm, wait_until_settled
 from .settings import HardwareConfig
 
 log = logging.getLogger("teleop_drake.hardware")
 SIDES = ("local", "remote")
-
-
-def sleep_until(target: float, spin: float = 0.0004) -> None:
-    """Sleep to ``target`` (perf_counter seconds): coarse sleep, then a short spin for precision."""
-    while True:
-        left = target - time.perf_counter()
-        if left <= 0:
-            return
-        if left > spin:
-            time.sleep(left - spin)
-
-
-def loop_statistics(tick_times: np.ndarray, period: float, costs: np.ndarray | None = None,
-                    tolerance: float = 1e-3, cpu: np.ndarray | None = None) -> dict:
-    """Control-period statistics: fraction of periods within +-tolerance of nominal, jitter, and
-    (if given) per-cycle host compute time, wall clock (``compute_*``) and CPU time (``cpu_*``)."""
-    dt = np.diff(np.asarray(tick_times, dtype=float))
-    out = {"periods": int(dt.size), "nominal_period": period}
-    if dt.size:
-        err = dt - period
-        out.update({"on_time_fraction": float(np.mean(np.abs(err) <= tolerance)),
-                    "period_mean": float(dt.mean()), "period_std": float(dt.std()),
-                    "period_min": float(dt.min()), "period_max": float(dt.max()),
-                    "period_abs_error_p99": float(np.quantile(np.abs(err), 0.99))})
-    if costs is not None and len(costs):
-        c = np.asarray(costs, dtype=float)
-        out.update({"compute_mean": float(c.mean()), "compute_p50": float(np.median(c)),
-                    "compute_p99": float(np.quantile(c, 0.99)), "compute_max": float(c.max()),
-                    "compute_over_1ms_fraction": float(np.mean(c > 1e-3))})
-    if cpu is not None and len(cpu):
-        c = np.asarray(cpu, dtype=float)
-        out.update({"cpu_mean": float(c.mean()), "cpu_p50": float(np.median(c)),
-                    "cpu_p99": float(np.quantile(c, 0.99)), "cpu_max": float(c.max())})
-    return out
-
-
-def set_realtime_priority(priority: int) -> bool:
-    """SCHED_FIFO at ``priority`` for this thread (and threads it starts later); False if refused.
-    A real-time host for a control loop; needs root or CAP_SYS_NICE."""
-    if priority <= 0:
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        return True
-    except (OSError, AttributeError) as exc:
-        log.warning("real-time priority %d refused (%s); running with normal scheduling", priority, exc)
-        return False
-
-
-def restore_normal_priority() -> None:
-    """Back to SCHED_OTHER after a real-time run."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
-
-
-REALTIME_ADVICE = ("for real-time scheduling run as root with --realtime-priority 50 (SCHED_FIFO), or give the "
-                   "interpreter CAP_SYS_NICE (setcap cap_sys_nice+ep <python>) or an rtprio limit "
-                   "(/etc/security/limits.conf), and keep other load off the machine")
 
 
 @dc.dataclass
@@ -111,72 +51,12 @@ class HardwareRun:
     message: str = ""
 
 
-class StreamLog:
-    """The run's trajectory (the signals of Figs. 13-14) streamed to ``log.csv`` while it runs:
-    time, [q; qdot] and torque of both arms, one row per control period.  The control loop only
-    appends the row's numbers to a queue; a writer thread formats and writes them every ``every``
-    rows (a write to a busy disk can block for tens of milliseconds, which the 100 ms device
-    watchdog must never see), so a crash, Ctrl-C or a device fault keeps what was logged up to
-    then (at most ``every`` periods are lost on a hard kill)."""
-
-    def __init__(self, path: str, n: int, every: int = 20):
-        self.path = path
-        self.every = max(1, int(every))
-        self._fh = open(path, "w")
-        cols = ["t"] + [f"{k}_{s}{j}" for s in ("l", "r") for k in ("q", "v") for j in range(n)]
-        cols += [f"tau_{s}{j}" for s in ("l", "r") for j in range(n)]
-        self._fh.write(",".join(cols) + "\n")
-        self._fh.flush()
-        self.rows = 0
-        self._queue: collections.deque = collections.deque()
-        self._wake = threading.Event()
-        self._closing = False
-        self.error: str = ""
-        self._thread = threading.Thread(target=self._writer, name="stream-log", daemon=True)
-        self._thread.start()
-
-    def write(self, t: float, x_l, x_r, tau_l, tau_r) -> None:
-        """Queue one row (no I/O here); wake the writer every ``every`` rows."""
-        self._queue.append((t, *x_l, *x_r, *tau_l, *tau_r))
-        self.rows += 1
-        if self.rows % self.every == 0:
-            self._wake.set()
-
-    def _drain(self) -> None:
-        lines = []
-        while self._queue:
-            lines.append(",".join(f"{float(v):.9g}" for v in self._queue.popleft()))
-        if lines:
-            self._fh.write("\n".join(lines) + "\n")
-            self._fh.flush()
-
-    def _writer(self) -> None:
-        try:
-            while not self._closing:
-                self._wake.wait(0.5)
-                self._wake.clear()
-                self._drain()
-        except (OSError, ValueError) as exc:
-            self.error = str(exc)
-            log.error("log.csv: %s", exc)
-
-    def close(self) -> None:
-        """Write what is queued, flush, fsync and close (idempotent)."""
-        if self._fh.closed:
-            return
-        self._closing = True
-        self._wake.set()
-        self._thread.join(timeout=10.0)
-        self._drain()
-        os.fsync(self._fh.fileno())
-        self._fh.close()
-
-
-def deferred_sigint():
+def deferred_sigint(on_request=None) -> Deferred:
     """While in the control loop or cleaning up (disable the arms, restore scheduling, save the logs), a
     termination signal (Ctrl-C, SIGTERM, SIGHUP: :mod:`teleop_drake.signals`) is noted instead of
-    raised, so it cannot cut a step or the cleanup short.  Main thread only."""
-    return Deferred(escalate=False)
+    raised, so it cannot cut a step or the cleanup short; ``on_request`` runs at the first one (the
+    arms' disable).  Main thread only."""
+    return Deferred(on_request=on_request, escalate=False)
 
 
 def _best_effort(action, what: str) -> None:
@@ -186,28 +66,81 @@ def _best_effort(action, what: str) -> None:
         log.error("%s failed during cleanup: %s", what, exc)
 
 
+def arm_joints(config) -> int:
+    """Number of joints of the scenario's arm (``config.arm``), as the controllers are built for."""
+    from teleop_drake.arm import make_arm_plant
+
+    return make_arm_plant(config.arm).num_velocities()
+
+
+def _disable_now(links) -> None:
+    """At a termination signal, from its handler: ENABLE(0) to both arms at once (best effort; the
+    cleanup disables them again before anything is saved)."""
+    for link in links.values():
+        try:
+            link.disable()
+        except Exception:  # noqa: BLE001 - the cleanup tries again
+            pass
+
+
+def _wait_device_time(links, k: int, period: float, t0: dict) -> None:
+    """``pace: device``: block until every arm's device clock (SAMPLE t_us) is k periods past its
+    value at the enable; sample timeouts and faults raise as in the loop."""
+    target = k * period * 1e6
+    while True:
+        behind = False
+        for side, link in links.items():
+            link.poll()
+            link.check()
+            if link.device_time_us is None or (link.device_time_us - t0[side]) % 2**32 < target:
+                behind = True
+        if not behind:
+            return
+        time.sleep(0.0002)
+
+
+def _wait_enabled(links) -> None:
+    """``pace: device``: poll until every arm's latest SAMPLE carries the ENABLED flag (its clock then
+    counts from its enable); faults and sample timeouts raise as in the loop."""
+    from . import protocol as p
+
+    while not all(link.last_flags & p.FLAG_ENABLED for link in links.values()):
+        for link in links.values():
+            link.poll()
+            link.check()
+        time.sleep(0.0002)
+
+
 def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConfig | None = None,
                  duration: float | None = None, out_dir: str | None = None, calibrations: dict | None = None,
-                 plot: bool = False, links: dict | None = None, echo=print) -> HardwareRun:
+                 plot: bool = False, links: dict | None = None, echo=print, dry_run: bool = False,
+                 estop_keys=None) -> HardwareRun:
     """Run the teleoperation ``config`` (a TeleopConfig) on two serial arms in real time (Section 4.2).
 
     ``calibrations``: optional {side: Calibration}; sides without one are calibrated at start-up
     at their initial pose ``config.initial.q_l`` / ``q_r`` (arm at rest there, motors off).
     ``links``: prebuilt {side: ArmLink} (tests).  Raises :class:`HardwareError` if an arm cannot
-    start or ``out_dir`` is not writable (checked before any port is opened).  Every control
-    period is streamed to ``out_dir/log.csv``; a fault during the run stops it cleanly and is
-    reported in ``HardwareRun.fault``.  Ctrl-C during the run sends ENABLE(0) to both arms, then
-    the logged part is saved and returned with ``stop_reason == "interrupted"``; during start-up
-    it propagates (after the disable).  Any other exception is re-raised after the disable and
-    after the logged part was saved.  Both arms are enabled only after the diagram is built and
-    initialised, the collector disabled and the scheduling set, each ENABLE followed at once by a
-    zero COMMAND, so the device watchdog (100 ms) sees no gap before the first control period.
+    start, ``out_dir`` is not writable (checked before any port is opened) or the scenario's arm
+    has another joint count than the hardware.  Before the enable both arms must be still with
+    their estimates converged (:func:`~teleop_drake.hardware.serial_arm.wait_until_settled`); then
+    the collector is run, frozen and disabled, and each ENABLE is followed at once by a zero
+    COMMAND, so the device watchdog (100 ms) sees no gap.  Every torque passes the safety layer
+    (:mod:`.safety`: ramp, tau_max, soft limits); ``dry_run``: zero torque throughout (the device
+    enabled with a duty limit of 0).  Every control period is streamed to ``out_dir/log.csv``.
+
+    A fault stops the run cleanly (``HardwareRun.fault``).  A termination signal (Ctrl-C, SIGTERM,
+    SIGHUP) during the run sends ENABLE(0) to both arms from the handler, then the loop stops, the
+    arms are disabled again and closed, and the logged part is saved with ``stop_reason ==
+    "interrupted"``; further signals during the cleanup are ignored until it is saved.  During
+    start-up it propagates (after the disable).  ``estop_keys``: a
+    :class:`~teleop_drake.hardware.keys.KeyWatch` whose key press e-stops both arms
+    (``stop_reason == "estop"``).  Any other exception is re-raised after the disable and after the
+    logged part was saved.
     """
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from teleop_drake.metrics import tracking_metrics
     from teleop_drake.station import make_teleop_station
-    from teleop_drake.simulate import SimResult, save_run
 
     settings = settings or HardwareConfig()
     settings.validate()
@@ -215,6 +148,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     if not (np.isfinite(duration) and duration > 0):
         raise HardwareError(f"run duration must be positive, got {duration!r}")
     config.simulation.duration = duration
+    n_arm = arm_joints(config)
+    if n_arm != settings.n_links:
+        raise HardwareError(f"arm/device joint count: the scenario's arm has {n_arm} joints, the hardware "
+                            f"{settings.n_links} (hardware.n_links; the firmware drives 2)")
     if out_dir:
         try:
             os.makedirs(out_dir, exist_ok=True)
@@ -229,13 +166,15 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     period = settings.period
     steps = int(round(duration / period))
     stop_reason, fault = "completed", ""
-    compute, cpu = np.zeros(steps), np.zeros(steps)
+    compute, cpu, late = np.zeros(steps), np.zeros(steps), np.zeros(steps)
     done = 0
     context = systems = arms = simulator = stream = None
-    realtime = False
+    realtime = locked = False
+    settle = {}
     gc_was_enabled = gc.isenabled()
     crash: BaseException | None = None
     startup_interrupt = False
+    stop = deferred_sigint(on_request=lambda: _disable_now(links))
     try:
         for side in SIDES:
             links[side].open()
@@ -245,6 +184,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                  + f" (pose {np.round(poses[side], 3).tolist()})")
             links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
         arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
+        for arm in arms.values():
+            arm.dry_run = dry_run
         diagram, systems = make_teleop_station(config, hardware=arms)
         simulator = Simulator(diagram)
         # The arms are discrete here; the only continuous states are the controllers' integrals
@@ -253,80 +194,134 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         context = simulator.get_mutable_context()
         simulator.Initialize()
         realtime = set_realtime_priority(settings.realtime_priority)
+        locked = realtime and lock_memory()
         if out_dir:   # after the priority: its writer thread must not hold the GIL at a lower one
             stream = StreamLog(os.path.join(out_dir, "log.csv"), systems.n, settings.stream_every)
+        echo("waiting for both arms to be still, estimates converged (motors off)")
+        wait_until_settled([links[side] for side in SIDES])
+        settle = {side: links[side].settle_report() for side in SIDES}
         echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
-             + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "") + "); Ctrl-C stops")
+             + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "")
+             + (", dry run: zero torque" if dry_run else "") + "); Ctrl-C stops"
+             + ("; e-stop: press " + estop_keys.keys_label if estop_keys is not None else ""))
         gc.collect()      # before the enable: a collection costs 50-100 ms, the device watchdog is 100 ms
+        gc.freeze()       # what survives now is never scanned again
         gc.disable()      # a cyclic-GC pass mid-loop costs milliseconds; refcounting still frees
-        for side in SIDES:
-            links[side].enable()
-            links[side].command_zero()
-        start = time.perf_counter()
-        local, remote = arms["local"], arms["remote"]
-        # Ctrl-C in the loop is noted and honoured at the next period: raised inside a Drake callback,
-        # a KeyboardInterrupt can surface as an unrelated error (pybind11 drops it in argument conversion).
-        with deferred_sigint() as pressed:
-            for k in range(steps):
-                if pressed:
-                    raise KeyboardInterrupt
-                sleep_until(start + k * period)
-                t0, c0 = time.perf_counter(), time.thread_time()
-                simulator.AdvanceTo((k + 1) * period)
-                compute[k] = time.perf_counter() - t0
-                cpu[k] = time.thread_time() - c0
-                done = k + 1
-                if stream is not None:
-                    stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
-                                 remote.last_tau)
-    except HardwareFault as exc:
-        stop_reason, fault = "fault", str(exc)
-        log.error("%s", exc)
-    except KeyboardInterrupt as exc:
-        stop_reason = "interrupted"      # Ctrl-C: disable both arms (finally), keep what was logged
-        if context is None:
-            startup_interrupt = True
-            crash = exc
-    except BaseException as exc:  # noqa: BLE001 - a crash: disable, save what was logged, re-raise
-        stop_reason, fault = "error", f"{type(exc).__name__}: {exc}"
-        crash = exc
-    finally:
-        with deferred_sigint() as pressed:
+        with stop:
             for side in SIDES:
-                _best_effort(links[side].close, f"{side} arm close")      # ENABLE(0) first, then close
-            if realtime:
-                _best_effort(restore_normal_priority, "restoring normal scheduling")
-            if gc_was_enabled:
-                gc.enable()
-            if stream is not None:
-                _best_effort(stream.close, "closing the streamed log")
-            if stop_reason == "interrupted":
-                echo("interrupted: both arms disabled")
-            if pressed:
-                echo("Ctrl-C again during cleanup: ignored until the log is saved")
-    if context is None:   # the loop never started
+                links[side].enable(limit=0 if dry_run else None)
+                links[side].command_zero()
+            device_paced = settings.pace == "device"
+            if device_paced:     # t = 0 is the first sample each device took enabled
+                _wait_enabled(links)
+            start = time.perf_counter()
+            t0 = {side: links[side].device_time_us for side in SIDES}
+            local, remote = arms["local"], arms["remote"]
+            # a signal in the loop is noted and honoured at the next period: raised inside a Drake callback,
+            # a KeyboardInterrupt can surface as an unrelated error (pybind11 drops it in argument conversion).
+            try:
+                for k in range(steps):
+                    if stop.requested:
+                        raise KeyboardInterrupt
+                    if estop_keys is not None and estop_keys.pressed:
+                        for side in SIDES:
+                            links[side].estop()
+                        stop_reason, fault = "estop", f"e-stop key {estop_keys.pressed!r}: both arms e-stopped"
+                        break
+                    if device_paced:
+                        _wait_device_time(links, k, period, t0)
+                    else:
+                        sleep_until(start + k * period)
+                    t0_, c0 = time.perf_counter(), time.thread_time()
+                    late[k] = t0_ - start - k * period
+                    simulator.AdvanceTo((k + 1) * period)
+                    compute[k] = time.perf_counter() - t0_
+                    cpu[k] = time.thread_time() - c0
+                    done = k + 1
+                    if stream is not None:
+                        stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
+                                     remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd)
+            except HardwareFault as exc:
+                stop_reason, fault = "fault", str(exc)
+                log.error("%s", exc)
+            except KeyboardInterrupt:
+                stop_reason = "interrupted"   # a termination signal: disable both arms (below), keep the log
+            except BaseException as exc:  # noqa: BLE001 - a crash: disable, save what was logged, re-raise
+                stop_reason, fault = "error", f"{type(exc).__name__}: {exc}"
+                crash = exc
+            _cleanup(links, realtime, locked, gc_was_enabled, stream, stop, stop_reason, echo)
+            cleaned = True
+            run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
+                          compute[:done], cpu[:done], late[:done], realtime, out_dir, plot, stream,
+                          tracking_metrics, settle, dry_run, stop)
+    except KeyboardInterrupt as exc:       # during start-up: disable, then propagate
+        stop_reason, startup_interrupt, crash = "interrupted", True, exc
+        cleaned = False
+    except BaseException as exc:  # noqa: BLE001 - start-up failed (or the cleanup itself did)
+        crash = exc
+        cleaned = False
+    if not cleaned:
+        with deferred_sigint():
+            _cleanup(links, realtime, locked, gc_was_enabled, stream, None, stop_reason, echo)
         if crash is not None:
             raise crash
         raise HardwareError(fault or "the hardware run could not start")
-    with deferred_sigint():
-        run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
-                      compute[:done], cpu[:done], realtime, out_dir, plot, stream, SimResult, save_run,
-                      tracking_metrics)
     if crash is not None and not startup_interrupt:
         raise crash
     return run
 
 
+def _cleanup(links, realtime, locked, gc_was_enabled, stream, stop, stop_reason, echo) -> None:
+    """Disable and close both arms (first), restore scheduling and the collector, close the log."""
+    for side in SIDES:
+        _best_effort(links[side].close, f"{side} arm close")      # ENABLE(0) first, then close
+    if realtime:
+        _best_effort(restore_normal_priority, "restoring normal scheduling")
+    if locked:
+        _best_effort(unlock_memory, "unlocking memory")
+    gc.unfreeze()
+    if gc_was_enabled:
+        gc.enable()
+    if stream is not None:
+        _best_effort(stream.close, "closing the streamed log")
+    if stop_reason == "interrupted":
+        echo(f"interrupted ({stop.signal if stop is not None and stop.signal else 'Ctrl-C'}): both arms disabled")
+    if stop is not None and len(stop.times) > 1:
+        echo("signal again during cleanup: ignored until the log is saved")
+
+
+def _sent_at(t_log, t_cmd, tau) -> np.ndarray:
+    """The command in force at each logged time (the latest one sent at or before it)."""
+    n = tau.shape[1] if tau.ndim == 2 else 0
+    out = np.zeros((len(t_log), n))
+    if len(t_cmd):
+        idx = np.searchsorted(t_cmd, np.asarray(t_log) + 1e-9, side="right") - 1
+        ok = idx >= 0
+        out[ok] = tau[idx[ok]]
+    return out
+
+
 def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
-            realtime, out_dir, plot, stream, SimResult, save_run, tracking_metrics) -> HardwareRun:
-    """Metrics, loop statistics, the degraded verdict, and the files of a run (also a stopped one)."""
+            late, realtime, out_dir, plot, stream, tracking_metrics, settle, dry_run, stop) -> HardwareRun:
+    """Metrics, loop statistics, the safety block, the degraded verdict, and the files of a run
+    (also a stopped one).  ``tau_l``/``tau_r`` are the torques *sent* (after the safety layer);
+    the controller's raw torques are ``tau_l_cmd``/``tau_r_cmd``."""
+    from teleop_drake.simulate import save_run
     from teleop_drake.station import logged_arrays
+
+    from .results import HardwareResult, safety_block
 
     period = settings.period
     data = logged_arrays(systems, context)   # real forces tau_h, tau_e are not measured on this rig: zeros
+    extra = {}
+    for side, tag in zip(SIDES, ("l", "r")):
+        t_cmd, sent, raw = arms[side].sent()
+        extra[f"tau_{tag}_cmd"] = data[f"tau_{tag}"]
+        data[f"tau_{tag}"] = _sent_at(data["t"], t_cmd, sent)
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], "")
     ticks = {side: arms[side].tick_times() for side in SIDES}
     cycle = loop_statistics(ticks["local"], period, compute, cpu=cpu)
+    cycle["latency"] = latency_histogram(late)
     on_time = cycle.get("on_time_fraction")
     degraded = on_time is not None and on_time < settings.min_on_time
     message = ""
@@ -340,16 +335,20 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     elif degraded:
         metrics["verdict"] = "degraded"
     stats = {"mode": "hardware", "sim_time": context.get_time(), "stop_reason": stop_reason, "fault": fault,
-             "degraded": degraded, "min_on_time": settings.min_on_time, "rate": settings.rate,
+             "signal": stop.signal if stop_reason == "interrupted" else None,
+             "degraded": degraded, "min_on_time": settings.min_on_time, "rate": settings.rate, "pace": settings.pace,
+             "dry_run": dry_run,
              "loop": {side: loop_statistics(ticks[side], period, arms[side].tick_costs()) for side in SIDES},
              "cycle": cycle,
              "realtime_priority": settings.realtime_priority if realtime else 0,
              "integrator": {"steps": simulator.get_integrator().get_num_steps_taken(),
                             "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
              "links": {side: links[side].stats() for side in SIDES},
-             "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES}}
+             "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES},
+             "settle": settle}
     metrics["stop_reason"] = stop_reason
-    result = SimResult(config=config, metrics=metrics, true_masses={}, stats=stats, **data)
+    metrics["safety"] = safety_block(settings, arms, links, SIDES)
+    result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)
     paths = {}
     if out_dir:
         paths = save_run(result, out_dir)

@@ -22,8 +22,10 @@ a device that stops answering, and a reset mid-run.  Times are seconds after the
 (ENABLE(1) of a run).  ``latency`` adds a one-way USB delay to both directions (rounded up to the
 2 ms device loop).
 
-The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1),
-so the host can calibrate at the start pose where gravity would make the arm fall.  When a run
+The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1)
+and through the 0.5 s torque ramp after it (``OPERATOR_HOLD``, the bring-up procedure of
+docs/hardware.md), so the host can calibrate at the start pose where gravity would make the arm
+fall, and the arm does not sag while the torque limit ramps up.  When a run
 ends (ENABLE(0), or the device watchdog) the device re-arms: the arm is put back at q0 and held
 until the next ENABLE(1), so consecutive ``hardware run`` sessions against one emulator work.
 """
@@ -47,6 +49,7 @@ from .estimation import ACCEL_LSB_PER_G, GYRO_LSB_PER_RAD_S
 from .motor import MotorConfig, MotorModel
 
 GRAVITY = 9.81
+OPERATOR_HOLD = 0.5    # s the emulated operator holds an arm after its enable: the torque ramp (firmware RAMP_MS)
 
 
 @dc.dataclass
@@ -188,6 +191,7 @@ class EmulatedArm:
         self._gravity = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
         self.rng = np.random.default_rng(seed)
         self.held = True
+        self._hold_left = 0.0
         self.rearm()
 
     # ---- state -------------------------------------------------------------------------------
@@ -209,16 +213,19 @@ class EmulatedArm:
     def rearm(self) -> None:
         """Back to rest at q0, held (the operator puts the arm back and holds it, Section 4.2)."""
         self.held = True
+        self._hold_left = 0.0
         self.context.SetTime(0.0)
         self.plant.SetPositions(self.plant_context, self.q0)
         self.plant.SetVelocities(self.plant_context, np.zeros(self.n))
         self._actuation.FixValue(self.context, np.zeros(self.n))
 
-    def release(self) -> None:
-        """Let go of the arm at t = 0 (the first ENABLE of a run): eqs. (1)–(2) run from here."""
+    def release(self, hold: float = 0.0) -> None:
+        """The first ENABLE of a run, t = 0: the operator keeps holding the arm at q0 for ``hold``
+        seconds (through the torque ramp, docs/hardware.md), then lets go: eqs. (1)–(2) run from there."""
         self.context.SetTime(0.0)
         self.simulator.Initialize()
-        self.held = False
+        self.held = hold > 0
+        self._hold_left = float(hold)
 
     def motor_torque(self, duty, enabled, v) -> np.ndarray:
         """Joint torque of the drive (Section 4.2 motor law of motor.py) minus the gearbox's viscous friction: the law on the
@@ -232,6 +239,15 @@ class EmulatedArm:
     def step(self, dt: float, duty, enabled) -> None:
         """Advance eqs. (1)–(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
         torque held over each ``physics_step``; frozen while held."""
+        if self._hold_left > 0 and dt > 0:      # still held after the release: time runs, the arm does not
+            used = min(dt, self._hold_left)
+            self.context.SetTime(self.context.get_time() + used)
+            self._hold_left -= used
+            dt -= used
+            if self._hold_left <= 1e-12:
+                self._hold_left = 0.0
+                self.held = False
+                self.simulator.Initialize()
         if self.held or dt <= 0:
             return
         steps = max(1, int(math.ceil(dt / self.physics_step - 1e-9)))
@@ -300,6 +316,9 @@ class EmulatedDevice:
 
     WATCHDOG = 0.1
     RX_ERROR_REPORT = 0.1      # at most one STATUS(RX_ERRORS) per 100 ms, like the firmware
+    DUTY_LIMIT_MAX = 800       # the firmware's cap of the ENABLE limit (per mille)
+    RAMP = 0.5                 # the firmware's duty-limit ramp after an enable (s)
+    RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
                  faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0):
@@ -322,7 +341,7 @@ class EmulatedDevice:
         self.t_release: float | None = None
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
                       "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0,
-                      "rearms": 0}
+                      "rearms": 0, "estops": 0, "limits": 0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
         self._reported_rx_errors = 0
@@ -336,9 +355,15 @@ class EmulatedDevice:
         self.enabled = False
         self.watchdog_tripped = False
         self.saturated = False
-        self.duty_limit = p.DUTY_FULL_SCALE
+        self.duty_limit = self.DUTY_LIMIT_MAX
         self.duty = [0] * self.n
         self.last_command = 0.0
+        self.estopped = False
+        self.limit_mask = 0
+        self.ramp_start = 0.0
+        self.max_duty_applied = 0
+        self.cones = [None] * self.n                   # (cx, cy, cos) in Q14, or None
+        self.rate_limits = [self.RATE_LIMIT_COUNTS] * self.n
         self.decoder = p.FrameDecoder()
         self._reported_rx_errors = 0
         self._send_status(p.STATUS_BOOT, 0)
@@ -348,7 +373,8 @@ class EmulatedDevice:
 
     def _flags(self) -> int:
         return ((p.FLAG_ENABLED if self.enabled else 0) | (p.FLAG_WATCHDOG if self.watchdog_tripped else 0)
-                | (p.FLAG_SATURATED if self.saturated else 0))
+                | (p.FLAG_SATURATED if self.saturated else 0) | (p.FLAG_LIMIT if self.limit_mask else 0)
+                | (p.FLAG_ESTOP if self.estopped else 0))
 
     def _since_release(self) -> float | None:
         return None if self.t_release is None else time.perf_counter() - self.t_release
@@ -407,30 +433,80 @@ class EmulatedDevice:
             self._reset_done = False
             self.stats["rearms"] += 1
 
+    def _ramp_limit(self, now: float) -> int:
+        """The firmware's duty limit now: ramped linearly from 0 over RAMP after an enable."""
+        t = now - self.ramp_start
+        return self.duty_limit if t >= self.RAMP else int(self.duty_limit * max(t, 0.0) / self.RAMP)
+
     def _on_message(self, msg, now: float) -> None:
         if isinstance(msg, p.Command):
             if len(msg.duty) != self.n:
                 return
             self.stats["commands"] += 1
             self.last_command = now
-            lim = self.duty_limit
+            lim = self._ramp_limit(now)
             self.saturated = any(abs(d) > lim for d in msg.duty)
             self.duty = [max(-lim, min(lim, d)) for d in msg.duty]
-            self.max_abs_duty = max(self.max_abs_duty, *(abs(d) for d in self.duty))
+            if self.enabled and not self.limit_mask:
+                self.max_abs_duty = max(self.max_abs_duty, *(abs(d) for d in self.duty))
+                self.max_duty_applied = max(self.max_duty_applied, *(abs(d) for d in self.duty))
         elif isinstance(msg, p.Enable):
-            self.duty_limit = min(int(msg.limit), p.DUTY_FULL_SCALE)
+            self.duty_limit = min(int(msg.limit), self.DUTY_LIMIT_MAX)
             self.duty = [0] * self.n
-            self.enabled = bool(msg.enable)
-            if self.enabled:
+            if not msg.enable:
+                self.estopped = False
+                self.enabled = False
+                self._disabled()
+                self._send_status(p.STATUS_DISABLED, self.max_duty_applied)
+            elif self.estopped:
+                self._send_status(p.STATUS_ESTOP, 1)
+            else:
+                self.enabled = True
                 self.stats["enables"] += 1
                 self.watchdog_tripped = False
                 self.last_command = now
+                self.ramp_start = now
+                self.max_duty_applied = 0
                 if self.t_release is None:
                     self.t_release = now
-                    self.arm.release()
-            else:
-                self._disabled()
-            self._send_status(p.STATUS_ENABLED if self.enabled else p.STATUS_DISABLED, self.duty_limit)
+                    self.arm.release(OPERATOR_HOLD)
+                self._send_status(p.STATUS_ENABLED, self.duty_limit)
+        elif isinstance(msg, p.EStop):
+            self.enabled = False
+            self.estopped = True
+            self.duty = [0] * self.n
+            self.stats["estops"] += 1
+            self._send_status(p.STATUS_ESTOP, 0)
+            self._disabled()
+        elif isinstance(msg, p.Limits):
+            if len(msg.links) != self.n:
+                return
+            self.cones = [None if c <= -16384 else (x, y, c) for x, y, c, _ in msg.links]
+            self.rate_limits = [r if 0 < r < self.RATE_LIMIT_COUNTS else self.RATE_LIMIT_COUNTS
+                                for *_, r in msg.links]
+
+    def _check_limits(self, counts, now: float) -> None:
+        """The firmware's soft limits on the raw readings (link rate, accelerometer cone)."""
+        mask = 0
+        for i, (ax, ay, gz) in enumerate(counts):
+            if abs(gz) > self.rate_limits[i]:
+                mask |= 1 << (4 + i)
+            cone = self.cones[i]
+            norm = math.hypot(ax, ay)
+            if cone is None:
+                continue
+            if 0.85 * ACCEL_LSB_PER_G <= norm <= 1.15 * ACCEL_LSB_PER_G:    # mostly gravity, as the firmware
+                if ax * cone[0] + ay * cone[1] < cone[2] * norm:
+                    mask |= 1 << i
+            elif self.limit_mask & (1 << i):
+                mask |= 1 << i
+        if mask and self.enabled and mask & ~self.limit_mask:
+            self.duty = [0] * self.n
+            self.stats["limits"] += 1
+            self._send_status(p.STATUS_LIMIT, mask)
+        if not mask and self.limit_mask:
+            self.ramp_start = now
+        self.limit_mask = mask
 
     def _feed(self, data: bytes, now: float) -> None:
         for _, msg in self.decoder.feed(data):
@@ -480,10 +556,13 @@ class EmulatedDevice:
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
             self._disabled()
         # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
-        self.arm.step(dt, self.duty, [self.enabled and d != 0 for d in self.duty])
+        driven = self.enabled and not self.limit_mask
+        self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         if self.truth is not None and self.t_release is not None:
             self.truth.append((self.arm.t, *self.arm.q, *self.arm.v, self._t_us() * 1e-6))
-        self._send(p.Sample(self._t_us(), self._flags(), self.arm.imu_counts()), droppable=True)
+        counts = self.arm.imu_counts()
+        self._check_limits(counts, now)
+        self._send(p.Sample(self._t_us(), self._flags(), counts), droppable=True)
         self.stats["samples_sent"] += 1
         self._flush_out(now)
 

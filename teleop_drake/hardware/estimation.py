@@ -156,6 +156,7 @@ class ArmEstimator:
         self.filters = [ComplementaryFilter(alpha) for _ in range(n_links)]
         self._t_prev: int | None = None
         self.theta = np.zeros(n_links)
+        self.theta_a = np.zeros(n_links)     # the latest accelerometer angles q_a of eq. (54)
         self.omega = np.zeros(n_links)
         self.samples = 0
 
@@ -190,6 +191,7 @@ class ArmEstimator:
             theta_a = cal.theta0[i] - s * math.atan2(ay / ACCEL_LSB_PER_G - bias[1], ax / ACCEL_LSB_PER_G - bias[0])
             rate = s * (gz / GYRO_LSB_PER_RAD_S - cal.gyro_bias[i])
             self.theta[i] = f.update(theta_a, rate, dt)
+            self.theta_a[i] = theta_a
             self.omega[i] = rate
         self.samples += 1
 

@@ -15,8 +15,11 @@ quantised to the protocol's per-mille counts (+-1000).  The firmware saturates o
 limit sent with ENABLE, so a host bug cannot exceed it.  Defaults: k_t = k_e = 0.8 N m/A (V s/rad,
 output shaft, gearbox included), R = 3.75 ohm, V = 6 V: stall torque k_t V / R = 1.28 N m and
 no-load speed V / k_e = 7.5 rad/s, the MG946R data sheet's 13 kg cm and 0.14 s/60 deg at 6 V.
-(The paper's "12 Nm" reads as 12 kg cm.)  The limit tau_max = 1.2 N m leaves the arm's largest
-gravity torque, about 0.74 N m for Table I, within reach.
+(The paper's "12 Nm" reads as 12 kg cm.)  The duty limit 0.8 (the firmware's cap too) keeps the
+stall current at 0.8 V / R = 1.28 A instead of 1.6 A (0.64 of the winding's stall heating) and
+still gives k_t 0.8 V / R = 1.02 N m at standstill, above the arm's largest gravity torque
+(about 0.74 N m for Table I) -- docs/hardware.md.  tau_max = 1.0 N m per joint: what 0.8 of the
+duty can hold at standstill, so the torque sent is a torque the motor can produce.
 """
 
 
@@ -36,8 +39,8 @@ class MotorConfig:
     ke: float = 0.8             # V s / rad at the output shaft
     resistance: float = 3.75    # ohm
     supply_voltage: float = 6.0  # V
-    tau_max: float = 1.2        # N m, host-side torque limit per joint
-    duty_limit: float = 1.0     # fraction of full PWM; also sent to the firmware with ENABLE
+    tau_max: float = 1.0        # N m, host-side torque limit per joint
+    duty_limit: float = 0.8     # fraction of full PWM, sent with ENABLE (firmware cap 0.8; docs/hardware.md)
     back_emf_compensation: bool = True
 
     def validate(self, prefix: str = "hardware.motor") -> None:

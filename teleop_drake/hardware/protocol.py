@@ -13,6 +13,10 @@ Messages (paper Section 4.2: raw accelerometer x, y and gyro z of one MPU6050 pe
 
 * ``COMMAND`` (0x01, host->device): ``u8 n, i16 duty[n]`` -- motor duty in per mille, +-1000 full.
 * ``ENABLE``  (0x02, host->device): ``u8 enable, u16 limit`` -- motors on/off, duty limit (per mille).
+* ``LIMITS``  (0x03, host->device): ``u8 n, n x (i16 cone_x, i16 cone_y, i16 cone_cos, u16 rate)`` --
+  per link, the allowed accelerometer direction (Q14 unit vector and cosine of the half-width)
+  and gyro rate (counts) of the firmware's soft limits.
+* ``ESTOP``   (0x04, host->device): no payload -- motors off, ENABLE(1) refused until ENABLE(0).
 * ``SAMPLE``  (0x81, device->host): ``u32 t_us, u8 flags, u8 n, n x (i16 ax, i16 ay, i16 gz)``.
 * ``STATUS``  (0x82, device->host): ``u8 code, u8 flags, u16 detail, u32 t_us``.
 """
@@ -32,6 +36,8 @@ MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
 
 TYPE_COMMAND = 0x01
 TYPE_ENABLE = 0x02
+TYPE_LIMITS = 0x03
+TYPE_ESTOP = 0x04
 TYPE_SAMPLE = 0x81
 TYPE_STATUS = 0x82
 
@@ -44,14 +50,19 @@ STATUS_DISABLED = 3      # ENABLE(0) accepted
 STATUS_WATCHDOG = 4      # no valid COMMAND for 100 ms while enabled: motors off
 STATUS_IMU_FAULT = 5     # an IMU did not answer on I2C (detail = bit mask of links)
 STATUS_RX_ERRORS = 6     # the device's decoder counted bad frames (detail = total so far, mod 2^16)
+STATUS_LIMIT = 7         # a soft limit cut the motors (detail bit i: link i's cone, bit 4 + i: its rate)
+STATUS_ESTOP = 8         # e-stop: motors off (detail 0) or an ENABLE(1) refused while latched (1)
 STATUS_NAMES = {STATUS_BOOT: "boot", STATUS_ENABLED: "enabled", STATUS_DISABLED: "disabled",
-                STATUS_WATCHDOG: "watchdog", STATUS_IMU_FAULT: "imu-fault", STATUS_RX_ERRORS: "rx-errors"}
+                STATUS_WATCHDOG: "watchdog", STATUS_IMU_FAULT: "imu-fault", STATUS_RX_ERRORS: "rx-errors",
+                STATUS_LIMIT: "limit", STATUS_ESTOP: "estop"}
 
 # flags bits (SAMPLE and STATUS)
 FLAG_ENABLED = 0x01
 FLAG_WATCHDOG = 0x02
 FLAG_IMU_FAULT = 0x04
 FLAG_SATURATED = 0x08
+FLAG_LIMIT = 0x10
+FLAG_ESTOP = 0x20
 
 
 class ProtocolError(Exception):
@@ -101,6 +112,34 @@ class Enable:
 
 
 @dc.dataclass(frozen=True)
+class Limits:
+    """Host->device soft limits per link: (cone_x, cone_y, cone_cos, rate) -- the allowed
+    accelerometer direction as a Q14 unit vector with the Q14 cosine of the cone's half-width
+    (-16384: no cone), and the gyro-rate limit in counts (0: the firmware's own)."""
+
+    links: tuple[tuple[int, int, int, int], ...]
+    TYPE = TYPE_LIMITS
+
+    def fields(self) -> list[int]:
+        """Canonical integers (the test vectors' order)."""
+        out = [len(self.links)]
+        for quad in self.links:
+            out.extend(quad)
+        return out
+
+
+@dc.dataclass(frozen=True)
+class EStop:
+    """Host->device emergency stop: motors off, ENABLE(1) refused until an ENABLE(0)."""
+
+    TYPE = TYPE_ESTOP
+
+    def fields(self) -> list[int]:
+        """Canonical integers (none)."""
+        return []
+
+
+@dc.dataclass(frozen=True)
 class Sample:
     """Device->host raw IMU sample: device time (us), flags, and (ax, ay, gz) counts per link."""
 
@@ -137,7 +176,7 @@ class Status:
         return STATUS_NAMES.get(self.code, f"code-{self.code}")
 
 
-Message = Command | Enable | Sample | Status
+Message = Command | Enable | Limits | EStop | Sample | Status
 
 
 @dc.dataclass(frozen=True)
@@ -167,6 +206,17 @@ def encode_payload(msg: Message) -> bytes:
         return struct.pack(f"<B{n}h", n, *duties)
     if isinstance(msg, Enable):
         return struct.pack("<BH", int(bool(msg.enable)), _check_range("limit", int(msg.limit), 0, 65535))
+    if isinstance(msg, Limits):
+        n = _check_range("n", len(msg.links), 0, MAX_LINKS)
+        flat = []
+        for quad in msg.links:
+            if len(quad) != 4:
+                raise ProtocolError("each LIMITS entry must be (cone_x, cone_y, cone_cos, rate)")
+            flat += [_check_range("cone", int(v), -32768, 32767) for v in quad[:3]]
+            flat.append(_check_range("rate", int(quad[3]), 0, 65535))
+        return struct.pack("<B" + "hhhH" * n, n, *flat)
+    if isinstance(msg, EStop):
+        return b""
     if isinstance(msg, Sample):
         n = _check_range("n", len(msg.imu), 0, MAX_LINKS)
         flat = [_check_range("imu", int(v), -32768, 32767) for triple in msg.imu for v in triple]
@@ -202,6 +252,10 @@ def payload_valid(type_: int, payload: bytes) -> bool:
         return n >= 1 and payload[0] <= MAX_LINKS and n == 1 + 2 * payload[0]
     if type_ == TYPE_ENABLE:
         return n == 3
+    if type_ == TYPE_LIMITS:
+        return n >= 1 and payload[0] <= MAX_LINKS and n == 1 + 8 * payload[0]
+    if type_ == TYPE_ESTOP:
+        return n == 0
     if type_ == TYPE_SAMPLE:
         return n >= 6 and payload[5] <= MAX_LINKS and n == 6 + 6 * payload[5]
     if type_ == TYPE_STATUS:
@@ -220,6 +274,12 @@ def decode_payload(type_: int, payload: bytes) -> Message:
     if type_ == TYPE_ENABLE:
         enable, limit = struct.unpack("<BH", payload)
         return Enable(bool(enable), limit)
+    if type_ == TYPE_LIMITS:
+        n = payload[0]
+        flat = struct.unpack_from("<" + "hhhH" * n, payload, 1)
+        return Limits(tuple(tuple(flat[4 * i:4 * i + 4]) for i in range(n)))
+    if type_ == TYPE_ESTOP:
+        return EStop()
     if type_ == TYPE_SAMPLE:
         t_us, flags, n = struct.unpack_from("<IBB", payload)
         flat = struct.unpack_from(f"<{3 * n}h", payload, 6)
@@ -235,6 +295,10 @@ def fields_to_message(type_: int, fields: list[int]) -> Message:
         return Command(tuple(f[1:1 + f[0]]))
     if type_ == TYPE_ENABLE:
         return Enable(bool(f[0]), f[1])
+    if type_ == TYPE_LIMITS:
+        return Limits(tuple(tuple(f[1 + 4 * i:5 + 4 * i]) for i in range(f[0])))
+    if type_ == TYPE_ESTOP:
+        return EStop()
     if type_ == TYPE_SAMPLE:
         n = f[2]
         return Sample(f[0], f[1], tuple(tuple(f[3 + 3 * i:6 + 3 * i]) for i in range(n)))

@@ -6,10 +6,14 @@ URL such as ``loop://``), the frame decoder, the eq. (54) estimator and the moto
 torques, in) and ``state`` ([q; qdot], 2n, out).  A periodic update at the control rate consumes
 every sample that arrived, and sends the latest torque command.
 
-Fail-safe rules (issue 5): bad frames are counted and skipped; a stale state (no new sample for
+Fail-safe rules: bad frames are counted and skipped; a stale state (no new sample for
 ``stale_after``) commands zero torque; no sample for ``sample_timeout``, a device reset or a
 device watchdog trip sends ENABLE(0), logs the fault and raises :class:`HardwareFault`, which stops
 the simulator; :meth:`ArmLink.close` always sends ENABLE(0) before closing (Ctrl-C included).
+Safety layer (:mod:`.safety`, docs/hardware.md): every torque passes the ramp / torque limit /
+soft limits of :class:`~teleop_drake.hardware.safety.TorqueLimiter` before the motor model; the
+firmware gets its own limits (LIMITS) after calibration; the motors are enabled only after
+:meth:`ArmLink.wait_until_settled`; :meth:`ArmLink.estop` sends ESTOP.
 """
 
 from __future__ import annotations
@@ -25,8 +29,9 @@ import serial
 from pydrake.systems.framework import LeafSystem
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, wrap_angle
 from .motor import MotorModel
+from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
 
 log = logging.getLogger("teleop_drake.hardware")
@@ -50,6 +55,9 @@ def _open_reason(exc: Exception) -> str:
     if err == errno.EACCES or "Permission denied" in text:
         return "permission denied (is the user in the dialout group?)"
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+FIRMWARE_RATE_LIMIT_COUNTS = 28185     # the firmware's own link-rate limit (15 rad/s), firmware.cpp
 
 
 def open_port(url: str, baudrate: int, name: str = "arm"):
@@ -76,6 +84,7 @@ class ArmLink:
         cal = calibration or Calibration([0.0] * n, [np.pi / 2] * n, mount_sign=list(self.settings.mount_sign))
         self.estimator = ArmEstimator(n, self.settings.alpha, cal)
         self.motor = MotorModel(self.settings.motor)
+        self.limiter = TorqueLimiter(self.settings.motor.tau_max, self.settings.safety, n)
         self.decoder = p.FrameDecoder()
         self.port = port
         self.tx_seq = 0
@@ -91,6 +100,13 @@ class ArmLink:
         self.commands = 0
         self.last_sample_wall: float | None = None
         self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
+        self.device_duty_limit: int | None = None   # the limit the device took (STATUS enabled)
+        self.device_max_duty: int | None = None     # largest duty it applied (STATUS disabled)
+        self.device_limits: list[dict] = []         # its soft-limit reports (STATUS limit)
+        self.device_imus: int | None = None         # IMU count of a device that does not fit this arm
+        self._settle: dict | None = None
+        self._settling = False
+        self.last_flags = 0                          # flags of the latest SAMPLE
         self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
@@ -118,14 +134,24 @@ class ArmLink:
                     self._fd = None
         return self
 
-    def close(self) -> None:
-        """Send ENABLE(0) (always, best effort), then close the port."""
+    def close(self, ack_timeout: float = 0.1) -> None:
+        """Send ENABLE(0) (always, best effort, first), then wait up to ``ack_timeout`` for the
+        device's STATUS(disabled) (it reports the largest duty applied), then close the port."""
         if self.port is None:
             return
+        was = len(self.statuses)
         try:
             self.disable()
             self.port.flush()
         except Exception:  # noqa: BLE001 - closing must not raise
+            pass
+        try:
+            end = time.perf_counter() + ack_timeout
+            while time.perf_counter() < end and not any(
+                    st.code == p.STATUS_DISABLED for st in self.statuses[was:]):
+                self.poll()
+                time.sleep(0.002)
+        except BaseException:  # noqa: BLE001 - the motors are off already; the port must still be closed
             pass
         try:
             self.port.close()
@@ -161,10 +187,12 @@ class ArmLink:
         except (serial.SerialException, OSError) as exc:
             self._set_fault(f"write to {self.url} failed: {_open_reason(exc)}")
 
-    def enable(self) -> None:
-        """ENABLE(1) with the motor model's duty limit (the firmware saturates to it)."""
-        self.send(p.Enable(True, self.motor.duty_limit_counts))
+    def enable(self, limit: int | None = None) -> None:
+        """ENABLE(1) with the motor model's duty limit (or ``limit`` counts; the firmware saturates to
+        it); the host's torque ramp restarts from zero at the next command."""
+        self.send(p.Enable(True, self.motor.duty_limit_counts if limit is None else int(limit)))
         self.enabled = True
+        self.limiter.restart()
 
     def disable(self) -> None:
         """ENABLE(0): motors off."""
@@ -172,17 +200,35 @@ class ArmLink:
             self.send(p.Enable(False, 0))
         self.enabled = False
 
-    def command(self, tau) -> tuple[list[int], np.ndarray]:
-        """Send the torques ``tau`` as duties (motor model); zero torque if the state is stale,
-        not finite, or a fault is pending.  Returns the duty counts sent and the torque they stand for."""
-        tau = np.asarray(tau, dtype=float)
+    def estop(self) -> None:
+        """ESTOP: motors off at once; the device refuses ENABLE(1) until an ENABLE(0)."""
+        if self.port is not None:
+            self.send(p.EStop())
+        self.enabled = False
+
+    def send_limits(self) -> None:
+        """LIMITS: the firmware's soft limits (direction cone, link rate) from the host's
+        (:func:`~teleop_drake.hardware.safety.firmware_limits`) and the current calibration."""
+        from .estimation import GYRO_LSB_PER_RAD_S
+
+        entries = firmware_limits(self.settings.safety, self.estimator.calibration, GYRO_LSB_PER_RAD_S,
+                                  FIRMWARE_RATE_LIMIT_COUNTS)
+        self.send(p.Limits(entries))
+
+    def command(self, tau, t: float = 0.0) -> tuple[list[int], np.ndarray]:
+        """Send the torques ``tau`` (the controller's) at control time ``t`` as duties: through the
+        safety layer (ramp since the enable, tau_max, soft limits: :class:`TorqueLimiter`), zero if
+        the state is stale, not finite, or a fault is pending, then the motor model.  Returns the
+        duty counts sent and the torque they stand for (what is logged as tau_l / tau_r)."""
         x = self.estimator.state()
         now = time.perf_counter()
+        n = self.n
         healthy = (self.fault is None and self.last_sample_wall is not None
-                   and now - self.last_sample_wall <= self.settings.stale_after
-                   and np.isfinite(tau).all() and np.isfinite(x).all())
-        if not healthy:
-            tau = np.zeros(self.n)
+                   and now - self.last_sample_wall <= self.settings.stale_after and np.isfinite(x).all())
+        if healthy:
+            tau = self.limiter.apply(t, tau, x[:n], x[n:])
+        else:
+            tau = np.zeros(n)
             self.stale_commands += 1
         duty = self.motor.torque_to_duty(tau, x[self.n:])
         self.send(p.Command(tuple(duty)))
@@ -243,12 +289,16 @@ class ArmLink:
     def _on_sample(self, seq: int, msg: p.Sample) -> None:
         if len(msg.imu) != self.n:
             self.decoder.payload_errors += 1  # wrong arm on this port: treat as bad data
+            self.device_imus = len(msg.imu)
             return
         if self._last_t_us is not None and (msg.t_us - self._last_t_us) % 2**32 >= 2**31:
             self._on_reset("device clock went backwards")
         self._last_t_us = msg.t_us
+        self.last_flags = msg.flags
         self.estimator.update(msg.imu, msg.t_us)
         self.samples += 1
+        if self._settling:
+            self._settle_sample(msg.t_us)
         if self.sample_log is not None:
             self.sample_log.append((msg.t_us, *self.estimator.state()))
         self.last_sample_wall = time.perf_counter()
@@ -265,6 +315,17 @@ class ArmLink:
             self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
+        elif msg.code == p.STATUS_ENABLED:
+            self.device_duty_limit = msg.detail
+        elif msg.code == p.STATUS_DISABLED:
+            self.device_max_duty = msg.detail
+        elif msg.code == p.STATUS_LIMIT:
+            reasons = [f"link {i + 1} {'direction' if b < 4 else 'rate'}" for i in range(4) for b in (i, 4 + i)
+                       if msg.detail >> b & 1]
+            self.device_limits.append({"t_us": msg.t_us, "mask": msg.detail, "reason": ", ".join(reasons)})
+            log.warning("%s arm: the firmware cut the motors: soft limit (%s)", self.name, ", ".join(reasons))
+        elif msg.code == p.STATUS_ESTOP and self.enabled:
+            self._set_fault("device e-stop: motors off")
         elif msg.code == p.STATUS_RX_ERRORS:
             self.device_rx_errors = msg.detail
             log.warning("%s arm: the device counted %d bad frames from the host", self.name, msg.detail)
@@ -306,6 +367,9 @@ class ArmLink:
         start, target = time.perf_counter(), self.samples + count
         while self.samples < target:
             self.poll()
+            if self.device_imus is not None:
+                raise HardwareError(f"{self.name} arm: joint-count mismatch: the device on {self.url} reports "
+                                    f"{self.device_imus} IMUs (joints), the arm has {self.n}")
             if time.perf_counter() - start > timeout:
                 raise HardwareError(f"{self.name} arm: no data from {self.url} within {timeout:g} s "
                                     f"({self.samples} samples, {self.decoder.errors} bad frames): "
@@ -335,6 +399,53 @@ class ArmLink:
         self.estimator.reset()
         return cal
 
+    def _settle_sample(self, t_us: int) -> None:
+        """One sample of the stillness / convergence check (see :meth:`wait_until_settled`)."""
+        est, st, cfg = self.estimator, self._settle, self.settings.safety
+        rate = max(abs(float(w)) for w in est.omega)
+        gap = max(abs(float(wrap_angle(a - b))) for a, b in zip(est.theta, est.theta_a))
+        st["rate"], st["gap"] = max(st["rate"], rate), max(st["gap"], gap)
+        if rate <= cfg.settle_rate and gap <= cfg.settle_angle:
+            if st["since"] is None:
+                st["since"] = t_us
+            elif (t_us - st["since"]) % 2**32 >= cfg.settle_window * 1e6:
+                st["done"] = True
+        else:
+            st["since"] = None
+            st["bad_rate"], st["bad_gap"] = max(st["bad_rate"], rate), max(st["bad_gap"], gap)
+
+    def settle_begin(self) -> None:
+        """Start the stillness / convergence check on the samples that follow."""
+        self._settle = {"since": None, "done": False, "rate": 0.0, "gap": 0.0, "bad_rate": 0.0, "bad_gap": 0.0}
+        self._settling = True
+
+    def settled(self) -> bool:
+        """True once the check begun by :meth:`settle_begin` passed."""
+        return self._settle is not None and self._settle["done"]
+
+    def settle_report(self) -> dict:
+        """The check's numbers: largest link rate (rad/s) and filter-accelerometer gap (rad) seen,
+        and those of the samples that broke a still streak."""
+        st = self._settle or {}
+        return {k: st.get(k) for k in ("done", "rate", "gap", "bad_rate", "bad_gap")}
+
+    def settle_error(self) -> HardwareError:
+        """The one-line error of a check that did not pass in time."""
+        st, cfg = self._settle or {}, self.settings.safety
+        return HardwareError(
+            f"{self.name} arm on {self.url}: not settled within {cfg.settle_timeout:g} s (need "
+            f"{cfg.settle_window:g} s with every link rate <= {cfg.settle_rate:g} rad/s and the filter within "
+            f"{cfg.settle_angle:g} rad of the accelerometer; worst seen {st.get('bad_rate', 0):.3f} rad/s, "
+            f"{st.get('bad_gap', 0):.3f} rad): keep the arm still; motors not enabled")
+
+    def wait_until_settled(self) -> dict:
+        """Before an enable: poll until the arm has been still and the filter (54) converged for
+        ``safety.settle_window`` (every link's rate <= ``settle_rate``, filtered angle within
+        ``settle_angle`` of the accelerometer angle), else :class:`HardwareError` after
+        ``settle_timeout``.  Returns :meth:`settle_report`."""
+        wait_until_settled([self])
+        return self.settle_report()
+
     def start(self, pose_q=None, calibrate: bool = True) -> None:
         """Open, wait for samples, calibrate at ``pose_q`` (if asked), prime the filter."""
         self.open()
@@ -345,6 +456,12 @@ class ArmLink:
                 raise ValueError("calibration needs the arm's rest pose")
             self.calibrate(pose_q)
         self.wait_for_samples(20, self.settings.startup_timeout)
+        self.send_limits()
+
+    @property
+    def device_time_us(self) -> int | None:
+        """Device clock (t_us, mod 2^32) of the latest sample, None before the first."""
+        return self._last_t_us
 
     def state(self) -> np.ndarray:
         """Latest [q; qdot] estimate in joint coordinates."""
@@ -358,6 +475,26 @@ class ArmLink:
                 "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
                 "statuses": [s.name for s in self.statuses]}
+
+
+def wait_until_settled(links) -> None:
+    """:meth:`ArmLink.wait_until_settled` for several arms at once (their checks run in parallel)."""
+    for link in links:
+        link.settle_begin()
+    start = time.perf_counter()
+    try:
+        while not all(link.settled() for link in links):
+            for link in links:
+                link.poll()
+                if link.fault is not None:
+                    raise HardwareError(f"{link.name} arm on {link.url}: {link.fault}")
+            for link in links:
+                if not link.settled() and time.perf_counter() - start > link.settings.safety.settle_timeout:
+                    raise link.settle_error()
+            time.sleep(0.002)
+    finally:
+        for link in links:
+            link._settling = False          # the numbers stay readable in settle_report()
 
 
 class SerialArm(LeafSystem):
@@ -390,10 +527,16 @@ class SerialArm(LeafSystem):
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._on_command)
         self._tick_wall = np.zeros(max_ticks)
         self._tick_cost = np.zeros(max_ticks)
+        self._tick_t = np.zeros(max_ticks)            # control time of each command
+        self._tau_sent = np.zeros((max_ticks, n))     # the torque sent (after the safety layer)
+        self._tau_cmd = np.zeros((max_ticks, n))      # the controller's raw command
+        self._commands = 0
         self._ticks = 0
         self._armed = False
+        self.dry_run = False                 # True: every command is zero torque (motors enabled, no drive)
         self.last_time = 0.0                 # simulator time of the latest update
-        self.last_tau = np.zeros(n)          # torque of the latest command (after the zero-torque rules)
+        self.last_tau = np.zeros(n)          # torque of the latest command (after the safety layer)
+        self.last_tau_cmd = np.zeros(n)      # the controller's torque of the latest command
 
     def _on_init(self, context, discrete_state):
         self.link.poll()
@@ -417,10 +560,24 @@ class SerialArm(LeafSystem):
         if not self._armed:          # nothing estimated yet in this run (e.g. at Initialize)
             return
         start = time.perf_counter()
-        self.last_tau = self.link.command(self._actuation.Eval(context))[1]
+        t = context.get_time()
+        raw = self._actuation.Eval(context)
+        self.last_tau_cmd = raw
+        self.last_tau = self.link.command(raw * 0.0 if self.dry_run else raw, t)[1]
+        c = self._commands
+        if c < self._tick_t.size:
+            self._tick_t[c] = t
+            self._tau_sent[c] = self.last_tau
+            self._tau_cmd[c] = raw
+            self._commands += 1
         k = self._ticks - 1
         if 0 <= k < self._tick_cost.size:
             self._tick_cost[k] += time.perf_counter() - start
+
+    def sent(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(control times, torques sent, controller torques) of every command so far."""
+        c = self._commands
+        return self._tick_t[:c].copy(), self._tau_sent[:c].copy(), self._tau_cmd[:c].copy()
 
     def tick_times(self) -> np.ndarray:
         """Wall-clock start time (perf_counter, s) of every periodic update so far."""

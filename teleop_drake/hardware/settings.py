@@ -9,6 +9,7 @@ import dataclasses as dc
 import math
 
 from .motor import MotorConfig
+from .safety import SafetyConfig
 
 
 @dc.dataclass
@@ -26,6 +27,10 @@ class HardwareConfig:
     ``min_on_time``: a run with a smaller fraction of its control periods within +-1 ms of
     nominal is flagged ``degraded`` (the controller of Section 4.2 assumes a fixed period).
     ``stream_every``: flush the streamed log (``log.csv``) to disk every this many periods.
+    ``pace``: ``wall`` (the loop keeps the wall clock) or ``device`` (each period starts when both
+    devices' clocks have advanced one period: for emulated devices that can stall, e.g. the
+    firmware in simavr on a loaded machine; tests).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
     rate: float = 200.0
@@ -41,7 +46,9 @@ class HardwareConfig:
     realtime_priority: int = 0
     min_on_time: float = 0.9
     stream_every: int = 20
+    pace: str = "wall"
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
+    safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -61,9 +68,12 @@ class HardwareConfig:
             raise ValueError(f"hardware.alpha: must lie in [0, 1], got {self.alpha!r}")
         if len(self.mount_sign) != self.n_links or any(s not in (-1, 1) for s in self.mount_sign):
             raise ValueError(f"hardware.mount_sign: needs {self.n_links} entries of +-1, got {self.mount_sign!r}")
+        if self.pace not in ("wall", "device"):
+            raise ValueError(f"hardware.pace: must be 'wall' or 'device', got {self.pace!r}")
         if self.on_reset not in ("stop", "reenable"):
             raise ValueError(f"hardware.on_reset: must be 'stop' or 'reenable', got {self.on_reset!r}")
         self.motor.validate()
+        self.safety.validate(self.n_links)
 
     @property
     def period(self) -> float:

@@ -10,8 +10,8 @@ def test_inverse_within_quantisation():
     c = m.config
     for tau in (-1.0, -0.3, 0.0, 0.05, 0.7):
         for omega in (-3.0, 0.0, 2.0):
-            if abs(c.resistance * tau / c.kt + c.ke * omega) > c.supply_voltage:
-                continue            # beyond the 6 V supply: checked below
+            if abs(c.resistance * tau / c.kt + c.ke * omega) > c.duty_limit * c.supply_voltage:
+                continue            # beyond the duty limit of the 6 V supply: checked below
             duty = m.torque_to_duty([tau, tau], [omega, omega])
             back = m.duty_to_torque(duty, [omega, omega])
             # one duty count is V/1000 volts, i.e. kt/R * 6 mV = 1.3 mN m
@@ -20,6 +20,7 @@ def test_inverse_within_quantisation():
 
 def test_supply_voltage_limits_torque_at_speed():
     m = MotorModel()
+    m = MotorModel(MotorConfig(duty_limit=1.0))
     duty = m.torque_to_duty([-1.0], [-3.0])        # needs -7.1 V
     assert duty == [-1000]
     assert m.duty_to_torque(duty, [-3.0])[0] == pytest.approx(0.8 / 3.75 * (-6.0 + 2.4))

@@ -209,6 +209,12 @@ def test_firmware_saturates_to_the_enable_limit():
         link.send(p.Enable(True, 300))
         link.send(p.Command((900, -900)))
         time.sleep(0.02)
+        early = list(dev.duty)
+        end = time.perf_counter() + 0.6            # past the device's 0.5 s ramp
+        while time.perf_counter() < end:
+            link.send(p.Command((900, -900)))
+            time.sleep(0.01)
+        assert abs(early[0]) < 300                 # ramping up at first
         assert dev.duty == [300, -300]
         assert dev.saturated
     finally:

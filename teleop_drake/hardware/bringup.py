@@ -1,0 +1,192 @@
+"""Bring-up tools of one arm (docs/hardware.md, "Bring-up"): ``hardware monitor`` and ``hardware jog``.
+
+* ``monitor --port P``: motors off; prints the live link angles and joint rates of eq. (54) (the
+  IMUs, calibrated at rest or from ``--calibration``) and the link counters, every ``--every`` s,
+  until Ctrl-C (or ``--duration``).
+* ``jog --port P --joint J --torque T --duration S``: one bounded torque pulse on joint J through
+  the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s), then motors off.  The
+  joint's motion from the IMUs must have the sign of T (positive torque = positive joint angle):
+  exit 0 "direction OK", exit 3 with the numbers when it moved the other way ("wrong sign") or
+  not clearly at all.
+
+Both open the port with the same checks as ``hardware run`` (one-line error, exit 2) and always
+leave the motors disabled (ENABLE(0) on every exit, signals included).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+
+from teleop_drake.signals import Deferred
+
+EXIT_FAULT = 3
+JOG_MAX_S = 2.0
+JOG_MIN_MOTION = 0.02      # rad: less than this is "no clear motion"
+
+
+def _link(args, hardware_settings):
+    from .estimation import Calibration
+    from .serial_arm import ArmLink
+
+    settings = hardware_settings(args)
+    cal = Calibration.load(args.calibration) if getattr(args, "calibration", None) else None
+    return ArmLink(args.port, args.name, settings, cal), settings, cal
+
+
+def _start(link, args, cal, echo=print) -> None:
+    link.open()
+    if cal is None:
+        echo(f"calibrating {link.url} at rest at pose {args.pose} (motors off)")
+    link.start(pose_q=args.pose, calibrate=cal is None)
+
+
+def monitor(args, hardware_settings, error, echo=print) -> int:
+    """``hardware monitor``: live angles, rates and link counters, motors off (see the module doc)."""
+    from teleop_drake.errors import ConfigError
+
+    from .serial_arm import HardwareError
+
+    for name in ("duration", "every"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"--{name}", f"must be a positive number, got {value!r}")
+    try:
+        link, settings, cal = _link(args, hardware_settings)
+        _start(link, args, cal, echo)
+    except (HardwareError, OSError, ValueError, TypeError) as exc:
+        return error(str(exc))
+    n = link.n
+    echo("t [s]  " + "  ".join(f"q{j + 1} [deg]" for j in range(n)) + "  "
+         + "  ".join(f"v{j + 1} [deg/s]" for j in range(n)) + "  samples lost bad flags")
+    start = time.perf_counter()
+    lines = 0
+    try:
+        with Deferred(escalate=False) as stop:
+            next_print = start
+            while not stop.requested and (args.duration is None or time.perf_counter() - start < args.duration):
+                link.poll()
+                link.check()
+                now = time.perf_counter()
+                if now >= next_print:
+                    next_print += args.every
+                    x = link.state()
+                    flags = link.statuses[-1].name if link.statuses else "-"
+                    echo(f"{now - start:6.2f} " + " ".join(f"{math.degrees(v):8.2f}" for v in x[:n]) + " "
+                         + " ".join(f"{math.degrees(v):9.2f}" for v in x[n:])
+                         + f"  {link.samples} {link.dropped} {link.decoder.errors} {flags}")
+                    lines += 1
+                time.sleep(0.002)
+    except HardwareError as exc:
+        return error(str(exc))
+    finally:
+        link.close()
+    echo("monitor: " + json.dumps({k: v for k, v in link.stats().items() if k != "statuses"}))
+    return 0
+
+
+def jog_verdict(joint: int, torque: float, moved: float, min_motion: float = JOG_MIN_MOTION) -> tuple[bool, str]:
+    """(ok, message) of a jog: the joint must move by at least ``min_motion`` rad in the direction of
+    the torque (positive torque = positive joint angle, the convention of eqs. (1)-(2))."""
+    j = joint + 1
+    if abs(moved) < min_motion:
+        return False, (f"joint {j}: no clear motion ({moved:+.4f} rad for {torque:+.3g} N m; need "
+                       f"{min_motion:g}): raise --torque, check the motor wiring and supply")
+    if np.sign(moved) != np.sign(torque):
+        return False, (f"joint {j}: WRONG SIGN: moved {moved:+.4f} rad for {torque:+.3g} N m: swap the motor "
+                       "leads (or the IMU's mount_sign if the IMU is the one mirrored)")
+    return True, f"joint {j}: direction OK: moved {moved:+.4f} rad for {torque:+.3g} N m"
+
+
+def jog(args, hardware_settings, error, echo=print) -> int:
+    """``hardware jog``: one bounded torque pulse, direction checked from the IMUs (module doc)."""
+    from teleop_drake.errors import ConfigError
+
+    from .serial_arm import HardwareError, HardwareFault
+
+    for name in ("torque", "duration"):
+        if not math.isfinite(getattr(args, name)):
+            raise ConfigError(f"--{name}", f"must be a finite number, got {getattr(args, name)!r}")
+    if not 0 < args.duration <= JOG_MAX_S:
+        raise ConfigError("--duration", f"must lie in (0, {JOG_MAX_S:g}] s, got {args.duration!r}")
+    try:
+        link, settings, cal = _link(args, hardware_settings)
+    except (HardwareError, OSError, ValueError, TypeError) as exc:
+        return error(str(exc))
+    if not 1 <= args.joint <= link.n:
+        raise ConfigError("--joint", f"must lie in 1..{link.n}, got {args.joint}")
+    if args.torque == 0 or abs(args.torque) > settings.motor.tau_max:
+        raise ConfigError("--torque", f"must be nonzero with |T| <= tau_max = {settings.motor.tau_max:g} N m, "
+                                      f"got {args.torque!r}")
+    j = args.joint - 1
+    period = settings.period
+    try:
+        _start(link, args, cal, echo)
+        link.wait_until_settled()
+    except HardwareError as exc:
+        link.close()
+        return error(str(exc))
+    tau = np.zeros(link.n)
+    tau[j] = args.torque
+    q_start = float(link.state()[j])
+    trace = []
+    try:
+        with Deferred(on_request=link.disable, escalate=False) as stop:
+            echo(f"jog: joint {args.joint}, {args.torque:+g} N m for {args.duration:g} s "
+                 f"(ramp {settings.safety.ramp_s:g} s); Ctrl-C stops")
+            link.enable()
+            link.command_zero()
+            start = time.perf_counter()
+            k = 0
+            while not stop.requested and k * period < args.duration:
+                target = start + k * period
+                while time.perf_counter() < target:
+                    time.sleep(0.0005)
+                link.poll()
+                link.check()
+                _, sent = link.command(tau, k * period)
+                trace.append((k * period, float(link.state()[j]), float(sent[j])))
+                k += 1
+    except HardwareFault as exc:
+        link.close()
+        return error(str(exc))
+    finally:
+        link.close()
+    moved = (trace[-1][1] if trace else q_start) - q_start
+    ok, message = jog_verdict(j, args.torque, moved)
+    sent_max = max((abs(s) for _, _, s in trace), default=0.0)
+    echo(message + f" (max |tau| sent {sent_max:.3f} N m; firmware max duty "
+         + (f"{link.device_max_duty / 1000:.3f}" if link.device_max_duty is not None else "not reported") + ")")
+    if stop.requested:
+        echo("jog: interrupted: motors disabled")
+        return 130
+    return 0 if ok else EXIT_FAULT
+
+
+def register_bringup(sub, hardware_settings, error) -> None:
+    """Add ``monitor`` and ``jog`` to the ``hardware`` subparsers."""
+
+    def common(p):
+        p.add_argument("--port", required=True)
+        p.add_argument("--name", default="arm")
+        p.add_argument("--baud", type=int, default=None)
+        p.add_argument("--hardware-config", help="YAML file with HardwareConfig fields")
+        p.add_argument("--calibration", help="calibration JSON from 'hardware calibrate' (else calibrate at rest)")
+        p.add_argument("--pose", type=float, nargs="+", default=[-1.5707963267948966, 0.0],
+                       help="joint pose at rest for the start-up calibration (default: hanging, -pi/2 0)")
+
+    mon = sub.add_parser("monitor", help="live IMU angles, rates and link counters of one arm (motors off)")
+    common(mon)
+    mon.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    mon.add_argument("--every", type=float, default=0.2, help="print every S seconds (default 0.2)")
+    mon.set_defaults(func=lambda args: monitor(args, hardware_settings, error))
+
+    jg = sub.add_parser("jog", help="one bounded torque pulse on a joint; checks its direction from the IMUs")
+    common(jg)
+    jg.add_argument("--joint", type=int, required=True, help="joint number, 1 = base")
+    jg.add_argument("--torque", type=float, required=True, help="N m, |T| <= tau_max (through the 0.5 s ramp)")
+    jg.add_argument("--duration", type=float, default=1.0, help=f"seconds, at most {JOG_MAX_S:g} (default 1)")
+    jg.set_defaults(func=lambda args: jog(args, hardware_settings, error))

@@ -1,0 +1,68 @@
+"""What a hardware run records beyond a simulation's: the torques sent next to the controller's,
+and the ``"safety"`` block of ``metrics.json`` (docs/hardware.md, "Safety")."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from teleop_drake.simulate import SimResult
+
+FIRMWARE_RAMP_S = 0.5          # RAMP_MS of hardware/firmware/firmware.cpp
+
+
+@dc.dataclass
+class HardwareResult(SimResult):
+    """A SimResult whose ``trajectory.npz`` also holds ``extra`` arrays (``tau_l_cmd``, ``tau_r_cmd``:
+    the controllers' raw torques; ``tau_l``/``tau_r`` are the torques sent to the arms)."""
+
+    extra: dict = dc.field(default_factory=dict)
+
+    def arrays(self) -> dict:
+        """The trajectory arrays by their ``trajectory.npz`` key, the extra ones included."""
+        return {**super().arrays(), **self.extra}
+
+
+def _max_abs(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.abs(x).max()) if x.size else 0.0
+
+
+def safety_block(settings, arms: dict, links: dict, sides) -> dict:
+    """``metrics["safety"]``: the limits in force and what the run did against them.
+
+    ``tau_max``, ``duty_limit`` (host), ``ramp_s`` (host ramp); ``max_abs_tau_sent`` (N m, every
+    command of the run), ``max_abs_tau_sent_first_half_ramp`` (commands in the first ramp_s / 2 after
+    the enable), ``max_abs_tau_cmd`` (the controllers' raw torques); ``max_abs_duty`` per arm (fraction
+    of full PWM, from the firmware's STATUS(disabled); None if the device did not report it) and
+    ``device_duty_limit`` (what the device took, STATUS(enabled)); ``limits_hit``: the host's soft-limit
+    events (time, arm, joint, reason, value, limit) and the firmware's (device time, arm, links, reason).
+    """
+    motor, safety = settings.motor, settings.safety
+    sent_all, cmd_all, first_half = [], [], []
+    per_side = {}
+    hits = []
+    for side in sides:
+        t, sent, raw = arms[side].sent()
+        sent_all.append(sent)
+        cmd_all.append(raw)
+        if t.size:
+            first_half.append(sent[t < t[0] + 0.5 * safety.ramp_s])
+        link = links[side]
+        per_side[side] = {"max_abs_tau_sent": _max_abs(sent), "max_abs_tau_cmd": _max_abs(raw),
+                          "max_abs_duty": None if link.device_max_duty is None else link.device_max_duty / 1000.0,
+                          "device_duty_limit": (None if link.device_duty_limit is None
+                                                else link.device_duty_limit / 1000.0)}
+        hits += [{"source": "host", "arm": side, **event} for event in link.limiter.events]
+        hits += [{"source": "firmware", "arm": side, "t_device": e["t_us"] * 1e-6, "reason": e["reason"],
+                  "mask": e["mask"]} for e in link.device_limits]
+    duties = [v["max_abs_duty"] for v in per_side.values() if v["max_abs_duty"] is not None]
+    return {"tau_max": motor.tau_max, "duty_limit": motor.duty_limit, "ramp_s": safety.ramp_s,
+            "firmware_ramp_s": FIRMWARE_RAMP_S, "q_min": list(safety.q_min), "q_max": list(safety.q_max),
+            "v_max": safety.v_max,
+            "max_abs_tau_sent": max((_max_abs(x) for x in sent_all), default=0.0),
+            "max_abs_tau_sent_first_half_ramp": max((_max_abs(x) for x in first_half), default=0.0),
+            "max_abs_tau_cmd": max((_max_abs(x) for x in cmd_all), default=0.0),
+            "max_abs_duty": max(duties) if duties else None,
+            "arms": per_side, "limits_hit": hits}
