@@ -290,44 +290,114 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
     assert json.loads((tmp_path / "crash" / "metrics.json").read_text())["stats"]["stop_reason"] == "error"
 
 
-def test_ctrl_c_with_realtime_priority_saves_the_run(tmp_path, fast_config):
-    """Ctrl-C (twice: once in the loop, once during the cleanup) in a real-time run: exit 130,
-    both arms disabled, and the logged part on disk (issue: it used to be re-raised in cleanup)."""
+def _rows(path) -> int:
+    try:
+        with open(path) as fh:
+            return len(fh.read().splitlines()) - 1
+    except OSError:
+        return 0
+
+
+@pytest.mark.parametrize("first, second", [("SIGINT", "SIGINT"), ("SIGTERM", None), ("SIGHUP", "SIGTERM")])
+def test_termination_signals_with_realtime_priority_save_the_run(tmp_path, fast_config, first, second):
+    """A termination signal in the loop of a real-time run (and, for some, another one while it
+    cleans up): exit 130, both arms disabled by the host, trajectory.npz and metrics.json saved,
+    marked interrupted.  Event order only: the first signal goes when log.csv holds 150 rows, the
+    second when the run has printed that both arms are disabled (it is then cleaning up); the
+    emulator's command watchdog is 60 s and the sample timeout 30 s, so no fault can end the run
+    first, and an arm found disabled at the end was disabled by the host, not by a watchdog."""
     import signal
     import subprocess
     import sys
 
     emu = subprocess.Popen([sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "emulate", "--scenario",
-                            "scenario2"], stdout=subprocess.PIPE, text=True)
+                            "scenario2", "--watchdog-ms", "60000"], stdout=subprocess.PIPE, text=True)
+    out_dir = tmp_path / "rt"
     try:
-        ports = {}
-        while len(ports) < 2:
-            name, _, rest = emu.stdout.readline().partition(": ")
-            assert name in ("local", "remote", "emulating; Ctrl-C to stop\n"), name
-            ports[name] = rest.strip()
+        ports = cli.read_emulator_ports(emu.stdout)
+        assert set(ports) == {"local", "remote"}
         run = subprocess.Popen([sys.executable, "-m", "teleop_drake.hardware.cli", "hardware", "run", "--local",
-                                ports["local"], "--remote", ports["remote"], "--duration", "30", "--realtime-priority",
-                                "10", "--timeout", "1.0", "--hardware-config", fast_config, "--no-plot", "--out",
-                                str(tmp_path / "rt")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                ports["local"], "--remote", ports["remote"], "--duration", "60", "--realtime-priority",
+                                "10", "--timeout", "30", "--hardware-config", fast_config, "--no-plot", "--out",
+                                str(out_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        end = time.monotonic() + 120
+        while _rows(out_dir / "log.csv") < 150:
+            assert run.poll() is None, run.stderr.read()
+            assert time.monotonic() < end, "the run did not log 150 periods"
+            time.sleep(0.05)
+        run.send_signal(getattr(signal, first))
+        out_lines = []
         while True:
             line = run.stdout.readline()
             assert line, run.stderr.read()
-            if line.startswith("running"):
+            out_lines.append(line)
+            if "both arms disabled" in line:
                 break
-        time.sleep(1.0)
-        run.send_signal(signal.SIGINT)
-        time.sleep(0.01)
-        if run.poll() is None:
-            run.send_signal(signal.SIGINT)        # a second Ctrl-C while it cleans up
-        out, err = run.communicate(timeout=60)
+        if second:
+            run.send_signal(getattr(signal, second))   # while it cleans up
+        out, err = run.communicate(timeout=120)
+        out = "".join(out_lines) + out
     finally:
         emu.send_signal(signal.SIGINT)
-        emu_out, _ = emu.communicate(timeout=30)
+        emu_out, _ = emu.communicate(timeout=60)
     assert run.returncode == 130, err
     assert "Traceback" not in err
-    assert "interrupted: both arms disabled" in out
-    traj = np.load(tmp_path / "rt" / "trajectory.npz")
-    assert 0.5 < traj["t"][-1] < 29.0
-    assert len((tmp_path / "rt" / "log.csv").read_text().splitlines()) > 50
-    for line in emu_out.splitlines()[-2:]:
-        assert json.loads(line.split(": ", 1)[1])["enabled_at_exit"] is False
+    assert f"interrupted ({first}): both arms disabled" in out
+    traj = np.load(out_dir / "trajectory.npz")
+    assert 0.7 < traj["t"][-1] < 59.0
+    metrics = json.loads((out_dir / "metrics.json").read_text())
+    assert metrics["stop_reason"] == "interrupted"
+    assert metrics["stats"]["signal"] == first
+    stats = cli.emulator_stats(emu_out)
+    for side in ("local", "remote"):
+        assert stats[side]["enabled_at_exit"] is False      # the host disabled it (a 60 s watchdog cannot have)
+        assert stats[side]["watchdog_trips"] == 0
+
+
+def test_sigterm_disables_both_arms_before_anything_is_saved(tmp_path, fast_config, monkeypatch):
+    """In process, SIGTERM raised from the remote arm's poll at its 100th command (event order):
+    the handler of teleop_drake.signals forwards it to the run's, both devices are disabled when
+    save_run starts writing, and the run is marked interrupted by SIGTERM."""
+    import signal
+
+    import teleop_drake.simulate as simulate
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware.diagram import run_hardware
+    from teleop_drake.hardware.serial_arm import ArmLink
+    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.signals import forwarded
+
+    settings = load_hardware_config(fast_config)
+    devs = _emulated_pair(load_config("scenario2"))
+    for d in devs:
+        d.WATCHDOG = 60.0
+    links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
+    original_poll, original_save = links["remote"].poll, simulate.save_run
+    at_save = {}
+
+    def poll_and_signal():
+        if links["remote"].enabled and links["remote"].commands == 100 and "sent" not in at_save:
+            at_save["sent"] = True
+            os.kill(os.getpid(), signal.SIGTERM)
+        return original_poll()
+
+    def save_and_look(result, out_dir):
+        time.sleep(0.05)                       # the devices' threads take the ENABLE(0) frames
+        at_save["enabled"] = [d.enabled for d in devs]
+        return original_save(result, out_dir)
+
+    links["remote"].poll = poll_and_signal
+    monkeypatch.setattr(simulate, "save_run", save_and_look)
+    try:
+        with forwarded():
+            run = run_hardware(load_config("scenario2"), devs[0].path, devs[1].path, settings, duration=20.0,
+                               links=links, out_dir=str(tmp_path / "term"), echo=lambda s: None)
+    finally:
+        for d in devs:
+            d.stop()
+    assert run.stop_reason == "interrupted"
+    assert run.stats["signal"] == "SIGTERM"
+    assert at_save["enabled"] == [False, False]
+    assert [d.stats["watchdog_trips"] for d in devs] == [0, 0]
+    assert json.loads((tmp_path / "term" / "metrics.json").read_text())["stop_reason"] == "interrupted"
+    assert (tmp_path / "term" / "trajectory.npz").is_file()
