@@ -34,6 +34,11 @@
  *
  * --watch ADDR (up to 4 times) copies that data-space byte into every tick (the Python side
  * watches the firmware's `enabled` flag to model the operator letting go of the arm).
+ * --host-gate-us G (tests, with the host paced on the device clock): while the first watched
+ * byte (the firmware's `enabled`) is set, the AVR does not run more than G us of its time past
+ * the last byte from the host; it waits for the host instead, so a host descheduled by a loaded
+ * machine stalls the device clock with it rather than tripping the 100 ms watchdog.  A host
+ * that never sends again leaves the AVR waiting (it stands for a device whose clock is the host's).
  * --loop ADDR (byte address of the firmware's loop(), from avr-nm) makes the harness count the
  * cycles of every loop() iteration; iterations that used the TWI bus are the sample iterations.
  */
@@ -469,7 +474,7 @@ static double now_s(void)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--io-us US] [--lockstep | --max-lag N] [--loop ADDR] [--watch ADDR]...\n");
+    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--io-us US] [--lockstep | --max-lag N] [--host-gate-us G] [--loop ADDR] [--watch ADDR]...\n");
     exit(2);
 }
 
@@ -478,7 +483,7 @@ int main(int argc, char **argv)
     elf_firmware_t fw;
     avr_t *avr;
     double speed = 1.0;
-    uint32_t tick_us = 1000, io_us = 250, seq = 0, max_lag = 4;
+    uint32_t tick_us = 1000, io_us = 250, seq = 0, max_lag = 4, gate_us = 0;
     const char *elf = NULL;
     int i;
     for (i = 1; i < argc; ++i) {
@@ -490,6 +495,8 @@ int main(int argc, char **argv)
             io_us = (uint32_t)strtoul(argv[++i], NULL, 0);
         else if (!strcmp(argv[i], "--watch") && i + 1 < argc && n_watch < 4)
             watch_addr[n_watch++] = (uint16_t)strtoul(argv[++i], NULL, 0);
+        else if (!strcmp(argv[i], "--host-gate-us") && i + 1 < argc)
+            gate_us = (uint32_t)strtoul(argv[++i], NULL, 0);
         else if (!strcmp(argv[i], "--lockstep"))
             max_lag = 0;
         else if (!strcmp(argv[i], "--max-lag") && i + 1 < argc)
@@ -551,6 +558,19 @@ int main(int argc, char **argv)
             next_io += io_cycles;
             pty_pump(avr);
             if (poll_commands(avr, 0) < 0) return quit_code;
+            if (gate_us && n_watch && avr->data[watch_addr[0]] &&
+                avr->cycle - last_rx_cycle > (avr_cycle_count_t)gate_us * (F_CPU / 1000000UL)) {
+                /* --host-gate-us: wait for the host (its bytes reset last_rx_cycle in pty_pump) */
+                struct timespec ts = {0, 200000};
+                while (avr->cycle - last_rx_cycle > (avr_cycle_count_t)gate_us * (F_CPU / 1000000UL) &&
+                       avr->data[watch_addr[0]]) {
+                    nanosleep(&ts, NULL);
+                    pty_pump(avr);
+                    if (poll_commands(avr, 0) < 0) return quit_code;
+                }
+                wall0 = now_s(); /* the device clock stood still with the host */
+                cycle0 = avr->cycle;
+            }
             if (speed > 0) {
                 double target = wall0 + (double)(avr->cycle - cycle0) / (double)F_CPU / speed;
                 double ahead = target - now_s();

@@ -12,6 +12,8 @@ registers at the full-scale ranges the firmware programmed.
 Like the Python emulator, the arm is held at its start pose until the firmware enables its motors
 (ENABLE(1), read from the firmware's ``enabled`` variable) and re-armed when it disables them.
 ``reset_at``: reset the AVR that many seconds after the release (a device reset mid-run).
+``host_gate_ms`` (tests, with ``hardware run --pace device``): while the motors are enabled the
+AVR runs at most that far past the host's last byte, then waits for the host (harness.c).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import time
 import numpy as np
 
 from teleop_drake.errors import ConfigError
+
+from .emulator import OPERATOR_HOLD
 
 F_CPU = 16_000_000
 TICK = struct.Struct("<c2BBIQ2fQIIII2I4B")       # harness.c struct tick_msg
@@ -86,7 +90,7 @@ class FirmwareDevice:
 
     def __init__(self, elf: str, arm, name: str = "arm", harness: str | None = None, speed: float = 1.0,
                  reset_at: float | None = None, record: bool = False, lockstep: bool = False,
-                 tick_us: int = 2000):
+                 tick_us: int = 2000, host_gate_ms: float = 0.0):
         if arm.n != 2:
             raise ConfigError("arm", f"the firmware drives 2 joints, the arm has {arm.n}")
         self.elf = elf
@@ -97,6 +101,7 @@ class FirmwareDevice:
         self.speed = float(speed)
         self.lockstep = bool(lockstep)
         self.tick_us = int(tick_us)
+        self.host_gate_us = int(round(host_gate_ms * 1000))
         self.reset_at = reset_at
         self.symbols = firmware_symbols(elf)
         for needed in ("loop", "_ZL7enabled", "_ZL7decoder"):
@@ -127,7 +132,8 @@ class FirmwareDevice:
         """Spawn the harness (it prints its pty) and serve the lock-step physics in a thread."""
         cmd = [self.harness, self.elf, "--speed", repr(self.speed), "--tick-us", str(self.tick_us),
                "--loop", str(self.symbols["loop"][0]),
-               "--watch", str(self.symbols["_ZL7enabled"][0])] + (["--lockstep"] if self.lockstep else [])
+               "--watch", str(self.symbols["_ZL7enabled"][0])] + (["--lockstep"] if self.lockstep else []) \
+            + (["--host-gate-us", str(self.host_gate_us)] if self.host_gate_us else [])
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      bufsize=0)
         hello = self._read(HELLO_SIZE)
@@ -314,7 +320,7 @@ class FirmwareDevice:
             if self.t_release is None:
                 self.t_release = now
                 self._reset_done = False
-                self.arm.release()
+                self.arm.release(OPERATOR_HOLD)
         elif self.enabled and not enabled and self.t_release is not None:
             self.arm.rearm()
             self.t_release = None
@@ -343,7 +349,7 @@ class FirmwareDevice:
 
 def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, forces: bool = True,
                           reset_at: float | None = None, speed: float = 1.0, harness: str | None = None,
-                          record: bool = False) -> list:
+                          record: bool = False, host_gate_ms: float = 0.0, lockstep: bool = False) -> list:
     """Firmware-in-the-loop devices (Section 4.2) named local/remote on the same arms as
     :func:`teleop_drake.hardware.cli.make_emulated_devices` (simulation plant, true masses,
     start poses and scenario forces of ``config``)."""
@@ -352,5 +358,5 @@ def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, 
     if not os.path.isfile(elf):
         raise ConfigError("--firmware", f"no such file: {elf} (build it: make -C hardware/firmware sim)")
     arms = make_emulated_arms(config, count, seed=seed, forces=forces)
-    return [FirmwareDevice(elf, arm, name, harness=harness, speed=speed, reset_at=reset_at, record=record)
-            for name, arm in arms.items()]
+    return [FirmwareDevice(elf, arm, name, harness=harness, speed=speed, reset_at=reset_at, record=record,
+                           host_gate_ms=host_gate_ms, lockstep=lockstep) for name, arm in arms.items()]

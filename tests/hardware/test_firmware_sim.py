@@ -110,11 +110,13 @@ def test_firmware_watchdog_cuts_the_motors_within_100_ms_of_host_silence(built):
     try:
         link.start(pose_q=[0.2, 0.3])
         link.send(p.Enable(True, 1000))
-        for _ in range(40):                           # 200 ms of commands at 200 Hz, then silence
+        for _ in range(140):                          # 700 ms of commands at 200 Hz (past the 0.5 s ramp), then silence
             link.send(p.Command((400, -300)))
+            link.poll()                               # keep the pty drained (the harness drops old bytes)
             time.sleep(0.005)
         n_ticks = len(dev.ticks)
-        wait_for(lambda: len(dev.ticks) > n_ticks + 400, what="400 ms of AVR time")   # 1 ms ticks
+        wait_for(lambda: (link.poll() or True) and len(dev.ticks) > n_ticks + 400,
+                 what="400 ms of AVR time")           # 1 ms ticks
         link.poll()
         ticks = np.array(dev.ticks)
         last_rx = ticks[-1, 5]                        # AVR time of the last host byte
@@ -142,6 +144,11 @@ def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
         link.start(pose_q=[0.2, 0.3])
         link.send(p.Enable(True, 1000))
         link.send(p.Command((300, 300)))
+        start = dev.avr_time
+        while dev.avr_time < start + 0.6:             # past the firmware's 0.5 s ramp (AVR time)
+            link.send(p.Command((300, 300)))
+            link.poll()
+            time.sleep(0.005)
         n = len(dev.ticks)
         wait_for(lambda: len(dev.ticks) > n + 10, what="20 ms of AVR time")
         bad = bytearray(p.encode(p.Command((900, -900)), 77))
@@ -207,10 +214,13 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
 
     config = load_config("scenario2")
     truth_dir = tmp_path / "truth"
-    # AVR time at half the wall clock: the harnesses need less CPU, so a loaded machine keeps up
-    proc, ports = start_emulator(built, "--scenario", "scenario2", "--truth-dir", str(truth_dir), "--speed", "0.5")
-    # an emulated AVR may stall on a loaded machine: long timeout, and 1 s to calibrate
-    settings = HardwareConfig(rate=200, sample_timeout=1.0, **{**FAST, "calibration_time": 1.0})
+    # Event order, not wall-clock luck: the host paces its periods on the devices' clocks (pace:
+    # device) and each AVR, while enabled, runs at most 8 ms of its time past the host's last byte
+    # (--host-gate-ms), so a loaded machine slows the run down instead of tripping a watchdog or
+    # a sample timeout (30 s: a hang guard only); --lockstep: the physics never lags the AVR.
+    proc, ports = start_emulator(built, "--scenario", "scenario2", "--truth-dir", str(truth_dir), "--speed", "0.5",
+                                 "--host-gate-ms", "8", "--lockstep")
+    settings = HardwareConfig(rate=200, sample_timeout=30.0, pace="device", **{**FAST, "calibration_time": 1.0})
     arm_links = {side: ArmLink(ports[side], side, settings) for side in ("local", "remote")}
     for link in arm_links.values():
         link.sample_log = []
@@ -262,9 +272,12 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
     from teleop_drake.hardware.diagram import run_hardware
 
     config = load_config("scenario2")
-    devs = _firmware_pair(built, config, reset_at=1.0)
+    # device-paced host, AVRs gated on the host's bytes (as in the 10 s run): the reset at 1 s of
+    # AVR time after the release is the first and only fault, whatever the load
+    devs = _firmware_pair(built, config, reset_at=1.0, host_gate_ms=8.0, lockstep=True)
     try:
-        run = run_hardware(config, devs[0].path, devs[1].path, HardwareConfig(sample_timeout=1.0, **FAST), duration=6.0,
+        run = run_hardware(config, devs[0].path, devs[1].path,
+                           HardwareConfig(sample_timeout=30.0, pace="device", **FAST), duration=6.0,
                            out_dir=str(tmp_path / "reset"), echo=lambda s: None)
         time.sleep(0.2)
         enabled = [d.enabled for d in devs]
@@ -273,7 +286,7 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
             d.stop()
     assert run.stop_reason == "fault"
     assert "reset" in run.fault
-    assert 0.5 < run.result.t[-1] < 5.0              # stopped soon after the reset, log kept
+    assert 0.9 < run.result.t[-1] < 1.2              # stopped at the reset (device clock = control time), log kept
     assert enabled == [False, False]
     assert os.path.isfile(tmp_path / "reset" / "trajectory.npz")
     assert sum(1 for _ in open(tmp_path / "reset" / "log.csv")) > 50
