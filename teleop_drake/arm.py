@@ -112,29 +112,35 @@ def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "", scale
     (:func:`scale_inertias`).  Returns the added model instances.
     """
     parser = Parser(plant, prefix) if prefix else Parser(plant)
-    try:
-        if arm.model_file and not scales:
-            instances = parser.AddModels(model_path(arm.model_file))
-        elif arm.model_file:
-            path = model_path(arm.model_file)
-            kind = os.path.splitext(path)[1].lower().lstrip(".")
-            if kind not in ("urdf", "sdf"):
-                raise ConfigError("arm.model_file", f"drawn true masses need a URDF or SDF model, got {path} "
-                                                    "(set arm.mass_uncertainty: 0 or simulation.true_masses: false)")
-            with open(path, encoding="utf-8") as f:
-                text = f.read()
-            instances = parser.AddModelsFromString(scale_inertias(text, kind, scales, os.path.dirname(path)), kind)
-    except (RuntimeError, UnicodeDecodeError) as exc:   # not XML, truncated, not URDF/SDF, ...: the parser says which
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise ConfigError("arm.model_file", f"{arm.model_file}: not a loadable URDF/SDF model ({first})") from None
-    else:
+    if not arm.model_file:
         text = render_two_link_sdf(arm)
         instances = parser.AddModelsFromString(scale_inertias(text, "sdf", scales) if scales else text, "sdf")
+    else:
+        instances = _add_model_file(parser, arm, scales)
     for i in range(plant.num_joints()):
         joint = plant.get_joint(JointIndex(i))
         if joint.num_velocities() == 1 and not _has_actuator(plant, joint):
             plant.AddJointActuator(f"{joint.name()}_motor", joint)
     return instances
+
+
+def _add_model_file(parser, arm: ArmConfig, scales: dict | None) -> list:
+    """Parse ``arm.model_file`` (its links' masses scaled by ``scales``); a file the parser cannot
+    read is a one-line ConfigError naming ``arm.model_file``."""
+    try:
+        if not scales:
+            return parser.AddModels(model_path(arm.model_file))
+        path = model_path(arm.model_file)
+        kind = os.path.splitext(path)[1].lower().lstrip(".")
+        if kind not in ("urdf", "sdf"):
+            raise ConfigError("arm.model_file", f"drawn true masses need a URDF or SDF model, got {path} "
+                                                "(set arm.mass_uncertainty: 0 or simulation.true_masses: false)")
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        return parser.AddModelsFromString(scale_inertias(text, kind, scales, os.path.dirname(path)), kind)
+    except (RuntimeError, UnicodeDecodeError, ExpatError) as exc:   # not XML, truncated, not URDF/SDF, ...: the parser says which
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ConfigError("arm.model_file", f"{arm.model_file}: not a loadable URDF/SDF model ({first})") from None
 
 
 def scale_inertias(text: str, kind: str, scales: dict, base_dir: str | None = None) -> str:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
@@ -49,11 +51,36 @@ def load_typed(schema, path: str, field: str, empty: str = "defaults"):
     if not isinstance(document, dict):
         raise ConfigError(field, f"{path}: expected a mapping of fields, got a {type(document).__name__}")
     try:
-        return yaml_load_typed(schema=schema, data=text)
+        loaded = yaml_load_typed(schema=schema, data=text)
     except (RuntimeError, ValueError, TypeError, KeyError, AttributeError, IndexError, OverflowError,
             AssertionError, yaml.YAMLError) as exc:   # Drake's loader asserts on e.g. a null dataclass
         message = " ".join(str(exc).split()) or f"a value does not fit the schema ({type(exc).__name__})"
         raise ConfigError(field, f"{path}: {message}") from None
+    _reject_nulls(loaded, schema(), "")
+    return loaded
+
+
+def _reject_nulls(value, default, prefix: str) -> None:
+    """A null where the schema's default is not null (``profile: null`` fills a tagged union with
+    None fields): a ConfigError naming the field, before any validation trips over the None."""
+    if not dc.is_dataclass(value):
+        return
+    same_kind = type(default) is type(value)
+    for f in dc.fields(value):
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        got = getattr(value, f.name)
+        expected = getattr(default, f.name) if same_kind else _field_default(f)
+        if got is None and expected is not None:
+            raise ConfigError(name, "needs a value, got null")
+        _reject_nulls(got, expected, name)
+
+
+def _field_default(f):
+    if f.default is not dc.MISSING:
+        return f.default
+    if f.default_factory is not dc.MISSING:
+        return f.default_factory()
+    return 0   # a required field: any null is an error
 
 
 def dump_typed(obj) -> str:

@@ -141,3 +141,12 @@ def test_two_runs_cannot_share_an_output_directory(tmp_path):
         with pytest.raises(OutputError, match="in use"):
             open_output_dir(str(tmp_path))
     open_output_dir(str(tmp_path)).close()        # released: usable again
+
+
+def test_a_null_tagged_union_names_its_first_null_field(tmp_path):
+    """``profile: null`` fills the tagged union with None fields (found by the random documents
+    above): one line naming the field, not a TypeError in validation."""
+    path = tmp_path / "null.yaml"
+    path.write_text("forward_delay:\n  profile: null\n")
+    with pytest.raises(ConfigError, match=r"forward_delay\.profile\.t_min: needs a value, got null"):
+        load_config(str(path))
