@@ -20,6 +20,11 @@ position error against the reference.  Usage:
     python benchmarks/bench_simulate.py [--scenario scenario2] [--gains PRESET] [--duration 60] [--also-scenario1]
     python benchmarks/bench_simulate.py --vs-jitcdde [--duration 80] [--runs 20] [--no-monte-carlo] [--max-step 0.1]
     python benchmarks/bench_simulate.py --sweep [--cases scenario2] [--settings radau3:1e-4,runge_kutta3:1e-4]
+    python benchmarks/bench_simulate.py --session [--duration 30]
+
+``--session`` runs a headless scripted live session (:class:`teleop_drake.teleop.TeleopSession`,
+no browser, not paced) of the 3-DOF example arm (``tests/stability/three_link_arm.yaml``) following
+a recorded operator trace, and prints its CPU seconds per simulated second (best of 3).
 
 Position errors compare samples at the Diagram's own step times (it logs every step); the reference
 Diagram run is read there by cubic Hermite interpolation with its logged velocities, JiTCDDE is
@@ -126,8 +131,8 @@ def bench(name, controller, gains, duration):
 
 # --- --sweep: integrator settings against one tight reference ------------------------------------
 
-SWEEP = ("radau3:1e-4", "radau3:3e-5", "radau3:1e-5", "radau1:1e-4", "implicit_euler:1e-4", "runge_kutta3:1e-4", "runge_kutta3:1e-5",
-         "bogacki_shampine3:1e-4", "runge_kutta5:1e-4", "runge_kutta5:1e-5")
+SWEEP = ("radau3:1e-4", "radau3:5e-5", "radau3:3e-5", "radau3:1e-4:0.2", "radau3:1e-4:0.1", "radau3:3e-5:0.1",
+         "radau1:1e-4", "runge_kutta3:1e-4", "bogacki_shampine3:1e-4", "runge_kutta5:1e-4")
 
 
 def sweep_cases(duration):
@@ -322,6 +327,32 @@ def vs_jitcdde(name, duration, tmpdir, max_step=None):
     return ratio
 
 
+def session_cost(duration):
+    """CPU s per simulated s of a headless scripted live session of the 3-DOF arm (best of 3)."""
+    from teleop_drake.teleop import SessionOptions, TeleopSession, prepare_config
+    here = os.path.dirname(os.path.abspath(__file__))
+    with tempfile.TemporaryDirectory() as tmp:
+        trace = os.path.join(tmp, "operator.csv")
+        times = np.arange(0.0, duration + 1.0, 0.1)
+        with open(trace, "w") as f:
+            f.write("time,q1,q2,q3\n")
+            for t in times:   # slow sweeps of the three joint targets
+                f.write(f"{t:.3f},{0.4 * np.sin(0.5 * t):.6f},{0.2 + 0.3 * np.sin(0.3 * t):.6f},{-0.3 + 0.2 * np.cos(0.4 * t):.6f}\n")
+        best, session = float("inf"), None
+        for _ in range(3):
+            config = prepare_config(load_config(os.path.join(here, "..", "tests", "stability", "three_link_arm.yaml")),
+                                    duration)
+            cpu = time.process_time()
+            session = TeleopSession(config, None, SessionOptions(duration=duration, operator_file=trace, headless=True,
+                                                                 realtime_rate=0.0))
+            session.run()
+            best = min(best, time.process_time() - cpu)
+        steps = session.simulator.get_integrator().get_num_steps_taken()
+        print(f"session (3-DOF arm, scripted, headless, {duration:g} s, {session.scheme}, {steps} steps, "
+              f"end: {session.end_reason}): {best:.2f} CPU s = {best / duration:.3f} CPU s per simulated s "
+              f"(best of 3, build included)", flush=True)
+
+
 def _reason_kind(reason: str) -> str:
     if "growing" in reason:
         return "|q̇| growing (early stop)"
@@ -383,6 +414,7 @@ def main():
     parser.add_argument("--no-monte-carlo", action="store_true")
     parser.add_argument("--only-monte-carlo", action="store_true", help="with --vs-jitcdde: Monte Carlo runs/s only")
     parser.add_argument("--sweep", action="store_true", help="integrator settings against one tight reference")
+    parser.add_argument("--session", action="store_true", help="a headless scripted live session's CPU s per simulated s")
     parser.add_argument("--settings", default=",".join(SWEEP), help="with --sweep: scheme:accuracy,...")
     parser.add_argument("--ref-accuracy", type=float, default=1e-8, help="with --sweep: the reference's accuracy")
     parser.add_argument("--cases", default="", help="with --sweep: only the cases whose label contains this")
@@ -394,7 +426,9 @@ def main():
     start = time.perf_counter()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min), "
           f"{os.cpu_count()} cores", flush=True)
-    if args.sweep:
+    if args.session:
+        session_cost(args.duration or 30.0)
+    elif args.sweep:
         sweep(args.duration or 60.0, args.settings.split(","), args.ref_accuracy, args.ref_scheme, only=args.cases)
     elif args.vs_jitcdde:
         with tempfile.TemporaryDirectory() as tmpdir:

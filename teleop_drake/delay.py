@@ -18,7 +18,6 @@ the output's cache whatever its declared prerequisites, so the block runs once p
 """
 
 import bisect
-import copy
 import math
 
 import numpy as np
@@ -259,7 +258,7 @@ class _Histories:
         self.items = tuple(items)
 
     def __deepcopy__(self, memo):
-        return _Histories(copy.deepcopy(h, memo) for h in self.items)
+        return _Histories([h.__deepcopy__(memo) for h in self.items])
 
 
 class DelayChannel(LeafSystem):

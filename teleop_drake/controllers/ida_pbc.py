@@ -6,10 +6,10 @@ model's symbolic M̄, C̄, ḡ (:func:`teleop_drake.nominal.symbolic_terms`): no
 """
 
 import numpy as np
-from pydrake.symbolic import MakeVectorVariable
+from pydrake.symbolic import Jacobian, MakeVectorVariable
 
 from ..gains import load_gains, gains_name
-from ..nominal import NominalModel
+from ..nominal import NominalModel, trig_reduce
 from . import ControllerSpec, register
 from ._symbolic import delayed_variables, law_diagram
 
@@ -25,6 +25,17 @@ def ida_pbc_torque(q, v, e, z, M, C, g, f):
             + f["coupling"] @ e + f["integral"] @ z)
 
 
+def transpose_coriolis(terms) -> np.ndarray:
+    """C̄ᵀ q̇ as Expressions, in the smaller of two exact forms: C̄ᵀ q̇ itself, or Ṁ q̇ − C̄ q̇ with
+    Ṁ q̇ = ∂(M̄ q̇)/∂q · q̇ (Property 2, Ṁ = C̄ + C̄ᵀ).  For the 3-DOF URDF arm the second is ≈ 40 %
+    shorter (its controller evaluates ≈ 25 % faster, docs/numerics.md); for the 2-link arm they tie."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        direct = terms.C.T @ terms.v
+        via_mdot = trig_reduce(Jacobian(terms.M @ terms.v, terms.q) @ terms.v - terms.bias, terms.q)
+    size = lambda exprs: sum(len(str(x)) for x in exprs)  # noqa: E731
+    return via_mdot if size(via_mdot) < size(direct) else direct
+
+
 def IdaPbcController(nominal: NominalModel, gains: dict):
     """IDA-PBC controller of one side (eq. (27) local, eq. (28) remote) as a Drake Diagram, ∫e its state.
 
@@ -38,9 +49,12 @@ def IdaPbcController(nominal: NominalModel, gains: dict):
     gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
     q_delayed = delayed_variables(n)
     z = MakeVectorVariable(n, "z")
+    CTv = transpose_coriolis(terms)
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
         e = terms.q - q_delayed
-        torque = ida_pbc_torque(terms.q, terms.v, e, z, terms.M, terms.C, terms.g, gains)
+        f = gains
+        torque = (terms.g - CTv + f["position"] @ terms.q + f["damping"] @ (terms.M @ terms.v)
+                  + f["coupling"] @ e + f["integral"] @ z)   # = ida_pbc_torque(...), C̄ᵀ q̇ precomputed
     return law_diagram("ida_pbc", terms.q, terms.v, q_delayed, torque, state=z, dynamics=e)
 
 
