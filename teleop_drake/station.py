@@ -30,6 +30,7 @@ replaces the scripted human by the operator's hand towards the exported input ``
 """
 
 import dataclasses as dc
+import os
 import warnings
 
 import numpy as np
@@ -100,6 +101,28 @@ class DelayDirection:
         return self.system.get_name()
 
 
+_NOMINAL_MODELS: dict = {}
+
+
+def nominal_model(arm) -> NominalModel:
+    """The nominal arm of an ArmConfig (its plant, M̄, C̄, ḡ and their symbolic terms, Section 4), built
+    once per process and arm: a Monte Carlo sweep re-draws masses and delays, not the nominal model.
+    The key is the config's fields and, for a model file, its modification time and size."""
+    path = arm.model_file
+    stamp = None
+    if path and os.path.isfile(path):
+        info = os.stat(path)
+        stamp = (os.path.abspath(path), info.st_mtime_ns, info.st_size)
+    key = (repr(arm), stamp)
+    model = _NOMINAL_MODELS.get(key)
+    if model is None:
+        model = NominalModel(make_arm_plant(arm))
+        if len(_NOMINAL_MODELS) >= 8:
+            _NOMINAL_MODELS.clear()
+        _NOMINAL_MODELS[key] = model
+    return model
+
+
 def run_seeds(config: TeleopConfig) -> list:
     """The four independent seed streams of a run: local masses, remote masses, forward and backward delay."""
     return np.random.SeedSequence(config.simulation.seed).spawn(4)
@@ -137,7 +160,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     """
     config.validate()
     spec = controllers.get(config.controller)
-    nominal_plant = make_arm_plant(config.arm)
+    nominal = nominal_model(config.arm)  # one model per arm and process: its symbolic terms are derived once
+    nominal_plant = nominal.plant
     n = nominal_plant.num_velocities()
     size_to_arm(config, n)
     config.validate(n)
@@ -168,7 +192,6 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             plants[side] = arm
     profiles = delay_profiles(config)
     controllers_, forces, loggers = {}, {}, {}
-    nominal = NominalModel(nominal_plant)  # one model: its symbolic terms are derived once per build
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
