@@ -171,12 +171,22 @@ def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: floa
             "force_bound": k_max * amp, "gamma": (level.gamma_h, level.gamma_e)}
 
 
+def _better(a: dict, b: dict) -> bool:
+    """Ranking of v_max candidates: a covered one before any other, among covered ones the smaller error
+    bound, among the others the larger c*/L (the closest to covered)."""
+    if a["covered"] != b["covered"]:
+        return a["covered"]
+    if a["covered"]:
+        return a["error_bound"] < b["error_bound"]
+    return a["certified_level"] / a["run_level"] > b["certified_level"] / b["run_level"]
+
+
 def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
                    v_grid=V_MAX_GRID, gravity: bool = True, log=None) -> ScenarioVerdict:
     """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
     ``v_grid``: the enclosure at that speed (delta_C), a margin solve for a feasible interior point, then
-    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; the v_max
-    with the largest ratio c*/L is reported."""
+    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; reported:
+    the covered v_max with the smallest error bound, else the one with the largest c*/L (:func:`_better`)."""
     from .certificate import polygon_size
     from .lmi import solve_lk
     from .uncertainty import compute_uncertainty
@@ -234,7 +244,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
                                              "error_bound", "speed_bound", "force_bound")})
         if log:
             log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g}")
-        if best is None or fig["certified_level"] / fig["run_level"] > best["certified_level"] / best["run_level"]:
+        if best is None or _better(fig, best):
             best = fig
     th = unc0.theta_range(uncertain)
     assumptions = scenario_assumptions(uncertain, delays, unc0, gravity, th, polygon_size(*th))
@@ -268,10 +278,11 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
     return out
 
 
-SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0), "coupling": (-0.03,), "integral": (-0.3, -1.0)}
+SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "coupling": (-0.03,),
+              "integral": (-0.3, -1.0)}
 
 
-def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0,), log=None) -> dict:
+def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0, 6.0), log=None) -> dict:
     """Search symmetric scalar gains whose run-level certificate covers the configured run (docs/theory.md §8):
     every set of ``grid`` (plus the configured gains) is checked by :func:`check_scenario`; returns the
     ranking by c*/L, the best set, and the binding constraint (start or force rates, at the speed bound)."""

@@ -54,6 +54,7 @@ def draws(covered):
     for seed in range(DRAWS):
         c = copy.deepcopy(cfg)
         c.simulation.seed = seed
+        c.simulation.duration = 2.0  # the forces settle at 1.7 s; the peaks of |e| and |q_dot| come earlier
         r = simulate(c)
         out.append((r.metrics.get("status"), float(np.abs(r.q_l - r.q_r).max()),
                     float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max())),
@@ -120,8 +121,9 @@ def _functional_along(cfg, verdict, result):
     def delayed(q, T):
         return np.stack([np.interp(t - T, t, q[:, j], left=q[0, j]) for j in range(q.shape[1])], axis=1)
 
-    el = ql - delayed(qr, result.T_r)
-    er = qr - delayed(ql, result.T_l)
+    qr_del, ql_del = delayed(qr, result.T_r), delayed(ql, result.T_l)
+    el = ql - qr_del
+    er = qr - ql_del
     zl = cumulative_trapezoid(el, t, axis=0, initial=0.0)
     zr = cumulative_trapezoid(er, t, axis=0, initial=0.0)
     th = profile_values(cfg.human.times, cfg.human.values, t)
@@ -133,6 +135,7 @@ def _functional_along(cfg, verdict, result):
     if "local" in true:
         local, remote = true["local"], true["remote"]
     V = np.zeros(len(t))
+    zetas = []
     sq = [np.sum(vl ** 2, axis=1), np.sum(vr ** 2, axis=1)]
     cum = [cumulative_trapezoid(s, t, initial=0.0) for s in sq]
     cum_ts = [cumulative_trapezoid(s * t, t, initial=0.0) for s in sq]
@@ -143,7 +146,7 @@ def _functional_along(cfg, verdict, result):
         zeta = np.concatenate([ql[i] - qr[i], f21 * ql[i] + f24 * zl[i] - dgl + th[i],
                                f55 * qr[i] + f58 * zr[i] - dgr - te[i],
                                local.mass_matrix(ql[i]) @ vl[i], remote.mass_matrix(qr[i]) @ vr[i],
-                               qr[i] - delayed(qr, result.T_r)[i], ql[i] - delayed(ql, result.T_l)[i]])
+                               qr[i] - qr_del[i], ql[i] - ql_del[i]])
         windows = []
         for k in range(2):
             a = t[i] - Ts[k][i]
@@ -154,7 +157,8 @@ def _functional_along(cfg, verdict, result):
             B = (cum_ts[k][i] - np.interp(lo, t, cum_ts[k])) - (t[i] - h) * (cum[k][i] - np.interp(lo, t, cum[k]))
             windows.append((A, B))
         V[i] = cert.functional(zeta, windows)
-    return t, V
+        zetas.append(zeta)
+    return t, V, np.array(zetas)
 
 
 def _cumulative_rate_energy(times, values, t):
@@ -168,34 +172,55 @@ def _cumulative_rate_energy(times, values, t):
     return out
 
 
-def test_dissipation_inequality_along_the_full_station(covered):
-    """V(t) <= V(0) + gamma_h int_0^t |tau_h0'|^2 + gamma_e int_0^t |tau_e0'|^2 along a simulated trajectory
-    (true masses, random delays), and V(0) <= the certified start level (max over the mass-box corners)."""
+@pytest.fixture(scope="module")
+def forced_run(covered):
+    """The covered run with no start offset and 20 x the forces (still slow: the speeds stay below the
+    certificate's v_max, so its dissipation inequality holds pointwise), logged densely."""
     from teleop_drake.simulate import simulate
 
     cfg, verdict = covered
     c = copy.deepcopy(cfg)
     c.simulation.seed = 3
-    c.simulation.log_period = 0.002
+    c.simulation.log_period = 0.004
+    c.initial.q_r = [0.0, 0.0]
+    c.human.values = [[20 * x for x in row] for row in cfg.human.values]
+    c.environment.values = [[20 * x for x in row] for row in cfg.environment.values]
     r = simulate(c)
-    t, V = _functional_along(c, verdict, r)
-    cert = verdict.certificate
-    rate_h = _cumulative_rate_energy(c.human.times, c.human.values, t)
-    rate_e = _cumulative_rate_energy(c.environment.times, c.environment.values, t)
-    supply = V[0] + cert.gamma_h * rate_h + cert.gamma_e * rate_e
-    assert V[0] <= verdict.start_level * (1 + 1e-9)
-    assert np.max(V - supply) <= 1e-3 * V[0]
+    return c, r, _functional_along(c, verdict, r)
 
 
-def test_functional_decreases_after_the_forces_settle(covered):
-    """Once tau0 is constant (t >= 1.7 s) the functional decreases (strict LMI, no input)."""
+def test_forced_run_stays_below_v_max(forced_run, covered):
+    _, r, _ = forced_run
+    assert max(np.abs(r.v_l).max(), np.abs(r.v_r).max()) < covered[1].v_max
+
+
+def test_dissipation_inequality_along_the_full_station(forced_run, covered):
+    """V(t) <= V(0) + gamma_h int_0^t |tau_h0'|^2 + gamma_e int_0^t |tau_e0'|^2 along a simulated trajectory
+    (true masses, random delays)."""
+    c, _, (t, V, _) = forced_run
+    cert = covered[1].certificate
+    supply = V[0] + (cert.gamma_h * _cumulative_rate_energy(c.human.times, c.human.values, t)
+                     + cert.gamma_e * _cumulative_rate_energy(c.environment.times, c.environment.values, t))
+    assert np.max(V - supply) <= 1e-6 * V.max()
+
+
+def test_shifted_state_settles_at_the_force_equilibrium(forced_run):
+    """The shift of docs/theory.md §8: with tau0 constant the loop settles where s~ = 0 (s_l = -tau_h0,
+    s_r = tau_e0), checked on the full station: |s~| at the end is below half the force it absorbs (a
+    wrong sign of the shift would leave about twice the force)."""
+    c, _, (t, _, Z) = forced_run
+    s_l, s_r = Z[-1, 2:4], Z[-1, 4:6]
+    assert np.linalg.norm(s_l) < 0.5 * np.linalg.norm(c.human.values[-1])
+    assert np.linalg.norm(s_r) < 0.5 * np.linalg.norm(c.environment.values[-1])
+
+
+def test_start_functional_below_the_certified_start_level(covered):
+    """V(0) of a drawn run (held history, no speed) is at most the start level over the mass-box corners."""
     from teleop_drake.simulate import simulate
 
     cfg, verdict = covered
     c = copy.deepcopy(cfg)
-    c.simulation.seed = 5
-    c.simulation.log_period = 0.002
+    c.simulation.duration = 0.2
     r = simulate(c)
-    t, V = _functional_along(c, verdict, r)
-    late = V[t >= 1.7]
-    assert late[-1] < 0.5 * late[0]
+    _, V, _ = _functional_along(c, verdict, r)
+    assert V[0] <= verdict.start_level * (1 + 1e-9)
