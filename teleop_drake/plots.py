@@ -183,7 +183,7 @@ def plot_delays(run, path, formats=("png", "svg"), title: str = ""):
         ax.plot(a["t"], a["T_l"], label="forward $T_l$ (local→remote)")
         ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
         ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]")
-        ax.legend(loc="best")
+        fig.legend(loc="outside lower center", ncol=2, frameon=False)
         ax.set_title(textwrap.fill(title or "Communication delays (cf. Fig. 3)", 60))
     return save_figure(fig, path, formats)
 
