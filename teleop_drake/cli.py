@@ -1,4 +1,4 @@
-"""Command line: ``teleop-drake simulate | stability | hardware | reproduce``."""
+"""Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
 import importlib
@@ -149,11 +149,11 @@ def _keep_serving(meshcat, stop) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser with every available subcommand."""
-    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__)
+    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__.replace("``", ""))  # plain text
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="simulate a teleoperation scenario with Drake")
     source = sim.add_mutually_exclusive_group()
-    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload (default scenario2)")
+    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload | wall (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")

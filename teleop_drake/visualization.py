@@ -264,7 +264,7 @@ class TeleopReadout(LeafSystem):
 
 #: Meshcat's default vertical field of view (degrees) and the narrowest page aspect framed (width/height).
 CAMERA_FOV = 75.0
-CAMERA_ASPECT = 1.4
+CAMERA_ASPECT = 1.5
 
 
 def chain_points(plant, context, tip_frame: str) -> np.ndarray:
@@ -297,7 +297,7 @@ def camera_pose(reach: float, table=None) -> tuple:
     high = base + reach
     centre = np.array([(left + right) / 2, 0.0, (low + high) / 2])
     half = np.tan(np.radians(CAMERA_FOV) / 2)
-    distance = 1.08 * max((right - left) / 2 / (half * CAMERA_ASPECT), (high - low) / 2 / half)
+    distance = 1.02 * max((right - left) / 2 / (half * CAMERA_ASPECT), (high - low) / 2 / half)
     elevation = np.radians(12.0)
     camera = centre + distance * np.array([0.0, -np.cos(elevation), np.sin(elevation)])
     return camera, centre

@@ -197,7 +197,8 @@ class Page:
 
         return bool(self.evaluate(
             "(() => { for (const el of document.querySelectorAll('.property-name, .close-button')) {"
-            f" if (el.textContent === {json.dumps(text)}) {{ el.parentElement.click(); return true; }} }}"
+            f" if (el.textContent === {json.dumps(text)}) {{"
+            " (el.classList.contains('close-button') ? el : el.parentElement).click(); return true; } }"
             " return false; })()"))
 
     def screenshot(self, out: str):

@@ -1,5 +1,7 @@
 """The 3-D view: geometry in the model files, both arms and the ghost in Meshcat, replay pages in Chromium."""
 
+import time
+
 import numpy as np
 import pytest
 from pydrake.geometry import Role, SceneGraph
@@ -92,7 +94,13 @@ def test_replay_page_draws_both_arms_in_chromium(tmp_path):
     page = out / "replay.html"
     html = page.read_text()
     assert 'src="http' not in html  # self-contained: scripts and scene are inlined
-    image, titles = browser.open_page(f"file://{page}", str(tmp_path / "replay.png"), wait_ms=4000, virtual_time=True)
+    with browser.Page(f"file://{page}") as tab:
+        tab.wait_for("document.querySelectorAll('li.title').length > 5", timeout=120)
+        time.sleep(2.0)   # the first frames drawn
+        titles = tab.evaluate("Array.from(document.querySelectorAll('li.title')).map(e => e.textContent)")
+        # the legend's colour swatches would count as arm pixels: hide the page's own boxes
+        tab.evaluate("['teleop-legend', 'teleop-readout'].forEach(id => document.getElementById(id).remove())")
+        image = tab.screenshot(str(tmp_path / "replay.png"))
     assert {"teleop", "local", "remote", "ghost", "table_visual", "Animations"} <= set(titles), sorted(set(titles))
     counts = browser.counts_by_half(image)
     assert counts["local_blue"] > 50, counts

@@ -352,6 +352,14 @@ def test_cli_bad_operator_file_is_one_line(tmp_path, capsys):
     assert "outside the joint range" in err
 
 
+def test_top_level_help_lists_teleop_in_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "| teleop" in out.replace("\n", " ")
+    assert "``" not in out
+
+
 def test_cli_port_in_use_is_one_line(tmp_path, capsys):
     taken = Meshcat(MeshcatParams(host="localhost"))
     err = _one_line_error(capsys, ["teleop", "--headless", "--port", str(taken.port()), "--duration", "1",
