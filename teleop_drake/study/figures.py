@@ -1,6 +1,7 @@
 """The study's figures (like the paper's Figs. 3–10 and 13–14), PNG and SVG."""
 
 import os
+import textwrap
 
 import numpy as np
 
@@ -29,12 +30,16 @@ def run_marks(record: dict, payload: bool = False):
     return marks
 
 
+def _seed(scenario: str) -> int:
+    from ..config import load_config
+
+    return load_config(scenario).simulation.seed
+
+
 def figure_title(scenario: str, what: str, arrays) -> str:
     """'Scenario 2 (…), seed 0, 20 s: what' — the scenario, its seed (the configs' own, as Table III
     uses) and the run length."""
-    from ..config import load_config
-
-    seed = load_config(scenario).simulation.seed
+    seed = _seed(scenario)
     length = max(float(a["t"][-1]) for a in arrays)
     return f"{SCENARIO_NAMES.get(scenario, scenario)}, seed {seed}, {length:g} s: {what}"
 
@@ -92,14 +97,19 @@ def plot_long_error(arrays: dict, label: str, path: str, formats=("png", "svg"))
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..plots import STYLE, TWO_COLUMNS
+
     t = arrays["t"]
     e = np.abs(arrays["q_l"] - arrays["q_r"])
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    for k in range(e.shape[1]):
-        ax.semilogy(t, np.maximum(e[:, k], 1e-12), label=f"$|e_{k + 1}|$")
-    tc = integral_time_constant(arrays)
-    ax.set_title(f"{label}, scenario 2: slow integral mode (fitted τ ≈ {_fmt(tc['time_constant'])} s)", fontsize=10)
-    ax.set_xlabel("time [s]"), ax.set_ylabel("position error [rad]"), ax.grid(alpha=0.3, which="both"), ax.legend()
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(TWO_COLUMNS, 2.4), layout="constrained")
+        for k in range(e.shape[1]):
+            ax.semilogy(t, np.maximum(e[:, k], 1e-12), label=f"$|e_{k + 1}|$")
+        tc = integral_time_constant(arrays)
+        ax.set_title(textwrap.fill(f"{SCENARIO_NAMES['scenario2']}, seed {_seed('scenario2')}, {t[-1]:g} s: "
+                                   f"{label}; slow integral mode (fitted τ ≈ {_fmt(tc['time_constant'])} s)", 100))
+        ax.set_xlabel("time [s]"), ax.set_ylabel("$|e_k| = |q_{kl} - q_{kr}|$ [rad]")
+        ax.grid(alpha=0.3, which="both"), ax.legend(loc="best")
     from ..plots import save_figure
 
     return save_figure(fig, path, formats)
