@@ -61,6 +61,14 @@ def _metadata(fmt: str):
     return {"Date": None} if fmt in ("svg", "pdf") else None
 
 
+def wrap(text: str, width: int) -> str:
+    """textwrap.fill that never breaks inside a $…$ math expression (it would not render)."""
+    import re
+
+    protected = re.sub(r"\$[^$]*\$", lambda m: m.group(0).replace(" ", "\x00"), text)
+    return textwrap.fill(protected, width).replace("\x00", " ")
+
+
 def _grid(n_runs: int, rows: int, row_height: float = 1.25, sharey="row"):
     width = ONE_COLUMN if n_runs == 1 else TWO_COLUMNS
     with plt.rc_context(STYLE):
@@ -75,9 +83,9 @@ def _titles(fig, axes, labels, title: str) -> None:
     chars = max(14, int(width * 15))
     for ax, label in zip(axes[0], labels):
         if n > 1 or not title:       # one run: its label is in the figure's title
-            ax.set_title(textwrap.fill(label, chars), fontsize=STYLE["axes.titlesize"])
+            ax.set_title(wrap(label, chars), fontsize=STYLE["axes.titlesize"])
     if title:
-        fig.suptitle(textwrap.fill(title, 110 if n > 1 else 60), fontsize=8.5)
+        fig.suptitle(wrap(title, 110 if n > 1 else 60), fontsize=8.5)
 
 
 def _legend(fig, handles, labels) -> None:
@@ -184,7 +192,7 @@ def plot_delays(run, path, formats=("png", "svg"), title: str = ""):
         ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
         ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]")
         fig.legend(loc="outside lower center", ncol=2, frameon=False)
-        ax.set_title(textwrap.fill(title or "Communication delays (cf. Fig. 3)", 60))
+        ax.set_title(wrap(title or "Communication delays (cf. Fig. 3)", 60))
     return save_figure(fig, path, formats)
 
 
@@ -202,7 +210,7 @@ def plot_forces(run, path, formats=("png", "svg"), title: str = "", marks: Marks
             _mark(ax, marks)
         axes[0].set_ylabel("torque [N·m]"), axes[0].legend(loc="best")
         if title:
-            fig.suptitle(textwrap.fill(title, 110), fontsize=8.5)
+            fig.suptitle(wrap(title, 110), fontsize=8.5)
     return save_figure(fig, path, formats)
 
 
