@@ -240,6 +240,7 @@ def bench_trials(args, elf) -> dict:
     device_priority = device_priority_of(args)
     if device_priority:
         extra += ["--realtime-priority", str(device_priority)]
+    load_at_start = os.getloadavg()
     for k in range(args.trials):
         proc, paths = start_emulator(args.scenario, extra, env, args.device_nice)
         out_dir = os.path.join(args.out, f"trial{k}")
@@ -251,7 +252,7 @@ def bench_trials(args, elf) -> dict:
         try:
             run = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=120, env=env)
         finally:
-            stop_emulator(proc)
+            device_stats = stop_emulator(proc)
         metrics = {}
         if os.path.isfile(os.path.join(out_dir, "metrics.json")):
             with open(os.path.join(out_dir, "metrics.json")) as fh:
@@ -262,7 +263,13 @@ def bench_trials(args, elf) -> dict:
         aborted_at_start = run.returncode != 0 and run.returncode != 4 and t_end < 0.1
         outcomes.append({"trial": k, "exit": run.returncode, "outcome": kind, "aborted_at_start": aborted_at_start,
                          "sim_time": t_end, "on_time_fraction": stats.get("cycle", {}).get("on_time_fraction"),
-                         "fault": stats.get("fault", ""), "stderr": run.stderr.strip().splitlines()[-1:]})
+                         "fault": stats.get("fault", ""), "stderr": run.stderr.strip().splitlines()[-1:],
+                         "watchdog_trips": sum(int(d.get("watchdog_trips", 0)) for d in device_stats.values()),
+                         "enabled_at_exit": [d.get("enabled_at_exit") for d in device_stats.values()],
+                         "latency_ms": {k: v for k, v in stats.get("cycle", {}).get("latency", {}).items()
+                                        if k in ("p50", "p99", "max")},
+                         "max_abs_tau_sent": metrics.get("safety", {}).get("max_abs_tau_sent"),
+                         "max_abs_duty": metrics.get("safety", {}).get("max_abs_duty")})
         print(json.dumps(outcomes[-1]), flush=True)
     counts = {kind: sum(1 for o in outcomes if o["outcome"] == kind) for kind in
               ("completed", "degraded", "fault", "interrupted", "error")}
@@ -271,6 +278,8 @@ def bench_trials(args, elf) -> dict:
             "device_priority": device_priority, "device_nice": args.device_nice,
             "counts": counts, "aborted_at_start": sum(o["aborted_at_start"] for o in outcomes),
             "lost": sum(1 for o in outcomes if o["outcome"] in ("fault", "error")),
+            "watchdog_trips": sum(o["watchdog_trips"] for o in outcomes),
+            "busy_loops": args.busy_loops, "load_average_at_start": load_at_start,
             "load_average_at_end": os.getloadavg(), "outcomes": outcomes}
 
 
@@ -297,6 +306,8 @@ def main(argv=None) -> int:
                     help="host sample timeout (s); an emulated AVR can stall on a loaded machine")
     ap.add_argument("--trials", type=int, default=0, help="consecutive emulate + run trials instead of one run")
     ap.add_argument("--trial-duration", type=float, default=3.0)
+    ap.add_argument("--busy-loops", type=int, default=0,
+                    help="run this many busy-loop processes (sh 'while :; do :; done') during the trials, as load")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     elf = None
@@ -305,7 +316,13 @@ def main(argv=None) -> int:
     elif args.firmware:
         elf = os.path.abspath(args.firmware)
     if args.trials:
-        report = bench_trials(args, elf)
+        busy = [subprocess.Popen(["sh", "-c", "while :; do :; done"]) for _ in range(args.busy_loops)]
+        try:
+            report = bench_trials(args, elf)
+        finally:
+            for proc in busy:
+                proc.kill()
+                proc.wait()
         name = "report_trials.json"
     else:
         report = bench_run(args, elf)
@@ -314,7 +331,9 @@ def main(argv=None) -> int:
         json.dump(report, fh, indent=2)
     print(json.dumps(report, indent=2))
     if args.trials:
-        print(f"trials: {report['counts']}, aborted at start: {report['aborted_at_start']}, lost: {report['lost']}")
+        print(f"trials: {report['counts']}, aborted at start: {report['aborted_at_start']}, lost: {report['lost']}, "
+              f"device watchdog trips: {report['watchdog_trips']} (busy loops {args.busy_loops}, load "
+              f"{report['load_average_at_start'][0]:.1f} at start, {report['load_average_at_end'][0]:.1f} at end)")
     else:
         fw = report.get("firmware", {})
         for side in ("local", "remote"):

@@ -49,6 +49,7 @@
 /* the direction cone is judged only while |a| lies within 0.85..1.15 g (8192 counts per g) */
 #define CONE_MIN_G2 (0.7225f * 8192.0f * 8192.0f)
 #define CONE_MAX_G2 (1.3225f * 8192.0f * 8192.0f)
+#define CONE_SAMPLES 10 /* judged outside 10 samples in a row (20 ms): a jerk's acceleration is not a pose */
 
 /* MPU6050 registers */
 #define MPU_SMPLRT_DIV 0x19
@@ -80,6 +81,7 @@ static uint16_t max_duty_applied; /* largest |duty| written to a bridge since th
    Q14; cos_q14 = -16384: no cone) and gyro rate (counts) */
 static int16_t cone_x[N_LINKS], cone_y[N_LINKS], cone_cos[N_LINKS] = {-16384, -16384};
 static uint16_t rate_limit[N_LINKS] = {RATE_LIMIT_COUNTS, RATE_LIMIT_COUNTS};
+static uint8_t cone_out[N_LINKS]; /* consecutive samples outside the cone */
 static unsigned long last_command_ms;
 static unsigned long next_sample_us;
 static uint32_t reported_rx_errors;
@@ -222,10 +224,14 @@ static uint8_t link_limits(uint8_t i, int16_t ax, int16_t ay, int16_t gz)
         float n2 = (float)ax * (float)ax + (float)ay * (float)ay;
         if (n2 >= CONE_MIN_G2 && n2 <= CONE_MAX_G2) { /* mostly gravity: the direction is the link's */
             float dot = (float)ax * (float)cone_x[i] + (float)ay * (float)cone_y[i];
-            if (dot < (float)cone_cos[i] * sqrtf(n2)) out |= 1;
-        } else if (limit_mask & (1u << i)) {
-            out |= 1; /* no verdict while the link accelerates hard: keep the last one */
+            if (dot < (float)cone_cos[i] * sqrtf(n2)) {
+                if (cone_out[i] < CONE_SAMPLES) cone_out[i]++;
+            } else {
+                cone_out[i] = 0;
+            }
         }
+        /* else: no verdict while the link accelerates hard; the count stays */
+        if (cone_out[i] >= CONE_SAMPLES) out |= 1; /* outside for CONE_SAMPLES samples in a row */
     }
     return out;
 }

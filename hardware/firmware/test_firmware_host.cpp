@@ -294,7 +294,10 @@ int main(void)
     CHECK(mock_pin_pwm[9] == 153, "a reading far from 1 g is not judged");
     set_imu(0, 8192, 0, 500); /* 1 g, 23 deg away from the cone's axis */
     send_command(600, 600);
-    run_for(5000);
+    run_for(16000);
+    CHECK(mock_pin_pwm[9] == 153, "outside for 8 samples: not yet (a jerk is not a pose)");
+    send_command(600, 600);
+    run_for(6000);
     {
         const fc_frame_t *st = last(FC_TYPE_STATUS);
         CHECK(mock_pin_pwm[9] == 0, "outside the cone: motors off");

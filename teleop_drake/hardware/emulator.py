@@ -318,6 +318,7 @@ class EmulatedDevice:
     RX_ERROR_REPORT = 0.1      # at most one STATUS(RX_ERRORS) per 100 ms, like the firmware
     DUTY_LIMIT_MAX = 800       # the firmware's cap of the ENABLE limit (per mille)
     RAMP = 0.5                 # the firmware's duty-limit ramp after an enable (s)
+    CONE_SAMPLES = 10          # the firmware's debounce of the direction cone (samples in a row)
     RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
@@ -363,6 +364,7 @@ class EmulatedDevice:
         self.ramp_start = 0.0
         self.max_duty_applied = 0
         self.cones = [None] * self.n                   # (cx, cy, cos) in Q14, or None
+        self.cone_out = [0] * self.n                   # consecutive samples outside the cone
         self.rate_limits = [self.RATE_LIMIT_COUNTS] * self.n
         self.decoder = p.FrameDecoder()
         self._reported_rx_errors = 0
@@ -496,9 +498,9 @@ class EmulatedDevice:
             if cone is None:
                 continue
             if 0.85 * ACCEL_LSB_PER_G <= norm <= 1.15 * ACCEL_LSB_PER_G:    # mostly gravity, as the firmware
-                if ax * cone[0] + ay * cone[1] < cone[2] * norm:
-                    mask |= 1 << i
-            elif self.limit_mask & (1 << i):
+                outside = ax * cone[0] + ay * cone[1] < cone[2] * norm
+                self.cone_out[i] = min(self.CONE_SAMPLES, self.cone_out[i] + 1) if outside else 0
+            if self.cone_out[i] >= self.CONE_SAMPLES:       # outside 10 samples in a row, as the firmware
                 mask |= 1 << i
         if mask and self.enabled and mask & ~self.limit_mask:
             self.duty = [0] * self.n

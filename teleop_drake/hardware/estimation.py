@@ -189,6 +189,9 @@ class ArmEstimator:
             s = cal.mount_sign[i]
             bias = cal.accel_bias[i]
             theta_a = cal.theta0[i] - s * math.atan2(ay / ACCEL_LSB_PER_G - bias[1], ax / ACCEL_LSB_PER_G - bias[0])
+            if f.q is None:     # (re)start on the branch that puts the joint angle in (-pi, pi]
+                ref = self.theta[i - 1] if i else 0.0
+                theta_a = ref + (theta_a - ref + math.pi) % (2 * math.pi) - math.pi
             rate = s * (gz / GYRO_LSB_PER_RAD_S - cal.gyro_bias[i])
             self.theta[i] = f.update(theta_a, rate, dt)
             self.theta_a[i] = theta_a

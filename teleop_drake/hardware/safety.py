@@ -44,8 +44,8 @@ class SafetyConfig:
     """
 
     ramp_s: float = 0.5
-    q_min: list[float] = dc.field(default_factory=lambda: [-2.0, -2.6])
-    q_max: list[float] = dc.field(default_factory=lambda: [2.0, 2.6])
+    q_min: list[float] = dc.field(default_factory=list)    # [] = -2.0 for joint 1, -2.6 for the others
+    q_max: list[float] = dc.field(default_factory=list)    # [] = +2.0, +2.6
     v_max: float = 6.0
     cone_margin: float = 0.5
     settle_window: float = 0.3
@@ -54,7 +54,11 @@ class SafetyConfig:
     settle_timeout: float = 3.0
 
     def validate(self, n: int, prefix: str = "hardware.safety") -> None:
-        """ValueError naming the first bad field."""
+        """ValueError naming the first bad field (empty q_min / q_max take the defaults for n joints)."""
+        if not self.q_min:
+            self.q_min = [-2.0] + [-2.6] * (n - 1)
+        if not self.q_max:
+            self.q_max = [2.0] + [2.6] * (n - 1)
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= MIN_RAMP_S):
             raise ValueError(f"{prefix}.ramp_s: must be >= {MIN_RAMP_S} s, got {self.ramp_s!r}")
         for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout"):
@@ -76,6 +80,7 @@ class TorqueLimiter:
     floats, no allocation beyond the returned torque."""
 
     def __init__(self, tau_max: float, config: SafetyConfig, n: int):
+        config.validate(n)
         self.tau_max = float(tau_max)
         self.config = config
         self.n = n

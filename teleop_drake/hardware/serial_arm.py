@@ -111,6 +111,7 @@ class ArmLink:
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
+        self._collect_t: list | None = None
         self._fd: int | None = None
 
     # ---- port -----------------------------------------------------------------------------
@@ -304,6 +305,7 @@ class ArmLink:
         self.last_sample_wall = time.perf_counter()
         if self._collect is not None:
             self._collect.append(msg.imu)
+            self._collect_t.append(msg.t_us)
 
     def _on_status(self, msg: p.Status) -> None:
         self.statuses.append(msg)
@@ -383,14 +385,20 @@ class ArmLink:
         self.disable()
         self.wait_for_samples(1, self.settings.startup_timeout)
         self._collect = []
+        self._collect_t = []
         try:
-            end = time.perf_counter() + duration
-            while time.perf_counter() < end:
+            # `duration` of device time (the samples' clock), so a slow device gives as many samples;
+            # the wall clock only guards against a device that stops sending
+            guard = time.perf_counter() + self.settings.startup_timeout + 10 * duration
+            while not (self._collect_t and (self._collect_t[-1] - self._collect_t[0]) % 2**32 >= duration * 1e6):
                 self.poll()
+                if time.perf_counter() > guard:
+                    break
                 time.sleep(0.002)
             samples = np.asarray(self._collect, dtype=float)
         finally:
             self._collect = None
+            self._collect_t = None
         try:
             cal = calibrate_static(samples, pose_q, mount_sign=self.settings.mount_sign)
         except CalibrationError as exc:
@@ -482,14 +490,22 @@ def wait_until_settled(links) -> None:
     for link in links:
         link.settle_begin()
     start = time.perf_counter()
+    first = {id(link): None for link in links}
     try:
         while not all(link.settled() for link in links):
             for link in links:
                 link.poll()
                 if link.fault is not None:
                     raise HardwareError(f"{link.name} arm on {link.url}: {link.fault}")
+                if first[id(link)] is None:
+                    first[id(link)] = link.device_time_us
             for link in links:
-                if not link.settled() and time.perf_counter() - start > link.settings.safety.settle_timeout:
+                timeout = link.settings.safety.settle_timeout
+                t0, t = first[id(link)], link.device_time_us
+                # settle_timeout of device time; the wall clock only guards against a silent device
+                late = (t0 is not None and t is not None and (t - t0) % 2**32 > timeout * 1e6) \
+                    or time.perf_counter() - start > link.settings.startup_timeout + 10 * timeout
+                if not link.settled() and late:
                     raise link.settle_error()
             time.sleep(0.002)
     finally:

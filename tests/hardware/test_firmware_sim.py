@@ -265,6 +265,18 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
             rate = np.interp(t_dev[sel], truth["t_device"], truth["v"][:, j])
             assert np.median(np.abs(log[sel, 3 + j] - rate)) < 0.05
     assert os.path.getsize(tmp_path / "fil" / "log.csv") > 1000
+    # the safety layer with its defaults, against the compiled firmware: the torque sent never above
+    # tau_max, at most tau_max / 2 in the first half of the ramp, the duty below the limit (< 1) both
+    # as the firmware reports it (STATUS(disabled)) and as the harness reads the PWM pins back
+    safety = run.result.metrics["safety"]
+    assert safety["duty_limit"] < 1.0
+    assert safety["max_abs_tau_sent"] <= safety["tau_max"]
+    assert safety["max_abs_tau_sent_first_half_ramp"] <= safety["tau_max"] / 2
+    assert safety["max_abs_duty"] <= safety["duty_limit"]
+    for side in ("local", "remote"):
+        assert stats[side]["max_abs_duty"] <= 1000 * safety["duty_limit"] + 1e-3
+    traj = np.load(tmp_path / "fil" / "trajectory.npz")
+    assert np.abs(traj["tau_r"]).max() <= safety["tau_max"]          # what is logged is what was sent
 
 
 def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
@@ -274,7 +286,7 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
     config = load_config("scenario2")
     # device-paced host, AVRs gated on the host's bytes (as in the 10 s run): the reset at 1 s of
     # AVR time after the release is the first and only fault, whatever the load
-    devs = _firmware_pair(built, config, reset_at=1.0, host_gate_ms=8.0, lockstep=True)
+    devs = _firmware_pair(built, config, reset_at=1.0, host_gate_ms=8.0, lockstep=True, record=True)
     try:
         run = run_hardware(config, devs[0].path, devs[1].path,
                            HardwareConfig(sample_timeout=30.0, pace="device", **FAST), duration=6.0,
@@ -290,3 +302,10 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
     assert enabled == [False, False]
     assert os.path.isfile(tmp_path / "reset" / "trajectory.npz")
     assert sum(1 for _ in open(tmp_path / "reset" / "log.csv")) > 50
+    # the firmware's own ramp, in AVR time from the PWM pins: <= half the 0.8 cap in its first 0.25 s
+    for d in devs:
+        ticks = np.array(d.ticks)
+        t_on = ticks[ticks[:, 6] == 1, 0][0]
+        first = ticks[(ticks[:, 0] > t_on) & (ticks[:, 0] <= t_on + 0.25)]
+        assert np.abs(first[:, 1:3]).max() <= 400 + 1e-3
+        assert np.abs(ticks[:, 1:3]).max() <= 800 + 1e-3

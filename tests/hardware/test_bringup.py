@@ -1,0 +1,148 @@
+"""Bring-up tools against the emulated device: ``hardware monitor``, ``hardware jog`` (direction
+check, wrong sign reported), ``hardware run --dry-run``, and the option checks of ``run``."""
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from teleop_drake.hardware import cli
+from teleop_drake.hardware.bringup import jog_verdict
+from teleop_drake.hardware.emulator import EmulatedArm, EmulatedDevice
+
+from .test_cli import _emulated_pair, call
+
+HANGING = (-math.pi / 2, 0.0)
+
+
+@pytest.fixture
+def quick_config(tmp_path):
+    path = tmp_path / "hw.yaml"
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n"
+                    "sample_timeout: 2.0\n")
+    return str(path)
+
+
+def hanging_device(seed=0):
+    dev = EmulatedDevice(EmulatedArm(q0=HANGING, seed=seed), seed=seed)
+    dev.WATCHDOG = 2.0
+    return dev.start()
+
+
+def test_monitor_prints_live_angles_with_the_motors_off(quick_config, capsys):
+    dev = hanging_device()
+    try:
+        rc = call(["hardware", "monitor", "--port", dev.path, "--duration", "0.6", "--every", "0.1",
+                   "--hardware-config", quick_config])
+    finally:
+        dev.stop()
+    out = capsys.readouterr().out.splitlines()
+    assert rc == 0
+    rows = [line.split() for line in out if line[:1] == " " and len(line.split()) == 9]
+    assert len(rows) >= 4
+    assert float(rows[-1][1]) == pytest.approx(-90.0, abs=2.0)     # q1 in degrees: hanging
+    assert float(rows[-1][2]) == pytest.approx(0.0, abs=2.0)
+    assert dev.stats["enables"] == 0                                # motors never on
+    assert json.loads(out[-1].split(": ", 1)[1])["samples"] > 100
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_jog_confirms_the_direction_or_reports_a_wrong_sign(quick_config, capsys, reverse):
+    dev = hanging_device()
+    if reverse:                               # motor 1 wired the other way round
+        law = dev.arm.motor_torque
+        dev.arm.motor_torque = lambda duty, enabled, v: law(duty, enabled, v) * np.array([-1.0, 1.0])
+    try:
+        rc = call(["hardware", "jog", "--port", dev.path, "--joint", "1", "--torque", "0.3", "--duration", "1.2",
+                   "--hardware-config", quick_config])
+        end = time.monotonic() + 10
+        while dev.enabled and time.monotonic() < end:     # the device thread takes the ENABLE(0)
+            time.sleep(0.01)
+    finally:
+        dev.stop()
+    out = capsys.readouterr().out
+    assert not dev.enabled                    # left disabled, by the host:
+    assert dev.stats["watchdog_trips"] == 0   # not by the device's watchdog
+    if reverse:
+        assert rc == 3
+        assert "WRONG SIGN" in out
+    else:
+        assert rc == 0, out
+        assert "direction OK" in out
+    assert "max |tau| sent 0.300" in out      # the pulse, through the ramp, never above T
+
+
+def test_jog_verdicts():
+    assert jog_verdict(0, 0.3, 0.1)[0] is True
+    assert "WRONG SIGN" in jog_verdict(1, 0.3, -0.1)[1]
+    assert "no clear motion" in jog_verdict(0, -0.3, -0.001)[1]
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["jog", "--port", "x", "--joint", "1", "--torque", "0.3", "--duration", "5"], "--duration"),
+    (["jog", "--port", "x", "--joint", "1", "--torque", "nan"], "--torque"),
+    (["run", "--local", "a", "--remote", "b", "--rate", "1e9"], "--rate"),
+    (["run", "--local", "a", "--remote", "b", "--rate", "10"], "--rate"),
+    (["monitor", "--port", "x", "--every", "0"], "--every"),
+])
+def test_bad_options_are_one_line_errors(argv, option, capsys):
+    from teleop_drake.cli import main
+
+    rc = main(["hardware", *argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1
+    assert option in err
+
+
+def test_dry_run_runs_the_whole_loop_with_zero_torque(tmp_path, quick_config, capsys):
+    from teleop_drake.config import load_config
+
+    devs = _emulated_pair(load_config("scenario2"))
+    try:
+        rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "1.0",
+                   "--dry-run", "--hardware-config", quick_config, "--no-plot", "--out", str(tmp_path / "dry")])
+    finally:
+        for d in devs:
+            d.stop()
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    metrics = json.loads((tmp_path / "dry" / "metrics.json").read_text())
+    assert metrics["stats"]["dry_run"] is True
+    assert metrics["safety"]["max_abs_tau_sent"] == 0.0
+    assert metrics["safety"]["max_abs_tau_cmd"] > 0.1               # the controllers ran
+    assert metrics["safety"]["max_abs_duty"] == 0.0                 # the device applied nothing
+    assert [d.max_abs_duty for d in devs] == [0, 0]
+    traj = np.load(tmp_path / "dry" / "trajectory.npz")
+    assert np.all(traj["tau_l"] == 0.0)
+    assert np.abs(traj["tau_l_cmd"]).max() > 0.1
+
+
+def test_arm_with_another_joint_count_than_the_hardware_is_named(tmp_path, quick_config, capsys):
+    from teleop_drake.arm import MODELS_DIR
+
+    cfg = tmp_path / "three.yaml"
+    cfg.write_text(f"name: three\narm: {{model_file: {MODELS_DIR}/three_link_arm.urdf}}\n"
+                   "initial: {q_l: [0, 0, 0], q_r: [0, 0, 0]}\n")
+    rc = call(["hardware", "run", "--local", "/dev/null_a", "--remote", "/dev/null_b", "--config", str(cfg),
+               "--hardware-config", quick_config, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "joint count" in err
+    assert "3 joints" in err
+
+
+def test_device_with_another_joint_count_is_named(quick_config):
+    from teleop_drake.hardware.serial_arm import ArmLink, HardwareError
+    from teleop_drake.hardware.settings import HardwareConfig
+
+    dev = hanging_device()
+    link = ArmLink(dev.path, "local", HardwareConfig(n_links=3, mount_sign=[1, 1, 1], startup_timeout=2.0))
+    try:
+        with pytest.raises(HardwareError, match="joint-count mismatch: the device on .* reports 2 IMUs"):
+            link.start(pose_q=[0, 0, 0])
+    finally:
+        link.close()
+        dev.stop()
