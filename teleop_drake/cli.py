@@ -1,4 +1,4 @@
-"""Command line: ``teleop-drake simulate | stability | hardware | reproduce``."""
+"""Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
 import importlib
@@ -142,16 +142,35 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     print("wrote " + ", ".join(os.path.join(where, name) for name in written))
     if figures:
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
+    if args.meshcat and not stop.requested and not interrupt.requested:
+        _keep_serving(meshcat, stop)
     return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
+
+
+def _keep_serving(meshcat, stop) -> None:
+    """``--meshcat``: keep the server (the page stays live) until Enter, Ctrl-C or end of input; at once
+    when stdin is not a terminal (a script or a test cannot press Enter).  A stop asked here only
+    ends the wait: the run itself was complete."""
+    import select
+
+    if sys.stdin is None or not sys.stdin.isatty():
+        return
+    print(f"Meshcat still serving {meshcat.web_url()}: press Enter (or Ctrl-C) to exit", flush=True)
+    while not stop.requested:
+        ready, _, _ = select.select([sys.stdin], [], [], 0.2)
+        if ready:
+            sys.stdin.readline()
+            break
+    stop.requested = False
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser with every available subcommand."""
-    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__)
+    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__.replace("``", ""))  # plain text
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="simulate a teleoperation scenario with Drake")
     source = sim.add_mutually_exclusive_group()
-    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload (default scenario2)")
+    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload | wall (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")

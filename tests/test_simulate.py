@@ -24,9 +24,10 @@ def scenario(name, **simulation):
 def test_diagram_systems_are_named_and_logged():
     diagram, systems = make_teleop_station(load_config("scenario2"))
     names = {s.get_name() for s in diagram.GetSystems()}
-    assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "forward_delay",
-            "backward_delay", "human", "environment"} <= names
-    assert {"x_l", "x_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r"} == set(systems.loggers)
+    assert {"local_arm", "remote_arm", "local_controller", "remote_controller", "delay_channel",
+            "human", "environment"} <= names
+    assert systems.delays["forward"].GetOutputPort("delayed").get_name() == "forward_delayed"
+    assert {"x_l", "x_r", "tau_l", "tau_r", "tau_h", "tau_e"} == set(systems.log_layout)
     m = systems.true_masses
     assert not np.allclose(m["local"], m["remote"])
     assert np.all(np.abs(m["local"] / systems.nominal_masses - 1) <= 0.1)
@@ -99,7 +100,7 @@ def test_cli_simulate_writes_trajectory_and_metrics(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "3", "--seed", "4", "--out", str(out), "--quiet", "--plot"]) == 0
     data = np.load(out / "trajectory.npz")
-    assert set(data.files) == set(TRAJECTORY_KEYS)
+    assert set(data.files) == set(TRAJECTORY_KEYS) | {"tip_l", "tip_r"}  # scenario 2: no hand spring, no q_target
     samples = len(data["t"])
     assert data["q_l"].shape == (samples, 2)
     assert data["T_l"].shape == (samples,)
