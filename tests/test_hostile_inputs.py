@@ -277,6 +277,7 @@ def test_an_integrator_that_fails_with_the_state_bounded_is_not_divergence(monke
     config = load_config("scenario2")
     config.simulation.duration = 1.0
     config.simulation.simulator.accuracy = 1e-12
+    config.simulation.min_realtime_factor = 0.0       # only the step collapse may stop it, however loaded
     metrics = simulate(config).metrics
     assert metrics["status"] == "stalled"
     assert not metrics["diverged"]
