@@ -85,7 +85,7 @@ def _titles(fig, axes, labels, title: str) -> None:
         if n > 1 or not title:       # one run: its label is in the figure's title
             ax.set_title(wrap(label, chars), fontsize=STYLE["axes.titlesize"])
     if title:
-        fig.suptitle(wrap(title, 110 if n > 1 else 60), fontsize=8.5)
+        fig.suptitle(wrap(title, 110 if n > 1 else 50), fontsize=8.5)
 
 
 def _legend(fig, handles, labels) -> None:
@@ -191,8 +191,8 @@ def plot_delays(run, path, formats=("png", "svg"), title: str = ""):
         ax.plot(a["t"], a["T_l"], label="forward $T_l$ (local→remote)")
         ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
         ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]")
-        fig.legend(loc="outside lower center", ncol=2, frameon=False)
-        ax.set_title(wrap(title or "Communication delays (cf. Fig. 3)", 60))
+        fig.legend(loc="outside lower center", ncol=1, frameon=False)
+        ax.set_title(wrap(title or "Communication delays (cf. Fig. 3)", 50))
     return save_figure(fig, path, formats)
 
 
