@@ -175,20 +175,20 @@ class Page:
     def hold(self, code: str, key: str, key_code: int, seconds: float, rate: float = 30.0,
              delay: float = 0.4) -> int:
         """Hold a key like a keyboard does: a key-down, a ``delay`` pause, then repeats at ``rate`` Hz,
-        for ``seconds`` of wall time; returns the number of key-downs sent."""
+        for ``seconds`` of wall time; returns (key-downs sent, s between the first and the last)."""
         import time
 
         start = time.monotonic()
         self.call("Input.dispatchKeyEvent", type="keyDown", code=code, key=key, windowsVirtualKeyCode=key_code)
-        sent = 1
+        sent, last = 1, start
         time.sleep(min(delay, seconds))
         while time.monotonic() - start < seconds:
             self.call("Input.dispatchKeyEvent", type="keyDown", code=code, key=key, windowsVirtualKeyCode=key_code,
                       autoRepeat=True)
-            sent += 1
+            sent, last = sent + 1, time.monotonic()
             time.sleep(1.0 / rate)
         self.call("Input.dispatchKeyEvent", type="keyUp", code=code, key=key, windowsVirtualKeyCode=key_code)
-        return sent
+        return sent, last - start
 
     def click_text(self, text: str) -> bool:
         """Click the control-panel element whose label is ``text`` (or the panel's "Open Controls");

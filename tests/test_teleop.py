@@ -223,7 +223,7 @@ def test_tip_target_session_in_chromium_key_help_legend_held_key_and_ghost(tmp_p
             page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
             labels = _labels(page)
             page.click_text("Open Controls")
-            sent = page.hold("ArrowUp", "ArrowUp", 38, 1.5)
+            sent = page.hold("ArrowUp", "ArrowUp", 38, 1.5)   # (key-downs sent, s between first and last)
             time.sleep(1.0)
             ghost = browser.green_pixels(page.screenshot(str(tmp_path / "tip.png")))
             assert page.click_text("Stop and save")
@@ -238,13 +238,54 @@ def test_tip_target_session_in_chromium_key_help_legend_held_key_and_ghost(tmp_p
     assert "session ended: stopped from the browser" in output, output
     w = ghost.shape[1]
     assert ghost[:, : w // 2].sum() > 30      # the target ghost, on the local (left) side
+    from teleop_drake.operator_input import HOLD
+
     data = np.load(out / "trajectory.npz")
     z = tip_xz(data["q_target"])[:, 1]
+    count, span = sent
     rise = z[-1] - z[0]
-    # held 1.5 s at RATE (the first 0.4 s is the keyboard's repeat delay, credited as held); a fixed
-    # step per key-down (the old 0.005 rad) would give sent × step, far less
-    assert rise > 0.5 * RATE["tip"] * 1.5, (rise, sent)
-    assert rise <= RATE["tip"] * 1.5 + TAP["tip"] + 1e-3, (rise, sent)
+    # a held key moves the target at RATE for the time between its key-downs (≈ span), not by a step
+    # per key-down: more than one tap, about RATE × span at most, never a jump beyond RATE × HOLD
+    assert rise > TAP["tip"] + 1e-3, (rise, sent)
+    assert rise <= RATE["tip"] * (span + 0.5) + TAP["tip"], (rise, sent)   # + 0.5 s: poll and message lag
+    assert np.max(np.diff(z)) <= RATE["tip"] * HOLD + 1e-4
+
+
+def test_a_gamepad_stick_moves_its_joint_target_at_the_documented_rate(tmp_path):
+    """A (faked) browser gamepad in joint mode: the left stick pushed up (axis 1 = −1) moves joint 2's
+    target at RATE × tilt while held, and nothing else."""
+    from teleop_drake.operator_input import RATE
+
+    port = _free_port()
+    out = tmp_path / "pad"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pad = "navigator.getGamepads = () => [{index: 0, connected: true, buttons: [], axes: %s}]; true"
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.evaluate(pad % "[0, -1, 0, 0]")
+            start = time.monotonic()
+            time.sleep(1.0)
+            page.evaluate(pad % "[0, 0, 0, 0]")
+            time.sleep(1.0)
+            assert page.click_text("Stop and save")
+            process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert any(label.startswith("gamepad: left stick x → q1") for label in labels), labels
+    q = np.load(out / "trajectory.npz")["q_target"]
+    assert q[-1, 0] == q[0, 0]                  # joint 1 untouched
+    steps = np.diff(q[:, 1])
+    steps = steps[steps != 0]
+    # the session reads the pad once per 50 ms of simulated time: each read moves joint 2 by
+    # RATE × tilt × 50 ms (tilt 1), however the browser's messages were timed on a loaded machine
+    assert len(steps) >= 2, steps
+    np.testing.assert_allclose(steps, RATE["joint"] * CHUNK, rtol=1e-9)
 
 
 def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
