@@ -171,8 +171,9 @@ def _validate_calibrate(args) -> None:
 
     _number(args, "duration", positive=True)
     _number(args, "baud", positive=True)
-    if not all(math.isfinite(q) for q in args.pose):
-        raise ConfigError("--pose", f"must be finite joint angles, got {args.pose}")
+    for pose in args.pose or []:
+        if not all(math.isfinite(q) for q in pose):
+            raise ConfigError("--pose", f"must be finite joint angles, got {pose}")
     if args.out:
         if os.path.isdir(args.out):
             raise ConfigError("--out", f"{args.out} is a directory; give a file name")
@@ -377,6 +378,11 @@ def _estop_keys():
 
 
 def _calibrate(args) -> int:
+    """``hardware calibrate``: one pose (gyro bias, theta0) or several (theta0 and accelerometer bias,
+    :func:`~teleop_drake.hardware.estimation.calibrate_poses`); refused when the arm moves, or when
+    the measured gravity direction disagrees with a stated pose by more than 5 deg (``--force``:
+    warn and keep it); the residual is printed and saved."""
+    from .estimation import CalibrationError, calibrate_poses, calibrate_static, check_pose
     from .serial_arm import ArmLink, HardwareError
 
     _validate_calibrate(args)
@@ -386,16 +392,35 @@ def _calibrate(args) -> int:
         return _error(str(exc))
     if args.duration is not None:
         settings.calibration_time = args.duration
+    poses = args.pose or [[-1.5707963267948966, 0.0]]
     link = ArmLink(args.port, args.name, settings)
+    samples = []
     try:
         link.open()
-        print(f"calibrating {args.port}: keep the arm still at pose {args.pose} for {settings.calibration_time:g} s")
-        cal = link.calibrate(args.pose)
-    except HardwareError as exc:
-        return _error(str(exc))
+        for k, pose in enumerate(poses):
+            if k:
+                print(f"move the arm to pose {k + 1} of {len(poses)}: {pose}, let go, and press Enter", flush=True)
+                input()
+            print(f"calibrating {args.port}: keep the arm still at pose {pose} for {settings.calibration_time:g} s",
+                  flush=True)
+            samples.append(link.collect_at_rest())
+        if len(poses) == 1:
+            cal = calibrate_static(samples[0], poses[0], mount_sign=settings.mount_sign)
+        else:
+            cal = calibrate_poses(samples, poses, mount_sign=settings.mount_sign)
+    except CalibrationError as exc:
+        return _error(f"calibration failed: {exc}")
+    except (HardwareError, EOFError) as exc:
+        return _error(str(exc) or "no answer on stdin")
     finally:
         link.close()
+    complaint = check_pose(cal.theta0)
+    if complaint and not args.force:
+        return _error(f"--pose: calibration refused: {complaint} (--force keeps it)")
+    if complaint:
+        print(f"teleop-drake: warning: {complaint}", file=sys.stderr)
     print(cal.to_json())
+    print("residual: " + json.dumps(cal.residual))
     if args.out:
         cal.save(args.out)
         print(f"wrote {args.out}")
@@ -478,8 +503,11 @@ def register(subparsers) -> None:
 
     cal = sub.add_parser("calibrate", help="gyro bias and accelerometer offsets of one arm at rest")
     cal.add_argument("--port", required=True)
-    cal.add_argument("--pose", type=float, nargs="+", default=[-1.5707963267948966, 0.0],
-                     help="joint pose of the arm at rest (default: hanging, -pi/2 0)")
+    cal.add_argument("--pose", type=float, nargs="+", action="append", default=None,
+                     help="joint pose of the arm at rest (default: hanging, -pi/2 0); give it two or more times "
+                          "for a multi-pose calibration that also estimates the accelerometer bias")
+    cal.add_argument("--force", action="store_true",
+                     help="keep a calibration whose gravity direction disagrees with the pose by > 5 deg (warn)")
     cal.add_argument("--duration", type=float, help="seconds at rest (default 1)")
     cal.add_argument("--name", default="arm")
     cal.add_argument("--baud", type=int, default=None)

@@ -70,12 +70,14 @@ class ComplementaryFilter:
 @dc.dataclass
 class Calibration:
     """Per-link IMU calibration: gyro bias (rad/s), accelerometer angle offset theta0 (rad),
-    accelerometer bias (g, on x and y), mount sign."""
+    accelerometer bias (g, on x and y), mount sign, and the fit's ``residual`` (see
+    :func:`calibrate_static`, :func:`calibrate_poses`)."""
 
     gyro_bias: list[float]
     theta0: list[float]
     accel_bias: list[list[float]] = dc.field(default_factory=list)
     mount_sign: list[int] = dc.field(default_factory=list)
+    residual: dict = dc.field(default_factory=dict)     # how well the calibration fits its samples
 
     def __post_init__(self):
         n = len(self.gyro_bias)
@@ -210,15 +212,22 @@ class ArmEstimator:
         return x
 
 
-def calibrate_static(imu_counts: np.ndarray, pose_q, mount_sign=None, max_rate_std: float = 0.05,
-                     accel_bias=None) -> Calibration:
-    """Startup calibration from samples taken with the arm at rest in the known joint pose ``pose_q``.
+POSE_TOLERANCE = math.radians(5.0)     # measured gravity direction vs the stated pose
 
-    Gyro bias: mean gyro z (rad/s).  Accelerometer offset: theta0 such that the mean accelerometer
-    direction gives the pose's absolute link angle, theta0 = theta_pose + s * atan2(mean a_y, mean a_x).
-    ``imu_counts`` has shape (samples, n_links, 3).  Raises :class:`CalibrationError` if the arm
-    moved (gyro standard deviation above ``max_rate_std`` rad/s) or there are fewer than 10 samples.
-    """
+
+def _stillness(counts: np.ndarray, max_rate_std: float, max_accel_std: float) -> dict:
+    """Spread of the gyro (rad/s) and accelerometer (g) readings per link; CalibrationError if the arm moved."""
+    rates = counts[:, :, 2] / GYRO_LSB_PER_RAD_S
+    rate_std = rates.std(axis=0)
+    accel_std = np.hypot(counts[:, :, 0].std(axis=0), counts[:, :, 1].std(axis=0)) / ACCEL_LSB_PER_G
+    if np.any(rate_std > max_rate_std) or np.any(accel_std > max_accel_std):
+        raise CalibrationError(f"the arm moved during calibration (gyro std {np.round(rate_std, 3).tolist()} rad/s, "
+                               f"accelerometer std {np.round(accel_std, 4).tolist()} g; limits {max_rate_std:g}, "
+                               f"{max_accel_std:g}): keep it still")
+    return {"gyro_std": rate_std.tolist(), "accel_std": accel_std.tolist()}
+
+
+def _check_counts(imu_counts, pose_q):
     counts = np.asarray(imu_counts, dtype=float)
     if counts.ndim != 3 or counts.shape[2] != 3:
         raise CalibrationError(f"expected samples of shape (k, n_links, 3), got {counts.shape}")
@@ -228,15 +237,110 @@ def calibrate_static(imu_counts: np.ndarray, pose_q, mount_sign=None, max_rate_s
     pose_q = np.asarray(pose_q, dtype=float)
     if pose_q.shape != (n,):
         raise CalibrationError(f"pose has {pose_q.size} joints, the device reports {n} IMUs")
+    return counts, pose_q, n
+
+
+def pose_disagreement(theta0) -> np.ndarray:
+    """Per link, how far (rad) the measured gravity direction is from where the stated pose puts it
+    for an IMU mounted as specified (theta0 = pi/2, estimation module doc): the measured theta0
+    minus the nominal one, wrapped."""
+    return wrap_angle(np.asarray(theta0, dtype=float) - STANDARD_THETA0)
+
+
+def check_pose(theta0, tolerance: float = POSE_TOLERANCE) -> str:
+    """'' if every link's gravity direction agrees with the stated pose within ``tolerance``, else the
+    one-line complaint with the numbers (degrees)."""
+    off = np.degrees(pose_disagreement(theta0))
+    bad = [f"link {i + 1} {d:+.1f} deg" for i, d in enumerate(off) if abs(d) > math.degrees(tolerance)]
+    if not bad:
+        return ""
+    return (f"the measured gravity direction disagrees with the stated pose by more than "
+            f"{math.degrees(tolerance):g} deg ({', '.join(bad)}): is the arm really at that pose, the IMU mounted "
+            "with z on the joint axis and x along the link?")
+
+
+def calibrate_static(imu_counts: np.ndarray, pose_q, mount_sign=None, max_rate_std: float = 0.05,
+                     accel_bias=None, max_accel_std: float = 0.03) -> Calibration:
+    """Startup calibration from samples taken with the arm at rest in the known joint pose ``pose_q``.
+
+    Gyro bias: mean gyro z (rad/s).  Accelerometer offset: theta0 such that the mean accelerometer
+    direction gives the pose's absolute link angle, theta0 = theta_pose + s * atan2(mean a_y, mean a_x).
+    ``imu_counts`` has shape (samples, n_links, 3).  Raises :class:`CalibrationError` if the arm
+    moved (gyro standard deviation above ``max_rate_std`` rad/s, accelerometer above
+    ``max_accel_std`` g) or there are fewer than 10 samples.  ``residual`` of the result: per link
+    the spread of the sample angles (deg), the accelerometer magnitude minus 1 g, the stillness
+    numbers and the pose disagreement (deg, :func:`pose_disagreement`).
+    """
+    counts, pose_q, n = _check_counts(imu_counts, pose_q)
     sign = np.ones(n) if mount_sign is None else np.asarray(mount_sign, dtype=float)
+    still = _stillness(counts, max_rate_std, max_accel_std)
     rates = counts[:, :, 2] / GYRO_LSB_PER_RAD_S
-    spread = rates.std(axis=0)
-    if np.any(spread > max_rate_std):
-        raise CalibrationError(f"the arm moved during calibration (gyro std {np.round(spread, 3).tolist()} rad/s)")
     bias = np.zeros((n, 2)) if accel_bias is None else np.asarray(accel_bias, dtype=float)
-    ax = counts[:, :, 0].mean(axis=0) / ACCEL_LSB_PER_G - bias[:, 0]
-    ay = counts[:, :, 1].mean(axis=0) / ACCEL_LSB_PER_G - bias[:, 1]
+    axs = counts[:, :, 0] / ACCEL_LSB_PER_G - bias[:, 0]
+    ays = counts[:, :, 1] / ACCEL_LSB_PER_G - bias[:, 1]
+    ax, ay = axs.mean(axis=0), ays.mean(axis=0)
     theta_pose, _ = joint_to_absolute(pose_q, np.zeros(n))
     theta0 = wrap_angle(theta_pose + sign * np.arctan2(ay, ax))
-    return Calibration(gyro_bias=rates.mean(axis=0).tolist(), theta0=theta0.tolist(),
-                       accel_bias=bias.tolist(), mount_sign=[int(s) for s in sign])
+    spread = np.degrees(wrap_angle(np.arctan2(ays, axs) - np.arctan2(ay, ax)[None, :]).std(axis=0))
+    cal = Calibration(gyro_bias=rates.mean(axis=0).tolist(), theta0=theta0.tolist(),
+                      accel_bias=bias.tolist(), mount_sign=[int(v) for v in sign])
+    cal.residual = {"poses": 1, "angle_spread_deg": spread.tolist(),
+                    "norm_minus_1g": (np.hypot(ax, ay) - 1.0).tolist(),
+                    "pose_disagreement_deg": np.degrees(pose_disagreement(theta0)).tolist(), **still}
+    return cal
+
+
+def calibrate_poses(samples_per_pose, poses, mount_sign=None, max_rate_std: float = 0.05,
+                    max_accel_std: float = 0.03, min_spread: float = math.radians(20.0)) -> Calibration:
+    """Multi-pose calibration: per link theta0 *and* the accelerometer bias (b_x, b_y), from the arm at
+    rest in two or more known poses.  For pose k the chip sees the unit specific force
+    u_k = (cos phi_k, sin phi_k), phi_k = s (theta0 - theta_k) (eq. (54)'s q_a inverted), plus the
+    bias: least squares over theta0 (the bias is the mean of a_k - u_k for a given theta0; theta0 by
+    a grid over the circle refined by golden section).  Gyro bias: mean over all poses.  Needs the
+    link's poses at least ``min_spread`` apart (else bias and mounting are not separable).
+    ``residual``: RMS of a_k - b - u_k (g) and the per-pose angle residuals (deg)."""
+    if len(samples_per_pose) != len(poses) or len(poses) < 2:
+        raise CalibrationError("multi-pose calibration needs samples at two or more poses")
+    checked = [_check_counts(c, q) for c, q in zip(samples_per_pose, poses)]
+    n = checked[0][2]
+    sign = np.ones(n) if mount_sign is None else np.asarray(mount_sign, dtype=float)
+    still = [_stillness(c, max_rate_std, max_accel_std) for c, _, _ in checked]
+    means = np.array([[c[:, :, 0].mean(axis=0), c[:, :, 1].mean(axis=0)] for c, _, _ in checked]) / ACCEL_LSB_PER_G
+    thetas = np.array([joint_to_absolute(q, np.zeros(n))[0] for _, q, _ in checked])     # (poses, n)
+    gyro = np.concatenate([c[:, :, 2] for c, _, _ in checked]) / GYRO_LSB_PER_RAD_S
+    theta0, bias, rms, per_pose = [], [], [], []
+    for i in range(n):
+        th = thetas[:, i]
+        if np.ptp(th) < min_spread:
+            raise CalibrationError(f"link {i + 1}: the poses are {math.degrees(np.ptp(th)):.1f} deg apart; need at "
+                                   f"least {math.degrees(min_spread):g} deg to separate bias from mounting")
+        a = means[:, :, i]                              # (poses, 2)
+
+        def cost(t0, a=a, th=th, s=sign[i]):
+            phi = s * (t0 - th)
+            u = np.column_stack([np.cos(phi), np.sin(phi)])
+            b = (a - u).mean(axis=0)
+            return float(((a - b - u) ** 2).sum()), b, u
+
+        grid = np.linspace(-math.pi, math.pi, 721)
+        best = grid[int(np.argmin([cost(t)[0] for t in grid]))]
+        lo, hi = best - 2 * math.pi / 720, best + 2 * math.pi / 720
+        g = (math.sqrt(5) - 1) / 2
+        for _ in range(60):
+            m1, m2 = hi - g * (hi - lo), lo + g * (hi - lo)
+            if cost(m1)[0] < cost(m2)[0]:
+                hi = m2
+            else:
+                lo = m1
+        t0 = 0.5 * (lo + hi)
+        c, b, u = cost(t0)
+        theta0.append(float(wrap_angle(t0)))
+        bias.append([float(b[0]), float(b[1])])
+        rms.append(math.sqrt(c / len(th)))
+        r = a - b
+        per_pose.append(np.degrees(wrap_angle(np.arctan2(r[:, 1], r[:, 0]) - np.arctan2(u[:, 1], u[:, 0]))).tolist())
+    cal = Calibration(gyro_bias=gyro.mean(axis=0).tolist(), theta0=theta0, accel_bias=bias,
+                      mount_sign=[int(v) for v in sign])
+    cal.residual = {"poses": len(poses), "rms_g": rms, "angle_residual_deg": per_pose,
+                    "pose_disagreement_deg": np.degrees(pose_disagreement(theta0)).tolist(), "stillness": still}
+    return cal

@@ -29,7 +29,7 @@ import serial
 from pydrake.systems.framework import LeafSystem
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, wrap_angle
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose, wrap_angle
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
@@ -378,9 +378,8 @@ class ArmLink:
                                     "is the device running, on this port, at the right baud rate?")
             time.sleep(0.002)
 
-    def calibrate(self, pose_q, duration: float | None = None) -> Calibration:
-        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
-        rest in the known joint pose ``pose_q``, motors disabled.  Installs and returns it."""
+    def collect_at_rest(self, duration: float | None = None) -> np.ndarray:
+        """Raw IMU counts (samples, links, 3) over ``duration`` s of device time, motors disabled."""
         duration = self.settings.calibration_time if duration is None else duration
         self.disable()
         self.wait_for_samples(1, self.settings.startup_timeout)
@@ -395,14 +394,26 @@ class ArmLink:
                 if time.perf_counter() > guard:
                     break
                 time.sleep(0.002)
-            samples = np.asarray(self._collect, dtype=float)
+            return np.asarray(self._collect, dtype=float)
         finally:
             self._collect = None
             self._collect_t = None
+
+    def calibrate(self, pose_q, duration: float | None = None, refuse_pose: bool = True) -> Calibration:
+        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
+        rest in the known joint pose ``pose_q``, motors disabled.  Refused (:class:`HardwareError`,
+        with the numbers) when the arm moved or, with ``refuse_pose``, when the measured gravity
+        direction disagrees with the pose by more than 5 deg (:func:`~.estimation.check_pose`); else
+        installs and returns it (``residual`` holds the fit's numbers)."""
+        samples = self.collect_at_rest(duration)
         try:
             cal = calibrate_static(samples, pose_q, mount_sign=self.settings.mount_sign)
         except CalibrationError as exc:
             raise HardwareError(f"{self.name} arm on {self.url}: calibration failed: {exc}") from None
+        complaint = check_pose(cal.theta0)
+        if complaint and refuse_pose:
+            raise HardwareError(f"{self.name} arm on {self.url}: calibration refused at pose "
+                                f"{np.round(pose_q, 4).tolist()}: {complaint}")
         self.estimator.calibration = cal
         self.estimator.reset()
         return cal

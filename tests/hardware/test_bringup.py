@@ -146,3 +146,59 @@ def test_device_with_another_joint_count_is_named(quick_config):
     finally:
         link.close()
         dev.stop()
+
+
+def test_calibrate_refuses_a_pose_the_arm_is_not_in(tmp_path, quick_config, capsys):
+    """The arm rests at (0, 0); the default stated pose is hanging (-pi/2, 0): refused with the
+    numbers; --force keeps it with a warning."""
+    dev = EmulatedDevice(EmulatedArm(q0=(0.0, 0.0)))
+    dev.WATCHDOG = 2.0
+    dev.start()
+    try:
+        rc = call(["hardware", "calibrate", "--port", dev.path, "--hardware-config", quick_config,
+                   "--out", str(tmp_path / "cal.json")])
+        err = capsys.readouterr().err
+        forced = call(["hardware", "calibrate", "--port", dev.path, "--hardware-config", quick_config, "--force",
+                       "--out", str(tmp_path / "forced.json")])
+        forced_err = capsys.readouterr().err
+    finally:
+        dev.stop()
+    assert rc == 2
+    assert "disagrees with the stated pose" in err
+    assert "link 1 -9" in err                                  # about -90 deg off
+    assert not (tmp_path / "cal.json").exists()
+    assert forced == 0
+    assert "warning" in forced_err
+    assert (tmp_path / "forced.json").is_file()
+
+
+def test_multi_pose_calibration_against_the_emulator_estimates_its_accelerometer_bias(tmp_path, quick_config,
+                                                                                        capsys, monkeypatch):
+    from teleop_drake.hardware.estimation import Calibration
+
+    poses = [(0.2, 0.3), (-0.8, 0.6), (0.9, -0.5)]
+    dev = EmulatedDevice(EmulatedArm(q0=poses[0]))
+    dev.WATCHDOG = 2.0
+    dev.start()
+    moves = iter(poses[1:])
+
+    def operator_moves_the_arm(*_):          # the prompt "move the arm to pose k ... press Enter"
+        dev.arm.q0 = np.asarray(next(moves))
+        dev.arm.rearm()
+        return ""
+
+    monkeypatch.setattr("builtins.input", operator_moves_the_arm)
+    argv = ["hardware", "calibrate", "--port", dev.path, "--hardware-config", quick_config,
+            "--out", str(tmp_path / "cal.json")]
+    for q in poses:
+        argv += ["--pose", *map(str, q)]
+    try:
+        rc = call(argv)
+    finally:
+        dev.stop()
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    cal = Calibration.load(str(tmp_path / "cal.json"))
+    assert np.asarray(cal.accel_bias) == pytest.approx(np.asarray(dev.arm.imu.accel_bias), abs=2e-3)
+    assert cal.residual["poses"] == 3
+    assert "residual" in out

@@ -133,3 +133,61 @@ def test_estimator_uses_device_timestamps_for_dt():
     for t_us in (2000, 4000, 8000, 10000):          # 6000 missing
         est.update(imu_at_rest([0.0, 0.0], omega=w), t_us)
     assert est.state()[0] == pytest.approx(0.010, abs=1e-4)
+
+
+def _synthetic_counts(pose, theta0, bias, sign=1, k=50, noise=0.0, seed=0):
+    """Counts of an arm at rest in `pose`: the chip sees u = (cos phi, sin phi), phi = s (theta0 -
+    theta) (eq. (54) inverted) plus its accelerometer bias (g)."""
+    from teleop_drake.hardware.estimation import ACCEL_LSB_PER_G
+
+    rng = np.random.default_rng(seed)
+    theta = np.cumsum(pose)
+    out = np.zeros((k, len(pose), 3))
+    for i in range(len(pose)):
+        phi = sign * (theta0[i] - theta[i])
+        out[:, i, 0] = (np.cos(phi) + bias[i][0] + noise * rng.standard_normal(k)) * ACCEL_LSB_PER_G
+        out[:, i, 1] = (np.sin(phi) + bias[i][1] + noise * rng.standard_normal(k)) * ACCEL_LSB_PER_G
+    return np.round(out)
+
+
+def test_multi_pose_calibration_recovers_the_accelerometer_bias_and_mounting():
+    from teleop_drake.hardware.estimation import calibrate_poses
+
+    theta0, bias = [1.55, 1.60], [[0.02, -0.015], [-0.01, 0.025]]
+    poses = [(0.2, 0.3), (-0.8, 0.6), (0.9, -0.5)]
+    cal = calibrate_poses([_synthetic_counts(q, theta0, bias, seed=j) for j, q in enumerate(poses)], poses)
+    assert cal.theta0 == pytest.approx(theta0, abs=2e-4)
+    assert np.asarray(cal.accel_bias) == pytest.approx(np.asarray(bias), abs=3e-4)
+    assert max(cal.residual["rms_g"]) < 1e-3
+
+
+def test_single_pose_cannot_see_the_bias_but_multi_pose_removes_its_angle_error():
+    """One pose folds the bias into theta0 (the docstring's limit); the angle read at another pose
+    is then off by about |b| / g, the multi-pose calibration is not."""
+    from teleop_drake.hardware.estimation import calibrate_poses, link_angles
+
+    theta0, bias = [1.55, 1.60], [[0.03, 0.0], [0.0, 0.03]]
+    poses = [(0.0, 0.0), (-1.2, 0.6)]
+    samples = [_synthetic_counts(q, theta0, bias) for q in poses]
+    single = calibrate_static(samples[0], poses[0])
+    multi = calibrate_poses(samples, poses)
+    truth = np.cumsum(poses[1])
+    err_single = np.abs(link_angles(samples[1].mean(axis=0), single)[0] - truth).max()
+    err_multi = np.abs(link_angles(samples[1].mean(axis=0), multi)[0] - truth).max()
+    assert err_single > 0.01
+    assert err_multi < 1e-3
+
+
+def test_pose_check_flags_a_wrong_pose_with_the_numbers():
+    from teleop_drake.hardware.estimation import check_pose
+
+    counts = _synthetic_counts((0.0, 0.0), [math.pi / 2 + 0.01, math.pi / 2 - 0.02], [[0, 0], [0, 0]])
+    assert check_pose(calibrate_static(counts, (0.0, 0.0)).theta0) == ""
+    complaint = check_pose(calibrate_static(counts, (-math.pi / 2, 0.0)).theta0)   # stated: hanging
+    assert "link 1 -89.4 deg" in complaint
+
+
+def test_calibration_refuses_a_moving_accelerometer():
+    counts = _synthetic_counts((0.0, 0.0), [1.57, 1.57], [[0, 0], [0, 0]], noise=0.1)
+    with pytest.raises(CalibrationError, match="accelerometer std"):
+        calibrate_static(counts, (0.0, 0.0))
