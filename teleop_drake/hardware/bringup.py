@@ -3,6 +3,8 @@
 * ``monitor --port P``: motors off; prints the live link angles and joint rates of eq. (54) (the
   IMUs, calibrated at rest or from ``--calibration``) and the link counters, every ``--every`` s,
   until Ctrl-C (or ``--duration``).
+* ``calibrate --port P --pose Q... [--pose Q...]``: one pose (gyro bias, theta0) or several (also
+  the accelerometer bias), self-checked (stillness, the 5 deg pose check, the residual).
 * ``jog --port P --joint J --torque T --duration S``: one bounded torque pulse on joint J through
   the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s), then motors off.  The
   joint's motion from the IMUs must have the sign of T (positive torque = positive joint angle):
@@ -164,6 +166,56 @@ def jog(args, hardware_settings, error, echo=print) -> int:
         echo("jog: interrupted: motors disabled")
         return 130
     return 0 if ok else EXIT_FAULT
+
+
+def calibrate(args, hardware_settings, error, echo=print) -> int:
+    """``hardware calibrate``: one pose (gyro bias, theta0) or several (theta0 and accelerometer bias,
+    :func:`~teleop_drake.hardware.estimation.calibrate_poses`); refused when the arm moves, or when
+    the measured gravity direction disagrees with a stated pose by more than 5 deg (``--force``:
+    warn and keep it); the residual is printed and saved."""
+    import sys
+
+    from .estimation import CalibrationError, calibrate_poses, calibrate_static, check_pose
+    from .serial_arm import ArmLink, HardwareError
+
+    try:
+        settings = hardware_settings(args)
+    except HardwareError as exc:
+        return error(str(exc))
+    if args.duration is not None:
+        settings.calibration_time = args.duration
+    poses = args.pose or [[-1.5707963267948966, 0.0]]
+    link = ArmLink(args.port, args.name, settings)
+    samples = []
+    try:
+        link.open()
+        for k, pose in enumerate(poses):
+            if k:
+                echo(f"move the arm to pose {k + 1} of {len(poses)}: {pose}, let go, and press Enter")
+                input()
+            echo(f"calibrating {args.port}: keep the arm still at pose {pose} for {settings.calibration_time:g} s")
+            samples.append(link.collect_at_rest())
+        if len(poses) == 1:
+            cal = calibrate_static(samples[0], poses[0], mount_sign=settings.mount_sign)
+        else:
+            cal = calibrate_poses(samples, poses, mount_sign=settings.mount_sign)
+    except CalibrationError as exc:
+        return error(f"calibration failed: {exc}")
+    except (HardwareError, EOFError) as exc:
+        return error(str(exc) or "no answer on stdin")
+    finally:
+        link.close()
+    complaint = check_pose(cal.theta0)
+    if complaint and not args.force:
+        return error(f"--pose: calibration refused: {complaint} (--force keeps it)")
+    if complaint:
+        print(f"teleop-drake: warning: {complaint}", file=sys.stderr)
+    echo(cal.to_json())
+    echo("residual: " + json.dumps(cal.residual))
+    if args.out:
+        cal.save(args.out)
+        echo(f"wrote {args.out}")
+    return 0
 
 
 def register_bringup(sub, hardware_settings, error) -> None:

@@ -378,53 +378,11 @@ def _estop_keys():
 
 
 def _calibrate(args) -> int:
-    """``hardware calibrate``: one pose (gyro bias, theta0) or several (theta0 and accelerometer bias,
-    :func:`~teleop_drake.hardware.estimation.calibrate_poses`); refused when the arm moves, or when
-    the measured gravity direction disagrees with a stated pose by more than 5 deg (``--force``:
-    warn and keep it); the residual is printed and saved."""
-    from .estimation import CalibrationError, calibrate_poses, calibrate_static, check_pose
-    from .serial_arm import ArmLink, HardwareError
+    """``hardware calibrate`` (:func:`teleop_drake.hardware.bringup.calibrate`), options checked first."""
+    from .bringup import calibrate
 
     _validate_calibrate(args)
-    try:
-        settings = _hardware_settings(args)
-    except HardwareError as exc:
-        return _error(str(exc))
-    if args.duration is not None:
-        settings.calibration_time = args.duration
-    poses = args.pose or [[-1.5707963267948966, 0.0]]
-    link = ArmLink(args.port, args.name, settings)
-    samples = []
-    try:
-        link.open()
-        for k, pose in enumerate(poses):
-            if k:
-                print(f"move the arm to pose {k + 1} of {len(poses)}: {pose}, let go, and press Enter", flush=True)
-                input()
-            print(f"calibrating {args.port}: keep the arm still at pose {pose} for {settings.calibration_time:g} s",
-                  flush=True)
-            samples.append(link.collect_at_rest())
-        if len(poses) == 1:
-            cal = calibrate_static(samples[0], poses[0], mount_sign=settings.mount_sign)
-        else:
-            cal = calibrate_poses(samples, poses, mount_sign=settings.mount_sign)
-    except CalibrationError as exc:
-        return _error(f"calibration failed: {exc}")
-    except (HardwareError, EOFError) as exc:
-        return _error(str(exc) or "no answer on stdin")
-    finally:
-        link.close()
-    complaint = check_pose(cal.theta0)
-    if complaint and not args.force:
-        return _error(f"--pose: calibration refused: {complaint} (--force keeps it)")
-    if complaint:
-        print(f"teleop-drake: warning: {complaint}", file=sys.stderr)
-    print(cal.to_json())
-    print("residual: " + json.dumps(cal.residual))
-    if args.out:
-        cal.save(args.out)
-        print(f"wrote {args.out}")
-    return 0
+    return calibrate(args, _hardware_settings, _error)
 
 
 def _add_scenario_args(p):
