@@ -1,4 +1,4 @@
-"""Command line: ``teleop-drake simulate | stability | hardware | reproduce``."""
+"""Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
 import importlib
@@ -43,6 +43,20 @@ def seed_value(option: str, value) -> int:
     raise ConfigError(option, f"must be an integer in [0, 2^63), got {value!r}")
 
 
+#: The config field each run option sets (an error on the field then names the option too).
+OPTION_FIELDS = {"simulation.duration": "duration", "simulation.seed": "seed", "controller": "controller"}
+
+
+def option_error(exc: ConfigError, args) -> ConfigError:
+    """``exc`` on a field that an option of ``args`` set, renamed to that option (the cause)."""
+    option = OPTION_FIELDS.get(exc.field)
+    if exc.field.startswith("gains"):
+        option = "gains"
+    if option and getattr(args, option, None) is not None:
+        return ConfigError(f"--{option}", str(exc))
+    return exc
+
+
 def apply_run_options(config, args) -> None:
     """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
     if getattr(args, "controller", None):
@@ -58,9 +72,9 @@ def apply_run_options(config, args) -> None:
 
 def _simulate(args) -> int:
     from .config import load_config
-    from .outputs import open_output_dir
-    from .plots import plot_run
-    from .simulate import save_run, simulate
+    from .outputs import start_trajectory_run
+    from .signals import Deferred
+    from .simulate import Interrupt
     from .station import make_teleop_station
 
     config = load_config(args.config or args.scenario)
@@ -70,12 +84,29 @@ def _simulate(args) -> int:
             raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
         config.simulation.simulator.target_realtime_rate = 1.0
     config.validate()
-    make_teleop_station(config)          # every field and the memory checked before any work
+    try:
+        make_teleop_station(config)      # every field and the memory checked before any work
+    except ConfigError as exc:
+        raise option_error(exc, args) from None
     label = controllers.get(config.controller).describe(config)
     if args.dry_run:
         print(f"{config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}: config valid")
         return EXIT_OK
-    out = open_output_dir(args.out)
+    # SIGINT/SIGTERM/SIGHUP from here on only ask the run to stop: it ends at the next step and what
+    # was computed is saved, placed (teleop_drake.outputs.Run.finish) and marked.  ``stop`` holds
+    # the request outside the simulation (Meshcat start, saving, plotting), ``interrupt`` inside it.
+    with Deferred() as stop, start_trajectory_run(args.out) as run:
+        interrupt = Interrupt()
+        code = _simulate_run(args, config, label, run, interrupt, stop)
+    if run.message:
+        print(f"teleop-drake: note: {run.message}", file=sys.stderr)
+    return EXIT_INTERRUPTED if stop.requested or interrupt.requested else code
+
+
+def _simulate_run(args, config, label, run, interrupt, stop) -> int:
+    from .plots import plot_run
+    from .simulate import save_run, simulate
+
     meshcat = None
     if args.meshcat or args.replay:
         from .visualization import start_meshcat
@@ -83,16 +114,20 @@ def _simulate(args) -> int:
         meshcat = start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}")
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
-    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay,
-                      checkpoint=lambda partial: save_run(partial, out.path))
-    paths = save_run(result, out.path)
+    if stop.requested:                  # asked before the simulation started: it stops at its first step
+        interrupt.request(stop.signal or "request")
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
+                      checkpoint=lambda partial: save_run(partial, run.path))
+    m = result.metrics
+    written = ["trajectory.npz", "metrics.json", "config.yaml"]
     if args.replay:
         from .visualization import write_replay
 
-        replay = os.path.join(out.path, "replay.html")
-        size = write_replay(meshcat, replay)
-        print(f"wrote {replay} ({size / 1e6:.1f} MB; open it in any browser)")
-    m = result.metrics
+        size = write_replay(meshcat, os.path.join(run.path, "replay.html"))
+        written.append(f"replay.html ({size / 1e6:.1f} MB; open it in any browser)")
+    figures = plot_run(result, run.path, label=label) if args.plot and len(result.t) > 1 else []
+    save_run(result, run.path)            # metrics.json last: it marks the result (status)
+    where = run.finish(m["status"] == "complete")
     if m["status"] != "complete":
         print(f"{m['status']}: {m.get('stop_reason', '')}; the {result.stats['sim_time']:.1f} s computed are saved, "
               f"marked status = {m['status']!r}")
@@ -104,21 +139,38 @@ def _simulate(args) -> int:
     print(f"  final max |q̇| = {m['final_speed_max']:.3g} rad/s; "
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
-    print(f"wrote {paths['trajectory']}, {paths['metrics']}")
-    if args.plot and len(result.t) > 1:
-        figures = plot_run(result, out.path, label=label)
+    print("wrote " + ", ".join(os.path.join(where, name) for name in written))
+    if figures:
         print("figures: " + ", ".join(os.path.basename(p) for p in figures))
-    out.close()
+    if args.meshcat and not stop.requested and not interrupt.requested:
+        _keep_serving(meshcat, stop)
     return EXIT_INTERRUPTED if m["status"] == "interrupted" else EXIT_OK
+
+
+def _keep_serving(meshcat, stop) -> None:
+    """``--meshcat``: keep the server (the page stays live) until Enter, Ctrl-C or end of input; at once
+    when stdin is not a terminal (a script or a test cannot press Enter).  A stop asked here only
+    ends the wait: the run itself was complete."""
+    import select
+
+    if sys.stdin is None or not sys.stdin.isatty():
+        return
+    print(f"Meshcat still serving {meshcat.web_url()}: press Enter (or Ctrl-C) to exit", flush=True)
+    while not stop.requested:
+        ready, _, _ = select.select([sys.stdin], [], [], 0.2)
+        if ready:
+            sys.stdin.readline()
+            break
+    stop.requested = False
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser with every available subcommand."""
-    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__)
+    parser = argparse.ArgumentParser(prog="teleop-drake", description=__doc__.replace("``", ""))  # plain text
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="simulate a teleoperation scenario with Drake")
     source = sim.add_mutually_exclusive_group()
-    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload (default scenario2)")
+    source.add_argument("--scenario", default="scenario2", help="scenario1 | scenario2 | payload | wall (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")

@@ -4,6 +4,11 @@ Scenarios ship as YAML files in ``presets/scenarios/`` (``scenario1``, ``scenari
 ``payload``); any YAML file with the same schema works.  Unset fields keep the defaults below,
 which are the paper's (Section 4): Table I arm, h = 0.8/0.79 s, μ = 0.72/0.75, initial state
 q_l = q̇_l = q̇_r = 0, q_r = [0.1, 0.1].
+
+Defaults are sized to the arm (:func:`size_to_arm`): for an n-joint ``arm.model_file``, the initial
+state and force tables left at their defaults take n entries, so another arm is one edit.  A value
+that was set with the wrong size is a one-line error naming the field.  A relative
+``arm.model_file`` is taken from the config file's directory.
 """
 
 import copy
@@ -17,7 +22,7 @@ from importlib import resources
 from pydrake.systems.analysis import SimulatorConfig
 
 from . import controllers
-from .arm import ArmConfig
+from .arm import ArmConfig, model_path
 from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
@@ -33,9 +38,10 @@ ControllerParams.__module__ = __name__  # picklable by reference (process-pool w
 
 def _default_simulator() -> SimulatorConfig:
     # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
-    # accuracy 3e-5: the default gains stay within 1e-5 rad of a tight reference in scenarios 1 and 2
-    # (1e-4 gave 5e-5 rad in scenario 2; docs/numerics.md, benchmarks/bench_simulate.py --sweep).
-    return SimulatorConfig(integration_scheme="auto", max_step_size=0.1, accuracy=3e-5, use_error_control=True)
+    # accuracy 1e-4, max step 0.3 s: with steps ending at the force tables' kinks and one AdvanceTo,
+    # the default gains stay within 1e-5 rad of a tight reference in scenarios 1 and 2, random and
+    # sinusoidal delays (docs/numerics.md, benchmarks/bench_simulate.py --sweep).
+    return SimulatorConfig(integration_scheme="auto", max_step_size=0.3, accuracy=1e-4, use_error_control=True)
 
 
 _SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
@@ -53,6 +59,15 @@ def _rebuild_simulator_config(fields: dict) -> SimulatorConfig:
 
 # Process-pool and Dask workers receive configs by pickle.
 copyreg.pickle(SimulatorConfig, lambda cfg: (_rebuild_simulator_config, (simulator_fields(cfg),)))
+
+
+#: Smallest relative accuracy: below it the error-controlled steps collapse in double precision
+#: (scenario 2: 1e-10 stalls at 0.002 sim s per wall s, 1e-12 collapses; 1e-9 runs at 0.06x real time).
+MIN_ACCURACY = 1e-9
+#: Smallest max_step_size (s): below it a run's logs and steps explode for no accuracy gained.
+MIN_STEP = 1e-6
+#: Largest q_bound / v_bound: a divergence bound beyond it never stops a diverging run in time.
+MAX_BOUND = 1e6
 
 
 def _is_number(x) -> bool:
@@ -77,10 +92,12 @@ class SimulationConfig:
     puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I, −200 s⁻¹ with the
     certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
     implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
-    ``runge_kutta3``; both run with relative ``accuracy`` (default 3e-5: ≤ 1e-5 rad position error
-    at the default gains in scenarios 1 and 2, docs/numerics.md) and a ``max_step`` that also
-    bounds the spacing of the delay-history samples.
+    ``runge_kutta3``; both run with relative ``accuracy`` (default 1e-4 with ``max_step`` 0.3 s:
+    ≤ 1e-5 rad position error at the default gains in scenarios 1 and 2, docs/numerics.md) and a
+    ``max_step`` that also bounds the spacing of the delay-history samples (at most h/2).
     ``log_period`` 0 logs every integrator step (no extra step boundaries); > 0 logs periodically.
+    Building the station resolves ``auto`` in place (so ``simulator`` is a valid Drake
+    ``SimulatorConfig`` for ``ApplySimulatorConfig``) and ``scheme_reason`` says which and why.
     A run is *diverged* when the state is non-finite or
     |q| > q_bound (default 2π rad, the rig's physical limit) or |q̇| > v_bound on any joint; it then
     stops at once.  ``seed`` draws the true masses and the random delay profiles.
@@ -95,6 +112,7 @@ class SimulationConfig:
     true_masses: bool = True
     wall_time_limit: float = 0.0
     min_realtime_factor: float = 0.01
+    scheme_reason: str = ""
 
 
 def _default_human() -> ForceConfig:
@@ -176,6 +194,18 @@ class TeleopConfig:
             raise ConfigError("simulation.seed", f"must be an integer in [0, 2^63), got {sim.seed!r}")
         if simulator.accuracy >= 1:
             raise ConfigError("simulation.simulator.accuracy", f"a relative accuracy must be < 1, got {simulator.accuracy!r}")
+        if 0 < sim.log_period < MIN_STEP:
+            raise ConfigError("simulation.log_period", f"must be 0 (every step) or >= {MIN_STEP:g} s, got {sim.log_period!r}")
+        if simulator.max_step_size < MIN_STEP:
+            raise ConfigError("simulation.simulator.max_step_size", f"must be >= {MIN_STEP:g} s (a bound on the "
+                              f"error-controlled steps, not a fixed step), got {simulator.max_step_size!r}")
+        if simulator.accuracy < MIN_ACCURACY:
+            raise ConfigError("simulation.simulator.accuracy", f"must be >= {MIN_ACCURACY:g}: tighter, the error-"
+                              f"controlled steps collapse in double precision (got {simulator.accuracy!r})")
+        for field, value, unit in (("simulation.q_bound", sim.q_bound, "rad"), ("simulation.v_bound", sim.v_bound, "rad/s")):
+            if value > MAX_BOUND:
+                raise ConfigError(field, f"must be at most {MAX_BOUND:g} {unit} (a divergence bound; larger lets "
+                                  f"a diverging run go on for minutes), got {value!r}")
         if simulator.max_step_size > self.forward_delay.h / 2 or simulator.max_step_size > self.backward_delay.h / 2:
             h = min(self.forward_delay.h, self.backward_delay.h)
             raise ConfigError("simulation.simulator.max_step_size",
@@ -187,7 +217,8 @@ class TeleopConfig:
         if not simulator.use_error_control:
             raise ConfigError("simulation.simulator.use_error_control",
                               "must be true: the divergence checks and the accuracy contract need error control")
-        if not (_is_number(simulator.target_realtime_rate) and simulator.target_realtime_rate >= 0):
+        if not (_is_number(simulator.target_realtime_rate) and math.isfinite(simulator.target_realtime_rate)
+                and simulator.target_realtime_rate >= 0):
             raise ConfigError("simulation.simulator.target_realtime_rate",
                               f"must be >= 0 (0: as fast as possible), got {simulator.target_realtime_rate!r}")
         if simulator.start_time != 0:
@@ -208,8 +239,46 @@ def scenario_names() -> list[str]:
     return sorted(p.name[:-5] for p in SCENARIOS_DIR.iterdir() if p.name.endswith(".yaml"))
 
 
+def _table(times: list, rows: list, n: int) -> list:
+    return [[r[i] if i < len(r) else 0.0 for i in range(n)] for r in rows]
+
+
+#: The default τ0 tables (TeleopConfig's human and environment, ForceConfig's zero table), as
+#: (times, rows) of the 2-joint arm; for n joints the first two columns are kept, the others zero.
+_DEFAULT_TABLES = [(f.times, f.values) for f in (_default_human(), _default_environment(), ForceConfig())]
+_DEFAULT_INITIAL = dc.asdict(InitialConfig())
+
+
+def size_to_arm(config: TeleopConfig, n: int) -> TeleopConfig:
+    """Size the defaults to an n-joint arm, in place: an initial-state field left at its default
+    (q_l = q̇_l = q̇_r = [0, 0], q_r = [0.1, 0.1]; or empty) becomes n entries (0, or 0.1 for q_r), and
+    a force table left at a default (τ_h0, τ_e0 of Section 4, or ForceConfig's zero table) keeps its
+    first two columns, zero on the other joints.  A value written equal to the 2-joint default counts
+    as left at it; any other value is left alone (``validate(n)`` then names a wrong size)."""
+    for name, default in _DEFAULT_INITIAL.items():
+        current = getattr(config.initial, name)
+        if current in (default, []) and len(current) != n:
+            setattr(config.initial, name, [default[0]] * n)
+    for force in (config.human, config.environment):
+        for times, rows in _DEFAULT_TABLES:
+            if force.times == times and force.values == rows and len(rows[0]) != n:
+                force.values = _table(times, rows, n)
+                break
+    return config
+
+
+def arm_dof(arm: ArmConfig) -> int:
+    """The number of joints (generalized velocities) of the arm's model."""
+    from .arm import make_arm_plant
+
+    return make_arm_plant(arm).num_velocities()
+
+
 def load_config(name_or_path: str) -> TeleopConfig:
-    """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file."""
+    """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file.
+
+    A relative ``arm.model_file`` is taken from the file's directory (and made absolute); the
+    defaults are sized to the arm's joint count (:func:`size_to_arm`)."""
     if os.path.isfile(name_or_path):
         path = name_or_path
     elif (SCENARIOS_DIR / f"{name_or_path}.yaml").is_file():
@@ -217,7 +286,16 @@ def load_config(name_or_path: str) -> TeleopConfig:
     else:
         raise ConfigError("scenario", f"unknown scenario or file {name_or_path!r}; scenarios: {', '.join(scenario_names())}")
     config = load_typed(TeleopConfig, path, "config")
+    model = config.arm.model_file
+    if isinstance(model, str) and model and not model.startswith("package://"):
+        base = os.path.dirname(os.path.abspath(path))
+        config.arm.model_file = model_path(model, "arm.model_file", base)
+        if not os.path.isfile(config.arm.model_file):
+            raise ConfigError("arm.model_file", f"no such file: {config.arm.model_file} (a relative model_file is "
+                                                f"taken from the config file's directory, {base})")
     config.validate()
+    if config.arm.model_file:
+        size_to_arm(config, arm_dof(config.arm))
     return config
 
 

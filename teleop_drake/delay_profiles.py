@@ -145,15 +145,20 @@ def load_delay_csv(path: str, field: str = "delay.csv") -> PiecewiseLinearDelay:
                     continue  # a header row
                 if not (math.isfinite(t) and math.isfinite(T)):
                     raise ConfigError(field, f"{path}: non-finite value in row {row!r}")
+                if len([c for c in row if c.strip()]) != 2:
+                    raise ConfigError(field, f"{path}: row {row!r} needs 2 fields (time, delay)")
                 rows.append((t, T))
     except OSError as exc:
         raise ConfigError(field, f"cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
+    except (UnicodeDecodeError, csv.Error):
         raise ConfigError(field, f"{path}: not a text CSV file") from None
     if not rows:
         raise ConfigError(field, f"{path}: no (time, delay) rows")
     t, T = zip(*rows)
-    return PiecewiseLinearDelay(t, T)
+    try:
+        return PiecewiseLinearDelay(t, T)
+    except ConfigError as exc:          # named by the config field that gave the file
+        raise ConfigError(field, f"{path}: {str(exc).split(': ', 1)[-1]}") from None
 
 
 DELAY_KINDS: dict = {}
@@ -261,6 +266,10 @@ class Recorded:
 DelayKind = typing.Union[tuple(DELAY_KINDS.values())]
 
 
+#: Largest delay bound h (s): the delay history it needs stays in memory.
+MAX_DELAY = 1e4
+
+
 @dc.dataclass
 class DelayConfig:
     """One direction of the channel: bounds h (max T, s) and mu (max |Ṫ|), and the profile kind.
@@ -276,6 +285,8 @@ class DelayConfig:
         """Raise ConfigError naming the first bad field (h <= 0, mu outside [0, 1), ...)."""
         if not (isinstance(self.h, (int, float)) and math.isfinite(self.h) and self.h > 0):
             raise ConfigError(f"{prefix}.h", f"the delay bound must be > 0, got {self.h!r}")
+        if self.h > MAX_DELAY:
+            raise ConfigError(f"{prefix}.h", f"the delay bound must be at most {MAX_DELAY:g} s, got {self.h!r}")
         if not (isinstance(self.mu, (int, float)) and math.isfinite(self.mu) and 0 <= self.mu < 1):
             raise ConfigError(f"{prefix}.mu", f"the delay-rate bound must satisfy 0 <= mu < 1, got {self.mu!r}")
         if type(self.profile).__name__ not in DELAY_KINDS:
