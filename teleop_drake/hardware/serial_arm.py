@@ -26,10 +26,9 @@ import time
 
 import numpy as np
 import serial
-from pydrake.systems.framework import LeafSystem
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, wrap_angle
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose, wrap_angle
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
@@ -378,9 +377,8 @@ class ArmLink:
                                     "is the device running, on this port, at the right baud rate?")
             time.sleep(0.002)
 
-    def calibrate(self, pose_q, duration: float | None = None) -> Calibration:
-        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
-        rest in the known joint pose ``pose_q``, motors disabled.  Installs and returns it."""
+    def collect_at_rest(self, duration: float | None = None) -> np.ndarray:
+        """Raw IMU counts (samples, links, 3) over ``duration`` s of device time, motors disabled."""
         duration = self.settings.calibration_time if duration is None else duration
         self.disable()
         self.wait_for_samples(1, self.settings.startup_timeout)
@@ -395,14 +393,26 @@ class ArmLink:
                 if time.perf_counter() > guard:
                     break
                 time.sleep(0.002)
-            samples = np.asarray(self._collect, dtype=float)
+            return np.asarray(self._collect, dtype=float)
         finally:
             self._collect = None
             self._collect_t = None
+
+    def calibrate(self, pose_q, duration: float | None = None, refuse_pose: bool = True) -> Calibration:
+        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
+        rest in the known joint pose ``pose_q``, motors disabled.  Refused (:class:`HardwareError`,
+        with the numbers) when the arm moved or, with ``refuse_pose``, when the measured gravity
+        direction disagrees with the pose by more than 5 deg (:func:`~.estimation.check_pose`); else
+        installs and returns it (``residual`` holds the fit's numbers)."""
+        samples = self.collect_at_rest(duration)
         try:
             cal = calibrate_static(samples, pose_q, mount_sign=self.settings.mount_sign)
         except CalibrationError as exc:
             raise HardwareError(f"{self.name} arm on {self.url}: calibration failed: {exc}") from None
+        complaint = check_pose(cal.theta0)
+        if complaint and refuse_pose:
+            raise HardwareError(f"{self.name} arm on {self.url}: calibration refused at pose "
+                                f"{np.round(pose_q, 4).tolist()}: {complaint}")
         self.estimator.calibration = cal
         self.estimator.reset()
         return cal
@@ -485,121 +495,5 @@ class ArmLink:
                 "statuses": [s.name for s in self.statuses]}
 
 
-def wait_until_settled(links) -> None:
-    """:meth:`ArmLink.wait_until_settled` for several arms at once (their checks run in parallel)."""
-    for link in links:
-        link.settle_begin()
-    start = time.perf_counter()
-    first = {id(link): None for link in links}
-    try:
-        while not all(link.settled() for link in links):
-            for link in links:
-                link.poll()
-                if link.fault is not None:
-                    raise HardwareError(f"{link.name} arm on {link.url}: {link.fault}")
-                if first[id(link)] is None:
-                    first[id(link)] = link.device_time_us
-            for link in links:
-                timeout = link.settings.safety.settle_timeout
-                t0, t = first[id(link)], link.device_time_us
-                # settle_timeout of device time; the wall clock only guards against a silent device
-                late = (t0 is not None and t is not None and (t - t0) % 2**32 > timeout * 1e6) \
-                    or time.perf_counter() - start > link.settings.startup_timeout + 10 * timeout
-                if not link.settled() and late:
-                    raise link.settle_error()
-            time.sleep(0.002)
-    finally:
-        for link in links:
-            link._settling = False          # the numbers stay readable in settle_report()
-
-
-class SerialArm(LeafSystem):
-    """Drake System for an arm on a serial port: ``actuation`` (n torques) in, ``state`` ([q; qdot]) out.
-
-    Two periodic events at the control rate, both at offset 0:
-
-    * a discrete update polls every sample that arrived (eq. (54) estimator, docs/errata.md §13 joint
-      coordinates), checks for faults/timeouts (raising :class:`HardwareFault`), and writes the
-      ``state`` output (a discrete state, so no direct feedthrough, like the plant's);
-    * a publish sends the ``actuation`` input through the motor model.
-
-    The simulator handles the update of tick k at the start of a step and the publish at the end
-    of it, so with :func:`~teleop_drake.hardware.diagram.run_hardware` advancing one period per
-    wall-clock tick, the command computed from the fresh estimate leaves within the same tick
-    (a fraction of a millisecond after the samples were read), not one period later.  Wall-clock
-    timing of every update and the cost of update + publish are recorded for the loop statistics.
-    """
-
-    def __init__(self, link: ArmLink, period: float | None = None, max_ticks: int = 1_000_000):
-        super().__init__()
-        self.link = link
-        n = link.n
-        self.period = link.settings.period if period is None else float(period)
-        self._actuation = self.DeclareVectorInputPort("actuation", n)
-        self._x = self.DeclareDiscreteState(2 * n)
-        self.DeclareStateOutputPort("state", self._x)
-        self.DeclareInitializationDiscreteUpdateEvent(self._on_init)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_tick)
-        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._on_command)
-        self._tick_wall = np.zeros(max_ticks)
-        self._tick_cost = np.zeros(max_ticks)
-        self._tick_t = np.zeros(max_ticks)            # control time of each command
-        self._tau_sent = np.zeros((max_ticks, n))     # the torque sent (after the safety layer)
-        self._tau_cmd = np.zeros((max_ticks, n))      # the controller's raw command
-        self._commands = 0
-        self._ticks = 0
-        self._armed = False
-        self.dry_run = False                 # True: every command is zero torque (motors enabled, no drive)
-        self.last_time = 0.0                 # simulator time of the latest update
-        self.last_tau = np.zeros(n)          # torque of the latest command (after the safety layer)
-        self.last_tau_cmd = np.zeros(n)      # the controller's torque of the latest command
-
-    def _on_init(self, context, discrete_state):
-        self.link.poll()
-        discrete_state.get_mutable_vector(self._x).SetFromVector(self.link.state())
-
-    def _on_tick(self, context, discrete_state):
-        start = time.perf_counter()
-        link = self.link
-        link.poll()
-        link.check()
-        discrete_state.get_mutable_vector(self._x).SetFromVector(link.state())
-        self.last_time = context.get_time()
-        k = self._ticks
-        if k < self._tick_wall.size:
-            self._tick_wall[k] = start
-            self._tick_cost[k] = time.perf_counter() - start
-            self._ticks += 1
-        self._armed = True
-
-    def _on_command(self, context):
-        if not self._armed:          # nothing estimated yet in this run (e.g. at Initialize)
-            return
-        start = time.perf_counter()
-        t = context.get_time()
-        raw = self._actuation.Eval(context)
-        self.last_tau_cmd = raw
-        self.last_tau = self.link.command(raw * 0.0 if self.dry_run else raw, t)[1]
-        c = self._commands
-        if c < self._tick_t.size:
-            self._tick_t[c] = t
-            self._tau_sent[c] = self.last_tau
-            self._tau_cmd[c] = raw
-            self._commands += 1
-        k = self._ticks - 1
-        if 0 <= k < self._tick_cost.size:
-            self._tick_cost[k] += time.perf_counter() - start
-
-    def sent(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(control times, torques sent, controller torques) of every command so far."""
-        c = self._commands
-        return self._tick_t[:c].copy(), self._tau_sent[:c].copy(), self._tau_cmd[:c].copy()
-
-    def tick_times(self) -> np.ndarray:
-        """Wall-clock start time (perf_counter, s) of every periodic update so far."""
-        return self._tick_wall[:self._ticks].copy()
-
-    def tick_costs(self) -> np.ndarray:
-        """Wall-clock duration (s) of every update + command (serial I/O, estimator, motor model,
-        and the evaluation of the actuation input, i.e. the controller)."""
-        return self._tick_cost[:self._ticks].copy()
+from .settle import wait_until_settled  # noqa: E402,F401
+from .serial_system import SerialArm  # noqa: E402,F401  (the Drake System around an ArmLink)
