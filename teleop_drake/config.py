@@ -41,7 +41,14 @@ def _default_simulator() -> SimulatorConfig:
     # accuracy 1e-4, max step 0.3 s: with steps ending at the force tables' kinks and one AdvanceTo,
     # the default gains stay within 1e-5 rad of a tight reference in scenarios 1 and 2, random and
     # sinusoidal delays (docs/numerics.md, benchmarks/bench_simulate.py --sweep).
-    return SimulatorConfig(integration_scheme="auto", max_step_size=0.3, accuracy=1e-4, use_error_control=True)
+    # The max step is also sized to the delays: left at its default, it becomes h/2 for a smaller
+    # delay bound h (TeleopConfig._validate_simulation).
+    return SimulatorConfig(integration_scheme="auto", max_step_size=DEFAULT_MAX_STEP, accuracy=1e-4,
+                           use_error_control=True)
+
+
+#: Default max step (s); at most half the smaller delay bound, where the default is sized down to it.
+DEFAULT_MAX_STEP = 0.3
 
 
 _SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
@@ -206,8 +213,10 @@ class TeleopConfig:
             if value > MAX_BOUND:
                 raise ConfigError(field, f"must be at most {MAX_BOUND:g} {unit} (a divergence bound; larger lets "
                                   f"a diverging run go on for minutes), got {value!r}")
-        if simulator.max_step_size > self.forward_delay.h / 2 or simulator.max_step_size > self.backward_delay.h / 2:
-            h = min(self.forward_delay.h, self.backward_delay.h)
+        h = min(self.forward_delay.h, self.backward_delay.h)
+        if simulator.max_step_size == DEFAULT_MAX_STEP and h / 2 < DEFAULT_MAX_STEP:
+            simulator.max_step_size = h / 2     # the default, sized to the delays (like size_to_arm)
+        if simulator.max_step_size > h / 2:
             raise ConfigError("simulation.simulator.max_step_size",
                               f"must be at most half the smaller delay bound h = {h:g} s (the delay history is "
                               f"sampled at the steps), got {simulator.max_step_size!r}")

@@ -130,6 +130,9 @@ class Deferred:
                 self._previous = signal.signal(signal.SIGINT, self._handle)
             except (ValueError, OSError):
                 self._previous = None
+            outer = getattr(self._previous, "__self__", None)
+            if isinstance(outer, Deferred) and outer.requested and not self.requested:
+                self.request(outer.signal or "request")   # a signal just before this loop began is kept
         return self
 
     def __exit__(self, *exc):

@@ -158,9 +158,10 @@ def test_monte_carlo_draws_use_the_plan_accuracy_and_table3_the_default():
     """Plan.mc_accuracy reaches every Monte Carlo config; Table III keeps the simulator default."""
     from teleop_drake.config import TeleopConfig
 
-    p = plan.Plan.make(True)
-    sets = plan.gain_sets()
+    import dataclasses
+
     default = TeleopConfig().simulation.simulator.accuracy
-    assert p.mc_accuracy != default
+    p = dataclasses.replace(plan.Plan.make(True), mc_accuracy=3 * default)   # one the default is not
+    sets = plan.gain_sets()
     assert {c.simulation.simulator.accuracy for c in plan.monte_carlo_configs(p, sets).values()} == {p.mc_accuracy}
     assert {t.config.simulation.simulator.accuracy for t in plan.table3_tasks(p, sets)} == {default}

@@ -109,3 +109,13 @@ def test_a_worker_process_dies_with_its_killed_parent(tmp_path):
         assert not _alive(worker)
     finally:
         parent.kill()
+
+
+def test_a_nested_loop_inherits_a_request_made_just_before_it_began():
+    """A signal caught by an outer Deferred (e.g. while a command starts) before an inner loop installs
+    its own handler is not lost: the inner loop starts already asked to stop."""
+    with signals.forwarded(), signals.Deferred() as outer:
+        _kill_self(signal.SIGTERM)
+        with signals.Deferred() as inner:
+            assert inner.signal == "SIGTERM"
+    assert outer.requested
