@@ -9,6 +9,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import signal
+import threading
 
 
 PR_SET_PDEATHSIG = 1   # linux/prctl.h
@@ -46,6 +47,7 @@ def spawn_pool(workers: int | None = None, ignore_sigint: bool = False) -> cf.Pr
 def stop_workers(executor) -> None:
     """Cancel what has not started and end the local worker processes at once (not waiting for the
     queued work, as ``shutdown()`` would)."""
+    _quiet_manager_thread()
     processes = list((getattr(executor, "_processes", None) or {}).values())   # shutdown() forgets them
     for process in processes:
         try:
@@ -53,3 +55,20 @@ def stop_workers(executor) -> None:
         except (OSError, AttributeError):
             pass
     executor.shutdown(wait=False, cancel_futures=True)
+
+
+def _quiet_manager_thread() -> None:
+    """The pool's manager thread, finding its workers terminated, sets an error on futures that
+    ``cancel_futures`` has just cancelled and dies with ``InvalidStateError`` (a CPython race); that
+    thread's traceback is noise after a deliberate stop, so it is dropped (any other goes on)."""
+    previous = threading.excepthook
+    if getattr(previous, "_teleop_drake_quiet", False):
+        return
+
+    def hook(args):
+        if issubclass(args.exc_type, cf.InvalidStateError) and "Executor" in type(args.thread).__name__:
+            return
+        previous(args)
+
+    hook._teleop_drake_quiet = True
+    threading.excepthook = hook
