@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from teleop_drake.cli import main
+from teleop_drake.delay_profiles import MAX_DELAY
 from teleop_drake.errors import ConfigError
 from teleop_drake.gains import GAINS_DIR
 from teleop_drake.teleop import read_operator_file
@@ -305,3 +306,38 @@ def test_hostile_recorded_delay_file(tmp_path, capsys, case):
     code, err = _cli(["simulate", "--dry-run", "--config", str(config), "--out", str(tmp_path / "o")], capsys)
     if code != 0 or kind != "truncated":                  # a cut after a whole row is still a trace
         _assert_one_line_error(code, err, "forward_delay.profile.csv")
+
+
+STABILITY_NUMBERS = [("margin", "--tau-max"), ("margin", "--rel-tol"), ("synthesize", "--sim-duration")]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(entry=st.sampled_from(STABILITY_NUMBERS), value=HOSTILE_NUMBERS)
+def test_hostile_number_in_a_stability_option_names_it(tmp_path, capsys, entry, value):
+    """These options are checked before any solve: an accepted value reaches the (missing) --config."""
+    command, option = entry
+    missing = str(tmp_path / "missing.yaml")
+    code, err = _cli(["stability", command, option, repr(value), "--config", missing,
+                      *(["--out", str(tmp_path / "presets")] if command == "synthesize" else [])], capsys)
+    assert code == 2
+    if "--config" in err[-1]:                               # accepted: the first error is the missing config
+        assert value == value and abs(value) != float("inf")
+    else:
+        _assert_one_line_error(code, err, option)
+
+
+@settings(max_examples=25, deadline=None)
+@given(option=st.sampled_from(["h", "mu"]), value=HOSTILE_NUMBERS)
+def test_hostile_delay_bound_in_stability_names_its_option(option, value):
+    from teleop_drake.stability.cli import resolve_inputs
+
+    args = argparse.Namespace(config=None, gains="damped", h=None, mu=None, constant_delay=False, system=None)
+    setattr(args, option, [value])
+    try:
+        inputs = resolve_inputs(args)
+    except ConfigError as exc:
+        assert exc.field == f"--{option}"
+    else:
+        bound = inputs.delays.h_l if option == "h" else inputs.delays.mu_l
+        assert bound == value                              # accepted as given, and a valid bound
+        assert 0 < value <= MAX_DELAY if option == "h" else 0 <= value < 1

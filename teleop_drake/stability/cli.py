@@ -167,9 +167,11 @@ def resolve_inputs(args, need_gains: bool = True) -> Inputs:
     mu = _number_list(args.mu, "--mu") or mu0
     if getattr(args, "constant_delay", False):
         mu = [0.0, 0.0]
+    from teleop_drake.delay_profiles import MAX_DELAY
+
     for k, v in enumerate(h):
-        if not v > 0:
-            raise ConfigError("--h", f"delay bounds must be positive, got {v!r}")
+        if not 0 < v <= MAX_DELAY:
+            raise ConfigError("--h", f"delay bounds must lie in (0, {MAX_DELAY:g}] s, got {v!r}")
     for v in mu:
         if not 0 <= v < 1:
             raise ConfigError("--mu", f"delay-rate bounds must lie in [0, 1), got {v!r}")
