@@ -51,7 +51,7 @@ def _file_class(kind):
     others = [v.encode() for k, v in VALID.items() if k != kind]
     classes = [st.tuples(st.just("binary"), st.binary(min_size=1, max_size=64).map(lambda b: b"\xff\xfe" + b)),
                st.tuples(st.just("empty"), st.sampled_from([b"", b"\n", b"   \n", b"# a comment\n"])),
-               st.tuples(st.just("truncated"), st.integers(1, len(valid) - 1).map(lambda k: valid[:k])),
+               st.tuples(st.just("truncated"), st.integers(1, len(valid.rstrip()) - 1).map(lambda k: valid[:k])),
                st.tuples(st.just("wrong format"), st.sampled_from(others + [SDF.encode()]))]
     if WRONG_SIZE[kind]:
         classes.append(st.tuples(st.just("wrong size"), st.just(WRONG_SIZE[kind].encode())))
