@@ -171,8 +171,9 @@ def _validate_calibrate(args) -> None:
 
     _number(args, "duration", positive=True)
     _number(args, "baud", positive=True)
-    if not all(math.isfinite(q) for q in args.pose):
-        raise ConfigError("--pose", f"must be finite joint angles, got {args.pose}")
+    for pose in args.pose or []:
+        if not all(math.isfinite(q) for q in pose):
+            raise ConfigError("--pose", f"must be finite joint angles, got {pose}")
     if args.out:
         if os.path.isdir(args.out):
             raise ConfigError("--out", f"{args.out} is a directory; give a file name")
@@ -377,29 +378,11 @@ def _estop_keys():
 
 
 def _calibrate(args) -> int:
-    from .serial_arm import ArmLink, HardwareError
+    """``hardware calibrate`` (:func:`teleop_drake.hardware.bringup.calibrate`), options checked first."""
+    from .bringup import calibrate
 
     _validate_calibrate(args)
-    try:
-        settings = _hardware_settings(args)
-    except HardwareError as exc:
-        return _error(str(exc))
-    if args.duration is not None:
-        settings.calibration_time = args.duration
-    link = ArmLink(args.port, args.name, settings)
-    try:
-        link.open()
-        print(f"calibrating {args.port}: keep the arm still at pose {args.pose} for {settings.calibration_time:g} s")
-        cal = link.calibrate(args.pose)
-    except HardwareError as exc:
-        return _error(str(exc))
-    finally:
-        link.close()
-    print(cal.to_json())
-    if args.out:
-        cal.save(args.out)
-        print(f"wrote {args.out}")
-    return 0
+    return calibrate(args, _hardware_settings, _error)
 
 
 def _add_scenario_args(p):
@@ -478,8 +461,11 @@ def register(subparsers) -> None:
 
     cal = sub.add_parser("calibrate", help="gyro bias and accelerometer offsets of one arm at rest")
     cal.add_argument("--port", required=True)
-    cal.add_argument("--pose", type=float, nargs="+", default=[-1.5707963267948966, 0.0],
-                     help="joint pose of the arm at rest (default: hanging, -pi/2 0)")
+    cal.add_argument("--pose", type=float, nargs="+", action="append", default=None,
+                     help="joint pose of the arm at rest (default: hanging, -pi/2 0); give it two or more times "
+                          "for a multi-pose calibration that also estimates the accelerometer bias")
+    cal.add_argument("--force", action="store_true",
+                     help="keep a calibration whose gravity direction disagrees with the pose by > 5 deg (warn)")
     cal.add_argument("--duration", type=float, help="seconds at rest (default 1)")
     cal.add_argument("--name", default="arm")
     cal.add_argument("--baud", type=int, default=None)
