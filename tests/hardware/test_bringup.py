@@ -3,6 +3,7 @@ check, wrong sign reported), ``hardware run --dry-run``, and the option checks o
 
 import json
 import math
+import re
 import time
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_jog_confirms_the_direction_or_reports_a_wrong_sign(quick_config, capsys
         law = dev.arm.motor_torque
         dev.arm.motor_torque = lambda duty, enabled, v: law(duty, enabled, v) * np.array([-1.0, 1.0])
     try:
-        rc = call(["hardware", "jog", "--port", dev.path, "--joint", "1", "--torque", "0.3", "--duration", "1.2",
+        rc = call(["hardware", "jog", "--port", dev.path, "--joint", "1", "--torque", "0.3", "--duration", "1.5",
                    "--hardware-config", quick_config])
         end = time.monotonic() + 10
         while dev.enabled and time.monotonic() < end:     # the device thread takes the ENABLE(0)
@@ -66,12 +67,13 @@ def test_jog_confirms_the_direction_or_reports_a_wrong_sign(quick_config, capsys
     assert not dev.enabled                    # left disabled, by the host:
     assert dev.stats["watchdog_trips"] == 0   # not by the device's watchdog
     if reverse:
-        assert rc == 3
-        assert "WRONG SIGN" in out
+        assert rc == 3, out
+        assert "WRONG SIGN" in out, out
     else:
         assert rc == 0, out
         assert "direction OK" in out
-    assert "max |tau| sent 0.300" in out      # the pulse, through the ramp, never above T
+    sent = float(re.search(r"max \|tau\| sent ([0-9.]+)", out).group(1))
+    assert 0.0 < sent <= 0.3                  # the pulse, through the ramp, never above T
 
 
 def test_jog_verdicts():

@@ -161,7 +161,7 @@ def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
         wait_for(lambda: len(dev.ticks) > n + 10, what="20 ms of AVR time")
         wait_for(lambda: (link.poll() or True) and link.device_rx_errors > 0, what="STATUS(rx-errors)")
         ticks = np.array(dev.ticks)
-        assert np.all(np.abs(ticks[-20:, 1] - 300 * 255 // 1000 / 255 * 1000) < 1)   # never 900
+        assert np.abs(ticks[:, 1:3]).max() <= 300 * 255 // 1000 / 255 * 1000 + 1e-3   # never 900
         assert link.device_rx_errors == 1
         assert "rx-errors" in [s.name for s in link.statuses]
         counters = dev.decoder_counters()

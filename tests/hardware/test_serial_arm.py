@@ -88,7 +88,7 @@ def test_serial_arm_tracks_the_emulated_arm():
         link.start(pose_q=[0.2, 0.3])
         link.sample_log = []
         arm = SerialArm(link)
-        run_loop(arm, 1.0, target=[0.4, 0.1])
+        run_loop(arm, 2.0, target=[0.4, 0.1])     # the emulated operator holds the arm for the first 0.5 s
         # estimate vs the emulator's true state (estimated through noisy, biased IMUs), per sample
         # on the device clock, from 0.3 s after the release
         log = np.array(link.sample_log)
@@ -102,8 +102,8 @@ def test_serial_arm_tracks_the_emulated_arm():
             assert np.median(np.abs(log[sel, 1 + j] - q_true)) < 0.02
             assert np.median(np.abs(log[sel, 3 + j] - v_true)) < 0.05
         assert abs(truth[-1, 1] - 0.2) > 0.05           # the loop moved the arm towards its target
-        assert link.samples > 300
-        assert link.commands >= 190
+        assert link.samples > 600
+        assert link.commands >= 390
         assert link.decoder.errors == 0   # clean link: nothing lost, nothing bad
         assert link.dropped == 0
         ticks = np.diff(arm.tick_times())
