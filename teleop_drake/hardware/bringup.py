@@ -6,8 +6,9 @@
 * ``calibrate --port P --pose Q... [--pose Q...]``: one pose (gyro bias, theta0) or several (also
   the accelerometer bias), self-checked (stillness, the 5 deg pose check, the residual).
 * ``jog --port P --joint J --torque T --duration S``: one bounded torque pulse on joint J through
-  the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s), then motors off.  The
-  joint's motion from the IMUs must have the sign of T (positive torque = positive joint angle):
+  the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s, ended early once the
+  joint moved 0.5 rad), then motors off.  The joint's motion from the IMUs (its gyro rate
+  integrated, so no angle wrap can fool it) must have the sign of T (positive torque = positive joint angle):
   exit 0 "direction OK", exit 3 with the numbers when it moved the other way ("wrong sign") or
   not clearly at all.
 
@@ -28,6 +29,7 @@ from teleop_drake.signals import Deferred
 EXIT_FAULT = 3
 JOG_MAX_S = 2.0
 JOG_MIN_MOTION = 0.02      # rad: less than this is "no clear motion"
+JOG_MAX_MOTION = 0.5       # rad: the pulse ends once the joint moved this far (either way)
 
 
 def _link(args, hardware_settings):
@@ -133,7 +135,6 @@ def jog(args, hardware_settings, error, echo=print) -> int:
         return error(str(exc))
     tau = np.zeros(link.n)
     tau[j] = args.torque
-    q_start = float(link.state()[j])
     trace = []
     try:
         with Deferred(on_request=link.disable, escalate=False) as stop:
@@ -143,21 +144,24 @@ def jog(args, hardware_settings, error, echo=print) -> int:
             link.command_zero()
             start = time.perf_counter()
             k = 0
-            while not stop.requested and k * period < args.duration:
+            moved = 0.0
+            while not stop.requested and k * period < args.duration and abs(moved) < JOG_MAX_MOTION:
                 target = start + k * period
                 while time.perf_counter() < target:
                     time.sleep(0.0005)
                 link.poll()
                 link.check()
                 _, sent = link.command(tau, k * period)
-                trace.append((k * period, float(link.state()[j]), float(sent[j])))
+                x = link.state()
+                moved += float(x[link.n + j]) * period     # the joint's rate integrated: no angle wrap
+                trace.append((k * period, moved, float(sent[j])))
                 k += 1
     except HardwareFault as exc:
         link.close()
         return error(str(exc))
     finally:
         link.close()
-    moved = (trace[-1][1] if trace else q_start) - q_start
+    moved = trace[-1][1] if trace else 0.0
     ok, message = jog_verdict(j, args.torque, moved)
     sent_max = max((abs(s) for _, _, s in trace), default=0.0)
     echo(message + f" (max |tau| sent {sent_max:.3f} N m; firmware max duty "
