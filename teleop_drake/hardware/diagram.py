@@ -323,7 +323,9 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     cycle = loop_statistics(ticks["local"], period, compute, cpu=cpu)
     cycle["latency"] = latency_histogram(late)
     on_time = cycle.get("on_time_fraction")
-    degraded = on_time is not None and on_time < settings.min_on_time
+    # pace "device": the periods keep the devices' clock by construction; the wall-clock figures
+    # above only say how fast the emulated devices ran, so they do not make the run degraded
+    degraded = settings.pace == "wall" and on_time is not None and on_time < settings.min_on_time
     message = ""
     if degraded:
         message = (f"degraded: only {on_time * 100:.1f} % of {cycle['periods']} control periods were within "
