@@ -8,8 +8,8 @@ Prints, for a scenario's station (default scenario 2, default gains) advanced to
 (b) each top-level subsystem alone (``diagram.GetSystems()``): its own caches out of date, its
     derivatives (if it has continuous state) and all its vector outputs evaluated (a plant: its
     state output only), upstream values cached.  Only the systems that the derivatives pull are on
-    the hot path (plants, controllers, delays, force sources); splitters and loggers are evaluated
-    once per step at most;
+    the hot path (plants, controllers, the delay channel and its Demultiplexer, force sources); the
+    logger and its Multiplexer are evaluated once per step;
 (c) the station with the delay channel (both directions) replaced by constant sources (no Python on the hot path);
 (d) per Drake integrator (with error control at the scenario's accuracy and max step): steps,
     derivative evaluations, evaluations per step and wall time for a run of ``--duration`` s;

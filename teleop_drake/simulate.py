@@ -1,8 +1,10 @@
 """Run a teleoperation config through Drake's Simulator and collect logs and metrics.
 
-config -> :func:`teleop_drake.station.make_teleop_station` -> Simulator (``SimulatorConfig``
-with an error-controlled integrator, divergence monitor) -> VectorLogSink logs ->
-:class:`SimResult` (trajectories + Table III metrics).
+config -> :func:`teleop_drake.station.make_teleop_station` (its default context is the run) ->
+``Simulator(diagram)``, ``ApplySimulatorConfig(config.simulation.simulator)``, one
+``AdvanceTo(duration)`` with :class:`RunMonitor` after every step (divergence, Ctrl-C, stall,
+progress, checkpoints; it never cuts a step) -> the VectorLogSink log -> :class:`SimResult`
+(trajectories + Table III metrics).
 """
 
 import dataclasses as dc

@@ -7,13 +7,19 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
     local_torque, remote_torque    the controllers' τ* (eqs. (27)–(28), or the chosen law)
     forward_delay, backward_delay  T_l(t), T_r(t)
 
-    local arm ──state──► forward delay T_l ──► remote controller ──torque──► remote arm
-    remote arm ─state──► backward delay T_r ──► local controller ──torque──► local arm
+    local arm ──state──► delay channel, forward T_l ──► remote controller ──torque──► remote arm
+    remote arm ─state──► delay channel, backward T_r ──► local controller ──torque──► local arm
     human force (eq. (13)) ──► local arm's applied_generalized_force  (+τ_h, eq. (1))
     environment force (eq. (14)) ──► log / view (τ_e)
     environment reaction (−eq. (14)) ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
-Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
+Both delay directions are one block, "delay_channel" (:class:`teleop_drake.delay.DelayChannel`,
+one evaluation for both; ``TeleopStation.delays["forward"/"backward"]`` give each direction's
+ports as a single block would), and a Demultiplexer ("delayed_split") hands each controller its
+part.  One VectorLogSink ("log") records x_l, x_r, τ_l, τ_r (τ_h, τ_e when simulated) at every
+step through a Multiplexer (rows: ``TeleopStation.log_layout``); T_l, T_r are the profiles at the
+logged times.  "force_breakpoints" ends integrator steps at the τ0 tables' kinks
+(:mod:`teleop_drake.breakpoints`).  Every system is named.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
 e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
 The controller is looked up in the registry (:mod:`teleop_drake.controllers`) by

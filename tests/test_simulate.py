@@ -130,3 +130,32 @@ def test_payload_acts_through_the_diagram_only_while_it_hangs():
     expected = np.array([0.08 * 9.81 * cf.tip_jacobian_z(q, 0.2, 0.18) for q in result.q_r[inside]])
     np.testing.assert_allclose(result.tau_e[inside], expected, atol=1e-12)
     np.testing.assert_array_equal(result.tau_e[~inside], 0.0)
+
+
+def test_simulate_is_drakes_own_single_advance():
+    """simulate() takes exactly the steps of Drake's own path (Simulator on the station's default
+    context, ApplySimulatorConfig, one AdvanceTo): no chunk end cuts a step, and the logged times
+    are those steps."""
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+    from teleop_drake.config import with_gains_loaded
+    config = scenario("scenario2", duration=6.0)
+    result = simulate(copy.deepcopy(config))
+    loaded = with_gains_loaded(config)
+    diagram, systems = make_teleop_station(loaded)
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(loaded.simulation.simulator, simulator)
+    simulator.AdvanceTo(6.0)
+    assert result.stats["steps"] == simulator.get_integrator().get_num_steps_taken()
+    logged = systems.loggers["run"].FindLog(simulator.get_context()).sample_times()
+    np.testing.assert_array_equal(result.t, logged)
+
+
+def test_steps_end_at_the_kinks_of_the_force_tables():
+    """Every τ0 table time inside the run is a step boundary (a logged sample), so no step straddles
+    the kink of τ_h0 or τ_e0 (docs/numerics.md: a straddling step was 1e-5 rad off)."""
+    config = scenario("scenario1", duration=12.0)
+    result = simulate(config)
+    kinks = [t for t in list(config.human.times) + list(config.environment.times) if 0 < t < 12.0]
+    assert kinks
+    for t in kinks:
+        assert np.min(np.abs(result.t - t)) < 1e-12, t
