@@ -158,7 +158,9 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
             simulator.AdvanceTo(sim_cfg.duration)
         except RuntimeError as exc:  # e.g. the integrator's step size collapsed
             if not failure["reason"]:
-                failure["reason"] = f"integrator failure at t = {context.get_time():.3f} s: {exc}"
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                failure["reason"] = watch.integrator_failure(
+                    f"integrator failure at t = {context.get_time():.3f} s: {first}")
         watch.finish(context.get_time())
     finally:
         if bar is not None:
@@ -197,6 +199,11 @@ class RunMonitor:
                                       remote.GetPositionsAndVelocities(self._contexts[1]))
             if reason:
                 reason = f"{reason} at t = {t:.3f} s"
+                if reason.startswith("step size collapsed"):
+                    reason = self.integrator_failure(reason)
+        elif reason.startswith("stalled") and self.speed() > 50.0:   # the default v_bound: it was diverging
+            reason += (f"; |q̇| had reached {self.speed():.3g} rad/s, diverging unchecked by simulation.v_bound = "
+                       f"{self.sim_cfg.v_bound:g}")
         if reason:
             self.failure["reason"] = reason
             return EventStatus.ReachedTermination(self.diagram, reason)
@@ -226,6 +233,25 @@ class RunMonitor:
             self.checkpoint()
             self.last_checkpoint = time.perf_counter()
         return ""
+
+    def speed(self) -> float:
+        """max |q̇| of both arms now (rad/s); NaN before the first step."""
+        if self._contexts is None:
+            return float("nan")
+        n = self.watch.n
+        v = [p.GetPositionsAndVelocities(c)[-n:] for p, c in zip(self.plants, self._contexts)]
+        return float(max(np.max(np.abs(v[0])), np.max(np.abs(v[1]))))
+
+    def integrator_failure(self, what: str) -> str:
+        """A failing integrator with the state well inside the bounds is the integrator's failure
+        (e.g. an accuracy beyond double precision), not the loop's divergence: the run is stalled."""
+        v = self.speed()
+        if not (np.isfinite(v) and v < self.watch.floor):
+            return what
+        self.failure["status"] = "stalled"
+        return (f"integrator failure, not divergence ({what}; max |q̇| = {v:.3g} rad/s, well inside "
+                f"simulation.v_bound): simulation.simulator.accuracy = {self.sim_cfg.simulator.accuracy:g} "
+                f"is likely too tight for {self.sim_cfg.simulator.integration_scheme}")
 
     def finish(self, t: float) -> None:
         """Bring the progress bar to the time reached."""

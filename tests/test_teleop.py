@@ -200,6 +200,94 @@ def test_live_session_in_chromium_draws_both_arms_and_saves_when_interrupted(tmp
     assert len(np.load(out / "trajectory.npz")["t"]) > 10
 
 
+def _labels(page) -> list:
+    return page.evaluate("Array.from(document.querySelectorAll('.property-name')).map(e => e.textContent)")
+
+
+def test_tip_target_session_in_chromium_key_help_legend_held_key_and_ghost(tmp_path):
+    """A tip-mode session served to Chromium (driven over the DevTools protocol): the panel names every
+    key and explains the colours; holding ↑ for 1.5 s raises the tip target at the held-key rate
+    (not a fixed step per key-down); the green target ghost is drawn on the local side; the page's
+    "Stop and save" ends the session, which records the target."""
+    from teleop_drake.operator_input import RATE, TAP
+
+    port = _free_port()
+    out = tmp_path / "tip"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless", "--target", "tip",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.click_text("Open Controls")
+            sent = page.hold("ArrowUp", "ArrowUp", 38, 1.5)   # (key-downs sent, s between first and last)
+            time.sleep(1.0)
+            ghost = browser.green_pixels(page.screenshot(str(tmp_path / "tip.png")))
+            assert page.click_text("Stop and save")
+            output, _ = process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert "tip z +  [key ↑, hold to move]" in labels, labels
+    assert "tip x −  [key ←, hold to move]" in labels, labels
+    assert any(label.startswith("gamepad: left stick x → tip x") for label in labels), labels
+    assert "legend: green ghost on the local side = your target q*" in labels, labels
+    assert any(label.startswith("legend: blue arm = local") for label in labels), labels
+    assert "session ended: stopped from the browser" in output, output
+    w = ghost.shape[1]
+    assert ghost[:, : w // 2].sum() > 30      # the target ghost, on the local (left) side
+    from teleop_drake.operator_input import HOLD
+
+    data = np.load(out / "trajectory.npz")
+    z = tip_xz(data["q_target"])[:, 1]
+    count, span = sent
+    rise = z[-1] - z[0]
+    # a held key moves the target at RATE for the time between its key-downs (≈ span), not by a step
+    # per key-down: more than one tap, about RATE × span at most, never a jump beyond RATE × HOLD
+    assert rise > TAP["tip"] + 1e-3, (rise, sent)
+    assert rise <= RATE["tip"] * (span + 0.5) + TAP["tip"], (rise, sent)   # + 0.5 s: poll and message lag
+    assert np.max(np.diff(z)) <= RATE["tip"] * HOLD + 1e-4
+
+
+def test_a_gamepad_stick_moves_its_joint_target_at_the_documented_rate(tmp_path):
+    """A (faked) browser gamepad in joint mode: the left stick pushed up (axis 1 = −1) moves joint 2's
+    target at RATE × tilt while held, and nothing else."""
+    from teleop_drake.operator_input import RATE
+
+    port = _free_port()
+    out = tmp_path / "pad"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pad = "navigator.getGamepads = () => [{index: 0, connected: true, buttons: [], axes: %s}]; true"
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.evaluate(pad % "[0, -1, 0, 0]")
+            start = time.monotonic()
+            time.sleep(1.0)
+            page.evaluate(pad % "[0, 0, 0, 0]")
+            time.sleep(1.0)
+            assert page.click_text("Stop and save")
+            process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert any(label.startswith("gamepad: left stick x → q1") for label in labels), labels
+    q = np.load(out / "trajectory.npz")["q_target"]
+    assert q[-1, 0] == q[0, 0]                  # joint 1 untouched
+    steps = np.diff(q[:, 1])
+    steps = steps[steps != 0]
+    # the session reads the pad once per 50 ms of simulated time: each read moves joint 2 by
+    # RATE × tilt × 50 ms (tilt 1), however the browser's messages were timed on a loaded machine
+    assert len(steps) >= 2, steps
+    np.testing.assert_allclose(steps, RATE["joint"] * CHUNK, rtol=1e-9)
+
+
 def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
     """SIGINT delivered while Drake is stepping (here from the step monitor, so the handler runs inside the
     integrator's callbacks): the session ends "interrupted", saves, and no callback sees the exception."""
@@ -303,6 +391,14 @@ def test_cli_bad_operator_file_is_one_line(tmp_path, capsys):
     err = _one_line_error(capsys, ["teleop", "--operator", path, "--headless", "--out", str(tmp_path / "o")],
                           "--operator")
     assert "outside the joint range" in err
+
+
+def test_top_level_help_lists_teleop_in_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "| teleop" in out.replace("\n", " ")
+    assert "``" not in out
 
 
 def test_cli_port_in_use_is_one_line(tmp_path, capsys):

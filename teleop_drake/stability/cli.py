@@ -450,6 +450,8 @@ def cmd_synthesize(args) -> int:
     from .synthesis import DEFAULT_GRID, default_workers, save_synthesis, synthesize
 
     fn = parse_functional(args.functional)
+    if args.scenario:
+        return _synthesize_scenario(args)
     if not (math.isfinite(args.sim_duration) and args.sim_duration >= 0):
         raise ConfigError("--sim-duration", f"must be >= 0, got {args.sim_duration!r}")
     if not (isinstance(args.refine, int) and 0 <= args.refine <= 50):
@@ -494,7 +496,10 @@ def cmd_synthesize(args) -> int:
         name = args.name or ("certified-uncertain" if system == "uncertain" else "certified")
         if args.name and len(systems) > 1:
             name = f"{args.name}-{system}"
-        preset_path, json_path = save_synthesis(res, name, out_dir)
+        from teleop_drake.outputs import signals_held
+
+        with signals_held():    # the preset and its ranking are written as a pair (a stop waits for both)
+            preset_path, json_path = save_synthesis(res, name, out_dir)
         doc[system] = res.as_dict()
         doc[system]["preset"] = preset_path
         best = res.best()
@@ -506,6 +511,29 @@ def cmd_synthesize(args) -> int:
                          f"{best.abscissa:.4g} 1/s; saved {preset_path}; {res.seconds:.0f} s")
     _emit(args, doc, lines)
     return 0 if ok else 1
+
+
+def _synthesize_scenario(args) -> int:
+    """``synthesize --scenario NAME``: gains whose run-level certificate covers the run (docs/theory.md §8).
+    Nothing is written: a covered set is reported for review (it must also pass the spectrum and a
+    simulation before it becomes a preset)."""
+    from teleop_drake.config import load_config, scenario_names
+
+    from .scenario import synthesize_for_scenario
+
+    if args.scenario not in scenario_names() and not os.path.isfile(args.scenario):
+        raise ConfigError("--scenario", f"unknown scenario {args.scenario!r}; scenarios: {', '.join(scenario_names())}")
+    cfg = load_config(args.scenario)
+    uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
+    log = None if args.json else (lambda s: print(s, flush=True))
+    res = synthesize_for_scenario(cfg, uncertain, log=log)
+    lines = [f"best: {res['best']['gains']} c*/L = {res['best']['ratio']:.3g} "
+             f"(start level {res['best']['start_level']:.3g}, run level {res['best']['run_level']:.3g}, certified level "
+             f"{res['best']['certified_level']:.3g} at v_max = {res['best']['v_max']:g} rad/s)",
+             f"binding constraint: {res['binding']}",
+             f"covered sets: {', '.join(r['gains'] for r in res['covered']) or 'none'}"]
+    _emit(args, {"scenario": args.scenario, **res}, lines)
+    return 0 if res["covered"] else 1
 
 
 @_guard
@@ -552,6 +580,9 @@ def register(subparsers) -> None:
 
     syn = sub.add_parser("synthesize", help="search certified gains and save presets")
     syn.add_argument("--config", help="TeleopConfig YAML: arm, delays and masses")
+    syn.add_argument("--scenario", help="search gains whose run-level certificate covers this scenario (name or "
+                                        "file; docs/theory.md §8); reports the best level reached and the binding "
+                                        "constraint, writes nothing")
     syn.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79)")
     syn.add_argument("--mu", type=float, nargs="+", help="delay-rate bounds mu_l [mu_r] (default 0.72 0.75)")
     syn.add_argument("--system", choices=("nominal", "uncertain", "both"), default="both")

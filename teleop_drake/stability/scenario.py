@@ -21,7 +21,7 @@ from .dissipativity import Forces, amplitude, dissipation_problem, rate_energy, 
 from .model import LoopGains
 from .uncertainty import DelayBounds
 
-V_MAX_GRID = (1.5, 3.0, 6.0)
+V_MAX_GRID = (3.0, 4.5, 6.0)
 
 
 def _scalar(matrix, field: str) -> float:
@@ -119,6 +119,7 @@ class ScenarioVerdict:
     reasons: list
     candidates: list = dc.field(default_factory=list)
     seconds: float = 0.0
+    certificate: object = None  # the verified LevelResult behind the figures (not in the JSON)
 
     def as_dict(self) -> dict:
         """JSON-ready form (the fields the issue names first)."""
@@ -170,12 +171,22 @@ def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: floa
             "force_bound": k_max * amp, "gamma": (level.gamma_h, level.gamma_e)}
 
 
+def _better(a: dict, b: dict) -> bool:
+    """Ranking of v_max candidates: a covered one before any other, among covered ones the smaller error
+    bound, among the others the larger c*/L (the closest to covered)."""
+    if a["covered"] != b["covered"]:
+        return a["covered"]
+    if a["covered"]:
+        return a["error_bound"] < b["error_bound"]
+    return a["certified_level"] / a["run_level"] > b["certified_level"] / b["run_level"]
+
+
 def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
                    v_grid=V_MAX_GRID, gravity: bool = True, log=None) -> ScenarioVerdict:
     """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
     ``v_grid``: the enclosure at that speed (delta_C), a margin solve for a feasible interior point, then
-    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; the v_max
-    with the largest ratio c*/L is reported."""
+    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; reported:
+    the covered v_max with the smallest error bound, else the one with the largest c*/L (:func:`_better`)."""
     from .certificate import polygon_size
     from .lmi import solve_lk
     from .uncertainty import compute_uncertainty
@@ -216,6 +227,11 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
         k = max(d[IDX[p]] ** 2 * Pi[IDX[p], IDX[p]] for p in ("p_l", "p_r"))
         t_min = 0.1 * k * res.margin
         level = solve_level(prob, starts_of(1.0), energy, t_min, scale_index=max(res.scaling, 0))
+        for backoff in (0.3, 0.9):  # closer to the max-margin point when the re-verification fails
+            if level.ok:
+                break
+            level = solve_level(prob, starts_of(1.0), energy, backoff * k * res.margin,
+                                scale_index=max(res.scaling, 0))
         if not level.ok:
             cands.append({"v_max": v, "verdict": level.detail})
             if log:
@@ -223,11 +239,12 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
         fig["v_max"] = v
+        fig["level"] = level
         cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
                                              "error_bound", "speed_bound", "force_bound")})
         if log:
             log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g}")
-        if best is None or fig["certified_level"] / fig["run_level"] > best["certified_level"] / best["run_level"]:
+        if best is None or _better(fig, best):
             best = fig
     th = unc0.theta_range(uncertain)
     assumptions = scenario_assumptions(uncertain, delays, unc0, gravity, th, polygon_size(*th))
@@ -238,7 +255,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     covered = best["covered"] and not reasons
     return ScenarioVerdict(covered, best["start_level"], best["certified_level"], best["v_max"], best["force_bound"],
                            amp, best["error_bound"], best["speed_bound"], best["run_level"], best["gamma"], energy,
-                           "rate", assumptions, reasons, cands, time.perf_counter() - start)
+                           "rate", assumptions, reasons, cands, time.perf_counter() - start, best["level"])
 
 
 def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
@@ -259,3 +276,44 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
     else:
         out.append("true masses equal the nominal ones (no speed bound needed: c* is infinite)")
     return out
+
+
+SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "coupling": (-0.03,),
+              "integral": (-0.3, -1.0)}
+
+
+def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0, 6.0), log=None) -> dict:
+    """Search symmetric scalar gains whose run-level certificate covers the configured run (docs/theory.md §8):
+    every set of ``grid`` (plus the configured gains) is checked by :func:`check_scenario`; returns the
+    ranking by c*/L, the best set, and the binding constraint (start or force rates, at the speed bound)."""
+    from teleop_drake.gains import load_gains
+
+    grid = grid or SYNTH_GRID
+    cands = [LoopGains.from_preset(load_gains(cfg.gains))]
+    for f in itertools.product(grid["position"], grid["damping"], grid["coupling"], grid["integral"]):
+        g = LoopGains.symmetric(*f)
+        if g not in cands:
+            cands.append(g)
+    rows = []
+    for g in cands:
+        v = check_scenario(cfg, g, uncertain, v_grid=v_grid)
+        ratio = v.certified_level / v.run_level if v.run_level and math.isfinite(v.run_level) else 0.0
+        start_share = v.start_level / v.run_level if ratio else math.nan
+        rows.append({"gains": g.label(), "vector": g.vector(1).tolist(), "covered": v.covered, "ratio": ratio,
+                     "start_level": v.start_level, "run_level": v.run_level, "certified_level": v.certified_level,
+                     "v_max": v.v_max, "start_share_of_run_level": start_share, "seconds": v.seconds,
+                     "error_bound": v.error_bound, "speed_bound": v.speed_bound})
+        if log:
+            log(f"{g.label()}: {'covered' if v.covered else 'not covered'}, c*/L = {ratio:.3g}")
+    rows.sort(key=lambda r: -r["ratio"])
+    best = rows[0]
+    if best["covered"]:
+        binding = "none (covered)"
+    elif not best["ratio"]:
+        binding = "no verified dissipation certificate for any candidate"
+    else:
+        part = "the start" if best["start_share_of_run_level"] > 0.5 else "the force rates"
+        binding = (f"the speed bound: the run needs L = {best['run_level']:.3g}, the level on which |q_dot| <= "
+                   f"{best['v_max']:g} rad/s is proved is c* = {best['certified_level']:.3g} ({1 / best['ratio']:.3g} x "
+                   f"short), dominated by {part} ({100 * best['start_share_of_run_level']:.0f} % of L from V(0))")
+    return {"candidates": rows, "best": best, "covered": [r for r in rows if r["covered"]], "binding": binding}

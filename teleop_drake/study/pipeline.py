@@ -126,8 +126,11 @@ def load_runs(out_dir: str) -> dict:
     try:
         with open(path, "rb") as f:
             state = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 -- any unreadable or foreign file: one line naming it
+        raise outputs.OutputError("--out", f"cannot read the saved runs {path}: {type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:120]}") from None
+    if not isinstance(state, dict) or "records" not in state:
+        raise outputs.OutputError("--out", f"{path} is not the saved runs of a study")
     return _replay_paths(state, lambda p: p if os.path.isabs(p) else os.path.join(out_dir, p))
 
 
@@ -147,6 +150,26 @@ def is_full_report(out_dir: str) -> bool:
             return any(line.startswith("- mode: full") for line in f)
     except OSError:
         return False
+
+
+def check_gain_sets(sets: list) -> None:
+    """Every IDA-PBC preset of the study fits the study's arm (the scenarios' 2-DOF arm), checked
+    before any run starts: ConfigError on ``--gains`` naming the preset and its field."""
+    from ..config import load_config
+    from ..errors import ConfigError
+    from ..gains import load_gains
+
+    n = len(load_config(FULL_SCENARIO).initial.q_l)
+    for gs in sets:
+        if gs.gains:
+            try:
+                load_gains(gs.gains).validate(n)
+            except ConfigError as exc:
+                raise ConfigError("--gains", f"{gs.gains}: {exc}") from None
+
+
+#: The scenario whose arm every study run uses (Table III, payload and Monte Carlo share it).
+FULL_SCENARIO = "scenario2"
 
 
 def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None = None,
@@ -170,6 +193,7 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
         raise outputs.OutputError("--out", f"{out_dir} holds a full study's report; a --quick run writes elsewhere "
                                   f"(default {QUICK_OUT})")
     sets = gain_sets(presets)
+    check_gain_sets(sets)
     plan = Plan.make(quick, runs, mc_scenario, mc_duration, long_duration)
     with outputs.start_run(out_dir, STUDY_LAYOUT, REPORT_FILE, is_complete_study) as run:
         stage = run.path
