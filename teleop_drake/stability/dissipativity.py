@@ -187,12 +187,15 @@ def _p_rows(var, dim, coefs):
     return _term_columns(_Term("P", np.eye(dim), np.eye(dim)), var, 1, dim)
 
 
-def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, amplitude_alpha: float = 0.0):
+def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, amplitude_alpha: float = 0.0,
+                error_cap: float | None = None):
     """Minimise the whole-run level needed by the scenario (module docstring) under the normalisation
     P >= e_p e_p^T for both momenta (so that c* >= v_max^2 / theta_max^2), every vertex LMI <= -t_min I,
     P >= t_min I: ``rate``: min max_k zeta0_k^T P zeta0_k + sum_j weights_j gamma_j; ``amplitude``
     (``amplitude_alpha`` > 0, weights = F_j^2): min max(max_k zeta0_k^T P zeta0_k, sum_j weights_j gamma_j /
-    (2 alpha)).  The answer is re-verified (:func:`.lmi.verify`) and returned in physical coordinates."""
+    (2 alpha)).  ``error_cap`` (rate form): instead, keep that level <= ``error_cap`` and maximise mu with
+    P >= mu e_d e_d^T, i.e. minimise the error bound max |d|^2 <= L / mu on the same level (docs/theory.md §8).
+    The answer is re-verified (:func:`.lmi.verify`) and returned in physical coordinates."""
     import clarabel
     import scipy.sparse as sp
 
@@ -205,7 +208,7 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
     blk = problem.block
     d = np.ones(len(ZETA) + 100) if scale is None else np.asarray(scale, dtype=float)
     dz = d[:m]
-    extra = 2 if amplitude_alpha > 0 else 1  # z (and y)
+    extra = 2 if (amplitude_alpha > 0 or error_cap is not None) else 1  # z (and y, or mu)
     iz = nvar
     cols = nvar + extra
     A = sp.hstack([A, sp.csc_matrix((A.shape[0], extra))]).tocsr()
@@ -251,6 +254,24 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
             bs.append(np.zeros(1))
             cn.append(("nn", 1))
         q[iy] = 1.0
+    elif error_cap is not None:
+        imu = nvar + 1
+        row = np.zeros((1, cols))  # cap - z - sum w gamma >= 0
+        row[0, iz] = 1.0
+        for g, w in zip(gam, weights):
+            row[0, g] = w
+        rows.append(sp.csr_matrix(row))
+        bs.append(np.array([error_cap]))
+        cn.append(("nn", 1))
+        e = np.zeros(m)
+        e[IDX["d"]] = dz[IDX["d"]]
+        Ab = np.zeros((m * (m + 1) // 2, cols))  # P - mu e e^T >= 0
+        Ab[:, Pv.offset:Pv.offset + Pv.size] = -basis
+        Ab[:, imu] = _svec(np.outer(e, e))
+        rows.append(sp.csr_matrix(Ab))
+        bs.append(np.zeros(m * (m + 1) // 2))
+        cn.append(("psd", m))
+        q[imu] = -1.0
     else:
         q[iz] = 1.0
         for g, w in zip(gam, weights):

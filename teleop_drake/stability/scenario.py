@@ -238,6 +238,22 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
                 log(f"v_max = {v:g}: level problem {level.detail}")
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+        if fig["covered"] and math.isfinite(fig["certified_level"]):
+            # covered: spend the slack on the error bound (same level cap, P >= mu e_d e_d^T maximised)
+            cap = 0.98 * v ** 2 / theta_max ** 2
+            for mult in (3.0, 9.0):  # an interior point (pushing mu to the boundary fails the re-verification)
+                tight = solve_level(prob, starts_of(1.0), energy, mult * t_min, scale_index=max(res.scaling, 0),
+                                    error_cap=cap)
+                if tight.ok:
+                    break
+            if log:
+                log(f"v_max = {v:g}: error-bound problem {tight.detail}")
+            if tight.ok:
+                fig2 = evaluate(tight, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+                if log:
+                    log(f"v_max = {v:g}: error bound {fig['error_bound']:.3g} -> {fig2['error_bound']:.3g}")
+                if fig2["covered"] and fig2["error_bound"] < fig["error_bound"]:
+                    fig, level = fig2, tight
         fig["v_max"] = v
         fig["level"] = level
         cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
