@@ -197,6 +197,8 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     delays = delays or DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu,
                                    cfg.backward_delay.mu)
     reasons = not_covered_parts(cfg)
+    if uncertain and not gravity:
+        reasons.append("the gravity mismatch g - gbar (left out of the certificate: --no-gravity)")
     unc0 = compute_uncertainty(cfg.arm)
     n = unc0.n
     forces = forces_of(cfg, n)
@@ -238,30 +240,34 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
                 log(f"v_max = {v:g}: level problem {level.detail}")
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
-        if fig["covered"] and math.isfinite(fig["certified_level"]):
-            # covered: spend the slack on the error bound (same level cap, P >= mu e_d e_d^T maximised)
-            cap = 0.98 * v ** 2 / theta_max ** 2
-            for mult in (3.0, 9.0):  # an interior point (pushing mu to the boundary fails the re-verification)
-                tight = solve_level(prob, starts_of(1.0), energy, mult * t_min, scale_index=max(res.scaling, 0),
-                                    error_cap=cap)
-                if tight.ok:
-                    break
-            if log:
-                log(f"v_max = {v:g}: error-bound problem {tight.detail}")
-            if tight.ok:
-                fig2 = evaluate(tight, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
-                if log:
-                    log(f"v_max = {v:g}: error bound {fig['error_bound']:.3g} -> {fig2['error_bound']:.3g}")
-                if fig2["covered"] and fig2["error_bound"] < fig["error_bound"]:
-                    fig, level = fig2, tight
         fig["v_max"] = v
         fig["level"] = level
+        fig["_tighten"] = (prob, res, t_min, theta_max)
         cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
                                              "error_bound", "speed_bound", "force_bound")})
         if log:
             log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g}")
         if best is None or _better(fig, best):
             best = fig
+    if best is not None and best["covered"] and math.isfinite(best["certified_level"]):
+        # covered: spend the slack on the error bound (same level cap, P >= mu e_d e_d^T maximised), at the
+        # chosen v_max only
+        prob, res, t_min, theta_max = best["_tighten"]
+        v = best["v_max"]
+        cap = 0.98 * v ** 2 / theta_max ** 2
+        for mult in (3.0, 9.0):  # an interior point (pushing mu to the boundary fails the re-verification)
+            tight = solve_level(prob, starts_of(1.0), energy, mult * t_min, scale_index=max(res.scaling, 0),
+                                error_cap=cap)
+            if tight.ok:
+                break
+        if log:
+            log(f"v_max = {v:g}: error-bound problem {tight.detail}")
+        if tight.ok:
+            fig2 = evaluate(tight, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+            if fig2["covered"] and fig2["error_bound"] < best["error_bound"]:
+                fig2.update(v_max=v, level=tight)
+                cands.append({"v_max": v, "tightened_error_bound": fig2["error_bound"]})
+                best = fig2
     th = unc0.theta_range(uncertain)
     assumptions = scenario_assumptions(uncertain, delays, unc0, gravity, th, polygon_size(*th))
     if best is None:
