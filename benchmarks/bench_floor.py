@@ -10,7 +10,7 @@ Prints, for a scenario's station (default scenario 2, default gains) advanced to
     state output only), upstream values cached.  Only the systems that the derivatives pull are on
     the hot path (plants, controllers, delays, force sources); splitters and loggers are evaluated
     once per step at most;
-(c) the station with both delay blocks replaced by constant sources (no Python on the hot path);
+(c) the station with the delay channel (both directions) replaced by constant sources (no Python on the hot path);
 (d) per Drake integrator (with error control at the scenario's accuracy and max step): steps,
     derivative evaluations, evaluations per step and wall time for a run of ``--duration`` s;
 
@@ -28,14 +28,14 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from pydrake.systems.analysis import Simulator  # noqa: E402
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough  # noqa: E402
 
 from teleop_drake import station as station_module  # noqa: E402
 from teleop_drake.config import load_config, with_gains_loaded  # noqa: E402
-from teleop_drake.simulate import choose_integrator, configure_integrator, simulate  # noqa: E402
-from teleop_drake.station import make_teleop_station, set_initial_conditions  # noqa: E402
+from teleop_drake.simulate import simulate  # noqa: E402
+from teleop_drake.station import make_teleop_station  # noqa: E402
 
 
 def per_call(fn, repeat=2000):
@@ -53,33 +53,35 @@ def per_call(fn, repeat=2000):
 def built(config, t_end=5.0, constant_delays=False):
     """(diagram, systems, simulator, context) advanced to t_end."""
     loaded = with_gains_loaded(config)
-    original = station_module.VariableDelay
+    original = station_module.DelayChannel
     if constant_delays:
-        station_module.VariableDelay = ConstantDelayBlock
+        station_module.DelayChannel = ConstantDelayChannel
     try:
         diagram, systems = make_teleop_station(loaded)
     finally:
-        station_module.VariableDelay = original
-    simulator = Simulator(diagram)
+        station_module.DelayChannel = original
+    simulator = Simulator(diagram)          # the default context is the configured run
     context = simulator.get_mutable_context()
-    set_initial_conditions(diagram, context, systems, loaded)
-    configure_integrator(simulator, choose_integrator(loaded, systems), loaded.simulation)
+    ApplySimulatorConfig(loaded.simulation.simulator, simulator)   # ``auto`` resolved by the build
     simulator.Initialize()
     simulator.AdvanceTo(t_end)
     return diagram, systems, simulator, context
 
 
-def ConstantDelayBlock(n, profile):
-    """Stand-in for VariableDelay with its ports: inputs swallowed, ``delayed`` = 0, ``delay`` = T(0)."""
+def ConstantDelayChannel(n, profiles):
+    """Stand-in for the DelayChannel with its ports: inputs swallowed, every delayed output 0, T = T(0)."""
     builder = DiagramBuilder()
-    for name in ("u", "u_dot"):
-        sink = builder.AddNamedSystem(f"{name}_in", PassThrough(n))
-        builder.ExportInput(sink.get_input_port(), name)
-    delayed = builder.AddNamedSystem("delayed_value", ConstantVectorSource(np.zeros(n)))
-    delay = builder.AddNamedSystem("delay_value", ConstantVectorSource([float(profile.delay(0.0))]))
-    builder.ExportOutput(delayed.get_output_port(), "delayed")
-    builder.ExportOutput(delay.get_output_port(), "delay")
+    for name in profiles:
+        sink = builder.AddNamedSystem(f"{name}_in", PassThrough(2 * n))
+        builder.ExportInput(sink.get_input_port(), f"{name}_state")
+        delayed = builder.AddNamedSystem(f"{name}_delayed_value", ConstantVectorSource(np.zeros(n)))
+        delay = builder.AddNamedSystem(f"{name}_delay_value", ConstantVectorSource([float(profiles[name].delay(0.0))]))
+        builder.ExportOutput(delayed.get_output_port(), f"{name}_delayed")
+        builder.ExportOutput(delay.get_output_port(), f"{name}_delay")
+    both = builder.AddNamedSystem("delayed_value", ConstantVectorSource(np.zeros(2 * n)))
+    builder.ExportOutput(both.get_output_port(), "delayed")
     diagram = builder.Build()
+    diagram.profiles = profiles
     return diagram
 
 
@@ -168,7 +170,7 @@ def main():
     d2, _, _, c2 = built(config, constant_delays=True)
     full_c, stage_c = whole_cost(d2, c2)
     print(f"(c) delays as constant sources: {full_c:.1f} µs (all out of date), {stage_c:.1f} µs (stage); "
-          f"the two Python delay blocks cost ≈ {stage - stage_c:.1f} µs per evaluation", flush=True)
+          f"the Python delay channel (both directions) costs ≈ {stage - stage_c:.1f} µs per evaluation", flush=True)
     print(f"(d) integrators on {args.scenario}, {args.duration:g} s, accuracy {config.simulation.simulator.accuracy:g}, "
           f"max_step {config.simulation.simulator.max_step_size:g} s:")
     best = None

@@ -13,6 +13,9 @@ use.  It exports the same ports whether the arms are simulated plants or hardwar
     environment force (eq. (14)) ──► log / view (τ_e)
     environment reaction (−eq. (14)) ──► remote arm's applied_generalized_force  (−τ_e, eq. (2))
 
+The Diagram's *default* context is the configured run (:func:`write_defaults`): the drawn true
+masses and the initial positions are the plants' defaults, and ``integration_scheme: auto`` is
+resolved in the config, so ``Simulator(diagram)`` + ``ApplySimulatorConfig`` is the run.
 Every system is named; loggers are VectorLogSinks.  Any System with an ``actuation`` input and a
 ``state`` output ([q; q̇]) can stand in for an arm (``hardware={"local": ..., "remote": ...}``,
 e.g. the SerialArm); the simulated force sources are then omitted, since the forces are real.
@@ -30,17 +33,20 @@ replaces the scripted human by the operator's hand towards the exported input ``
 """
 
 import dataclasses as dc
+import os
+import warnings
 
 import numpy as np
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import ContactModel
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, Demultiplexer, Gain, VectorLogSink
+from pydrake.systems.primitives import Adder, Demultiplexer, Gain, Multiplexer, VectorLogSink
 
+from .breakpoints import StepBreaks, force_kinks
 from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
 from . import controllers
-from .config import TeleopConfig
-from .delay import VariableDelay
+from .config import TeleopConfig, size_to_arm
+from .delay import DelayChannel
 from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import ContactMonitor, add_table, hand_force, interaction_force
@@ -69,6 +75,55 @@ class TeleopStation:
     gains: object = None
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
+    log_layout: dict = dc.field(default_factory=dict)   # rows of loggers["run"] per logged signal (x_l, tau_l, ...)
+
+
+class DelayDirection:
+    """One direction of the station's :class:`teleop_drake.delay.DelayChannel`, with the ports of a
+    single delay block: ``GetOutputPort("delayed")`` (u(t − T(t))), ``GetOutputPort("delay")``
+    (T(t)), ``GetInputPort("state")`` ([u; u̇]); ``system`` is the channel, ``profile`` T(t)."""
+
+    def __init__(self, channel, direction: str):
+        self.system, self.direction = channel, direction
+        self.profile = channel.profiles[direction]
+
+    def GetOutputPort(self, name: str):
+        """The channel's ``<direction>_<name>`` output port (``delayed`` or ``delay``)."""
+        return self.system.GetOutputPort(f"{self.direction}_{name}")
+
+    def GetInputPort(self, name: str):
+        """The channel's ``<direction>_<name>`` input port (``state``)."""
+        return self.system.GetInputPort(f"{self.direction}_{name}")
+
+    def GetMyContextFromRoot(self, root_context):
+        """The channel's context within the station's root context."""
+        return self.system.GetMyContextFromRoot(root_context)
+
+    def get_name(self) -> str:
+        """The channel's name."""
+        return self.system.get_name()
+
+
+_NOMINAL_MODELS: dict = {}
+
+
+def nominal_model(arm) -> NominalModel:
+    """The nominal arm of an ArmConfig (its plant, M̄, C̄, ḡ and their symbolic terms, Section 4), built
+    once per process and arm: a Monte Carlo sweep re-draws masses and delays, not the nominal model.
+    The key is the config's fields and, for a model file, its modification time and size."""
+    path = arm.model_file
+    stamp = None
+    if path and os.path.isfile(path):
+        info = os.stat(path)
+        stamp = (os.path.abspath(path), info.st_mtime_ns, info.st_size)
+    key = (repr(arm), stamp)
+    model = _NOMINAL_MODELS.get(key)
+    if model is None:
+        model = NominalModel(make_arm_plant(arm))
+        if len(_NOMINAL_MODELS) >= 8:
+            _NOMINAL_MODELS.clear()
+        _NOMINAL_MODELS[key] = model
+    return model
 
 
 def run_seeds(config: TeleopConfig) -> list:
@@ -105,11 +160,15 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     to draw the arms in (3-D view, :mod:`teleop_drake.visualization`).  ``operator``: the human
     force is the operator's hand (:func:`teleop_drake.forces.hand_force`, eq. (13)'s form) pulling
     towards the exported input ``operator_target`` (q*), for a live session.
+    ``config`` is completed in place: defaults sized to the arm (:func:`teleop_drake.config.size_to_arm`)
+    and ``integration_scheme: auto`` resolved (:func:`write_defaults`).
     """
     config.validate()
     spec = controllers.get(config.controller)
-    nominal_plant = make_arm_plant(config.arm)
+    nominal = nominal_model(config.arm)  # one model per arm and process: its symbolic terms are derived once
+    nominal_plant = nominal.plant
     n = nominal_plant.num_velocities()
+    size_to_arm(config, n)
     config.validate(n)
     check_resources(config, n)
     preset = load_gains(config.gains) if spec.uses_gain_preset else None
@@ -123,36 +182,37 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
+    masses = draw_true_masses(config, nominal_plant)
     for side in SIDES:
         given = hardware.get(side)
         if given is not None:
             arm = given
         elif side == "remote" and touching:
-            arm, scene_graphs[side] = _add_touching_arm(builder, config)
+            arm, scene_graphs[side] = _add_touching_arm(builder, config, masses[side])
         else:
-            arm = make_arm_plant(config.arm)
+            arm = make_arm_plant(config.arm, masses=masses[side])
         arm.set_name(f"{side}_arm")
         arms[side] = arm if side in scene_graphs else builder.AddSystem(arm)
         if given is None:
             plants[side] = arm
     profiles = delay_profiles(config)
-    controllers_, delays, forces, loggers = {}, {}, {}, {}
-    splitters = {}
-    nominal = NominalModel(nominal_plant)  # one model: its symbolic terms are derived once per build
+    controllers_, forces, loggers = {}, {}, {}
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
-        splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
-        builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
         builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
         builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
-    # forward: local -> remote (T_l); backward: remote -> local (T_r)
-    for name, src, dst in (("forward", "local", "remote"), ("backward", "remote", "local")):
-        delay = builder.AddNamedSystem(f"{name}_delay", VariableDelay(n, profiles[name]))
-        builder.Connect(splitters[src].get_output_port(0), delay.GetInputPort("u"))
-        builder.Connect(splitters[src].get_output_port(1), delay.GetInputPort("u_dot"))
-        builder.Connect(delay.GetOutputPort("delayed"), controllers_[dst].GetInputPort("delayed_position"))
-        delays[name] = delay
+    # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
+    # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
+    # each controller its part.
+    channel = builder.AddNamedSystem("delay_channel", DelayChannel(n, profiles))
+    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([n, n]))
+    builder.Connect(channel.GetOutputPort("delayed"), delayed.get_input_port(0))
+    delays = {}
+    for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
+        builder.Connect(arms[src].GetOutputPort("state"), channel.GetInputPort(f"{name}_state"))
+        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
+        delays[name] = DelayDirection(channel, name)
     if simulated:
         human = builder.AddNamedSystem("human", hand_force(n, config.human) if operator
                                        else interaction_force(n, config.human, "human"))
@@ -187,27 +247,38 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             builder.Connect(remote.get_contact_results_output_port(), monitor.get_input_port())
             forces["contact"] = monitor
         forces["tau_e"] = env_port
-    period = config.simulation.log_period
-
-    def log(name, port):
-        sink = builder.AddNamedSystem(f"log_{name}", VectorLogSink(port.size(), period))
-        builder.Connect(port, sink.get_input_port())
-        loggers[name] = sink
-
-    for side, tag in zip(SIDES, ("l", "r")):
-        log(f"x_{tag}", arms[side].GetOutputPort("state"))
-        log(f"tau_{tag}", controllers_[side].GetOutputPort("torque"))
-    log("T_l", delays["forward"].GetOutputPort("delay"))
-    log("T_r", delays["backward"].GetOutputPort("delay"))
+        kinks = [t for t in force_kinks(config) if t > 0]
+        if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
+            builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
+    # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
+    # and subscriptions for Drake to notify at each evaluation.  T_l, T_r are not logged: they are
+    # the profiles' values at the logged times (logged_arrays), exactly what the blocks output.
+    signals = [(f"x_{tag}", arms[side].GetOutputPort("state")) for side, tag in zip(SIDES, ("l", "r"))]
+    signals += [(f"tau_{tag}", controllers_[side].GetOutputPort("torque")) for side, tag in zip(SIDES, ("l", "r"))]
     if simulated:
-        log("tau_h", forces["human"].GetOutputPort("force"))
-        log("tau_e", forces["tau_e"])
-        if "contact" in forces:
-            log("contact", forces["contact"].GetOutputPort("contact"))
+        signals += [("tau_h", forces["human"].GetOutputPort("force")), ("tau_e", forces["tau_e"])]
+    period = config.simulation.log_period
+    sizes = [port.size() for _, port in signals]
+    mux = builder.AddNamedSystem("log_signals", Multiplexer(sizes))
+    for k, (_, port) in enumerate(signals):
+        builder.Connect(port, mux.get_input_port(k))
+    loggers["run"] = builder.AddNamedSystem("log", VectorLogSink(sum(sizes), period))
+    builder.Connect(mux.get_output_port(0), loggers["run"].get_input_port())
+    layout, offset = {}, 0
+    for (name, _), size in zip(signals, sizes):
+        layout[name] = slice(offset, offset + size)
+        offset += size
+    if "contact" in forces:
+        loggers["contact"] = builder.AddNamedSystem("log_contact", VectorLogSink(2, period))
+        builder.Connect(forces["contact"].GetOutputPort("contact"), loggers["contact"].get_input_port())
     view = None
     if meshcat is not None:
         from .visualization import add_teleop_view
 
+        splitters = {}
+        for side in SIDES:   # positions for the view only: off the derivative path
+            splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
+            builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
         view = add_teleop_view(builder, config, meshcat, {
             "local": splitters["local"].get_output_port(0),
             "remote": splitters["remote"].get_output_port(0),
@@ -220,11 +291,12 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     builder.ExportOutput(delays["backward"].GetOutputPort("delay"), "backward_delay")
     diagram = builder.Build()
     diagram.set_name("teleop_station")
-    masses = draw_true_masses(config, nominal_plant)
     systems = TeleopStation(n=n, arms=arms, plants=plants, controllers=controllers_, delays=delays,
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
-                            gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal)
+                            gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal,
+                            log_layout=layout)
+    write_defaults(config, systems)
     return diagram, systems
 
 
@@ -233,9 +305,9 @@ def _arm_instance(plant, tip_frame: str):
     return plant.GetFrameByName(tip_frame).model_instance()
 
 
-def _add_touching_arm(builder, config: TeleopConfig):
-    """The remote arm registered with its own SceneGraph, with the table of ``environment.contact``
-    welded to the world: Drake point contact computes the environment force (eq. (2))."""
+def _add_touching_arm(builder, config: TeleopConfig, masses):
+    """The remote arm (true ``masses``) registered with its own SceneGraph, with the table of
+    ``environment.contact`` welded to the world: Drake point contact computes the environment force (eq. (2))."""
     scene_graph = builder.AddNamedSystem("remote_scene_graph", SceneGraph())
     contact = config.environment.contact
 
@@ -243,7 +315,7 @@ def _add_touching_arm(builder, config: TeleopConfig):
         plant.set_contact_model(ContactModel.kPoint)
         add_table(plant, contact)
 
-    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table)
+    plant = make_arm_plant(config.arm, scene_graph=scene_graph, before_finalize=table, masses=masses)
     plant.set_name("remote_arm")
     builder.AddSystem(plant)
     builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
@@ -251,8 +323,52 @@ def _add_touching_arm(builder, config: TeleopConfig):
     return plant, scene_graph
 
 
+def write_defaults(config: TeleopConfig, systems: TeleopStation) -> None:
+    """Make the station's *default* context the configured run (what ``Simulator(diagram)`` starts from).
+
+    The drawn true masses are already the plants' default parameters (built into their models,
+    :func:`teleop_drake.arm.make_arm_plant`); this sets the initial positions q_l, q_r (Section
+    4.1.1) as the plants' default positions and resolves ``simulation.simulator.integration_scheme:
+    auto`` in ``config`` (:func:`resolve_integrator`), so ``ApplySimulatorConfig(config.simulation.simulator,
+    simulator)`` applies the run's integrator.  The delay histories start from the arms' state at
+    initialization (their Initialize events), so they need no default of their own.  Drake's
+    MultibodyPlant has no default velocities: nonzero ``initial.v_l``/``v_r`` are written by
+    :func:`set_initial_conditions` only, and a warning says so.
+    """
+    init = config.initial
+    for side, q in (("local", init.q_l), ("remote", init.q_r)):
+        plant = systems.plants.get(side)
+        if plant is not None:
+            plant.SetDefaultPositions(np.asarray(q, dtype=float))
+    if systems.plants and (np.any(init.v_l) or np.any(init.v_r)):
+        warnings.warn("initial.v_l/v_r are nonzero: a MultibodyPlant has no default velocities, so the station's "
+                      "default context starts at rest; call teleop_drake.station.set_initial_conditions on the "
+                      "context to start with them", stacklevel=3)
+    resolve_integrator(config, systems)
+
+
+def resolve_integrator(config: TeleopConfig, systems: TeleopStation) -> str:
+    """Resolve ``integration_scheme: auto`` in ``config`` (in place) to a Drake scheme and say why in
+    ``simulation.scheme_reason``: radau3 if the loop is stiff (stiffness estimate above STIFF_RATE,
+    :func:`teleop_drake.simulate.stiffness_estimate`), else runge_kutta3.  Returns the scheme."""
+    from .simulate import STIFF_RATE, stiffness_estimate
+
+    simulator = config.simulation.simulator
+    if simulator.integration_scheme != "auto":
+        return simulator.integration_scheme
+    rate = stiffness_estimate(config, systems)
+    stiff = rate > STIFF_RATE
+    simulator.integration_scheme = "radau3" if stiff else "runge_kutta3"
+    config.simulation.scheme_reason = (
+        f"auto: the loop's fastest damping rate max |eig(M^-1 D)| = {rate:.3g} 1/s is "
+        f"{'above' if stiff else 'at most'} {STIFF_RATE:g} 1/s, so {simulator.integration_scheme}"
+        f"{' (implicit: the explicit steps would be stability-limited)' if stiff else ' (explicit, error-controlled)'}")
+    return simulator.integration_scheme
+
+
 def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:
-    """True masses into the plants' parameters, and the initial state of Section 4.1.1."""
+    """True masses into the plants' parameters, and the initial state of Section 4.1.1, in any
+    ``context`` (the default context already holds them, except nonzero velocities: :func:`write_defaults`)."""
     init = config.initial
     for side, (q, v) in zip(SIDES, ((init.q_l, init.v_l), (init.q_r, init.v_r))):
         plant = systems.plants.get(side)
@@ -279,23 +395,17 @@ def contact_metrics(systems: TeleopStation, context) -> dict:
 def logged_arrays(systems: TeleopStation, context) -> dict:
     """The station's logs as the arrays of ``trajectory.npz`` (t, q_l, v_l, q_r, v_r, tau_*, T_l, T_r).
 
+    T_l, T_r are the delay profiles at the logged times (the blocks' ``delay`` outputs, exactly).
     Forces that a station does not log (hardware: the real τ_h, τ_e are not measured) are zeros.
     """
     n = systems.n
-
-    def log(name):
-        sink = systems.loggers.get(name)
-        if sink is None:
-            return None
-        found = sink.FindLog(context)
-        return found.sample_times(), found.data().T
-
-    t, xl = log("x_l")
-    _, xr = log("x_r")
+    found = systems.loggers["run"].FindLog(context)
+    t, rows = found.sample_times(), found.data()
+    layout = systems.log_layout
+    xl, xr = rows[layout["x_l"]].T, rows[layout["x_r"]].T
     data = {"t": t, "q_l": xl[:, :n], "v_l": xl[:, n:], "q_r": xr[:, :n], "v_r": xr[:, n:]}
     for name in ("tau_l", "tau_r", "tau_h", "tau_e"):
-        logged = log(name)
-        data[name] = logged[1] if logged is not None else np.zeros((len(t), n))
-    for name in ("T_l", "T_r"):
-        data[name] = log(name)[1][:, 0]
+        data[name] = rows[layout[name]].T if name in layout else np.zeros((len(t), n))
+    for name, direction in (("T_l", "forward"), ("T_r", "backward")):
+        data[name] = np.asarray(systems.delays[direction].profile.delay(t), dtype=float).reshape(len(t))
     return data

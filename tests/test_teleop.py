@@ -34,6 +34,11 @@ def tip_height(q, l1=0.2, l2=0.18):
     return l1 * np.sin(q[..., 0]) + l2 * np.sin(q[..., 0] + q[..., 1])
 
 
+def tip_xz(q, l1=0.2, l2=0.18):
+    """The planar 2-link tip in closed form (x along the stretched arm, z up): independent of Drake."""
+    return np.stack([l1 * np.cos(q[..., 0]) + l2 * np.cos(q[..., 0] + q[..., 1]), tip_height(q, l1, l2)], axis=-1)
+
+
 @pytest.fixture(scope="module")
 def pushed_to_the_wall(tmp_path_factory):
     """A scripted operator pulls the local shoulder down at t = 1 s; the session runs 7 s unpaced."""
@@ -76,8 +81,9 @@ def test_session_saves_the_same_files_as_simulate_with_its_timing(pushed_to_the_
     session, reason, out = pushed_to_the_wall
     from teleop_drake.simulate import TRAJECTORY_KEYS
 
-    assert set(np.load(out / "trajectory.npz").files) == set(TRAJECTORY_KEYS)
+    assert set(np.load(out / "trajectory.npz").files) == set(TRAJECTORY_KEYS) | {"q_target", "tip_l", "tip_r"}
     metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "complete"
     assert metrics["session"]["end_reason"] == "duration reached"
     assert metrics["session"]["periods"] >= 690  # one clock tick per 10 ms of the 7 s
     assert os.path.exists(out / "config.yaml")
@@ -91,6 +97,48 @@ def test_hand_torque_is_the_spring_damper_towards_the_target(pushed_to_the_wall)
     target = np.column_stack([np.interp(t, [0, 1.0, 1.3, 7], [0, 0, DOWN, DOWN]), np.zeros_like(t)])
     S, D = session.config.human.stiffness[0], session.config.human.damping[0]
     np.testing.assert_allclose(data["tau_h"], S * (target - data["q_l"]) - D * data["v_l"], atol=1e-9)
+
+
+def test_session_record_holds_the_target_and_both_tips(pushed_to_the_wall):
+    """q_target is the trace's first-order hold; tip_l, tip_r are the closed-form tips of q_l, q_r."""
+    _, _, out = pushed_to_the_wall
+    data = np.load(out / "trajectory.npz")
+    t = data["t"]
+    np.testing.assert_allclose(data["q_target"][:, 0], np.interp(t, [0, 1.0, 1.3, 7], [0, 0, DOWN, DOWN]), atol=1e-12)
+    np.testing.assert_allclose(data["tip_l"][:, [0, 2]], tip_xz(data["q_l"]), atol=1e-12)
+    np.testing.assert_allclose(data["tip_r"][:, [0, 2]], tip_xz(data["q_r"]), atol=1e-12)
+    np.testing.assert_array_equal(data["tip_r"][:, 1], 0.0)   # the planar arm stays in its x-z plane
+
+
+@pytest.fixture(scope="module")
+def tip_trace_session(tmp_path_factory):
+    """A tip trace (header time,x,z) lowers the local tip to a point above the table, unpaced, 8 s."""
+    out = tmp_path_factory.mktemp("tip_session")
+    trace = write_trace(out / "tip.csv", [(0, 0.38, 0.0), (1.0, 0.38, 0.0), (3.0, 0.25, -0.1), (8.0, 0.25, -0.1)],
+                        header="time,x,z")
+    config = prepare_config(load_config("wall"), 8.0)
+    session = TeleopSession(config, None, SessionOptions(duration=8.0, operator_file=trace, headless=True,
+                                                         realtime_rate=0.0))
+    session.run(str(out))
+    return session, out
+
+
+def test_tip_trace_is_solved_to_joint_targets_that_put_the_tip_on_it(tip_trace_session):
+    """Inverse kinematics (Drake) against the closed-form forward kinematics: the joint target of every
+    sample of the trace puts the tip within 0.1 mm of the trace's point."""
+    session, _ = tip_trace_session
+    times, joints = session.trace
+    np.testing.assert_allclose(tip_xz(joints), session.tip_trace, atol=1e-4)
+    assert len(times) > 100   # the moving part is sampled every 20 ms, not joined in joint space
+
+
+def test_tip_trace_drives_the_local_tip_to_the_target(tip_trace_session):
+    session, out = tip_trace_session
+    data = np.load(out / "trajectory.npz")
+    final = tip_xz(data["q_l"][-1])
+    assert np.linalg.norm(final - [0.25, -0.1]) < 0.01
+    tracking = json.loads((out / "metrics.json").read_text())["session"]["tip_tracking"]
+    assert tracking["final_m"] == pytest.approx(np.linalg.norm(final - [0.25, -0.1]), abs=1e-9)
 
 
 def test_sliders_set_through_meshcat_move_the_local_arm_and_the_remote_follows():
@@ -150,6 +198,94 @@ def test_live_session_in_chromium_draws_both_arms_and_saves_when_interrupted(tmp
     assert metrics["session"]["end_reason"].startswith("interrupted")
     assert metrics["end_time"] > 0
     assert len(np.load(out / "trajectory.npz")["t"]) > 10
+
+
+def _labels(page) -> list:
+    return page.evaluate("Array.from(document.querySelectorAll('.property-name')).map(e => e.textContent)")
+
+
+def test_tip_target_session_in_chromium_key_help_legend_held_key_and_ghost(tmp_path):
+    """A tip-mode session served to Chromium (driven over the DevTools protocol): the panel names every
+    key and explains the colours; holding ↑ for 1.5 s raises the tip target at the held-key rate
+    (not a fixed step per key-down); the green target ghost is drawn on the local side; the page's
+    "Stop and save" ends the session, which records the target."""
+    from teleop_drake.operator_input import RATE, TAP
+
+    port = _free_port()
+    out = tmp_path / "tip"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless", "--target", "tip",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.click_text("Open Controls")
+            sent = page.hold("ArrowUp", "ArrowUp", 38, 1.5)   # (key-downs sent, s between first and last)
+            time.sleep(1.0)
+            ghost = browser.green_pixels(page.screenshot(str(tmp_path / "tip.png")))
+            assert page.click_text("Stop and save")
+            output, _ = process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert "tip z +  [key ↑, hold to move]" in labels, labels
+    assert "tip x −  [key ←, hold to move]" in labels, labels
+    assert any(label.startswith("gamepad: left stick x → tip x") for label in labels), labels
+    assert "legend: green ghost on the local side = your target q*" in labels, labels
+    assert any(label.startswith("legend: blue arm = local") for label in labels), labels
+    assert "session ended: stopped from the browser" in output, output
+    w = ghost.shape[1]
+    assert ghost[:, : w // 2].sum() > 30      # the target ghost, on the local (left) side
+    from teleop_drake.operator_input import HOLD
+
+    data = np.load(out / "trajectory.npz")
+    z = tip_xz(data["q_target"])[:, 1]
+    count, span = sent
+    rise = z[-1] - z[0]
+    # a held key moves the target at RATE for the time between its key-downs (≈ span), not by a step
+    # per key-down: more than one tap, about RATE × span at most, never a jump beyond RATE × HOLD
+    assert rise > TAP["tip"] + 1e-3, (rise, sent)
+    assert rise <= RATE["tip"] * (span + 0.5) + TAP["tip"], (rise, sent)   # + 0.5 s: poll and message lag
+    assert np.max(np.diff(z)) <= RATE["tip"] * HOLD + 1e-4
+
+
+def test_a_gamepad_stick_moves_its_joint_target_at_the_documented_rate(tmp_path):
+    """A (faked) browser gamepad in joint mode: the left stick pushed up (axis 1 = −1) moves joint 2's
+    target at RATE × tilt while held, and nothing else."""
+    from teleop_drake.operator_input import RATE
+
+    port = _free_port()
+    out = tmp_path / "pad"
+    process = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "teleop", "--headless",
+                                "--duration", "300", "--port", str(port), "--out", str(out)],
+                               cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pad = "navigator.getGamepads = () => [{index: 0, connected: true, buttons: [], axes: %s}]; true"
+    try:
+        _wait_for_port(port, process)
+        with browser.Page(f"http://localhost:{port}") as page:
+            page.wait_for("document.body.textContent.includes('Stop and save')", timeout=120)
+            labels = _labels(page)
+            page.evaluate(pad % "[0, -1, 0, 0]")
+            start = time.monotonic()
+            time.sleep(1.0)
+            page.evaluate(pad % "[0, 0, 0, 0]")
+            time.sleep(1.0)
+            assert page.click_text("Stop and save")
+            process.communicate(timeout=120)
+    finally:
+        _stop(process)
+    assert any(label.startswith("gamepad: left stick x → q1") for label in labels), labels
+    q = np.load(out / "trajectory.npz")["q_target"]
+    assert q[-1, 0] == q[0, 0]                  # joint 1 untouched
+    steps = np.diff(q[:, 1])
+    steps = steps[steps != 0]
+    # the session reads the pad once per 50 ms of simulated time: each read moves joint 2 by
+    # RATE × tilt × 50 ms (tilt 1), however the browser's messages were timed on a loaded machine
+    assert len(steps) >= 2, steps
+    np.testing.assert_allclose(steps, RATE["joint"] * CHUNK, rtol=1e-9)
 
 
 def test_ctrl_c_inside_a_drake_callback_ends_the_session_cleanly(tmp_path):
@@ -257,6 +393,14 @@ def test_cli_bad_operator_file_is_one_line(tmp_path, capsys):
     assert "outside the joint range" in err
 
 
+def test_top_level_help_lists_teleop_in_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "| teleop" in out.replace("\n", " ")
+    assert "``" not in out
+
+
 def test_cli_port_in_use_is_one_line(tmp_path, capsys):
     taken = Meshcat(MeshcatParams(host="localhost"))
     err = _one_line_error(capsys, ["teleop", "--headless", "--port", str(taken.port()), "--duration", "1",
@@ -268,3 +412,25 @@ def test_cli_browser_never_connects_is_one_line(tmp_path, capsys):
     err = _one_line_error(capsys, ["teleop", "--connect-timeout", "0.5", "--duration", "1",
                                    "--out", str(tmp_path / "o")], "--connect-timeout")
     assert "no browser opened" in err
+
+
+def test_a_session_no_browser_joined_says_so_without_nan(tmp_path, capsys):
+    assert main(["teleop", "--connect-timeout", "0.5", "--duration", "1", "--out", str(tmp_path / "o")]) == 2
+    text = (tmp_path / "o" / "metrics.json").read_text()
+    assert "NaN" not in text
+    metrics = json.loads(text)
+    assert metrics["status"] == "no-browser"
+    assert metrics["session"]["end_reason"].startswith("no browser connected")
+
+
+def test_cli_headless_trace_session_leaves_its_replay_and_record(tmp_path, capsys):
+    trace = write_trace(tmp_path / "op.csv", [(0, 0, 0), (0.5, -0.4, 0.2)])
+    out = tmp_path / "o"
+    assert main(["teleop", "--headless", "--operator", trace, "--duration", "1.5", "--out", str(out)]) == 0
+    assert "replay.html" in capsys.readouterr().out
+    html = (out / "replay.html").read_text()
+    assert "teleop-legend" in html            # the page explains the colours
+    assert "operator force (N)" in html       # ... and carries the recorded read-outs
+    data = np.load(out / "trajectory.npz")
+    np.testing.assert_allclose(data["q_target"][-1], [-0.4, 0.2])
+    assert json.loads((out / "metrics.json").read_text())["status"] == "complete"
