@@ -359,11 +359,19 @@ def cmd_check(args) -> int:
 
         if not gains.is_scalar:
             raise ConfigError("gains", "the scenario certificate (docs/theory.md §8) takes scalar gains")
-        v = check_scenario(inp.config, gains, uncertain, delays, gravity=_gravity(args) is None)
-        doc["scenario"] = v.as_dict()
-        lines += [f"    scenario assumption: {a}" for a in v.assumptions]
-        lines += [f"    scenario not covered: {r}" for r in v.reasons]
-        lines.append(v.line())
+        try:
+            v = check_scenario(inp.config, gains, uncertain, delays, gravity=_gravity(args) is None)
+        except ConfigError:
+            raise
+        except Exception as exc:  # a numerical failure of the run-level certificate: reported, not covered
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            doc["scenario"] = {"covered": False, "error": f"{type(exc).__name__}: {first}"}
+            lines.append(f"scenario: NOT covered - the run-level certificate failed numerically ({type(exc).__name__})")
+        else:
+            doc["scenario"] = v.as_dict()
+            lines += [f"    scenario assumption: {a}" for a in v.assumptions]
+            lines += [f"    scenario not covered: {r}" for r in v.reasons]
+            lines.append(v.line())
     doc["ok"] = ok
     code = 0 if ok else (2 if inconclusive else 1)
     doc["exit_code"] = code

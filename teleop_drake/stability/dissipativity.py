@@ -28,7 +28,6 @@ from matrices that pass :func:`.lmi.verify`.
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 
 import numpy as np
 
@@ -144,7 +143,7 @@ def dissipation_problem(gains: LoopGains, delays, unc, forces: Forces, form: str
 
 @dc.dataclass
 class LevelResult:
-    """A verified dissipation certificate: physical P (Kronecker-expanded, n = 2 blocks), the supply gains,
+    """A verified dissipation certificate: physical P (the Kronecker factor: V's matrix is P (x) I_n), the supply gains,
     the margin used, and the solver's word."""
 
     ok: bool
@@ -170,16 +169,16 @@ class LevelResult:
         return v
 
     def kappa(self, name: str) -> float:
-        """lambda_max of the ``name`` block (e.g. p_l, d) of P^-1: max |x|^2 over {zeta^T P zeta <= 1}."""
+        """lambda_max of the ``name`` block (e.g. p_l, d) of (P (x) I_n)^-1, i.e. [P^-1]_{name}: max |x|^2
+        over {zeta^T (P (x) I_n) zeta <= 1}, the same for every n (Kronecker)."""
         Pinv = np.linalg.inv(self.P)
-        i = IDX[name] * 2
-        return float(np.linalg.eigvalsh(Pinv[i:i + 2, i:i + 2])[-1])
+        return float(Pinv[IDX[name], IDX[name]])
 
     def level(self, zeta) -> float:
-        """zeta^T P zeta for a physical reduced state (length 14)."""
-        z = np.zeros(self.P.shape[0])
-        z[:len(zeta)] = zeta
-        return float(z @ self.P @ z)
+        """zeta^T (P (x) I_n) zeta for a physical reduced state of n joints (length 7 n; the two-subspace
+        reduction makes the 2-joint certificate valid for every n, docs/theory.md §3)."""
+        Z = np.asarray(zeta, dtype=float).reshape(len(ZETA), -1)
+        return float(np.sum((self.P @ Z) * Z))
 
 
 def _p_rows(var, dim, coefs):
@@ -205,7 +204,6 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
     A, b, cones, nvar, it = assemble_margin(comp)
     Pv = comp.variables["P"]
     m = Pv.m1
-    blk = problem.block
     d = np.ones(len(ZETA) + 100) if scale is None else np.asarray(scale, dtype=float)
     dz = d[:m]
     extra = 2 if (amplitude_alpha > 0 or error_cap is not None) else 1  # z (and y, or mu)
@@ -228,7 +226,7 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
         bs.append(-_svec(np.outer(e, e)))
         cn.append(("psd", m))
     for z0 in starts:
-        zt = (np.asarray(z0, dtype=float).reshape(len(ZETA), blk) / dz[:len(ZETA), None])
+        zt = (np.asarray(z0, dtype=float).reshape(len(ZETA), -1) / dz[:len(ZETA), None])
         Z = np.zeros((m, m))
         Z[:len(ZETA), :len(ZETA)] = zt @ zt.T
         row = np.zeros((1, cols))
@@ -292,9 +290,7 @@ def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, am
     if not ok:
         return LevelResult(False, status=status, max_rel_eig=worst, detail="double-precision re-verification failed")
     P = 0.5 * (values["P"] + values["P"].T)
-    Pk = np.kron(P, np.eye(blk))
-    dk = np.kron(dz, np.ones(blk))
-    P_phys = Pk / np.outer(dk, dk)
+    P_phys = P / np.outer(dz, dz)  # physical coordinates, Kronecker factor (the state is P_phys (x) I_n)
     gh = max(float(values["lam_gam_h"][0, 0]), 0.0)
     ge = max(float(values["lam_gam_e"][0, 0]), 0.0)
     S = tuple(max(float(values[f"S{k}"][0, 0]), 0.0) for k in range(2))

@@ -155,7 +155,9 @@ def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: floa
     # largest scale k of the tau0 profile still covered: run_level is increasing in k for k >= 0 when
     # tau0(0) = 0; in general bisect on [0, 1e6]
     lo, hi = 0.0, 1.0
-    if run_level(0.0) >= c_star:
+    if math.isinf(c_star):  # no speed bound needed: any amplitude of the profile
+        k_max = math.inf
+    elif run_level(0.0) >= c_star:
         k_max = 0.0
     else:
         while run_level(hi) < c_star and hi < 1e6:  # stops at 1e6 when c* is infinite
