@@ -177,17 +177,19 @@ def test_a_set_value_of_the_wrong_size_names_the_field(tmp_path, text, field):
 
 
 def test_the_default_max_step_is_sized_to_a_short_delay_bound():
-    """Left at its default (0.3 s), the max step becomes half the smaller delay bound h: a config with
-    h = 0.25 s is valid without touching the integrator (the delay history is sampled at the steps)."""
+    """Left at its default (0.1 s), the max step becomes half the smaller delay bound h: a config with
+    h = 0.15 s is valid without touching the integrator (the delay history is sampled at the steps)."""
     config = TeleopConfig()
-    config.backward_delay.h, config.backward_delay.mu = 0.25, 0.1
+    config.backward_delay.h, config.backward_delay.mu = 0.15, 0.1
+    config.backward_delay.profile.t_min = 0.05
     config.validate()
-    assert config.simulation.simulator.max_step_size == 0.125
+    assert config.simulation.simulator.max_step_size == 0.075
 
 
 def test_a_set_max_step_above_half_the_delay_bound_is_refused():
     config = TeleopConfig()
-    config.backward_delay.h, config.backward_delay.mu = 0.25, 0.1
-    config.simulation.simulator.max_step_size = 0.2
+    config.backward_delay.h, config.backward_delay.mu = 0.15, 0.1
+    config.backward_delay.profile.t_min = 0.05
+    config.simulation.simulator.max_step_size = 0.09
     with pytest.raises(ConfigError, match="simulation.simulator.max_step_size"):
         config.validate()
