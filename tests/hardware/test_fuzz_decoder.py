@@ -5,7 +5,7 @@ truncated frame is never decoded into a value; after valid data resumes, the dec
 one frame (in practice none) -- it never stays out of sync.
 """
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from teleop_drake.hardware import protocol as p
@@ -92,7 +92,11 @@ def test_corrupted_frames_never_decode(msgs, data):
         i = data.draw(st.integers(3, len(bad) - 1))                    # corrupted after the length byte
         bad[i] ^= data.draw(st.integers(1, 255))
     tail = [(p.Sample(i, 0, ((1, 2, 3), (4, 5, 6))), 200 + i) for i in range(2)]  # >= MAX_FRAME bytes
-    stream = b"".join(frames[:k]) + bytes(bad) + b"".join(frames[k + 1:]) + b"".join(p.encode(m, s) for m, s in tail)
+    rest = b"".join(frames[k + 1:]) + b"".join(p.encode(m, s) for m, s in tail)
+    # a frame cut just before bytes equal to what follows it is, byte for byte, the whole frame again
+    # (e.g. its last byte equals the next frame's start byte): no decoder can tell, so no claim there
+    assume(not (len(bad) < len(frames[k]) and rest.startswith(bytes(frames[k][len(bad):]))))
+    stream = b"".join(frames[:k]) + bytes(bad) + rest
     dec = p.FrameDecoder()
     out = dec.feed(stream)
     expected = [(s, m) for j, (m, s) in enumerate(msgs) if j != k] + [(s, m) for m, s in tail]
