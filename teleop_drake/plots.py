@@ -219,22 +219,29 @@ def _ok(marks, n):
     return marks, [m is None or m.diverged_at is None for m in marks]
 
 
+def _plot_both_arms(axes, arrays, marks, local: str, remote: str, n: int) -> list:
+    """Rows 0..n-1: the local arm's ``local`` (solid blue) and the remote arm's ``remote`` (dashed
+    orange) per joint, one column per run, with the run's marks; returns the two legend handles."""
+    handles = []
+    for c, (a, m) in enumerate(zip(arrays, marks)):
+        for j in range(n):
+            ax = axes[j, c]
+            hl, = ax.plot(a["t"], a[local][:, j], color="tab:blue")
+            hr, = ax.plot(a["t"], a[remote][:, j], "--", color="tab:orange")
+            _mark(ax, m, j == 0)
+            handles = handles or [hl, hr]
+    return handles
+
+
 def plot_positions(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
     """Figs. 5/8/13: joint positions of both arms and the errors e_k = q_kl − q_kr, one column per run."""
     n = _arrays(runs[0])["q_l"].shape[1]
     marks, ok = _ok(marks, len(runs))
     fig, axes = _grid(len(runs), n + 1)
     arrays = [_arrays(r) for r in runs]
-    handles = []
     with plt.rc_context(STYLE):
+        handles = _plot_both_arms(axes, arrays, marks, "q_l", "q_r", n)
         for c, (a, m) in enumerate(zip(arrays, marks)):
-            for j in range(n):
-                ax = axes[j, c]
-                hl, = ax.plot(a["t"], a["q_l"][:, j], color="tab:blue")
-                hr, = ax.plot(a["t"], a["q_r"][:, j], "--", color="tab:orange")
-                _mark(ax, m, j == 0)
-                if not handles:
-                    handles = [hl, hr]
             ax = axes[n, c]
             err = []
             for j in range(n):
@@ -267,15 +274,8 @@ def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "",
     marks, ok = _ok(marks, len(runs))
     fig, axes = _grid(len(runs), n)
     arrays = [_arrays(r) for r in runs]
-    handles = []
     with plt.rc_context(STYLE):
-        for c, (a, m) in enumerate(zip(arrays, marks)):
-            for j in range(n):
-                ax = axes[j, c]
-                hl, = ax.plot(a["t"], a["v_l"][:, j], color="tab:blue")
-                hr, = ax.plot(a["t"], a["v_r"][:, j], "--", color="tab:orange")
-                _mark(ax, m, j == 0)
-                handles = handles or [hl, hr]
+        handles = _plot_both_arms(axes, arrays, marks, "v_l", "v_r", n)
         for j in range(n):
             limits = _limits([np.concatenate([a["v_l"][:, j], a["v_r"][:, j]]) for a in arrays], ok)
             if limits:
