@@ -38,20 +38,21 @@ ControllerParams.__module__ = __name__  # picklable by reference (process-pool w
 
 def _default_simulator() -> SimulatorConfig:
     # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
-    # accuracy 5e-5, max step 0.1 s (1e-4 at 0.3 s was swept first, see DEFAULT_MAX_STEP): with steps ending at the force tables' kinks and one AdvanceTo,
-    # the default gains stay within 1e-5 rad of a tight reference in scenarios 1 and 2, random and
-    # sinusoidal delays (docs/numerics.md, benchmarks/bench_simulate.py --sweep).
+    # accuracy 7e-5, max step 0.3 s: with steps ending at the force tables' kinks, one AdvanceTo and
+    # fresh Newton matrices every 50 steps (teleop_drake/refresh.py), the default gains stay within
+    # 1e-5 rad of a tight reference in scenarios 1 and 2, random and sinusoidal delays
+    # (docs/numerics.md, benchmarks/bench_simulate.py --sweep).
     # The max step is also sized to the delays: left at its default, it becomes h/2 for a smaller
     # delay bound h (TeleopConfig._validate_simulation).
-    return SimulatorConfig(integration_scheme="auto", max_step_size=DEFAULT_MAX_STEP, accuracy=5e-5,
+    return SimulatorConfig(integration_scheme="auto", max_step_size=DEFAULT_MAX_STEP, accuracy=7e-5,
                            use_error_control=True)
 
 
 #: Default max step (s); at most half the smaller delay bound, where the default is sized down to it.
-#: 0.1 s, the random delay profile's default smallest delay: at 0.3 s a step can be longer than the
-#: delay itself, and a Monte Carlo draw (certified-uncertain-rigorous, seed 1026) collapsed its steps
-#: (46 699 steps in 4 s against 109 at 0.1 s).
-DEFAULT_MAX_STEP = 0.1
+#: 0.3 s (0.1 s before the Newton-matrix refresh of teleop_drake/refresh.py: without it a Monte Carlo
+#: draw, certified-uncertain-rigorous seed 1026, collapsed its steps at 0.3 s; with it, it takes 353
+#: steps for 60 s, and the steps take 2.3-2.5x fewer than at 0.1 s in the swept cases, docs/numerics.md).
+DEFAULT_MAX_STEP = 0.3
 
 
 _SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
@@ -102,7 +103,7 @@ class SimulationConfig:
     puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I, −200 s⁻¹ with the
     certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
     implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
-    ``runge_kutta3``; both run with relative ``accuracy`` (default 5e-5 with ``max_step`` 0.1 s:
+    ``runge_kutta3``; both run with relative ``accuracy`` (default 7e-5 with ``max_step`` 0.3 s:
     ≤ 1e-5 rad position error at the default gains in scenarios 1 and 2, docs/numerics.md) and a
     ``max_step`` that also bounds the spacing of the delay-history samples (at most h/2).
     ``log_period`` 0 logs every integrator step (no extra step boundaries); > 0 logs periodically.

@@ -20,6 +20,7 @@ from .config import TeleopConfig, dump_config, simulator_fields, with_gains_load
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
+from .refresh import MatrixRefresh
 from .signals import Deferred
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
@@ -144,11 +145,12 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
 
         bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+    refresh = MatrixRefresh(simulator, scheme)   # fresh Newton matrices every few steps (teleop_drake/refresh.py)
     watch = RunMonitor(diagram, systems, sim_cfg, interrupt, start, bar,
                        checkpoint=None if checkpoint is None else
-                       (lambda: checkpoint(_result(config, systems, context, simulator, scheme, start, failure,
+                       (lambda: checkpoint(_result(config, systems, context, refresh, scheme, start, failure,
                                                    "partial"))),
-                       checkpoint_every=checkpoint_every, failure=failure)
+                       checkpoint_every=checkpoint_every, failure=failure, refresh=refresh)
     simulator.set_monitor(watch)
     try:
         simulator.Initialize()
@@ -167,7 +169,7 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
             bar.close()
     if record and systems.view is not None:
         systems.view.publish_recording()
-    return _result(config, systems, context, simulator, scheme, start, failure, failure["status"])
+    return _result(config, systems, context, refresh, scheme, start, failure, failure["status"])
 
 
 class RunMonitor:
@@ -175,8 +177,10 @@ class RunMonitor:
     stall (real-time factor, wall-time limit), divergence (:class:`DivergenceMonitor`), the
     progress bar and the partial-result checkpoints.  Records the reason in ``failure``."""
 
-    def __init__(self, diagram, systems, sim_cfg, interrupt, start, bar, checkpoint, checkpoint_every, failure):
+    def __init__(self, diagram, systems, sim_cfg, interrupt, start, bar, checkpoint, checkpoint_every, failure,
+                 refresh=None):
         self.diagram, self.sim_cfg, self.interrupt = diagram, sim_cfg, interrupt
+        self.refresh = refresh
         self.failure, self.bar, self.checkpoint = failure, bar, checkpoint
         self.checkpoint_every = float(checkpoint_every)
         self.start = start
@@ -207,6 +211,8 @@ class RunMonitor:
         if reason:
             self.failure["reason"] = reason
             return EventStatus.ReachedTermination(self.diagram, reason)
+        if self.refresh is not None:
+            self.refresh.after_step(t)
         return EventStatus.DidNothing()
 
     def _progress(self, t: float) -> str:
@@ -260,7 +266,7 @@ class RunMonitor:
             self.shown = t
 
 
-def _result(config, systems, context, simulator, scheme, start, failure, status) -> SimResult:
+def _result(config, systems, context, counts, scheme, start, failure, status) -> SimResult:
     """The SimResult of the logs so far; ``status``: complete | partial | interrupted | stalled."""
     wall = time.perf_counter() - start
     sim_cfg = config.simulation
@@ -272,11 +278,10 @@ def _result(config, systems, context, simulator, scheme, start, failure, status)
     if status != "complete":             # a run cut short is not judged converged/bounded
         metrics["verdict"] = status
         metrics["stop_reason"] = failure["reason"]
-    integrator = simulator.get_integrator()
     sim_time = context.get_time()
     stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
-             "steps": integrator.get_num_steps_taken(),
-             "derivative_evaluations": integrator.get_num_derivative_evaluations(),
+             "steps": counts.steps(), "derivative_evaluations": counts.evaluations(),
+             "matrix_refreshes": counts.refreshes,
              "integrator": scheme, "accuracy": sim_cfg.simulator.accuracy,
              "max_step": sim_cfg.simulator.max_step_size}
     metrics["wall_time"] = wall

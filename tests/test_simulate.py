@@ -134,18 +134,23 @@ def test_payload_acts_through_the_diagram_only_while_it_hangs():
 
 def test_simulate_is_drakes_own_single_advance():
     """simulate() takes exactly the steps of Drake's own path (Simulator on the station's default
-    context, ApplySimulatorConfig, one AdvanceTo): no chunk end cuts a step, and the logged times
-    are those steps."""
+    context, ApplySimulatorConfig, one AdvanceTo, the Newton-matrix refresh of teleop_drake/refresh.py
+    as its monitor): no chunk end cuts a step, and the logged times are those steps."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+    from pydrake.systems.framework import EventStatus
     from teleop_drake.config import with_gains_loaded
-    config = scenario("scenario2", duration=6.0)
+    from teleop_drake.refresh import MatrixRefresh
+    config = scenario("scenario2", duration=12.0)
     result = simulate(copy.deepcopy(config))
     loaded = with_gains_loaded(config)
     diagram, systems = make_teleop_station(loaded)
     simulator = Simulator(diagram)
     ApplySimulatorConfig(loaded.simulation.simulator, simulator)
-    simulator.AdvanceTo(6.0)
-    assert result.stats["steps"] == simulator.get_integrator().get_num_steps_taken()
+    refresh = MatrixRefresh(simulator, loaded.simulation.simulator.integration_scheme)
+    simulator.set_monitor(lambda context: (refresh.after_step(context.get_time()), EventStatus.DidNothing())[1])
+    simulator.AdvanceTo(12.0)
+    assert refresh.refreshes >= 1   # the run is long enough to refresh
+    assert result.stats["steps"] == refresh.steps()
     logged = systems.loggers["run"].FindLog(simulator.get_context()).sample_times()
     np.testing.assert_array_equal(result.t, logged)
 
