@@ -12,8 +12,9 @@ anything, and reading the abstract-state history ≈ 2–3 µs more).
 Per evaluation a block does one cached interval lookup and one cubic per component in plain
 Python floats, written straight into the output's memory (no list or numpy allocation); the
 Hermite coefficients of every history interval are computed once, when its right end is
-recorded (once per integrator step), and copying the history (Drake does it twice per step)
-costs O(1).  Drake's integrators set the time at every derivative evaluation, which invalidates
+recorded (once per integrator step), and copying the history (:class:`VariableDelay`'s
+unrestricted update copies it twice per step; a context Clone once) costs O(1).  The channel
+records its samples by publish events, in place (see :class:`DelayChannel`).  Drake's integrators set the time at every derivative evaluation, which invalidates
 the output's cache whatever its declared prerequisites, so the block runs once per evaluation.
 """
 
@@ -22,7 +23,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
 
@@ -286,16 +287,22 @@ class DelayChannel(LeafSystem):
             self.DeclareVectorOutputPort(f"{d}_delayed", m, lambda c, o, i=i: self._calc_one(c, o, i))
             self.DeclareVectorOutputPort(f"{d}_delay", 1, lambda c, o, i=i: o.SetAtIndex(0, self._delays[i](c.get_time())),
                                          prerequisites_of_calc={self.time_ticket()})
-        self.DeclareInitializationUnrestrictedUpdateEvent(self._record)
-        self.DeclarePerStepUnrestrictedUpdateEvent(self._record)
+        # The samples are appended in place by publish events, not by an unrestricted update: that
+        # copies the whole state (the histories' Python values included) twice per step and marks
+        # every state-dependent cache out of date, ≈ 10 % of a run (docs/numerics.md).  Appending
+        # the sample at t changes no value already computed: a query before it interpolated on
+        # (t_last, t) with the same end values (u(t), u̇(t)), hence the same cubic.
+        self.DeclareInitializationPublishEvent(self._record)
+        self.DeclarePerStepPublishEvent(self._record)
 
-    def _record(self, context, state):
+    def _record(self, context):
         t = context.get_time()
-        histories = state.get_mutable_abstract_state(self._history).get_mutable_value().items
+        histories = context.get_abstract_state(self._history).get_value().items
         m = self.size
         for history, port, keep in zip(histories, self._inputs, self._keep):
             x = port.Eval(context).tolist()
             history.append(t, x[:m], x[m:], t - keep)
+        return EventStatus.Succeeded()
 
     def _close(self, context, history, t, tq, i, out, j):
         x = self._inputs[i].Eval(context)

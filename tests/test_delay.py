@@ -240,3 +240,22 @@ def test_delay_channel_reports_each_directions_delay():
     context.SetTime(1.7)
     assert channel.GetOutputPort("forward_delay").Eval(context)[0] == 0.3
     assert channel.GetOutputPort("backward_delay").Eval(context)[0] == pytest.approx(profiles["backward"].delay(1.7))
+
+
+def test_delay_channel_contexts_never_share_history():
+    """The channel appends its samples in place (publish events): a context cloned before a run
+    keeps its empty histories, and a clone taken mid-run keeps the samples it had."""
+    from teleop_drake.delay import DelayChannel
+    channel = DelayChannel(1, {"forward": ConstantDelay(0.1), "backward": ConstantDelay(0.2)})
+    c1 = channel.CreateDefaultContext()
+    for d in ("forward", "backward"):
+        channel.GetInputPort(f"{d}_state").FixValue(c1, [1.0, 0.0])
+    before = c1.Clone()
+    sim = Simulator(channel, c1)
+    sim.AdvanceTo(0.5)
+    middle = c1.Clone()
+    kept = middle.get_abstract_state(0).get_value().items[0].t
+    sim.AdvanceTo(1.0)
+    assert len(before.get_abstract_state(0).get_value().items[0].t) == 0
+    assert middle.get_abstract_state(0).get_value().items[0].t == kept
+    assert c1.get_abstract_state(0).get_value().items[0].t[-1] == 1.0
