@@ -83,11 +83,14 @@ class History:
 
     def append(self, t: float, u, du, keep_after: float) -> None:
         """Add the sample at time t (replacing one at the same time) and drop unreachable ones."""
-        u = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
-        du = du.tolist() if isinstance(du, np.ndarray) else [float(x) for x in du]
+        if type(u) is not list:     # a list (the channel's slices of tolist()) is kept as it is
+            u = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
+        if type(du) is not list:
+            du = du.tolist() if isinstance(du, np.ndarray) else [float(x) for x in du]
         t = float(t)
         replace = self.end > self.start and t <= self._buf.t[self.end - 1]
-        self._own(replace)
+        if replace or self.end != len(self._buf.t) or self.start >= 4096:
+            self._own(replace)
         buf = self._buf
         if replace:
             self.end -= 1
