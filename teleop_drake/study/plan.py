@@ -95,7 +95,7 @@ class Plan:
 
     ``mc_accuracy``: the Monte Carlo draws' integrator accuracy.  Their figures are fractions
     converged and error medians (0.01 rad thresholds), for which accuracy 1e-4 (position error
-    up to ≈ 5e-5 rad, docs/numerics.md) is ample and ≈ 30 % cheaper than the default 3e-5; the
+    up to ≈ 5e-5 rad, docs/numerics.md) is ample and takes 3–15 % fewer evaluations than the default 7e-5 (the sweep); the
     Table III, payload and long runs keep the default.  None: the default for all."""
 
     quick: bool = False
