@@ -33,13 +33,13 @@ def test_shipped_scenarios_load_with_the_paper_defaults():
 
 def test_config_round_trips_through_yaml(tmp_path):
     config = load_config("scenario1")
-    config.simulation.simulator.accuracy = 7e-5          # non-defaults survive the round trip
+    config.simulation.simulator.accuracy = 6e-5          # non-defaults survive the round trip
     config.forward_delay.profile = Sinusoid(mean=0.4, amplitude=0.2, frequency=0.1, phase=0.5)
     path = tmp_path / "c.yaml"
     path.write_text(dump_config(config))
     loaded = load_config(str(path))
     assert dump_config(loaded) == dump_config(config)
-    assert loaded.simulation.simulator.accuracy == 7e-5
+    assert loaded.simulation.simulator.accuracy == 6e-5
     assert loaded.forward_delay.profile == config.forward_delay.profile
 
 
