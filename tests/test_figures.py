@@ -157,19 +157,3 @@ def test_replay_pages_are_named_after_the_preset(tmp_path):
     pages = {t.replay.rsplit("/", 1)[1] for t in tasks}
     assert "table3_scenario2_certified-robust.html" in pages
     assert "table3_scenario2_certified.html" not in pages
-
-
-def test_split_figures_write_the_same_files_as_one_process(tmp_path):
-    """The study's figures with their formats in two processes (make_figures_split): the same
-    paths per figure, in formats order, and the same PNG bytes as one process drawing both."""
-    from teleop_drake.study.figures import make_figures, make_figures_split
-    from teleop_drake.study.plan import GainSet
-
-    sets = [GainSet("pd", "P+d", "pd", "")]
-    records = {"table3/scenario1/pd": {"ok": True, "arrays": run(t_end=2.0), "metrics": {}}}
-    one = make_figures(records, sets, str(tmp_path / "one"), ("png", "svg"))
-    two = make_figures_split(records, sets, str(tmp_path / "two"), ("png", "svg"))
-    assert {k: [p.replace("/two/", "/one/") for p in v] for k, v in two.items()} == one
-    for paths in one.values():
-        with open(paths[0], "rb") as a, open(paths[0].replace("/one/", "/two/"), "rb") as b:
-            assert a.read() == b.read()

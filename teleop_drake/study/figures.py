@@ -90,29 +90,6 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
     return figs
 
 
-def make_figures_split(records: dict, sets: list, fig_dir: str, formats=("png", "svg")) -> dict:
-    """:func:`make_figures`, its formats drawn in two processes at once (the first here, the others
-    in a spawned worker): matplotlib lays out and draws every figure once per format, the study's
-    last serial step.  The same files; {name: [paths]} in ``formats`` order.  One process when
-    there is one format or one core."""
-    formats = tuple(formats)
-    if len(formats) < 2 or (os.cpu_count() or 1) < 2:
-        return make_figures(records, sets, fig_dir, formats)
-    from ..workers import spawn_pool, stop_workers
-
-    pool = spawn_pool(1, ignore_sigint=True)     # Ctrl-C is the parent's: it stops the worker
-    try:
-        others = pool.submit(make_figures, records, sets, fig_dir, formats[1:])
-        figs = make_figures(records, sets, fig_dir, formats[:1])
-        for name, paths in others.result().items():
-            figs[name] = figs.get(name, []) + paths
-    except BaseException:
-        stop_workers(pool)
-        raise
-    pool.shutdown()
-    return figs
-
-
 def plot_long_error(arrays: dict, label: str, path: str, formats=("png", "svg")) -> list:
     """max_k |e_k| on a log scale over a long scenario-2 run: the slow integral mode (docs/errata.md §8)."""
     import matplotlib

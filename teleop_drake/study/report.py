@@ -13,7 +13,7 @@ import time
 
 from .. import outputs
 from .claims import assess_claims
-from .figures import make_figures_split
+from .figures import make_figures
 from .measures import _fmt, drift_metrics, integral_time_constant, window_metrics
 from .montecarlo import plot_monte_carlo, summarize, summary_markdown
 from .plan import LONG_SET, PAPER_TABLE3, payload_t_on
@@ -253,7 +253,7 @@ def render(out_dir: str, state: dict, formats=("png", "svg"), progress: bool = F
     claims = assess_claims(records, mc_summary, sets, plan)
     t_fig = time.perf_counter()
     fig_dir = os.path.join(out_dir, "figures")
-    figs = make_figures_split(records, sets, fig_dir, formats) if formats else {}
+    figs = make_figures(records, sets, fig_dir, formats) if formats else {}
     if mc_records and formats:
         figs["montecarlo"] = plot_monte_carlo(mc_records, os.path.join(fig_dir, "montecarlo.png"), formats)
     timings = dict(state["timings"])
