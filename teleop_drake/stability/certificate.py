@@ -171,7 +171,7 @@ def _sqrt_psd(t):
 def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta_l_range, beta_r_range,
                    n: int = 1, name: str = "", functional="jensen", constant: bool = False,
                    nb: NormBounded | None = None, full: bool | None = None,
-                   split_diagonal: bool = True) -> LKProblem:
+                   split_diagonal: bool = True, falling_rate_only: bool = False) -> LKProblem:
     """The LK problem of docs/theory.md §2 for the given (theta_l, theta_r) vertex pairs.
 
     Vertices: every theta pair x beta_l ends x beta_r ends x T_l' in {-mu_l, mu_l} x T_r' in {-mu_r, mu_r}
@@ -187,6 +187,10 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     ``split_diagonal`` (Kronecker case, n > 1): a pair of diagonal theta (with scalar beta) decouples into
     per-joint scalar LMIs (exact: Phi is then a permuted direct sum of the joints' Phi), which go into a
     block-1 companion problem (``LKProblem.small``, duplicates dropped) instead of one LMI of size 9n.
+    ``falling_rate_only`` (Jensen functional): only the vertices T_k' = -mu_k; exact, because with
+    nu_k = (1 - T_k') v_k the vertex form no longer depends on T_k' except through the term
+    -S_k |nu_k|^2 / (1 - T_k'), largest at T_k' = -mu_k (docs/theory.md §8.4), so that vertex implies
+    every T_k' in [-mu_k, 1).
     """
     if full is None:
         full = not gains.is_scalar and n > 1
@@ -215,9 +219,11 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
 
             small = teleop_problem(gains, delays, per_joint, scalar(beta_l_range), scalar(beta_r_range), n=1,
                                    name=name, functional=functional, constant=constant, nb=nb, full=False,
-                                   split_diagonal=False)
+                                   split_diagonal=False,
+                                  falling_rate_only=falling_rate_only)
             main = teleop_problem(gains, delays, rest, beta_l_range, beta_r_range, n=n, name=name,
-                                  functional=functional, constant=constant, nb=nb, full=False, split_diagonal=False)
+                                  functional=functional, constant=constant, nb=nb, full=False, split_diagonal=False,
+                                  falling_rate_only=falling_rate_only)
             main.small = small
             return main
     fn = parse_functional(functional)
@@ -245,7 +251,9 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
         # mu = 0 makes Clarabel fail numerically on the Jensen problem; certifying the slightly
         # larger set |T'| <= 1e-6 instead is rigorous for mu = 0 and solves cleanly
         mu_l, mu_r = max(delays.mu_l, MU_FLOOR), max(delays.mu_r, MU_FLOOR)
-        rates_l, rates_r = [-mu_l, mu_l], [-mu_r, mu_r]
+        rates_l, rates_r = ([-mu_l], [-mu_r]) if falling_rate_only else ([-mu_l, mu_l], [-mu_r, mu_r])
+    elif falling_rate_only:
+        raise ConfigError("functional", "falling_rate_only is proved for the Jensen functional only")
     elif constant:
         rates_l = rates_r = [0.0]
     else:

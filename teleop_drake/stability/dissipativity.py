@@ -34,8 +34,8 @@ import numpy as np
 from teleop_drake.errors import ConfigError
 
 from .certificate import NormBounded, teleop_problem, theta_pairs
-from .lmi import LKVertex, ChannelTerms, _Term, _svec, _term_columns, assemble_margin, compile_problem, verify
-from .model import IDX, ZETA, LoopGains
+from .lmi import ChannelTerms, LKVertex
+from .model import IDX, LoopGains
 
 FORMS = ("rate", "amplitude")
 
@@ -119,11 +119,12 @@ def _add_inputs(problem, n: int, form: str, D_l: float, D_r: float, alpha: float
 
 
 def dissipation_problem(gains: LoopGains, delays, unc, forces: Forces, form: str = "rate", alpha: float = 0.0,
-                        uncertain: bool = True, gravity: bool = True):
+                        uncertain: bool = True, gravity: bool = True, falling_rate_only: bool = True):
     """The LK problem of the dissipation inequality (module docstring) for scalar gains on the n-joint arm:
     the global certificate's vertex set (docs/theory.md §3, the 2-joint check by the two-subspace
     reduction), the mass and gravity mismatch as norm-bounded inputs (docs/theory.md §5.2, §5.4) when
-    ``uncertain``, the springs and dampers of ``forces``, and the force inputs of ``form``."""
+    ``uncertain``, the springs and dampers of ``forces``, and the force inputs of ``form``.
+    ``falling_rate_only``: the delay-rate vertices T' = -mu only (exact, docs/theory.md §8.4)."""
     if form not in FORMS:
         raise ConfigError("form", f"must be one of {', '.join(FORMS)}, got {form!r}")
     if not gains.is_scalar:
@@ -136,164 +137,6 @@ def dissipation_problem(gains: LoopGains, delays, unc, forces: Forces, form: str
     nb = NormBounded.from_uncertainty(unc, gravity) if uncertain else None
     g2 = _with_springs(gains, forces.S_l, forces.S_r)
     prob = teleop_problem(g2, delays, theta_pairs(th_min, th_max, True, 16), [gains.local[1]], [gains.remote[1]],
-                          n=2, name=f"dissipation-{form}", nb=nb)
+                          n=2, name=f"dissipation-{form}", nb=nb, falling_rate_only=falling_rate_only)
     _add_inputs(prob, 2, form, forces.D_l, forces.D_r, alpha)
     return prob
-
-
-@dc.dataclass
-class LevelResult:
-    """A verified dissipation certificate: physical P (the Kronecker factor: V's matrix is P (x) I_n), the supply gains,
-    the margin used, and the solver's word."""
-
-    ok: bool
-    P: np.ndarray | None = None
-    gamma_h: float = float("nan")
-    gamma_e: float = float("nan")
-    alpha: float = 0.0
-    max_rel_eig: float = float("nan")
-    status: str = ""
-    form: str = "rate"
-    detail: str = ""
-    S: tuple = ()  # per delay channel (l, r): the S_k, R_k of the functional (physical, times I_n)
-    R: tuple = ()
-    delays: tuple = ()  # (h_l, h_r)
-
-    def functional(self, zeta, qdot_windows) -> float:
-        """V = zeta^T P zeta + sum_k int_{t-T_k}^t S_k |q_dot_k|^2 + sum_k int_{t-h_k}^t (s - t + h_k) R_k |q_dot_k|^2
-        (docs/theory.md §2.1) from the reduced state and, per channel, (int over [t - T_k, t] of |q_dot_k|^2,
-        int over [t - h_k, t] of (s - t + h_k) |q_dot_k|^2)."""
-        v = self.level(zeta)
-        for k, (a, b) in enumerate(qdot_windows):
-            v += self.S[k] * a + self.R[k] * b
-        return v
-
-    def kappa(self, name: str) -> float:
-        """lambda_max of the ``name`` block (e.g. p_l, d) of (P (x) I_n)^-1, i.e. [P^-1]_{name}: max |x|^2
-        over {zeta^T (P (x) I_n) zeta <= 1}, the same for every n (Kronecker)."""
-        Pinv = np.linalg.inv(self.P)
-        return float(Pinv[IDX[name], IDX[name]])
-
-    def level(self, zeta) -> float:
-        """zeta^T (P (x) I_n) zeta for a physical reduced state of n joints (length 7 n; the two-subspace
-        reduction makes the 2-joint certificate valid for every n, docs/theory.md §3)."""
-        Z = np.asarray(zeta, dtype=float).reshape(len(ZETA), -1)
-        return float(np.sum((self.P @ Z) * Z))
-
-
-def _p_rows(var, dim, coefs):
-    """svec rows (dim(dim+1)/2 x var.size) of sum of the basis contributions (for P >= ...)."""
-    return _term_columns(_Term("P", np.eye(dim), np.eye(dim)), var, 1, dim)
-
-
-def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, amplitude_alpha: float = 0.0,
-                error_cap: float | None = None):
-    """Minimise the whole-run level needed by the scenario (module docstring) under the normalisation
-    P >= e_p e_p^T for both momenta (so that c* >= v_max^2 / theta_max^2), every vertex LMI <= -t_min I,
-    P >= t_min I: ``rate``: min max_k zeta0_k^T P zeta0_k + sum_j weights_j gamma_j; ``amplitude``
-    (``amplitude_alpha`` > 0, weights = F_j^2): min max(max_k zeta0_k^T P zeta0_k, sum_j weights_j gamma_j /
-    (2 alpha)).  ``error_cap`` (rate form): instead, keep that level <= ``error_cap`` and maximise mu with
-    P >= mu e_d e_d^T, i.e. minimise the error bound max |d|^2 <= L / mu on the same level (docs/theory.md §8).
-    The answer is re-verified (:func:`.lmi.verify`) and returned in physical coordinates."""
-    import clarabel
-    import scipy.sparse as sp
-
-    scale = problem.scalings[scale_index]
-    comp = compile_problem(problem, scale)
-    comp.trace = []  # the normalisation below replaces the trace bound
-    A, b, cones, nvar, it = assemble_margin(comp)
-    Pv = comp.variables["P"]
-    m = Pv.m1
-    d = np.ones(len(ZETA) + 100) if scale is None else np.asarray(scale, dtype=float)
-    dz = d[:m]
-    extra = 2 if (amplitude_alpha > 0 or error_cap is not None) else 1  # z (and y, or mu)
-    iz = nvar
-    cols = nvar + extra
-    A = sp.hstack([A, sp.csc_matrix((A.shape[0], extra))]).tocsr()
-    rows, bs, cn = [A], [b], list(cones)
-    r = np.zeros((1, cols))
-    r[0, it] = -1.0
-    rows.append(sp.csr_matrix(r))
-    bs.append(np.array([-t_min]))
-    cn.append(("nn", 1))
-    basis = _p_rows(Pv, m, None)
-    for name in ("p_l", "p_r"):
-        e = np.zeros(m)
-        e[IDX[name]] = dz[IDX[name]]
-        Ab = np.zeros((m * (m + 1) // 2, cols))
-        Ab[:, Pv.offset:Pv.offset + Pv.size] = -basis
-        rows.append(sp.csr_matrix(Ab))
-        bs.append(-_svec(np.outer(e, e)))
-        cn.append(("psd", m))
-    for z0 in starts:
-        zt = (np.asarray(z0, dtype=float).reshape(len(ZETA), -1) / dz[:len(ZETA), None])
-        Z = np.zeros((m, m))
-        Z[:len(ZETA), :len(ZETA)] = zt @ zt.T
-        row = np.zeros((1, cols))
-        for j, (a_, c_) in enumerate(Pv.basis()):
-            row[0, Pv.offset + j] = Z[a_, c_] if a_ == c_ else 2 * Z[a_, c_]
-        row[0, iz] = -1.0
-        rows.append(sp.csr_matrix(row))
-        bs.append(np.zeros(1))
-        cn.append(("nn", 1))
-    gam = [comp.variables[f"lam_gam_{s}"].offset for s in ("h", "e")]
-    q = np.zeros(cols)
-    if amplitude_alpha > 0:
-        iy = nvar + 1
-        for src in ("z", "gam"):
-            row = np.zeros((1, cols))
-            row[0, iy] = -1.0
-            if src == "z":
-                row[0, iz] = 1.0
-            else:
-                for g, w in zip(gam, weights):
-                    row[0, g] = w / (2 * amplitude_alpha)
-            rows.append(sp.csr_matrix(row))
-            bs.append(np.zeros(1))
-            cn.append(("nn", 1))
-        q[iy] = 1.0
-    elif error_cap is not None:
-        imu = nvar + 1
-        row = np.zeros((1, cols))  # cap - z - sum w gamma >= 0
-        row[0, iz] = 1.0
-        for g, w in zip(gam, weights):
-            row[0, g] = w
-        rows.append(sp.csr_matrix(row))
-        bs.append(np.array([error_cap]))
-        cn.append(("nn", 1))
-        e = np.zeros(m)
-        e[IDX["d"]] = dz[IDX["d"]]
-        Ab = np.zeros((m * (m + 1) // 2, cols))  # P - mu e e^T >= 0
-        Ab[:, Pv.offset:Pv.offset + Pv.size] = -basis
-        Ab[:, imu] = _svec(np.outer(e, e))
-        rows.append(sp.csr_matrix(Ab))
-        bs.append(np.zeros(m * (m + 1) // 2))
-        cn.append(("psd", m))
-        q[imu] = -1.0
-    else:
-        q[iz] = 1.0
-        for g, w in zip(gam, weights):
-            q[g] = w
-    A2 = sp.vstack(rows).tocsc()
-    b2 = np.concatenate(bs)
-    ccones = [clarabel.NonnegativeConeT(k) if kind == "nn" else clarabel.PSDTriangleConeT(k) for kind, k in cn]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.max_iter = 400
-    sol = clarabel.DefaultSolver(sp.csc_matrix((cols, cols)), q, A2, b2, ccones, settings).solve()
-    status = str(sol.status).split(".")[-1]
-    x = np.asarray(sol.x)
-    if status not in ("Solved", "AlmostSolved") or not np.all(np.isfinite(x)):
-        return LevelResult(False, status=status, detail=f"solver gave no usable answer ({status})")
-    values = {name: v.unpack(x) for name, v in comp.variables.items()}
-    ok, worst, _ = verify(comp, values)
-    if not ok:
-        return LevelResult(False, status=status, max_rel_eig=worst, detail="double-precision re-verification failed")
-    P = 0.5 * (values["P"] + values["P"].T)
-    P_phys = P / np.outer(dz, dz)  # physical coordinates, Kronecker factor (the state is P_phys (x) I_n)
-    gh = max(float(values["lam_gam_h"][0, 0]), 0.0)
-    ge = max(float(values["lam_gam_e"][0, 0]), 0.0)
-    S = tuple(max(float(values[f"S{k}"][0, 0]), 0.0) for k in range(2))
-    R = tuple(max(float(values[f"R{k}"][0, 0]), 0.0) for k in range(2))
-    return LevelResult(True, P_phys, gh, ge, problem.alpha, worst, status, detail="re-verified in double precision",
-                       S=S, R=R, delays=tuple(problem.h))

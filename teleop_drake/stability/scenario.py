@@ -17,7 +17,8 @@ import numpy as np
 
 from teleop_drake.errors import ConfigError
 
-from .dissipativity import Forces, amplitude, dissipation_problem, rate_energy, solve_level
+from .dissipativity import Forces, amplitude, dissipation_problem, rate_energy
+from .level import solve_level
 from .model import LoopGains
 from .uncertainty import DelayBounds
 
@@ -120,6 +121,8 @@ class ScenarioVerdict:
     candidates: list = dc.field(default_factory=list)
     seconds: float = 0.0
     certificate: object = None  # the verified LevelResult behind the figures (not in the JSON)
+    solver: str = ""  # the solver whose verified answer gives the figures
+    by_solver: dict = dc.field(default_factory=dict)  # both solvers' figures at the chosen v_max
 
     def as_dict(self) -> dict:
         """JSON-ready form (the fields the issue names first)."""
@@ -128,7 +131,8 @@ class ScenarioVerdict:
                 "speed_bound": self.speed_bound, "assumptions": list(self.assumptions),
                 "force_amplitude": self.force_amplitude, "run_level": self.run_level, "form": self.form,
                 "gamma": list(self.gamma), "rate_energy": list(self.energy), "not_covered": list(self.reasons),
-                "v_max_candidates": self.candidates, "seconds": self.seconds}
+                "v_max_candidates": self.candidates, "seconds": self.seconds, "solver": self.solver,
+                "level_by_solver": self.by_solver}
 
     def line(self) -> str:
         """The closing line of the human output."""
@@ -136,7 +140,15 @@ class ScenarioVerdict:
         return (f"scenario: {word} - start level {self.start_level:.3g}, run level {self.run_level:.3g} vs certified "
                 f"level {self.certified_level:.3g} at v_max = {self.v_max:g} rad/s; force bound {self.force_bound:.3g} "
                 f"N m (scenario {self.force_amplitude:.3g}); |q_l - q_r| <= {self.error_bound:.3g} rad, "
-                f"|q_dot| <= {self.speed_bound:.3g} rad/s" + ("" if self.covered else " (bounds not proved: outside)"))
+                f"|q_dot| <= {self.speed_bound:.3g} rad/s" + ("" if self.covered else " (bounds not proved: outside)")
+                + self._solver_note())
+
+    def _solver_note(self) -> str:
+        if not self.solver:
+            return ""
+        others = [f"{s} run level {f['run_level']:.3g}" if "run_level" in f else f"{s}: no verified answer"
+                  for s, f in self.by_solver.items() if s != self.solver]
+        return f" [{self.solver}" + "".join(f"; {o}" for o in others) + "]"
 
 
 def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: float, speed_limited: bool = True):
@@ -183,12 +195,42 @@ def _better(a: dict, b: dict) -> bool:
     return a["certified_level"] / a["run_level"] > b["certified_level"] / b["run_level"]
 
 
+def _level_at(prob, res, starts, energy, log=None, v=None, solvers=("clarabel", "cvxopt")):
+    """The level problem at one v_max from the margin solution ``res`` (its scaling and margin): t_min = 0.1,
+    0.3, 0.9 of the margin in the level normalisation (closer to the max-margin point when the
+    re-verification fails), first with Clarabel, then with CVXOPT; the first verified answer."""
+    from .model import IDX
+
+    d = res.scale if res.scale is not None else np.ones(len(res.P))
+    Pi = np.linalg.inv(0.5 * (res.P + res.P.T))
+    k = max(d[IDX[p]] ** 2 * Pi[IDX[p], IDX[p]] for p in ("p_l", "p_r"))
+    tried = []
+    for solver in solvers:
+        for frac in (0.1, 0.3, 0.9):
+            level = solve_level(prob, starts, energy, frac * k * res.margin, scale_index=max(res.scaling, 0),
+                                solver=solver)
+            tried.append(f"{solver} at {frac:g} x margin: {level.detail}")
+            if level.ok:
+                return level, k * res.margin, tried
+    if log:
+        log(f"v_max = {v:g}: level problem failed ({'; '.join(tried)})")
+    return level, k * res.margin, tried
+
+
+def _figures_row(fig, v):
+    return {"v_max": v, **{k2: fig[k2] for k2 in ("covered", "start_level", "run_level", "certified_level",
+                                                    "error_bound", "speed_bound", "force_bound", "solver")}}
+
+
 def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
-                   v_grid=V_MAX_GRID, gravity: bool = True, log=None) -> ScenarioVerdict:
+                   v_grid=V_MAX_GRID, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
     """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
-    ``v_grid``: the enclosure at that speed (delta_C), a margin solve for a feasible interior point, then
-    the level problem (:func:`.dissipativity.solve_level`) with the run's starts and rate energies; reported:
-    the covered v_max with the smallest error bound, else the one with the largest c*/L (:func:`_better`)."""
+    ``v_grid``: the enclosure at that speed (delta_C), a margin solve (Clarabel) for a feasible interior
+    point, then the level problem (:func:`.level.solve_level`) with the run's starts and rate energies;
+    reported: the covered v_max with the smallest error bound, else the one with the largest c*/L
+    (:func:`_better`).  ``cross_check``: at the chosen v_max the level problem is solved by the other
+    solver too; both figures are kept (``level_by_solver``) and the verdict uses the better verified one,
+    named in ``solver``."""
     from .certificate import polygon_size
     from .lmi import solve_lk
     from .uncertainty import compute_uncertainty
@@ -224,42 +266,46 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             if log:
                 log(f"v_max = {v:g}: margin problem {res.verdict}")
             continue
-        d = res.scale if res.scale is not None else np.ones(len(res.P))
-        Pi = np.linalg.inv(0.5 * (res.P + res.P.T))
-        from .model import IDX
-
-        k = max(d[IDX[p]] ** 2 * Pi[IDX[p], IDX[p]] for p in ("p_l", "p_r"))
-        t_min = 0.1 * k * res.margin
-        level = solve_level(prob, starts_of(1.0), energy, t_min, scale_index=max(res.scaling, 0))
-        for backoff in (0.3, 0.9):  # closer to the max-margin point when the re-verification fails
-            if level.ok:
-                break
-            level = solve_level(prob, starts_of(1.0), energy, backoff * k * res.margin,
-                                scale_index=max(res.scaling, 0))
+        level, t_ref, tried = _level_at(prob, res, starts_of(1.0), energy, log, v)
         if not level.ok:
-            cands.append({"v_max": v, "verdict": level.detail})
-            if log:
-                log(f"v_max = {v:g}: level problem {level.detail}")
+            cands.append({"v_max": v, "verdict": "; ".join(tried)})
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
-        fig["v_max"] = v
-        fig["level"] = level
-        fig["_tighten"] = (prob, res, t_min, theta_max)
-        cands.append({k2: fig[k2] for k2 in ("v_max", "covered", "start_level", "run_level", "certified_level",
-                                             "error_bound", "speed_bound", "force_bound")})
+        fig.update(v_max=v, level=level, solver=level.solver, _ctx=(prob, res, t_ref, theta_max))
+        cands.append(_figures_row(fig, v))
         if log:
-            log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g}")
+            log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g} "
+                f"({level.solver})")
         if best is None or _better(fig, best):
             best = fig
+    by_solver = {}
+    if best is not None and cross_check:
+        prob, res, t_ref, theta_max = best["_ctx"]
+        v = best["v_max"]
+        by_solver[best["solver"]] = _figures_row(best, v)
+        other = "cvxopt" if best["solver"] == "clarabel" else "clarabel"
+        t0 = time.process_time()
+        level2, _, tried = _level_at(prob, res, starts_of(1.0), energy, log, v, solvers=(other,))
+        if level2.ok:
+            fig2 = evaluate(level2, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+            fig2.update(v_max=v, level=level2, solver=other, _ctx=best["_ctx"])
+            by_solver[other] = _figures_row(fig2, v)
+            if _better(fig2, best):
+                best = fig2
+        else:
+            by_solver[other] = {"v_max": v, "verdict": "; ".join(tried)}
+        by_solver[other]["cpu_seconds"] = time.process_time() - t0
+        if log:
+            log(f"v_max = {v:g}: cross-check by {other}: {by_solver[other]}")
     if best is not None and best["covered"] and math.isfinite(best["certified_level"]):
         # covered: spend the slack on the error bound (same level cap, P >= mu e_d e_d^T maximised), at the
         # chosen v_max only
-        prob, res, t_min, theta_max = best["_tighten"]
+        prob, res, t_ref, theta_max = best["_ctx"]
         v = best["v_max"]
         cap = 0.98 * v ** 2 / theta_max ** 2
-        for mult in (3.0, 9.0):  # an interior point (pushing mu to the boundary fails the re-verification)
-            tight = solve_level(prob, starts_of(1.0), energy, mult * t_min, scale_index=max(res.scaling, 0),
-                                error_cap=cap)
+        for mult in (0.3, 0.9):  # an interior point (pushing mu to the boundary fails the re-verification)
+            tight = solve_level(prob, starts_of(1.0), energy, mult * t_ref, scale_index=max(res.scaling, 0),
+                                error_cap=cap, solver=best["solver"])
             if tight.ok:
                 break
         if log:
@@ -267,7 +313,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
         if tight.ok:
             fig2 = evaluate(tight, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
             if fig2["covered"] and fig2["error_bound"] < best["error_bound"]:
-                fig2.update(v_max=v, level=tight)
+                fig2.update(v_max=v, level=tight, solver=tight.solver)
                 cands.append({"v_max": v, "tightened_error_bound": fig2["error_bound"]})
                 best = fig2
     th = unc0.theta_range(uncertain)
@@ -275,11 +321,12 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     if best is None:
         return ScenarioVerdict(False, math.nan, math.nan, math.nan, 0.0, amp, math.inf, math.inf, math.nan,
                                (math.nan, math.nan), energy, "rate", assumptions, reasons + ["no certificate found"],
-                               cands, time.perf_counter() - start)
+                               cands, time.perf_counter() - start, by_solver=by_solver)
     covered = best["covered"] and not reasons
     return ScenarioVerdict(covered, best["start_level"], best["certified_level"], best["v_max"], best["force_bound"],
                            amp, best["error_bound"], best["speed_bound"], best["run_level"], best["gamma"], energy,
-                           "rate", assumptions, reasons, cands, time.perf_counter() - start, best["level"])
+                           "rate", assumptions, reasons, cands, time.perf_counter() - start, best["level"],
+                           solver=best["solver"], by_solver=by_solver)
 
 
 def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:

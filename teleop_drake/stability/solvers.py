@@ -44,17 +44,15 @@ def _svec_to_vec_map(dim: int):
     return r, c, val
 
 
-def solve_cvxopt(comp, solver_opts: dict | None = None):
-    """The margin problem of ``comp`` by CVXOPT's primal-dual interior-point SDP solver
-    (docs/theory.md §2.4).  Same contract as :func:`.lmi._solve_direct`: (status, (t, values) or None),
-    status "optimal" or CVXOPT's own word."""
+def solve_cone_cvxopt(A, b, cones, c, solver_opts: dict | None = None):
+    """min c^T x s.t. s = b - A x in the product of ``cones`` (("nn", k) and ("psd", dim) in Clarabel's svec
+    order, :func:`.lmi.assemble_margin`) by CVXOPT's primal-dual interior-point SDP solver.  Returns (status,
+    x or None); status "optimal", "optimal_inaccurate" (CVXOPT's "unknown": its last iterate) or CVXOPT's word."""
     import cvxopt
     import scipy.sparse as sp
 
-    from .lmi import assemble_margin
-
-    A, b, cones, nvar, it = assemble_margin(comp)
-    A = A.tocsr()
+    A = sp.csr_matrix(A)
+    nvar = A.shape[1]
     lin_rows, lin_b, psd_blocks = [], [], []
     row = 0
     for kind, k in cones:
@@ -74,19 +72,18 @@ def solve_cvxopt(comp, solver_opts: dict | None = None):
     hl = np.concatenate(lin_b) if lin_b else np.zeros(0)
     Gs, hs = [], []
     for dim, Ab, bb in psd_blocks:
-        r, c, val = _svec_to_vec_map(dim)
-        T = sp.csr_matrix((val, (r, c)), shape=(dim * dim, dim * (dim + 1) // 2))
+        r, cc, val = _svec_to_vec_map(dim)
+        T = sp.csr_matrix((val, (r, cc)), shape=(dim * dim, dim * (dim + 1) // 2))
         Gs.append(to_sp(T @ Ab))
         hs.append(cvxopt.matrix(_smat(bb, dim)))
-    c = np.zeros(nvar)
-    c[it] = -1.0
     opts = {"show_progress": False, "maxiters": 200, "abstol": 1e-9, "reltol": 1e-8, "feastol": 1e-9}
     opts.update(solver_opts or {})
     old = dict(cvxopt.solvers.options)
     try:
         cvxopt.solvers.options.clear()
         cvxopt.solvers.options.update(opts)
-        sol = cvxopt.solvers.sdp(cvxopt.matrix(c), Gl=to_sp(Gl), hl=cvxopt.matrix(hl), Gs=Gs, hs=hs)
+        sol = cvxopt.solvers.sdp(cvxopt.matrix(np.asarray(c, dtype=float)), Gl=to_sp(Gl), hl=cvxopt.matrix(hl),
+                                 Gs=Gs, hs=hs)
     finally:
         cvxopt.solvers.options.clear()
         cvxopt.solvers.options.update(old)
@@ -98,7 +95,22 @@ def solve_cvxopt(comp, solver_opts: dict | None = None):
         return status, None
     # CVXOPT returns its last iterate with status "unknown" when it stops early: usable, re-verified anyway
     word = "optimal" if status == "optimal" else "optimal_inaccurate" if status == "unknown" else status
-    return word, (float(x[it]), {name: v.unpack(x) for name, v in comp.variables.items()})
+    return word, x
+
+
+def solve_cvxopt(comp, solver_opts: dict | None = None):
+    """The margin problem of ``comp`` by CVXOPT's primal-dual interior-point SDP solver
+    (docs/theory.md §2.4).  Same contract as :func:`.lmi._solve_direct`: (status, (t, values) or None),
+    status "optimal" or CVXOPT's own word."""
+    from .lmi import assemble_margin
+
+    A, b, cones, nvar, it = assemble_margin(comp)
+    c = np.zeros(nvar)
+    c[it] = -1.0
+    status, x = solve_cone_cvxopt(A, b, cones, c, solver_opts)
+    if x is None:
+        return status, None
+    return status, (float(x[it]), {name: v.unpack(x) for name, v in comp.variables.items()})
 
 
 def cross_check(problem, tol: float = 1e-11):
