@@ -75,3 +75,61 @@ def test_piecewise_linear_amplitude_is_the_largest_row():
 
 def test_rate_energy_of_a_held_table_is_zero():
     assert rate_energy([0.0], [[0.5, 0.5]]) == 0.0
+
+
+def _keep(problem, pred):
+    """``problem`` with only the vertices (and companion vertices) whose channel rates satisfy ``pred``."""
+    import copy
+
+    out = copy.copy(problem)
+    out.vertices = [v for v in problem.vertices if pred([c.tdot for c in v.channels])]
+    if problem.small is not None:
+        out.small = _keep(problem.small, pred)
+    return out
+
+
+@pytest.fixture(scope="module")
+def falling_only():
+    """A certificate solved on the vertices T' = -mu only (docs/theory.md §8.4)."""
+    unc = default_uncertainty()
+    gains = LoopGains.symmetric(-10, -200, -0.03, -1)
+    f0 = Forces((0.0,), ((0.0, 0.0),), (0.0,), ((0.0, 0.0),))
+    prob = dissipation_problem(gains, DelayBounds(), unc, f0, uncertain=True)
+    res = solve_lk(prob)
+    assert res.certified
+    return gains, unc, f0, prob, res
+
+
+def _verified_at(falling_only, mu, pred):
+    from teleop_drake.stability.lmi import compile_problem, verify
+
+    gains, unc, f0, prob, res = falling_only
+    d = DelayBounds()
+    mu_l, mu_r = mu if isinstance(mu, tuple) else (mu, mu)
+    wide = dissipation_problem(gains, DelayBounds(d.h_l, d.h_r, mu_l, mu_r), unc, f0, uncertain=True,
+                               falling_rate_only=False)
+    part = _keep(wide, pred)
+    assert part.vertices
+    return verify(compile_problem(part, prob.scalings[res.scaling]), res.values)[0]
+
+
+def test_falling_rate_vertex_keeps_a_quarter_of_the_vertices(falling_only):
+    gains, unc, f0, prob, _ = falling_only
+    full = dissipation_problem(gains, DelayBounds(), unc, f0, uncertain=True, falling_rate_only=False)
+    assert len(prob.vertices) * 4 == len(full.vertices)
+
+
+def test_falling_rate_certificate_holds_at_rising_rates(falling_only):
+    """The same matrices pass the re-verification at T_l' = T_r' = +0.95 (> mu, not among the solved vertices)."""
+    assert _verified_at(falling_only, 0.95, lambda r: min(r) > 0)
+
+
+def test_falling_rate_certificate_holds_at_constant_delays(falling_only):
+    assert _verified_at(falling_only, 0.0, lambda r: True)
+
+
+def test_falling_rate_certificate_holds_at_every_rising_rate_vertex_of_mu(falling_only):
+    """The vertices dropped by the reduction (one or both rates +mu) are implied."""
+    d = DelayBounds()
+    assert _verified_at(falling_only, (d.mu_l, d.mu_r), lambda r: max(r) > 0)
+
