@@ -189,7 +189,7 @@ def teleop_problem(gains: LoopGains, delays: DelayBounds, theta_pairs_list, beta
     block-1 companion problem (``LKProblem.small``, duplicates dropped) instead of one LMI of size 9n.
     ``falling_rate_only`` (Jensen functional): only the vertices T_k' = -mu_k; exact, because with
     nu_k = (1 - T_k') v_k the vertex form no longer depends on T_k' except through the term
-    -S_k |nu_k|^2 / (1 - T_k'), largest at T_k' = -mu_k (docs/theory.md §8.4), so that vertex implies
+    -S_k |nu_k|^2 / (1 - T_k'), largest at T_k' = -mu_k (docs/theory.md §8.1), so that vertex implies
     every T_k' in [-mu_k, 1).
     """
     if full is None:

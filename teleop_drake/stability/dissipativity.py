@@ -124,7 +124,7 @@ def dissipation_problem(gains: LoopGains, delays, unc, forces: Forces, form: str
     the global certificate's vertex set (docs/theory.md §3, the 2-joint check by the two-subspace
     reduction), the mass and gravity mismatch as norm-bounded inputs (docs/theory.md §5.2, §5.4) when
     ``uncertain``, the springs and dampers of ``forces``, and the force inputs of ``form``.
-    ``falling_rate_only``: the delay-rate vertices T' = -mu only (exact, docs/theory.md §8.4)."""
+    ``falling_rate_only``: the delay-rate vertices T' = -mu only (exact, docs/theory.md §8.1)."""
     if form not in FORMS:
         raise ConfigError("form", f"must be one of {', '.join(FORMS)}, got {form!r}")
     if not gains.is_scalar:

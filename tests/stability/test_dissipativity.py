@@ -90,7 +90,7 @@ def _keep(problem, pred):
 
 @pytest.fixture(scope="module")
 def falling_only():
-    """A certificate solved on the vertices T' = -mu only (docs/theory.md §8.4)."""
+    """A certificate solved on the vertices T' = -mu only (docs/theory.md §8.1)."""
     unc = default_uncertainty()
     gains = LoopGains.symmetric(-10, -200, -0.03, -1)
     f0 = Forces((0.0,), ((0.0, 0.0),), (0.0,), ((0.0, 0.0),))
