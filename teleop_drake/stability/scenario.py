@@ -367,17 +367,22 @@ def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0, 6.0), 
             cands.append(g)
     rows = []
     for g in cands:
-        v = check_scenario(cfg, g, uncertain, v_grid=v_grid)
+        v = check_scenario(cfg, g, uncertain, v_grid=v_grid, cross_check=False)
         ratio = v.certified_level / v.run_level if v.run_level and math.isfinite(v.run_level) else 0.0
         start_share = v.start_level / v.run_level if ratio else math.nan
         rows.append({"gains": g.label(), "vector": g.vector(1).tolist(), "covered": v.covered, "ratio": ratio,
                      "start_level": v.start_level, "run_level": v.run_level, "certified_level": v.certified_level,
                      "v_max": v.v_max, "start_share_of_run_level": start_share, "seconds": v.seconds,
-                     "error_bound": v.error_bound, "speed_bound": v.speed_bound})
+                     "error_bound": v.error_bound, "speed_bound": v.speed_bound, "solver": v.solver})
         if log:
             log(f"{g.label()}: {'covered' if v.covered else 'not covered'}, c*/L = {ratio:.3g}")
     rows.sort(key=lambda r: -r["ratio"])
     best = rows[0]
+    if best["ratio"]:  # the best set again, cross-checked by the second solver at its v_max
+        v = check_scenario(cfg, LoopGains.from_vector(best["vector"], 1), uncertain, v_grid=(best["v_max"],))
+        best["solver"], best["level_by_solver"] = v.solver, v.by_solver
+        if log:
+            log(f"best {best['gains']}: cross-check {v.by_solver}")
     if best["covered"]:
         binding = "none (covered)"
     elif not best["ratio"]:
