@@ -233,9 +233,13 @@ def test_cli_check_three_link_config_reports_global(capsys, monkeypatch):
     from teleop_drake.cli import main
 
     monkeypatch.chdir(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    # the run-level scenario block is not this test's point (tests/stability/test_scenario.py has it)
     code = main(["stability", "check", "--config", CONFIG, "--system", "nominal", "--method", "all",
-                 "--gains", "certified-uncertain-rigorous", "--json"])
-    doc = json.loads(capsys.readouterr().out)
+                 "--gains", "certified-uncertain-rigorous", "--json", "--no-scenario-check"])
+    captured = capsys.readouterr()
+    # an empty stdout means the command ended on an error path; say which (its one line is on stderr)
+    assert captured.out.strip(), f"exit {code}, no JSON; stderr: {captured.err!r}"
+    doc = json.loads(captured.out)
     assert doc["n"] == 3
     glob = doc["certificate"]["global"]
     assert glob["verdict"] == "certified"
