@@ -7,7 +7,7 @@ machine's load (the machine may be shared).  ``--literature`` also runs
 ``teleop-drake stability benchmark`` (textbook problem per functional, teleoperator margins).
 
     python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature] [--diagonal] [--gravity]
-    python benchmarks/bench_stability.py --scenario scenario2 [--draws 5]   (run-level certificate, §8)
+    python benchmarks/bench_stability.py --scenario scenario2 [--draws 5] [--cli] [--synthesize]   (§8)
 """
 
 from __future__ import annotations
@@ -57,13 +57,16 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", action="append", default=[],
                     help="run-level certificate of a scenario name or config file (docs/theory.md §8): CPU time of "
                          "one check (target 30 s), the verdict, and --draws simulations' max |q_l - q_r|, max |q_dot|")
-    ap.add_argument("--draws", type=int, default=5, help="simulations per --scenario (seeds 0..draws-1)")
+    ap.add_argument("--draws", type=int, default=5, help="simulations per --scenario (seeds 0..draws-1, 0 = none)")
+    ap.add_argument("--cli", action="store_true", help="with --scenario: also the CPU of the whole check command")
+    ap.add_argument("--synthesize", action="store_true",
+                    help="with --scenario: also the CPU of `stability synthesize --scenario` (minutes)")
     args = ap.parse_args(argv)
     from teleop_drake.stability.benchmark import machine_note
 
     print(machine_note())
     if args.scenario:
-        return bench_scenarios(args.scenario, args.draws)
+        return bench_scenarios(args.scenario, args.draws, args.cli, args.synthesize)
     t = time.perf_counter()
     compute_uncertainty()
     print(f"uncertainty box from the MultibodyPlant (rigorous enclosure): {time.perf_counter() - t:.2f} s")
@@ -129,8 +132,23 @@ def main(argv=None) -> int:
     return 0
 
 
-def bench_scenarios(names, draws) -> int:
-    """The run-level certificate per scenario against simulations (docs/theory.md §8)."""
+def _cpu_of_cli(argv) -> tuple:
+    """CPU seconds (this process) and exit code of ``teleop-drake`` run in-process, its stdout dropped."""
+    import contextlib
+    import io
+
+    from teleop_drake.cli import main as cli_main
+
+    t = time.process_time()
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = cli_main(argv)
+    return time.process_time() - t, code
+
+
+def bench_scenarios(names, draws, cli: bool = False, synth: bool = False) -> int:
+    """The run-level certificate per scenario against simulations (docs/theory.md §8): CPU of one
+    check_scenario (target 30 s), with ``cli`` of the whole ``stability check --scenario`` command, with
+    ``synth`` of ``stability synthesize --scenario`` (target 15 min)."""
     import copy
 
     import numpy as np
@@ -138,17 +156,32 @@ def bench_scenarios(names, draws) -> int:
     from teleop_drake.config import load_config
     from teleop_drake.simulate import simulate
     from teleop_drake.stability.scenario import check_scenario
+    from teleop_drake.stability.uncertainty import compute_uncertainty
 
     for name in names:
         cfg = load_config(name)
         gains = LoopGains.from_preset(load_gains(cfg.gains))
         uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
+        compute_uncertainty(cfg.arm)  # the enclosure at the default speed is shared with `check` (cached)
         t = time.process_time()
         v = check_scenario(cfg, gains, uncertain)
         cpu = time.process_time() - t
-        print(f"{name}: check {cpu:.1f} s CPU (target 30 s)  {v.line()}")
+        print(f"{name}: check_scenario {cpu:.1f} s CPU (target 30 s)  {v.line()}")
         for c in v.candidates:
             print(f"    v_max candidate: {c}")
+        for s_, f in v.by_solver.items():
+            print(f"    at the chosen v_max, {s_}: {f}")
+        if cli:
+            arg = ["--scenario", name] if os.sep not in name and not name.endswith(".yaml") else ["--config", name]
+            sec, code = _cpu_of_cli(["stability", "check", *arg, "--json"])
+            print(f"    `teleop-drake stability check {' '.join(arg)}` (every judge, both solvers): {sec:.1f} s CPU "
+                  f"(exit {code}; the enclosures of the v_max grid cached by the call above)", flush=True)
+        if synth:
+            sec, code = _cpu_of_cli(["stability", "synthesize", "--scenario", name, "--json"])
+            print(f"    `teleop-drake stability synthesize --scenario {name}`: {sec:.1f} s CPU (target 900 s), "
+                  f"exit {code}", flush=True)
+        if draws <= 0:
+            continue
         dmax, vmax = 0.0, 0.0
         for seed in range(draws):
             c = copy.deepcopy(cfg)
