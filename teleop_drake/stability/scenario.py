@@ -22,7 +22,20 @@ from .level import solve_level
 from .model import LoopGains
 from .uncertainty import DelayBounds
 
-V_MAX_GRID = (3.0, 4.5, 6.0)
+V_MAX_START, V_MAX_FACTOR, V_MAX_CAP = 3.0, 1.5, 40.0  # the default v_max search (rad/s): 3 x 1.5^k up to 40
+
+
+def v_max_search(v_grid=None):
+    """The v_max values tried in turn: ``v_grid`` as given, or (default) 3, 4.5, 6.75, ... (x 1.5) up to
+    40 rad/s; :func:`check_scenario` stops the default search at the first v_max whose margin problem has no
+    certificate (delta_C grows with v_max, so a larger one has none either)."""
+    if v_grid is not None:
+        return tuple(float(v) for v in v_grid)
+    out, v = [], V_MAX_START
+    while v <= V_MAX_CAP + 1e-9:
+        out.append(round(v, 4))
+        v *= V_MAX_FACTOR
+    return tuple(out)
 
 
 def _scalar(matrix, field: str) -> float:
@@ -223,16 +236,17 @@ def _figures_row(fig, v):
 
 
 def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
-                   v_grid=V_MAX_GRID, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
+                   v_grid=None, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
     """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
-    ``v_grid``: the enclosure at that speed (delta_C), a margin solve (Clarabel) for a feasible interior
+    :func:`v_max_search` (``v_grid``, default 3 x 1.5^k up to 40 rad/s, ended by the first v_max without
+    a certificate; c* grows like v_max^2, so the search maximises c*/L jointly with v_max): the enclosure at that speed (delta_C), a margin solve (Clarabel) for a feasible interior
     point, then the level problem (:func:`.level.solve_level`) with the run's starts and rate energies;
     reported: the covered v_max with the smallest error bound, else the one with the largest c*/L
     (:func:`_better`).  ``cross_check``: at the chosen v_max the level problem is solved by the other
     solver too; both figures are kept (``level_by_solver``) and the verdict uses the better verified one,
     named in ``solver``."""
     from .certificate import polygon_size
-    from .lmi import solve_lk
+    from .lmi import NOT_FOUND, solve_lk
     from .uncertainty import compute_uncertainty
 
     start = time.perf_counter()
@@ -254,7 +268,8 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     def starts_of(k):
         return [b + k * (o - b) for b, o in zip(base, ones)]
 
-    grid = tuple(v_grid) if uncertain else (v_grid[0],)
+    grid = v_max_search(v_grid) if uncertain else v_max_search(v_grid)[:1]
+    adaptive = v_grid is None
     best, cands = None, []
     for v in grid:
         unc = compute_uncertainty(cfg.arm, v_max=v)
@@ -265,6 +280,8 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             cands.append({"v_max": v, "verdict": res.verdict})
             if log:
                 log(f"v_max = {v:g}: margin problem {res.verdict}")
+            if adaptive and res.verdict == NOT_FOUND:  # delta_C only grows with v_max: the search ends here
+                break
             continue
         level, t_ref, tried = _level_at(prob, res, starts_of(1.0), energy, log, v)
         if not level.ok:
@@ -353,7 +370,7 @@ SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "c
               "integral": (-0.3, -1.0)}
 
 
-def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=(3.0, 6.0), log=None) -> dict:
+def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=None, log=None) -> dict:
     """Search symmetric scalar gains whose run-level certificate covers the configured run (docs/theory.md §8):
     every set of ``grid`` (plus the configured gains) is checked by :func:`check_scenario`; returns the
     ranking by c*/L, the best set, and the binding constraint (start or force rates, at the speed bound)."""
