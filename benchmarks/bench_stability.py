@@ -7,7 +7,8 @@ machine's load (the machine may be shared).  ``--literature`` also runs
 ``teleop-drake stability benchmark`` (textbook problem per functional, teleoperator margins).
 
     python benchmarks/bench_stability.py [--repeat 3] [--synthesis] [--literature] [--diagonal] [--gravity]
-    python benchmarks/bench_stability.py --scenario scenario2 [--draws 5] [--cli] [--synthesize]   (§8)
+    python benchmarks/bench_stability.py --scenario scenario2 [--draws 5] [--cli] [--synthesize]
+        [--gains f21,f22,f23,f24]   (run-level certificate, docs/theory.md §8)
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ def main(argv=None) -> int:
                     help="run-level certificate of a scenario name or config file (docs/theory.md §8): CPU time of "
                          "one check (target 30 s), the verdict, and --draws simulations' max |q_l - q_r|, max |q_dot|")
     ap.add_argument("--draws", type=int, default=5, help="simulations per --scenario (seeds 0..draws-1, 0 = none)")
+    ap.add_argument("--gains", default="", help="with --scenario: symmetric gains f21,f22,f23,f24 instead of the "
+                    "scenario's (checked and simulated)")
     ap.add_argument("--cli", action="store_true", help="with --scenario: also the CPU of the whole check command")
     ap.add_argument("--synthesize", action="store_true",
                     help="with --scenario: also the CPU of `stability synthesize --scenario` (minutes)")
@@ -66,7 +69,7 @@ def main(argv=None) -> int:
 
     print(machine_note())
     if args.scenario:
-        return bench_scenarios(args.scenario, args.draws, args.cli, args.synthesize)
+        return bench_scenarios(args.scenario, args.draws, args.cli, args.synthesize, args.gains)
     t = time.perf_counter()
     compute_uncertainty()
     print(f"uncertainty box from the MultibodyPlant (rigorous enclosure): {time.perf_counter() - t:.2f} s")
@@ -145,7 +148,18 @@ def _cpu_of_cli(argv) -> tuple:
     return time.process_time() - t, code
 
 
-def bench_scenarios(names, draws, cli: bool = False, synth: bool = False) -> int:
+def _with_gains(cfg, gains_text):
+    """``cfg`` with the symmetric gains "f21,f22,f23,f24" as an in-memory preset (simulation and check alike)."""
+    from teleop_drake.gains import GainPreset, SideGains
+
+    f = [float(x) for x in gains_text.split(",")]
+    side = SideGains(position=[f[0]], damping=[f[1]], coupling=[f[2]], integral=[f[3]])
+    cfg.gains = GainPreset(name="bench", description=f"({gains_text})", local=side, remote=side, certificate="",
+                           system="uncertain")
+    return cfg
+
+
+def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_text: str = "") -> int:
     """The run-level certificate per scenario against simulations (docs/theory.md §8): CPU of one
     check_scenario (target 30 s), with ``cli`` of the whole ``stability check --scenario`` command, with
     ``synth`` of ``stability synthesize --scenario`` (target 15 min)."""
@@ -160,7 +174,9 @@ def bench_scenarios(names, draws, cli: bool = False, synth: bool = False) -> int
 
     for name in names:
         cfg = load_config(name)
-        gains = LoopGains.from_preset(load_gains(cfg.gains))
+        if gains_text:
+            cfg = _with_gains(cfg, gains_text)
+        gains = LoopGains.from_preset(cfg.gains if gains_text else load_gains(cfg.gains))
         uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
         compute_uncertainty(cfg.arm)  # the enclosure at the default speed is shared with `check` (cached)
         t = time.process_time()
@@ -171,26 +187,30 @@ def bench_scenarios(names, draws, cli: bool = False, synth: bool = False) -> int
             print(f"    v_max candidate: {c}")
         for s_, f in v.by_solver.items():
             print(f"    at the chosen v_max, {s_}: {f}")
-        if cli:
+        if cli and not gains_text:
             arg = ["--scenario", name] if os.sep not in name and not name.endswith(".yaml") else ["--config", name]
             sec, code = _cpu_of_cli(["stability", "check", *arg, "--json"])
             print(f"    `teleop-drake stability check {' '.join(arg)}` (every judge, both solvers): {sec:.1f} s CPU "
                   f"(exit {code}; the enclosures of the v_max grid cached by the call above)", flush=True)
-        if synth:
+        if synth and not gains_text:
             sec, code = _cpu_of_cli(["stability", "synthesize", "--scenario", name, "--json"])
             print(f"    `teleop-drake stability synthesize --scenario {name}`: {sec:.1f} s CPU (target 900 s), "
                   f"exit {code}", flush=True)
         if draws <= 0:
             continue
-        dmax, vmax = 0.0, 0.0
+        dmax, vmax, bad, statuses = 0.0, 0.0, 0, set()
         for seed in range(draws):
             c = copy.deepcopy(cfg)
             c.simulation.seed = seed
             r = simulate(c)
-            dmax = max(dmax, float(np.abs(r.q_l - r.q_r).max()))
-            vmax = max(vmax, float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max())))
-        print(f"    simulated over {draws} draws: max |q_l - q_r| = {dmax:.4g} rad (certified {v.error_bound:.4g}, "
-              f"ratio {v.error_bound / dmax:.3g}), max |q_dot| = {vmax:.4g} rad/s (certified {v.speed_bound:.4g})",
+            d = float(np.abs(r.q_l - r.q_r).max())
+            sp = float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max()))
+            statuses.add(r.metrics.get("status"))
+            bad += int(d > v.error_bound or sp > v.speed_bound)
+            dmax, vmax = max(dmax, d), max(vmax, sp)
+        print(f"    simulated over {draws} draws ({', '.join(sorted(map(str, statuses)))}): max |q_l - q_r| = {dmax:.4g} "
+              f"rad (certified {v.error_bound:.4g}, ratio {v.error_bound / dmax:.3g}), max |q_dot| = {vmax:.4g} rad/s "
+              f"(certified {v.speed_bound:.4g}); draws outside a bound: {bad}" + ("" if v.covered else " (not proved)"),
               flush=True)
     return 0
 

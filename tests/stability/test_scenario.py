@@ -224,3 +224,61 @@ def test_start_functional_below_the_certified_start_level(covered):
     r = simulate(c)
     _, V, _ = _functional_along(c, verdict, r)
     assert V[0] <= verdict.start_level * (1 + 1e-9)
+
+
+SCENARIO2_GAINS = (-10.0, -400.0, -0.03, -0.3)  # found by `stability synthesize --scenario scenario2`
+SCENARIO2_V_MAX = 3.0 * 1.5 ** 5  # 22.8 rad/s, on the default v_max search
+
+
+@pytest.fixture(scope="module")
+def scenario2_covered():
+    """Scenario 2 as configured (0.1 rad offset, forces up to 0.632 N m) with the synthesised gains, at
+    the v_max the default search reports."""
+    cfg = load_config("scenario2")
+    return cfg, check_scenario(cfg, LoopGains.symmetric(*SCENARIO2_GAINS), True, v_grid=(SCENARIO2_V_MAX,),
+                               cross_check=False)
+
+
+def test_scenario2_is_covered_by_the_synthesised_gains(scenario2_covered):
+    assert scenario2_covered[1].covered
+
+
+def test_scenario2_force_bound_covers_its_forces(scenario2_covered):
+    _, verdict = scenario2_covered
+    assert verdict.force_bound >= verdict.force_amplitude
+
+
+def test_scenario2_speed_bound_proved_within_v_max(scenario2_covered):
+    _, verdict = scenario2_covered
+    assert verdict.speed_bound < verdict.v_max
+
+
+@pytest.fixture(scope="module")
+def scenario2_draws(scenario2_covered):
+    """Two seeded full-station runs of scenario 2 with the synthesised gains, cut at 12 s: the start
+    transient (where |q_l - q_r| and |q_dot| peak) and the first force ramps of both sides; the whole 60 s
+    in 50 draws: benchmarks/bench_stability.py --scenario scenario2 --gains -10,-400,-0.03,-0.3 --draws 50."""
+    from teleop_drake.gains import GainPreset, SideGains
+    from teleop_drake.simulate import simulate
+
+    cfg, _ = scenario2_covered
+    side = SideGains(position=[SCENARIO2_GAINS[0]], damping=[SCENARIO2_GAINS[1]], coupling=[SCENARIO2_GAINS[2]],
+                     integral=[SCENARIO2_GAINS[3]])
+    out = []
+    for seed in range(2):
+        c = copy.deepcopy(cfg)
+        c.gains = GainPreset(name="synthesised", description="", local=side, remote=side, certificate="",
+                             system="uncertain")
+        c.simulation.seed = seed
+        c.simulation.duration = 12.0
+        r = simulate(c)
+        out.append((float(np.abs(r.q_l - r.q_r).max()), float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max()))))
+    return out
+
+
+def test_scenario2_draws_stay_inside_error_bound(scenario2_draws, scenario2_covered):
+    assert max(d[0] for d in scenario2_draws) <= scenario2_covered[1].error_bound
+
+
+def test_scenario2_draws_stay_inside_speed_bound(scenario2_draws, scenario2_covered):
+    assert max(d[1] for d in scenario2_draws) <= scenario2_covered[1].speed_bound
