@@ -63,8 +63,9 @@ def test_preset_without_metadata_is_nominal_and_says_so(capsys, tmp_path):
 
 
 def test_check_certificate_not_certified_exit_1(capsys):
+    # no cell splitting and one solver: a failing cell is enough for the verdict and the exit code
     code, out, _ = run(["stability", "check", "--gains", "paper-uncertain", "--method", "certificate",
-                        "--strength", "frozen", "--json"], capsys)
+                        "--strength", "frozen", "--max-depth", "0", "--solver", "clarabel", "--json"], capsys)
     doc = json.loads(out)
     assert doc["system"] == "uncertain"
     assert code == 1
