@@ -45,6 +45,23 @@ def test_speed_bound_proved_within_v_max(covered):
     assert verdict.speed_bound <= verdict.v_max
 
 
+def test_covered_run_is_solved_by_both_solvers(covered):
+    _, verdict = covered
+    assert sorted(verdict.by_solver) == ["clarabel", "cvxopt"]
+
+
+def test_both_solvers_agree_on_the_run_level(covered):
+    """Two independent interior-point codes, each answer re-verified: their minimal levels agree."""
+    _, verdict = covered
+    levels = [f["run_level"] for f in verdict.by_solver.values()]
+    assert abs(levels[0] - levels[1]) <= 0.05 * max(levels)
+
+
+def test_verdict_names_its_solver(covered):
+    _, verdict = covered
+    assert verdict.as_dict()["solver"] in verdict.by_solver
+
+
 @pytest.fixture(scope="module")
 def draws(covered):
     from teleop_drake.simulate import simulate
