@@ -274,7 +274,7 @@ def test_scenario2_speed_bound_proved_within_v_max(scenario2_covered):
 def scenario2_draws(scenario2_covered):
     """Two seeded full-station runs of scenario 2 with the synthesised gains, cut at 12 s: the start
     transient (where |q_l - q_r| and |q_dot| peak) and the first force ramps of both sides; the whole 60 s
-    in 50 draws: benchmarks/bench_stability.py --scenario scenario2 --gains -10,-400,-0.03,-0.3 --draws 50."""
+    in 50 draws: benchmarks/bench_stability.py --scenario scenario2 --gains=-10,-400,-0.03,-0.3 --draws 50."""
     from teleop_drake.gains import GainPreset, SideGains
     from teleop_drake.simulate import simulate
 
