@@ -52,6 +52,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -232,7 +233,12 @@ static void pty_pump(avr_t *avr)
         }
     }
     if (rx_done == rx_len) {
-        ssize_t r = read(pty_master, rx_buf, sizeof rx_buf);
+        /* read only what FIONREAD reports: a read() of an empty tty waits for the kernel's tty input
+           worker (n_tty_read -> tty_buffer_flush_work), which a loaded machine can starve */
+        int waiting = 0;
+        ssize_t r = 0;
+        if (ioctl(pty_master, FIONREAD, &waiting) == 0 && waiting > 0)
+            r = read(pty_master, rx_buf, sizeof rx_buf);
         rx_done = 0;
         rx_len = r > 0 ? (size_t)r : 0;
     }

@@ -138,6 +138,8 @@ def _validate_emulate(args) -> None:
     _number(args, "reset-at", nonnegative=True)
     _number(args, "watchdog-ms", positive=True)
     _number(args, "host-gate-ms", nonnegative=True, at_most=90.0)
+    if args.link != "pty" and args.firmware:
+        raise ConfigError("--link", "the firmware harness serves its UART on a pty; --link tcp is for the Python device")
     if args.watchdog_ms != 100.0 and args.firmware:
         raise ConfigError("--watchdog-ms", "applies to the Python device; the firmware's watchdog is 100 ms")
     if args.firmware and not os.path.isfile(args.firmware):
@@ -207,16 +209,17 @@ def make_emulated_arms(config=None, count: int = 2, seed: int = 0, forces: bool 
 
 
 def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
-                          forces: bool = True, true_masses: bool = True, latency: float = 0.0):
+                          forces: bool = True, true_masses: bool = True, latency: float = 0.0, link: str = "pty"):
     """Emulated devices (not started) on the arms of :func:`make_emulated_arms`.
-    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}."""
+    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}; ``link``: ``pty`` or
+    ``tcp`` (:mod:`.device_link`)."""
     from .emulator import EmulatedDevice, FaultConfig
 
     arms = make_emulated_arms(config, count, seed, forces, true_masses)
     devices = []
     for i, (name, arm) in enumerate(arms.items()):
         fault = faults.get(name) if isinstance(faults, dict) else faults
-        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency))
+        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency, link))
     return devices
 
 
@@ -251,7 +254,7 @@ def _emulate(args) -> int:
             return _error(str(exc))
     else:
         devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
-                                        forces=not args.no_forces, latency=args.latency_ms * 1e-3)
+                                        forces=not args.no_forces, latency=args.latency_ms * 1e-3, link=args.link)
         for dev in devices:
             dev.WATCHDOG = args.watchdog_ms * 1e-3
     from teleop_drake.signals import Deferred
@@ -416,6 +419,10 @@ def register(subparsers) -> None:
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
                                        "the Python device; build it with make -C hardware/firmware sim")
+    em.add_argument("--link", choices=("pty", "tcp"), default="pty",
+                    help="Python device: serve each device on a pseudo-terminal (default) or on a TCP socket on "
+                         "127.0.0.1 (prints socket://127.0.0.1:PORT for --local/--remote; its delivery does not "
+                         "wait on the kernel's tty worker, which a loaded machine can starve)")
     em.add_argument("--watchdog-ms", type=float, default=100.0,
                     help="Python device: command watchdog in ms (default 100, the firmware's)")
     em.add_argument("--host-gate-ms", type=float, default=0.0,

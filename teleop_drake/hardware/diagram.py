@@ -232,6 +232,11 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                         _wait_device_time(links, k, period, t0)
                     else:
                         sleep_until(start + k * period)
+                        gap = max(local.link.command_gap(), remote.link.command_gap())
+                        if gap > settings.starved_after:     # the host was starved: stop before the watchdog
+                            _disable_now(links)
+                            stop_reason, fault = "starved", _starved_message(gap, settings, "the host disabled both arms")
+                            break
                     t0_, c0 = time.perf_counter(), time.thread_time()
                     late[k] = t0_ - start - k * period
                     simulator.AdvanceTo((k + 1) * period)
@@ -242,8 +247,15 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                         stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
                                      remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd)
             except HardwareFault as exc:
-                stop_reason, fault = "fault", str(exc)
-                log.error("%s", exc)
+                gap = max(max(lk.max_command_gap, lk.command_gap(enabled_only=False)) for lk in links.values())
+                if (not device_paced and gap > settings.starved_after
+                        and all(lk.timing_fault for lk in links.values() if lk.fault is not None)):
+                    _disable_now(links)     # the fault followed the host's own gap: starvation, not the device
+                    stop_reason, fault = "starved", _starved_message(gap, settings, f"then: {exc}")
+                    log.warning("%s", fault)
+                else:
+                    stop_reason, fault = "fault", str(exc)
+                    log.error("%s", exc)
             except KeyboardInterrupt:
                 stop_reason = "interrupted"   # a termination signal: disable both arms (below), keep the log
             except BaseException as exc:  # noqa: BLE001 - a crash: disable, save what was logged, re-raise
@@ -269,6 +281,12 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     if crash is not None and not startup_interrupt:
         raise crash
     return run
+
+
+def _starved_message(gap: float, settings: HardwareConfig, then: str) -> str:
+    """Why a run stopped ``starved``: the host's longest silence towards an arm, against its limit."""
+    return (f"host starved of CPU: no command for {gap * 1e3:.0f} ms (limit {settings.starved_after * 1e3:g} ms, "
+            f"hardware.starved_after; the device watchdog is 100 ms); {then}")
 
 
 def _cleanup(links, realtime, locked, gc_was_enabled, stream, stop, stop_reason, echo) -> None:
@@ -327,7 +345,10 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     # above only say how fast the emulated devices ran, so they do not make the run degraded
     degraded = settings.pace == "wall" and on_time is not None and on_time < settings.min_on_time
     message = ""
-    if degraded:
+    if stop_reason == "starved":
+        degraded = True
+        message = f"degraded: {fault}; " + REALTIME_ADVICE
+    elif degraded:
         message = (f"degraded: only {on_time * 100:.1f} % of {cycle['periods']} control periods were within "
                    f"+-1 ms of {period * 1e3:g} ms (floor {settings.min_on_time * 100:g} %, --min-on-time); "
                    + REALTIME_ADVICE)

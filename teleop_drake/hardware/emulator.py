@@ -35,16 +35,14 @@ from __future__ import annotations
 import collections
 import dataclasses as dc
 import math
-import os
 import random
-import termios
 import threading
 import time
-import tty
 
 import numpy as np
 
 from . import protocol as p
+from .device_link import open_link
 from .estimation import ACCEL_LSB_PER_G
 
 from .emulated_arm import GRAVITY, OPERATOR_HOLD, EmulatedArm, ImuConfig, ImuMount, imu_mounts  # noqa: F401
@@ -74,21 +72,14 @@ class FaultConfig:
                 raise ConfigError(f"--{name.replace('_', '-')}", f"must be >= 0 seconds, got {value!r}")
 
 
-def open_pty() -> tuple[int, int, str]:
-    """A raw (no echo, no line editing) pseudo-terminal: (master fd, slave fd, slave path)."""
-    master, slave = os.openpty()
-    tty.setraw(slave, termios.TCSANOW)
-    attrs = termios.tcgetattr(slave)
-    attrs[3] &= ~termios.ECHO
-    termios.tcsetattr(slave, termios.TCSANOW, attrs)
-    os.set_blocking(master, False)
-    return master, slave, os.ttyname(slave)
-
-
 class EmulatedDevice:
     """The firmware's behaviour (PROTOCOL.md device rules) on a pty, driving an :class:`EmulatedArm`.
 
-    ``start()`` runs it in a daemon thread; ``stop()`` ends it.  ``path`` is the port to open.
+    ``start()`` runs it in a daemon thread; ``stop()`` ends it.  ``path`` is the port to open:
+    a pty (``link="pty"``) or ``socket://127.0.0.1:PORT`` (``link="tcp"``, :mod:`.device_link`).
+    ``stats`` also time the device itself: ``max_tick_gap_ms`` (longest wall time between two
+    loop iterations: the emulated device's own lateness) and ``max_command_gap_ms`` (longest
+    time between two COMMANDs it received while enabled: what its watchdog judges).
     """
 
     WATCHDOG = 0.1
@@ -99,7 +90,8 @@ class EmulatedDevice:
     RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
-                 faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0):
+                 faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0,
+                 link: str = "pty"):
         if not (math.isfinite(sample_rate) and sample_rate > 0):
             raise ValueError(f"sample_rate must be positive, got {sample_rate!r}")
         self.arm = arm or EmulatedArm(q0=(-math.pi / 2, 0.0), seed=seed)
@@ -111,7 +103,8 @@ class EmulatedDevice:
         self.faults = faults or FaultConfig()
         self.name = name
         self.rng = random.Random(seed)
-        self.master, self.slave, self.path = open_pty()
+        self.link = open_link(link)
+        self.path = self.link.path
         self.decoder = p.FrameDecoder()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -119,7 +112,7 @@ class EmulatedDevice:
         self.t_release: float | None = None
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
                       "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0,
-                      "rearms": 0, "estops": 0, "limits": 0}
+                      "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
         self._reported_rx_errors = 0
@@ -183,14 +176,8 @@ class EmulatedDevice:
             self._emit(frame)
 
     def _emit(self, frame: bytes) -> None:
-        try:
-            written = os.write(self.master, frame)
-            if written < len(frame):
-                self.stats["tx_overflow"] += 1
-        except BlockingIOError:
+        if not self.link.write(frame):
             self.stats["tx_overflow"] += 1   # nobody reading: like a full USB CDC buffer
-        except OSError:
-            pass
 
     def _flush_out(self, now: float) -> None:
         while self._out and self._out[0][0] <= now:
@@ -222,6 +209,9 @@ class EmulatedDevice:
             if len(msg.duty) != self.n:
                 return
             self.stats["commands"] += 1
+            if self.enabled:
+                gap = (now - self.last_command) * 1e3
+                self.stats["max_command_gap_ms"] = max(self.stats["max_command_gap_ms"], round(gap, 3))
             self.last_command = now
             lim = self._ramp_limit(now)
             self.saturated = any(abs(d) > lim for d in msg.duty)
@@ -292,19 +282,13 @@ class EmulatedDevice:
             self._on_message(msg, now)
 
     def _read_commands(self, now: float) -> None:
-        while True:
-            try:
-                data = os.read(self.master, 4096)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return   # EIO: no process has the slave open
-            if not data:
-                return
-            if self.latency > 0:
-                self._in.append((now + self.latency, data))
-            else:
-                self._feed(data, now)
+        data = self.link.read()
+        if not data:
+            return
+        if self.latency > 0:
+            self._in.append((now + self.latency, data))
+        else:
+            self._feed(data, now)
 
     def _deliver_in(self, now: float) -> None:
         while self._in and self._in[0][0] <= now:
@@ -379,6 +363,9 @@ class EmulatedDevice:
             elif delay < -5 * self.period:
                 next_t = time.perf_counter()   # fell far behind: resynchronise
             now = time.perf_counter()
+            gap = (now - last) * 1e3
+            if gap > self.stats["max_tick_gap_ms"]:
+                self.stats["max_tick_gap_ms"] = round(gap, 3)
             self.tick(now, min(now - last, 5 * self.period))
             last = now
 
@@ -389,15 +376,11 @@ class EmulatedDevice:
         return self
 
     def stop(self) -> None:
-        """Stop serving and close the pty."""
+        """Stop serving and close the link."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        self.link.close()
 
     def __enter__(self):
         return self.start()

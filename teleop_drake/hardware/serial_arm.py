@@ -22,6 +22,7 @@ import errno
 import io
 import logging
 import os
+import socket
 import time
 
 import numpy as np
@@ -29,6 +30,7 @@ import serial
 
 from . import protocol as p
 from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose, wrap_angle
+from .fdio import read_waiting
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
@@ -98,6 +100,9 @@ class ArmLink:
         self.stale_commands = 0
         self.commands = 0
         self.last_sample_wall: float | None = None
+        self.last_command_wall: float | None = None  # wall time of the latest ENABLE(1) or COMMAND sent
+        self.max_command_gap = 0.0         # longest wall time between two of them while enabled (s)
+        self.timing_fault = False          # the pending fault is a device watchdog trip or a sample timeout
         self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
         self.device_duty_limit: int | None = None   # the limit the device took (STATUS enabled)
         self.device_max_duty: int | None = None     # largest duty it applied (STATUS disabled)
@@ -122,10 +127,17 @@ class ArmLink:
                 self.port.reset_input_buffer()  # drop whatever queued up before we opened
             except (serial.SerialException, OSError):
                 pass
-            # fast path for OS ports (device nodes, ptys): plain non-blocking read/write on the fd,
-            # ~50 us less per control period than pyserial's in_waiting/select wrappers
+            # fast path for OS ports (device nodes, ptys, socket:// links): plain non-blocking
+            # read/write on the fd, ~50 us less per control period than pyserial's wrappers, and reads
+            # that never wait on the kernel's tty input worker (fdio.read_waiting)
             self._fd = None
-            if isinstance(self.port, serial.Serial) and hasattr(os, "set_blocking"):
+            sock = getattr(self.port, "_socket", None)
+            if sock is not None:
+                try:
+                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)   # no Nagle delay
+                except OSError:
+                    pass
+            if (isinstance(self.port, serial.Serial) or sock is not None) and hasattr(os, "set_blocking"):
                 try:
                     fd = self.port.fileno()
                     os.set_blocking(fd, False)
@@ -192,6 +204,7 @@ class ArmLink:
         it); the host's torque ramp restarts from zero at the next command."""
         self.send(p.Enable(True, self.motor.duty_limit_counts if limit is None else int(limit)))
         self.enabled = True
+        self.last_command_wall = time.perf_counter()    # the device's watchdog counts from here
         self.limiter.restart()
 
     def disable(self) -> None:
@@ -232,13 +245,27 @@ class ArmLink:
             self.stale_commands += 1
         duty = self.motor.torque_to_duty(tau, x[self.n:])
         self.send(p.Command(tuple(duty)))
-        self.commands += 1
+        self._commanded()
         return duty, tau
+
+    def _commanded(self) -> None:
+        self.commands += 1
+        now = time.perf_counter()
+        if self.enabled and self.last_command_wall is not None:
+            self.max_command_gap = max(self.max_command_gap, now - self.last_command_wall)
+        self.last_command_wall = now
+
+    def command_gap(self, enabled_only: bool = True) -> float:
+        """Seconds since the latest ENABLE(1) or COMMAND sent (what the device's 100 ms watchdog
+        is judging); 0 while disabled (unless ``enabled_only`` is False) or before the first."""
+        if self.last_command_wall is None or (enabled_only and not self.enabled):
+            return 0.0
+        return time.perf_counter() - self.last_command_wall
 
     def command_zero(self) -> None:
         """A zero-duty COMMAND (sent right after ENABLE, so the device watchdog is fed at once)."""
         self.send(p.Command((0,) * self.n))
-        self.commands += 1
+        self._commanded()
 
     # ---- device -> host ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -247,18 +274,7 @@ class ArmLink:
             return 0
         try:
             if self._fd is not None:
-                chunks = []
-                while True:
-                    try:
-                        chunk = os.read(self._fd, 4096)
-                    except BlockingIOError:
-                        break
-                    if not chunk:
-                        break
-                    chunks.append(chunk)
-                    if len(chunk) < 4096:
-                        break
-                data = b"".join(chunks)
+                data = read_waiting(self._fd)
             else:
                 waiting = self.port.in_waiting
                 data = self.port.read(waiting) if waiting else b""
@@ -313,6 +329,7 @@ class ArmLink:
             self._last_t_us = None
             self._on_reset("device reported a reset (boot)")
         elif msg.code == p.STATUS_WATCHDOG and self.enabled:
+            self.timing_fault = self.fault is None or self.timing_fault
             self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
@@ -355,6 +372,7 @@ class ArmLink:
         if self.fault is None and self.last_sample_wall is not None:
             silent = now - self.last_sample_wall
             if silent > self.settings.sample_timeout:
+                self.timing_fault = True
                 self._set_fault(f"no sample for {silent * 1e3:.0f} ms (timeout {self.settings.sample_timeout * 1e3:.0f} ms)")
         if self.fault is not None:
             try:
@@ -492,6 +510,7 @@ class ArmLink:
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
                 "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
+                "max_command_gap_ms": round(self.max_command_gap * 1e3, 3),
                 "statuses": [s.name for s in self.statuses]}
 
 

@@ -29,7 +29,11 @@ class HardwareConfig:
     ``stream_every``: flush the streamed log (``log.csv``) to disk every this many periods.
     ``pace``: ``wall`` (the loop keeps the wall clock) or ``device`` (each period starts when both
     devices' clocks have advanced one period: for emulated devices that can stall, e.g. the
-    firmware in simavr on a loaded machine; tests).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    firmware in simavr on a loaded machine; tests).  ``starved_after``: with ``pace: wall``, a host
+    that finds it has sent no COMMAND to an arm for this long (s; default half the device's 100 ms
+    watchdog, so its own disable arrives first) was starved of CPU: it disables both arms itself and ends the run ``degraded``
+    (``stop_reason: starved``, exit 4) before the watchdog has to; a watchdog trip or sample timeout
+    that follows such a gap is judged the same way.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
     pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
@@ -47,6 +51,7 @@ class HardwareConfig:
     min_on_time: float = 0.9
     stream_every: int = 20
     pace: str = "wall"
+    starved_after: float = 0.05
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
     safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 
@@ -56,6 +61,9 @@ class HardwareConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"hardware.{name}: must be a positive number, got {value!r}")
+        if not (math.isfinite(self.starved_after) and self.starved_after > 0):
+            raise ValueError(f"hardware.starved_after: must be a positive number of seconds (below the device's "
+                             f"100 ms watchdog to act before it), got {self.starved_after!r}")
         if not (math.isfinite(self.min_on_time) and 0.0 <= self.min_on_time <= 1.0):
             raise ValueError(f"hardware.min_on_time: must lie in [0, 1], got {self.min_on_time!r}")
         if not 0 <= self.realtime_priority <= 99:

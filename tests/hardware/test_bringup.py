@@ -22,7 +22,7 @@ HANGING = (-math.pi / 2, 0.0)
 def quick_config(tmp_path):
     path = tmp_path / "hw.yaml"
     path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n"
-                    "sample_timeout: 2.0\n")
+                    "sample_timeout: 2.0\nstarved_after: 1.5\n")
     return str(path)
 
 

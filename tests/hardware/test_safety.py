@@ -15,7 +15,7 @@ from teleop_drake.hardware.safety import SafetyConfig, TorqueLimiter, firmware_l
 from teleop_drake.hardware.serial_arm import ArmLink, HardwareError
 from teleop_drake.hardware.settings import HardwareConfig
 
-FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1)
+FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1, starved_after=1.5)
 
 
 def test_ramp_is_linear_from_zero_and_half_way_gives_half_the_limit():

@@ -15,7 +15,7 @@ from teleop_drake.hardware.serial_arm import ArmLink, HardwareError, HardwareFau
 from teleop_drake.hardware.settings import HardwareConfig
 
 # short calibration; timeouts loose enough that a loaded test machine does not trip them
-FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1)
+FAST = dict(calibration_time=0.3, startup_timeout=2.0, stale_after=0.1, starved_after=1.5)
 
 
 class GravityHold(LeafSystem):

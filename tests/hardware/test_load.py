@@ -1,0 +1,189 @@
+"""A host under load: reads that never wait on the kernel, the TCP link of the emulated devices,
+and a starved host that ends its run degraded (exit 4) instead of in a fault.
+
+Event order only, no wall-clock bounds: a host "stall" is an injected sleep far above the limit it
+must cross, and where a device watchdog must trip first the stall lasts until the device has
+reported the trip."""
+
+import json
+import os
+import socket
+import time
+
+import pytest
+
+from teleop_drake.hardware import fdio
+from teleop_drake.hardware.emulator import EmulatedArm, EmulatedDevice
+from teleop_drake.hardware.serial_arm import ArmLink
+from teleop_drake.hardware.settings import HardwareConfig
+
+from .test_cli import call
+
+FAST = dict(calibration_time=0.3, startup_timeout=5.0, stale_after=0.1, min_on_time=0.0, sample_timeout=5.0)
+
+
+def test_read_waiting_returns_what_a_pty_holds_and_never_reads_an_empty_one(monkeypatch):
+    """The n_tty read() that would wait on the tty input worker is not issued when FIONREAD says 0."""
+    master, slave = os.openpty()
+    os.set_blocking(master, False)
+    reads = []
+    real_read = os.read
+    monkeypatch.setattr(fdio.os, "read", lambda fd, n: reads.append(n) or real_read(fd, n))
+    try:
+        assert fdio.read_waiting(master) == b""
+        assert reads == []
+        os.write(slave, b"abc")
+        deadline = time.monotonic() + 30
+        got = b""
+        while len(got) < 3 and time.monotonic() < deadline:   # the pty delivers asynchronously
+            got += fdio.read_waiting(master)
+            time.sleep(0.001)
+        assert got == b"abc"
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_read_waiting_reads_more_than_one_chunk():
+    a, b = socket.socketpair()
+    try:
+        data = bytes(range(256)) * 40               # 10240 bytes: three chunks of at most 4096
+        a.sendall(data)
+        got = b""
+        while len(got) < len(data):
+            got += fdio.read_waiting(b.fileno())
+        assert got == data
+    finally:
+        a.close()
+        b.close()
+
+
+def test_tcp_link_device_serves_one_host_at_a_time_and_the_next_after_it():
+    dev = EmulatedDevice(EmulatedArm(q0=(0.2, 0.3)), link="tcp")
+    dev.WATCHDOG = 2.0
+    dev.start()
+    try:
+        assert dev.path.startswith("socket://127.0.0.1:")
+        settings = HardwareConfig(**FAST)
+        first = ArmLink(dev.path, "local", settings).open()
+        first.start(pose_q=[0.2, 0.3])
+        assert first.samples >= 20
+        host, port = dev.path[len("socket://"):].split(":")
+        intruder = socket.create_connection((host, int(port)))
+        intruder.settimeout(30)
+        assert intruder.recv(64) == b""            # busy: closed at once, nothing sent to it
+        intruder.close()
+        first.close()
+        second = ArmLink(dev.path, "local", settings).open()
+        second.wait_for_samples(10, 30.0)
+        assert second.samples >= 10
+        second.close()
+        assert dev.link.connections == 2
+    finally:
+        dev.stop()
+
+
+def _pair(watchdog: float, link: str = "pty"):
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware import cli
+
+    config = load_config("scenario2")
+    devs = cli.make_emulated_devices(config, link=link)
+    for d in devs:
+        d.WATCHDOG = watchdog
+        d.start()
+    return config, devs
+
+
+def test_a_run_over_the_tcp_link_completes(tmp_path):
+    from teleop_drake.hardware.diagram import run_hardware
+
+    config, devs = _pair(60.0, "tcp")
+    try:
+        run = run_hardware(config, devs[0].path, devs[1].path, HardwareConfig(starved_after=30.0, **FAST),
+                           duration=0.5, echo=lambda s: None)
+    finally:
+        for d in devs:
+            d.stop()
+    assert run.stop_reason == "completed"
+    assert run.stats["cycle"]["periods"] == 99
+    assert min(run.stats["links"][s]["samples"] for s in ("local", "remote")) > 100
+
+
+def test_a_starved_host_disables_both_arms_itself_and_exits_4(tmp_path, monkeypatch):
+    """The host sleeps 0.6 s at its 40th period (a descheduled host); its limit is 0.2 s, the
+    devices' watchdogs 60 s: only the host can have disabled the arms."""
+    from teleop_drake.hardware import diagram
+
+    real = diagram.sleep_until
+    calls = {"n": 0}
+
+    def stalling_sleep_until(target, spin=0.0004):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            time.sleep(0.6)
+        real(target, spin)
+
+    monkeypatch.setattr(diagram, "sleep_until", stalling_sleep_until)
+    cfg = tmp_path / "hw.yaml"
+    cfg.write_text("".join(f"{k}: {v}\n" for k, v in {**FAST, "starved_after": 0.2}.items()))
+    _, devs = _pair(60.0)
+    try:
+        rc = call(["hardware", "run", "--local", devs[0].path, "--remote", devs[1].path, "--duration", "3",
+                   "--hardware-config", str(cfg), "--no-plot", "--out", str(tmp_path / "run")])
+        time.sleep(0.05)
+        enabled = [d.enabled for d in devs]
+        trips = [d.stats["watchdog_trips"] for d in devs]
+    finally:
+        for d in devs:
+            d.stop()
+    assert rc == 4
+    assert enabled == [False, False]
+    assert trips == [0, 0]
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["stats"]["stop_reason"] == "starved"
+    assert metrics["stats"]["degraded"] is True
+    assert "no command for" in metrics["stats"]["fault"]
+    assert os.path.isfile(tmp_path / "run" / "trajectory.npz")
+
+
+def test_a_watchdog_trip_after_the_hosts_own_silence_is_degraded_not_a_fault(tmp_path):
+    """The host stalls inside a period (after its own check at the period's start) until the remote
+    device's watchdog has tripped: the trip follows the host's silence, so the run ends starved
+    (degraded).  Watchdog 2 s and host limit 1.5 s (the 100 ms / 50 ms defaults scaled up, so
+    that no scheduling stall of a loaded machine can cross them first); a sample timeout or trip
+    with the host on time stays a fault (test_cli.test_run_fault_exits_3_with_message)."""
+    from teleop_drake.hardware.diagram import run_hardware
+
+    config, devs = _pair(2.0)
+    settings = HardwareConfig(starved_after=1.5, **FAST)
+    links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
+    real_poll = links["remote"].poll
+    state = {"n": 0}
+
+    def poll_stalling_until_the_trip():
+        if links["remote"].enabled:
+            state["n"] += 1
+            if state["n"] == 40:
+                end = time.monotonic() + 120
+                while devs[1].stats["watchdog_trips"] == 0 and time.monotonic() < end:
+                    time.sleep(0.01)
+                time.sleep(0.05)                         # its STATUS(watchdog) is on the way
+        return real_poll()
+
+    links["remote"].poll = poll_stalling_until_the_trip
+    try:
+        run = run_hardware(config, devs[0].path, devs[1].path, settings, duration=3.0, links=links,
+                           echo=lambda s: None)
+    finally:
+        for d in devs:
+            d.stop()
+    assert devs[1].stats["watchdog_trips"] == 1
+    assert run.stop_reason == "starved"
+    assert run.degraded
+    assert "device watchdog" in run.fault
+
+
+def test_starved_after_must_be_positive():
+    with pytest.raises(ValueError, match="hardware.starved_after"):
+        HardwareConfig(starved_after=0.0).validate()
