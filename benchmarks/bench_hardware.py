@@ -16,12 +16,17 @@ Three measurements, each printed and written to ``OUT/report*.json``:
   (simavr counts them) against the 2 ms budget, and its flash / static RAM (avr-size).
 * ``--trials N``: N consecutive trials of ``teleop-drake hardware emulate`` +
   ``teleop-drake hardware run --duration D`` (fresh processes each, as a user would), counting
-  runs completed, degraded, stopped by a fault, and aborted at start.
+  runs completed, degraded, ended ``starved`` (degraded: the host found itself starved and
+  disabled both arms), stopped by a fault, and aborted at start; per trial the device watchdog
+  trips and who was late (the host's longest silence towards an arm, the emulated device loop's
+  longest gap, the longest gap between commands as the device received them).  ``--link tcp``:
+  the Python devices on TCP sockets instead of pseudo-terminals (docs/hardware.md, "Load").
 
 Usage:
   python benchmarks/bench_hardware.py [--firmware hardware/firmware/build/firmware.elf]
       [--scenario scenario2] [--duration 20] [--rate 200] [--realtime-priority 50] [--out DIR]
-  python benchmarks/bench_hardware.py --trials 20 --trial-duration 3 [--firmware ELF]
+  python benchmarks/bench_hardware.py --trials 20 --trial-duration 10 --realtime-priority 50 --busy-loops 2
+      [--link tcp] [--device-priority 40] [--firmware ELF]
 Targets (issue 11): >= 99 % of periods on time with real-time priority; no run lost or aborted
 at start in 20 consecutive runs under load.
 """
@@ -237,6 +242,8 @@ def bench_trials(args, elf) -> dict:
     if elf:
         extra = ["--firmware", elf]
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
+    elif args.link != "pty":
+        extra = ["--link", args.link]
     device_priority = device_priority_of(args)
     if device_priority:
         extra += ["--realtime-priority", str(device_priority)]
@@ -260,11 +267,21 @@ def bench_trials(args, elf) -> dict:
         stats = metrics.get("stats", {})
         t_end = stats.get("sim_time", 0.0)
         kind = {0: "completed", 3: "fault", 4: "degraded", 130: "interrupted"}.get(run.returncode, "error")
+        if kind == "degraded" and stats.get("stop_reason") == "starved":
+            kind = "starved"      # degraded: the host found itself starved and disabled both arms
         aborted_at_start = run.returncode != 0 and run.returncode != 4 and t_end < 0.1
         outcomes.append({"trial": k, "exit": run.returncode, "outcome": kind, "aborted_at_start": aborted_at_start,
                          "sim_time": t_end, "on_time_fraction": stats.get("cycle", {}).get("on_time_fraction"),
                          "fault": stats.get("fault", ""), "stderr": run.stderr.strip().splitlines()[-1:],
                          "watchdog_trips": sum(int(d.get("watchdog_trips", 0)) for d in device_stats.values()),
+                         # who was late: the host's longest silence towards an arm, the device loop's own
+                         # longest gap, and the longest gap between commands as the device received them
+                         "host_max_command_gap_ms": max((lk.get("max_command_gap_ms", 0.0) for lk in
+                                                         stats.get("links", {}).values()), default=None),
+                         "device_max_tick_gap_ms": max((d.get("max_tick_gap_ms", 0.0) for d in device_stats.values()),
+                                                       default=None),
+                         "device_max_command_gap_ms": max((d.get("max_command_gap_ms", 0.0)
+                                                           for d in device_stats.values()), default=None),
                          "enabled_at_exit": [d.get("enabled_at_exit") for d in device_stats.values()],
                          "latency_ms": {k: v for k, v in stats.get("cycle", {}).get("latency", {}).items()
                                         if k in ("p50", "p99", "max")},
@@ -272,9 +289,10 @@ def bench_trials(args, elf) -> dict:
                          "max_abs_duty": metrics.get("safety", {}).get("max_abs_duty")})
         print(json.dumps(outcomes[-1]), flush=True)
     counts = {kind: sum(1 for o in outcomes if o["outcome"] == kind) for kind in
-              ("completed", "degraded", "fault", "interrupted", "error")}
+              ("completed", "degraded", "starved", "fault", "interrupted", "error")}
     return {"device": "firmware in simavr" if elf else "python emulator", "trials": args.trials,
             "trial_duration": args.trial_duration, "realtime_priority": args.realtime_priority,
+            "link": args.link,
             "device_priority": device_priority, "device_nice": args.device_nice,
             "counts": counts, "aborted_at_start": sum(o["aborted_at_start"] for o in outcomes),
             "lost": sum(1 for o in outcomes if o["outcome"] in ("fault", "error")),
@@ -306,6 +324,8 @@ def main(argv=None) -> int:
                     help="host sample timeout (s); an emulated AVR can stall on a loaded machine")
     ap.add_argument("--trials", type=int, default=0, help="consecutive emulate + run trials instead of one run")
     ap.add_argument("--trial-duration", type=float, default=3.0)
+    ap.add_argument("--link", choices=("pty", "tcp"), default="pty",
+                    help="Python device: pseudo-terminals (default) or TCP sockets on 127.0.0.1 (--trials)")
     ap.add_argument("--busy-loops", type=int, default=0,
                     help="run this many busy-loop processes (sh 'while :; do :; done') during the trials, as load")
     args = ap.parse_args(argv)
@@ -331,8 +351,8 @@ def main(argv=None) -> int:
         json.dump(report, fh, indent=2)
     print(json.dumps(report, indent=2))
     if args.trials:
-        print(f"trials: {report['counts']}, aborted at start: {report['aborted_at_start']}, lost: {report['lost']}, "
-              f"device watchdog trips: {report['watchdog_trips']} (busy loops {args.busy_loops}, load "
+        print(f"trials ({report['link']} link): {report['counts']}, aborted at start: {report['aborted_at_start']}, "
+              f"lost: {report['lost']}, device watchdog trips: {report['watchdog_trips']} (busy loops {args.busy_loops}, load "
               f"{report['load_average_at_start'][0]:.1f} at start, {report['load_average_at_end'][0]:.1f} at end)")
     else:
         fw = report.get("firmware", {})

@@ -290,7 +290,11 @@ def _starved_message(gap: float, settings: HardwareConfig, then: str) -> str:
 
 
 def _cleanup(links, realtime, locked, gc_was_enabled, stream, stop, stop_reason, echo) -> None:
-    """Disable and close both arms (first), restore scheduling and the collector, close the log."""
+    """Disable and close both arms (first), restore scheduling and the collector, close the log.
+    ENABLE(0) goes to both arms before either is closed: a close waits for the device's
+    acknowledgement (and pyserial's socket:// close sleeps 0.3 s), during which the other arm
+    would otherwise stay enabled with no command, until its watchdog trips."""
+    _disable_now(links)
     for side in SIDES:
         _best_effort(links[side].close, f"{side} arm close")      # ENABLE(0) first, then close
     if realtime:

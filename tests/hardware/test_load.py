@@ -187,3 +187,33 @@ def test_a_watchdog_trip_after_the_hosts_own_silence_is_degraded_not_a_fault(tmp
 def test_starved_after_must_be_positive():
     with pytest.raises(ValueError, match="hardware.starved_after"):
         HardwareConfig(starved_after=0.0).validate()
+
+
+def test_both_arms_get_enable_0_before_either_port_is_closed(tmp_path):
+    """A close waits for the device's acknowledgement (pyserial's socket:// close also sleeps
+    0.3 s): the other arm must already be disabled by then, not left enabled and uncommanded until
+    its watchdog trips.  Event order: the local close waits until the remote device is disabled."""
+    from teleop_drake.hardware.diagram import run_hardware
+
+    config, devs = _pair(60.0)
+    settings = HardwareConfig(starved_after=30.0, **FAST)
+    links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
+    real_close = links["local"].close
+    seen = {}
+
+    def close_after_the_remote_is_off(ack_timeout=0.1):
+        end = time.monotonic() + 30
+        while devs[1].enabled and time.monotonic() < end:
+            time.sleep(0.005)
+        seen["remote_enabled_while_local_closed"] = devs[1].enabled
+        real_close(ack_timeout)
+
+    links["local"].close = close_after_the_remote_is_off
+    try:
+        run = run_hardware(config, devs[0].path, devs[1].path, settings, duration=0.3, links=links,
+                           echo=lambda s: None)
+    finally:
+        for d in devs:
+            d.stop()
+    assert run.stop_reason == "completed"
+    assert seen["remote_enabled_while_local_closed"] is False
