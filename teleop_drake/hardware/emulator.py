@@ -79,7 +79,8 @@ class EmulatedDevice:
     a pty (``link="pty"``) or ``socket://127.0.0.1:PORT`` (``link="tcp"``, :mod:`.device_link`).
     ``stats`` also time the device itself: ``max_tick_gap_ms`` (longest wall time between two
     loop iterations: the emulated device's own lateness) and ``max_command_gap_ms`` (longest
-    time between two COMMANDs it received while enabled: what its watchdog judges).
+    time between two COMMANDs it received while enabled, or before a watchdog trip: what its
+    watchdog judges).
     """
 
     WATCHDOG = 0.1
@@ -312,6 +313,8 @@ class EmulatedDevice:
             self.stats["resets"] += 1
             self._boot()
         if self.enabled and now - self.last_command > self.WATCHDOG:
+            gap = (now - self.last_command) * 1e3
+            self.stats["max_command_gap_ms"] = max(self.stats["max_command_gap_ms"], round(gap, 3))
             self.enabled = False
             self.watchdog_tripped = True
             self.duty = [0] * self.n
