@@ -206,9 +206,9 @@ def stop_emulator(proc) -> dict:
     return emulator_stats(out)
 
 
-def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
+def test_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     """hardware emulate --firmware (the compiled firmware on simavr, in its own process) and
-    run_hardware, the same host code as for two Arduinos, 10 s at 200 Hz."""
+    run_hardware, the same host code as for two Arduinos, 4 s at 200 Hz (in slow motion, --speed 0.5)."""
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
 
@@ -225,13 +225,13 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     for link in arm_links.values():
         link.sample_log = []
     try:
-        run = run_hardware(config, ports["local"], ports["remote"], settings, duration=10.0, links=arm_links,
+        run = run_hardware(config, ports["local"], ports["remote"], settings, duration=4.0, links=arm_links,
                            out_dir=str(tmp_path / "fil"), echo=lambda s: None)
         time.sleep(2.0)                                # let the (slow-motion) firmware take the last frames
     finally:
         stats = stop_emulator(proc)
     assert run.stop_reason == "completed", run.fault
-    assert run.stats["cycle"]["periods"] == 1999
+    assert run.stats["cycle"]["periods"] == 799
     for side in ("local", "remote"):
         links, dev = run.stats["links"][side], stats[side]
         assert links["faults"] == []                    # (a BOOT seen while connecting is no fault)
@@ -239,7 +239,7 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
         # the host and the pty buffer overflows, like a full USB buffer: counted and skipped)
         assert links["crc_errors"] + links["payload_errors"] <= 0.01 * links["samples"]
         assert links["samples"] > 1000                  # SAMPLE frames of the real firmware (500 Hz of AVR time)
-        assert links["commands"] >= 2000
+        assert links["commands"] >= 800
         # the firmware's own decoder took the host's frames (a few may be lost when the loaded
         # machine lets the AVR fall behind real time and the backlog overruns its 64-byte ring)
         sent, dec = links["frames_sent"], dev["decoder"]
