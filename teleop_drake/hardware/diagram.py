@@ -247,7 +247,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                         stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
                                      remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd)
             except HardwareFault as exc:
-                gap = max(max(lk.max_command_gap, lk.command_gap(enabled_only=False)) for lk in links.values())
+                gap = max(lk.recent_silence() for lk in links.values())
                 if (not device_paced and gap > settings.starved_after
                         and all(lk.timing_fault for lk in links.values() if lk.fault is not None)):
                     _disable_now(links)     # the fault followed the host's own gap: starvation, not the device

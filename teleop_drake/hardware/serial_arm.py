@@ -102,6 +102,7 @@ class ArmLink:
         self.last_sample_wall: float | None = None
         self.last_command_wall: float | None = None  # wall time of the latest ENABLE(1) or COMMAND sent
         self.max_command_gap = 0.0         # longest wall time between two of them while enabled (s)
+        self.long_gap: tuple[float, float] | None = None   # latest gap above starved_after: (gap, its end)
         self.timing_fault = False          # the pending fault is a device watchdog trip or a sample timeout
         self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
         self.device_duty_limit: int | None = None   # the limit the device took (STATUS enabled)
@@ -252,13 +253,24 @@ class ArmLink:
         self.commands += 1
         now = time.perf_counter()
         if self.enabled and self.last_command_wall is not None:
-            self.max_command_gap = max(self.max_command_gap, now - self.last_command_wall)
+            gap = now - self.last_command_wall
+            self.max_command_gap = max(self.max_command_gap, gap)
+            if gap > self.settings.starved_after:
+                self.long_gap = (gap, now)
         self.last_command_wall = now
 
-    def command_gap(self, enabled_only: bool = True) -> float:
+    def recent_silence(self, window: float = 1.0) -> float:
+        """The host's silence towards this arm that a fault seen now may follow: the time since the
+        latest command, or a gap above ``starved_after`` that ended less than ``window`` s ago
+        (the device's STATUS(watchdog), sent during the gap, can arrive after it)."""
+        now = time.perf_counter()
+        recent = self.long_gap[0] if self.long_gap and now - self.long_gap[1] <= window else 0.0
+        return max(recent, 0.0 if self.last_command_wall is None else now - self.last_command_wall)
+
+    def command_gap(self) -> float:
         """Seconds since the latest ENABLE(1) or COMMAND sent (what the device's 100 ms watchdog
-        is judging); 0 while disabled (unless ``enabled_only`` is False) or before the first."""
-        if self.last_command_wall is None or (enabled_only and not self.enabled):
+        is judging); 0 while disabled or before the first."""
+        if self.last_command_wall is None or not self.enabled:
             return 0.0
         return time.perf_counter() - self.last_command_wall
 

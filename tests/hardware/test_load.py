@@ -217,3 +217,19 @@ def test_both_arms_get_enable_0_before_either_port_is_closed(tmp_path):
             d.stop()
     assert run.stop_reason == "completed"
     assert seen["remote_enabled_while_local_closed"] is False
+
+
+def test_an_old_long_gap_does_not_excuse_a_later_fault():
+    """A host gap above starved_after that ended more than the window ago is not the cause of a
+    fault seen now (it counts while the device's STATUS could still be on its way)."""
+    link = ArmLink("loop://", "t", HardwareConfig(starved_after=0.05))
+    link.open()
+    try:
+        link.enable()
+        link.last_command_wall -= 0.2              # as if the host had been silent 200 ms
+        link.command_zero()
+        assert link.recent_silence(window=1.0) > 0.19
+        link.long_gap = (link.long_gap[0], link.long_gap[1] - 2.0)    # that gap ended 2 s ago
+        assert link.recent_silence(window=1.0) < 0.19
+    finally:
+        link.close()
