@@ -83,6 +83,7 @@ def _simulate(args) -> int:
         if not (args.meshcat or args.replay):
             raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
         config.simulation.simulator.target_realtime_rate = 1.0
+    positive_float("--checkpoint-every", args.checkpoint_every)
     config.validate()
     try:
         make_teleop_station(config)      # every field and the memory checked before any work
@@ -117,7 +118,7 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     if stop.requested:                  # asked before the simulation started: it stops at its first step
         interrupt.request(stop.signal or "request")
     result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
-                      checkpoint=lambda partial: save_run(partial, run.path))
+                      checkpoint=lambda partial: save_run(partial, run.path), checkpoint_every=args.checkpoint_every)
     m = result.metrics
     written = ["trajectory.npz", "metrics.json", "config.yaml"]
     if args.replay:
@@ -180,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")
     sim.add_argument("--plot", action="store_true", help="write PNG figures like Figs. 3-10")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--checkpoint-every", type=float, default=10.0, metavar="SECONDS",
+                     help="save the partial result every SECONDS of wall time while the run goes on (default 10)")
     sim.add_argument("--dry-run", action="store_true", help="check the config and options, build the station, stop")
     sim.add_argument("--meshcat", action="store_true", help="show the run in a Meshcat 3-D view (prints its URL)")
     sim.add_argument("--realtime", action="store_true", help="pace the run to real time (with --meshcat)")

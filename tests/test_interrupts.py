@@ -69,9 +69,9 @@ def _stop(proc, sig, timeout=120):
 
 def test_sigterm_during_simulate_saves_the_simulated_part(tmp_path):
     out = tmp_path / "run"
-    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--checkpoint-every", "0.5", "--out", str(out)], tmp_path)
     try:
-        # the first checkpoint (every 10 s of wall time) is written while the run goes on
+        # the first checkpoint (every 0.5 s of wall time here) is written while the run goes on
         assert _wait_for(lambda: (out / PARTIAL / "metrics.json").exists())
         checkpoint = json.loads((out / PARTIAL / "metrics.json").read_text())
         assert checkpoint["status"] == "partial"
@@ -89,7 +89,7 @@ def test_sigterm_during_simulate_saves_the_simulated_part(tmp_path):
 
 def test_sigterm_as_simulate_starts_saves_a_marked_result(tmp_path):
     out = tmp_path / "run"
-    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--checkpoint-every", "0.5", "--out", str(out)], tmp_path)
     try:
         assert _wait_for(_printed(tmp_path, "simulating "))    # printed just before the station is built
         assert _stop(proc, signal.SIGTERM) == 130
@@ -101,7 +101,7 @@ def test_sigterm_as_simulate_starts_saves_a_marked_result(tmp_path):
 
 def test_two_quick_sigterms_during_simulate_still_leave_a_marked_result(tmp_path):
     out = tmp_path / "run"
-    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--checkpoint-every", "0.5", "--out", str(out)], tmp_path)
     try:
         assert _wait_for(lambda: (out / PARTIAL / "metrics.json").exists())
         proc.send_signal(signal.SIGTERM)
@@ -119,7 +119,7 @@ def test_sighup_over_a_complete_result_keeps_it_and_the_partial_beside(tmp_path)
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "1", "--quiet", "--plot", "--out", str(out)]) == 0
     complete = (out / "trajectory.npz").read_bytes()
-    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--out", str(out)], tmp_path)
+    proc, log = _start(["simulate", "--duration", "20000", "--quiet", "--checkpoint-every", "0.5", "--out", str(out)], tmp_path)
     try:
         assert _wait_for(lambda: (out / PARTIAL / "metrics.json").exists())
         assert _stop(proc, signal.SIGHUP) == 130
