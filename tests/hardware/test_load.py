@@ -74,6 +74,9 @@ def test_tcp_link_device_serves_one_host_at_a_time_and_the_next_after_it():
         assert intruder.recv(64) == b""            # busy: closed at once, nothing sent to it
         intruder.close()
         first.close()
+        deadline = time.monotonic() + 30
+        while dev.link.client is not None and time.monotonic() < deadline:   # it saw the first host go
+            time.sleep(0.005)
         second = ArmLink(dev.path, "local", settings).open()
         second.wait_for_samples(10, 30.0)
         assert second.samples >= 10
