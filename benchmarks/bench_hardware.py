@@ -173,6 +173,8 @@ def bench_run(args, elf) -> dict:
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
     else:
         extra += ["--latency-ms", str(args.latency_ms)]
+    if args.link != "pty":
+        extra += ["--link", args.link]
     device_priority = device_priority_of(args)
     if device_priority:
         extra += ["--realtime-priority", str(device_priority)]
@@ -242,8 +244,8 @@ def bench_trials(args, elf) -> dict:
     if elf:
         extra = ["--firmware", elf]
         env["TELEOP_SIMAVR_HARNESS"] = os.path.join(os.path.dirname(elf), "simavr_harness")
-    elif args.link != "pty":
-        extra = ["--link", args.link]
+    if args.link != "pty":
+        extra += ["--link", args.link]
     device_priority = device_priority_of(args)
     if device_priority:
         extra += ["--realtime-priority", str(device_priority)]
@@ -325,7 +327,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=0, help="consecutive emulate + run trials instead of one run")
     ap.add_argument("--trial-duration", type=float, default=3.0)
     ap.add_argument("--link", choices=("pty", "tcp"), default="pty",
-                    help="Python device: pseudo-terminals (default) or TCP sockets on 127.0.0.1 (--trials)")
+                    help="the devices on pseudo-terminals (default) or TCP sockets on 127.0.0.1")
     ap.add_argument("--busy-loops", type=int, default=0,
                     help="run this many busy-loop processes (sh 'while :; do :; done') during the trials, as load")
     args = ap.parse_args(argv)

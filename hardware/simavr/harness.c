@@ -39,6 +39,9 @@
  * the last byte from the host; it waits for the host instead, so a host descheduled by a loaded
  * machine stalls the device clock with it rather than tripping the 100 ms watchdog.  A host
  * that never sends again leaves the AVR waiting (it stands for a device whose clock is the host's).
+ * --tcp: the UART on a TCP socket on 127.0.0.1 instead of a pty (the hello then names
+ * "socket://127.0.0.1:PORT"); one host at a time, the next one after it disconnects.  Bytes on a
+ * pty pass through the kernel's tty worker, which a loaded machine can starve; loopback TCP does not.
  * --loop ADDR (byte address of the firmware's loop(), from avr-nm) makes the harness count the
  * cycles of every loop() iteration; iterations that used the TWI bus are the sample iterations.
  */
@@ -52,7 +55,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
 #include <sys/ioctl.h>
+#include <sys/socket.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -176,8 +183,9 @@ static void mpu_set(mpu6050_t *m, const float *phys)
     for (i = 0; i < 3; ++i) put_be16(m->regs + 0x43 + 2 * i, sat16(phys[3 + i] * g_lsb));
 }
 
-/* ---------------------------------------------------------------- UART <-> pty */
+/* ---------------------------------------------------------------- UART <-> pty (or TCP) */
 static int pty_master = -1, pty_slave = -1;
+static int tcp_listen = -1; /* --tcp: the UART on a TCP socket on 127.0.0.1; pty_master is the host's connection */
 static char pty_name[64];
 #define TX_KEEP 256
 static uint8_t tx_buf[8192];
@@ -215,10 +223,37 @@ static void uart_xoff_hook(struct avr_irq_t *irq, uint32_t value, void *param)
     if (value) uart_xon = 0;
 }
 
+static void tcp_accept(void)
+{
+    int fd;
+    while ((fd = accept(tcp_listen, NULL, NULL)) >= 0) {
+        int one = 1;
+        if (pty_master >= 0) { /* one host at a time: a second connection is closed at once */
+            close(fd);
+            continue;
+        }
+        fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
+        setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+        pty_master = fd;
+        tx_len = 0; /* a new host gets fresh samples */
+    }
+}
+
 static void pty_pump(avr_t *avr)
 {
+    if (tcp_listen >= 0) {
+        tcp_accept();
+        if (pty_master < 0) { /* no host: keep only the newest bytes, as with nobody reading a pty */
+            if (tx_len > TX_KEEP) {
+                tx_dropped += (uint32_t)(tx_len - TX_KEEP);
+                memmove(tx_buf, tx_buf + (tx_len - TX_KEEP), TX_KEEP);
+                tx_len = TX_KEEP;
+            }
+            return;
+        }
+    }
     if (tx_len) {
-        ssize_t w = write(pty_master, tx_buf, tx_len);
+        ssize_t w = tcp_listen >= 0 ? send(pty_master, tx_buf, tx_len, MSG_NOSIGNAL) : write(pty_master, tx_buf, tx_len);
         if (w > 0) {
             memmove(tx_buf, tx_buf + w, tx_len - (size_t)w);
             tx_len -= (size_t)w;
@@ -237,8 +272,16 @@ static void pty_pump(avr_t *avr)
            worker (n_tty_read -> tty_buffer_flush_work), which a loaded machine can starve */
         int waiting = 0;
         ssize_t r = 0;
-        if (ioctl(pty_master, FIONREAD, &waiting) == 0 && waiting > 0)
+        if (tcp_listen >= 0) {
+            r = recv(pty_master, rx_buf, sizeof rx_buf, MSG_DONTWAIT);
+            if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
+                close(pty_master); /* the host disconnected: wait for the next one */
+                pty_master = -1;
+                r = 0;
+            }
+        } else if (ioctl(pty_master, FIONREAD, &waiting) == 0 && waiting > 0) {
             r = read(pty_master, rx_buf, sizeof rx_buf);
+        }
         rx_done = 0;
         rx_len = r > 0 ? (size_t)r : 0;
     }
@@ -249,7 +292,27 @@ static void pty_pump(avr_t *avr)
     }
 }
 
-static void uart_attach(avr_t *avr)
+static void tcp_attach(void)
+{
+    struct sockaddr_in addr;
+    socklen_t len = sizeof addr;
+    int one = 1;
+    tcp_listen = socket(AF_INET, SOCK_STREAM, 0);
+    memset(&addr, 0, sizeof addr);
+    addr.sin_family = AF_INET;
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    addr.sin_port = 0;
+    setsockopt(tcp_listen, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    if (tcp_listen < 0 || bind(tcp_listen, (struct sockaddr *)&addr, sizeof addr) < 0 || listen(tcp_listen, 2) < 0 ||
+        getsockname(tcp_listen, (struct sockaddr *)&addr, &len) < 0) {
+        fprintf(stderr, "harness: cannot listen on 127.0.0.1: %s\n", strerror(errno));
+        exit(2);
+    }
+    fcntl(tcp_listen, F_SETFL, fcntl(tcp_listen, F_GETFL) | O_NONBLOCK);
+    snprintf(pty_name, sizeof pty_name, "socket://127.0.0.1:%u", (unsigned)ntohs(addr.sin_port));
+}
+
+static void uart_attach(avr_t *avr, int tcp)
 {
     uint32_t flags = 0;
     struct termios tio;
@@ -260,6 +323,10 @@ static void uart_attach(avr_t *avr)
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), uart_xon_hook, NULL);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), uart_xoff_hook, NULL);
     uart_in_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    if (tcp) {
+        tcp_attach();
+        return;
+    }
     if (openpty(&pty_master, &pty_slave, pty_name, NULL, NULL) < 0) {
         fprintf(stderr, "harness: cannot create a pty: %s\n", strerror(errno));
         exit(2);
@@ -480,7 +547,7 @@ static double now_s(void)
 
 static void usage(void)
 {
-    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--io-us US] [--lockstep | --max-lag N] [--host-gate-us G] [--loop ADDR] [--watch ADDR]...\n");
+    fprintf(stderr, "usage: harness FIRMWARE.elf [--speed S] [--tick-us US] [--io-us US] [--lockstep | --max-lag N] [--host-gate-us G] [--tcp] [--loop ADDR] [--watch ADDR]...\n");
     exit(2);
 }
 
@@ -490,6 +557,7 @@ int main(int argc, char **argv)
     avr_t *avr;
     double speed = 1.0;
     uint32_t tick_us = 1000, io_us = 250, seq = 0, max_lag = 4, gate_us = 0;
+    int tcp = 0;
     const char *elf = NULL;
     int i;
     for (i = 1; i < argc; ++i) {
@@ -503,6 +571,8 @@ int main(int argc, char **argv)
             watch_addr[n_watch++] = (uint16_t)strtoul(argv[++i], NULL, 0);
         else if (!strcmp(argv[i], "--host-gate-us") && i + 1 < argc)
             gate_us = (uint32_t)strtoul(argv[++i], NULL, 0);
+        else if (!strcmp(argv[i], "--tcp"))
+            tcp = 1;
         else if (!strcmp(argv[i], "--lockstep"))
             max_lag = 0;
         else if (!strcmp(argv[i], "--max-lag") && i + 1 < argc)
@@ -538,7 +608,7 @@ int main(int argc, char **argv)
         }
     }
     for (i = 0; i < N_IMU; ++i) mpu_attach(avr, &mpu[i], (uint8_t)(0x68 + i));
-    uart_attach(avr);
+    uart_attach(avr, tcp);
     {
         uint8_t hello[68];
         uint32_t v = HARNESS_VERSION;

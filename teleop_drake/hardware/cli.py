@@ -138,8 +138,6 @@ def _validate_emulate(args) -> None:
     _number(args, "reset-at", nonnegative=True)
     _number(args, "watchdog-ms", positive=True)
     _number(args, "host-gate-ms", nonnegative=True, at_most=90.0)
-    if args.link != "pty" and args.firmware:
-        raise ConfigError("--link", "the firmware harness serves its UART on a pty; --link tcp is for the Python device")
     if args.watchdog_ms != 100.0 and args.firmware:
         raise ConfigError("--watchdog-ms", "applies to the Python device; the firmware's watchdog is 100 ms")
     if args.firmware and not os.path.isfile(args.firmware):
@@ -249,7 +247,7 @@ def _emulate(args) -> int:
         try:
             devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
                                             forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed,
-                                            host_gate_ms=args.host_gate_ms, lockstep=args.lockstep)
+                                            host_gate_ms=args.host_gate_ms, lockstep=args.lockstep, link=args.link)
         except RuntimeError as exc:
             return _error(str(exc))
     else:
@@ -420,7 +418,7 @@ def register(subparsers) -> None:
     em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
                                        "the Python device; build it with make -C hardware/firmware sim")
     em.add_argument("--link", choices=("pty", "tcp"), default="pty",
-                    help="Python device: serve each device on a pseudo-terminal (default) or on a TCP socket on "
+                    help="serve each device on a pseudo-terminal (default) or on a TCP socket on "
                          "127.0.0.1 (prints socket://127.0.0.1:PORT for --local/--remote; its delivery does not "
                          "wait on the kernel's tty worker, which a loaded machine can starve)")
     em.add_argument("--watchdog-ms", type=float, default=100.0,

@@ -2,7 +2,8 @@
 
 A :class:`FirmwareDevice` runs ``hardware/simavr/harness.c`` (built by ``make -C hardware/firmware
 sim``): an ATmega328P at 16 MHz executing the real firmware, two MPU6050 on its TWI bus, its UART
-on a pseudo-terminal (``path``, the port ``hardware run`` opens).  This module owns the physics:
+on a pseudo-terminal, or with ``link="tcp"`` on ``socket://127.0.0.1:PORT`` (``path``, the port
+``hardware run`` opens).  This module owns the physics:
 every tick (2 ms of AVR time by default) the harness reports the H-bridge outputs (PWM duty of D9/D10, direction
 pins) and waits; the device steps its :class:`~teleop_drake.hardware.emulator.EmulatedArm` (the
 simulation's Drake plant with motor and IMU models, the same as the Python emulator's) by the AVR
@@ -90,7 +91,7 @@ class FirmwareDevice:
 
     def __init__(self, elf: str, arm, name: str = "arm", harness: str | None = None, speed: float = 1.0,
                  reset_at: float | None = None, record: bool = False, lockstep: bool = False,
-                 tick_us: int = 2000, host_gate_ms: float = 0.0):
+                 tick_us: int = 2000, host_gate_ms: float = 0.0, link: str = "pty"):
         if arm.n != 2:
             raise ConfigError("arm", f"the firmware drives 2 joints, the arm has {arm.n}")
         self.elf = elf
@@ -102,6 +103,9 @@ class FirmwareDevice:
         self.lockstep = bool(lockstep)
         self.tick_us = int(tick_us)
         self.host_gate_us = int(round(host_gate_ms * 1000))
+        if link not in ("pty", "tcp"):
+            raise ConfigError("--link", f"must be pty or tcp, got {link!r}")
+        self.link = link
         self.reset_at = reset_at
         self.symbols = firmware_symbols(elf)
         for needed in ("loop", "_ZL7enabled", "_ZL7decoder"):
@@ -133,7 +137,8 @@ class FirmwareDevice:
         cmd = [self.harness, self.elf, "--speed", repr(self.speed), "--tick-us", str(self.tick_us),
                "--loop", str(self.symbols["loop"][0]),
                "--watch", str(self.symbols["_ZL7enabled"][0])] + (["--lockstep"] if self.lockstep else []) \
-            + (["--host-gate-us", str(self.host_gate_us)] if self.host_gate_us else [])
+            + (["--host-gate-us", str(self.host_gate_us)] if self.host_gate_us else []) \
+            + (["--tcp"] if self.link == "tcp" else [])
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      bufsize=0)
         hello = self._read(HELLO_SIZE)
@@ -349,7 +354,8 @@ class FirmwareDevice:
 
 def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, forces: bool = True,
                           reset_at: float | None = None, speed: float = 1.0, harness: str | None = None,
-                          record: bool = False, host_gate_ms: float = 0.0, lockstep: bool = False) -> list:
+                          record: bool = False, host_gate_ms: float = 0.0, lockstep: bool = False,
+                          link: str = "pty") -> list:
     """Firmware-in-the-loop devices (Section 4.2) named local/remote on the same arms as
     :func:`teleop_drake.hardware.cli.make_emulated_devices` (simulation plant, true masses,
     start poses and scenario forces of ``config``)."""
@@ -359,4 +365,4 @@ def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, 
         raise ConfigError("--firmware", f"no such file: {elf} (build it: make -C hardware/firmware sim)")
     arms = make_emulated_arms(config, count, seed=seed, forces=forces)
     return [FirmwareDevice(elf, arm, name, harness=harness, speed=speed, reset_at=reset_at, record=record,
-                           host_gate_ms=host_gate_ms, lockstep=lockstep) for name, arm in arms.items()]
+                           host_gate_ms=host_gate_ms, lockstep=lockstep, link=link) for name, arm in arms.items()]

@@ -137,6 +137,23 @@ def test_firmware_watchdog_cuts_the_motors_within_100_ms_of_host_silence(built):
         dev.stop()
 
 
+def test_firmware_over_the_tcp_link_samples_and_obeys_the_host(built):
+    """harness --tcp: the firmware's UART on socket://127.0.0.1:PORT, the same frames both ways."""
+    dev = firmware_device(built, link="tcp")
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        assert dev.path.startswith("socket://127.0.0.1:")
+        link.start(pose_q=[0.2, 0.3])                 # calibration on the firmware's samples
+        link.send(p.Enable(True, 500))
+        wait_for(lambda: (link.poll() or True) and any(s.name == "enabled" for s in link.statuses),
+                 what="STATUS(enabled)")
+        assert [s.detail for s in link.statuses if s.name == "enabled"] == [500]   # the limit it took
+        assert link.decoder.crc_errors == 0
+    finally:
+        link.close()
+        dev.stop()
+
+
 def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
     dev = firmware_device(built, record=True)
     link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
