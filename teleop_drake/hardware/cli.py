@@ -15,8 +15,8 @@ on a terminal e-stops both arms (exit 3).
 
 Errors (bad option, unwritable --out, missing/busy port, silent device) print one line naming the
 option or port and exit with 2, before any arm is enabled; a fault during a run exits with 3; a run
-with too few control periods on time (``--min-on-time``, default 90 %) is flagged degraded and
-exits with 4; Ctrl-C exits with 130 after both arms were disabled (the logged part of the run is
+with too few control periods on time (``--min-on-time``, default 90 %), or stopped by a host
+starved of CPU (``hardware.starved_after``), is flagged degraded and exits with 4; Ctrl-C exits with 130 after both arms were disabled (the logged part of the run is
 still written, and streamed to ``log.csv`` while it runs).
 """
 

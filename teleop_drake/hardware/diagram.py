@@ -128,7 +128,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     (:mod:`.safety`: ramp, tau_max, soft limits); ``dry_run``: zero torque throughout (the device
     enabled with a duty limit of 0).  Every control period is streamed to ``out_dir/log.csv``.
 
-    A fault stops the run cleanly (``HardwareRun.fault``).  A termination signal (Ctrl-C, SIGTERM,
+    A fault stops the run cleanly (``HardwareRun.fault``).  A host that finds it has sent an arm no
+    command for ``settings.starved_after`` (pace ``wall``) disables both arms and stops the run
+    ``starved`` (degraded); a watchdog trip or sample timeout that follows such a silence of its
+    own stops it the same way (docs/hardware.md, "Load").  A termination signal (Ctrl-C, SIGTERM,
     SIGHUP) during the run sends ENABLE(0) to both arms from the handler, then the loop stops, the
     arms are disabled again and closed, and the logged part is saved with ``stop_reason ==
     "interrupted"``; further signals during the cleanup are ignored until it is saved.  During
