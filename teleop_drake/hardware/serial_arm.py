@@ -29,11 +29,12 @@ import numpy as np
 import serial
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose, wrap_angle
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose
 from .fdio import read_waiting
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
+from .settle import SettleCheck, wait_until_settled  # noqa: F401  (re-exported)
 
 log = logging.getLogger("teleop_drake.hardware")
 
@@ -72,7 +73,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
         raise HardwareError(f"{name} arm: cannot open serial port {url}: {_open_reason(exc)}") from None
 
 
-class ArmLink:
+class ArmLink(SettleCheck):
     """Host end of one arm: port, decoder, estimator (eq. (54) + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
@@ -447,53 +448,6 @@ class ArmLink:
         self.estimator.reset()
         return cal
 
-    def _settle_sample(self, t_us: int) -> None:
-        """One sample of the stillness / convergence check (see :meth:`wait_until_settled`)."""
-        est, st, cfg = self.estimator, self._settle, self.settings.safety
-        rate = max(abs(float(w)) for w in est.omega)
-        gap = max(abs(float(wrap_angle(a - b))) for a, b in zip(est.theta, est.theta_a))
-        st["rate"], st["gap"] = max(st["rate"], rate), max(st["gap"], gap)
-        if rate <= cfg.settle_rate and gap <= cfg.settle_angle:
-            if st["since"] is None:
-                st["since"] = t_us
-            elif (t_us - st["since"]) % 2**32 >= cfg.settle_window * 1e6:
-                st["done"] = True
-        else:
-            st["since"] = None
-            st["bad_rate"], st["bad_gap"] = max(st["bad_rate"], rate), max(st["bad_gap"], gap)
-
-    def settle_begin(self) -> None:
-        """Start the stillness / convergence check on the samples that follow."""
-        self._settle = {"since": None, "done": False, "rate": 0.0, "gap": 0.0, "bad_rate": 0.0, "bad_gap": 0.0}
-        self._settling = True
-
-    def settled(self) -> bool:
-        """True once the check begun by :meth:`settle_begin` passed."""
-        return self._settle is not None and self._settle["done"]
-
-    def settle_report(self) -> dict:
-        """The check's numbers: largest link rate (rad/s) and filter-accelerometer gap (rad) seen,
-        and those of the samples that broke a still streak."""
-        st = self._settle or {}
-        return {k: st.get(k) for k in ("done", "rate", "gap", "bad_rate", "bad_gap")}
-
-    def settle_error(self) -> HardwareError:
-        """The one-line error of a check that did not pass in time."""
-        st, cfg = self._settle or {}, self.settings.safety
-        return HardwareError(
-            f"{self.name} arm on {self.url}: not settled within {cfg.settle_timeout:g} s (need "
-            f"{cfg.settle_window:g} s with every link rate <= {cfg.settle_rate:g} rad/s and the filter within "
-            f"{cfg.settle_angle:g} rad of the accelerometer; worst seen {st.get('bad_rate', 0):.3f} rad/s, "
-            f"{st.get('bad_gap', 0):.3f} rad): keep the arm still; motors not enabled")
-
-    def wait_until_settled(self) -> dict:
-        """Before an enable: poll until the arm has been still and the filter (54) converged for
-        ``safety.settle_window`` (every link's rate <= ``settle_rate``, filtered angle within
-        ``settle_angle`` of the accelerometer angle), else :class:`HardwareError` after
-        ``settle_timeout``.  Returns :meth:`settle_report`."""
-        wait_until_settled([self])
-        return self.settle_report()
-
     def start(self, pose_q=None, calibrate: bool = True) -> None:
         """Open, wait for samples, calibrate at ``pose_q`` (if asked), prime the filter."""
         self.open()
@@ -526,5 +480,4 @@ class ArmLink:
                 "statuses": [s.name for s in self.statuses]}
 
 
-from .settle import wait_until_settled  # noqa: E402,F401
 from .serial_system import SerialArm  # noqa: E402,F401  (the Drake System around an ArmLink)
