@@ -236,3 +236,25 @@ def test_an_old_long_gap_does_not_excuse_a_later_fault():
         assert link.recent_silence(window=1.0) < 0.19
     finally:
         link.close()
+
+
+def test_the_device_counts_the_silence_that_tripped_its_watchdog():
+    """max_command_gap_ms, the device's own view of the host: at least its 100 ms when it tripped."""
+    from teleop_drake.hardware import protocol as p
+
+    dev = EmulatedDevice(EmulatedArm(q0=(0.2, 0.3)))
+    dev.start()
+    link = ArmLink(dev.path, "local", HardwareConfig(**FAST)).open()
+    try:
+        link.wait_for_samples(5, 30.0)
+        link.send(p.Enable(True, 500))
+        link.send(p.Command((0, 0)))
+        deadline = time.monotonic() + 60
+        while dev.stats["watchdog_trips"] == 0 and time.monotonic() < deadline:   # then silence
+            time.sleep(0.01)
+        assert dev.stats["watchdog_trips"] == 1
+        assert dev.stats["max_command_gap_ms"] > 100.0
+        assert dev.stats["max_tick_gap_ms"] > 0.0
+    finally:
+        link.close()
+        dev.stop()
