@@ -16,7 +16,7 @@ from teleop_drake.stability.uncertainty import default_uncertainty
 @pytest.mark.parametrize("name,system", [("certified", "nominal"), ("certified-uncertain", "uncertain"),
                                          ("damped", "nominal"), ("paper", "nominal"),
                                          ("paper-uncertain", "uncertain"), ("certified-uncertain-rigorous", "uncertain"),
-                                         ("certified-robust", "uncertain")])
+                                         ("certified-robust", "uncertain"), ("scenario2-covered", "uncertain")])
 def test_presets_state_their_system(name, system):
     assert load_gains(name).system == system
 
@@ -74,3 +74,12 @@ def test_certified_uncertain_preset_is_frozen_only_as_its_text_says():
     g = LoopGains.from_preset(preset)
     assert certify(g, "frozen", uncertain=True).certified
     assert not certify(g, "global", uncertain=True).certified
+
+
+def test_scenario2_covered_preset_abscissa_as_its_text_says():
+    """scenario2-covered: converges at the delay bounds, but slower than a default may (abscissa > -0.15 1/s);
+    its scenario certificate is checked in tests/stability/test_scenario.py."""
+    g = LoopGains.from_preset(load_gains("scenario2-covered"))
+    abscissa = vertex_spectra(g, 0.8, 0.79, uncertain=True).abscissa
+    assert -0.15 < abscissa < 0
+    assert f"{abscissa:.3f}" in load_gains("scenario2-covered").description

@@ -244,6 +244,7 @@ def test_start_functional_below_the_certified_start_level(covered):
 
 
 SCENARIO2_GAINS = (-10.0, -400.0, -0.03, -0.3)  # found by `stability synthesize --scenario scenario2`
+SCENARIO2_PRESET = "scenario2-covered"           # the same set, shipped as a preset
 SCENARIO2_V_MAX = 3.0 * 1.5 ** 5  # 22.8 rad/s, on the default v_max search
 
 
@@ -252,8 +253,15 @@ def scenario2_covered():
     """Scenario 2 as configured (0.1 rad offset, forces up to 0.632 N m) with the synthesised gains, at
     the v_max the default search reports."""
     cfg = load_config("scenario2")
-    return cfg, check_scenario(cfg, LoopGains.symmetric(*SCENARIO2_GAINS), True, v_grid=(SCENARIO2_V_MAX,),
+    cfg.gains = SCENARIO2_PRESET
+    return cfg, check_scenario(cfg, LoopGains.from_preset(load_gains(SCENARIO2_PRESET)), True, v_grid=(SCENARIO2_V_MAX,),
                                cross_check=False)
+
+
+def test_the_preset_is_the_synthesised_set():
+    g = load_gains(SCENARIO2_PRESET)
+    assert [(s.position[0], s.damping[0], s.coupling[0], s.integral[0]) for s in (g.local, g.remote)] == \
+        [SCENARIO2_GAINS] * 2
 
 
 def test_scenario2_is_covered_by_the_synthesised_gains(scenario2_covered):
@@ -275,17 +283,12 @@ def scenario2_draws(scenario2_covered):
     """Two seeded full-station runs of scenario 2 with the synthesised gains, cut at 12 s: the start
     transient (where |q_l - q_r| and |q_dot| peak) and the first force ramps of both sides; the whole 60 s
     in 50 draws: benchmarks/bench_stability.py --scenario scenario2 --gains=-10,-400,-0.03,-0.3 --draws 50."""
-    from teleop_drake.gains import GainPreset, SideGains
     from teleop_drake.simulate import simulate
 
     cfg, _ = scenario2_covered
-    side = SideGains(position=[SCENARIO2_GAINS[0]], damping=[SCENARIO2_GAINS[1]], coupling=[SCENARIO2_GAINS[2]],
-                     integral=[SCENARIO2_GAINS[3]])
     out = []
     for seed in range(2):
         c = copy.deepcopy(cfg)
-        c.gains = GainPreset(name="synthesised", description="", local=side, remote=side, certificate="",
-                             system="uncertain")
         c.simulation.seed = seed
         c.simulation.duration = 12.0
         r = simulate(c)
