@@ -22,16 +22,19 @@ import errno
 import io
 import logging
 import os
+import socket
 import time
 
 import numpy as np
 import serial
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose, wrap_angle
+from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose
+from .fdio import read_waiting
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
+from .settle import SettleCheck, wait_until_settled  # noqa: F401  (re-exported)
 
 log = logging.getLogger("teleop_drake.hardware")
 
@@ -70,7 +73,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
         raise HardwareError(f"{name} arm: cannot open serial port {url}: {_open_reason(exc)}") from None
 
 
-class ArmLink:
+class ArmLink(SettleCheck):
     """Host end of one arm: port, decoder, estimator (eq. (54) + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
@@ -98,6 +101,10 @@ class ArmLink:
         self.stale_commands = 0
         self.commands = 0
         self.last_sample_wall: float | None = None
+        self.last_command_wall: float | None = None  # wall time of the latest ENABLE(1) or COMMAND sent
+        self.max_command_gap = 0.0         # longest wall time between two of them while enabled (s)
+        self.long_gap: tuple[float, float] | None = None   # latest gap above starved_after: (gap, its end)
+        self.timing_fault = False          # the pending fault is a device watchdog trip or a sample timeout
         self.device_rx_errors = 0          # bad host frames counted by the device (STATUS rx-errors)
         self.device_duty_limit: int | None = None   # the limit the device took (STATUS enabled)
         self.device_max_duty: int | None = None     # largest duty it applied (STATUS disabled)
@@ -122,10 +129,17 @@ class ArmLink:
                 self.port.reset_input_buffer()  # drop whatever queued up before we opened
             except (serial.SerialException, OSError):
                 pass
-            # fast path for OS ports (device nodes, ptys): plain non-blocking read/write on the fd,
-            # ~50 us less per control period than pyserial's in_waiting/select wrappers
+            # fast path for OS ports (device nodes, ptys, socket:// links): plain non-blocking
+            # read/write on the fd, ~50 us less per control period than pyserial's wrappers, and reads
+            # that never wait on the kernel's tty input worker (fdio.read_waiting)
             self._fd = None
-            if isinstance(self.port, serial.Serial) and hasattr(os, "set_blocking"):
+            sock = getattr(self.port, "_socket", None)
+            if sock is not None:
+                try:
+                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)   # no Nagle delay
+                except OSError:
+                    pass
+            if (isinstance(self.port, serial.Serial) or sock is not None) and hasattr(os, "set_blocking"):
                 try:
                     fd = self.port.fileno()
                     os.set_blocking(fd, False)
@@ -192,6 +206,7 @@ class ArmLink:
         it); the host's torque ramp restarts from zero at the next command."""
         self.send(p.Enable(True, self.motor.duty_limit_counts if limit is None else int(limit)))
         self.enabled = True
+        self.last_command_wall = time.perf_counter()    # the device's watchdog counts from here
         self.limiter.restart()
 
     def disable(self) -> None:
@@ -232,13 +247,38 @@ class ArmLink:
             self.stale_commands += 1
         duty = self.motor.torque_to_duty(tau, x[self.n:])
         self.send(p.Command(tuple(duty)))
-        self.commands += 1
+        self._commanded()
         return duty, tau
+
+    def _commanded(self) -> None:
+        self.commands += 1
+        now = time.perf_counter()
+        if self.enabled and self.last_command_wall is not None:
+            gap = now - self.last_command_wall
+            self.max_command_gap = max(self.max_command_gap, gap)
+            if gap > self.settings.starved_after:
+                self.long_gap = (gap, now)
+        self.last_command_wall = now
+
+    def recent_silence(self, window: float = 1.0) -> float:
+        """The host's silence towards this arm that a fault seen now may follow: the time since the
+        latest command, or a gap above ``starved_after`` that ended less than ``window`` s ago
+        (the device's STATUS(watchdog), sent during the gap, can arrive after it)."""
+        now = time.perf_counter()
+        recent = self.long_gap[0] if self.long_gap and now - self.long_gap[1] <= window else 0.0
+        return max(recent, 0.0 if self.last_command_wall is None else now - self.last_command_wall)
+
+    def command_gap(self) -> float:
+        """Seconds since the latest ENABLE(1) or COMMAND sent (what the device's 100 ms watchdog
+        is judging); 0 while disabled or before the first."""
+        if self.last_command_wall is None or not self.enabled:
+            return 0.0
+        return time.perf_counter() - self.last_command_wall
 
     def command_zero(self) -> None:
         """A zero-duty COMMAND (sent right after ENABLE, so the device watchdog is fed at once)."""
         self.send(p.Command((0,) * self.n))
-        self.commands += 1
+        self._commanded()
 
     # ---- device -> host ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -247,18 +287,7 @@ class ArmLink:
             return 0
         try:
             if self._fd is not None:
-                chunks = []
-                while True:
-                    try:
-                        chunk = os.read(self._fd, 4096)
-                    except BlockingIOError:
-                        break
-                    if not chunk:
-                        break
-                    chunks.append(chunk)
-                    if len(chunk) < 4096:
-                        break
-                data = b"".join(chunks)
+                data = read_waiting(self._fd)
             else:
                 waiting = self.port.in_waiting
                 data = self.port.read(waiting) if waiting else b""
@@ -313,6 +342,7 @@ class ArmLink:
             self._last_t_us = None
             self._on_reset("device reported a reset (boot)")
         elif msg.code == p.STATUS_WATCHDOG and self.enabled:
+            self.timing_fault = self.fault is None or self.timing_fault
             self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
@@ -355,6 +385,7 @@ class ArmLink:
         if self.fault is None and self.last_sample_wall is not None:
             silent = now - self.last_sample_wall
             if silent > self.settings.sample_timeout:
+                self.timing_fault = True
                 self._set_fault(f"no sample for {silent * 1e3:.0f} ms (timeout {self.settings.sample_timeout * 1e3:.0f} ms)")
         if self.fault is not None:
             try:
@@ -417,53 +448,6 @@ class ArmLink:
         self.estimator.reset()
         return cal
 
-    def _settle_sample(self, t_us: int) -> None:
-        """One sample of the stillness / convergence check (see :meth:`wait_until_settled`)."""
-        est, st, cfg = self.estimator, self._settle, self.settings.safety
-        rate = max(abs(float(w)) for w in est.omega)
-        gap = max(abs(float(wrap_angle(a - b))) for a, b in zip(est.theta, est.theta_a))
-        st["rate"], st["gap"] = max(st["rate"], rate), max(st["gap"], gap)
-        if rate <= cfg.settle_rate and gap <= cfg.settle_angle:
-            if st["since"] is None:
-                st["since"] = t_us
-            elif (t_us - st["since"]) % 2**32 >= cfg.settle_window * 1e6:
-                st["done"] = True
-        else:
-            st["since"] = None
-            st["bad_rate"], st["bad_gap"] = max(st["bad_rate"], rate), max(st["bad_gap"], gap)
-
-    def settle_begin(self) -> None:
-        """Start the stillness / convergence check on the samples that follow."""
-        self._settle = {"since": None, "done": False, "rate": 0.0, "gap": 0.0, "bad_rate": 0.0, "bad_gap": 0.0}
-        self._settling = True
-
-    def settled(self) -> bool:
-        """True once the check begun by :meth:`settle_begin` passed."""
-        return self._settle is not None and self._settle["done"]
-
-    def settle_report(self) -> dict:
-        """The check's numbers: largest link rate (rad/s) and filter-accelerometer gap (rad) seen,
-        and those of the samples that broke a still streak."""
-        st = self._settle or {}
-        return {k: st.get(k) for k in ("done", "rate", "gap", "bad_rate", "bad_gap")}
-
-    def settle_error(self) -> HardwareError:
-        """The one-line error of a check that did not pass in time."""
-        st, cfg = self._settle or {}, self.settings.safety
-        return HardwareError(
-            f"{self.name} arm on {self.url}: not settled within {cfg.settle_timeout:g} s (need "
-            f"{cfg.settle_window:g} s with every link rate <= {cfg.settle_rate:g} rad/s and the filter within "
-            f"{cfg.settle_angle:g} rad of the accelerometer; worst seen {st.get('bad_rate', 0):.3f} rad/s, "
-            f"{st.get('bad_gap', 0):.3f} rad): keep the arm still; motors not enabled")
-
-    def wait_until_settled(self) -> dict:
-        """Before an enable: poll until the arm has been still and the filter (54) converged for
-        ``safety.settle_window`` (every link's rate <= ``settle_rate``, filtered angle within
-        ``settle_angle`` of the accelerometer angle), else :class:`HardwareError` after
-        ``settle_timeout``.  Returns :meth:`settle_report`."""
-        wait_until_settled([self])
-        return self.settle_report()
-
     def start(self, pose_q=None, calibrate: bool = True) -> None:
         """Open, wait for samples, calibrate at ``pose_q`` (if asked), prime the filter."""
         self.open()
@@ -492,8 +476,8 @@ class ArmLink:
                 "crc_errors": d.crc_errors, "length_errors": d.length_errors, "payload_errors": d.payload_errors,
                 "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
+                "max_command_gap_ms": round(self.max_command_gap * 1e3, 3),
                 "statuses": [s.name for s in self.statuses]}
 
 
-from .settle import wait_until_settled  # noqa: E402,F401
 from .serial_system import SerialArm  # noqa: E402,F401  (the Drake System around an ArmLink)

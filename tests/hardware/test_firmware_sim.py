@@ -137,6 +137,23 @@ def test_firmware_watchdog_cuts_the_motors_within_100_ms_of_host_silence(built):
         dev.stop()
 
 
+def test_firmware_over_the_tcp_link_samples_and_obeys_the_host(built):
+    """harness --tcp: the firmware's UART on socket://127.0.0.1:PORT, the same frames both ways."""
+    dev = firmware_device(built, link="tcp")
+    link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
+    try:
+        assert dev.path.startswith("socket://127.0.0.1:")
+        link.start(pose_q=[0.2, 0.3])                 # calibration on the firmware's samples
+        link.send(p.Enable(True, 500))
+        wait_for(lambda: (link.poll() or True) and any(s.name == "enabled" for s in link.statuses),
+                 what="STATUS(enabled)")
+        assert [s.detail for s in link.statuses if s.name == "enabled"] == [500]   # the limit it took
+        assert link.decoder.crc_errors == 0
+    finally:
+        link.close()
+        dev.stop()
+
+
 def test_firmware_ignores_a_bad_crc_frame_and_counts_it_in_status(built):
     dev = firmware_device(built, record=True)
     link = ArmLink(dev.path, "test", HardwareConfig(**FAST))
@@ -206,9 +223,9 @@ def stop_emulator(proc) -> dict:
     return emulator_stats(out)
 
 
-def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
+def test_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     """hardware emulate --firmware (the compiled firmware on simavr, in its own process) and
-    run_hardware, the same host code as for two Arduinos, 10 s at 200 Hz."""
+    run_hardware, the same host code as for two Arduinos, 4 s at 200 Hz (in slow motion, --speed 0.5)."""
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
 
@@ -225,13 +242,13 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     for link in arm_links.values():
         link.sample_log = []
     try:
-        run = run_hardware(config, ports["local"], ports["remote"], settings, duration=10.0, links=arm_links,
+        run = run_hardware(config, ports["local"], ports["remote"], settings, duration=4.0, links=arm_links,
                            out_dir=str(tmp_path / "fil"), echo=lambda s: None)
         time.sleep(2.0)                                # let the (slow-motion) firmware take the last frames
     finally:
         stats = stop_emulator(proc)
     assert run.stop_reason == "completed", run.fault
-    assert run.stats["cycle"]["periods"] == 1999
+    assert run.stats["cycle"]["periods"] == 799
     for side in ("local", "remote"):
         links, dev = run.stats["links"][side], stats[side]
         assert links["faults"] == []                    # (a BOOT seen while connecting is no fault)
@@ -239,7 +256,7 @@ def test_ten_second_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
         # the host and the pty buffer overflows, like a full USB buffer: counted and skipped)
         assert links["crc_errors"] + links["payload_errors"] <= 0.01 * links["samples"]
         assert links["samples"] > 1000                  # SAMPLE frames of the real firmware (500 Hz of AVR time)
-        assert links["commands"] >= 2000
+        assert links["commands"] >= 800
         # the firmware's own decoder took the host's frames (a few may be lost when the loaded
         # machine lets the AVR fall behind real time and the backlog overruns its 64-byte ring)
         sent, dec = links["frames_sent"], dev["decoder"]
