@@ -347,7 +347,7 @@ def session_cost(duration):
                                                                  realtime_rate=0.0))
             session.run()
             best = min(best, time.process_time() - cpu)
-        steps = session.simulator.get_integrator().get_num_steps_taken()
+        steps = session.refresh.steps()
         print(f"session (3-DOF arm, scripted, headless, {duration:g} s, {session.scheme}, {steps} steps, "
               f"end: {session.end_reason}): {best:.2f} CPU s = {best / duration:.3f} CPU s per simulated s "
               f"(best of 3, build included)", flush=True)

@@ -32,6 +32,7 @@ from .config import TeleopConfig
 from .errors import ConfigError
 from .kinematics import TipSolver
 from .metrics import diverged_reason, tracking_metrics
+from .refresh import MatrixRefresh
 from .operator_input import OperatorPanel, OperatorTarget
 from .simulate import Interrupt, SimResult, configure_integrator, choose_integrator
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
@@ -277,6 +278,8 @@ class TeleopSession:
         self.scheme = choose_integrator(config, systems)
         configure_integrator(self.simulator, self.scheme, config.simulation)
         self.simulator.set_target_realtime_rate(options.realtime_rate)
+        # fresh Newton matrices every 50 steps, as in simulate() (teleop_drake/refresh.py)
+        self.refresh = MatrixRefresh(self.simulator, self.scheme)
         self.end_reason = ""
         self._diverged = ""
         self._plant_contexts = {s: p.GetMyContextFromRoot(self.context) for s, p in systems.plants.items()}
@@ -301,6 +304,7 @@ class TeleopSession:
         if reason:
             self._diverged = f"{reason} at t = {root_context.get_time():.3f} s"
             return EventStatus.ReachedTermination(self.diagram, self._diverged)
+        self.refresh.after_step(root_context.get_time())
         return EventStatus.DidNothing()
 
     def wait_for_browser(self) -> None:
@@ -436,7 +440,7 @@ class TeleopSession:
         metrics["wall_time"] = wall
         sim_time = self.context.get_time()
         stats = {"wall_time": wall, "sim_time": sim_time, "realtime_factor": sim_time / wall if wall > 0 else None,
-                 "steps": self.simulator.get_integrator().get_num_steps_taken(), "integrator": self.scheme}
+                 "steps": self.refresh.steps(), "integrator": self.scheme}
         target = self.target_log.FindLog(self.context)
         q_target = target.data().T
         if len(target.sample_times()) != len(data["t"]):
