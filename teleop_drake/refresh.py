@@ -13,8 +13,9 @@ Jacobian scheme, but ``IntegratorBase.Reset`` drops the Jacobian and the factori
 :class:`MatrixRefresh` resets the integrator every ``every`` steps (and re-applies the settings
 that ``Reset`` clears), so the next step computes a Jacobian at its own state and factors the
 iteration matrix for its own step size.  Its cost is one Jacobian (n + 1 evaluations, forward
-differences) per ``every`` steps; it never shortens a step (the next step starts from the largest
-of the last three step sizes, as the integrator would have).
+differences) per ``every`` steps.  It never cuts a step; the step after a reset starts from the
+largest of the last three step sizes (so a step cut short by an event does not shrink it), and
+error control goes on from there.
 """
 
 #: The integration schemes whose integrators are Drake ImplicitIntegrators.
