@@ -315,7 +315,13 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
             d.stop()
     assert run.stop_reason == "fault"
     assert "reset" in run.fault
-    assert 0.9 < run.result.t[-1] < 1.2              # stopped at the reset (device clock = control time), log kept
+    # Stopped at the reset, never after it: the host (paced on the device clock) is never ahead of the
+    # AVR.  The AVR may run ahead of the host's control time: it waits only once it is 8 ms (the gate)
+    # past the host's last byte, so a host slower than real time (a loaded machine) gets one period
+    # (5 ms at 200 Hz) of control time for at most 8 ms plus one frame (< 1 ms at 250000 baud) of AVR
+    # time: control time >= 5/9 of the AVR time since the release at the reset (1 s).
+    period = 1.0 / HardwareConfig().rate
+    assert 0.5 < run.result.t[-1] <= 1.0 + 2 * period
     assert enabled == [False, False]
     assert os.path.isfile(tmp_path / "reset" / "trajectory.npz")
     assert sum(1 for _ in open(tmp_path / "reset" / "log.csv")) > 50
