@@ -98,16 +98,21 @@ def _pair(watchdog: float, link: str = "pty"):
     return config, devs
 
 
-def test_a_run_over_the_tcp_link_completes(tmp_path):
+def _run_pair(config, devs, settings, duration, links=None):
+    """run_hardware on the emulated pair ``devs``, which are stopped afterwards whatever happens."""
     from teleop_drake.hardware.diagram import run_hardware
 
-    config, devs = _pair(60.0, "tcp")
     try:
-        run = run_hardware(config, devs[0].path, devs[1].path, HardwareConfig(starved_after=30.0, **FAST),
-                           duration=0.5, echo=lambda s: None)
+        return run_hardware(config, devs[0].path, devs[1].path, settings, duration=duration, links=links,
+                            echo=lambda s: None)
     finally:
         for d in devs:
             d.stop()
+
+
+def test_a_run_over_the_tcp_link_completes(tmp_path):
+    config, devs = _pair(60.0, "tcp")
+    run = _run_pair(config, devs, HardwareConfig(starved_after=30.0, **FAST), 0.5)
     assert run.stop_reason == "completed"
     assert run.stats["cycle"]["periods"] == 99
     assert min(run.stats["links"][s]["samples"] for s in ("local", "remote")) > 100
@@ -156,8 +161,6 @@ def test_a_watchdog_trip_after_the_hosts_own_silence_is_degraded_not_a_fault(tmp
     (degraded).  Watchdog 2 s and host limit 1.5 s (the 100 ms / 50 ms defaults scaled up, so
     that no scheduling stall of a loaded machine can cross them first); a sample timeout or trip
     with the host on time stays a fault (test_cli.test_run_fault_exits_3_with_message)."""
-    from teleop_drake.hardware.diagram import run_hardware
-
     config, devs = _pair(2.0)
     settings = HardwareConfig(starved_after=1.5, **FAST)
     links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
@@ -175,12 +178,7 @@ def test_a_watchdog_trip_after_the_hosts_own_silence_is_degraded_not_a_fault(tmp
         return real_poll()
 
     links["remote"].poll = poll_stalling_until_the_trip
-    try:
-        run = run_hardware(config, devs[0].path, devs[1].path, settings, duration=3.0, links=links,
-                           echo=lambda s: None)
-    finally:
-        for d in devs:
-            d.stop()
+    run = _run_pair(config, devs, settings, 3.0, links)
     assert devs[1].stats["watchdog_trips"] == 1
     assert run.stop_reason == "starved"
     assert run.degraded
@@ -196,8 +194,6 @@ def test_both_arms_get_enable_0_before_either_port_is_closed(tmp_path):
     """A close waits for the device's acknowledgement (pyserial's socket:// close also sleeps
     0.3 s): the other arm must already be disabled by then, not left enabled and uncommanded until
     its watchdog trips.  Event order: the local close waits until the remote device is disabled."""
-    from teleop_drake.hardware.diagram import run_hardware
-
     config, devs = _pair(60.0)
     settings = HardwareConfig(starved_after=30.0, **FAST)
     links = {side: ArmLink(d.path, side, settings) for side, d in zip(("local", "remote"), devs)}
@@ -212,12 +208,7 @@ def test_both_arms_get_enable_0_before_either_port_is_closed(tmp_path):
         real_close(ack_timeout)
 
     links["local"].close = close_after_the_remote_is_off
-    try:
-        run = run_hardware(config, devs[0].path, devs[1].path, settings, duration=0.3, links=links,
-                           echo=lambda s: None)
-    finally:
-        for d in devs:
-            d.stop()
+    run = _run_pair(config, devs, settings, 0.3, links)
     assert run.stop_reason == "completed"
     assert seen["remote_enabled_while_local_closed"] is False
 
