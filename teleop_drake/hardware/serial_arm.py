@@ -113,6 +113,7 @@ class ArmLink(SettleCheck):
         self._settle: dict | None = None
         self._settling = False
         self.last_flags = 0                          # flags of the latest SAMPLE
+        self._seen_enabled = False                   # a SAMPLE has shown the device enabled since ENABLE(1)
         self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
@@ -206,6 +207,7 @@ class ArmLink(SettleCheck):
         it); the host's torque ramp restarts from zero at the next command."""
         self.send(p.Enable(True, self.motor.duty_limit_counts if limit is None else int(limit)))
         self.enabled = True
+        self._seen_enabled = False                      # until a SAMPLE shows the device enabled
         self.last_command_wall = time.perf_counter()    # the device's watchdog counts from here
         self.limiter.restart()
 
@@ -324,6 +326,10 @@ class ArmLink(SettleCheck):
             self._on_reset("device clock went backwards")
         self._last_t_us = msg.t_us
         self.last_flags = msg.flags
+        if self.enabled and msg.flags & p.FLAG_ENABLED:
+            self._seen_enabled = True    # the device has taken this ENABLE: a WATCHDOG flag from now on is new
+        elif self.enabled and self._seen_enabled and msg.flags & p.FLAG_WATCHDOG and self.fault is None:
+            self._watchdog_tripped()     # every SAMPLE says so: a STATUS lost to a full buffer is not needed
         self.estimator.update(msg.imu, msg.t_us)
         self.samples += 1
         if self._settling:
@@ -335,6 +341,11 @@ class ArmLink(SettleCheck):
             self._collect.append(msg.imu)
             self._collect_t.append(msg.t_us)
 
+    def _watchdog_tripped(self) -> None:
+        """The device's watchdog disabled the motors (a STATUS(watchdog), or the WATCHDOG flag of a SAMPLE)."""
+        self.timing_fault = self.fault is None or self.timing_fault
+        self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
+
     def _on_status(self, msg: p.Status) -> None:
         self.statuses.append(msg)
         log.info("%s arm: device status %s (flags 0x%02X, detail %d)", self.name, msg.name, msg.flags, msg.detail)
@@ -342,8 +353,7 @@ class ArmLink(SettleCheck):
             self._last_t_us = None
             self._on_reset("device reported a reset (boot)")
         elif msg.code == p.STATUS_WATCHDOG and self.enabled:
-            self.timing_fault = self.fault is None or self.timing_fault
-            self._set_fault("device watchdog tripped (no command for 100 ms): motors off")
+            self._watchdog_tripped()
         elif msg.code == p.STATUS_IMU_FAULT:
             self._set_fault(f"IMU fault on links mask 0x{msg.detail:X}")
         elif msg.code == p.STATUS_ENABLED:

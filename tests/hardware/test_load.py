@@ -13,6 +13,7 @@ import time
 import pytest
 
 from teleop_drake.hardware import fdio
+from teleop_drake.hardware import protocol as p
 from teleop_drake.hardware.emulator import EmulatedArm, EmulatedDevice
 from teleop_drake.hardware.serial_arm import ArmLink
 from teleop_drake.hardware.settings import HardwareConfig
@@ -174,7 +175,13 @@ def test_a_watchdog_trip_after_the_hosts_own_silence_is_degraded_not_a_fault(tmp
                 end = time.monotonic() + 120
                 while devs[1].stats["watchdog_trips"] == 0 and time.monotonic() < end:
                     time.sleep(0.01)
-                time.sleep(0.05)                         # its STATUS(watchdog) is on the way
+                # event order, not a sleep: read until the link has seen the trip (the STATUS, or
+                # the WATCHDOG flag of the samples when the STATUS was lost to the full buffer)
+                count = 0
+                while links["remote"].fault is None and time.monotonic() < end:
+                    count += real_poll()
+                    time.sleep(0.005)
+                return count
         return real_poll()
 
     links["remote"].poll = poll_stalling_until_the_trip
@@ -231,8 +238,7 @@ def test_an_old_long_gap_does_not_excuse_a_later_fault():
 
 def test_the_device_counts_the_silence_that_tripped_its_watchdog():
     """max_command_gap_ms, the device's own view of the host: at least its 100 ms when it tripped."""
-    from teleop_drake.hardware import protocol as p
-
+    
     dev = EmulatedDevice(EmulatedArm(q0=(0.2, 0.3)))
     dev.start()
     link = ArmLink(dev.path, "local", HardwareConfig(**FAST)).open()

@@ -326,3 +326,25 @@ def test_emulated_usb_latency_delays_both_directions():
     finally:
         link.close()
         dev.stop()
+
+
+def test_a_watchdog_flag_in_the_samples_is_a_trip_even_without_its_status():
+    """A device whose output buffer was full drops its STATUS(watchdog); every SAMPLE still carries the
+    WATCHDOG flag, and the host takes it as the trip — but only once the device has shown this ENABLE
+    (a flag left from an earlier trip, in samples sent before the ENABLE arrived, is not a new one)."""
+    imu = ((0, 8192, 0), (0, 8192, 0))
+    link = ArmLink("loop://", "loop", HardwareConfig())
+    link.open()
+    try:
+        link.enable()
+        link.port.reset_input_buffer()            # loop:// echoes the ENABLE frame: not a device's
+        link.port.write(p.encode(p.Sample(1000, p.FLAG_WATCHDOG, imu), 1))
+        link.poll()
+        stale = link.fault
+        link.port.write(p.encode(p.Sample(3000, p.FLAG_ENABLED, imu), 2)
+                        + p.encode(p.Sample(5000, p.FLAG_WATCHDOG, imu), 3))
+        link.poll()
+    finally:
+        link.close()
+    assert stale is None
+    assert "watchdog" in link.fault
