@@ -16,7 +16,7 @@ from .. import outputs
 from .montecarlo import monte_carlo_tasks
 from .plan import Plan, _cost, gain_sets, long_task, monte_carlo_configs, payload_tasks, table3_tasks
 from .report import TABLE2_MD, Outcome, render, write_report
-from .runner import Interrupted, make_executor, run_tasks
+from .runner import Interrupted, interrupted_records, make_executor, run_tasks
 
 
 def git_info() -> dict:
@@ -69,9 +69,6 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
     order = sorted(range(len(everything)), key=lambda i: -_cost(everything[i]))
     executor_name = (f"Dask scheduler {scheduler}" if scheduler is not None else
                      f"local process pool, {workers or os.cpu_count()} workers")
-    if progress:
-        print(f"reproduce: {len(everything)} simulations ({n_study} study runs, {len(mc_tasks)} Monte Carlo) "
-              f"on {executor_name}", flush=True)
     t0 = time.perf_counter()
     stream = open(partial_path, "wb") if partial_path else None
 
@@ -82,11 +79,16 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
 
     status = "complete"
     try:
+        if progress:
+            print(f"reproduce: {len(everything)} simulations ({n_study} study runs, {len(mc_tasks)} Monte Carlo) "
+                  f"on {executor_name}", flush=True)
         with make_executor(scheduler, workers) as ex:
             done = run_tasks([everything[i] for i in order], ex, progress=progress, desc="reproduce",
                              on_record=keep)
     except Interrupted as stop:
         done, status = stop.records, "interrupted"
+    except KeyboardInterrupt:           # a signal as the pool starts, before any run was submitted
+        done, status = interrupted_records([everything[i] for i in order]), "interrupted"
     finally:
         if stream is not None:
             stream.close()

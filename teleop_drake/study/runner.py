@@ -130,6 +130,16 @@ class Interrupted(Exception):
         self.records = records
 
 
+def interrupted_records(tasks, records: list | None = None) -> list:
+    """``records`` (None: none finished) with every task that has no record marked ``interrupted``."""
+    records = list(records) if records is not None else [None] * len(tasks)
+    for i, task in enumerate(tasks):
+        if records[i] is None:
+            records[i] = _failed_record(task, "interrupted")
+            records[i]["interrupted"] = True
+    return records
+
+
 def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs",
               on_record=None) -> list:
     """Run tasks through ``executor`` (a local process pool if None); records in task order.
@@ -171,11 +181,7 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
                 bar.update(1)
     except KeyboardInterrupt:
         stop_workers(executor)
-        for i, task in enumerate(tasks):
-            if records[i] is None:
-                records[i] = _failed_record(task, "interrupted")
-                records[i]["interrupted"] = True
-        raise Interrupted(records) from None
+        raise Interrupted(interrupted_records(tasks, records)) from None
     finally:
         if bar is not None:
             bar.close()
