@@ -71,12 +71,18 @@ def _summary(outcome) -> int:
     return 0
 
 
+#: The full study draws every figure as PNG and SVG (for a paper); the quick one, a smoke run, PNG only
+#: (the SVGs were 8 of its 39 s on the idle 2-core machine).
+FULL_FORMATS, QUICK_FORMATS = ("png", "svg"), ("png",)
+
+
 def _run(args) -> int:
     _check(args)
     out_dir = args.out or (QUICK_OUT if args.quick else FULL_OUT)
     outcome = reproduce(out_dir=out_dir, quick=args.quick, runs=args.runs, scheduler=args.scheduler,
                         workers=args.workers, progress=not args.quiet, command=_command_line(args, out_dir),
-                        presets=args.gains, replays=not args.no_replays)
+                        presets=args.gains, replays=not args.no_replays,
+                        formats=QUICK_FORMATS if args.quick else FULL_FORMATS)
     return _summary(outcome)
 
 
