@@ -32,6 +32,7 @@ import tempfile
 import time
 
 from teleop_drake.controllers import names as controller_names
+from .device_link import LINKS
 
 EXIT_ERROR = 2
 EXIT_FAULT = 3
@@ -417,7 +418,7 @@ def register(subparsers) -> None:
                     help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
     em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
                                        "the Python device; build it with make -C hardware/firmware sim")
-    em.add_argument("--link", choices=("pty", "tcp"), default="pty",
+    em.add_argument("--link", choices=LINKS, default="pty",
                     help="serve each device on a pseudo-terminal (default) or on a TCP socket on "
                          "127.0.0.1 (prints socket://127.0.0.1:PORT for --local/--remote; its delivery does not "
                          "wait on the kernel's tty worker, which a loaded machine can starve)")

@@ -31,6 +31,7 @@ import numpy as np
 
 from teleop_drake.errors import ConfigError
 
+from .device_link import LINKS
 from .emulator import OPERATOR_HOLD
 
 F_CPU = 16_000_000
@@ -103,8 +104,8 @@ class FirmwareDevice:
         self.lockstep = bool(lockstep)
         self.tick_us = int(tick_us)
         self.host_gate_us = int(round(host_gate_ms * 1000))
-        if link not in ("pty", "tcp"):
-            raise ConfigError("--link", f"must be pty or tcp, got {link!r}")
+        if link not in LINKS:
+            raise ConfigError("--link", f"must be one of {', '.join(LINKS)}, got {link!r}")
         self.link = link
         self.reset_at = reset_at
         self.symbols = firmware_symbols(elf)

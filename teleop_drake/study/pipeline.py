@@ -67,6 +67,7 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
     n_study = len(tasks)
     everything = tasks + mc_tasks
     order = sorted(range(len(everything)), key=lambda i: -_cost(everything[i]))
+    ordered = [everything[i] for i in order]      # the costliest first
     executor_name = (f"Dask scheduler {scheduler}" if scheduler is not None else
                      f"local process pool, {workers or os.cpu_count()} workers")
     t0 = time.perf_counter()
@@ -83,12 +84,11 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
             print(f"reproduce: {len(everything)} simulations ({n_study} study runs, {len(mc_tasks)} Monte Carlo) "
                   f"on {executor_name}", flush=True)
         with make_executor(scheduler, workers) as ex:
-            done = run_tasks([everything[i] for i in order], ex, progress=progress, desc="reproduce",
-                             on_record=keep)
+            done = run_tasks(ordered, ex, progress=progress, desc="reproduce", on_record=keep)
     except Interrupted as stop:
         done, status = stop.records, "interrupted"
     except KeyboardInterrupt:           # a signal as the pool starts, before any run was submitted
-        done, status = interrupted_records([everything[i] for i in order]), "interrupted"
+        done, status = interrupted_records(ordered), "interrupted"
     finally:
         if stream is not None:
             stream.close()
