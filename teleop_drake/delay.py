@@ -14,7 +14,8 @@ Python floats, written straight into the output's memory (no list or numpy alloc
 Hermite coefficients of every history interval are computed once, when its right end is
 recorded (once per integrator step), and copying the history (:class:`VariableDelay`'s
 unrestricted update copies it twice per step; a context Clone once) costs O(1).  The channel
-records its samples by publish events, in place (see :class:`DelayChannel`).  Drake's integrators set the time at every derivative evaluation, which invalidates
+records its samples by publish events, in place (see :class:`DelayChannel`), and answers the
+evaluations of a step at an already-seen stage time from a per-step memo (:class:`_Histories`).  Drake's integrators set the time at every derivative evaluation, which invalidates
 the output's cache whatever its declared prerequisites, so the block runs once per evaluation.
 """
 
@@ -23,7 +24,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import AbstractStateIndex, EventStatus, InputPortIndex, LeafSystem
 
 from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
 
@@ -254,12 +255,19 @@ DIRECTIONS = ("forward", "backward")
 
 
 class _Histories:
-    """The histories of a DelayChannel's directions as one abstract-state value (one read serves both)."""
+    """The histories of a DelayChannel's directions as one abstract-state value (one read serves both).
 
-    __slots__ = ("items",)
+    ``memo`` maps a time t to the channel's output at t when neither direction's query reached past
+    its last sample: such a value is a function of t and the recorded samples only, so the
+    evaluations of one integrator step at the same stage time (Newton iterations, the error
+    estimate, a finite-difference Jacobian) reuse it.  Recording a sample clears it; a copy starts
+    without one."""
+
+    __slots__ = ("items", "memo")
 
     def __init__(self, items):
         self.items = tuple(items)
+        self.memo = {}
 
     def __deepcopy__(self, memo):
         return _Histories([h.__deepcopy__(memo) for h in self.items])
@@ -285,7 +293,9 @@ class DelayChannel(LeafSystem):
         self._inputs = tuple(self.DeclareVectorInputPort(f"{d}_state", 2 * m) for d in DIRECTIONS)
         self._history = int(self.DeclareAbstractState(AbstractValue.Make(
             _Histories(History(m) for _ in DIRECTIONS))))
-        self.DeclareVectorOutputPort("delayed", 2 * m, self._calc_both)
+        self.DeclareVectorOutputPort("delayed", 2 * m, self._calc_both, prerequisites_of_calc={
+            self.time_ticket(), self.abstract_state_ticket(AbstractStateIndex(self._history)),
+            *(self.input_port_ticket(InputPortIndex(port.get_index())) for port in self._inputs)})
         for i, d in enumerate(DIRECTIONS):
             self.DeclareVectorOutputPort(f"{d}_delayed", m, lambda c, o, i=i: self._calc_one(c, o, i))
             self.DeclareVectorOutputPort(f"{d}_delay", 1, lambda c, o, i=i: o.SetAtIndex(0, self._delays[i](c.get_time())),
@@ -300,27 +310,71 @@ class DelayChannel(LeafSystem):
 
     def _record(self, context):
         t = context.get_time()
-        histories = context.get_abstract_state(self._history).get_value().items
+        value = context.get_abstract_state(self._history).get_value()
+        value.memo.clear()
         m = self.size
-        for history, port, keep in zip(histories, self._inputs, self._keep):
+        for history, port, keep in zip(value.items, self._inputs, self._keep):
             x = port.Eval(context).tolist()
             history.append(t, x[:m], x[m:], t - keep)
         return EventStatus.Succeeded()
 
     def _close(self, context, history, t, tq, i, out, j):
-        x = self._inputs[i].Eval(context)
-        _close(history, t, tq, x[:self.size], x[self.size:], out, j)
+        """:func:`_close` in plain floats (the same arithmetic, in the same order, as :func:`hermite`)."""
+        x = self._inputs[i].Eval(context).tolist()
+        m = self.size
+        if history.end == history.start:
+            for k in range(m):
+                out[j + k] = x[k]
+            return
+        last = history.end - 1
+        buf = history._buf
+        t0, u0, d0 = buf.t[last], buf.u[last], buf.du[last]
+        dt = t - t0
+        if dt <= 0:
+            for k in range(m):
+                out[j + k] = x[k]
+            return
+        s = (tq - t0) / dt
+        s2, s3 = s * s, s * s * s
+        h00, h10 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * dt
+        h01, h11 = -2 * s3 + 3 * s2, (s3 - s2) * dt
+        for k in range(m):
+            out[j + k] = h00 * u0[k] + h10 * d0[k] + h01 * x[k] + h11 * x[m + k]
 
     def _calc_both(self, context, output):
+        # The hot path of a run (every derivative evaluation): few calls and attribute lookups.
         t = context.get_time()
-        histories = context.get_abstract_state(self._history).get_value().items
+        value = context.get_abstract_state(self._history).get_value()
         out = output.get_mutable_value()
+        memo = value.memo
+        known = memo.get(t)
+        if known is not None:
+            j = 0
+            for x in known:
+                out[j] = x
+                j += 1
+            return
         j = 0
-        for i, history in enumerate(histories):
-            tq = t - self._delays[i](t)
+        past = False
+        for history, delay in zip(value.items, self._delays):
+            tq = t - delay(t)
+            buf = history._buf
+            ts = buf.t
+            k = history.hint
+            if history.start <= k < history.end - 1 and ts[k] <= tq < ts[k + 1]:
+                s = (tq - ts[k]) * buf.inv_dt[k]
+                for a, b, c, d in buf.coeffs[k]:
+                    out[j] = a + s * (b + s * (c + s * d))
+                    j += 1
+                continue
             if not _fill(history, t, tq, out, j):
-                self._close(context, history, t, tq, i, out, j)
+                self._close(context, history, t, tq, j // self.size, out, j)
+                past = True
             j += self.size
+        if not past:
+            if len(memo) >= 8:
+                memo.clear()
+            memo[t] = out.tolist()
 
     def _calc_one(self, context, output, i):
         t = context.get_time()

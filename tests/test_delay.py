@@ -259,3 +259,82 @@ def test_delay_channel_contexts_never_share_history():
     assert len(before.get_abstract_state(0).get_value().items[0].t) == 0
     assert middle.get_abstract_state(0).get_value().items[0].t == kept
     assert c1.get_abstract_state(0).get_value().items[0].t[-1] == 1.0
+
+
+def _coupled_oscillators(use_channel, profiles):
+    """Two damped oscillators, each driven by the other's delayed position (a stand-in for the
+    teleoperator's loop), through one DelayChannel or through two VariableDelay blocks."""
+    from pydrake.systems.primitives import Demultiplexer, LinearSystem
+    from teleop_drake.delay import DelayChannel
+    A = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    B = np.array([[0.0], [3.0]])
+    builder = DiagramBuilder()
+    arms = [builder.AddNamedSystem(f"arm{k}", LinearSystem(A, B, np.eye(2), np.zeros((2, 1)))) for k in range(2)]
+    if use_channel:
+        channel = builder.AddNamedSystem("channel", DelayChannel(1, profiles))
+        split = builder.AddNamedSystem("split", Demultiplexer([1, 1]))
+        builder.Connect(channel.GetOutputPort("delayed"), split.get_input_port(0))
+        for k, d in enumerate(("forward", "backward")):
+            builder.Connect(arms[k].get_output_port(), channel.GetInputPort(f"{d}_state"))
+            builder.Connect(split.get_output_port(k), arms[1 - k].get_input_port())
+    else:
+        for k, d in enumerate(("forward", "backward")):
+            block = builder.AddNamedSystem(f"{d}_block", VariableDelay(1, profiles[d]))
+            q, v = (builder.AddNamedSystem(f"{d}_{name}", Demultiplexer([1, 1])) for name in ("q", "v"))
+            builder.Connect(arms[k].get_output_port(), q.get_input_port(0))
+            builder.Connect(q.get_output_port(0), block.GetInputPort("u"))
+            builder.Connect(q.get_output_port(1), block.GetInputPort("u_dot"))
+            builder.Connect(block.GetOutputPort("delayed"), arms[1 - k].get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    arms[0].GetMyMutableContextFromRoot(context).SetContinuousState([1.0, 0.0])
+    from pydrake.systems.analysis import ResetIntegratorFromFlags
+    ResetIntegratorFromFlags(simulator, "radau3", 0.2)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-5)
+    simulator.AdvanceTo(8.0)
+    integrator = simulator.get_integrator()
+    return (context.get_continuous_state_vector().CopyToVector(), integrator.get_num_steps_taken(),
+            integrator.get_num_derivative_evaluations())
+
+
+def test_delay_channel_in_an_implicit_run_equals_two_delay_blocks_bit_for_bit():
+    """In a radau3 run (Newton iterations evaluate the channel again at the same stage times, which
+    it answers from its per-step memo) the DelayChannel's loop ends in the very state of the same
+    loop through two VariableDelay blocks, with the same steps and evaluations.  The forward delay
+    (0.05–0.09 s) is shorter than many steps, so its queries also pass the last sample (the closing
+    interval, which depends on the current input and is never memoised)."""
+    profiles = {"forward": SinusoidDelay(0.07, 0.02, 1.3), "backward": ConstantDelay(0.4)}
+    channel = _coupled_oscillators(True, profiles)
+    blocks = _coupled_oscillators(False, profiles)
+    assert channel[1] == blocks[1] and channel[2] == blocks[2]
+    assert channel[2] > 4 * channel[1]          # implicit: several evaluations per step
+    np.testing.assert_array_equal(channel[0], blocks[0])
+    assert np.max(np.abs(channel[0])) > 1e-3    # the loop is still moving: the comparison is not of zeros
+
+
+def test_delay_channel_memo_serves_only_recorded_intervals():
+    """At one time, the stacked output is memoised only when no direction's query passed its last
+    sample: with the forward query inside the history and the backward one past it, a new input
+    changes the backward part (the closing interval) and not the forward part."""
+    from teleop_drake.delay import DelayChannel
+    channel = DelayChannel(1, {"forward": ConstantDelay(0.3), "backward": ConstantDelay(0.3)})
+    context = channel.CreateDefaultContext()
+    for d in ("forward", "backward"):
+        channel.GetInputPort(f"{d}_state").FixValue(context, [1.0, 0.0])
+    sim = Simulator(channel, context)
+    sim.AdvanceTo(1.0)                        # samples of u = 1 up to t = 1
+    context.SetTime(1.2)                      # both queries at 0.9: inside the history
+    first = channel.GetOutputPort("delayed").Eval(context).copy()
+    channel.GetInputPort("forward_state").FixValue(context, [5.0, 0.0])
+    channel.GetInputPort("backward_state").FixValue(context, [5.0, 0.0])
+    np.testing.assert_array_equal(channel.GetOutputPort("delayed").Eval(context), first)
+    np.testing.assert_allclose(first, [1.0, 1.0], atol=1e-12)
+    context.SetTime(1.5)                      # queries at 1.2, past the last sample t = 1
+    moved = channel.GetOutputPort("delayed").Eval(context).copy()
+    assert np.all(moved > 1.0)                # interpolating towards the new input 5
+    np.testing.assert_array_equal(moved, [channel.GetOutputPort(f"{d}_delayed").Eval(context)[0]
+                                          for d in ("forward", "backward")])
+    channel.GetInputPort("backward_state").FixValue(context, [9.0, 0.0])
+    again = channel.GetOutputPort("delayed").Eval(context)
+    assert again[0] == moved[0] and again[1] > moved[1]
