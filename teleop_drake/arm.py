@@ -95,10 +95,20 @@ def model_path(model_file: str, field: str = "arm.model_file", base_dir: str | N
     return os.path.abspath(path)
 
 
-def render_two_link_sdf(arm: ArmConfig) -> str:
-    """The built-in 2-link SDF with ArmConfig's masses and lengths filled in (Table I)."""
+_TWO_LINK_LINKS = ("link1", "link2")
+
+
+def render_two_link_sdf(arm: ArmConfig, scales: dict | None = None) -> str:
+    """The built-in 2-link SDF with ArmConfig's masses and lengths filled in (Table I).
+
+    ``scales``: {link name: factor} multiplying link1's and link2's mass: the very text that
+    :func:`scale_inertias` makes of the unscaled one (the links are point masses, no inertia),
+    without parsing XML."""
     text = (MODELS_DIR / "two_link_arm.sdf").read_text()
-    return Template(text).substitute(m1=repr(float(arm.m1)), m2=repr(float(arm.m2)),
+    scales = scales or {}
+    m1, m2 = (float(m) * scales[name] if name in scales else float(m)
+              for m, name in zip((arm.m1, arm.m2), _TWO_LINK_LINKS))
+    return Template(text).substitute(m1=repr(m1), m2=repr(m2),
                                      l1=repr(float(arm.l1)), l2=repr(float(arm.l2)),
                                      half_l1=repr(float(arm.l1) / 2), half_l2=repr(float(arm.l2) / 2))
 
@@ -113,8 +123,9 @@ def add_arm_model(plant: MultibodyPlant, arm: ArmConfig, prefix: str = "", scale
     """
     parser = Parser(plant, prefix) if prefix else Parser(plant)
     if not arm.model_file:
-        text = render_two_link_sdf(arm)
-        instances = parser.AddModelsFromString(scale_inertias(text, "sdf", scales) if scales else text, "sdf")
+        if scales and not set(scales) <= set(_TWO_LINK_LINKS):
+            raise ConfigError("masses", f"the built-in arm's massive links are {_TWO_LINK_LINKS}, got {sorted(scales)}")
+        instances = parser.AddModelsFromString(render_two_link_sdf(arm, scales), "sdf")
     else:
         instances = _add_model_file(parser, arm, scales)
     for i in range(plant.num_joints()):
@@ -223,17 +234,42 @@ def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str =
     return plant
 
 
+def model_key(arm: ArmConfig) -> tuple:
+    """A key for caches of what an ArmConfig's model gives: its fields and, for a model file, its
+    path, modification time and size (an edited file is a new model)."""
+    path = arm.model_file
+    stamp = None
+    if path and os.path.isfile(path):
+        info = os.stat(path)
+        stamp = (os.path.abspath(path), info.st_mtime_ns, info.st_size)
+    return (repr(arm), stamp)
+
+
+_NOMINAL_BODIES: dict = {}
+
+
+def _nominal_bodies(arm: ArmConfig) -> list:
+    """[(link name, nominal mass)] of the model's :func:`massive_bodies`, parsed once per model."""
+    key = model_key(arm)
+    found = _NOMINAL_BODIES.get(key)
+    if found is None:
+        found = [(b.name(), b.default_mass()) for b in massive_bodies(make_arm_plant(arm))]
+        if len(_NOMINAL_BODIES) >= 8:
+            _NOMINAL_BODIES.clear()
+        _NOMINAL_BODIES[key] = found
+    return found
+
+
 def _mass_scales(arm: ArmConfig, masses) -> dict:
     """{link name: true/nominal mass} for the massive bodies of the arm's model."""
-    nominal = make_arm_plant(arm)
-    bodies = massive_bodies(nominal)
+    bodies = _nominal_bodies(arm)
     masses = np.asarray(masses, dtype=float)
     if masses.shape != (len(bodies),) or not np.all(np.isfinite(masses)) or np.any(masses <= 0):
         raise ConfigError("masses", f"expected {len(bodies)} positive masses, got {masses.tolist()}")
-    names = [b.name() for b in bodies]
+    names = [name for name, _ in bodies]
     if len(set(names)) != len(names):
         raise ConfigError("arm.model_file", f"massive links need distinct names to take drawn masses, got {names}")
-    return {name: float(m) / b.default_mass() for name, m, b in zip(names, masses, bodies)}
+    return {name: float(m) / nominal for (name, nominal), m in zip(bodies, masses)}
 
 
 def _has_actuator(plant: MultibodyPlant, joint) -> bool:

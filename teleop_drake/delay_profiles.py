@@ -119,12 +119,14 @@ def random_delay(h: float, mu: float, t_min: float, duration: float, seed: int, 
     rng = np.random.default_rng(seed)
     count = int(math.ceil(max(duration, segment) / segment)) + 2
     times = np.arange(count) * segment
-    values = np.empty(count)
-    values[0] = rng.uniform(t_min, h)
-    slopes = rng.uniform(-0.999 * mu, 0.999 * mu, size=count - 1)
-    for k in range(count - 1):
-        values[k + 1] = min(h, max(t_min, values[k] + slopes[k] * segment))
-    profile = PiecewiseLinearDelay(times, values)
+    level = float(rng.uniform(t_min, h))
+    slopes = rng.uniform(-0.999 * mu, 0.999 * mu, size=count - 1).tolist()
+    values = [level]
+    low, high, step = float(t_min), float(h), float(segment)
+    for slope in slopes:            # plain floats: the same IEEE operations as on numpy scalars, faster
+        level = min(high, max(low, level + slope * step))
+        values.append(level)
+    profile = PiecewiseLinearDelay(times, np.array(values))
     profile.h, profile.mu = float(h), float(mu)
     return profile
 

@@ -39,7 +39,6 @@ replaces the scripted human by the operator's hand towards the exported input ``
 """
 
 import dataclasses as dc
-import os
 import warnings
 
 import numpy as np
@@ -49,7 +48,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, Demultiplexer, Gain, Multiplexer, VectorLogSink
 
 from .breakpoints import StepBreaks, force_kinks
-from .arm import draw_masses, make_arm_plant, nominal_masses, set_masses
+from .arm import draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig, size_to_arm
 from .delay import DelayChannel
@@ -117,12 +116,7 @@ def nominal_model(arm) -> NominalModel:
     """The nominal arm of an ArmConfig (its plant, M̄, C̄, ḡ and their symbolic terms, Section 4), built
     once per process and arm: a Monte Carlo sweep re-draws masses and delays, not the nominal model.
     The key is the config's fields and, for a model file, its modification time and size."""
-    path = arm.model_file
-    stamp = None
-    if path and os.path.isfile(path):
-        info = os.stat(path)
-        stamp = (os.path.abspath(path), info.st_mtime_ns, info.st_size)
-    key = (repr(arm), stamp)
+    key = model_key(arm)
     model = _NOMINAL_MODELS.get(key)
     if model is None:
         model = NominalModel(make_arm_plant(arm))

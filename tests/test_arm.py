@@ -118,3 +118,23 @@ def test_relative_mesh_paths_are_made_absolute_when_the_model_is_rewritten():
             '<mesh filename="meshes/a.obj"/></geometry></visual></link></robot>')
     out = scale_inertias(text, "urdf", {"a": 2.0}, "/models/r")
     assert 'filename="/models/r/meshes/a.obj"' in out
+
+
+def test_built_in_arm_with_scaled_masses_is_the_text_scale_inertias_makes():
+    """The built-in SDF rendered with mass scales is, as a parsed model, exactly the unscaled SDF
+    rewritten by scale_inertias (the path every model file takes): the same masses to the bit."""
+    from teleop_drake.arm import add_arm_model, render_two_link_sdf
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    arm = ArmConfig()
+    scales = {"link1": 1.0731, "link2": 0.9137}
+    masses = []
+    for text in (render_two_link_sdf(arm, scales), scale_inertias(render_two_link_sdf(arm), "sdf", scales)):
+        plant = MultibodyPlant(0.0)
+        Parser(plant).AddModelsFromString(text, "sdf")
+        plant.Finalize()
+        masses.append(nominal_masses(plant))
+    np.testing.assert_array_equal(masses[0], masses[1])
+    assert masses[0][0] == float(arm.m1) * 1.0731 and masses[0][1] == float(arm.m2) * 0.9137
+    with pytest.raises(ConfigError, match="masses"):      # a link the built-in arm does not have
+        add_arm_model(MultibodyPlant(0.0), arm, scales={"elbow": 2.0})
