@@ -124,6 +124,14 @@ class NominalModel:
             self._symbolic = symbolic_terms(self.plant, self.masses)
         return self._symbolic
 
+    def cached(self, name: str, make):
+        """``make()`` computed once per model and ``name`` (e.g. a controller's symbolic terms built
+        from :meth:`symbolic`)."""
+        store = self.__dict__.setdefault("_derived", {})
+        if name not in store:
+            store[name] = make()
+        return store[name]
+
     def _set(self, q, v=None):
         self.plant.SetPositions(self._context, q)
         if v is not None:

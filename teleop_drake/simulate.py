@@ -16,6 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import EventStatus
 
 from . import controllers, outputs
+from .arm import model_key
 from .config import TeleopConfig, dump_config, simulator_fields, with_gains_loaded
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
@@ -61,8 +62,27 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
 
     D_eff = D (force damping, eqs. (13)–(14)) + the controller's damping (its registry entry's
     ``damping``, e.g. −f22 M̄ for IDA-PBC, eq. (27)), evaluated with the nominal M at the initial
-    configurations and 16 seeded random ones.
+    configurations and 16 seeded random ones.  Cached per process by what it depends on (a Monte
+    Carlo sweep redraws masses and delays, not the nominal arm, the gains or the forces).
     """
+    key = (config.controller, repr(config.gains), repr(config.params), repr(config.human.damping),
+           repr(config.environment.damping), model_key(config.arm), repr(list(config.initial.q_l)),
+           repr(list(config.initial.q_r)), bool(systems.forces))
+    if isinstance(config.gains, str):      # a preset name or file: its contents may change, not cached
+        return _stiffness(config, systems)
+    rate = _STIFFNESS.get(key)
+    if rate is None:
+        rate = _stiffness(config, systems)
+        if len(_STIFFNESS) >= 64:
+            _STIFFNESS.clear()
+        _STIFFNESS[key] = rate
+    return rate
+
+
+_STIFFNESS: dict = {}
+
+
+def _stiffness(config: TeleopConfig, systems) -> float:
     n = systems.n
     spec = controllers.get(config.controller)
     nominal = systems.nominal

@@ -49,7 +49,7 @@ def IdaPbcController(nominal: NominalModel, gains: dict):
     gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
     q_delayed = delayed_variables(n)
     z = MakeVectorVariable(n, "z")
-    CTv = transpose_coriolis(terms)
+    CTv = nominal.cached("transpose_coriolis", lambda: transpose_coriolis(terms))
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
         e = terms.q - q_delayed
         f = gains
