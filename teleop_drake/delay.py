@@ -250,6 +250,8 @@ class VariableDelay(LeafSystem):
             _close(history, t, tq, self._u.Eval(context), self._derivative(context), out, 0, self._du is not None)
 
 
+_SUCCEEDED = EventStatus.Succeeded()
+
 #: The channel's two directions: forward (local -> remote, T_l) and backward (remote -> local, T_r).
 DIRECTIONS = ("forward", "backward")
 
@@ -309,14 +311,43 @@ class DelayChannel(LeafSystem):
         self.DeclarePerStepPublishEvent(self._record)
 
     def _record(self, context):
+        # Once per step (the second hottest path of an explicit run): the common case, a sample
+        # after the last one appended to the History's own buffer, inline; anything else through
+        # History.append (same result).
         t = context.get_time()
         value = context.get_abstract_state(self._history).get_value()
         value.memo.clear()
         m = self.size
         for history, port, keep in zip(value.items, self._inputs, self._keep):
             x = port.Eval(context).tolist()
-            history.append(t, x[:m], x[m:], t - keep)
-        return EventStatus.Succeeded()
+            buf = history._buf
+            ts = buf.t
+            end = history.end
+            if not (history.start < end == len(ts) and history.start < 4096 and t > ts[end - 1]):
+                history.append(t, x[:m], x[m:], t - keep)
+                continue
+            last = end - 1
+            t0 = ts[last]
+            dt = t - t0
+            u0, d0 = buf.u[last], buf.du[last]
+            coeffs = []
+            for k in range(m):
+                x0, x1 = u0[k], x[k]
+                m0, m1 = dt * d0[k], dt * x[m + k]
+                coeffs.append((x0, m0, 3.0 * (x1 - x0) - 2.0 * m0 - m1, 2.0 * (x0 - x1) + m0 + m1))
+            buf.coeffs.append(coeffs)
+            buf.inv_dt.append(1.0 / dt)
+            ts.append(t)
+            buf.u.append(x[:m])
+            buf.du.append(x[m:])
+            history.end = end + 1
+            first = history.start
+            if ts[first + 1] <= t - keep:      # samples no query can reach: keep one at or before t − h
+                k = bisect.bisect_right(ts, t - keep, first, end + 1) - 1
+                history.start = k
+                if history.hint < k:
+                    history.hint = k
+        return _SUCCEEDED
 
     def _close(self, context, history, t, tq, i, out, j):
         """:func:`_close` in plain floats (the same arithmetic, in the same order, as :func:`hermite`)."""
