@@ -93,10 +93,13 @@ def gain_sets(presets=None) -> list:
 class Plan:
     """Durations and sizes of one reproduction (``quick`` shortens everything for CI).
 
-    ``mc_accuracy``: the Monte Carlo draws' integrator accuracy.  Their figures are fractions
-    converged and error medians (0.01 rad thresholds), for which accuracy 1e-4 (position error
-    up to ≈ 5e-5 rad, docs/numerics.md) is ample and takes 3–15 % fewer evaluations than the default 7e-5 (the sweep); the
-    Table III, payload and long runs keep the default.  None: the default for all."""
+    ``mc_accuracy``: the Monte Carlo draws' integrator accuracy.  Their figures are verdict counts
+    and error medians against 0.01 rad thresholds.  At 2e-4 against 1e-4, 20 paired draws of each
+    of the five sets kept every verdict, the largest differences were 1.3e-5 rad² (MSE), 9.9e-5 rad
+    (max |e|), 7.8e-4 rad (final error) and 0.044 s (end time), and the draws took 12–29 % fewer
+    evaluations (``benchmarks/bench_mc_accuracy.py``, docs/numerics.md); the Table III, payload
+    and long runs keep the default (7e-5, the 1e-5 rad contract).  None: the default for all.
+    """
 
     quick: bool = False
     table3_duration: dict = dc.field(default_factory=lambda: {"scenario1": None, "scenario2": None})
@@ -106,7 +109,7 @@ class Plan:
     mc_scenario: str = "scenario2"
     mc_duration: float | None = None
     mc_base_seed: int = 1000
-    mc_accuracy: float | None = 1e-4
+    mc_accuracy: float | None = 2e-4
     long_duration: float | None = 1200.0
 
     @classmethod
