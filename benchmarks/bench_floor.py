@@ -13,6 +13,9 @@ Prints, for a scenario's station (default scenario 2, default gains) advanced to
 (c) the station with the delay channel (both directions) replaced by constant sources (no Python on the hot path);
 (d) per Drake integrator (with error control at the scenario's accuracy and max step): steps,
     derivative evaluations, evaluations per step and wall time for a run of ``--duration`` s;
+(e) with ``--callback``: what the channel's one Python callback costs inside an evaluation, piece
+    by piece (an empty callback, then adding the time, the history read, the output's memory, the
+    memo answer), and how many of a run's callbacks its per-step memo answers;
 
 and from them the lowest Diagram time reachable for the run (fewest evaluations × the cheapest
 evaluation) against JiTCDDE's (if ``--jitcdde-time`` is given, e.g. from bench_simulate.py).
@@ -140,6 +143,52 @@ def integrator_rows(config, schemes, duration):
     return rows
 
 
+def callback_pieces(config, duration):
+    """(e): stage µs with the channel's callback cut down to each piece, and the memo's hit rate."""
+    from teleop_drake import delay
+
+    full = delay.DelayChannel._calc_both
+    impl = [full]
+    counts = {"calls": 0, "hits": 0}
+
+    def piece(*steps):
+        def calc(self, context, output):
+            t = context.get_time() if "time" in steps else 0.0
+            value = context.get_abstract_state(self._history).get_value() if "history" in steps else None
+            out = output.get_mutable_value() if "output" in steps else None
+            if "memo" in steps:
+                known = value.memo.get(t)
+                if known is None:
+                    return full(self, context, output)
+                for j, x in enumerate(known):
+                    out[j] = x
+        return calc
+
+    def counting(self, context, output):
+        counts["calls"] += 1
+        counts["hits"] += context.get_time() in context.get_abstract_state(self._history).get_value().memo
+        full(self, context, output)
+
+    delay.DelayChannel._calc_both = lambda self, context, output: impl[0](self, context, output)
+    try:
+        diagram, _, _, context = built(config)
+        rows = [("the callback as shipped", full), ("an empty callback", piece()), ("+ get_time", piece("time")),
+                ("+ the history read", piece("time", "history")),
+                ("+ the output's memory", piece("time", "history", "output")),
+                ("+ the memo's answer (4 writes)", piece("time", "history", "output", "memo"))]
+        for label, fn in rows:
+            impl[0] = fn
+            print(f"      {label:34s} {whole_cost(diagram, context)[1]:6.1f} µs (stage)", flush=True)
+        impl[0] = counting
+        cfg = copy.deepcopy(config)
+        cfg.simulation.duration = duration
+        simulate(cfg)
+        print(f"      memo: {counts['hits']} of {counts['calls']} callbacks of a {duration:g} s run answered "
+              f"({counts['hits'] / max(counts['calls'], 1):.0%})")
+    finally:
+        delay.DelayChannel._calc_both = full
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="scenario2")
@@ -148,6 +197,7 @@ def main():
     parser.add_argument("--integrators", default="radau3,radau1,implicit_euler,runge_kutta3,bogacki_shampine3,runge_kutta5")
     parser.add_argument("--jitcdde-time", type=float, default=None, help="JiTCDDE's wall s for the same run")
     parser.add_argument("--costs-only", action="store_true", help="only (a) and (c): per-evaluation costs")
+    parser.add_argument("--callback", action="store_true", help="only (a), (c) and (e): the channel callback's pieces")
     args = parser.parse_args()
     print(f"load: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1/5/15 min), {os.cpu_count()} cores", flush=True)
     config = load_config(args.scenario)
@@ -158,9 +208,12 @@ def main():
     print(f"(a) whole station ({len(diagram.GetSystems())} top-level systems, "
           f"{context.num_continuous_states()} continuous states): {full:.1f} µs per evaluation (all caches out of date), "
           f"{stage:.1f} µs (SetTime + SetContinuousState)", flush=True)
-    if args.costs_only:
+    if args.costs_only or args.callback:
         d2, _, _, c2 = built(config, constant_delays=True)
         print(f"(c) delays as constant sources: {whole_cost(d2, c2)[1]:.1f} µs (stage)")
+        if args.callback:
+            print("(e) the delay channel's callback, piece by piece:")
+            callback_pieces(config, args.duration)
         return
     rows = subsystem_costs(diagram, context)
     print("(b) per subsystem (own caches out of date; derivatives + vector outputs):")
