@@ -376,15 +376,12 @@ class DelayChannel(LeafSystem):
         # The hot path of a run (every derivative evaluation): few calls and attribute lookups.
         t = context.get_time()
         value = context.get_abstract_state(self._history).get_value()
-        out = output.get_mutable_value()
         memo = value.memo
         known = memo.get(t)
         if known is not None:
-            j = 0
-            for x in known:
-                out[j] = x
-                j += 1
+            output.SetFromVector(known)     # one call: cheaper than the output's memory and 2m writes
             return
+        out = output.get_mutable_value()
         j = 0
         past = False
         for history, delay in zip(value.items, self._delays):
@@ -405,7 +402,7 @@ class DelayChannel(LeafSystem):
         if not past:
             if len(memo) >= 8:
                 memo.clear()
-            memo[t] = out.tolist()
+            memo[t] = out.copy()
 
     def _calc_one(self, context, output, i):
         t = context.get_time()
