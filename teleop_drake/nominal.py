@@ -19,8 +19,8 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.symbolic import (Evaluate, Expression, Jacobian, MakeVectorVariable, Polynomial, SinCos, Substitute,
-                              Variables, cos, sin)
+from pydrake.symbolic import (Evaluate, Expression, ExpressionKind, Jacobian, MakeVectorVariable, Polynomial, SinCos,
+                              Substitute, Variables, cos, sin)
 
 from .arm import set_masses
 
@@ -100,6 +100,89 @@ def trig_reduce(exprs: np.ndarray, q) -> np.ndarray:
     return np.vectorize(reduce, otypes=[object])(exprs)
 
 
+def _same(a: Expression, b: Expression) -> bool:
+    """a ≡ b exactly: equal constants, or a − b expanding to 0."""
+    if a.get_kind() == ExpressionKind.Constant and b.get_kind() == ExpressionKind.Constant:
+        return float(a.Evaluate()) == float(b.Evaluate())
+    return (a - b).Expand().EqualTo(Expression(0.0))
+
+
+def compact_trig(exprs: np.ndarray, q) -> np.ndarray:
+    """The same Expressions, cheaper to evaluate: pairs of terms that form the angle-sum identities
+    cos q_i cos q_j ∓ sin q_i sin q_j = cos(q_i ± q_j) and sin q_i cos q_j ± cos q_i sin q_j =
+    sin(q_i ± q_j) are written as one cosine or sine (one trig call instead of four, e.g. the 2-link
+    arm's ḡ).  A pair is merged only if its two coefficients are exactly equal or opposite, so the
+    values agree to rounding (tested to 1e-12 on random states).  For the controllers only
+    (:meth:`NominalModel.law_terms`); the stability toolchain keeps :func:`symbolic_terms`."""
+    n = len(q)
+    s, c = MakeVectorVariable(n, "s"), MakeVectorVariable(n, "c")
+    trig_vars = list(s) + list(c)             # s_i at position i, c_i at n + i
+    position = {v.get_id(): k for k, v in enumerate(trig_vars)}
+    to_poly = {q[i]: SinCos(s[i], c[i]) for i in range(n)}
+    back = {**{s[i]: sin(q[i]) for i in range(n)}, **{c[i]: cos(q[i]) for i in range(n)}}
+    indeterminates = Variables(np.array(trig_vars))
+
+    def shifted(key, moves):
+        out = list(key)
+        for k, d in moves:
+            out[k] += d
+        return tuple(out) if min(out) >= 0 else None
+
+    def merge(terms, key):
+        """One identity on the term ``key`` (its partner found and both removed), or None."""
+        coeff = terms[key]
+        for i in range(n):
+            for j in range(i + 1, n):
+                for first, second, fn in (((n + i, n + j), (i, j), cos),    # c_i c_j with s_i s_j
+                                          ((i, n + j), (n + i, j), sin)):   # s_i c_j with c_i s_j
+                    if key[first[0]] < 1 or key[first[1]] < 1:
+                        continue
+                    rest = shifted(key, [(first[0], -1), (first[1], -1)])
+                    partner = shifted(rest, [(second[0], 1), (second[1], 1)])
+                    if partner is None or partner not in terms:
+                        continue
+                    other = terms[partner]
+                    if _same(other, -coeff):
+                        angle = q[i] + q[j] if fn is cos else q[i] - q[j]
+                    elif _same(other, coeff):
+                        angle = q[i] - q[j] if fn is cos else q[i] + q[j]
+                    else:
+                        continue
+                    del terms[key], terms[partner]
+                    return coeff, fn(angle), rest
+        return None
+
+    def monomial(key):
+        m = Expression(1.0)
+        for k, power in enumerate(key):
+            if power:
+                m = m * Expression(trig_vars[k]) ** power
+        return m
+
+    def one(e):
+        poly = Polynomial(Substitute(e, to_poly).Expand(), indeterminates)
+        terms = {}
+        for mono, coeff in poly.monomial_to_coefficient_map().items():
+            key = [0] * (2 * n)
+            for var, power in mono.get_powers().items():
+                key[position[var.get_id()]] = power
+            terms[tuple(key)] = coeff
+        merged = []
+        for key in list(terms):
+            if key in terms:
+                found = merge(terms, key)
+                if found is not None:
+                    merged.append(found)
+        total = Expression(0.0)
+        for key, coeff in terms.items():
+            total = total + coeff * monomial(key)
+        for coeff, factor, rest in merged:
+            total = total + coeff * factor * monomial(rest)
+        return total.Substitute(back)
+
+    return np.vectorize(one, otypes=[object])(exprs)
+
+
 class NominalModel:
     """Evaluate M̄, C̄ (Christoffel), ḡ of a plant at given (q, v), optionally with other masses.
 
@@ -123,6 +206,16 @@ class NominalModel:
         if self._symbolic is None:
             self._symbolic = symbolic_terms(self.plant, self.masses)
         return self._symbolic
+
+    def law_terms(self) -> SymbolicTerms:
+        """:meth:`symbolic` with ḡ, C̄ q̇ and M̄ through :func:`compact_trig` (cheaper for the
+        controllers' SymbolicVectorSystems to evaluate; C̄ as in :meth:`symbolic`), cached."""
+        def make():
+            terms = self.symbolic()
+            with np.errstate(invalid="ignore", over="ignore"):
+                return dc.replace(terms, M=compact_trig(terms.M, terms.q), g=compact_trig(terms.g, terms.q),
+                                  bias=compact_trig(terms.bias, terms.q))
+        return self.cached("law_terms", make)
 
     def cached(self, name: str, make):
         """``make()`` computed once per model and ``name`` (e.g. a controller's symbolic terms built

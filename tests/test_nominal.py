@@ -65,3 +65,45 @@ def test_symbolic_terms_are_the_closed_form_of_table_i():
     np.testing.assert_allclose(M, cf.mass_matrix(q, **TABLE_I), atol=1e-15)
     np.testing.assert_allclose(C, cf.coriolis_christoffel(q, v, **TABLE_I), atol=1e-15)
     np.testing.assert_allclose(g, cf.gravity(q, **TABLE_I), atol=1e-14)
+
+
+@pytest.mark.parametrize("model_file", ["", "teleop_drake/models/three_link_arm.urdf"])
+def test_law_terms_equal_the_symbolic_terms_and_are_smaller(model_file):
+    """The controllers' compacted ḡ, C̄ q̇, M̄ (angle-sum identities) equal symbolic()'s to rounding on
+    random states (relative 1e-12) and are shorter; the 2-link ḡ is one cos(q0 + q1) per joint."""
+    from pydrake.symbolic import Evaluate
+    model = NominalModel(make_arm_plant(ArmConfig(model_file=model_file)))
+    full, law = model.symbolic(), model.law_terms()
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        q, v = rng.uniform(-4, 4, model.n), rng.uniform(-3, 3, model.n)
+        env = {**dict(zip(full.q, q)), **dict(zip(full.v, v))}
+        for name in ("g", "bias", "M"):
+            a = Evaluate(np.reshape(getattr(full, name), (model.n, -1)), env)
+            b = Evaluate(np.reshape(getattr(law, name), (model.n, -1)), env)
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(a))))
+    size = lambda exprs: sum(len(str(x)) for x in np.ravel(exprs))  # noqa: E731
+    assert size(law.g) < size(full.g) and size(law.bias) <= size(full.bias)
+    if not model_file:
+        assert all("cos((q(0) + q(1)))" in str(x) and "sin" not in str(x) for x in law.g)
+
+
+def test_compact_trig_merges_only_exact_identities():
+    """0.3 cos q0 cos q1 − 0.3 sin q0 sin q1 becomes 0.3 cos(q0 + q1), and + gives cos(q0 − q1);
+    unequal coefficients (0.3, −0.2) are left as they are (the identity would change the value)."""
+    from pydrake.symbolic import MakeVectorVariable, cos, sin
+    from teleop_drake.nominal import compact_trig
+    q = MakeVectorVariable(2, "q")
+    exprs = np.array([0.3 * cos(q[0]) * cos(q[1]) - 0.3 * sin(q[0]) * sin(q[1]),
+                      0.3 * cos(q[0]) * cos(q[1]) + 0.3 * sin(q[0]) * sin(q[1]),
+                      0.3 * cos(q[0]) * cos(q[1]) - 0.2 * sin(q[0]) * sin(q[1]),
+                      0.5 * sin(q[0]) * cos(q[1]) + 0.5 * cos(q[0]) * sin(q[1])], dtype=object)
+    out = compact_trig(exprs, q)
+    assert "cos((q(0) + q(1)))" in str(out[0]) and "sin" not in str(out[0])
+    assert "cos((q(0) - q(1)))" in str(out[1]) and "sin" not in str(out[1])
+    assert "q(0) + q(1)" not in str(out[2]) and "q(0) - q(1)" not in str(out[2])
+    assert "sin((q(0) + q(1)))" in str(out[3])
+    for x, y in zip(exprs, out):
+        for q0, q1 in ((0.3, -1.2), (2.0, 0.7)):
+            env = {q[0]: q0, q[1]: q1}
+            assert y.Evaluate(env) == pytest.approx(x.Evaluate(env), rel=1e-14, abs=1e-15)

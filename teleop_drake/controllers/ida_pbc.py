@@ -9,7 +9,7 @@ import numpy as np
 from pydrake.symbolic import Jacobian, MakeVectorVariable
 
 from ..gains import load_gains, gains_name
-from ..nominal import NominalModel, trig_reduce
+from ..nominal import NominalModel, compact_trig, trig_reduce
 from . import ControllerSpec, register
 from ._symbolic import delayed_variables, law_diagram
 
@@ -44,12 +44,12 @@ def IdaPbcController(nominal: NominalModel, gains: dict):
     ``delayed_position`` in; ``torque``, ``error`` out.  Its continuous state is z = ∫₀ᵗ e ds
     (zero by default), with ż = e (eqs. (16)–(17)).
     """
-    terms = nominal.symbolic()
+    terms = nominal.law_terms()
     n = nominal.n
     gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
     q_delayed = delayed_variables(n)
     z = MakeVectorVariable(n, "z")
-    CTv = nominal.cached("transpose_coriolis", lambda: transpose_coriolis(terms))
+    CTv = nominal.cached("transpose_coriolis", lambda: compact_trig(transpose_coriolis(terms), terms.q))
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
         e = terms.q - q_delayed
         f = gains

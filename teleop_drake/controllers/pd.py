@@ -32,7 +32,7 @@ def PdController(nominal: NominalModel, kp, kd):
     Built from the nominal model's symbolic C̄ q̇ and ḡ (:func:`teleop_drake.nominal.symbolic_terms`);
     ports ``state``, ``delayed_position`` in, ``torque``, ``error`` out; no state.
     """
-    terms = nominal.symbolic()
+    terms = nominal.law_terms()
     kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
     q_delayed = delayed_variables(nominal.n)
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops

@@ -31,7 +31,7 @@ def pd_gravity_torque(q, v, e, g, kp, kd):
 
 def PdGravityController(nominal: NominalModel, kp, kd):
     """PD + gravity compensation of one side as a Drake Diagram from the symbolic ḡ; the registry's ports."""
-    terms = nominal.symbolic()
+    terms = nominal.law_terms()
     q_delayed = delayed_variables(nominal.n)
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
         torque = pd_gravity_torque(terms.q, terms.v, terms.q - q_delayed, terms.g,
