@@ -6,17 +6,18 @@ The delay profiles T(t) and their typed configs live in :mod:`teleop_drake.delay
 :class:`DelayChannel` is both directions of the channel in one block (per direction an input
 ``<d>_state`` = [u; u̇], e.g. an arm's [q; q̇], and outputs ``<d>_delayed``, ``<d>_delay``), with
 one more output ``delayed`` = [forward; backward] that serves both directions in one evaluation;
-the station wires that one (docs/numerics.md: every Python callback costs ≈ 4 µs before it does
-anything, and reading the abstract-state history ≈ 2–3 µs more).
+the station wires that one (docs/numerics.md: inside an evaluation each pybind11 call costs 1–2 µs,
+and reading the abstract-state history 3.5 µs).
 
 Per evaluation a block does one cached interval lookup and one cubic per component in plain
-Python floats, written straight into the output's memory (no list or numpy allocation); the
-Hermite coefficients of every history interval are computed once, when its right end is
-recorded (once per integrator step), and copying the history (:class:`VariableDelay`'s
-unrestricted update copies it twice per step; a context Clone once) costs O(1).  The channel
-records its samples by publish events, in place (see :class:`DelayChannel`), and answers the
-evaluations of a step at an already-seen stage time from a per-step memo (:class:`_Histories`).  Drake's integrators set the time at every derivative evaluation, which invalidates
-the output's cache whatever its declared prerequisites, so the block runs once per evaluation.
+Python floats, written straight into the output's memory; the Hermite coefficients of every
+history interval are computed once, when its right end is recorded (once per integrator step),
+and copying the history (:class:`VariableDelay`'s unrestricted update copies it twice per step;
+a context Clone once) costs O(1).  The channel records its samples by publish events, in place
+(see :class:`DelayChannel`), and answers the evaluations of a step at an already-seen stage time
+from a per-step memo (:class:`_Histories`) with one ``SetFromVector``.  Drake's integrators set
+the time at every derivative evaluation, which invalidates the output's cache whatever its
+declared prerequisites, so the block runs once per evaluation.
 """
 
 import bisect
