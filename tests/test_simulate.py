@@ -164,3 +164,23 @@ def test_steps_end_at_the_kinks_of_the_force_tables():
     assert kinks
     for t in kinks:
         assert np.min(np.abs(result.t - t)) < 1e-12, t
+
+
+def test_stiffness_estimate_cache_follows_what_it_depends_on():
+    """The cached stiffness estimate equals a fresh computation, and a changed force damping or gain
+    preset (loaded in memory) gives the new rate, not the cached one."""
+    import copy
+    from teleop_drake.config import load_config, with_gains_loaded
+    from teleop_drake.simulate import _stiffness, stiffness_estimate
+    from teleop_drake.station import make_teleop_station
+    config = with_gains_loaded(load_config("scenario1"))
+    config.simulation.duration = 0.1
+    _, systems = make_teleop_station(copy.deepcopy(config))
+    first = stiffness_estimate(config, systems)
+    assert first == _stiffness(config, systems) == stiffness_estimate(config, systems)
+    damper = copy.deepcopy(config)
+    damper.human.damping = [10.0]
+    assert stiffness_estimate(damper, systems) == _stiffness(damper, systems) > first
+    stiffer = copy.deepcopy(config)
+    stiffer.gains.local.damping = [-400.0]
+    assert stiffness_estimate(stiffer, systems) == _stiffness(stiffer, systems) != first
