@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import AbstractStateIndex, EventStatus, InputPortIndex, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from .delay_profiles import ConstantDelay, DelayProfile, PiecewiseLinearDelay, SinusoidDelay
 
@@ -126,17 +126,6 @@ def hermite_coefficients(t0, u0, d0, t1, u1, d1) -> list:
     return out
 
 
-def hermite(t0, u0, d0, t1, u1, d1, t):
-    """Cubic Hermite interpolation on [t0, t1] (error <= Δ⁴ max|u⁗| / 384)."""
-    dt = t1 - t0
-    if dt <= 0:
-        return u1
-    s = (t - t0) / dt
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * u0 + (s3 - 2 * s2 + s) * dt * d0
-            + (-2 * s3 + 3 * s2) * u1 + (s3 - s2) * dt * d1)
-
-
 def scalar_delay(profile: DelayProfile):
     """T(t) as a plain-float function of a float t, equal to ``profile.delay`` (fast paths for the kinds
     of :mod:`teleop_drake.delay_profiles`; any other profile is called as it is)."""
@@ -190,18 +179,32 @@ def _fill(history, t, tq, out, j):
 
 def _close(history, t, tq, u1, d1, out, j, cubic=True) -> None:
     """The query lies between the last sample and now (or no sample yet): interpolate with the
-    current input u1 (derivative d1), written into out[j:j + len(u1)]."""
-    if history.end == history.start:
-        out[j:j + len(u1)] = u1
+    current input u1 (derivative d1), written into out[j:j + len(u1)], in plain floats.  Cubic
+    Hermite on [t_last, t] (error <= Δ⁴ max|u⁗| / 384), else linear."""
+    m = len(u1)
+    if history.end == history.start:    # no sample yet: the current input
+        for k in range(m):
+            out[j + k] = u1[k]
         return
     last = history.end - 1
     buf = history._buf
-    t0, u0, d0 = buf.t[last], np.asarray(buf.u[last]), np.asarray(buf.du[last])
-    if cubic:
-        out[j:j + len(u1)] = hermite(t0, u0, d0, t, np.asarray(u1), np.asarray(d1), tq)
-    else:
-        s = 0.0 if t <= t0 else (tq - t0) / (t - t0)
-        out[j:j + len(u1)] = (1 - s) * u0 + s * np.asarray(u1)
+    t0, u0, d0 = buf.t[last], buf.u[last], buf.du[last]
+    dt = t - t0
+    if not cubic:
+        s = 0.0 if dt <= 0 else (tq - t0) / dt
+        for k in range(m):
+            out[j + k] = (1 - s) * u0[k] + s * u1[k]
+        return
+    if dt <= 0:
+        for k in range(m):
+            out[j + k] = u1[k]
+        return
+    s = (tq - t0) / dt
+    s2, s3 = s * s, s * s * s
+    h00, h10 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * dt
+    h01, h11 = -2 * s3 + 3 * s2, (s3 - s2) * dt
+    for k in range(m):
+        out[j + k] = h00 * u0[k] + h10 * d0[k] + h01 * u1[k] + h11 * d1[k]
 
 
 class VariableDelay(LeafSystem):
@@ -296,9 +299,7 @@ class DelayChannel(LeafSystem):
         self._inputs = tuple(self.DeclareVectorInputPort(f"{d}_state", 2 * m) for d in DIRECTIONS)
         self._history = int(self.DeclareAbstractState(AbstractValue.Make(
             _Histories(History(m) for _ in DIRECTIONS))))
-        self.DeclareVectorOutputPort("delayed", 2 * m, self._calc_both, prerequisites_of_calc={
-            self.time_ticket(), self.abstract_state_ticket(AbstractStateIndex(self._history)),
-            *(self.input_port_ticket(InputPortIndex(port.get_index())) for port in self._inputs)})
+        self.DeclareVectorOutputPort("delayed", 2 * m, self._calc_both)
         for i, d in enumerate(DIRECTIONS):
             self.DeclareVectorOutputPort(f"{d}_delayed", m, lambda c, o, i=i: self._calc_one(c, o, i))
             self.DeclareVectorOutputPort(f"{d}_delay", 1, lambda c, o, i=i: o.SetAtIndex(0, self._delays[i](c.get_time())),
@@ -312,69 +313,20 @@ class DelayChannel(LeafSystem):
         self.DeclarePerStepPublishEvent(self._record)
 
     def _record(self, context):
-        # Once per step (the second hottest path of an explicit run): the common case, a sample
-        # after the last one appended to the History's own buffer, inline; anything else through
-        # History.append (same result).
         t = context.get_time()
         value = context.get_abstract_state(self._history).get_value()
         value.memo.clear()
         m = self.size
         for history, port, keep in zip(value.items, self._inputs, self._keep):
             x = port.Eval(context).tolist()
-            buf = history._buf
-            ts = buf.t
-            end = history.end
-            if not (history.start < end == len(ts) and history.start < 4096 and t > ts[end - 1]):
-                history.append(t, x[:m], x[m:], t - keep)
-                continue
-            last = end - 1
-            t0 = ts[last]
-            dt = t - t0
-            u0, d0 = buf.u[last], buf.du[last]
-            coeffs = []
-            for k in range(m):
-                x0, x1 = u0[k], x[k]
-                m0, m1 = dt * d0[k], dt * x[m + k]
-                coeffs.append((x0, m0, 3.0 * (x1 - x0) - 2.0 * m0 - m1, 2.0 * (x0 - x1) + m0 + m1))
-            buf.coeffs.append(coeffs)
-            buf.inv_dt.append(1.0 / dt)
-            ts.append(t)
-            buf.u.append(x[:m])
-            buf.du.append(x[m:])
-            history.end = end + 1
-            first = history.start
-            if ts[first + 1] <= t - keep:      # samples no query can reach: keep one at or before t − h
-                k = bisect.bisect_right(ts, t - keep, first, end + 1) - 1
-                history.start = k
-                if history.hint < k:
-                    history.hint = k
+            history.append(t, x[:m], x[m:], t - keep)
         return _SUCCEEDED
 
     def _close(self, context, history, t, tq, i, out, j):
-        """:func:`_close` in plain floats (the same arithmetic, in the same order, as :func:`hermite`)."""
         x = self._inputs[i].Eval(context).tolist()
-        m = self.size
-        if history.end == history.start:
-            for k in range(m):
-                out[j + k] = x[k]
-            return
-        last = history.end - 1
-        buf = history._buf
-        t0, u0, d0 = buf.t[last], buf.u[last], buf.du[last]
-        dt = t - t0
-        if dt <= 0:
-            for k in range(m):
-                out[j + k] = x[k]
-            return
-        s = (tq - t0) / dt
-        s2, s3 = s * s, s * s * s
-        h00, h10 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * dt
-        h01, h11 = -2 * s3 + 3 * s2, (s3 - s2) * dt
-        for k in range(m):
-            out[j + k] = h00 * u0[k] + h10 * d0[k] + h01 * x[k] + h11 * x[m + k]
+        _close(history, t, tq, x[:self.size], x[self.size:], out, j)
 
     def _calc_both(self, context, output):
-        # The hot path of a run (every derivative evaluation): few calls and attribute lookups.
         t = context.get_time()
         value = context.get_abstract_state(self._history).get_value()
         memo = value.memo
@@ -385,19 +337,10 @@ class DelayChannel(LeafSystem):
         out = output.get_mutable_value()
         j = 0
         past = False
-        for history, delay in zip(value.items, self._delays):
+        for i, (history, delay) in enumerate(zip(value.items, self._delays)):
             tq = t - delay(t)
-            buf = history._buf
-            ts = buf.t
-            k = history.hint
-            if history.start <= k < history.end - 1 and ts[k] <= tq < ts[k + 1]:
-                s = (tq - ts[k]) * buf.inv_dt[k]
-                for a, b, c, d in buf.coeffs[k]:
-                    out[j] = a + s * (b + s * (c + s * d))
-                    j += 1
-                continue
             if not _fill(history, t, tq, out, j):
-                self._close(context, history, t, tq, j // self.size, out, j)
+                self._close(context, history, t, tq, i, out, j)
                 past = True
             j += self.size
         if not past:
