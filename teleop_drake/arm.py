@@ -245,19 +245,25 @@ def model_key(arm: ArmConfig) -> tuple:
     return (repr(arm), stamp)
 
 
+def cached(store: dict, key, make, limit: int = 8):
+    """``store[key]``, computed by ``make()`` the first time; a store past ``limit`` entries starts
+    over (the process-wide caches of nominal models, their link masses and stiffness estimates)."""
+    found = store.get(key)
+    if found is None:
+        found = make()
+        if len(store) >= limit:
+            store.clear()
+        store[key] = found
+    return found
+
+
 _NOMINAL_BODIES: dict = {}
 
 
 def _nominal_bodies(arm: ArmConfig) -> list:
     """[(link name, nominal mass)] of the model's :func:`massive_bodies`, parsed once per model."""
-    key = model_key(arm)
-    found = _NOMINAL_BODIES.get(key)
-    if found is None:
-        found = [(b.name(), b.default_mass()) for b in massive_bodies(make_arm_plant(arm))]
-        if len(_NOMINAL_BODIES) >= 8:
-            _NOMINAL_BODIES.clear()
-        _NOMINAL_BODIES[key] = found
-    return found
+    return cached(_NOMINAL_BODIES, model_key(arm),
+                  lambda: [(b.name(), b.default_mass()) for b in massive_bodies(make_arm_plant(arm))])
 
 
 def _mass_scales(arm: ArmConfig, masses) -> dict:

@@ -126,7 +126,7 @@ def compact_trig(exprs: np.ndarray, q) -> np.ndarray:
         out = list(key)
         for k, d in moves:
             out[k] += d
-        return tuple(out) if min(out) >= 0 else None
+        return tuple(out)
 
     def merge(terms, key):
         """One identity on the term ``key`` (its partner found and both removed), or None."""
@@ -139,7 +139,7 @@ def compact_trig(exprs: np.ndarray, q) -> np.ndarray:
                         continue
                     rest = shifted(key, [(first[0], -1), (first[1], -1)])
                     partner = shifted(rest, [(second[0], 1), (second[1], 1)])
-                    if partner is None or partner not in terms:
+                    if partner not in terms:
                         continue
                     other = terms[partner]
                     if _same(other, -coeff):

@@ -16,7 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import EventStatus
 
 from . import controllers, outputs
-from .arm import model_key
+from .arm import cached, model_key
 from .config import TeleopConfig, dump_config, simulator_fields, with_gains_loaded
 from .gains import as_matrix, gains_name
 from .divergence import DivergenceMonitor
@@ -70,13 +70,7 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
            repr(list(config.initial.q_r)), bool(systems.forces))
     if isinstance(config.gains, str):      # a preset name or file: its contents may change, not cached
         return _stiffness(config, systems)
-    rate = _STIFFNESS.get(key)
-    if rate is None:
-        rate = _stiffness(config, systems)
-        if len(_STIFFNESS) >= 64:
-            _STIFFNESS.clear()
-        _STIFFNESS[key] = rate
-    return rate
+    return cached(_STIFFNESS, key, lambda: _stiffness(config, systems), limit=64)
 
 
 _STIFFNESS: dict = {}

@@ -48,7 +48,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, Demultiplexer, Gain, Multiplexer, VectorLogSink
 
 from .breakpoints import StepBreaks, force_kinks
-from .arm import draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
+from .arm import cached, draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig, size_to_arm
 from .delay import DelayChannel
@@ -116,14 +116,7 @@ def nominal_model(arm) -> NominalModel:
     """The nominal arm of an ArmConfig (its plant, M̄, C̄, ḡ and their symbolic terms, Section 4), built
     once per process and arm: a Monte Carlo sweep re-draws masses and delays, not the nominal model.
     The key is the config's fields and, for a model file, its modification time and size."""
-    key = model_key(arm)
-    model = _NOMINAL_MODELS.get(key)
-    if model is None:
-        model = NominalModel(make_arm_plant(arm))
-        if len(_NOMINAL_MODELS) >= 8:
-            _NOMINAL_MODELS.clear()
-        _NOMINAL_MODELS[key] = model
-    return model
+    return cached(_NOMINAL_MODELS, model_key(arm), lambda: NominalModel(make_arm_plant(arm)))
 
 
 def run_seeds(config: TeleopConfig) -> list:
