@@ -44,26 +44,35 @@ class DivergenceMonitor:
         self._checkpoint = None
 
     def check(self, t: float, x_l, x_r) -> str:
-        """The reason to stop at time t with arm states x_l, x_r ([q; q̇] each), or "".
-
-        Plain Python floats (it runs after every integrator step): a NaN or an infinity anywhere
-        makes the sum non-finite, which the bounds check alone would not see."""
+        """The reason to stop at time t with arm states x_l, x_r ([q; q̇] each), or ""."""
         n = self.n
         xl = x_l.tolist() if hasattr(x_l, "tolist") else [float(x) for x in x_l]
         xr = x_r.tolist() if hasattr(x_r, "tolist") else [float(x) for x in x_r]
-        q, v = xl[:n] + xr[:n], xl[n:] + xr[n:]
+        return self.check_lists(t, xl[:n] + xr[:n], xl[n:] + xr[n:])
+
+    def check_lists(self, t: float, q: list, v: list) -> str:
+        """:meth:`check` on both arms' positions ``q`` and velocities ``v`` as lists of floats.
+
+        Plain Python floats (it runs after every integrator step): a NaN or an infinity anywhere
+        makes the sum non-finite, which the bounds check alone would not see."""
         total = sum(q) + sum(v)
-        q_max, v_max = max(map(abs, q)), max(map(abs, v))
+        q_max, v_max = max(max(q), -min(q)), max(max(v), -min(v))
         if total - total != 0.0 or q_max > self.q_bound or v_max > self.v_bound:
-            x_l, x_r = np.asarray(xl), np.asarray(xr)
-            return diverged_reason(x_l[:n], x_r[:n], x_l[n:], x_r[n:], self.q_bound, self.v_bound)
+            n = self.n
+            q, v = np.asarray(q), np.asarray(v)
+            return diverged_reason(q[:n], q[n:], v[:n], v[n:], self.q_bound, self.v_bound)
+        if t <= self._edge:             # inside the current window: only the step count moves
+            if v_max > self._peak:
+                self._peak = v_max
+            self._steps += 1
+            if self._checkpoint is not None and self._steps < self.collapse_steps:
+                return ""
+            return self._collapse(t)
         reason = self._growth(t, v_max)
+        self._steps += 1
         return reason or self._collapse(t)
 
     def _growth(self, t: float, v_max: float) -> str:
-        if t <= self._edge:
-            self._peak = max(self._peak, v_max)
-            return ""
         while t > self._edge:  # close the window(s) that t has left
             self.peaks.append(self._peak)
             self._peak = 0.0
@@ -85,7 +94,7 @@ class DivergenceMonitor:
                 f"peak {last[-1]:.3g} rad/s (stopped early; v_bound = {self.v_bound:g})")
 
     def _collapse(self, t: float) -> str:
-        self._steps += 1
+        """Step collapse (module docstring); the caller has counted this step in ``_steps``."""
         if self._checkpoint is None:
             self._checkpoint = t
             return ""

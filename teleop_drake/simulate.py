@@ -186,10 +186,32 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
     return _result(config, systems, context, refresh, scheme, start, failure, failure["status"])
 
 
+_DID_NOTHING = EventStatus.DidNothing()
+
+
+def _plant_slices(diagram, plants, n: int) -> tuple:
+    """Slices (q_l, q̇_l, q_r, q̇_r) of the root continuous state: a Diagram's continuous state is its
+    subsystems' in the order they were added, and a plant's is [q; q̇]."""
+    offset, where = 0, {}
+    for system in diagram.GetSystems():
+        where[id(system)] = offset
+        offset += system.num_continuous_states()
+    out = []
+    for plant in plants:
+        a = where[id(plant)]
+        out += [slice(a, a + n), slice(a + n, a + 2 * n)]
+    return tuple(out)
+
+
 class RunMonitor:
     """The Simulator's monitor of one run (called after every step; it never shortens one): Ctrl-C,
     stall (real-time factor, wall-time limit), divergence (:class:`DivergenceMonitor`), the
-    progress bar and the partial-result checkpoints.  Records the reason in ``failure``."""
+    progress bar and the partial-result checkpoints.  Records the reason in ``failure``.
+
+    It runs after every step, so its common path is lean: the wall-clock duties (rate window,
+    wall-time limit, bar, checkpoint) only when the next of them is due, and both arms' [q; q̇]
+    read as one copy of the root context's continuous state (the plants' slices of it, found
+    from the Diagram's subsystem order and checked against the plants at the first step)."""
 
     def __init__(self, diagram, systems, sim_cfg, interrupt, start, bar, checkpoint, checkpoint_every, failure,
                  refresh=None):
@@ -205,29 +227,58 @@ class RunMonitor:
         self.plants = [systems.plants[s] for s in ("local", "remote")]
         self.watch = DivergenceMonitor(systems.n, sim_cfg.q_bound, sim_cfg.v_bound)
         self._contexts = None
+        self._state = None      # the root context's continuous state vector (a reference, read each step)
+        self._slices = _plant_slices(diagram, self.plants, systems.n)
+        self._due = self._next_due()
 
     def __call__(self, root_context):
         t = root_context.get_time()
-        reason = self._progress(t)
-        if not reason:
-            if self._contexts is None:
-                self._contexts = [p.GetMyContextFromRoot(root_context) for p in self.plants]
-            local, remote = self.plants
-            reason = self.watch.check(t, local.GetPositionsAndVelocities(self._contexts[0]),
-                                      remote.GetPositionsAndVelocities(self._contexts[1]))
+        if self.interrupt.requested or time.perf_counter() >= self._due:
+            reason = self._progress(t)
+            self._due = self._next_due()
             if reason:
-                reason = f"{reason} at t = {t:.3f} s"
-                if reason.startswith("step size collapsed"):
-                    reason = self.integrator_failure(reason)
-        elif reason.startswith("stalled") and self.speed() > 50.0:   # the default v_bound: it was diverging
-            reason += (f"; |q̇| had reached {self.speed():.3g} rad/s, diverging unchecked by simulation.v_bound = "
-                       f"{self.sim_cfg.v_bound:g}")
+                if reason.startswith("stalled") and self.speed() > 50.0:   # the default v_bound: it was diverging
+                    reason += (f"; |q̇| had reached {self.speed():.3g} rad/s, diverging unchecked by "
+                               f"simulation.v_bound = {self.sim_cfg.v_bound:g}")
+                return self._stop(reason)
+        if self._state is None:
+            self._attach(root_context)
+        (ql, vl, qr, vr) = self._slices
+        x = self._state.CopyToVector().tolist()
+        reason = self.watch.check_lists(t, x[ql] + x[qr], x[vl] + x[vr])
         if reason:
-            self.failure["reason"] = reason
-            return EventStatus.ReachedTermination(self.diagram, reason)
+            reason = f"{reason} at t = {t:.3f} s"
+            if reason.startswith("step size collapsed"):
+                reason = self.integrator_failure(reason)
+            return self._stop(reason)
         if self.refresh is not None:
             self.refresh.after_step(t)
-        return EventStatus.DidNothing()
+        return _DID_NOTHING
+
+    def _attach(self, root_context) -> None:
+        """Take the plants' contexts and the root state vector once; check the slices against the plants."""
+        self._contexts = [p.GetMyContextFromRoot(root_context) for p in self.plants]
+        self._state = root_context.get_continuous_state_vector()
+        x = self._state.CopyToVector()
+        ql, vl, qr, vr = self._slices
+        for plant, context, (q, v) in zip(self.plants, self._contexts, ((ql, vl), (qr, vr))):
+            if not np.array_equal(np.concatenate([x[q], x[v]]), plant.GetPositionsAndVelocities(context)):
+                raise RuntimeError(f"{plant.get_name()}'s state is not where the Diagram's subsystem order puts it")
+
+    def _stop(self, reason: str):
+        self.failure["reason"] = reason
+        return EventStatus.ReachedTermination(self.diagram, reason)
+
+    def _next_due(self) -> float:
+        """The wall time at which the next wall-clock duty of :meth:`_progress` is due."""
+        due = self.window_wall + RATE_WINDOW
+        if self.sim_cfg.wall_time_limit > 0:
+            due = min(due, self.start + self.sim_cfg.wall_time_limit)
+        if self.bar is not None:
+            due = min(due, self.bar_wall + BAR_PERIOD)
+        if self.checkpoint is not None:
+            due = min(due, self.last_checkpoint + self.checkpoint_every)
+        return due
 
     def _progress(self, t: float) -> str:
         if self.interrupt.requested:
