@@ -234,6 +234,18 @@ def make_arm_plant(arm: ArmConfig | None = None, scene_graph=None, prefix: str =
     return plant
 
 
+_PLANTS: dict = {}
+
+
+def arm_plant(arm: ArmConfig, masses=None) -> MultibodyPlant:
+    """:func:`make_arm_plant` of a standalone arm (no SceneGraph) with ``masses`` as its defaults,
+    as a Clone of a per-process prototype of that model and those masses (a Clone is an
+    independent plant, equal to the bit; it costs ≈ 0.3 ms where parsing the model costs ≈ 1.5 ms).
+    A Monte Carlo draw's new masses build a new prototype; at most 8 are kept."""
+    key = (model_key(arm), None if masses is None else np.asarray(masses, dtype=float).tobytes())
+    return cached(_PLANTS, key, lambda: make_arm_plant(arm, masses=masses)).Clone()
+
+
 def model_key(arm: ArmConfig) -> tuple:
     """A key for caches of what an ArmConfig's model gives: its fields and, for a model file, its
     path, modification time and size (an edited file is a new model)."""

@@ -22,7 +22,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.symbolic import (Evaluate, Expression, ExpressionKind, Jacobian, MakeVectorVariable, Polynomial, SinCos,
                               Substitute, Variables, cos, sin)
 
-from .arm import set_masses
+from .arm import cached, set_masses
 
 
 @dc.dataclass(frozen=True)
@@ -224,6 +224,14 @@ class NominalModel:
         if name not in store:
             store[name] = make()
         return store[name]
+
+    def prototype(self, key, make, limit: int = 16):
+        """A Clone of the System ``make()`` built once per model and ``key`` (e.g. a controller of
+        given gains): a Clone (Drake's scalar conversion double → double) is an independent copy
+        that evaluates to the bit as the original, and costs a fraction of deriving it again.  At
+        most ``limit`` prototypes are kept per model (a gain sweep starts the store over)."""
+        store = self.__dict__.setdefault("_prototypes", {})
+        return cached(store, key, make, limit=limit).Clone()
 
     def _set(self, q, v=None):
         self.plant.SetPositions(self._context, q)

@@ -48,7 +48,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, Demultiplexer, Gain, Multiplexer, VectorLogSink
 
 from .breakpoints import StepBreaks, force_kinks
-from .arm import cached, draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
+from .arm import arm_plant, cached, draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig, size_to_arm
 from .delay import DelayChannel
@@ -183,7 +183,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         elif side == "remote" and touching:
             arm, scene_graphs[side] = _add_touching_arm(builder, config, masses[side])
         else:
-            arm = make_arm_plant(config.arm, masses=masses[side])
+            arm = arm_plant(config.arm, masses=masses[side])
         arm.set_name(f"{side}_arm")
         arms[side] = arm if side in scene_graphs else builder.AddSystem(arm)
         if given is None:

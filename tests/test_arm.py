@@ -138,3 +138,34 @@ def test_built_in_arm_with_scaled_masses_is_the_text_scale_inertias_makes():
     assert masses[0][0] == float(arm.m1) * 1.0731 and masses[0][1] == float(arm.m2) * 0.9137
     with pytest.raises(ConfigError, match="masses"):      # a link the built-in arm does not have
         add_arm_model(MultibodyPlant(0.0), arm, scales={"elbow": 2.0})
+
+
+@pytest.mark.parametrize("kind", ["builtin", "urdf"])
+def test_cloned_arm_plant_is_the_parsed_plant_and_independent(kind):
+    """arm_plant (a Clone of a cached prototype) has the parsed plant's ports, names, default masses
+    and dynamics to the bit, and each call is its own plant: a default position set on one is not
+    seen by the next; other masses are another prototype."""
+    from teleop_drake.arm import arm_plant
+    arm = ArmConfig(model_file={"builtin": "", "urdf": THREE_LINK}[kind])
+    masses = nominal_masses(make_arm_plant(arm)) * 1.03
+    parsed, first = make_arm_plant(arm, masses=masses), arm_plant(arm, masses)
+    assert [first.get_input_port(i).get_name() for i in range(first.num_input_ports())] == \
+        [parsed.get_input_port(i).get_name() for i in range(parsed.num_input_ports())]
+    assert [b.name() for b in massive_bodies(first)] == [b.name() for b in massive_bodies(parsed)]
+    np.testing.assert_array_equal(nominal_masses(first), nominal_masses(parsed))
+    rng = np.random.default_rng(4)
+    contexts = [p.CreateDefaultContext() for p in (parsed, first)]
+    for _ in range(5):
+        x = rng.uniform(-2, 2, 2 * parsed.num_positions())
+        u = rng.uniform(-1, 1, parsed.num_actuated_dofs())
+        derivatives = []
+        for plant, context in zip((parsed, first), contexts):
+            plant.SetPositionsAndVelocities(context, x)
+            plant.get_actuation_input_port().FixValue(context, u)
+            derivatives.append(plant.EvalTimeDerivatives(context).CopyToVector())
+        np.testing.assert_array_equal(derivatives[0], derivatives[1])
+    first.SetDefaultPositions(np.full(first.num_positions(), 0.7))
+    second = arm_plant(arm, masses)
+    assert second is not first
+    np.testing.assert_array_equal(second.GetDefaultPositions(), parsed.GetDefaultPositions())
+    np.testing.assert_array_equal(nominal_masses(arm_plant(arm, masses * 1.1)), nominal_masses(parsed) * 1.1)

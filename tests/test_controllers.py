@@ -95,3 +95,20 @@ def test_three_link_controller_equals_the_law_with_polarized_terms():
         M, C, g = model.terms(q, v)
         np.testing.assert_allclose(ctrl.GetOutputPort("torque").Eval(context),
                                    ida_pbc_torque(q, v, q - qd, z, M, C, g, gains), atol=1e-12)
+
+
+def test_controller_prototypes_are_independent_clones_keyed_by_the_gains(nominal):
+    """Building a controller again gives a new System (a Clone of the model's prototype) with the same
+    torque to the bit; other gains give another law, not the cached one."""
+    first, second = IdaPbcController(nominal, GAINS), IdaPbcController(nominal, GAINS)
+    assert first is not second
+    other = IdaPbcController(nominal, {**GAINS, "coupling": -2.5 * np.eye(2)})
+    x, delayed, z = [0.3, -0.2, 1.0, 2.0], [0.1, 0.4], [0.5, -0.5]
+    torques = [c.GetOutputPort("torque").Eval(_context(c, x, delayed, z)) for c in (first, second, other)]
+    np.testing.assert_array_equal(torques[0], torques[1])
+    np.testing.assert_allclose(torques[2] - torques[0], -1.0 * (np.array(x[:2]) - delayed), rtol=1e-12)
+    pd_first, pd_other = PdController(nominal, 1.5 * np.eye(2), 0.5 * np.eye(2)), PdController(nominal, np.eye(2), 0.5 * np.eye(2))
+    e = np.array(x[:2]) - delayed
+    difference = (pd_other.GetOutputPort("torque").Eval(_context(pd_other, x, delayed))
+                  - pd_first.GetOutputPort("torque").Eval(_context(pd_first, x, delayed)))
+    np.testing.assert_allclose(difference, 0.5 * e, rtol=1e-12)

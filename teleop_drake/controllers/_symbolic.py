@@ -20,6 +20,12 @@ def delayed_variables(n: int) -> np.ndarray:
     return MakeVectorVariable(n, "q_delayed")
 
 
+def gains_key(name: str, *matrices) -> tuple:
+    """A prototype key (:meth:`teleop_drake.nominal.NominalModel.prototype`) of a law and its gain
+    matrices: their shapes and bytes."""
+    return (name,) + tuple((np.shape(m), np.asarray(m, dtype=float).tobytes()) for m in matrices)
+
+
 def law_diagram(name: str, q, v, q_delayed, torque, state=(), dynamics=()):
     """The controller Diagram of one law: τ* = ``torque``(q, q̇, q_delayed, state), ẋ_c = ``dynamics``.
 

@@ -11,7 +11,7 @@ from pydrake.symbolic import Jacobian, MakeVectorVariable
 from ..gains import load_gains, gains_name
 from ..nominal import NominalModel, compact_trig, trig_reduce
 from . import ControllerSpec, register
-from ._symbolic import delayed_variables, law_diagram
+from ._symbolic import delayed_variables, gains_key, law_diagram
 
 
 def ida_pbc_torque(q, v, e, z, M, C, g, f):
@@ -44,9 +44,15 @@ def IdaPbcController(nominal: NominalModel, gains: dict):
     ``delayed_position`` in; ``torque``, ``error`` out.  Its continuous state is z = ∫₀ᵗ e ds
     (zero by default), with ż = e (eqs. (16)–(17)).
     """
+    gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
+    names = sorted(gains)
+    key = gains_key("ida_pbc", *(gains[k] for k in names)) + (tuple(names),)
+    return nominal.prototype(key, lambda: _build(nominal, gains))
+
+
+def _build(nominal: NominalModel, gains: dict):
     terms = nominal.law_terms()
     n = nominal.n
-    gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
     q_delayed = delayed_variables(n)
     z = MakeVectorVariable(n, "z")
     CTv = nominal.cached("transpose_coriolis", lambda: compact_trig(transpose_coriolis(terms), terms.q))

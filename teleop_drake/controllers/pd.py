@@ -7,7 +7,7 @@ import numpy as np
 from ..gains import as_matrix
 from ..nominal import NominalModel
 from . import ControllerSpec, register
-from ._symbolic import delayed_variables, law_diagram
+from ._symbolic import delayed_variables, gains_key, law_diagram
 
 
 @dc.dataclass
@@ -32,8 +32,12 @@ def PdController(nominal: NominalModel, kp, kd):
     Built from the nominal model's symbolic C̄ q̇ and ḡ (:func:`teleop_drake.nominal.symbolic_terms`);
     ports ``state``, ``delayed_position`` in, ``torque``, ``error`` out; no state.
     """
-    terms = nominal.law_terms()
     kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    return nominal.prototype(gains_key("pd", kp, kd), lambda: _build(nominal, kp, kd))
+
+
+def _build(nominal: NominalModel, kp, kd):
+    terms = nominal.law_terms()
     q_delayed = delayed_variables(nominal.n)
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
         torque = pd_torque(terms.q, terms.v, terms.q - q_delayed, terms.bias, terms.g, kp, kd)

@@ -13,7 +13,7 @@ import numpy as np
 from ..gains import as_matrix
 from ..nominal import NominalModel
 from . import ControllerSpec, register
-from ._symbolic import delayed_variables, law_diagram
+from ._symbolic import delayed_variables, gains_key, law_diagram
 
 
 @dc.dataclass
@@ -31,6 +31,11 @@ def pd_gravity_torque(q, v, e, g, kp, kd):
 
 def PdGravityController(nominal: NominalModel, kp, kd):
     """PD + gravity compensation of one side as a Drake Diagram from the symbolic ḡ; the registry's ports."""
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    return nominal.prototype(gains_key("pd_gravity", kp, kd), lambda: _build(nominal, kp, kd))
+
+
+def _build(nominal: NominalModel, kp, kd):
     terms = nominal.law_terms()
     q_delayed = delayed_variables(nominal.n)
     with np.errstate(invalid="ignore", over="ignore"):  # flags raised inside Drake's Expression ops
