@@ -191,31 +191,47 @@ def tau0_trajectory(cfg: ForceConfig, scale: float = 1.0) -> PiecewisePolynomial
     return PiecewisePolynomial.FirstOrderHold(times, values)
 
 
-def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
-                      plant=None, tip_frame: str = "tip", negate: bool = False) -> Diagram:
-    """τ_h (side ``human``, eq. (13)) or τ_e (side ``environment``, eq. (14)) as a small Diagram.
+def force_law(n: int, cfg: ForceConfig, side: str, negate: bool = False) -> TrajectoryAffineSystem:
+    """τ_h (side ``human``, eq. (13)) or τ_e (side ``environment``, eq. (14)) without a payload, or
+    its negative with ``negate`` (the −τ_e of eq. (2)), as one stateless Drake C++ system, a
+    TrajectoryAffineSystem: force = sign·[S D] [q; q̇] + τ0(t) (τ0 the first-order-hold table, held
+    outside its times).  Input port 0 is [q; q̇] of the arm it touches, output port 0 the force
+    (Drake names them ``u0``, ``y0``; :func:`interaction_force` wraps it with the names ``state``,
+    ``force``).  The station puts it on the derivative path bare: a wrapping Diagram costs ≈ 1 %
+    of a run per force (docs/numerics.md)."""
+    K, scale = _spring_damper_gain(n, cfg, side, negate)
+    return spring_damper_system(K, tau0_trajectory(cfg, scale))
 
-    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention,
-    or its negative with ``negate`` (the −τ_e that eq. (2) applies to the remote arm).  Without a
-    payload it is one Drake C++ system, a stateless TrajectoryAffineSystem ``spring_damper``:
-    force = sign·[S D] [q; q̇] + τ0(t) (τ0 the first-order-hold table, held outside its times), so
-    a derivative evaluation runs one system instead of four (docs/numerics.md).  With
-    ``payload.enabled`` (environment only; needs the arm ``plant`` and its ``tip_frame``): τ0(t) a
-    TrajectorySource, the spring-damper a MatrixGain, and a :class:`PayloadForce`, summed by an Adder.
-    """
+
+def _spring_damper_gain(n: int, cfg: ForceConfig, side: str, negate: bool) -> tuple:
+    """(K, scale): the force's gain K = scale·sign·[S D] on [q; q̇] (sign −1 for the human, eq. (13),
+    +1 for the environment, eq. (14); flipped for an active force) and scale = −1 if ``negate``."""
     if side not in ("human", "environment"):
         raise ValueError(f"side must be 'human' or 'environment', got {side!r}")
     S = as_matrix(cfg.stiffness, n, f"{side}.stiffness")
     D = as_matrix(cfg.damping, n, f"{side}.damping")
     sign = (-1.0 if side == "human" else 1.0) * (-1.0 if cfg.active else 1.0)
     scale = -1.0 if negate else 1.0
+    return scale * sign * np.hstack([S, D]), scale
+
+
+def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfig | None = None,
+                      plant=None, tip_frame: str = "tip", negate: bool = False) -> Diagram:
+    """τ_h (side ``human``, eq. (13)) or τ_e (side ``environment``, eq. (14)) as a small Diagram.
+
+    Input ``state`` ([q; q̇] of the arm it touches); output ``force`` in the paper's convention,
+    or its negative with ``negate`` (the −τ_e that eq. (2) applies to the remote arm).  Without a
+    payload it is :func:`force_law` ("spring_damper") with named ports.  With ``payload.enabled``
+    (environment only; needs the arm ``plant`` and its ``tip_frame``): τ0(t) a TrajectorySource,
+    the spring-damper a MatrixGain, and a :class:`PayloadForce`, summed by an Adder.
+    """
+    K, scale = _spring_damper_gain(n, cfg, side, negate)
     hanging = payload is not None and payload.enabled and payload.mass > 0
     if hanging and (side != "environment" or plant is None):
         raise ValueError("a payload needs the environment side and the arm plant")
     builder = DiagramBuilder()
     if not hanging:
-        law = builder.AddNamedSystem("spring_damper", spring_damper_system(
-            scale * sign * np.hstack([S, D]), tau0_trajectory(cfg, scale)))
+        law = builder.AddNamedSystem("spring_damper", spring_damper_system(K, tau0_trajectory(cfg, scale)))
         builder.ExportInput(law.get_input_port(), "state")
         builder.ExportOutput(law.get_output_port(), "force")
         diagram = builder.Build()
@@ -224,8 +240,8 @@ def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfi
     split = builder.AddNamedSystem("state", PassThrough(2 * n))
     builder.ExportInput(split.get_input_port(), "state")
     terms = [builder.AddNamedSystem("tau0", TrajectorySource(tau0_trajectory(cfg, scale))).get_output_port()]
-    if np.any(S) or np.any(D):
-        gain = builder.AddNamedSystem("spring_damper", MatrixGain(scale * sign * np.hstack([S, D])))
+    if np.any(K):
+        gain = builder.AddNamedSystem("spring_damper", MatrixGain(K))
         builder.Connect(split.get_output_port(), gain.get_input_port())
         terms.append(gain.get_output_port())
     hanging = builder.AddNamedSystem("payload", PayloadForce(plant, payload, tip_frame))

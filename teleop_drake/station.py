@@ -54,7 +54,7 @@ from .config import TeleopConfig, size_to_arm
 from .delay import DelayChannel
 from .delay_profiles import make_profile
 from .errors import ConfigError
-from .forces import ContactMonitor, add_table, hand_force, interaction_force
+from .forces import ContactMonitor, add_table, force_law, hand_force, interaction_force
 from .gains import load_gains
 from .nominal import NominalModel
 from .resources import check_resources
@@ -71,7 +71,8 @@ class TeleopStation:
     plants: dict
     controllers: dict
     delays: dict
-    forces: dict
+    forces: dict                  # "human", "environment": the force systems; "tau_h", "tau_e": their force
+    #                               output ports (τ_e net of any contact torque); "contact": the ContactMonitor
     loggers: dict
     true_masses: dict
     nominal_masses: np.ndarray
@@ -207,24 +208,25 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
         delays[name] = DelayDirection(channel, name)
     if simulated:
-        human = builder.AddNamedSystem("human", hand_force(n, config.human) if operator
-                                       else interaction_force(n, config.human, "human"))
+        payload = (config.payload, plants["remote"], config.arm.tip_frame)
         if operator:
+            human = builder.AddNamedSystem("human", hand_force(n, config.human))
             builder.ExportInput(human.GetInputPort("target"), "operator_target")
-        env = builder.AddNamedSystem("environment", interaction_force(
-            n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame))
+            human_ports = (human.GetInputPort("state"), human.GetOutputPort("force"))
+        else:
+            human, human_ports = _add_force(builder, "human", n, config.human, "human")
+        env, env_ports = _add_force(builder, "environment", n, config.environment, "environment", *payload)
         # −τ_e (eq. (2)) straight from the remote state: the logged τ_e ("environment") is then
         # evaluated once per step for the log, not at every derivative evaluation.
-        minus = builder.AddNamedSystem("environment_reaction", interaction_force(
-            n, config.environment, "environment", config.payload, plants["remote"], config.arm.tip_frame,
-            negate=True))
-        builder.Connect(plants["local"].get_state_output_port(), human.GetInputPort("state"))
-        builder.Connect(plants["remote"].get_state_output_port(), env.GetInputPort("state"))
-        builder.Connect(plants["remote"].get_state_output_port(), minus.GetInputPort("state"))
-        builder.Connect(human.GetOutputPort("force"), plants["local"].get_applied_generalized_force_input_port())
-        builder.Connect(minus.GetOutputPort("force"), plants["remote"].get_applied_generalized_force_input_port())
-        forces = {"human": human, "environment": env}
-        env_port = env.GetOutputPort("force")
+        _, minus_ports = _add_force(builder, "environment_reaction", n, config.environment, "environment",
+                                    *payload, negate=True)
+        builder.Connect(plants["local"].get_state_output_port(), human_ports[0])
+        builder.Connect(plants["remote"].get_state_output_port(), env_ports[0])
+        builder.Connect(plants["remote"].get_state_output_port(), minus_ports[0])
+        builder.Connect(human_ports[1], plants["local"].get_applied_generalized_force_input_port())
+        builder.Connect(minus_ports[1], plants["remote"].get_applied_generalized_force_input_port())
+        forces = {"human": human, "environment": env, "tau_h": human_ports[1]}
+        env_port = env_ports[1]
         if touching:
             # τ_e = τ_e(eq. (14)) − τ_c: the plant applies the contact torque τ_c itself (eq. (2)'s −τ_e).
             remote = plants["remote"]
@@ -249,7 +251,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     signals = [(f"x_{tag}", arms[side].GetOutputPort("state")) for side, tag in zip(SIDES, ("l", "r"))]
     signals += [(f"tau_{tag}", controllers_[side].GetOutputPort("torque")) for side, tag in zip(SIDES, ("l", "r"))]
     if simulated:
-        signals += [("tau_h", forces["human"].GetOutputPort("force")), ("tau_e", forces["tau_e"])]
+        signals += [("tau_h", forces["tau_h"]), ("tau_e", forces["tau_e"])]
     period = config.simulation.log_period
     sizes = [port.size() for _, port in signals]
     mux = builder.AddNamedSystem("log_signals", Multiplexer(sizes))
@@ -291,6 +293,18 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
                             log_layout=layout)
     write_defaults(config, systems)
     return diagram, systems
+
+
+def _add_force(builder, name: str, n: int, cfg, side: str, payload=None, plant=None, tip_frame: str = "tip",
+               negate: bool = False):
+    """Add τ_h / τ_e (eqs. (13)–(14)) as ``name``; returns (system, (state input, force output)).
+    Without a payload the force is :func:`teleop_drake.forces.force_law` itself, one C++ system
+    with no wrapping Diagram on the derivative path; with one, :func:`interaction_force`'s Diagram."""
+    if payload is None or not (payload.enabled and payload.mass > 0):
+        system = builder.AddNamedSystem(name, force_law(n, cfg, side, negate))
+        return system, (system.get_input_port(0), system.get_output_port(0))
+    system = builder.AddNamedSystem(name, interaction_force(n, cfg, side, payload, plant, tip_frame, negate=negate))
+    return system, (system.GetInputPort("state"), system.GetOutputPort("force"))
 
 
 def _arm_instance(plant, tip_frame: str):

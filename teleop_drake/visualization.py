@@ -345,7 +345,7 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
             meshcat, {"local": plants["local"], "remote": plants["remote"]}, config.arm.tip_frame, n))
         builder.Connect(positions["local"], readout.GetInputPort("q_l"))
         builder.Connect(positions["remote"], readout.GetInputPort("q_r"))
-        builder.Connect(forces["human"].GetOutputPort("force"), readout.GetInputPort("tau_h"))
+        builder.Connect(forces["tau_h"], readout.GetInputPort("tau_h"))
         builder.Connect(forces["tau_e"], readout.GetInputPort("tau_e"))
         builder.Connect(delays["forward"].GetOutputPort("delay"), readout.GetInputPort("T_l"))
         builder.Connect(delays["backward"].GetOutputPort("delay"), readout.GetInputPort("T_r"))

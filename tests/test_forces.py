@@ -190,3 +190,24 @@ def test_contact_belongs_to_the_environment():
     with pytest.raises(ConfigError) as info:
         ForceConfig(contact=ContactConfig(enabled=True)).validate(N, "human")
     assert info.value.field == "human.contact"
+
+
+@pytest.mark.parametrize("side,negate", [("human", False), ("environment", False), ("environment", True)])
+def test_bare_force_law_is_the_wrapped_force_to_the_bit(side, negate):
+    """The station's derivative-path force (force_law, one TrajectoryAffineSystem, ports 0) gives
+    exactly what interaction_force's Diagram (ports ``state``, ``force``) gives, before, on and after
+    the τ0 table."""
+    from teleop_drake.forces import force_law
+
+    cfg = ForceConfig(times=[0, 1, 3], values=[[0, 0], [0.2, -0.1], [0.2, 0.3]],
+                      stiffness=[2.0, 0.3, -0.1, 1.0], damping=[0.5, 0.0, 0.1, 0.3], active=(side == "human"))
+    bare = force_law(N, cfg, side, negate)
+    context = bare.CreateDefaultContext()
+    t, q, v = trajectory()
+    t, q, v = t[::500] - 1.0, q[::500], v[::500]
+    out = []
+    for ti, qi, vi in zip(t, q, v):
+        context.SetTime(ti)
+        bare.get_input_port(0).FixValue(context, np.concatenate([qi, vi]))
+        out.append(bare.get_output_port(0).Eval(context).copy())
+    np.testing.assert_array_equal(np.array(out), force_along(interaction_force(N, cfg, side, negate=negate), t, q, v))
