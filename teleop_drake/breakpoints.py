@@ -34,6 +34,6 @@ def force_kinks(config) -> list:
     """The times at which the scripted forces' slopes change: the τ0 table times of eqs. (13)–(14)
     and the payload's t_on, t_off (Section 4.2)."""
     times = list(config.human.times) + list(config.environment.times)
-    if config.payload.enabled and config.payload.mass > 0:
+    if config.payload.hangs:
         times += [config.payload.t_on, config.payload.t_off]
     return sorted(set(float(t) for t in times))

@@ -124,6 +124,11 @@ class PayloadConfig:
     t_on: float = 60.0
     t_off: float = 140.0
 
+    @property
+    def hangs(self) -> bool:
+        """True if a payload of nonzero mass is configured (it then acts between t_on and t_off)."""
+        return bool(self.enabled and self.mass > 0)
+
     def validate(self, prefix: str = "payload") -> None:
         """ConfigError naming the first bad field."""
         if not (self.mass >= 0 and math.isfinite(self.mass)):
@@ -226,7 +231,7 @@ def interaction_force(n: int, cfg: ForceConfig, side: str, payload: PayloadConfi
     the spring-damper a MatrixGain, and a :class:`PayloadForce`, summed by an Adder.
     """
     K, scale = _spring_damper_gain(n, cfg, side, negate)
-    hanging = payload is not None and payload.enabled and payload.mass > 0
+    hanging = payload is not None and payload.hangs
     if hanging and (side != "environment" or plant is None):
         raise ValueError("a payload needs the environment side and the arm plant")
     builder = DiagramBuilder()

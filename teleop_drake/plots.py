@@ -335,7 +335,7 @@ def marks_of(run) -> Marks:
     metrics = getattr(run, "metrics", None) or {}
     config = getattr(run, "config", None)
     marks = Marks(diverged_at=metrics.get("end_time") if metrics.get("diverged") else None)
-    if config is not None and config.payload.enabled and config.payload.mass > 0:
+    if config is not None and config.payload.hangs:
         t_end = float(np.asarray(run.t)[-1]) if len(run.t) else 0.0
         for t, label in ((config.payload.t_on, "payload on"), (config.payload.t_off, "payload off")):
             if t <= t_end:

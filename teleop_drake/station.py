@@ -300,7 +300,7 @@ def _add_force(builder, name: str, n: int, cfg, side: str, payload=None, plant=N
     """Add τ_h / τ_e (eqs. (13)–(14)) as ``name``; returns (system, (state input, force output)).
     Without a payload the force is :func:`teleop_drake.forces.force_law` itself, one C++ system
     with no wrapping Diagram on the derivative path; with one, :func:`interaction_force`'s Diagram."""
-    if payload is None or not (payload.enabled and payload.mass > 0):
+    if payload is None or not payload.hangs:
         system = builder.AddNamedSystem(name, force_law(n, cfg, side, negate))
         return system, (system.get_input_port(0), system.get_output_port(0))
     system = builder.AddNamedSystem(name, interaction_force(n, cfg, side, payload, plant, tip_frame, negate=negate))

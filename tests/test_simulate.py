@@ -184,3 +184,25 @@ def test_stiffness_estimate_cache_follows_what_it_depends_on():
     stiffer = copy.deepcopy(config)
     stiffer.gains.local.damping = [-400.0]
     assert stiffness_estimate(stiffer, systems) == _stiffness(stiffer, systems) != first
+
+
+def test_run_monitor_reads_each_arm_where_the_diagram_puts_it():
+    """The monitor's slices of the root continuous state (from the Diagram's subsystem order) hold
+    exactly each plant's [q; q̇], for the 2-link station, the 3-DOF URDF arm and the remote arm with
+    its contact SceneGraph: checked on a context whose every state entry is distinct."""
+    from teleop_drake.simulate import _plant_slices
+
+    three = load_config(os.path.join(os.path.dirname(__file__), "stability", "three_link_arm.yaml"))
+    touching = load_config("scenario2")
+    touching.environment.contact.enabled = True
+    for config in (load_config("scenario2"), three, touching):
+        diagram, systems = make_teleop_station(config)
+        context = diagram.CreateDefaultContext()
+        size = context.get_continuous_state_vector().size()
+        context.SetContinuousState(np.arange(1.0, size + 1.0))
+        x = context.get_continuous_state_vector().CopyToVector()
+        plants = [systems.plants[s] for s in ("local", "remote")]
+        q_l, v_l, q_r, v_r = _plant_slices(diagram, plants, systems.n)
+        for plant, q, v in zip(plants, (q_l, q_r), (v_l, v_r)):
+            state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(context))
+            np.testing.assert_array_equal(np.concatenate([x[q], x[v]]), state)

@@ -70,6 +70,7 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
     ordered = [everything[i] for i in order]      # the costliest first
     executor_name = (f"Dask scheduler {scheduler}" if scheduler is not None else
                      f"local process pool, {workers or os.cpu_count()} workers")
+    git = git_info()      # the code that runs, taken before any output of this run is written
     t0 = time.perf_counter()
     stream = open(partial_path, "wb") if partial_path else None
 
@@ -96,7 +97,7 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
     for i, r in zip(order, done):
         results[i] = r
     return {"plan": plan, "sets": sets, "records": {r["label"]: r for r in results[:n_study]},
-            "mc_records": results[n_study:], "git": git_info(), "status": status,
+            "mc_records": results[n_study:], "git": git, "status": status,
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
             "timings": {"runs": time.perf_counter() - t0, "executor": executor_name}}
 
