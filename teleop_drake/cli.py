@@ -109,7 +109,7 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     from .simulate import save_run, simulate
 
     meshcat = None
-    if args.meshcat or args.replay:
+    if args.meshcat:       # a live view; without it, --replay draws the page from the run's log afterwards
         from .visualization import start_meshcat
 
         meshcat = start_meshcat()
@@ -117,14 +117,16 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     print(f"simulating {config.name}: {label}, {config.simulation.duration:g} s, seed {config.simulation.seed}")
     if stop.requested:                  # asked before the simulation started: it stops at its first step
         interrupt.request(stop.signal or "request")
-    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay, interrupt=interrupt,
-                      checkpoint=lambda partial: save_run(partial, run.path), checkpoint_every=args.checkpoint_every)
+    result = simulate(config, progress=not args.quiet, meshcat=meshcat, record=args.replay and meshcat is not None,
+                      interrupt=interrupt, checkpoint=lambda partial: save_run(partial, run.path),
+                      checkpoint_every=args.checkpoint_every)
     m = result.metrics
     written = ["trajectory.npz", "metrics.json", "config.yaml"]
     if args.replay:
-        from .visualization import write_replay
+        from .visualization import replay_from_result, write_replay
 
-        size = write_replay(meshcat, os.path.join(run.path, "replay.html"))
+        page = os.path.join(run.path, "replay.html")
+        size = write_replay(meshcat, page) if meshcat is not None else replay_from_result(result, page)
         written.append(f"replay.html ({size / 1e6:.1f} MB; open it in any browser)")
     figures = plot_run(result, run.path, label=label) if args.plot and len(result.t) > 1 else []
     save_run(result, run.path)            # metrics.json last: it marks the result (status)

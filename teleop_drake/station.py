@@ -278,7 +278,9 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             "local": splitters["local"].get_output_port(0),
             "remote": splitters["remote"].get_output_port(0),
             "ghost": delays["forward"].GetOutputPort("delayed")},
-            forces=forces, delays=delays)
+            readouts={"tau_h": forces["tau_h"], "tau_e": forces["tau_e"],
+                      "T_l": delays["forward"].GetOutputPort("delay"),
+                      "T_r": delays["backward"].GetOutputPort("delay")} if simulated else None)
     for side in SIDES:
         builder.ExportOutput(arms[side].GetOutputPort("state"), f"{side}_state")
         builder.ExportOutput(controllers_[side].GetOutputPort("torque"), f"{side}_torque")

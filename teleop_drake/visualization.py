@@ -310,13 +310,13 @@ def set_default_camera(meshcat, reach: float = 0.38, table=None) -> None:
     meshcat.SetCameraPose(camera, target)
 
 
-def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | None = None,
-                    delays: dict | None = None, publish_period: float = 1 / 32) -> TeleopView:
+def add_teleop_view(builder, config, meshcat, positions: dict, readouts: dict | None = None,
+                    publish_period: float = 1 / 32) -> TeleopView:
     """Draw the station in ``meshcat``: local and remote arms and the ghost q_l(t − T_l) of eq. (28).
 
     ``positions``: output ports of q_l (``local``), q_r (``remote``) and the remote controller's
-    delayed command (``ghost``).  ``forces``/``delays``: the station's force sources and delay
-    blocks, for the live arrows and read-outs (:class:`TeleopReadout`); omitted for hardware arms.
+    delayed command (``ghost``).  ``readouts``: output ports of ``tau_h``, ``tau_e``, ``T_l``,
+    ``T_r``, for the arrows and read-outs (:class:`TeleopReadout`); omitted for hardware arms.
     """
     scene_graph = builder.AddNamedSystem("view_scene_graph", SceneGraph())
     plants = {}
@@ -339,16 +339,14 @@ def add_teleop_view(builder, config, meshcat, positions: dict, forces: dict | No
     set_default_camera(meshcat, arm_reach(plants["local"], config.arm.tip_frame),
                        contact if contact.enabled else None)
     readout = None
-    if forces and "tau_e" in forces and delays:
+    if readouts:
         n = plants["local"].num_positions()
         readout = builder.AddNamedSystem("readout", TeleopReadout(
             meshcat, {"local": plants["local"], "remote": plants["remote"]}, config.arm.tip_frame, n))
         builder.Connect(positions["local"], readout.GetInputPort("q_l"))
         builder.Connect(positions["remote"], readout.GetInputPort("q_r"))
-        builder.Connect(forces["tau_h"], readout.GetInputPort("tau_h"))
-        builder.Connect(forces["tau_e"], readout.GetInputPort("tau_e"))
-        builder.Connect(delays["forward"].GetOutputPort("delay"), readout.GetInputPort("T_l"))
-        builder.Connect(delays["backward"].GetOutputPort("delay"), readout.GetInputPort("T_r"))
+        for name in ("tau_h", "tau_e", "T_l", "T_r"):
+            builder.Connect(readouts[name], readout.GetInputPort(name))
         _PAGE_EXTRAS[id(meshcat)]["readouts"].append(readout)
     return TeleopView(meshcat=meshcat, visualizer=visualizer, scene_graph=scene_graph, plants=plants,
                       readout=readout)
@@ -399,16 +397,59 @@ def page_extras(meshcat: Meshcat) -> str:
 
 
 def replay_run(config, path: str, meshcat: Meshcat | None = None):
-    """Simulate one run with the view recording and write its replay page to ``path`` (e.g. one per
-    Table III run of the study); returns (SimResult, page size in bytes).
-
-    ``meshcat``: reuse one server across runs (its scene and recording are cleared first).
-    """
+    """Simulate one run and write its replay page to ``path`` from the run's log
+    (:func:`replay_from_result`; e.g. one per Table III run of the study); returns (SimResult,
+    page size in bytes).  ``meshcat``: reuse one server across runs."""
     from .simulate import simulate
+
+    result = simulate(config)
+    return result, replay_from_result(result, path, meshcat)
+
+
+def replay_from_result(result, path: str, meshcat: Meshcat | None = None) -> int:
+    """Write the replay page of a finished run (:class:`teleop_drake.simulate.SimResult`) from its
+    log; returns the page size in bytes.
+
+    The run itself had no view in the loop, so its steps, and with them its Table III metrics,
+    are those of the same run without a page (a view in the loop publishes at 32 Hz, and every
+    publish ends an integrator step).  A display-only Diagram replays the log through the same
+    view (:func:`add_teleop_view`): q_l, q_r as cubic Hermite in the logged q, q̇; the ghost
+    q_l(t − T_l(t)) from that interpolant at the logged times (held at q_l(0) before t = 0);
+    τ_h, τ_e, T_l, T_r linear between the logged samples.  ``meshcat``: reuse one server (its
+    scene and recording are cleared first).
+    """
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
 
     meshcat = meshcat or start_meshcat()
     meshcat.Delete()
     meshcat.DeleteRecording()
     meshcat.DeleteAddedControls()
-    result = simulate(config, meshcat=meshcat, record=True)
-    return result, write_replay(meshcat, path)
+    t, keep = np.unique(np.asarray(result.t, dtype=float), return_index=True)   # a logged time once
+    if len(t) == 1:                     # a run stopped at its first sample: one frame, held
+        t, keep = np.array([t[0], t[0] + 1e-6]), np.array([keep[0], keep[0]])
+
+    def logged(name):
+        return np.asarray(getattr(result, name), dtype=float)[keep]
+
+    q_l = PiecewisePolynomial.CubicHermite(t, logged("q_l").T, logged("v_l").T)
+    q_r = PiecewisePolynomial.CubicHermite(t, logged("q_r").T, logged("v_r").T)
+    delayed = np.clip(t - logged("T_l"), t[0], t[-1])
+    ghost = np.column_stack([q_l.value(x)[:, 0] for x in delayed])
+    tracks = {"local": q_l, "remote": q_r, "ghost": PiecewisePolynomial.FirstOrderHold(t, ghost),
+              "tau_h": PiecewisePolynomial.FirstOrderHold(t, logged("tau_h").T),
+              "tau_e": PiecewisePolynomial.FirstOrderHold(t, logged("tau_e").T),
+              "T_l": PiecewisePolynomial.FirstOrderHold(t, logged("T_l")[None, :]),
+              "T_r": PiecewisePolynomial.FirstOrderHold(t, logged("T_r")[None, :])}
+    builder = DiagramBuilder()
+    ports = {name: builder.AddNamedSystem(f"{name}_log", TrajectorySource(track)).get_output_port()
+             for name, track in tracks.items()}
+    view = add_teleop_view(builder, result.config, meshcat, {k: ports[k] for k in DRAWN},
+                           readouts={k: ports[k] for k in ("tau_h", "tau_e", "T_l", "T_r")})
+    simulator = Simulator(builder.Build())
+    view.start_recording()
+    simulator.AdvanceTo(float(t[-1]))
+    view.publish_recording()
+    return write_replay(meshcat, path)

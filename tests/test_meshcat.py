@@ -198,3 +198,22 @@ def test_replay_page_shows_the_legend_and_the_recorded_readouts(tmp_path):
     shown = float(re.search(r"T_l \(s\) = ([0-9.]+)", text).group(1))
     data = np.load(out / "trajectory.npz")
     assert shown == pytest.approx(np.interp(t, data["t"], data["T_l"]), abs=2e-3), (text, t)
+
+
+def test_a_study_replay_page_leaves_the_run_as_it_is(tmp_path):
+    """A Table III task with a replay page (drawn from the log afterwards) takes the same steps and
+    gives the same metrics, to the bit, as the same task without one; the page has the three arms
+    and the read-outs of the log."""
+    from teleop_drake.study.runner import Task, run_task
+
+    config = load_config("scenario2")
+    config.simulation.duration = 3.0
+    page = tmp_path / "replay.html"
+    with_page, without = run_task(Task("a", config, replay=str(page))), run_task(Task("a", config))
+    assert with_page["ok"] and without["ok"], with_page["error"] + without["error"]
+    assert with_page["stats"]["steps"] == without["stats"]["steps"]
+    keys = ("mse", "max_abs_error", "final_abs_error", "verdict")
+    assert {k: with_page["metrics"][k] for k in keys} == {k: without["metrics"][k] for k in keys}
+    assert with_page["replay"]["bytes"] == len(page.read_bytes()) > 100_000
+    html = page.read_text()
+    assert "teleop-readout" in html and "T_l (s)" in html

@@ -40,7 +40,7 @@ class Task:
     keep_arrays: bool = False
     decimate: int = 1
     name: str = ""
-    replay: str = ""   # if set, record the run in a Meshcat view and write its replay page here
+    replay: str = ""   # if set, write the run's Meshcat replay page here (drawn from its log afterwards)
 
 
 def run_task(task: Task) -> dict:
@@ -59,17 +59,12 @@ def run_task(task: Task) -> dict:
         config = copy.deepcopy(task.config)
         if task.seed is not None:
             config.simulation.seed = int(task.seed)
-        meshcat = None
-        if task.replay:
-            from ..visualization import start_meshcat
-
-            meshcat = start_meshcat()
-        result = simulate(config, progress=False, meshcat=meshcat, record=bool(task.replay))
-        if task.replay:
-            from ..visualization import write_replay
+        result = simulate(config, progress=False)
+        if task.replay:    # from the log: the run's steps and metrics are those of a run without a page
+            from ..visualization import replay_from_result
 
             os.makedirs(os.path.dirname(task.replay) or ".", exist_ok=True)
-            record["replay"] = {"path": task.replay, "bytes": write_replay(meshcat, task.replay)}
+            record["replay"] = {"path": task.replay, "bytes": replay_from_result(result, task.replay)}
         record["metrics"] = dict(result.metrics)
         record["stats"] = dict(result.stats)
         record["true_masses"] = dict(result.true_masses)
