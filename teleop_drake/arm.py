@@ -238,10 +238,10 @@ _PLANTS: dict = {}
 
 
 def arm_plant(arm: ArmConfig, masses=None) -> MultibodyPlant:
-    """:func:`make_arm_plant` of a standalone arm (no SceneGraph) with ``masses`` as its defaults,
-    as a Clone of a per-process prototype of that model and those masses (a Clone is an
-    independent plant, equal to the bit; it costs ≈ 0.3 ms where parsing the model costs ≈ 1.5 ms).
-    A Monte Carlo draw's new masses build a new prototype; at most 8 are kept."""
+    """:func:`make_arm_plant` (the arm of eqs. (1)–(2)) standalone (no SceneGraph) with ``masses``
+    as its defaults, as a Clone of a per-process prototype of that model and those masses (a Clone
+    is an independent plant, equal to the bit; it costs ≈ 0.3 ms where parsing the model costs
+    ≈ 1.2 ms).  A Monte Carlo draw's new masses build a new prototype; at most 8 are kept."""
     key = (model_key(arm), None if masses is None else np.asarray(masses, dtype=float).tobytes())
     return cached(_PLANTS, key, lambda: make_arm_plant(arm, masses=masses)).Clone()
 

@@ -51,7 +51,7 @@ class DivergenceMonitor:
         return self.check_lists(t, xl[:n] + xr[:n], xl[n:] + xr[n:])
 
     def check_lists(self, t: float, q: list, v: list) -> str:
-        """:meth:`check` on both arms' positions ``q`` and velocities ``v`` as lists of floats.
+        """:meth:`check` on both arms' positions ``q`` and velocities ``v`` of eqs. (1)–(2) as lists of floats.
 
         Plain Python floats (it runs after every integrator step): a NaN or an infinity anywhere
         makes the sum non-finite, which the bounds check alone would not see."""

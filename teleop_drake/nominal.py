@@ -227,7 +227,7 @@ class NominalModel:
 
     def prototype(self, key, make, limit: int = 16):
         """A Clone of the System ``make()`` built once per model and ``key`` (e.g. a controller of
-        given gains): a Clone (Drake's scalar conversion double → double) is an independent copy
+        eqs. (27)–(28) with given gains): a Clone (Drake's scalar conversion double → double) is an independent copy
         that evaluates to the bit as the original, and costs a fraction of deriving it again.  At
         most ``limit`` prototypes are kept per model (a gain sweep starts the store over)."""
         store = self.__dict__.setdefault("_prototypes", {})

@@ -414,9 +414,9 @@ def replay_from_result(result, path: str, meshcat: Meshcat | None = None) -> int
     are those of the same run without a page (a view in the loop publishes at 32 Hz, and every
     publish ends an integrator step).  A display-only Diagram replays the log through the same
     view (:func:`add_teleop_view`): q_l, q_r as cubic Hermite in the logged q, q̇; the ghost
-    q_l(t − T_l(t)) from that interpolant at the logged times (held at q_l(0) before t = 0);
-    τ_h, τ_e, T_l, T_r linear between the logged samples.  ``meshcat``: reuse one server (its
-    scene and recording are cleared first).
+    q_l(t − T_l(t)) (eq. (28)'s delayed command) from that interpolant at the logged times (held
+    at q_l(0) before t = 0); τ_h, τ_e, T_l, T_r linear between the logged samples.  ``meshcat``:
+    reuse one server (its scene and recording are cleared first).
     """
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
