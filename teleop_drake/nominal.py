@@ -200,6 +200,8 @@ class NominalModel:
             set_masses(plant, self._context, masses)
         self._eye = np.eye(self.n)
         self._symbolic = None
+        self._derived: dict = {}       # cached(): terms derived once per model
+        self._prototypes: dict = {}    # prototype(): built Systems, cloned per use
 
     def symbolic(self) -> SymbolicTerms:
         """M̄, C̄, ḡ of this model as Drake symbolic Expressions (:func:`symbolic_terms`), cached."""
@@ -220,18 +222,14 @@ class NominalModel:
     def cached(self, name: str, make):
         """``make()`` computed once per model and ``name`` (e.g. a controller's symbolic terms built
         from :meth:`symbolic`)."""
-        store = self.__dict__.setdefault("_derived", {})
-        if name not in store:
-            store[name] = make()
-        return store[name]
+        return cached(self._derived, name, make, limit=64)
 
     def prototype(self, key, make, limit: int = 16):
         """A Clone of the System ``make()`` built once per model and ``key`` (e.g. a controller of
-        eqs. (27)–(28) with given gains): a Clone (Drake's scalar conversion double → double) is an independent copy
-        that evaluates to the bit as the original, and costs a fraction of deriving it again.  At
-        most ``limit`` prototypes are kept per model (a gain sweep starts the store over)."""
-        store = self.__dict__.setdefault("_prototypes", {})
-        return cached(store, key, make, limit=limit).Clone()
+        eqs. (27)–(28) with given gains): a Clone (Drake's scalar conversion double → double) is an
+        independent copy that evaluates to the bit as the original, and costs a fraction of deriving
+        it again.  At most ``limit`` prototypes are kept per model (a gain sweep starts the store over)."""
+        return cached(self._prototypes, key, make, limit=limit).Clone()
 
     def _set(self, q, v=None):
         self.plant.SetPositions(self._context, q)

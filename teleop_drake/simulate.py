@@ -65,11 +65,11 @@ def stiffness_estimate(config: TeleopConfig, systems) -> float:
     configurations and 16 seeded random ones.  Cached per process by what it depends on (a Monte
     Carlo sweep redraws masses and delays, not the nominal arm, the gains or the forces).
     """
+    if isinstance(config.gains, str):      # a preset name or file: its contents may change, not cached
+        return _stiffness(config, systems)
     key = (config.controller, repr(config.gains), repr(config.params), repr(config.human.damping),
            repr(config.environment.damping), model_key(config.arm), repr(list(config.initial.q_l)),
            repr(list(config.initial.q_r)), bool(systems.forces))
-    if isinstance(config.gains, str):      # a preset name or file: its contents may change, not cached
-        return _stiffness(config, systems)
     return cached(_STIFFNESS, key, lambda: _stiffness(config, systems), limit=64)
 
 
@@ -226,7 +226,6 @@ class RunMonitor:
         self.bar_wall = start
         self.plants = [systems.plants[s] for s in ("local", "remote")]
         self.watch = DivergenceMonitor(systems.n, sim_cfg.q_bound, sim_cfg.v_bound)
-        self._contexts = None
         self._state = None      # the root context's continuous state vector (a reference, read each step)
         self._slices = _plant_slices(diagram, self.plants, systems.n)
         self._due = self._next_due()
@@ -256,13 +255,13 @@ class RunMonitor:
         return _DID_NOTHING
 
     def _attach(self, root_context) -> None:
-        """Take the plants' contexts and the root state vector once; check the slices against the plants."""
-        self._contexts = [p.GetMyContextFromRoot(root_context) for p in self.plants]
+        """Take the root state vector once; check the slices against the plants."""
         self._state = root_context.get_continuous_state_vector()
         x = self._state.CopyToVector()
         ql, vl, qr, vr = self._slices
-        for plant, context, (q, v) in zip(self.plants, self._contexts, ((ql, vl), (qr, vr))):
-            if not np.array_equal(np.concatenate([x[q], x[v]]), plant.GetPositionsAndVelocities(context)):
+        for plant, (q, v) in zip(self.plants, ((ql, vl), (qr, vr))):
+            state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root_context))
+            if not np.array_equal(np.concatenate([x[q], x[v]]), state):
                 raise RuntimeError(f"{plant.get_name()}'s state is not where the Diagram's subsystem order puts it")
 
     def _stop(self, reason: str):
@@ -307,11 +306,11 @@ class RunMonitor:
 
     def speed(self) -> float:
         """max |q̇| of both arms now (rad/s); NaN before the first step."""
-        if self._contexts is None:
+        if self._state is None:
             return float("nan")
-        n = self.watch.n
-        v = [p.GetPositionsAndVelocities(c)[-n:] for p, c in zip(self.plants, self._contexts)]
-        return float(max(np.max(np.abs(v[0])), np.max(np.abs(v[1]))))
+        x = self._state.CopyToVector()
+        _, vl, _, vr = self._slices
+        return float(max(np.max(np.abs(x[vl])), np.max(np.abs(x[vr]))))
 
     def integrator_failure(self, what: str) -> str:
         """A failing integrator with the state well inside the bounds is the integrator's failure
