@@ -9,7 +9,7 @@ import warnings
 
 from . import controllers
 from .controllers import names as controller_names
-from .errors import ConfigError
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_OUTPUT, ConfigError
 from .outputs import OutputError
 from .signals import forwarded
 
@@ -22,7 +22,6 @@ SUBCOMMAND_MODULES = (
 )
 
 
-EXIT_OK, EXIT_NOT_CERTIFIED, EXIT_BAD_INPUT, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def positive_float(option: str, value, allow_zero: bool = False) -> float:

@@ -55,13 +55,14 @@ def _default_simulator() -> SimulatorConfig:
 DEFAULT_MAX_STEP = 0.3
 
 
-_SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
-                     "target_realtime_rate", "publish_every_time_step")
+#: The fields of the installed Drake's SimulatorConfig, read from its own schema (they differ between
+#: releases: 1.58 dropped ``publish_every_time_step``), so no list of ours can fall behind.
+SIMULATOR_FIELDS = tuple(field.name for field in SimulatorConfig.__fields__)
 
 
 def simulator_fields(cfg: SimulatorConfig) -> dict:
     """The fields of a Drake SimulatorConfig as a dict (it has no dataclass or pickle support)."""
-    return {k: getattr(cfg, k) for k in _SIMULATOR_FIELDS}
+    return {k: getattr(cfg, k) for k in SIMULATOR_FIELDS}
 
 
 def _rebuild_simulator_config(fields: dict) -> SimulatorConfig:
@@ -287,6 +288,29 @@ def arm_dof(arm: ArmConfig) -> int:
     return make_arm_plant(arm).num_velocities()
 
 
+def _check_simulator_keys(document: dict) -> None:
+    """A ``simulation.simulator`` key that the installed Drake's SimulatorConfig lacks (a file written
+    with another Drake release, e.g. ``publish_every_time_step`` under 1.58): one line naming it."""
+    simulation = document.get("simulation")
+    simulator = simulation.get("simulator") if isinstance(simulation, dict) else None
+    if not isinstance(simulator, dict):
+        return
+    for key in simulator:
+        if key not in SIMULATOR_FIELDS:
+            raise ConfigError(f"simulation.simulator.{key}",
+                              f"not a field of this Drake's SimulatorConfig (drake {_drake_version()}: "
+                              f"{', '.join(SIMULATOR_FIELDS)}); remove it")
+
+
+def _drake_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("drake")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def load_config(name_or_path: str) -> TeleopConfig:
     """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file.
 
@@ -298,7 +322,7 @@ def load_config(name_or_path: str) -> TeleopConfig:
         path = str(SCENARIOS_DIR / f"{name_or_path}.yaml")
     else:
         raise ConfigError("scenario", f"unknown scenario or file {name_or_path!r}; scenarios: {', '.join(scenario_names())}")
-    config = load_typed(TeleopConfig, path, "config")
+    config = load_typed(TeleopConfig, path, "config", check=_check_simulator_keys)
     model = config.arm.model_file
     if isinstance(model, str) and model and not model.startswith("package://"):
         base = os.path.dirname(os.path.abspath(path))

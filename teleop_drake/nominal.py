@@ -19,10 +19,12 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, SpatialInertia_, UnitInertia_
 from pydrake.symbolic import (Evaluate, Expression, ExpressionKind, Jacobian, MakeVectorVariable, Polynomial, SinCos,
                               Substitute, Variables, cos, sin)
 
 from .arm import cached, set_masses
+from .errors import ConfigError
 
 
 @dc.dataclass(frozen=True)
@@ -52,23 +54,76 @@ def symbolic_terms(plant: MultibodyPlant, masses=None) -> SymbolicTerms:
 
     The plant is converted to Drake's symbolic scalar type; q and q̇ become Variables, the masses
     (default: the plant's nominal ones; else as for :func:`teleop_drake.arm.set_masses`) numbers.
+    An arm with massless bodies (a URDF ``base`` or ``tip`` link with no ``<inertial>``) is assembled
+    from the bodies that carry mass (:func:`_mass_carrying_terms`): some Drake releases (1.58)
+    divide by every body's mass in symbolic dynamics and kinematics alike.
     """
     symbolic = plant.ToSymbolic()
     n = plant.num_velocities()
     context = symbolic.CreateDefaultContext()
     if masses is not None:
         set_masses(symbolic, context, masses)
+    massless = massless_bodies(plant)
     q, v = MakeVectorVariable(n, "q"), MakeVectorVariable(n, "v")
-    symbolic.SetPositions(context, q)
-    symbolic.SetVelocities(context, v)
     # numpy's object loops over Expressions see floating-point flags raised inside Drake: not errors.
     with np.errstate(invalid="ignore", over="ignore"):
-        M = symbolic.CalcMassMatrix(context)
-        bias = symbolic.CalcBiasTerm(context)
+        if massless:
+            M, bias, g = _mass_carrying_terms(symbolic, context, massless, q, v)
+        else:
+            symbolic.SetPositions(context, q)
+            symbolic.SetVelocities(context, v)
+            M = symbolic.CalcMassMatrix(context)
+            bias = symbolic.CalcBiasTerm(context)
+            g = -symbolic.CalcGravityGeneralizedForces(context)
         C = 0.5 * Jacobian(bias, v)
-        g = -symbolic.CalcGravityGeneralizedForces(context)
         M, C, g, bias = (trig_reduce(x, q) for x in (M, C, g, bias))
     return SymbolicTerms(q=q, v=v, M=M, C=C, g=g, bias=bias)
+
+
+def massless_bodies(plant: MultibodyPlant) -> list:
+    """Bodies other than the world whose default mass is zero (frames such as a URDF base or tip link)."""
+    return [plant.get_body(BodyIndex(i)) for i in range(1, plant.num_bodies())
+            if plant.get_body(BodyIndex(i)).default_mass() == 0.0]
+
+
+def _mass_carrying_terms(symbolic, context, massless: list, q, v):
+    """(M, C v, ḡ) of eqs. (1)–(2) summed over the bodies that carry mass, with Drake kinematics only.
+
+    M = Σ_b m_b J_vbᵀ J_vb + J_ωbᵀ R_b I_b R_bᵀ J_ωb (J at the body's centre of mass, I_b about it),
+    ḡ = −Σ_b m_b J_vbᵀ g_W, and C v = Ṁ v − ½ ∂(vᵀ M v)/∂q, the Christoffel form of the same M
+    (q̇ = v for the arm's revolute and prismatic joints).  The massless bodies get a placeholder unit
+    inertia in the context, only so that Drake can evaluate the kinematics; they add nothing.
+    """
+    n = symbolic.num_velocities()
+    if symbolic.num_positions() != n:
+        raise ConfigError("arm.model_file", "an arm with massless bodies needs q̇ = v (revolute or prismatic "
+                                            "joints only)")
+    placeholder = SpatialInertia_[Expression](Expression(1.0), np.zeros(3), UnitInertia_[Expression](1.0, 1.0, 1.0))
+    for body in massless:
+        symbolic.get_body(body.index()).SetSpatialInertiaInBodyFrame(context, placeholder)
+    symbolic.SetPositions(context, q)
+    world = symbolic.world_frame()
+    gravity = symbolic.gravity_field().gravity_vector()
+    skip = {body.index() for body in massless} | {symbolic.world_body().index()}
+    M = np.full((n, n), Expression(0.0), dtype=object)
+    g = np.full(n, Expression(0.0), dtype=object)
+    for i in range(symbolic.num_bodies()):
+        body = symbolic.get_body(BodyIndex(i))
+        if body.index() in skip:
+            continue
+        inertia = body.CalcSpatialInertiaInBodyFrame(context)
+        mass, com = inertia.get_mass(), inertia.get_com()
+        I_cm = inertia.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+        J = symbolic.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, body.body_frame(), com, world, world)
+        R = body.EvalPoseInWorld(context).rotation().matrix()
+        J_w, J_v = J[:3], J[3:]
+        M = M + mass * (J_v.T @ J_v) + J_w.T @ (R @ I_cm @ R.T) @ J_w
+        g = g - mass * (J_v.T @ gravity)
+    M = np.vectorize(lambda e: e.Expand(), otypes=[object])(M)
+    M_dot = sum(np.vectorize(lambda e: e.Differentiate(q[k]), otypes=[object])(M) * v[k] for k in range(n))
+    energy = (v @ M @ v).Expand()
+    bias = M_dot @ v - 0.5 * np.array([energy.Differentiate(q[k]) for k in range(n)], dtype=object)
+    return M, bias, g
 
 
 def trig_reduce(exprs: np.ndarray, q) -> np.ndarray:

@@ -25,9 +25,10 @@ def _construct_tagged(loader, suffix, node):
 _AnyTagLoader.add_multi_constructor("!", _construct_tagged)
 
 
-def load_typed(schema, path: str, field: str, empty: str = "defaults"):
+def load_typed(schema, path: str, field: str, empty: str = "defaults", check=None):
     """Read ``path`` as ``schema``; any unreadable, non-YAML or mistyped file is a ConfigError on ``field``.
-    An empty document (no fields) means every default, or with ``empty="error"`` a ConfigError."""
+    An empty document (no fields) means every default, or with ``empty="error"`` a ConfigError.
+    ``check(document)``: called with the parsed mapping before the typed load (a ConfigError naming a field)."""
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -50,6 +51,8 @@ def load_typed(schema, path: str, field: str, empty: str = "defaults"):
         document, text = {}, "{}"
     if not isinstance(document, dict):
         raise ConfigError(field, f"{path}: expected a mapping of fields, got a {type(document).__name__}")
+    if check is not None:
+        check(document)
     try:
         loaded = yaml_load_typed(schema=schema, data=text)
     except (RuntimeError, ValueError, TypeError, KeyError, AttributeError, IndexError, OverflowError,

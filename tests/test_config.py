@@ -193,3 +193,29 @@ def test_a_set_max_step_above_half_the_delay_bound_is_refused():
     config.simulation.simulator.max_step_size = 0.09
     with pytest.raises(ConfigError, match="simulation.simulator.max_step_size"):
         config.validate()
+
+
+def test_simulator_fields_are_the_installed_drakes(tmp_path):
+    """The config layer takes SimulatorConfig's fields from the installed Drake's own schema (1.58 has
+    no publish_every_time_step): every field round-trips through dump/load and pickle, and a key the
+    installed Drake lacks is one line naming simulation.simulator.KEY, before any work."""
+    import pickle
+
+    from pydrake.systems.analysis import SimulatorConfig
+
+    from teleop_drake.config import SIMULATOR_FIELDS, dump_config, load_config, simulator_fields
+    from teleop_drake.errors import ConfigError
+
+    assert set(SIMULATOR_FIELDS) == {k for k in dir(SimulatorConfig()) if not k.startswith("_")}
+    config = load_config("scenario2")
+    config.simulation.simulator.accuracy = 3e-5
+    path = tmp_path / "c.yaml"
+    path.write_text(dump_config(config))
+    again = load_config(str(path))
+    assert simulator_fields(again.simulation.simulator) == simulator_fields(config.simulation.simulator)
+    assert simulator_fields(pickle.loads(pickle.dumps(config)).simulation.simulator) == \
+        simulator_fields(config.simulation.simulator)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("simulation:\n  simulator:\n    accuracy: 1e-4\n    not_in_this_drake: false\n")
+    with pytest.raises(ConfigError, match=r"^simulation\.simulator\.not_in_this_drake: not a field of this Drake"):
+        load_config(str(bad))

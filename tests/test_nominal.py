@@ -107,3 +107,69 @@ def test_compact_trig_merges_only_exact_identities():
         for q0, q1 in ((0.3, -1.2), (2.0, 0.7)):
             env = {q[0]: q0, q[1]: q1}
             assert y.Evaluate(env) == pytest.approx(x.Evaluate(env), rel=1e-14, abs=1e-15)
+
+
+MASSLESS_FRAMES_URDF = """<?xml version="1.0"?>
+<robot name="frames_arm">
+  <link name="base"/>
+  <link name="upper"><inertial><origin xyz="0.1 0.02 0"/><mass value="0.2"/>
+    <inertia ixx="2e-5" iyy="5e-4" izz="5e-4" ixy="1e-6" ixz="0" iyz="0"/></inertial></link>
+  <link name="flange"/>
+  <link name="lower"><inertial><origin xyz="0.08 0 0.01"/><mass value="0.1"/>
+    <inertia ixx="1e-5" iyy="3e-4" izz="3e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool"/>
+  <joint name="weld" type="fixed"><parent link="world"/><child link="base"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="5" velocity="5"/></joint>
+  <joint name="to_flange" type="fixed"><parent link="upper"/><child link="flange"/>
+    <origin xyz="0.2 0 0" rpy="0.3 0 0"/></joint>
+  <joint name="elbow" type="revolute"><parent link="flange"/><child link="lower"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="5" velocity="5"/></joint>
+  <joint name="to_tool" type="fixed"><parent link="lower"/><child link="tool"/>
+    <origin xyz="0.16 0 0"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("masses", [None, [0.23, 0.09]], ids=["nominal", "other-masses"])
+def test_massless_frames_are_no_hazard(tmp_path, masses):
+    """An arm with massless links (a welded base, a flange between two moving links, a tool frame) is
+    assembled from the bodies that carry mass (Drake 1.58's symbolic plant divides by every mass):
+    M̄, C̄, ḡ equal the double-valued plant's to 1e-12 at 30 random states, and C̄ keeps Property 2."""
+    from teleop_drake.nominal import massless_bodies
+    path = tmp_path / "frames_arm.urdf"
+    path.write_text(MASSLESS_FRAMES_URDF)
+    plant = make_arm_plant(ArmConfig(model_file=str(path), tip_frame="tool"))
+    assert [b.name() for b in massless_bodies(plant)] == ["base", "flange", "tool"]
+    model = NominalModel(plant, masses=masses)
+    terms = model.symbolic()
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        q, v = rng.uniform(-np.pi, np.pi, model.n), rng.uniform(-3, 3, model.n)
+        M, C, g = terms.evaluate(q, v)
+        np.testing.assert_allclose(M, model.mass_matrix(q), atol=1e-12)
+        np.testing.assert_allclose(C, model.coriolis_matrix(q, v), atol=1e-12)
+        np.testing.assert_allclose(g, model.gravity(q), atol=1e-12)
+        np.testing.assert_allclose(C + C.T, mdot(model, q, v), atol=1e-9)
+
+
+def test_mass_carrying_assembly_equals_drakes_symbolic_dynamics():
+    """The kinematic assembly of eqs. (1)–(2) (Σ over bodies, Christoffel C from M) and Drake's own
+    symbolic CalcMassMatrix / CalcBiasTerm / gravity agree on the Table I arm (no massless body, so
+    both are available on every Drake) to 1e-13 at random states."""
+    from pydrake.symbolic import Evaluate, MakeVectorVariable
+    from teleop_drake.nominal import _mass_carrying_terms
+    plant = make_arm_plant()
+    symbolic = plant.ToSymbolic()
+    context = symbolic.CreateDefaultContext()
+    q, v = MakeVectorVariable(2, "q"), MakeVectorVariable(2, "v")
+    M, bias, g = _mass_carrying_terms(symbolic, context, [], q, v)
+    drake = NominalModel(plant).symbolic()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        qn, vn = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-3, 3, 2)
+        env = {**dict(zip(q, qn)), **dict(zip(v, vn))}
+        M0, C0, g0 = drake.evaluate(qn, vn)
+        np.testing.assert_allclose(Evaluate(M, env), M0, atol=1e-13)
+        np.testing.assert_allclose(Evaluate(bias, env).ravel(), C0 @ vn, atol=1e-13)
+        np.testing.assert_allclose(Evaluate(g, env).ravel(), g0, atol=1e-13)

@@ -23,7 +23,7 @@ import os
 import shlex
 import sys
 
-from ..errors import ConfigError
+from ..errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, ConfigError
 from ..outputs import OutputError
 from .pipeline import FULL_OUT, QUICK_OUT, RUNS_FILE, load_runs, reproduce
 from .plan import DEFAULT_PRESETS
@@ -53,22 +53,33 @@ def _check(args) -> None:
         raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
 
 
-def _summary(outcome) -> int:
+def failed_runs(outcome) -> tuple[list, int]:
+    """The study's runs that failed for a reason other than the controller's own divergence (a worker
+    error): the Table III / payload / long records and the number of failed Monte Carlo draws."""
     failed = [r for r in outcome.records.values() if not r["ok"] and not r.get("interrupted")]
+    return failed, sum(s["failed"] for s in outcome.mc_summary.values())
+
+
+def _summary(outcome) -> int:
+    """Print the study's summary; the exit code: 130 interrupted, 5 runs failed (the last line says so), else 0."""
+    failed, mc_failed = failed_runs(outcome)
     print(f"wrote {outcome.report} ({outcome.timings['total']:.1f} s)")
     for c in outcome.claims:
         print(f"  [{c['verdict']}] {c['claim']}")
     for label, s in outcome.mc_summary.items():
         print(f"  Monte Carlo {label}: {s['converged']}/{s['runs']} converged, {s['bounded']} bounded, "
               f"{s['diverged']} diverged, {s['failed']} failed")
-    if failed:
-        print(f"warning: {len(failed)} study runs failed: " + ", ".join(r["label"] for r in failed), file=sys.stderr)
     if getattr(outcome, "note", ""):
         print(f"teleop-drake: note: {outcome.note}", file=sys.stderr)
     if outcome.status == "interrupted":
         print("interrupted: the finished runs are in the report, marked interrupted", file=sys.stderr)
-        return 130
-    return 0
+        return EXIT_INTERRUPTED
+    if failed or mc_failed:
+        labels = ", ".join(r["label"] for r in failed)
+        print(f"teleop-drake: error: {len(failed)} study runs and {mc_failed} Monte Carlo draws failed (worker "
+              f"errors, not divergence; see the report){': ' + labels if labels else ''}", file=sys.stderr)
+        return EXIT_RUNS_FAILED
+    return EXIT_OK
 
 
 #: The full study draws every figure as PNG and SVG (for a paper); the quick one, a smoke run, PNG only

@@ -84,7 +84,6 @@ simulation:
     use_error_control: true
     start_time: 0.0
     target_realtime_rate: 0.0
-    publish_every_time_step: false
   log_period: 0.0
   q_bound: 6.283185307179586
   v_bound: 50.0
