@@ -24,6 +24,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from . import controllers
 from .arm import ArmConfig, model_path
 from .delay_profiles import DelayConfig
+from .packet import Packet
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
 from .gains import GainPreset, load_gains
@@ -151,6 +152,8 @@ class TeleopConfig:
     default ``certified-robust`` is the synthesised set whose global certificate covers the ±10 %
     mass uncertainty that the simulation draws, with the mass mismatch and the gravity mismatch's
     gradient as norm-bounded inputs (docs/theory.md §5.2, §5.4; ``teleop-drake stability check``).
+    ``channel`` is ``continuous`` (the delays above as u(t − T(t))), a packet preset name
+    (``presets/channels/``), a YAML path or a ``!Packet {...}`` (docs/network.md).
     """
 
     name: str = "custom"
@@ -161,6 +164,7 @@ class TeleopConfig:
     arm: ArmConfig = dc.field(default_factory=ArmConfig)
     forward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.8, mu=0.72))
     backward_delay: DelayConfig = dc.field(default_factory=lambda: DelayConfig(h=0.79, mu=0.75))
+    channel: typing.Union[str, Packet] = "continuous"
     human: ForceConfig = dc.field(default_factory=_default_human)
     environment: ForceConfig = dc.field(default_factory=_default_environment)
     payload: PayloadConfig = dc.field(default_factory=PayloadConfig)
@@ -175,6 +179,8 @@ class TeleopConfig:
         self.arm.validate("arm")
         self.forward_delay.validate("forward_delay")
         self.backward_delay.validate("backward_delay")
+        from .channel import load_channel   # the channel module builds Systems: imported when used
+        load_channel(self.channel)
         self.payload.validate("payload")
         self._validate_simulation()
         if n is None:

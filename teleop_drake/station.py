@@ -51,7 +51,7 @@ from .breakpoints import StepBreaks, force_kinks
 from .arm import arm_plant, cached, draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig, size_to_arm
-from .delay import DelayChannel
+from .channel import make_channel
 from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import ContactMonitor, add_table, force_law, hand_force, interaction_force
@@ -199,13 +199,18 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
     # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
     # each controller its part.
-    channel = builder.AddNamedSystem("delay_channel", DelayChannel(n, profiles))
-    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([n, n]))
+    # What crosses (the arm states, or the controller's own signals) and the channel kind
+    # (config.channel: continuous by default, or packets) are teleop_drake/channel.py's.
+    channel_system, received = make_channel(config, spec, n, profiles)
+    channel = builder.AddNamedSystem("delay_channel", channel_system)
+    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([received, received]))
     builder.Connect(channel.GetOutputPort("delayed"), delayed.get_input_port(0))
+    sent, read = ("outgoing", "incoming") if spec.network is not None else (None, "delayed_position")
     delays = {}
     for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
-        builder.Connect(arms[src].GetOutputPort("state"), channel.GetInputPort(f"{name}_state"))
-        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
+        source = controllers_[src].GetOutputPort(sent) if sent else arms[src].GetOutputPort("state")
+        builder.Connect(source, channel.GetInputPort(f"{name}_state"))
+        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort(read))
         delays[name] = DelayDirection(channel, name)
     if simulated:
         payload = (config.payload, plants["remote"], config.arm.tip_frame)
@@ -274,10 +279,15 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         for side in SIDES:   # positions for the view only: off the derivative path
             splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
             builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
+        ghost = delays["forward"].GetOutputPort("delayed")
+        if spec.network is not None:   # a controller's packet starts with the sender's q (teleop_drake/channel.py)
+            ghost_split = builder.AddNamedSystem("ghost_split", Demultiplexer([n, received - n]))
+            builder.Connect(ghost, ghost_split.get_input_port(0))
+            ghost = ghost_split.get_output_port(0)
         view = add_teleop_view(builder, config, meshcat, {
             "local": splitters["local"].get_output_port(0),
             "remote": splitters["remote"].get_output_port(0),
-            "ghost": delays["forward"].GetOutputPort("delayed")},
+            "ghost": ghost},
             readouts={"tau_h": forces["tau_h"], "tau_e": forces["tau_e"],
                       "T_l": delays["forward"].GetOutputPort("delay"),
                       "T_r": delays["backward"].GetOutputPort("delay")} if simulated else None)

@@ -5,7 +5,9 @@ System and one :class:`ControllerSpec` registered with :func:`register`; nothing
 project changes.  Every System built by ``spec.make_system(config, nominal, side)`` has the
 ports ``state`` (own arm, [q; q̇]) and ``delayed_position`` (the other arm's q(t − T(t))) in, and
 ``torque`` (τ*, to the arm's actuation) and ``error`` (e = q − q_other(t − T)) out, so the
-station, simulation, hardware run, study and command line take any registered controller.
+station, simulation, hardware run, study and command line take any registered controller.  A
+controller that sends its own signals over the network (wave variables, TDPA) declares them with
+``ControllerSpec.network`` and reads ``incoming`` instead (:mod:`teleop_drake.channel`).
 
 Registered: ``ida-pbc`` (eqs. (27)–(28)), ``pd`` (the rival P+d, eqs. (52)–(53)) and every other
 module of this package (see :func:`names`).
@@ -39,6 +41,10 @@ class ControllerSpec:
     for this controller, or None when the certificate does not apply to the law.
     ``label(config)``: a short label for plots and reports.
     ``validate(config, n)``: ConfigError naming a bad parameter for an n-DOF arm (None: nothing to check).
+    ``network(config, n) -> (w, Ts)``: what crosses the network when it is not the arm states
+    (:mod:`teleop_drake.channel`): the System then has ``outgoing`` (w) out and ``incoming`` (w + 1:
+    the held packet and its send time) in instead of ``delayed_position``, and samples every Ts
+    seconds.  None: the arms' [q; q̇] cross and the System reads ``delayed_position``.
     """
 
     name: str
@@ -50,6 +56,7 @@ class ControllerSpec:
     certificate_gains: typing.Callable | None = None
     label: typing.Callable | None = None
     validate: typing.Callable | None = None
+    network: typing.Callable | None = None
 
     @property
     def key(self) -> str:
