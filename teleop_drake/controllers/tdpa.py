@@ -6,7 +6,9 @@ E_in,l; the remote side computes the coupling force
 
     F = K_p (q_l(t − T) − q_r) + K_d (q̇_l(t − T) − q̇_r),    τ*_r = ḡ(q_r) + F'                 (P1)
 
-and sends back the effort [q_r; F'] and E_in,r; the local side applies τ*_l = ḡ(q_l) − F'_l.  At each
+and sends back the effort [q_r; F'] and E_in,r; the local side applies τ*_l = ḡ(q_l) − F'_l.  Each arm
+also gets a local damping −B q̇ (outside the two-port, dissipative: it anchors an arm that no human or
+environment damps, e.g. scenario 2's, against the residual of its gravity compensation).  At each
 port a passivity observer sums the port power P (P_l = F'_l·q̇_l into the channel, P_r = F'·q̇_r out
 of it) into E_in (power into the channel) and E_out (power out of it), and a passivity controller keeps
 
@@ -33,11 +35,12 @@ from . import ControllerSpec, register
 
 @dc.dataclass
 class TdpaParams:
-    """Coupling gains ``kp``, ``kd`` (lists: scalar, diagonal or row-major n x n) and the sample ``period``
-    over the continuous channel (a packet channel's own period otherwise)."""
+    """Coupling gains ``kp``, ``kd``, local ``damping`` B of each arm (lists: scalar, diagonal or row-major
+    n x n) and the sample ``period`` over the continuous channel (a packet channel's own period otherwise)."""
 
     kp: list[float] = dc.field(default_factory=lambda: [1.0])
     kd: list[float] = dc.field(default_factory=lambda: [0.05])
+    damping: list[float] = dc.field(default_factory=lambda: [0.2])
     period: float = 0.001
 
 
@@ -63,9 +66,10 @@ def passivity_controller(force, qdot, out_power: float, e_out: float, e_received
 class TdpaLaw:
     """One side of (P1)–(P3) as a pure step.  Memory: [E_in, E_out, newest stamp, E_received, E_dissipated]."""
 
-    def __init__(self, side, nominal, kp, kd, period):
+    def __init__(self, side, nominal, kp, kd, period, damping=None):
         self.side, self.nominal, self.n = side, nominal, nominal.n
         self.kp, self.kd, self.period = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float), float(period)
+        self.damping = np.zeros((self.n, self.n)) if damping is None else np.asarray(damping, dtype=float)
         self.width, self.memory_size = 2 * self.n + 1, 5
 
     def initial(self, q0):
@@ -90,24 +94,25 @@ class TdpaLaw:
         memory[4] += (out_power - out2) * period
         e_in, e_out = observe(-out2, period, e_in, e_out)
         memory[0], memory[1] = e_in, e_out
-        gravity = self.nominal.gravity(q)
+        base = self.nominal.gravity(q) - self.damping @ v      # ḡ(q) − B q̇
         if self.side == "remote":
-            return gravity + force2, np.concatenate([q, force2, [e_in]]), q - q_other, memory
-        return gravity - force2, np.concatenate([q, v, [e_in]]), q - q_other, memory
+            return base + force2, np.concatenate([q, force2, [e_in]]), q - q_other, memory
+        return base - force2, np.concatenate([q, v, [e_in]]), q - q_other, memory
 
 
 def _params(config, n):
     p = config.params.tdpa
     kp, kd = as_matrix(p.kp, n, "params.tdpa.kp"), as_matrix(p.kd, n, "params.tdpa.kd")
+    damping = as_matrix(p.damping, n, "params.tdpa.damping")
     if not (isinstance(p.period, (int, float)) and math.isfinite(p.period) and p.period > 0):
         raise ConfigError("params.tdpa.period", f"must be a finite number > 0, got {p.period!r}")
-    return kp, kd, channel_period(config, p.period)
+    return kp, kd, channel_period(config, p.period), damping
 
 
 def _make(config, nominal, side):
-    kp, kd, period = _params(config, nominal.n)
+    kp, kd, period, damping = _params(config, nominal.n)
     q0 = config.initial.q_l if side == "local" else config.initial.q_r
-    return SampledLaw(TdpaLaw(side, nominal, kp, kd, period), nominal.n, period, q0)
+    return SampledLaw(TdpaLaw(side, nominal, kp, kd, period, damping), nominal.n, period, q0)
 
 
 SPEC = register(ControllerSpec(
@@ -116,6 +121,7 @@ SPEC = register(ControllerSpec(
     make_system=_make,
     params=TdpaParams,
     label=lambda config: "TDPA",
+    damping=lambda config, side, M: _params(config, M.shape[0])[3],   # B acts through M⁻¹
     validate=_params,
     network=lambda config, n: (2 * n + 1, _params(config, n)[2]),
 ))

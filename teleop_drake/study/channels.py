@@ -1,0 +1,211 @@
+"""The comparison over channels (docs/network.md §5): IDA-PBC (default gains), P+d, wave variables and TDPA
+in scenarios 1 and 2, over the paper's delays (``continuous``) and the packet presets, Monte Carlo over
+seeds (true masses, delay profiles and packet schedules), on the same station.
+
+Metrics of one run (:func:`channel_metrics`), all from the logged trajectories:
+
+* ``position_rms``: RMS over time of ‖q_l − q_r‖ (rad), the position tracking;
+* ``force_rms``: RMS over time of ‖(ḡ(q_l) − τ*_l) − τ_e‖ (N·m): the torque the operator must hold
+  against the local controller (τ_h in statics) against the environment's τ_e: transparency;
+* ``generated_energy``: max over t of ∫₀ᵗ ∑_sides (τ* − ḡ(q))·q̇ dt (J), the most energy the controllers
+  and the channel together have put into the arms (≤ 0: they only took energy; ḡ is the nominal gravity
+  each law compensates);
+* ``drift``: ‖q_l − q_r‖ averaged over the last second (rad).
+
+A run with a packet link steps at most every Ts anyway, so the study integrates those with Drake's explicit
+``runge_kutta3`` (stable there: the loop's fastest rate, ≈ 1440 1/s in scenario 1, times 1 ms is inside
+its stability region); the continuous runs keep ``auto``.
+"""
+
+import copy
+import dataclasses as dc
+import json
+import math
+import os
+
+import numpy as np
+
+from ..config import load_config, with_gains_loaded
+from ..station import nominal_model
+
+CONTROLLERS = ("ida-pbc", "pd", "wave", "tdpa")
+SCENARIOS = ("scenario1", "scenario2")
+CHANNELS = ("continuous", "lan", "wan", "bursty")
+METRICS = {"position_rms": "position tracking, RMS ‖q_l − q_r‖ (rad)",
+           "force_rms": "force tracking, RMS ‖(ḡ(q_l) − τ*_l) − τ_e‖ (N·m)",
+           "generated_energy": "energy the controllers and channel put into the arms, max_t (J)",
+           "drift": "drift, mean ‖q_l − q_r‖ over the last second (rad)"}
+
+
+@dc.dataclass
+class ChannelPlan:
+    """What the comparison runs: controllers × scenarios × channels × ``seeds`` runs of ``duration`` s."""
+
+    controllers: tuple = CONTROLLERS
+    scenarios: tuple = SCENARIOS
+    channels: tuple = CHANNELS
+    seeds: int = 2
+    duration: float = 20.0
+
+    def cases(self) -> list:
+        """Every (controller, scenario, channel, seed), in a fixed order."""
+        return [(c, s, ch, seed) for s in self.scenarios for ch in self.channels for c in self.controllers
+                for seed in range(self.seeds)]
+
+
+def case_config(controller: str, scenario: str, channel: str, seed: int, duration: float):
+    """The TeleopConfig of one case (see the module docstring for the integrator of packet runs)."""
+    config = load_config(scenario)
+    config.controller, config.channel = controller, channel
+    config.simulation.seed, config.simulation.duration = seed, duration
+    if channel != "continuous" or controller in ("wave", "tdpa"):
+        config.simulation.simulator.integration_scheme = "runge_kutta3"
+    return with_gains_loaded(config)
+
+
+def channel_metrics(result) -> dict:
+    """The four metrics of the module docstring from a :class:`teleop_drake.simulate.SimResult`."""
+    t = np.asarray(result.t)
+    nominal = nominal_model(result.config.arm)
+    g_l = np.array([nominal.gravity(q) for q in result.q_l])
+    g_r = np.array([nominal.gravity(q) for q in result.q_r])
+    e = np.linalg.norm(result.q_l - result.q_r, axis=1)
+    force = np.linalg.norm((g_l - result.tau_l) - result.tau_e, axis=1)
+    power = np.sum((result.tau_l - g_l) * result.v_l + (result.tau_r - g_r) * result.v_r, axis=1)
+    energy = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+    span = max(t[-1] - t[0], 1e-12)
+    tail = t >= t[-1] - 1.0
+    return {"position_rms": float(np.sqrt(np.trapezoid(e ** 2, t) / span)),
+            "force_rms": float(np.sqrt(np.trapezoid(force ** 2, t) / span)),
+            "generated_energy": float(np.max(energy)),
+            "drift": float(np.mean(e[tail])),
+            "verdict": result.metrics.get("verdict", ""), "status": result.metrics.get("status", ""),
+            "end_time": float(t[-1]), "wall_time": float(result.stats.get("wall_time", math.nan))}
+
+
+def run_case(case: tuple, duration: float) -> dict:
+    """One case run and measured (a worker's job)."""
+    from ..simulate import simulate
+
+    controller, scenario, channel, seed = case
+    result = simulate(case_config(controller, scenario, channel, seed, duration))
+    return {"controller": controller, "scenario": scenario, "channel": channel, "seed": seed,
+            **channel_metrics(result)}
+
+
+def run_plan(plan: ChannelPlan, workers: int | None = None, progress=print) -> list:
+    """Every case of ``plan`` on a spawned process pool (:mod:`teleop_drake.workers`); the records in plan order."""
+    from ..workers import spawn_pool
+
+    cases = plan.cases()
+    with spawn_pool(workers) as pool:
+        futures = [pool.submit(run_case, case, plan.duration) for case in cases]
+        records = []
+        for k, future in enumerate(futures):
+            records.append(future.result())
+            if progress:
+                r = records[-1]
+                progress(f"[{k + 1}/{len(cases)}] {r['scenario']} {r['channel']:<10} {r['controller']:<8} seed {r['seed']}: "
+                         f"e_rms {r['position_rms']:.4g}, E_gen {r['generated_energy']:.3g} ({r['verdict']})")
+    return records
+
+
+def summarize(records: list) -> list:
+    """Per (scenario, channel, controller): the median of each metric over seeds, and the verdicts."""
+    groups = {}
+    for r in records:
+        groups.setdefault((r["scenario"], r["channel"], r["controller"]), []).append(r)
+    rows = []
+    for (scenario, channel, controller), runs in groups.items():
+        row = {"scenario": scenario, "channel": channel, "controller": controller, "runs": len(runs),
+               "diverged": sum(r["verdict"] == "diverged" for r in runs)}
+        for m in METRICS:
+            row[m] = float(np.median([r[m] for r in runs]))
+        rows.append(row)
+    return rows
+
+
+def winners(rows: list) -> list:
+    """Per (scenario, channel) and metric, the controller with the smallest median among those that did not
+    diverge in any seed: (scenario, channel, metric, controller, value); controller None if all diverged."""
+    out = []
+    for key in sorted({(r["scenario"], r["channel"]) for r in rows}):
+        group = [r for r in rows if (r["scenario"], r["channel"]) == key and r["diverged"] == 0]
+        for m in METRICS:
+            best = min(group, key=lambda r: r[m]) if group else None
+            out.append((*key, m, best["controller"] if best else None, best[m] if best else math.nan))
+    return out
+
+
+def report_markdown(plan: ChannelPlan, rows: list) -> str:
+    """The comparison's REPORT section: the table of medians and which controller wins where, with the numbers."""
+    lines = [f"# Comparison over channels", "",
+             f"{len(plan.controllers)} controllers × {len(plan.scenarios)} scenarios × {len(plan.channels)} channels × "
+             f"{plan.seeds} seeds, {plan.duration:g} s each (docs/network.md §5).  Medians over seeds; "
+             f"'diverged' counts the seeds that diverged.", ""]
+    header = "| scenario | channel | controller | diverged | " + " | ".join(METRICS) + " |"
+    lines += [header, "|" + "---|" * (4 + len(METRICS))]
+    for r in sorted(rows, key=lambda r: (r["scenario"], plan.channels.index(r["channel"]),
+                                         plan.controllers.index(r["controller"]))):
+        lines.append(f"| {r['scenario']} | {r['channel']} | {r['controller']} | {r['diverged']}/{r['runs']} | "
+                     + " | ".join(f"{r[m]:.4g}" for m in METRICS) + " |")
+    lines += ["", "## Who wins where (smallest median among the controllers that never diverged)", ""]
+    for scenario, channel, metric, controller, value in winners(rows):
+        lines.append(f"- {scenario}, {channel}, {metric}: "
+                     + (f"**{controller}** ({value:.4g})" if controller else "every controller diverged"))
+    lines += ["", "Metrics: " + "; ".join(f"{k}: {v}" for k, v in METRICS.items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def figures(rows: list, plan: ChannelPlan, out_dir: str) -> list:
+    """One figure per metric: per scenario, grouped bars of the medians (channels × controllers); PNG files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for metric, title in METRICS.items():
+        fig, axes = plt.subplots(1, len(plan.scenarios), figsize=(5.5 * len(plan.scenarios), 3.8), squeeze=False)
+        width = 0.8 / len(plan.controllers)
+        for ax, scenario in zip(axes[0], plan.scenarios):
+            for i, controller in enumerate(plan.controllers):
+                values = []
+                for channel in plan.channels:
+                    match = [r for r in rows if (r["scenario"], r["channel"], r["controller"]) == (scenario, channel, controller)]
+                    values.append(match[0][metric] if match and not match[0]["diverged"] else np.nan)
+                ax.bar(np.arange(len(plan.channels)) + (i - (len(plan.controllers) - 1) / 2) * width, values, width,
+                       label=controller)
+            ax.set_xticks(np.arange(len(plan.channels)), plan.channels)
+            ax.set_title(scenario)
+            if metric != "generated_energy":
+                ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel(title, fontsize=8)
+        axes[0][-1].legend(fontsize=8)
+        fig.suptitle(f"{title}; missing bar: diverged", fontsize=9)
+        fig.tight_layout()
+        path = os.path.join(out_dir, f"channels_{metric}.png")
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def write_outputs(plan: ChannelPlan, records: list, out_dir: str) -> dict:
+    """channels.json (every record, the plan), REPORT.md (:func:`report_markdown`) and the figures in ``out_dir``."""
+    os.makedirs(out_dir, exist_ok=True)
+    rows = summarize(records)
+    with open(os.path.join(out_dir, "channels.json"), "w") as f:
+        json.dump({"plan": dc.asdict(plan), "records": records, "summary": rows}, f, indent=1)
+    with open(os.path.join(out_dir, "REPORT.md"), "w") as f:
+        f.write(report_markdown(plan, rows))
+    return {"rows": rows, "figures": figures(rows, plan, out_dir)}
+
+
+def quick_plan(plan: ChannelPlan, **changes) -> ChannelPlan:
+    """A copy of ``plan`` with some fields changed (e.g. a shorter smoke run)."""
+    plan = copy.copy(plan)
+    for k, v in changes.items():
+        setattr(plan, k, v)
+    return plan
