@@ -44,6 +44,8 @@ def seed_value(option: str, value) -> int:
 
 #: The config field each run option sets (an error on the field then names the option too).
 OPTION_FIELDS = {"simulation.duration": "duration", "simulation.seed": "seed", "controller": "controller"}
+#: Fields under the ``channel`` option: an error on any of them names ``--channel``.
+CHANNEL_FIELD = "channel"
 
 
 def option_error(exc: ConfigError, args) -> ConfigError:
@@ -51,18 +53,25 @@ def option_error(exc: ConfigError, args) -> ConfigError:
     option = OPTION_FIELDS.get(exc.field)
     if exc.field.startswith("gains"):
         option = "gains"
+    if exc.field.split(".")[0] == CHANNEL_FIELD:
+        option = "channel"
     if option and getattr(args, option, None) is not None:
         return ConfigError(f"--{option}", str(exc))
     return exc
 
 
 def apply_run_options(config, args) -> None:
-    """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
+    """``--controller``, ``--gains``, ``--channel``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
     if getattr(args, "controller", None):
         controllers.get(args.controller, "--controller")
         config.controller = args.controller
     if getattr(args, "gains", None):
         config.gains = args.gains
+    if getattr(args, "channel", None):
+        from .channel import load_channel
+
+        load_channel(args.channel, "--channel")
+        config.channel = args.channel
     if getattr(args, "duration", None) is not None:
         config.simulation.duration = positive_float("--duration", args.duration)
     if getattr(args, "seed", None) is not None:
@@ -177,6 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")
     sim.add_argument("--gains", help="IDA-PBC gain preset name or YAML file (default: the scenario's)")
+    sim.add_argument("--channel", help="continuous (default), a packet preset (lan, wan, wan-100hz, bursty) or a "
+                                       "YAML file of a Packet (docs/network.md)")
     sim.add_argument("--duration", type=float, help="simulated seconds")
     sim.add_argument("--seed", type=int, help="seed for true masses and random delays (an integer >= 0)")
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")

@@ -205,3 +205,13 @@ def test_presets_load_and_bad_channels_name_the_field(tmp_path):
     with pytest.raises(ConfigError) as info:
         make_teleop_station(config)
     assert info.value.field == "channel.receiver"
+
+
+def test_simulate_takes_a_channel_option_and_names_it_in_errors(capsys):
+    from teleop_drake.cli import main
+
+    assert main(["simulate", "--scenario", "scenario2", "--channel", "wan", "--controller", "tdpa",
+                 "--duration", "1", "--dry-run"]) == 0
+    assert main(["simulate", "--scenario", "scenario2", "--channel", "nowhere", "--dry-run"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("teleop-drake: error: --channel:")
