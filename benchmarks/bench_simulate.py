@@ -150,7 +150,7 @@ EXPLICIT = ("runge_kutta2", "runge_kutta3", "runge_kutta5", "bogacki_shampine3")
 
 
 def _stiffness(config):
-    from teleop_drake.simulate import stiffness_estimate
+    from teleop_drake.integrator import stiffness_estimate
     from teleop_drake.station import make_teleop_station
 
     loaded = with_gains_loaded(config)

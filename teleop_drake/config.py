@@ -37,7 +37,7 @@ ControllerParams.__module__ = __name__  # picklable by reference (process-pool w
 
 
 def _default_simulator() -> SimulatorConfig:
-    # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
+    # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.integrator.choose_integrator).
     # accuracy 7e-5, max step 0.3 s: with steps ending at the force tables' kinks, one AdvanceTo and
     # fresh Newton matrices every 50 steps (teleop_drake/refresh.py), the default gains stay within
     # 1e-5 rad of a tight reference in scenarios 1 and 2, random and sinusoidal delays
@@ -102,7 +102,7 @@ class SimulationConfig:
 
     The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1600 for Table I)
     puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I, −200 s⁻¹ with the
-    certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
+    certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.integrator.stiffness_estimate`) and picks Drake's
     implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
     ``runge_kutta3``; both run with relative ``accuracy`` (default 7e-5 with ``max_step`` 0.3 s:
     ≤ 1e-5 rad position error at the default gains in scenarios 1 and 2, docs/numerics.md) and a

@@ -12,13 +12,12 @@ import os
 import time
 
 import numpy as np
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
 from . import controllers, outputs
-from .arm import cached, model_key
-from .config import TeleopConfig, dump_config, simulator_fields, with_gains_loaded
-from .gains import as_matrix, gains_name
+from .config import TeleopConfig, dump_config, with_gains_loaded
+from .gains import gains_name
 from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
 from .refresh import MatrixRefresh
@@ -54,61 +53,6 @@ class SimResult:
         return {k: getattr(self, k) for k in TRAJECTORY_KEYS}
 
 
-STIFF_RATE = 150.0  # 1/s: above it RK3's steps are stability-limited (< 17 ms) and radau3 is usually faster
-
-
-def stiffness_estimate(config: TeleopConfig, systems) -> float:
-    """Fastest velocity-damping rate that the explicit RK3 would have to resolve, max λ(M⁻¹ D_eff) in 1/s.
-
-    D_eff = D (force damping, eqs. (13)–(14)) + the controller's damping (its registry entry's
-    ``damping``, e.g. −f22 M̄ for IDA-PBC, eq. (27)), evaluated with the nominal M at the initial
-    configurations and 16 seeded random ones.  Cached per process by what it depends on (a Monte
-    Carlo sweep redraws masses and delays, not the nominal arm, the gains or the forces).
-    """
-    if isinstance(config.gains, str):      # a preset name or file: its contents may change, not cached
-        return _stiffness(config, systems)
-    key = (config.controller, repr(config.gains), repr(config.params), repr(config.human.damping),
-           repr(config.environment.damping), model_key(config.arm), repr(list(config.initial.q_l)),
-           repr(list(config.initial.q_r)), bool(systems.forces))
-    return cached(_STIFFNESS, key, lambda: _stiffness(config, systems), limit=64)
-
-
-_STIFFNESS: dict = {}
-
-
-def _stiffness(config: TeleopConfig, systems) -> float:
-    n = systems.n
-    spec = controllers.get(config.controller)
-    nominal = systems.nominal
-    rng = np.random.default_rng(12345)
-    configurations = [np.asarray(config.initial.q_l), np.asarray(config.initial.q_r)]
-    configurations += list(rng.uniform(-np.pi, np.pi, size=(16, n)))
-    rate = 0.0
-    for side, force in (("local", config.human), ("remote", config.environment)):
-        damping = as_matrix(force.damping, n, "damping") if systems.forces else np.zeros((n, n))
-        for q in configurations:
-            M = nominal.mass_matrix(q)
-            D = damping.copy()
-            if spec.damping is not None:
-                D += spec.damping(config, side, M)
-            rate = max(rate, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))))))
-    return rate
-
-
-def choose_integrator(config: TeleopConfig, systems) -> str:
-    """The configured scheme, or for ``auto`` radau3 if stiff (rate > STIFF_RATE) else runge_kutta3."""
-    scheme = config.simulation.simulator.integration_scheme
-    if scheme != "auto":
-        return scheme
-    return "radau3" if stiffness_estimate(config, systems) > STIFF_RATE else "runge_kutta3"
-
-
-def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
-    """Apply ``sim_cfg.simulator`` (Drake's SimulatorConfig) with ``auto`` resolved to ``scheme``."""
-    applied = SimulatorConfig(**{**simulator_fields(sim_cfg.simulator), "integration_scheme": scheme})
-    ApplySimulatorConfig(applied, simulator)
-
-
 #: Wall seconds over which the real-time factor is compared with simulation.min_realtime_factor.
 RATE_WINDOW = 20.0
 #: Wall seconds between progress-bar refreshes.
@@ -132,40 +76,72 @@ def simulate(config: TeleopConfig, progress: bool = False, checkpoint=None, chec
     ``meshcat``: draw the run there (:mod:`teleop_drake.visualization`); ``record``: also record it
     and publish the recording at the end (for ``replay.html``).
     """
-    interrupt = interrupt or Interrupt()
+    interrupt = Interrupt() if interrupt is None else interrupt
     with interrupt:          # from the start: a Ctrl-C while the station is built also ends the run cleanly
         return _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record)
 
 
-def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record) -> SimResult:
+@dc.dataclass
+class TeleopSimulator:
+    """A Drake ``Simulator`` of one configured run with the project's per-step monitor attached
+    (:func:`make_simulator`): ``simulator.AdvanceTo(config.simulation.duration)`` takes exactly the
+    steps of ``teleop-drake simulate``.  ``diagram``, ``station``: the built station
+    (:func:`teleop_drake.station.make_teleop_station`); ``config``: the run's config with its gains
+    loaded and ``auto`` resolved; ``monitor``: the :class:`RunMonitor` (divergence, Ctrl-C, stalls,
+    the Newton-matrix refresh); ``failure``: how the run ended (``status``, ``reason``)."""
+
+    simulator: Simulator
+    diagram: object
+    station: object
+    config: TeleopConfig
+    monitor: "RunMonitor"
+    refresh: MatrixRefresh
+    scheme: str
+    failure: dict
+    start: float
+
+
+def make_simulator(config: TeleopConfig, interrupt: Interrupt | None = None, meshcat=None, bar=None,
+                   checkpoint=None, checkpoint_every: float = 10.0) -> TeleopSimulator:
+    """Drake's own path with the CLI's monitor: the station's default context is the configured run
+    (initial positions, drawn masses, ``auto`` resolved), ``Simulator(diagram)``, ``ApplySimulatorConfig``,
+    and ``Simulator.set_monitor`` with the :class:`RunMonitor` that ``simulate`` uses (it never cuts a
+    step; it refreshes an implicit integrator's Newton matrices every 50 steps, teleop_drake/refresh.py).
+    Advance it with ``simulator.AdvanceTo``; :func:`teleop_drake.station.logged_arrays` reads the log."""
     loaded = with_gains_loaded(config)      # the preset file is read once per run, not per use
-    # Drake's own path: the station's default context is the configured run (initial positions,
-    # drawn masses; ``auto`` resolved in ``loaded``), Simulator(diagram), ApplySimulatorConfig, one AdvanceTo.
     diagram, systems = make_teleop_station(loaded, meshcat=meshcat)
-    if record and systems.view is not None:
-        systems.view.start_recording()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     if np.any(loaded.initial.v_l) or np.any(loaded.initial.v_r):   # a plant has no default velocities
         set_initial_conditions(diagram, context, systems, loaded)
     ApplySimulatorConfig(loaded.simulation.simulator, simulator)
     scheme = loaded.simulation.simulator.integration_scheme
-    sim_cfg = config.simulation
     failure = {"reason": "", "status": "complete"}
     start = time.perf_counter()
+    refresh = MatrixRefresh(simulator, scheme)   # fresh Newton matrices every few steps (teleop_drake/refresh.py)
+    run = TeleopSimulator(simulator, diagram, systems, loaded, None, refresh, scheme, failure, start)
+    interrupt = Interrupt() if interrupt is None else interrupt    # a Deferred is falsy until requested
+    run.monitor = RunMonitor(diagram, systems, config.simulation, interrupt, start, bar,
+                             checkpoint=None if checkpoint is None else (lambda: checkpoint(
+                                 _result(config, systems, context, refresh, scheme, start, failure, "partial"))),
+                             checkpoint_every=checkpoint_every, failure=failure, refresh=refresh)
+    simulator.set_monitor(run.monitor)
+    return run
+
+
+def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, record) -> SimResult:
+    sim_cfg = config.simulation
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=sim_cfg.duration, unit="sim s", delay=2.0, desc=config.name,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
-    refresh = MatrixRefresh(simulator, scheme)   # fresh Newton matrices every few steps (teleop_drake/refresh.py)
-    watch = RunMonitor(diagram, systems, sim_cfg, interrupt, start, bar,
-                       checkpoint=None if checkpoint is None else
-                       (lambda: checkpoint(_result(config, systems, context, refresh, scheme, start, failure,
-                                                   "partial"))),
-                       checkpoint_every=checkpoint_every, failure=failure, refresh=refresh)
-    simulator.set_monitor(watch)
+    run = make_simulator(config, interrupt, meshcat, bar, checkpoint, checkpoint_every)
+    simulator, systems, watch, failure = run.simulator, run.station, run.monitor, run.failure
+    context = simulator.get_mutable_context()
+    if record and systems.view is not None:
+        systems.view.start_recording()
     try:
         simulator.Initialize()
         try:
@@ -183,7 +159,7 @@ def _run(config, progress, checkpoint, checkpoint_every, interrupt, meshcat, rec
             bar.close()
     if record and systems.view is not None:
         systems.view.publish_recording()
-    return _result(config, systems, context, refresh, scheme, start, failure, failure["status"])
+    return _result(config, systems, context, run.refresh, run.scheme, run.start, failure, failure["status"])
 
 
 _DID_NOTHING = EventStatus.DidNothing()
@@ -373,3 +349,13 @@ def save_run(result: SimResult, out_dir: str) -> dict:
                                           "scenario": result.config.name, "controller": result.config.controller,
                                           "gains": _gains_label(result.config)})
     return paths
+
+
+def replay_run(config, path: str, meshcat=None):
+    """Simulate one run and write its replay page to ``path`` from the run's log
+    (:func:`teleop_drake.visualization.replay_from_result`; e.g. one per Table III run of the study);
+    returns (SimResult, page size in bytes).  ``meshcat``: reuse one server across runs."""
+    from .visualization import replay_from_result
+
+    result = simulate(config)
+    return result, replay_from_result(result, path, meshcat)

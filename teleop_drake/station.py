@@ -56,6 +56,7 @@ from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import ContactMonitor, add_table, force_law, hand_force, interaction_force
 from .gains import load_gains
+from .integrator import resolve_integrator
 from .nominal import NominalModel
 from .resources import check_resources
 
@@ -354,25 +355,6 @@ def write_defaults(config: TeleopConfig, systems: TeleopStation) -> None:
                       "default context starts at rest; call teleop_drake.station.set_initial_conditions on the "
                       "context to start with them", stacklevel=3)
     resolve_integrator(config, systems)
-
-
-def resolve_integrator(config: TeleopConfig, systems: TeleopStation) -> str:
-    """Resolve ``integration_scheme: auto`` in ``config`` (in place) to a Drake scheme and say why in
-    ``simulation.scheme_reason``: radau3 if the loop is stiff (stiffness estimate above STIFF_RATE,
-    :func:`teleop_drake.simulate.stiffness_estimate`), else runge_kutta3.  Returns the scheme."""
-    from .simulate import STIFF_RATE, stiffness_estimate
-
-    simulator = config.simulation.simulator
-    if simulator.integration_scheme != "auto":
-        return simulator.integration_scheme
-    rate = stiffness_estimate(config, systems)
-    stiff = rate > STIFF_RATE
-    simulator.integration_scheme = "radau3" if stiff else "runge_kutta3"
-    config.simulation.scheme_reason = (
-        f"auto: the loop's fastest damping rate max |eig(M^-1 D)| = {rate:.3g} 1/s is "
-        f"{'above' if stiff else 'at most'} {STIFF_RATE:g} 1/s, so {simulator.integration_scheme}"
-        f"{' (implicit: the explicit steps would be stability-limited)' if stiff else ' (explicit, error-controlled)'}")
-    return simulator.integration_scheme
 
 
 def set_initial_conditions(diagram, context, systems: TeleopStation, config: TeleopConfig) -> None:

@@ -34,7 +34,8 @@ from .kinematics import TipSolver
 from .metrics import diverged_reason, tracking_metrics
 from .refresh import MatrixRefresh
 from .operator_input import OperatorPanel, OperatorTarget
-from .simulate import Interrupt, SimResult, configure_integrator, choose_integrator
+from .integrator import choose_integrator, configure_integrator
+from .simulate import Interrupt, SimResult
 from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
 
 PERIOD = 0.01            # s: the session's clock tick (on-time statistics)
@@ -187,7 +188,7 @@ class SessionOptions:
     ``headless`` (do not wait for a browser), ``connect_timeout`` (s to wait for one),
     ``realtime_rate`` (1.0: real time; 0: as fast as possible, for tests of a scripted trace);
     ``integrator``: the scheme for the session; ``auto`` (default) picks by the loop's stiffness
-    estimate (:func:`teleop_drake.simulate.choose_integrator`) even where the scenario names one,
+    estimate (:func:`teleop_drake.integrator.choose_integrator`) even where the scenario names one,
     because for a live session short explicit runge_kutta3 steps pace more evenly than radau3's long
     ones with Jacobian updates unless the loop is stiff; "" keeps the scenario's.
     ``target``: what the browser's controls move, ``joint`` (one slider per joint) or ``tip`` (the

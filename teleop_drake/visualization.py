@@ -396,16 +396,6 @@ def page_extras(meshcat: Meshcat) -> str:
             "el.textContent=s;}requestAnimationFrame(show);}requestAnimationFrame(show);})();</script>\n")
 
 
-def replay_run(config, path: str, meshcat: Meshcat | None = None):
-    """Simulate one run and write its replay page to ``path`` from the run's log
-    (:func:`replay_from_result`; e.g. one per Table III run of the study); returns (SimResult,
-    page size in bytes).  ``meshcat``: reuse one server across runs."""
-    from .simulate import simulate
-
-    result = simulate(config)
-    return result, replay_from_result(result, path, meshcat)
-
-
 def replay_from_result(result, path: str, meshcat: Meshcat | None = None) -> int:
     """Write the replay page of a finished run (:class:`teleop_drake.simulate.SimResult`) from its
     log; returns the page size in bytes.

@@ -12,7 +12,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from teleop_drake.arm import set_masses
 from teleop_drake.cli import main
 from teleop_drake.config import dump_config, load_config, simulator_fields
-from teleop_drake.simulate import choose_integrator
+from teleop_drake.integrator import choose_integrator
 from teleop_drake.station import logged_arrays, make_teleop_station, set_initial_conditions
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -137,6 +137,24 @@ def test_drake_simulator_reproduces_the_cli_run(tmp_path):
     assert api["t"][-1] == pytest.approx(cli["t"][-1], abs=1e-12)
     error = max(np.max(np.abs(api[k][-1] - cli[k][-1])) for k in ("q_l", "q_r"))
     assert error < 1e-5, error
+
+
+def test_make_simulator_reproduces_the_cli_run_to_the_bit(tmp_path):
+    """The documented helper (Drake's Simulator with the CLI's monitor set by ``Simulator.set_monitor``)
+    takes the same steps as ``simulate --scenario scenario2 --duration 20``: every logged sample equal."""
+    from teleop_drake.simulate import make_simulator
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "scenario2", "--duration", "20", "--out", str(out), "--quiet"]) == 0
+    cli = np.load(out / "trajectory.npz")
+    config = load_config("scenario2")
+    config.simulation.duration = 20.0
+    run = make_simulator(config)
+    run.simulator.AdvanceTo(config.simulation.duration)
+    api = logged_arrays(run.station, run.simulator.get_context())
+    assert run.failure["status"] == "complete"
+    for key in ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r"):
+        np.testing.assert_array_equal(api[key], cli[key], err_msg=key)
 
 
 def _readme_example() -> str:

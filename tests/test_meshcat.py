@@ -111,7 +111,7 @@ def test_replay_page_draws_both_arms_in_chromium(tmp_path):
 def test_three_dof_urdf_arm_is_drawn_with_a_table(meshcat, tmp_path):
     """Any URDF arm gets the same view: the 3-DOF example over a table, replayed to a page."""
     from teleop_drake.forces import ForceConfig
-    from teleop_drake.visualization import replay_run
+    from teleop_drake.simulate import replay_run
 
     config = load_config("wall")
     config.arm.model_file = THREE_LINK

@@ -171,7 +171,7 @@ def test_stiffness_estimate_cache_follows_what_it_depends_on():
     preset (loaded in memory) gives the new rate, not the cached one."""
     import copy
     from teleop_drake.config import load_config, with_gains_loaded
-    from teleop_drake.simulate import _stiffness, stiffness_estimate
+    from teleop_drake.integrator import _stiffness, stiffness_estimate
     from teleop_drake.station import make_teleop_station
     config = with_gains_loaded(load_config("scenario1"))
     config.simulation.duration = 0.1

@@ -52,12 +52,12 @@ UNCERTAINTY_MODELS = ("norm-bounded", "scalar-beta")
 def solve_many(problems: list, solver: str = "clarabel") -> list:
     """:func:`.lmi.solve_lk` for independent problems (e.g. the frozen certificate's cells, docs/theory.md §4)
     on up to ``os.cpu_count()`` threads (Clarabel releases the GIL), BLAS single-threaded; results in order.
-    ``solver``: "clarabel", "cvxopt" or "both" (:func:`.solvers.cross_check`)."""
+    ``solver``: "clarabel", "cvxopt" or "both" (:func:`.lmi.cross_check`)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from ._blas import single_thread_blas
     from .lmi import _solve_lk
-    from .solvers import cross_check
+    from .lmi import cross_check
 
     def one(p):
         return cross_check(p)[0] if solver == "both" else _solve_lk(p, solver=solver)

@@ -131,7 +131,7 @@ class LKResult:
     values: dict | None = None
     block: int = 1  # the problem's Kronecker block (1: full decision matrices)
     solver: str = "clarabel"  # the interior-point code whose answer this is (docs/theory.md §2.4)
-    cross: dict | None = None  # both solvers' figures when cross-checked (:func:`.solvers.cross_check`)
+    cross: dict | None = None  # both solvers' figures when cross-checked (:func:`.lmi.cross_check`)
 
     @property
     def certified(self) -> bool:

@@ -44,22 +44,40 @@ from .gain_step import gain_step  # noqa: F401
 from .lkproblem import CERTIFIED, INCONCLUSIVE, NOT_FOUND, ChannelTerms, LKProblem, LKResult, LKVertex  # noqa: F401
 from .lmi_compile import (_compile, _Compiled, _multiplier_terms, _scale_problem, _shift, _stack_blocks,  # noqa: F401
                           _Term, _Var, compile_problem)
+from .solvers import SOLVERS, solve_cvxopt
 from .textbook import textbook_problem  # noqa: F401
 
 
 def solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
              t_floor: float = 1e-9, solver: str = "clarabel") -> LKResult:
     """See :func:`_solve_lk`; runs with single-threaded BLAS (the matrices are small).  ``solver``:
-    "clarabel" (default) or "cvxopt" (:mod:`.solvers`); "both" runs :func:`.solvers.cross_check`."""
+    "clarabel" (default) or "cvxopt" (:mod:`.solvers`); "both" runs :func:`cross_check`."""
     from ._blas import single_thread_blas
 
     if solver == "both":
-        from .solvers import cross_check
-
         with single_thread_blas():
             return cross_check(problem, tol=tol)[0]
     with single_thread_blas():
         return _solve_lk(problem, tol, solver_opts, t_floor, solver)
+
+
+def cross_check(problem, tol: float = 1e-11):
+    """Solve ``problem`` with both back ends (each answer re-verified in double precision,
+    :func:`solve_lk`) and return (the verdict's result, {solver: figures}).
+
+    The verdict is "certified" iff at least one solver's matrices pass the re-verification; its margin
+    is the larger verified one and ``result.solver`` names the solver that found it.  Both figures stay
+    in the second value: verdict, margin t*, status and seconds per solver."""
+    results = {s: solve_lk(problem, tol=tol, solver=s) for s in SOLVERS}
+    figures = {s: {"verdict": r.verdict, "margin": r.margin, "status": r.status, "seconds": r.seconds,
+                   "max_rel_eig": r.max_rel_eig} for s, r in results.items()}
+    certified = [r for r in results.values() if r.verdict == CERTIFIED]
+    if certified:
+        best = max(certified, key=lambda r: r.margin)
+    else:  # neither certifies: prefer a "no certificate found" over "inconclusive", Clarabel first
+        best = next((r for r in results.values() if r.verdict != "numerically inconclusive"), results["clarabel"])
+    best.cross = figures
+    return best, figures
 
 
 def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None = None,
@@ -74,8 +92,6 @@ def _solve_lk(problem: LKProblem, tol: float = 1e-11, solver_opts: dict | None =
     equilibration follows the scalings (it helps on numerical errors).  ``solver="cvxopt"``: the same
     problem by CVXOPT (:func:`.solvers.solve_cvxopt`), over the scalings; the result names its solver.
     """
-    from .solvers import SOLVERS, solve_cvxopt
-
     if solver not in SOLVERS:
         raise ConfigError("solver", f"must be one of {', '.join(SOLVERS)} or both, got {solver!r}")
     start = time.perf_counter()

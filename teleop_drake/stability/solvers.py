@@ -4,7 +4,7 @@ The margin problem (:func:`.lmi.assemble_margin`: max t s.t. s = b - A x in nonn
 is solved by Clarabel (:func:`.lmi._solve_direct`) or by CVXOPT's ``solvers.sdp``
 (:func:`solve_cvxopt`), two independent interior-point codes.  Whichever answers, the returned matrices
 are re-verified in double precision (:func:`.lmi.verify`) before a verdict says "certified": a solver's
-"optimal" is never taken on trust.  :func:`cross_check` runs both on one problem and keeps both
+"optimal" is never taken on trust.  :func:`.lmi.cross_check` runs both on one problem and keeps both
 figures; the verdict's margin is the larger re-verified one, named by its solver.
 """
 
@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .conic import _svec_index, assemble_margin
+
 SOLVERS = ("clarabel", "cvxopt")
 SOLVER_CHOICES = SOLVERS + ("both",)
 
 
 def _smat(v: np.ndarray, dim: int) -> np.ndarray:
     """Inverse of Clarabel's svec (upper triangle by columns, off-diagonals x sqrt 2)."""
-    from .lmi import _svec_index
-
     rows, cols, w = _svec_index(dim)
     M = np.zeros((dim, dim))
     M[rows, cols] = v / w
@@ -29,8 +29,6 @@ def _smat(v: np.ndarray, dim: int) -> np.ndarray:
 
 def _svec_to_vec_map(dim: int):
     """Sparse (dim^2 x svec) map taking an svec to the column-major full vec of its matrix."""
-    from .lmi import _svec_index
-
     rows, cols, w = _svec_index(dim)
     r, c, val = [], [], []
     for k, (i, j, wk) in enumerate(zip(rows, cols, w)):
@@ -102,8 +100,6 @@ def solve_cvxopt(comp, solver_opts: dict | None = None):
     """The margin problem of ``comp`` by CVXOPT's primal-dual interior-point SDP solver
     (docs/theory.md §2.4).  Same contract as :func:`.lmi._solve_direct`: (status, (t, values) or None),
     status "optimal" or CVXOPT's own word."""
-    from .lmi import assemble_margin
-
     A, b, cones, nvar, it = assemble_margin(comp)
     c = np.zeros(nvar)
     c[it] = -1.0
@@ -113,31 +109,9 @@ def solve_cvxopt(comp, solver_opts: dict | None = None):
     return status, (float(x[it]), {name: v.unpack(x) for name, v in comp.variables.items()})
 
 
-def cross_check(problem, tol: float = 1e-11):
-    """Solve ``problem`` with both back ends (each answer re-verified in double precision,
-    :func:`.lmi.solve_lk`) and return (the verdict's result, {solver: figures}).
-
-    The verdict is "certified" iff at least one solver's matrices pass the re-verification; its margin
-    is the larger verified one and ``result.solver`` names the solver that found it.  Both figures stay
-    in the second value: verdict, margin t*, status and seconds per solver."""
-    from .lmi import CERTIFIED, solve_lk
-
-    results = {s: solve_lk(problem, tol=tol, solver=s) for s in SOLVERS}
-    figures = {s: {"verdict": r.verdict, "margin": r.margin, "status": r.status, "seconds": r.seconds,
-                   "max_rel_eig": r.max_rel_eig} for s, r in results.items()}
-    certified = [r for r in results.values() if r.verdict == CERTIFIED]
-    if certified:
-        best = max(certified, key=lambda r: r.margin)
-    else:  # neither certifies: prefer a "no certificate found" over "inconclusive", Clarabel first
-        best = next((r for r in results.values() if r.verdict != "numerically inconclusive"), results["clarabel"])
-    best.cross = figures
-    return best, figures
-
-
 def relative_gap(figures: dict) -> float:
     """|t_clarabel - t_cvxopt| / max of the two, when both certified, else nan."""
     m = [f["margin"] for f in figures.values() if f["verdict"] == "certified"]
     if len(m) != 2 or max(m) <= 0:
         return float("nan")
     return abs(m[0] - m[1]) / max(m)
-

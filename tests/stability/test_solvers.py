@@ -11,7 +11,8 @@ import pytest
 
 from teleop_drake.errors import ConfigError
 from teleop_drake.stability.lmi import NOT_FOUND, _compile, _scale_problem, bisect_h, solve_lk, textbook_problem, verify
-from teleop_drake.stability.solvers import cross_check, solve_cvxopt
+from teleop_drake.stability.lmi import cross_check
+from teleop_drake.stability.solvers import solve_cvxopt
 
 A = [[-2.0, 0.0], [0.0, -0.9]]
 AD = [[-1.0, 0.0], [-1.0, -1.0]]
