@@ -17,7 +17,7 @@ The Diagram's *default* context is the configured run (:func:`write_defaults`): 
 masses and the initial positions are the plants' defaults, and ``integration_scheme: auto`` is
 resolved in the config, so ``Simulator(diagram)`` + ``ApplySimulatorConfig`` is the run.
 Both delay directions are one block, "delay_channel" (:class:`teleop_drake.delay.DelayChannel`,
-one evaluation for both; ``TeleopStation.delays["forward"/"backward"]`` give each direction's
+or the packet channel that ``config.channel`` names, :mod:`teleop_drake.channel`; one evaluation for both; ``TeleopStation.delays["forward"/"backward"]`` give each direction's
 ports as a single block would), and a Demultiplexer ("delayed_split") hands each controller its
 part.  One VectorLogSink ("log") records x_l, x_r, τ_l, τ_r (τ_h, τ_e when simulated) at every
 step through a Multiplexer (rows: ``TeleopStation.log_layout``); T_l, T_r are the profiles at the
@@ -198,10 +198,9 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
         builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
-    # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
-    # each controller its part.
-    # What crosses (the arm states, or the controller's own signals) and the channel kind
-    # (config.channel: continuous by default, or packets) are teleop_drake/channel.py's.
+    # directions in one evaluation (teleop_drake/delay.py:DelayChannel, or with config.channel a
+    # teleop_drake/packet.py:PacketChannel); what crosses (the arm states, or a controller's own
+    # signals) is teleop_drake/channel.py's; a Demultiplexer hands each controller its part.
     channel_system, received = make_channel(config, spec, n, profiles)
     channel = builder.AddNamedSystem("delay_channel", channel_system)
     delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([received, received]))
