@@ -101,3 +101,23 @@ def test_bad_wave_parameters_name_the_field():
     with pytest.raises(ConfigError) as info:
         make_teleop_station(config)
     assert info.value.field == "params.wave.filter_hz"
+
+
+@pytest.mark.parametrize("controller", ["wave", "tdpa"])
+def test_the_sampled_laws_run_with_hardware_arms(controller):
+    """Any System with ``actuation`` in and ``state`` out stands in for an arm (the hardware run's path):
+    here the plants themselves, with no force sources; the laws tick at 1 kHz and move the arms."""
+    from teleop_drake.arm import arm_plant
+
+    config = load_config("scenario1")
+    config.controller = controller
+    config.simulation.duration = 0.2
+    hardware = {side: arm_plant(config.arm) for side in ("local", "remote")}
+    diagram, station = make_teleop_station(config, hardware=hardware)
+    assert not station.plants and "human" not in {s.get_name() for s in diagram.GetSystems()}
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.2)
+    context = simulator.get_context()
+    torque = station.controllers["remote"].GetOutputPort("torque").Eval(
+        station.controllers["remote"].GetMyContextFromRoot(context))
+    assert np.all(np.isfinite(torque)) and np.linalg.norm(torque) > 0
