@@ -96,3 +96,18 @@ def make_channel(config, spec, n: int, profiles: dict):
                                               f"applies to them (extrapolate moves an arm state)")
     system = PacketChannel(int(width), channel.schedules(profiles, duration, packet_seeds(config)), mode="signal")
     return system, int(width) + 1
+
+
+def write_traces(station, directory: str) -> dict:
+    """Write a packet run's schedules as ``packets_forward.csv`` and ``packets_backward.csv`` in ``directory``
+    (replayable with ``forward_trace``/``backward_trace``, docs/network.md §1.4); {} for the continuous channel."""
+    from .packet_schedule import write_trace
+
+    system = station.delays["forward"].system
+    if not isinstance(system, PacketChannel):
+        return {}
+    paths = {}
+    for direction, sched in system.schedules.items():
+        paths[direction] = os.path.join(directory, f"packets_{direction}.csv")
+        write_trace(sched, paths[direction])
+    return paths

@@ -12,7 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from teleop_drake import packet_schedule as ps
-from teleop_drake.channel import load_channel, preset_names
+from teleop_drake.channel import load_channel, preset_names, write_traces
 from teleop_drake.config import TeleopConfig, load_config
 from teleop_drake.delay import DelayChannel
 from teleop_drake.errors import ConfigError
@@ -140,9 +140,9 @@ def test_a_recorded_trace_replays_the_packets_and_the_run(tmp_path):
     _, station = make_teleop_station(config)
     channel = station.delays["forward"].system
     replay = load_channel("bursty")
+    paths = write_traces(station, str(tmp_path))
     for d in ("forward", "backward"):
-        path = tmp_path / f"{d}.csv"
-        ps.write_trace(channel.schedules[d], str(path))
+        path = paths[d]
         back = ps.read_trace(str(path))
         np.testing.assert_array_equal(back.arrival, channel.schedules[d].arrival)
         np.testing.assert_array_equal(back.held, channel.schedules[d].held)

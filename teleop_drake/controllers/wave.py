@@ -65,8 +65,8 @@ def wave_filter(previous, wave, alpha):
 def limited_correction(u, position_error, b, gain):
     """(W7): u' = u − λ √(b/2) (q_r − q_l(t − T)) clipped per joint to the sign of u and |u'| ≤ |u|."""
     wanted = u - gain * np.sqrt(b / 2) * position_error
-    same = np.sign(wanted) == np.sign(u)
-    return np.where(same, np.sign(u) * np.minimum(np.abs(wanted), np.abs(u)), 0.0)
+    sign = np.sign(u)
+    return sign * np.clip(sign * wanted, 0.0, np.abs(u))
 
 
 class WaveLaw:
