@@ -26,6 +26,11 @@ from .errors import ConfigError
 
 DIRECTIONS = ("forward", "backward")
 RECEIVERS = ("hold", "extrapolate")
+#: Most packets a run's schedule may hold per direction (duration / period), and most values in flight
+#: (ring slots × packet width) a direction may keep: beyond them the schedule or the discrete state that
+#: Drake copies at every tick would not fit a run's time or memory.
+MAX_PACKETS = 20_000_000
+MAX_IN_FLIGHT = 2_000_000
 
 
 def _positive(prefix, name, value, allow_zero=True):
@@ -193,6 +198,9 @@ class Packet:
         (a replayed trace when one is given; it must cover the run)."""
         self.validate(prefix)
         count = int(math.ceil(duration / self.period)) + 2
+        if count > MAX_PACKETS:
+            raise ConfigError(f"{prefix}.period", f"{count} packets per direction for {duration:g} s at {self.period:g} s "
+                                                  f"exceed {MAX_PACKETS}; send less often or run shorter")
         out = {}
         for d in DIRECTIONS:
             trace = getattr(self, f"{d}_trace")
@@ -250,6 +258,9 @@ class PacketChannel(LeafSystem):
         self._held = tuple(s.held.tolist() for s in self.schedules.values())
         self._rings = tuple(s.span() for s in self.schedules.values())
         w = self.width
+        if max(self._rings) * w > MAX_IN_FLIGHT:
+            raise ConfigError("channel", f"{max(self._rings)} packets of {w} values in flight exceed {MAX_IN_FLIGHT} "
+                                         f"values (the longest delay over the period); send less often")
         self.out_size = w // 2 if mode == "state" else w + 1
         # Layout per direction: ring (L·w) | held sample (w) | held index | held send time.
         self._offsets, offset = [], 0

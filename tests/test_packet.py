@@ -201,6 +201,11 @@ def test_presets_load_and_bad_channels_name_the_field(tmp_path):
     with pytest.raises(ConfigError) as info:
         Packet(loss=GilbertElliott(p=0.1, r=0.0)).validate()
     assert info.value.field == "channel.loss.r"
+    config = TeleopConfig(channel=Packet(period=1e-5))
+    config.simulation.duration = 1000.0
+    with pytest.raises(ConfigError) as info:      # 10⁸ packets: refused before any is drawn
+        make_teleop_station(config)
+    assert info.value.field == "channel.period"
     config = TeleopConfig(channel=Packet(receiver="later"))
     with pytest.raises(ConfigError) as info:
         make_teleop_station(config)
