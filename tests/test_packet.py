@@ -220,3 +220,13 @@ def test_simulate_takes_a_channel_option_and_names_it_in_errors(capsys):
     assert main(["simulate", "--scenario", "scenario2", "--channel", "nowhere", "--dry-run"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("teleop-drake: error: --channel:")
+
+
+def test_a_packet_channel_round_trips_through_the_saved_config(tmp_path):
+    from teleop_drake.config import dump_config
+
+    config = load_config("scenario2")
+    config.channel = load_channel("bursty")
+    path = tmp_path / "config.yaml"
+    path.write_text(dump_config(config))
+    assert load_config(str(path)).channel == config.channel
