@@ -1,7 +1,7 @@
 """The comparison over channels (docs/network.md §5): IDA-PBC, P+d, wave variables and TDPA in scenarios 1 and
 2, over the paper's delays and the packet presets; medians over seeds, one figure per metric, a REPORT.md.
 
-    python analysis/channels.py [--seeds 2] [--duration 20] [--workers N] [--out analysis/out/channels]
+    python analysis/channels.py [--seeds 2] [--duration 10] [--workers N] [--out analysis/out/channels]
                                 [--controllers ida-pbc,pd,wave,tdpa] [--scenarios scenario1,scenario2]
                                 [--channels continuous,lan,wan,bursty]
 """
@@ -16,7 +16,7 @@ def main(argv=None) -> int:
     """Run the plan and write channels.json, REPORT.md and the figures."""
     parser = argparse.ArgumentParser(prog="analysis/channels.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", default="analysis/out/channels")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS))

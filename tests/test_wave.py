@@ -121,3 +121,22 @@ def test_the_sampled_laws_run_with_hardware_arms(controller):
     torque = station.controllers["remote"].GetOutputPort("torque").Eval(
         station.controllers["remote"].GetMyContextFromRoot(context))
     assert np.all(np.isfinite(torque)) and np.linalg.norm(torque) > 0
+
+
+def test_the_sampling_limit_of_the_held_damping_is_warned_and_real():
+    """b·Ts/λ_min(M̄) ≈ 2.8 at 100 Hz with b = 0.2: warned, and scenario 2 (nothing else damps) diverges;
+    b = 0.05 (≈ 0.7) is neither warned nor diverges."""
+    import warnings
+
+    from teleop_drake.simulate import simulate
+
+    verdicts = {}
+    for b in (0.2, 0.05):
+        config = load_config("scenario2")
+        config.controller, config.channel = "wave", "wan-100hz"
+        config.params.wave.b, config.simulation.duration = [b], 1.0
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            verdicts[b] = simulate(config).metrics["verdict"]
+        assert any("params.wave.b" in str(w.message) for w in caught) == (b == 0.2)
+    assert verdicts == {0.2: "diverged", 0.05: "bounded"}

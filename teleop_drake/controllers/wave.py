@@ -17,6 +17,7 @@ the drift correction moves the remote's received wave towards closing q_r − q_
 
 import dataclasses as dc
 import math
+import warnings
 
 import numpy as np
 
@@ -116,9 +117,19 @@ def _params(config, n):
     return np.broadcast_to(b, (n,)).copy(), period, p.filter_hz, p.drift_gain
 
 
+def held_damping_ratio(nominal, q0, damping: float, period: float) -> float:
+    """damping·Ts / λ_min(M̄(q0)): a velocity damping held over Ts, m v̇ = −d v_k, maps v_{k+1} = (1 − d Ts/m) v_k,
+    stable only below 2 (docs/network.md §3, the sampling limit)."""
+    return float(damping) * period / float(np.linalg.eigvalsh(nominal.mass_matrix(np.asarray(q0, dtype=float)))[0])
+
+
 def _make(config, nominal, side):
     b, period, filter_hz, gain = _params(config, nominal.n)
     q0 = config.initial.q_l if side == "local" else config.initial.q_r
+    ratio = held_damping_ratio(nominal, q0, b.max(), period)
+    if ratio >= 1:
+        warnings.warn(f"params.wave.b: b·Ts/λ_min(M̄) = {ratio:.3g} at the {side} arm's initial position (the held "
+                      f"damping b q̇ is unstable from 2 when nothing else damps the arm); lower b or the period", stacklevel=2)
     return SampledLaw(WaveLaw(side, nominal, b, period, filter_hz, gain), nominal.n, period, q0)
 
 

@@ -45,7 +45,7 @@ class ChannelPlan:
     scenarios: tuple = SCENARIOS
     channels: tuple = CHANNELS
     seeds: int = 2
-    duration: float = 20.0
+    duration: float = 10.0
 
     def cases(self) -> list:
         """Every (controller, scenario, channel, seed), in a fixed order."""
