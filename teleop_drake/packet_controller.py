@@ -50,3 +50,9 @@ class SampledLaw(LeafSystem):
     def part(self, context, name: str) -> np.ndarray:
         """``torque``, ``outgoing``, ``error`` or ``memory`` of this System's ``context`` (a copy)."""
         return np.array(context.get_discrete_state(self._xd).get_value()[self._slices[name]])
+
+
+def held_damping_ratio(nominal, q0, damping: float, period: float) -> float:
+    """damping·Ts / λ_min(M̄(q0)): a velocity damping held over Ts, m v̇ = −d v_k, maps v_{k+1} = (1 − d Ts/m) v_k,
+    stable only below 2 when nothing else damps the arm (docs/network.md §3, the sampling limit)."""
+    return float(damping) * period / float(np.linalg.eigvalsh(nominal.mass_matrix(np.asarray(q0, dtype=float)))[0])

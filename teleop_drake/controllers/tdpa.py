@@ -23,13 +23,14 @@ when energy allows).
 
 import dataclasses as dc
 import math
+import warnings
 
 import numpy as np
 
 from ..channel import channel_period
 from ..errors import ConfigError
 from ..gains import as_matrix
-from ..packet_controller import SampledLaw
+from ..packet_controller import SampledLaw, held_damping_ratio
 from . import ControllerSpec, register
 
 
@@ -112,6 +113,11 @@ def _params(config, n):
 def _make(config, nominal, side):
     kp, kd, period, damping = _params(config, nominal.n)
     q0 = config.initial.q_l if side == "local" else config.initial.q_r
+    ratio = held_damping_ratio(nominal, q0, np.linalg.norm(damping, 2) + np.linalg.norm(kd, 2), period)
+    if ratio >= 1:
+        warnings.warn(f"params.tdpa.damping: (B + K_d)·Ts/λ_min(M̄) = {ratio:.3g} at the {side} arm's initial position "
+                      f"(a held damping is unstable from 2 when nothing else damps the arm); lower it or the period",
+                      stacklevel=2)
     return SampledLaw(TdpaLaw(side, nominal, kp, kd, period, damping), nominal.n, period, q0)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..channel import channel_period
 from ..errors import ConfigError
-from ..packet_controller import SampledLaw
+from ..packet_controller import SampledLaw, held_damping_ratio
 from . import ControllerSpec, register
 
 
@@ -115,12 +115,6 @@ def _params(config, n):
     if p.filter_hz >= 0.5 / period:
         raise ConfigError("params.wave.filter_hz", f"must be below the Nyquist rate {0.5 / period:g} Hz, got {p.filter_hz!r}")
     return np.broadcast_to(b, (n,)).copy(), period, p.filter_hz, p.drift_gain
-
-
-def held_damping_ratio(nominal, q0, damping: float, period: float) -> float:
-    """damping·Ts / λ_min(M̄(q0)): a velocity damping held over Ts, m v̇ = −d v_k, maps v_{k+1} = (1 − d Ts/m) v_k,
-    stable only below 2 (docs/network.md §3, the sampling limit)."""
-    return float(damping) * period / float(np.linalg.eigvalsh(nominal.mass_matrix(np.asarray(q0, dtype=float)))[0])
 
 
 def _make(config, nominal, side):
