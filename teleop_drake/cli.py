@@ -1,6 +1,7 @@
 """Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
+import errno
 import importlib
 import math
 import os
@@ -12,6 +13,10 @@ from .controllers import names as controller_names
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_OUTPUT, ConfigError
 from .outputs import OutputError
 from .signals import forwarded
+
+#: OSError numbers that mean "the output cannot be written" wherever they arise (a writer that is not
+#: one of teleop_drake.outputs' atomic ones, e.g. a figure or a stream): one line and exit 3, no traceback.
+DISK_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS}
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -198,9 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of the ``teleop-drake`` console script.
 
-    Exit codes: 0 done; 1 not certified (``stability check``); 2 bad input (one line naming the
-    field or option); 3 an output could not be written (``hardware run``: also a device fault);
-    4 a degraded hardware run (periods missed); 130 interrupted (what was computed is saved).
+    Exit codes (:mod:`teleop_drake.errors`): 0 done; 1 not certified (``stability check``); 2 bad input
+    (one line naming the field or option); 3 an output could not be written, e.g. a full disk at any
+    writer (``hardware run``: also a device fault); 4 a degraded hardware run (periods missed); 5 a
+    study with failed runs; 130 interrupted (what was computed is saved).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -218,6 +224,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:
+        if exc.errno not in DISK_ERRORS:
+            raise
+        where = exc.filename or "an output file"
+        print(f"teleop-drake: error: cannot write {where}: {exc.strerror or exc} (the files written before are kept)",
+              file=sys.stderr)
+        return EXIT_OUTPUT
     finally:
         warnings.formatwarning = default_format
 

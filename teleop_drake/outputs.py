@@ -17,7 +17,11 @@ never replaced by a partial one.  A run writes into the staging directory ``OUT/
 * else keeps the partial run in ``OUT/partial/`` beside the complete result, and says so.
 
 Entries of ``OUT`` outside the layout (e.g. ``analysis/out/table2/``, another command's output)
-are never touched.  Termination signals are held back while the files move.
+are never touched, and a run never deletes or replaces a file it did not write: the entries a run
+places are listed in ``OUT/.teleop-drake-run``, and a directory that holds an entry of the layout
+that no run wrote (a user's own ``positions.png`` with ``--out .``) is refused before the run starts.
+A directory of an earlier version's run (its marker there, no list) counts as that run's.
+Termination signals are held back while the files move.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from .errors import ConfigError
 LOCK_NAME = ".teleop-drake.lock"
 STAGING = "partial"
 STAGING_MARK = ".teleop-drake-staging"     # inside OUT/partial/: the directory is a run's, not the user's
+MANIFEST = ".teleop-drake-run"             # in OUT: the entries the last run placed there, one per line
 
 
 class OutputError(ConfigError):
@@ -170,9 +175,30 @@ class Run:
             if _has_files(self.path):
                 warnings.warn(f"{self.path}: removing the partial result of an earlier run (this run replaces it)")
             _remove(self.path)
+        self._refuse_foreign()
         os.makedirs(self.path)
         with open(os.path.join(self.path, STAGING_MARK), "w") as f:
             f.write(f"{os.getpid()}\n")
+
+    def _earlier_entries(self) -> set | None:
+        """The entries an earlier run placed in OUT (its manifest), or None if no run left a list."""
+        try:
+            with open(os.path.join(self.out, MANIFEST), encoding="utf-8") as f:
+                return {line.strip() for line in f if line.strip()}
+        except (OSError, UnicodeDecodeError):
+            return None
+
+    def _refuse_foreign(self) -> None:
+        """OutputError if OUT holds an entry of this command's layout that no run wrote (a user's file)."""
+        earlier = self._earlier_entries()
+        if earlier is None and os.path.lexists(os.path.join(self.out, self.marker)):
+            return                                    # an earlier version's run: its files are its own
+        foreign = sorted(n for n in os.listdir(self.out) if self.owns(n) and n not in (earlier or set()))
+        if foreign:
+            self._dir.close()
+            shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
+            raise OutputError("--out", f"{self.out} holds {shown}, which no teleop-drake run wrote; a run would "
+                              f"replace them: move them or choose another --out")
 
     def owns(self, name: str) -> bool:
         """Whether an entry of OUT named ``name`` belongs to this command's layout."""
@@ -202,6 +228,7 @@ class Run:
 
     def _commit(self) -> None:
         new = [n for n in os.listdir(self.path) if self.owns(n)]
+        self._write_manifest(new + sorted(self._earlier_entries() or ()))   # cut while moving: all are ours
         marker = os.path.join(self.out, self.marker)
         _remove(marker)                               # no complete marker over a mixture, even if cut here
         for name in os.listdir(self.out):
@@ -216,7 +243,11 @@ class Run:
                 _remove(old)
             else:
                 os.replace(src, dst)
+        self._write_manifest(new)
         _remove(self.path)
+
+    def _write_manifest(self, names) -> None:
+        write_text(os.path.join(self.out, MANIFEST), "".join(f"{n}\n" for n in sorted(set(names))))
 
     def close(self) -> None:
         """End the run as partial if :meth:`finish` was not called (e.g. on an exception)."""

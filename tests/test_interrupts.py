@@ -140,7 +140,7 @@ def test_a_complete_rerun_leaves_no_file_of_the_earlier_run_and_the_users_own(tm
     (out / "photo.png").write_bytes(b"the user's own")
     for extra in (["--plot"], []):
         assert main(["simulate", "--duration", "1", "--quiet", "--out", str(out), *extra]) == 0
-    assert sorted(os.listdir(out)) == ["config.yaml", "metrics.json", "photo.png", "trajectory.npz"]
+    assert sorted(os.listdir(out)) == [".teleop-drake-run", "config.yaml", "metrics.json", "photo.png", "trajectory.npz"]
 
 
 # --------------------------------------------------------------------------- teleop

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from teleop_drake.outputs import LOCK_NAME, STAGING, STAGING_MARK, OutputError, json_status, start_run
+from teleop_drake.outputs import LOCK_NAME, MANIFEST, STAGING, STAGING_MARK, OutputError, json_status, start_run
 
 LAYOUT = ("data.npz", "*.png", "figures")
 
@@ -41,7 +41,7 @@ def _run_ids(directory):
     for root, dirs, files in os.walk(directory):
         dirs[:] = [d for d in dirs if d != STAGING]
         for name in files:
-            if name in ("foreign.txt", STAGING_MARK) or root.endswith("foreign"):
+            if name in ("foreign.txt", STAGING_MARK, MANIFEST) or root.endswith("foreign"):
                 continue
             with open(os.path.join(root, name)) as f:
                 text = f.read()
@@ -57,7 +57,7 @@ runs = st.lists(st.tuples(st.booleans(), st.lists(st.sampled_from(["data.npz", "
 @given(sequence=runs)
 def test_reused_directory_holds_one_run_and_never_loses_a_complete_one(tmp_path, sequence):
     out = tmp_path / f"out{abs(hash(str(sequence)))}"
-    os.makedirs(out / "foreign")
+    os.makedirs(out / "foreign", exist_ok=True)
     (out / "foreign.txt").write_text("another command's")
     last_complete = None
     for k, (complete, files) in enumerate(sequence):
@@ -66,7 +66,8 @@ def test_reused_directory_holds_one_run_and_never_loses_a_complete_one(tmp_path,
         if complete or last_complete is None:
             assert where == str(out)
             assert _run_ids(out) == {run_id}                     # one run, no stale file of an earlier one
-            assert set(os.listdir(out)) - {"foreign", "foreign.txt"} == set(files) | {"metrics.json"}
+            assert set(os.listdir(out)) - {"foreign", "foreign.txt", MANIFEST} == set(files) | {"metrics.json"}
+            assert set((out / MANIFEST).read_text().split()) == set(files) | {"metrics.json"}   # what it placed
             if complete:
                 last_complete = run_id
         else:
@@ -93,7 +94,7 @@ def test_a_run_that_wrote_nothing_leaves_the_directory_unchanged(tmp_path):
 def test_partial_run_over_a_partial_one_replaces_it(tmp_path):
     _run(tmp_path, "first", False, ["data.npz", "a.png"])
     _run(tmp_path, "second", False, ["data.npz"])
-    assert sorted(os.listdir(tmp_path)) == ["data.npz", "metrics.json"]
+    assert sorted(os.listdir(tmp_path)) == [MANIFEST, "data.npz", "metrics.json"]
 
 
 def test_a_run_ended_by_an_exception_is_placed_as_partial(tmp_path):
@@ -122,3 +123,52 @@ def test_a_users_own_partial_directory_is_never_removed(tmp_path):
         start_run(str(tmp_path), LAYOUT, "metrics.json", _complete)
     assert (tmp_path / STAGING / "thesis.tex").read_text() == "the user's own"
     assert not (tmp_path / LOCK_NAME).exists()
+
+
+def _file_size_limit(limit: int):
+    """A child process whose files cannot grow beyond ``limit`` bytes (EFBIG, as a full disk gives ENOSPC)."""
+    import resource
+    import signal
+
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return apply
+
+
+@pytest.mark.parametrize("command", [["simulate", "--duration", "3", "--plot", "--quiet"],
+                                     ["reproduce", "--quick", "--quiet", "--runs", "1", "--no-replays"]],
+                         ids=["simulate-plot", "reproduce"])
+def test_a_full_disk_at_any_writer_is_one_line(tmp_path, command):
+    """Files that cannot grow past 20 kB (the trajectory, a figure, the study's record stream): one line,
+    exit 3, no traceback; the output directory is left without a complete marker."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "teleop_drake.cli", *command, "--out", str(out)],
+                          preexec_fn=_file_size_limit(20_000), capture_output=True, text=True, timeout=900)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert err[-1].startswith("teleop-drake: error: cannot write") and "File too large" in err[-1]
+    assert not (out / "REPORT.md").exists() and not (out / "metrics.json").exists()
+
+
+def test_out_beside_user_files_is_refused_and_keeps_them(tmp_path, monkeypatch):
+    """``simulate --plot --out .`` in a directory holding a user's own positions.png: refused before the
+    run (one line naming it), the file untouched; a run's own files are replaced by its next run."""
+    from teleop_drake.cli import main
+
+    mine = tmp_path / "positions.png"
+    mine.write_bytes(b"the user's own figure")
+    (tmp_path / "notes.txt").write_text("not in the layout")
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "--duration", "0.5", "--plot", "--quiet", "--out", "."]) == 3
+    assert mine.read_bytes() == b"the user's own figure"
+    assert not (tmp_path / "metrics.json").exists()
+    mine.unlink()
+    assert main(["simulate", "--duration", "0.5", "--plot", "--quiet", "--out", "."]) == 0
+    assert main(["simulate", "--duration", "0.5", "--quiet", "--out", "."]) == 0     # its own figures go
+    assert not (tmp_path / "positions.png").exists()
+    assert (tmp_path / "notes.txt").read_text() == "not in the layout"
