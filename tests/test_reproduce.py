@@ -129,7 +129,8 @@ def test_gain_sets_are_the_presets_given_plus_every_controller_without_one():
     sets = plan.gain_sets(["damped"])
     assert [(g.key, g.controller, g.gains) for g in sets if g.controller == "ida-pbc"] == [("certified", "ida-pbc", "damped")]
     from teleop_drake import controllers
-    assert {g.controller for g in sets} == set(controllers.names())   # pd, pd-gravity, ... appear by registry
+    assert {g.controller for g in sets} == {n for n in controllers.names() if controllers.get(n).study}   # by registry
+    assert "pd-gravity" in {g.controller for g in sets} and "wave" not in {g.controller for g in sets}
 
 
 def test_quick_run_refuses_to_overwrite_a_full_report(tmp_path):

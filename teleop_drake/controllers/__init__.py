@@ -45,6 +45,8 @@ class ControllerSpec:
     (:mod:`teleop_drake.channel`): the System then has ``outgoing`` (w) out and ``incoming`` (w + 1:
     the held packet and its send time) in instead of ``delayed_position``, and samples every Ts
     seconds.  None: the arms' [q; q̇] cross and the System reads ``delayed_position``.
+    ``study``: the law is one of the paper study's comparison sets (``reproduce``); False for the
+    sampled-data laws, which are compared over channels instead (:mod:`teleop_drake.study.channels`).
     """
 
     name: str
@@ -57,6 +59,7 @@ class ControllerSpec:
     label: typing.Callable | None = None
     validate: typing.Callable | None = None
     network: typing.Callable | None = None
+    study: bool = True
 
     @property
     def key(self) -> str:

@@ -81,7 +81,7 @@ def gain_sets(presets=None) -> list:
         seen.append((gs, preset))
     config = TeleopConfig()
     for spec in controllers.specs():
-        if not spec.uses_gain_preset:
+        if not spec.uses_gain_preset and spec.study:   # wave, TDPA: teleop_drake/study/channels.py
             config.controller = spec.name
             sets.append(GainSet(spec.name, f"{spec.describe(config)} ({spec.summary.split(',')[0]})"
                                 if spec.name != "pd" else "P+d (Islam et al., eqs. (52)–(53))",
