@@ -27,6 +27,7 @@ from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
 from .gains import GainPreset, load_gains
+from .hardware.settings import HardwareConfig
 from .typed_yaml import dump_typed, load_typed
 
 SCENARIOS_DIR = resources.files("teleop_drake") / "presets" / "scenarios"
@@ -126,6 +127,73 @@ class SimulationConfig:
     scheme_reason: str = ""
 
 
+@dc.dataclass
+class RigConfig:
+    """The rig's control path in the station (``simulate --rig``; :mod:`teleop_drake.rig`, docs/rig.md).
+
+    ``enabled``: put it in the Diagram.  ``rate``: the host's control rate (Hz; ``hardware run``'s
+    default 200).  ``computation_delay``: seconds from the sample instant t_k to the command acting
+    (in [0, 1/rate)).  ``device_rate``: the firmware loop and IMU sample rate (Hz, 500);
+    ``device_phase``: its first loop after t = 0 (s, in [0, 1/device_rate)).  ``estimator``: the
+    IMUs and eq. (54) (false: the true state at the sample instants).  ``imu_noise``: the IMUs' white
+    noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``hold``: seconds the arms are
+    held at rest after the enable (the emulated operator through the torque ramp).  ``friction``:
+    the gearbox's viscous friction (N m s/rad).  ``hardware``: the host's settings of ``hardware run``
+    (motor: tau_max, duty_limit; safety: ramp, soft limits; alpha; calibration_time; its ``rate`` is
+    ``rig.rate``).  Defaults are the emulated devices' and ``hardware run``'s.
+    """
+
+    enabled: bool = False
+    rate: float = 200.0
+    computation_delay: float = 0.0
+    device_rate: float = 500.0
+    device_phase: float = 0.0005
+    estimator: bool = True
+    imu_noise: bool = True
+    noise_seed: int = 0
+    hold: float = 0.5
+    friction: float = 0.002
+    hardware: HardwareConfig = dc.field(default_factory=HardwareConfig)
+
+    def settings(self, n: int | None = None) -> HardwareConfig:
+        """The host's HardwareConfig at ``rate`` for an n-joint arm (validated: ConfigError naming the field)."""
+        settings = copy.deepcopy(self.hardware)
+        settings.rate = self.rate
+        if n is not None and n != settings.n_links:
+            settings.n_links = n
+            if len(settings.mount_sign) != n and all(v == 1 for v in settings.mount_sign):
+                settings.mount_sign = [1] * n
+        try:
+            settings.validate()
+        except ValueError as exc:
+            field, _, why = str(exc).partition(": ")
+            raise ConfigError("rig." + field, why or str(exc)) from None
+        return settings
+
+    def validate(self, n: int | None = None) -> None:
+        """ConfigError naming the first bad ``rig.*`` field."""
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("rig.enabled", f"must be true or false, got {self.enabled!r}")
+        for name in ("rate", "device_rate"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"rig.{name}", f"must be a positive number of Hz, got {value!r}")
+        for name, value, below in (("computation_delay", self.computation_delay, 1.0 / self.rate),
+                                   ("device_phase", self.device_phase, 1.0 / self.device_rate)):
+            if not (_is_number(value) and math.isfinite(value) and 0 <= value < below):
+                raise ConfigError(f"rig.{name}", f"must lie in [0, {below:g}) s (one period), got {value!r}")
+        for name in ("hold", "friction"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"rig.{name}", f"must be >= 0, got {value!r}")
+        for name in ("estimator", "imu_noise"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"rig.{name}", f"must be true or false, got {getattr(self, name)!r}")
+        if not (isinstance(self.noise_seed, int) and not isinstance(self.noise_seed, bool) and 0 <= self.noise_seed < 2**63):
+            raise ConfigError("rig.noise_seed", f"must be an integer in [0, 2^63), got {self.noise_seed!r}")
+        self.settings(n)
+
+
 def _default_human() -> ForceConfig:
     # τ_h0: the operator pushes from t = 2 s on (1 s ramp), harder between 20 s and 40 s.
     return ForceConfig(times=[0.0, 2.0, 3.0, 20.0, 21.0, 40.0, 41.0],
@@ -165,6 +233,7 @@ class TeleopConfig:
     payload: PayloadConfig = dc.field(default_factory=PayloadConfig)
     initial: InitialConfig = dc.field(default_factory=InitialConfig)
     simulation: SimulationConfig = dc.field(default_factory=SimulationConfig)
+    rig: RigConfig = dc.field(default_factory=RigConfig)
 
     def validate(self, n: int | None = None) -> None:
         """Raise ConfigError naming the first bad field; ``n`` (DOF) enables the shape checks."""
@@ -176,6 +245,7 @@ class TeleopConfig:
         self.backward_delay.validate("backward_delay")
         self.payload.validate("payload")
         self._validate_simulation()
+        self.rig.validate(n)
         if n is None:
             return
         self.human.validate(n, "human")

@@ -23,7 +23,7 @@ from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
 from .refresh import MatrixRefresh
 from .signals import Deferred
-from .station import contact_metrics, logged_arrays, make_teleop_station, set_initial_conditions
+from .station import contact_metrics, logged_arrays, make_teleop_station, rig_metrics, set_initial_conditions
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -338,6 +338,7 @@ def _result(config, systems, context, counts, scheme, start, failure, status) ->
     diverged = failure["reason"] if failure["status"] == "complete" else ""
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], diverged)
     metrics.update(contact_metrics(systems, context))
+    metrics.update(rig_metrics(systems))
     metrics["status"] = status
     if status != "complete":             # a run cut short is not judged converged/bounded
         metrics["verdict"] = status

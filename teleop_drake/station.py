@@ -82,6 +82,7 @@ class TeleopStation:
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
     log_layout: dict = dc.field(default_factory=dict)   # rows of loggers["run"] per logged signal (x_l, tau_l, ...)
+    rig: dict = dc.field(default_factory=dict)   # rig mode: {side: teleop_drake.rig.RigPath}
 
 
 class DelayDirection:
@@ -173,6 +174,10 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
     if operator and not simulated:
         raise ConfigError("operator", "the operator's hand drives a simulated local arm; a hardware arm has a real one")
+    rig_mode = config.rig.enabled
+    if rig_mode and not simulated:
+        raise ConfigError("rig.enabled", "rig mode models the rig's control path around simulated arms; "
+                                         "hardware arms have their own")
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
@@ -194,8 +199,20 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
-        builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
-        builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    # what the controllers and the delay channel see: the arm's state, or in rig mode the host's held estimate
+    sensed = {side: arms[side].GetOutputPort("state") for side in SIDES}
+    rig_paths = {}
+    if rig_mode:
+        from .rig import add_rig_path
+
+        for side in SIDES:
+            rig_paths[side] = add_rig_path(builder, side, plants[side], config, controllers_[side])
+            sensed[side] = rig_paths[side].host.GetOutputPort("state")
+    else:
+        for side in SIDES:
+            builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    for side in SIDES:
+        builder.Connect(sensed[side], controllers_[side].GetInputPort("state"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
     # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
     # each controller its part.
@@ -204,7 +221,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     builder.Connect(channel.GetOutputPort("delayed"), delayed.get_input_port(0))
     delays = {}
     for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
-        builder.Connect(arms[src].GetOutputPort("state"), channel.GetInputPort(f"{name}_state"))
+        builder.Connect(sensed[src], channel.GetInputPort(f"{name}_state"))
         builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
         delays[name] = DelayDirection(channel, name)
     if simulated:
@@ -225,6 +242,9 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(plants["remote"].get_state_output_port(), minus_ports[0])
         builder.Connect(human_ports[1], plants["local"].get_applied_generalized_force_input_port())
         builder.Connect(minus_ports[1], plants["remote"].get_applied_generalized_force_input_port())
+        if rig_mode:      # the drive's hold cancels the applied force (teleop_drake/rig.py, RigDrive)
+            builder.Connect(human_ports[1], rig_paths["local"].drive.GetInputPort("external"))
+            builder.Connect(minus_ports[1], rig_paths["remote"].drive.GetInputPort("external"))
         forces = {"human": human, "environment": env, "tau_h": human_ports[1]}
         env_port = env_ports[1]
         if touching:
@@ -243,6 +263,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             forces["contact"] = monitor
         forces["tau_e"] = env_port
         kinks = [t for t in force_kinks(config) if t > 0]
+        if rig_mode and config.rig.hold > 0:
+            kinks = sorted(set(kinks) | {config.rig.hold})   # the drive lets go of the arms there
         if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
             builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
     # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
@@ -292,7 +314,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
                             gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal,
-                            log_layout=layout)
+                            log_layout=layout, rig=rig_paths)
     write_defaults(config, systems)
     return diagram, systems
 
@@ -365,6 +387,12 @@ def resolve_integrator(config: TeleopConfig, systems: TeleopStation) -> str:
     simulator = config.simulation.simulator
     if simulator.integration_scheme != "auto":
         return simulator.integration_scheme
+    if systems.rig:
+        simulator.integration_scheme = "runge_kutta3"
+        config.simulation.scheme_reason = (
+            "auto: rig mode, so runge_kutta3: the control law acts through the held command, and the continuous "
+            "loop keeps only the motors' back-EMF and the gearbox friction (teleop_drake/rig.py)")
+        return simulator.integration_scheme
     rate = stiffness_estimate(config, systems)
     stiff = rate > STIFF_RATE
     simulator.integration_scheme = "radau3" if stiff else "runge_kutta3"
@@ -418,3 +446,20 @@ def logged_arrays(systems: TeleopStation, context) -> dict:
     for name, direction in (("T_l", "forward"), ("T_r", "backward")):
         data[name] = np.asarray(systems.delays[direction].profile.delay(t), dtype=float).reshape(len(t))
     return data
+
+
+def rig_metrics(systems: TeleopStation) -> dict:
+    """``metrics["loop"]`` of a rig-mode run (:func:`teleop_drake.hardware.results.loop_metrics`, the
+    definitions of ``hardware run``: periods at tau_max after the ramp, peak asked torque, tracking MSE
+    of the host's held estimates); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    from .hardware.results import loop_metrics
+
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    n, host = systems.n, systems.rig["local"].host
+    k = min(len(logs["local"]["t"]), len(logs["remote"]["t"]))
+    settings = host.settings
+    return {"loop": loop_metrics(logs["local"]["t"][:k], logs["local"]["x"][:k, :n], logs["remote"]["x"][:k, :n],
+                                 {side: (log["t"], log["sent"], log["raw"]) for side, log in logs.items()},
+                                 settings.motor.tau_max, settings.safety.ramp_s)}

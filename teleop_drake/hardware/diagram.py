@@ -334,7 +334,7 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     from teleop_drake.simulate import save_run
     from teleop_drake.station import logged_arrays
 
-    from .results import HardwareResult, safety_block
+    from .results import HardwareResult, loop_metrics, safety_block
 
     period = settings.period
     data = logged_arrays(systems, context)   # real forces tau_h, tau_e are not measured on this rig: zeros
@@ -378,6 +378,8 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
              "settle": settle}
     metrics["stop_reason"] = stop_reason
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
+    metrics["loop"] = loop_metrics(data["t"], data["q_l"], data["q_r"], {side: arms[side].sent() for side in SIDES},
+                                   settings.motor.tau_max, settings.safety.ramp_s)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)
     paths = {}
     if out_dir:

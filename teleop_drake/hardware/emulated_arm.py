@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from .estimation import ACCEL_LSB_PER_G, GYRO_LSB_PER_RAD_S
-from .motor import MotorConfig, MotorModel
+from .motor import MotorConfig, MotorModel, drive_torque
 
 GRAVITY = 9.81
 OPERATOR_HOLD = 0.5    # s the emulated operator holds an arm after its enable: the torque ramp (firmware RAMP_MS)
@@ -168,13 +168,9 @@ class EmulatedArm:
         self._hold_left = float(hold)
 
     def motor_torque(self, duty, enabled, v) -> np.ndarray:
-        """Joint torque of the drive (Section 4.2 motor law of motor.py) minus the gearbox's viscous friction: the law on the
-        joints whose bridge is driven (``enabled``: one flag, or one per joint), zero on the
-        coasting ones (both bridge inputs low: no current, no back-EMF braking)."""
-        v = np.asarray(v, dtype=float)
-        driven = np.broadcast_to(np.asarray(enabled, dtype=bool), (self.n,))
-        tau = np.where(driven, self.motor.duty_to_torque(duty, v), 0.0) if driven.any() else np.zeros(self.n)
-        return tau - self.friction * v
+        """Joint torque of the drive (:func:`.motor.drive_torque`: the motor law on the driven joints,
+        ``enabled`` one flag or one per joint, minus the gearbox's viscous friction)."""
+        return drive_torque(self.motor, duty, enabled, v, self.friction)
 
     def step(self, dt: float, duty, enabled) -> None:
         """Advance eqs. (1)–(2) of the true arm by dt (Drake, fixed-step RK2 at 0.5 ms), the motor
@@ -198,42 +194,52 @@ class EmulatedArm:
 
     # ---- IMUs ----------------------------------------------------------------------------------
     def imu_physical(self) -> np.ndarray:
-        """The MPU6050s of Section 4.2 (Fig. 11), per link (rows): specific force in the chip frame (g; x, y, z) and angular velocity in
-        the chip frame (rad/s; x, y, z), with the ImuConfig's bias, mounting error and noise."""
-        plant, ctx = self.plant, self.plant_context
-        out = np.empty((len(self.mounts), 6))
-        accelerations = None if self.held else self._accelerations.Eval(ctx)
-        for i, m in enumerate(self.mounts):
-            X_WB = plant.EvalBodyPoseInWorld(ctx, m.body)
-            R_WB = X_WB.rotation().matrix()
-            r = R_WB @ m.p_BP
-            if self.held:
-                w = np.zeros(3)
-                a = np.zeros(3)
-            else:
-                V = plant.EvalBodySpatialVelocityInWorld(ctx, m.body)
-                A = accelerations[int(m.body.index())]
-                w = V.rotational()
-                a = A.translational() + _cross(A.rotational(), r) + _cross(w, _cross(w, r))
-            gyro_bias, accel_bias, mount_error = self.imu.link(i)
-            c, s = math.cos(mount_error), math.sin(mount_error)
-            R_WC = R_WB @ m.R_BC @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            f = R_WC.T @ (a - self._gravity) / GRAVITY
-            f[:2] += accel_bias
-            f += self.rng.normal(0.0, self.imu.accel_noise, 3)
-            wc = R_WC.T @ w + self.rng.normal(0.0, self.imu.gyro_noise, 3)
-            wc[2] += gyro_bias
-            out[i, :3], out[i, 3:] = f, wc
-        return out
+        """The MPU6050s of Section 4.2 (Fig. 11) now (:func:`imu_physical`)."""
+        accelerations = None if self.held else self._accelerations.Eval(self.plant_context)
+        return imu_physical(self.plant, self.plant_context, self.mounts, self.imu, self.rng, accelerations,
+                            self._gravity)
 
     def imu_counts(self) -> tuple[tuple[int, int, int], ...]:
-        """Raw MPU6050 (ax, ay, gz) counts of each link (the inputs of eq. (54)) at the firmware's full scale (+-4 g,
-        +-1000 deg/s), as the SAMPLE frame carries them."""
-        phys = self.imu_physical()
-        out = []
-        for row in phys:
-            vals = (row[0] * ACCEL_LSB_PER_G, row[1] * ACCEL_LSB_PER_G, row[5] * GYRO_LSB_PER_RAD_S)
-            out.append(tuple(int(max(-32768, min(32767, round(v)))) for v in vals))
-        return tuple(out)
+        """Raw MPU6050 (ax, ay, gz) counts of each link now (:func:`imu_counts`)."""
+        return imu_counts(self.imu_physical())
 
 
+def imu_physical(plant, plant_context, mounts, imu: ImuConfig, rng, accelerations, gravity) -> np.ndarray:
+    """The MPU6050s of Section 4.2 (Fig. 11), per link (rows): specific force in the chip frame (g; x, y,
+    z) and angular velocity in the chip frame (rad/s; x, y, z), with the ImuConfig's bias, mounting
+    error and white noise (drawn from ``rng``: accelerometer then gyro, per link).  ``accelerations``:
+    the bodies' spatial accelerations in the world (indexed by body index), or None for an arm held
+    at rest.  The one IMU model of the emulated devices and of the station's rig mode."""
+    out = np.empty((len(mounts), 6))
+    for i, m in enumerate(mounts):
+        X_WB = plant.EvalBodyPoseInWorld(plant_context, m.body)
+        R_WB = X_WB.rotation().matrix()
+        r = R_WB @ m.p_BP
+        if accelerations is None:
+            w = np.zeros(3)
+            a = np.zeros(3)
+        else:
+            V = plant.EvalBodySpatialVelocityInWorld(plant_context, m.body)
+            A = accelerations[int(m.body.index())]
+            w = V.rotational()
+            a = A.translational() + _cross(A.rotational(), r) + _cross(w, _cross(w, r))
+        gyro_bias, accel_bias, mount_error = imu.link(i)
+        c, s = math.cos(mount_error), math.sin(mount_error)
+        R_WC = R_WB @ m.R_BC @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        f = R_WC.T @ (a - gravity) / GRAVITY
+        f[:2] += accel_bias
+        f += rng.normal(0.0, imu.accel_noise, 3)
+        wc = R_WC.T @ w + rng.normal(0.0, imu.gyro_noise, 3)
+        wc[2] += gyro_bias
+        out[i, :3], out[i, 3:] = f, wc
+    return out
+
+
+def imu_counts(physical) -> tuple[tuple[int, int, int], ...]:
+    """Raw MPU6050 (ax, ay, gz) counts per link (the inputs of eq. (54)) of :func:`imu_physical`'s rows,
+    at the firmware's full scale (+-4 g, +-1000 deg/s), rounded and clipped as the SAMPLE frame carries them."""
+    out = []
+    for row in physical:
+        vals = (row[0] * ACCEL_LSB_PER_G, row[1] * ACCEL_LSB_PER_G, row[5] * GYRO_LSB_PER_RAD_S)
+        out.append(tuple(int(max(-32768, min(32767, round(v)))) for v in vals))
+    return tuple(out)

@@ -107,13 +107,15 @@ class EmulatedDevice:
         self.link = open_link(link)
         self.path = self.link.path
         self.decoder = p.FrameDecoder()
+        self.clock = 0.0                       # the device's own time (s): one period per loop iteration
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._reset_done = False
         self.t_release: float | None = None
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
                       "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0,
-                      "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0}
+                      "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0,
+                      "late_ticks": 0, "max_behind_ms": 0.0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
         self._reported_rx_errors = 0
@@ -122,7 +124,7 @@ class EmulatedDevice:
 
     # ---- firmware state ------------------------------------------------------------------------
     def _boot(self) -> None:
-        self.boot_wall = time.perf_counter()
+        self.boot_clock = self.clock
         self.tx_seq = 0
         self.enabled = False
         self.watchdog_tripped = False
@@ -142,7 +144,7 @@ class EmulatedDevice:
         self._send_status(p.STATUS_BOOT, 0)
 
     def _t_us(self) -> int:
-        return int((time.perf_counter() - self.boot_wall) * 1e6) % 2**32
+        return int(round((self.clock - self.boot_clock) * 1e6)) % 2**32
 
     def _flags(self) -> int:
         return ((p.FLAG_ENABLED if self.enabled else 0) | (p.FLAG_WATCHDOG if self.watchdog_tripped else 0)
@@ -150,7 +152,7 @@ class EmulatedDevice:
                 | (p.FLAG_ESTOP if self.estopped else 0))
 
     def _since_release(self) -> float | None:
-        return None if self.t_release is None else time.perf_counter() - self.t_release
+        return None if self.t_release is None else self.clock - self.t_release
 
     def _silent(self) -> bool:
         s = self._since_release()
@@ -172,7 +174,7 @@ class EmulatedDevice:
             frame = frame[:self.rng.randrange(1, len(frame))]
             self.stats["frames_truncated"] += 1
         if self.latency > 0:
-            self._out.append((time.perf_counter() + self.latency, frame))
+            self._out.append((self.clock + self.latency, frame))
         else:
             self._emit(frame)
 
@@ -201,9 +203,8 @@ class EmulatedDevice:
             self.stats["rearms"] += 1
 
     def _ramp_limit(self, now: float) -> int:
-        """The firmware's duty limit now: ramped linearly from 0 over RAMP after an enable."""
-        t = now - self.ramp_start
-        return self.duty_limit if t >= self.RAMP else int(self.duty_limit * max(t, 0.0) / self.RAMP)
+        """The firmware's duty limit now (:func:`firmware_duty_limit`)."""
+        return firmware_duty_limit(self.duty_limit, now - self.ramp_start, self.RAMP)
 
     def _on_message(self, msg, now: float) -> None:
         if isinstance(msg, p.Command):
@@ -303,7 +304,14 @@ class EmulatedDevice:
             self._send_status(p.STATUS_RX_ERRORS, min(errors, 0xFFFF))
 
     def tick(self, now: float, dt: float) -> None:
-        """One firmware loop iteration: commands, watchdog, physics over dt, one sample."""
+        """One firmware loop iteration at device time ``now``: the physics over the dt that ends now
+        with the duty in force during it (the firmware coasts a joint at duty 0: both bridge inputs
+        low), then the commands received up to now (in force from now on), the watchdog, one sample
+        of the state at now.  A command acts from the first loop iteration after it arrived, never
+        on the physics before it (as on the firmware)."""
+        self.clock = now
+        driven = self.enabled and not self.limit_mask
+        self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         self._read_commands(now)
         self._deliver_in(now)
         self._report_rx_errors(now)
@@ -321,9 +329,6 @@ class EmulatedDevice:
             self.stats["watchdog_trips"] += 1
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
             self._disabled()
-        # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
-        driven = self.enabled and not self.limit_mask
-        self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         if self.truth is not None and self.t_release is not None:
             self.truth.append((self.arm.t, *self.arm.q, *self.arm.v, self._t_us() * 1e-6))
         counts = self.arm.imu_counts()
@@ -356,20 +361,32 @@ class EmulatedDevice:
         return getattr(self, "_failure", "") or (f"{self.name} device stopped" if not self.alive() else "")
 
     def _serve(self) -> None:
-        next_t = time.perf_counter()
-        last = next_t
+        """The loop keeps its own time: every iteration advances the device clock (the SAMPLE
+        frames' t_us) and the physics by exactly one period, so a stalled emulator never feeds the
+        host physics stepped over a wrong interval.  An iteration that starts late still runs, and
+        the ones it owes follow back to back (their samples arrive late, stamped with their own
+        time); ``stats`` says so: ``late_ticks`` (iterations started more than one period after
+        their due wall time), ``max_behind_ms`` (the largest such lateness) and ``max_tick_gap_ms``
+        (longest wall time between two iterations)."""
+        start = time.perf_counter()
+        last = start
+        ticks = 0
+        clock0 = self.clock
         while not self._stop.is_set():
-            next_t += self.period
-            delay = next_t - time.perf_counter()
+            due = start + (ticks + 1) * self.period
+            delay = due - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -5 * self.period:
-                next_t = time.perf_counter()   # fell far behind: resynchronise
             now = time.perf_counter()
             gap = (now - last) * 1e3
             if gap > self.stats["max_tick_gap_ms"]:
                 self.stats["max_tick_gap_ms"] = round(gap, 3)
-            self.tick(now, min(now - last, 5 * self.period))
+            behind = now - due
+            if behind > self.period:
+                self.stats["late_ticks"] += 1
+                self.stats["max_behind_ms"] = max(self.stats["max_behind_ms"], round(behind * 1e3, 3))
+            ticks += 1
+            self.tick(clock0 + ticks * self.period, self.period)
             last = now
 
     def start(self) -> "EmulatedDevice":
@@ -390,6 +407,12 @@ class EmulatedDevice:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def firmware_duty_limit(limit: int, since_enable: float, ramp: float) -> int:
+    """The firmware's duty limit (per mille) ``since_enable`` seconds after an enable: ramped
+    linearly from 0 to ``limit`` over ``ramp`` seconds (RAMP_MS of the firmware), then ``limit``."""
+    return limit if since_enable >= ramp else int(limit * max(since_enable, 0.0) / ramp)
 
 
 def scenario_forces(config, side: str):

@@ -94,3 +94,16 @@ class MotorModel:
         c = self.config
         u = np.clip(np.asarray(duty_counts, dtype=float) / DUTY_FULL_SCALE, -1.0, 1.0)
         return c.kt / c.resistance * (u * c.supply_voltage - c.ke * np.asarray(omega, dtype=float))
+
+
+def drive_torque(motor: MotorModel, duty_counts, driven, omega, friction: float) -> np.ndarray:
+    """Joint torque of the drive at true shaft speed ``omega``: the motor law (above) on the joints
+    whose bridge is driven (``driven``: one flag, or one per joint), zero on the coasting ones (both
+    bridge inputs low: no current, no back-EMF braking), minus the gearbox's viscous ``friction``
+    (N m s/rad).  The one drive model of the emulated devices and of the station's rig mode
+    (:mod:`teleop_drake.rig`)."""
+    omega = np.asarray(omega, dtype=float)
+    n = omega.shape[0]
+    on = np.broadcast_to(np.asarray(driven, dtype=bool), (n,))
+    tau = np.where(on, motor.duty_to_torque(duty_counts, omega), 0.0) if on.any() else np.zeros(n)
+    return tau - friction * omega

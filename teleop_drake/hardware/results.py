@@ -24,6 +24,31 @@ class HardwareResult(SimResult):
         return {**super().arrays(), **self.extra}
 
 
+def loop_metrics(t, q_l, q_r, commands: dict, tau_max: float, ramp_s: float) -> dict:
+    """The rig loop's figures (``metrics["loop"]``), one definition for ``hardware run`` and rig-mode
+    ``simulate`` (docs/rig.md).
+
+    ``commands``: {side: (t_cmd, sent, raw)}, every control period's command time, torque sent (after
+    the safety layer) and the controller's τ*.  Per arm, over the periods at least ``ramp_s`` after its
+    first command (after the ramp): ``saturated_fraction``, the fraction with some joint's |τ sent| at
+    ``tau_max`` (to 1e-9 relative); ``peak_asked_torque``, the largest |τ*| (N m); ``periods``.
+    ``mse``: the tracking MSE per joint of e = q_l − q_r on the samples (t, q_l, q_r)
+    (:func:`teleop_drake.metrics.tracking_metrics`' definition: trapezoid time average)."""
+    from teleop_drake.metrics import time_average
+
+    out = {"tau_max": float(tau_max), "ramp_s": float(ramp_s)}
+    for side, (t_cmd, sent, raw) in commands.items():
+        t_cmd, sent, raw = (np.asarray(a, dtype=float) for a in (t_cmd, sent, raw))
+        after = t_cmd >= t_cmd[0] + ramp_s - 1e-9 if t_cmd.size else np.zeros(0, bool)
+        at_max = np.any(np.abs(sent[after]) >= tau_max * (1 - 1e-9), axis=1) if after.any() else np.zeros(0, bool)
+        out[side] = {"saturated_fraction": float(at_max.mean()) if at_max.size else 0.0,
+                     "peak_asked_torque": _max_abs(raw[after]) if after.any() else 0.0,
+                     "periods": int(after.sum())}
+    e = np.asarray(q_l, dtype=float) - np.asarray(q_r, dtype=float)
+    out["mse"] = [float(x) for x in time_average(t, e ** 2)] if len(e) else []
+    return out
+
+
 def _max_abs(x) -> float:
     x = np.asarray(x, dtype=float)
     return float(np.abs(x).max()) if x.size else 0.0
