@@ -70,6 +70,32 @@ def apply_run_options(config, args) -> None:
         config.simulation.seed = seed_value("--seed", args.seed)
 
 
+def apply_rig_options(config, args) -> None:
+    """``--rig`` and its options onto ``config.rig`` (docs/rig.md); each checked by name, and only with ``--rig``."""
+    given = [name for name, value in (("--rig-rate", args.rig_rate), ("--computation-delay", args.computation_delay),
+                                      ("--noise-seed", args.noise_seed), ("--no-estimator", args.no_estimator or None),
+                                      ("--no-imu-noise", args.no_imu_noise or None)) if value is not None]
+    if given and not args.rig:
+        raise ConfigError(given[0], "is an option of the rig loop: give it with --rig")
+    if not args.rig:
+        return
+    rig = config.rig
+    rig.enabled = True
+    if args.rig_rate is not None:
+        rig.rate = positive_float("--rig-rate", args.rig_rate)
+    if args.computation_delay is not None:
+        rig.computation_delay = positive_float("--computation-delay", args.computation_delay, allow_zero=True)
+    if args.noise_seed is not None:
+        rig.noise_seed = seed_value("--noise-seed", args.noise_seed)
+    rig.estimator = rig.estimator and not args.no_estimator
+    rig.imu_noise = rig.imu_noise and not args.no_imu_noise
+    try:
+        rig.validate()
+    except ConfigError as exc:
+        option = {"rig.rate": "--rig-rate", "rig.computation_delay": "--computation-delay"}.get(exc.field)
+        raise (ConfigError(option, str(exc).partition(": ")[2]) if option else exc) from None
+
+
 def _simulate(args) -> int:
     from .config import load_config
     from .outputs import start_trajectory_run
@@ -79,6 +105,7 @@ def _simulate(args) -> int:
 
     config = load_config(args.config or args.scenario)
     apply_run_options(config, args)
+    apply_rig_options(config, args)
     if args.realtime:
         if not (args.meshcat or args.replay):
             raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
@@ -139,6 +166,12 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     for k, (mse, mx) in enumerate(zip(m["mse"], m["max_abs_error"])):
         print(f"  joint {k + 1}: MSE(e) = {mse:.4g} rad², max|e| = {mx:.4g} rad, "
               f"final |e| = {m['final_abs_error'][k]:.3g} rad")
+    loop = m.get("loop")
+    if loop:
+        print("  rig loop: periods at tau_max after the ramp " + " / ".join(
+            f"{loop[s]['saturated_fraction'] * 100:.1f} %" for s in ("local", "remote")) + " (local / remote); "
+              "peak asked " + " / ".join(f"{loop[s]['peak_asked_torque']:.3g}" for s in ("local", "remote"))
+              + " N·m; MSE(e) of the estimates " + ", ".join(f"{x:.4g}" for x in loop["mse"]) + " rad²")
     print(f"  final max |q̇| = {m['final_speed_max']:.3g} rad/s; "
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
@@ -190,6 +223,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--realtime", action="store_true", help="pace the run to real time (with --meshcat)")
     sim.add_argument("--replay", action="store_true",
                      help="record the run and write OUT/replay.html (Meshcat's self-contained page)")
+    rig = sim.add_argument_group("rig loop (docs/rig.md)")
+    rig.add_argument("--rig", action="store_true",
+                     help="put the rig's control path in the Diagram: sampled, held controllers at the control rate, "
+                          "the IMUs and eq. (54), the safety layer and the motor model (config block rig:)")
+    rig.add_argument("--rig-rate", type=float, help="control rate in Hz (default: rig.rate, 200)")
+    rig.add_argument("--computation-delay", type=float, help="seconds from sample to command (default 0)")
+    rig.add_argument("--noise-seed", type=int, help="seed of the IMU noise (default: rig.noise_seed, 0)")
+    rig.add_argument("--no-estimator", action="store_true", help="the host gets the true state at the samples")
+    rig.add_argument("--no-imu-noise", action="store_true", help="IMUs without white noise (bias and mounting kept)")
     sim.set_defaults(func=_simulate)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -27,6 +27,8 @@ from .delay_profiles import DelayConfig
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
 from .gains import GainPreset, load_gains
+from .hardware.motor import MotorConfig
+from .hardware.safety import SafetyConfig
 from .hardware.settings import HardwareConfig
 from .typed_yaml import dump_typed, load_typed
 
@@ -138,13 +140,16 @@ class RigConfig:
     IMUs and eq. (54) (false: the true state at the sample instants).  ``imu_noise``: the IMUs' white
     noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``hold``: seconds the arms are
     held at rest after the enable (the emulated operator through the torque ramp).  ``friction``:
-    the gearbox's viscous friction (N m s/rad).  ``hardware``: the host's settings of ``hardware run``
-    (motor: tau_max, duty_limit; safety: ramp, soft limits; alpha; calibration_time; its ``rate`` is
-    ``rig.rate``).  Defaults are the emulated devices' and ``hardware run``'s.
+    the gearbox's viscous friction (N m s/rad).  ``motor``: the duty path (motor inversion, duty counts
+    and limit, the motor law on the true speed; false: the torque sent acts as it is).  ``safety``:
+    the host's safety layer (false: τ* is sent unclipped; for studies of the sampling alone).  The host's settings of ``hardware run``
+    (:class:`~teleop_drake.hardware.settings.HardwareConfig`, built by :meth:`settings`): ``tau_max``,
+    ``duty_limit`` (motor), ``ramp_s``, ``v_max``, ``q_min``, ``q_max`` (safety; [] = its defaults),
+    ``alpha`` (eq. (54)), ``calibration_time``.  Every default is the emulated devices' and ``hardware run``'s.
     """
 
     enabled: bool = False
-    rate: float = 200.0
+    rate: float = HardwareConfig.rate
     computation_delay: float = 0.0
     device_rate: float = 500.0
     device_phase: float = 0.0005
@@ -153,20 +158,30 @@ class RigConfig:
     noise_seed: int = 0
     hold: float = 0.5
     friction: float = 0.002
-    hardware: HardwareConfig = dc.field(default_factory=HardwareConfig)
+    motor: bool = True
+    safety: bool = True
+    tau_max: float = MotorConfig.tau_max
+    duty_limit: float = MotorConfig.duty_limit
+    ramp_s: float = SafetyConfig.ramp_s
+    v_max: float = SafetyConfig.v_max
+    q_min: list[float] = dc.field(default_factory=list)
+    q_max: list[float] = dc.field(default_factory=list)
+    alpha: float = HardwareConfig.alpha
+    calibration_time: float = HardwareConfig.calibration_time
 
     def settings(self, n: int | None = None) -> HardwareConfig:
-        """The host's HardwareConfig at ``rate`` for an n-joint arm (validated: ConfigError naming the field)."""
-        settings = copy.deepcopy(self.hardware)
-        settings.rate = self.rate
-        if n is not None and n != settings.n_links:
-            settings.n_links = n
-            if len(settings.mount_sign) != n and all(v == 1 for v in settings.mount_sign):
-                settings.mount_sign = [1] * n
+        """The host's HardwareConfig for an n-joint arm (validated: ConfigError naming the ``rig.*`` field)."""
+        n = 2 if n is None else n
+        settings = HardwareConfig(rate=self.rate, n_links=n, alpha=self.alpha, calibration_time=self.calibration_time,
+                                  mount_sign=[1] * n,
+                                  motor=MotorConfig(tau_max=self.tau_max, duty_limit=self.duty_limit),
+                                  safety=SafetyConfig(ramp_s=self.ramp_s, v_max=self.v_max, q_min=list(self.q_min),
+                                                      q_max=list(self.q_max)))
         try:
             settings.validate()
         except ValueError as exc:
             field, _, why = str(exc).partition(": ")
+            field = field.rpartition(".")[2]
             raise ConfigError("rig." + field, why or str(exc)) from None
         return settings
 
@@ -186,7 +201,7 @@ class RigConfig:
             value = getattr(self, name)
             if not (_is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"rig.{name}", f"must be >= 0, got {value!r}")
-        for name in ("estimator", "imu_noise"):
+        for name in ("estimator", "imu_noise", "motor", "safety"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"rig.{name}", f"must be true or false, got {getattr(self, name)!r}")
         if not (isinstance(self.noise_seed, int) and not isinstance(self.noise_seed, bool) and 0 <= self.noise_seed < 2**63):

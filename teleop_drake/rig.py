@@ -21,8 +21,9 @@ with the same models (imported, not copied):
   the motor inversion (:meth:`teleop_drake.hardware.motor.MotorModel.torque_to_duty`: back-EMF
   compensation from the estimate, ``duty_limit``); the command acts at t_k + ``computation_delay``.
 * :class:`RigDrive` — the motor law on the true shaft speed minus the gearbox friction
-  (:func:`teleop_drake.hardware.motor.drive_torque`); before ``hold`` seconds it holds the arm at rest
-  as the emulated operator does through the torque ramp (``OPERATOR_HOLD``).
+  (:func:`teleop_drake.hardware.motor.drive_torque`); for ``hold`` seconds after the device's first loop
+  (which takes the ENABLE sent at t = 0) it holds the arm at rest as the emulated operator does through
+  the torque ramp (``OPERATOR_HOLD``); the firmware's duty ramp also starts at that loop.
 
 Event order (Drake's: unrestricted, then discrete updates, at one instant): RigHost takes the estimate
 (unrestricted update at t_k), then computes the command from it (discrete update at t_k).  The device
@@ -121,15 +122,16 @@ class RigDevice(LeafSystem):
 
     def _loop(self, context, discrete_state):
         t = context.get_time()
-        lim = firmware_duty_limit(self.limit_counts, t, EmulatedDevice.RAMP)
+        lim = firmware_duty_limit(self.limit_counts, t - self.rig.device_phase, EmulatedDevice.RAMP)
         command = self._command.Eval(context)
-        discrete_state.get_mutable_vector(self._duty).SetFromVector(np.clip(np.round(command), -lim, lim))
+        held = np.clip(np.round(command), -lim, lim) if self.rig.motor else command
+        discrete_state.get_mutable_vector(self._duty).SetFromVector(held)
         x = self._state.Eval(context)
         n = self.n
         if not self.rig.estimator:
             discrete_state.get_mutable_vector(self._estimate).SetFromVector(x)
             return
-        held = t < self.rig.hold
+        held = t < self.rig.device_phase + self.rig.hold
         counts = self._sample(x[:n], x[n:], None if held else self._accel.Eval(context))
         t_us = (self._t_us0 + int(round(t * 1e6))) % 2**32
         self.estimator.update(counts, t_us)
@@ -181,8 +183,8 @@ class RigHost(LeafSystem):
         n, t = self.n, context.get_time()
         x = context.get_discrete_state(self._held).value()
         raw = np.array(self._torque.Eval(context), dtype=float)
-        sent = self.limiter.apply(t, raw, x[:n], x[n:])
-        duty = np.asarray(self.motor.torque_to_duty(sent, x[n:]), dtype=float)
+        sent = self.limiter.apply(t, raw, x[:n], x[n:]) if self.rig.safety else np.where(np.isfinite(raw), raw, 0.0)
+        duty = np.asarray(self.motor.torque_to_duty(sent, x[n:]), dtype=float) if self.rig.motor else sent
         self._rows.append((t, *x, *sent, *raw))
         target = self._command if self._pending is None else self._pending
         discrete_state.get_mutable_vector(target).SetFromVector(np.concatenate([duty, sent, raw]))
@@ -208,8 +210,9 @@ class RigDrive(LeafSystem):
     Inputs ``duty``, ``state`` ([q; q̇]), ``external`` (the generalized force applied to the plant);
     output ``actuation``."""
 
-    def __init__(self, plant, settings, hold: float, friction: float):
+    def __init__(self, plant, settings, hold: float, friction: float, motor: bool = True):
         super().__init__()
+        self.use_motor = bool(motor)
         self.plant = plant
         n = self.n = plant.num_velocities()
         self.motor = MotorModel(settings.motor)
@@ -229,6 +232,9 @@ class RigDrive(LeafSystem):
             output.SetFromVector(-tau_g - self._external.Eval(context))
             return
         duty = self._duty.Eval(context)
+        if not self.use_motor:      # rig.motor false: the torque sent acts as it is (no duty, no back-EMF)
+            output.SetFromVector(duty - self.friction * x[n:])
+            return
         output.SetFromVector(drive_torque(self.motor, duty, duty != 0, x[n:], self.friction))
 
 
@@ -253,7 +259,7 @@ def add_rig_path(builder, side: str, plant, config, controller) -> RigPath:
     device = builder.AddNamedSystem(f"{side}_rig_device",
                                     RigDevice(plant, rig, settings, q0, device_seed(rig.noise_seed, side)))
     host = builder.AddNamedSystem(f"{side}_rig_host", RigHost(n, rig, settings, device.primed_estimate))
-    drive = builder.AddNamedSystem(f"{side}_rig_drive", RigDrive(plant, settings, rig.hold, rig.friction))
+    drive = builder.AddNamedSystem(f"{side}_rig_drive", RigDrive(plant, settings, rig.device_phase + rig.hold, rig.friction, rig.motor))
     builder.Connect(plant.get_state_output_port(), device.GetInputPort("state"))
     builder.Connect(plant.get_generalized_acceleration_output_port(), device.GetInputPort("acceleration"))
     builder.Connect(host.GetOutputPort("command"), device.GetInputPort("command"))

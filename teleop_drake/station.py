@@ -264,7 +264,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         forces["tau_e"] = env_port
         kinks = [t for t in force_kinks(config) if t > 0]
         if rig_mode and config.rig.hold > 0:
-            kinks = sorted(set(kinks) | {config.rig.hold})   # the drive lets go of the arms there
+            kinks = sorted(set(kinks) | {config.rig.device_phase + config.rig.hold})   # the drive lets go there
         if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
             builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
     # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
