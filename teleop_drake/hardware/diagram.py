@@ -170,6 +170,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     steps = int(round(duration / period))
     stop_reason, fault = "completed", ""
     compute, cpu, late = np.zeros(steps), np.zeros(steps), np.zeros(steps)
+    clocks = np.full((steps, 4), np.nan)     # per period: wall time and device clock (us) of each arm
     done = 0
     context = systems = arms = simulator = stream = None
     realtime = locked = False
@@ -244,6 +245,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                     late[k] = t0_ - start - k * period
                     simulator.AdvanceTo((k + 1) * period)
                     compute[k] = time.perf_counter() - t0_
+                    for i, side in enumerate(SIDES):
+                        device_us = links[side].device_time_us
+                        clocks[k, 2 * i] = t0_
+                        clocks[k, 2 * i + 1] = np.nan if device_us is None else device_us
                     cpu[k] = time.thread_time() - c0
                     done = k + 1
                     if stream is not None:
@@ -268,6 +273,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             cleaned = True
             run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
                           compute[:done], cpu[:done], late[:done], realtime, out_dir, plot, stream,
+                          clocks[:done],
                           tracking_metrics, settle, dry_run, stop)
     except KeyboardInterrupt as exc:       # during start-up: disable, then propagate
         stop_reason, startup_interrupt, crash = "interrupted", True, exc
@@ -327,14 +333,14 @@ def _sent_at(t_log, t_cmd, tau) -> np.ndarray:
 
 
 def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
-            late, realtime, out_dir, plot, stream, tracking_metrics, settle, dry_run, stop) -> HardwareRun:
+            late, realtime, out_dir, plot, stream, clocks, tracking_metrics, settle, dry_run, stop) -> HardwareRun:
     """Metrics, loop statistics, the safety block, the degraded verdict, and the files of a run
     (also a stopped one).  ``tau_l``/``tau_r`` are the torques *sent* (after the safety layer);
     the controller's raw torques are ``tau_l_cmd``/``tau_r_cmd``."""
     from teleop_drake.simulate import save_run
     from teleop_drake.station import logged_arrays
 
-    from .results import HardwareResult, loop_metrics, safety_block
+    from .results import HardwareResult, device_behind, loop_metrics, safety_block
 
     period = settings.period
     data = logged_arrays(systems, context)   # real forces tau_h, tau_e are not measured on this rig: zeros
@@ -378,6 +384,9 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
              "settle": settle}
     metrics["stop_reason"] = stop_reason
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
+    behind = {side: device_behind(clocks[:, 2 * i], clocks[:, 2 * i + 1]) for i, side in enumerate(SIDES)}
+    metrics["device_behind"] = any(b["behind"] for b in behind.values())   # a device fell behind its own time
+    stats["device_clock"] = behind
     metrics["loop"] = loop_metrics(data["t"], data["q_l"], data["q_r"], {side: arms[side].sent() for side in SIDES},
                                    settings.motor.tau_max, settings.safety.ramp_s)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)

@@ -49,6 +49,34 @@ def loop_metrics(t, q_l, q_r, commands: dict, tau_max: float, ramp_s: float) -> 
     return out
 
 
+#: A device whose clock falls this far behind the host's wall clock within DRIFT_WINDOW marks the run.
+DEVICE_BEHIND_S = 0.01
+#: Window (s) over which the lag is measured: a clock's rate error (a resonator's 0.5 %) adds < 5 ms in it.
+DRIFT_WINDOW = 1.0
+
+
+def device_behind(wall, device_us, limit: float = DEVICE_BEHIND_S, window: float = DRIFT_WINDOW) -> dict:
+    """How far a device's own clock (the SAMPLE frames' t_us, as the host last saw it at each control
+    period) fell behind the host's wall clock: the lag (wall − wall₀) − (device − device₀), minus its
+    smallest value over the preceding ``window`` seconds, at its largest (``max_behind_ms``);
+    ``behind`` when above ``limit``.  A device that keeps its own time and stalls shows here, instead of
+    feeding the host physics stepped over the stall (docs/rig.md)."""
+    wall = np.asarray(wall, dtype=float)
+    device = np.asarray(device_us, dtype=float)
+    ok = np.isfinite(wall) & np.isfinite(device)
+    wall, device = wall[ok], device[ok]
+    if wall.size < 2:
+        return {"max_behind_ms": 0.0, "behind": False, "limit_ms": limit * 1e3}
+    steps = np.diff(device)
+    steps[steps < -2**31] += 2**32                  # the 32-bit microsecond clock wrapped
+    device_s = np.concatenate([[0.0], np.cumsum(steps)]) * 1e-6
+    lag = (wall - wall[0]) - device_s
+    start = np.searchsorted(wall, wall - window)
+    floor = np.array([lag[a:b + 1].min() for a, b in zip(start, range(lag.size))])
+    worst = float(np.max(lag - floor))
+    return {"max_behind_ms": round(worst * 1e3, 3), "behind": bool(worst > limit), "limit_ms": limit * 1e3}
+
+
 def _max_abs(x) -> float:
     x = np.asarray(x, dtype=float)
     return float(np.abs(x).max()) if x.size else 0.0

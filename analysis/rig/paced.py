@@ -1,0 +1,71 @@
+"""The paced emulated rig (``hardware emulate --link tcp`` + ``hardware run``), idle or under busy loops
+(docs/rig.md): the run's loop figures (metrics["loop"]), the devices' own timing (late loops, how far
+behind, longest loop gap) and the host's mark (metrics["device_behind"]).
+
+    python analysis/rig/paced.py --duration 10 --busy 0 --out analysis/rig/out/paced_idle
+    python analysis/rig/paced.py --duration 10 --busy 2 --out analysis/rig/out/paced_busy2
+
+``--busy N`` starts N ``yes > /dev/null`` processes for the run and kills them (by their pid) after it.
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from teleop_drake.hardware.cli import emulator_stats, read_emulator_ports
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--busy", type=int, default=0)
+    ap.add_argument("--gains", default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--realtime-priority", type=int, default=50)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    busy = [subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) for _ in range(args.busy)]
+    emu = None
+    try:
+        emu = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "hardware", "emulate", "--scenario", "scenario2",
+                                "--link", "tcp", "--seed", str(args.seed),
+                                "--realtime-priority", str(max(0, args.realtime_priority - 10))],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        ports = read_emulator_ports(emu.stdout)
+        cmd = [sys.executable, "-m", "teleop_drake.cli", "hardware", "run", "--local", ports["local"], "--remote",
+               ports["remote"], "--scenario", "scenario2", "--duration", str(args.duration), "--out", args.out,
+               "--no-plot", "--no-estop-key", "--realtime-priority", str(args.realtime_priority)]
+        if args.gains:
+            cmd += ["--gains", args.gains]
+        run = subprocess.run(cmd, capture_output=True, text=True)
+    finally:
+        if emu is not None:
+            emu.send_signal(signal.SIGINT)
+            out, _ = emu.communicate(timeout=30)
+        for b in busy:
+            b.kill()
+            b.wait()
+    devices = emulator_stats(out)
+    with open(os.path.join(args.out, "metrics.json")) as f:
+        metrics = json.load(f)
+    loop = metrics["loop"]
+    row = {"busy_loops": args.busy, "exit": run.returncode, "stop_reason": metrics.get("stop_reason"),
+           "saturated": [loop[s]["saturated_fraction"] for s in ("local", "remote")],
+           "peak_asked": [loop[s]["peak_asked_torque"] for s in ("local", "remote")], "mse": loop["mse"],
+           "on_time": metrics["stats"]["cycle"].get("on_time_fraction"),
+           "device_behind": metrics.get("device_behind"),
+           "host_seen_behind_ms": {s: metrics["stats"]["device_clock"][s]["max_behind_ms"] for s in ("local", "remote")},
+           "device": {s: {k: devices[s][k] for k in ("max_tick_gap_ms", "late_ticks", "max_behind_ms")}
+                      for s in devices}}
+    with open(os.path.join(args.out, "paced.json"), "w") as f:
+        json.dump(row, f, indent=1)
+    print(json.dumps(row))
+
+
+if __name__ == "__main__":
+    main()
