@@ -4,6 +4,8 @@ behind, longest loop gap) and the host's mark (metrics["device_behind"]).
 
     python analysis/rig/paced.py --duration 10 --busy 0 --out analysis/rig/out/paced_idle
     python analysis/rig/paced.py --duration 10 --busy 2 --out analysis/rig/out/paced_busy2
+    python analysis/rig/paced.py --duration 10 --busy 2 --device-priority 0 --out analysis/rig/out/paced_busy2_dev0
+    python analysis/rig/paced.py --duration 10 --busy 2 --device-priority 0 --pace device --timeout 2 --out analysis/rig/out/paced_busy2_dev0_device
 
 ``--busy N`` starts N ``yes > /dev/null`` processes for the run and kills them (by their pid) after it.
 """
@@ -25,7 +27,10 @@ def main():
     ap.add_argument("--busy", type=int, default=0)
     ap.add_argument("--gains", default=None)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--realtime-priority", type=int, default=50)
+    ap.add_argument("--realtime-priority", type=int, default=50, help="the host's SCHED_FIFO priority")
+    ap.add_argument("--timeout", type=float, default=None, help="hardware run --timeout (sample timeout, s)")
+    ap.add_argument("--pace", choices=("wall", "device"), default="wall", help="hardware run --pace")
+    ap.add_argument("--device-priority", type=int, default=40, help="the emulated devices' (0: normal scheduling)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -34,14 +39,16 @@ def main():
     try:
         emu = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "hardware", "emulate", "--scenario", "scenario2",
                                 "--link", "tcp", "--seed", str(args.seed),
-                                "--realtime-priority", str(max(0, args.realtime_priority - 10))],
+                                "--realtime-priority", str(args.device_priority)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ports = read_emulator_ports(emu.stdout)
         cmd = [sys.executable, "-m", "teleop_drake.cli", "hardware", "run", "--local", ports["local"], "--remote",
                ports["remote"], "--scenario", "scenario2", "--duration", str(args.duration), "--out", args.out,
-               "--no-plot", "--no-estop-key", "--realtime-priority", str(args.realtime_priority)]
+               "--no-plot", "--no-estop-key", "--realtime-priority", str(args.realtime_priority), "--pace", args.pace]
         if args.gains:
             cmd += ["--gains", args.gains]
+        if args.timeout:
+            cmd += ["--timeout", str(args.timeout)]
         run = subprocess.run(cmd, capture_output=True, text=True)
     finally:
         if emu is not None:
@@ -54,7 +61,7 @@ def main():
     with open(os.path.join(args.out, "metrics.json")) as f:
         metrics = json.load(f)
     loop = metrics["loop"]
-    row = {"busy_loops": args.busy, "exit": run.returncode, "stop_reason": metrics.get("stop_reason"),
+    row = {"busy_loops": args.busy, "device_priority": args.device_priority, "pace": args.pace, "load_after": os.getloadavg()[0], "exit": run.returncode, "stop_reason": metrics.get("stop_reason"),
            "saturated": [loop[s]["saturated_fraction"] for s in ("local", "remote")],
            "peak_asked": [loop[s]["peak_asked_torque"] for s in ("local", "remote")], "mse": loop["mse"],
            "on_time": metrics["stats"]["cycle"].get("on_time_fraction"),

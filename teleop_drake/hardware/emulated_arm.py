@@ -183,6 +183,8 @@ class EmulatedArm:
             if self._hold_left <= 1e-12:
                 self._hold_left = 0.0
                 self.held = False
+                # from the release on the drive acts: the IMUs' accelerations at this instant see it too
+                self._actuation.FixValue(self.context, self.motor_torque(duty, enabled, self.v))
                 self.simulator.Initialize()
         if self.held or dt <= 0:
             return

@@ -15,10 +15,13 @@ it on one seed (tests/test_rig_lockstep.py).
 from __future__ import annotations
 
 import collections
+import copy
 
 import numpy as np
 
 SIDES = ("local", "remote")
+#: The host's stale_after and sample_timeout in lock-step (s): never reached.
+LOCKSTEP_TIMEOUT = 1e9
 
 
 class MemoryWire:
@@ -106,7 +109,10 @@ def run_lockstep(config, settings=None, seed: int = 0, device_phase: float = 0.0
     from .serial_arm import ArmLink, SerialArm
     from .settings import HardwareConfig
 
-    settings = settings or HardwareConfig()
+    settings = copy.deepcopy(settings or HardwareConfig())
+    # In lock-step no sample can be late, and the host's wall clock says nothing about the devices'
+    # time: its wall-clock staleness and timeout checks (zero torque, fault) are off.
+    settings.stale_after = settings.sample_timeout = LOCKSTEP_TIMEOUT
     settings.validate()
     duration = config.simulation.duration if duration is None else float(duration)
     config.simulation.duration = duration
