@@ -139,7 +139,9 @@ class RigConfig:
     (in [0, 1/rate)).  ``device_rate``: the firmware loop and IMU sample rate (Hz, 500);
     ``device_phase``: its first loop after t = 0 (s, in [0, 1/device_rate)).  ``estimator``: the
     IMUs and eq. (54) (false: the true state at the sample instants).  ``imu_noise``: the IMUs' white
-    noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``hold``: seconds the arms are
+    noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``accel_gate``: > 0, eq. (54) takes
+    no accelerometer angle from a sample whose specific force is more than this (g) away from 1 g
+    (0: off, as ``hardware run``).  ``hold``: seconds the arms are
     held at rest after the enable (the emulated operator through the torque ramp).  ``friction``:
     the gearbox's viscous friction (N m s/rad).  ``motor``: the duty path (motor inversion, duty counts
     and limit, the motor law on the true speed; false: the torque sent acts as it is).  ``safety``:
@@ -157,6 +159,7 @@ class RigConfig:
     estimator: bool = True
     imu_noise: bool = True
     noise_seed: int = 0
+    accel_gate: float = 0.0
     hold: float = 0.5
     friction: float = 0.002
     motor: bool = True
@@ -198,7 +201,7 @@ class RigConfig:
                                    ("device_phase", self.device_phase, 1.0 / self.device_rate)):
             if not (_is_number(value) and math.isfinite(value) and 0 <= value < below):
                 raise ConfigError(f"rig.{name}", f"must lie in [0, {below:g}) s (one period), got {value!r}")
-        for name in ("hold", "friction"):
+        for name in ("hold", "friction", "accel_gate"):
             value = getattr(self, name)
             if not (_is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"rig.{name}", f"must be >= 0, got {value!r}")

@@ -104,7 +104,7 @@ class RigDevice(LeafSystem):
         k = max(10, int(round(self.settings.calibration_time * self.rig.device_rate)))
         counts = np.array([self._sample(q0, zero, None) for _ in range(k)], dtype=float)
         self.calibration = calibrate_static(counts, q0, mount_sign=self.settings.mount_sign)
-        estimator = ArmEstimator(self.n, self.settings.alpha, self.calibration)
+        estimator = ArmEstimator(self.n, self.settings.alpha, self.calibration, self.rig.accel_gate)
         t_us = 0
         for _ in range(int(round(PRIME_S * self.rig.device_rate))):
             estimator.update(self._sample(q0, zero, None), t_us)

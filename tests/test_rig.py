@@ -140,3 +140,23 @@ def test_rig_options_need_rig_on_the_command_line():
     with pytest.raises(SystemExit):
         main(["simulate", "--rig", "--rig-rate", "abc"])
     assert main(["simulate", "--computation-delay", "0.001", "--dry-run"]) == 2
+
+
+def test_gated_filter_takes_no_angle_from_an_accelerometer_reading_more_than_gravity():
+    """ArmEstimator(accel_gate=0.15): a sample reading 3 g at the wrong angle leaves the angle to the
+    gyro's integration (eq. (54) without its accelerometer term); without the gate it pulls the angle."""
+    import math
+
+    from teleop_drake.hardware.estimation import ACCEL_LSB_PER_G, ArmEstimator, Calibration
+
+    cal = Calibration([0.0], [math.pi / 2])
+    at_rest = [(0, ACCEL_LSB_PER_G, 0)]                   # gravity along chip y: theta = pi/2 - pi/2 = 0
+    jolt = [(3 * ACCEL_LSB_PER_G, 0, 0)]                  # 3 g along chip x: q_a = pi/2
+    out = {}
+    for gate in (0.0, 0.15):
+        est = ArmEstimator(1, 0.98, cal, accel_gate=gate)
+        est.update(at_rest, 0)
+        est.update(jolt, 2000)
+        out[gate] = est.state()[0]
+    assert out[0.15] == 0.0
+    assert out[0.0] == pytest.approx(0.02 * math.pi / 2)

@@ -5,7 +5,9 @@ reports the periods at tau_max after the ramp (local / remote; in the release wi
 after it), the peak asked torque, and the tracking MSE of the host's estimates and of the true
 states.  Writes the rows (JSON) and the traces of the first rows (npz) for analysis/rig/figure.py.
 
-    python analysis/rig/factors.py --duration 10 --out analysis/rig/out/factors
+    python analysis/rig/factors.py --duration 10 --out analysis/rig/out/factors --only 0 1 2 3 4 5 6 7 8 9 10 11
+    python analysis/rig/factors.py --duration 10 --out analysis/rig/out/factors_extra --only 12 13
+    python analysis/rig/factors.py --duration 10 --out analysis/rig/out/factors_gate --only 14
 """
 
 import argparse
@@ -64,6 +66,11 @@ FACTORS = [
     ("damping f22 = -100", [_damping(-100.0)]),
     ("damping f22 = -50", [_damping(-50.0)]),
     ("damping f22 = -100, estimator off", [_damping(-100.0), _set("rig.estimator", False)]),
+    ("host 1 kHz (device loop 500 Hz)", [_set("rig.rate", 1000.0)]),
+    ("rate 1 kHz, device 2 kHz, filter time constant kept (alpha 0.995)",
+     [_set("rig.rate", 1000.0), _set("rig.device_rate", 2000.0), _set("rig.device_phase", 0.00025),
+      _set("rig.alpha", 0.995)]),
+    ("eq. (54) gated: no accelerometer angle beyond 1 +- 0.15 g", [_set("rig.accel_gate", 0.15)]),
 ]
 
 

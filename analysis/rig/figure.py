@@ -1,6 +1,7 @@
 """docs/images/rig_saturation.png from analysis/rig/factors.py's output (docs/rig.md).
 
-    python analysis/rig/figure.py --data analysis/rig/out/factors --out docs/images/rig_saturation.png
+    python analysis/rig/figure.py --data analysis/rig/out/factors analysis/rig/out/factors_extra analysis/rig/out/factors_gate \
+        --out docs/images/rig_saturation.png
 """
 
 import argparse
@@ -16,12 +17,15 @@ import numpy as np  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", default=os.path.join("analysis", "rig", "out", "factors"))
+    ap.add_argument("--data", nargs="+", default=[os.path.join("analysis", "rig", "out", "factors")],
+                    help="factors.py output directories (rows concatenated; traces from the first)")
     ap.add_argument("--out", default=os.path.join("docs", "images", "rig_saturation.png"))
     args = ap.parse_args()
-    with open(os.path.join(args.data, "factors.json")) as f:
-        rows = json.load(f)
-    traces = np.load(os.path.join(args.data, "traces.npz"))
+    rows = []
+    for directory in args.data:
+        with open(os.path.join(directory, "factors.json")) as f:
+            rows += json.load(f)
+    traces = np.load(os.path.join(args.data[0], "traces.npz"))
     fig, (bars, trace, torque) = plt.subplots(1, 3, figsize=(17, 5.2), gridspec_kw={"width_ratios": [1.25, 1, 1]})
     labels = [r["factor"] for r in rows]
     remote = np.array([r["saturated"][1] for r in rows]) * 100

@@ -66,6 +66,13 @@ class ComplementaryFilter:
         self.q = (1.0 - self.alpha) * q_a_near + self.alpha * pred
         return self.q
 
+    def predict(self, rate: float, dt: float) -> float:
+        """Eq. (54) without its accelerometer term (q(k) = q(k-1) + T_s qdot(k)), for a sample whose
+        accelerometer reads more than gravity; before the first estimate, nothing to predict from."""
+        if self.q is not None:
+            self.q = self.q + dt * rate
+        return self.q
+
 
 @dc.dataclass
 class Calibration:
@@ -150,8 +157,12 @@ class ArmEstimator:
 
     MAX_DT = 0.05   # longer gaps (device reset, stall): restart the filter from the accelerometer
 
-    def __init__(self, n_links: int, alpha: float = 0.98, calibration: Calibration | None = None):
+    def __init__(self, n_links: int, alpha: float = 0.98, calibration: Calibration | None = None,
+                 accel_gate: float = 0.0):
         self.n_links = n_links
+        # > 0: a sample whose specific force is more than accel_gate g away from 1 g (the arm's own
+        # acceleration, not gravity) updates the angle from the gyro only (0: eq. (54) always)
+        self.accel_gate = float(accel_gate)
         self.calibration = calibration or Calibration.nominal(n_links)
         if self.calibration.n_links != n_links:
             raise ValueError(f"calibration is for {self.calibration.n_links} links, arm has {n_links}")
@@ -195,7 +206,11 @@ class ArmEstimator:
                 ref = self.theta[i - 1] if i else 0.0
                 theta_a = ref + (theta_a - ref + math.pi) % (2 * math.pi) - math.pi
             rate = s * (gz / GYRO_LSB_PER_RAD_S - cal.gyro_bias[i])
-            self.theta[i] = f.update(theta_a, rate, dt)
+            if self.accel_gate > 0 and f.q is not None and abs(math.hypot(
+                    ax / ACCEL_LSB_PER_G - bias[0], ay / ACCEL_LSB_PER_G - bias[1]) - 1.0) > self.accel_gate:
+                self.theta[i] = f.predict(rate, dt)
+            else:
+                self.theta[i] = f.update(theta_a, rate, dt)
             self.theta_a[i] = theta_a
             self.omega[i] = rate
         self.samples += 1
