@@ -12,16 +12,17 @@ from teleop_drake.hardware.results import device_behind
 from teleop_drake.simulate import simulate
 
 
-def _figures(gains: str, duration: float, seed: int = 0):
+def _figures(gains: str, duration: float, seed: int = 0, accel_gate: float = 0.0):
     config = load_config("scenario2")
     config.gains = gains
     config.simulation.duration = duration
     config.rig.enabled = True
     config.rig.noise_seed = seed
+    config.rig.accel_gate = accel_gate
     rig = simulate(config).metrics["loop"]
     config = load_config("scenario2")
     config.gains = gains
-    emulated, _ = run_lockstep(config, seed=seed, duration=duration)
+    emulated, _ = run_lockstep(config, seed=seed, duration=duration, accel_gate=accel_gate)
     return rig, emulated["loop"]
 
 
@@ -46,6 +47,17 @@ def test_default_gains_saturate_in_both_loops_alike():
         assert abs(rig[side]["saturated_fraction"] - emulated[side]["saturated_fraction"]) <= 0.05
     assert rig["remote"]["saturated_fraction"] > 0 and emulated["remote"]["saturated_fraction"] > 0
     assert rig["remote"]["peak_asked_torque"] > 2.0 and emulated["remote"]["peak_asked_torque"] > 2.0
+
+
+def test_default_gains_with_the_gated_estimator_agree_on_one_seed():
+    """The default gains, seed 0, 5 s, eq. (54) gated at 1 +- 0.15 g in both loops: the tracking MSE within
+    25 % per joint and the saturated fractions within 5 points (the release transient no longer
+    corrupts the estimates, docs/rig.md)."""
+    rig, emulated = _figures("certified-robust", 5.0, accel_gate=0.15)
+    for side in ("local", "remote"):
+        assert abs(rig[side]["saturated_fraction"] - emulated[side]["saturated_fraction"]) <= 0.05
+    for a, b in zip(rig["mse"], emulated["mse"]):
+        assert abs(a - b) <= 0.25 * b
 
 
 class _FakeClock:
