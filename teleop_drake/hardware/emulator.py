@@ -17,6 +17,11 @@ Behind it runs an :class:`EmulatedArm`:
   from Drake's body accelerations) and angular velocity in the chip frame (z on the joint axis,
   x along the link), with bias, mounting error, white noise, and the firmware's full-scale ranges.
 
+The device keeps its own clock: every loop iteration steps the physics and the clock by one
+period, and a command acts from the iteration after it arrived; an emulator that falls behind the
+wall clock runs the iterations it owes late and counts them (``stats``), and the host marks the run
+(``metrics["device_behind"]``, docs/rig.md).
+
 Fault injection (:class:`FaultConfig`): dropped sample frames, a corrupted byte, truncated frames,
 a device that stops answering, and a reset mid-run.  Times are seconds after the latest release
 (ENABLE(1) of a run).  ``latency`` adds a one-way USB delay to both directions (rounded up to the
@@ -77,10 +82,12 @@ class EmulatedDevice:
 
     ``start()`` runs it in a daemon thread; ``stop()`` ends it.  ``path`` is the port to open:
     a pty (``link="pty"``) or ``socket://127.0.0.1:PORT`` (``link="tcp"``, :mod:`.device_link`).
-    ``stats`` also time the device itself: ``max_tick_gap_ms`` (longest wall time between two
-    loop iterations: the emulated device's own lateness) and ``max_command_gap_ms`` (longest
-    time between two COMMANDs it received while enabled, or before a watchdog trip: what its
-    watchdog judges).
+    The device keeps its own time (``clock``: one period per loop iteration, the SAMPLE frames'
+    ``t_us``, the watchdog's and the ramp's time; docs/rig.md).  ``stats`` also time the device
+    itself: ``max_tick_gap_ms`` (longest wall time between two loop iterations), ``late_ticks`` and
+    ``max_behind_ms`` (iterations that started more than one period late, and the largest lateness:
+    a device behind its own time) and ``max_command_gap_ms`` (longest device time between two
+    COMMANDs it received while enabled, or before a watchdog trip: what its watchdog judges).
     """
 
     WATCHDOG = 0.1
