@@ -6,6 +6,7 @@ behind, longest loop gap) and the host's mark (metrics["device_behind"]).
     python analysis/rig/paced.py --duration 10 --busy 2 --out analysis/rig/out/paced_busy2
     python analysis/rig/paced.py --duration 10 --busy 2 --device-priority 0 --out analysis/rig/out/paced_busy2_dev0
     python analysis/rig/paced.py --duration 10 --busy 2 --device-priority 0 --pace device --timeout 2 --out analysis/rig/out/paced_busy2_dev0_device
+    python analysis/rig/paced.py --duration 10 --firmware hardware/firmware/build/firmware.elf --out analysis/rig/out/paced_firmware
 
 ``--busy N`` starts N ``yes > /dev/null`` processes for the run and kills them (by their pid) after it.
 """
@@ -30,6 +31,7 @@ def main():
     ap.add_argument("--realtime-priority", type=int, default=50, help="the host's SCHED_FIFO priority")
     ap.add_argument("--timeout", type=float, default=None, help="hardware run --timeout (sample timeout, s)")
     ap.add_argument("--pace", choices=("wall", "device"), default="wall", help="hardware run --pace")
+    ap.add_argument("--firmware", default=None, help="hardware emulate --firmware ELF (the firmware in simavr)")
     ap.add_argument("--device-priority", type=int, default=40, help="the emulated devices' (0: normal scheduling)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
@@ -39,7 +41,8 @@ def main():
     try:
         emu = subprocess.Popen([sys.executable, "-m", "teleop_drake.cli", "hardware", "emulate", "--scenario", "scenario2",
                                 "--link", "tcp", "--seed", str(args.seed),
-                                "--realtime-priority", str(args.device_priority)],
+                                "--realtime-priority", str(args.device_priority)]
+                               + (["--firmware", args.firmware] if args.firmware else []),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ports = read_emulator_ports(emu.stdout)
         cmd = [sys.executable, "-m", "teleop_drake.cli", "hardware", "run", "--local", ports["local"], "--remote",
@@ -61,14 +64,14 @@ def main():
     with open(os.path.join(args.out, "metrics.json")) as f:
         metrics = json.load(f)
     loop = metrics["loop"]
-    row = {"busy_loops": args.busy, "device_priority": args.device_priority, "pace": args.pace, "load_after": os.getloadavg()[0], "exit": run.returncode, "stop_reason": metrics.get("stop_reason"),
+    keys = ("max_tick_gap_ms", "late_ticks", "max_behind_ms")
+    row = {"busy_loops": args.busy, "device_priority": args.device_priority, "firmware": bool(args.firmware), "pace": args.pace, "load_after": os.getloadavg()[0], "exit": run.returncode, "stop_reason": metrics.get("stop_reason"),
            "saturated": [loop[s]["saturated_fraction"] for s in ("local", "remote")],
            "peak_asked": [loop[s]["peak_asked_torque"] for s in ("local", "remote")], "mse": loop["mse"],
            "on_time": metrics["stats"]["cycle"].get("on_time_fraction"),
            "device_behind": metrics.get("device_behind"),
            "host_seen_behind_ms": {s: metrics["stats"]["device_clock"][s]["max_behind_ms"] for s in ("local", "remote")},
-           "device": {s: {k: devices[s][k] for k in ("max_tick_gap_ms", "late_ticks", "max_behind_ms")}
-                      for s in devices}}
+           "device": {s: {k: devices[s].get(k) for k in keys} for s in devices}}
     with open(os.path.join(args.out, "paced.json"), "w") as f:
         json.dump(row, f, indent=1)
     print(json.dumps(row))
