@@ -22,7 +22,8 @@ from .divergence import DivergenceMonitor
 from .metrics import tracking_metrics
 from .refresh import MatrixRefresh
 from .signals import Deferred
-from .station import contact_metrics, logged_arrays, make_teleop_station, rig_metrics, set_initial_conditions
+from .station import (contact_metrics, logged_arrays, make_teleop_station, rig_arrays, rig_metrics,
+                      set_initial_conditions)
 
 TRAJECTORY_KEYS = ("t", "q_l", "q_r", "v_l", "v_r", "tau_l", "tau_r", "tau_h", "tau_e", "T_l", "T_r")
 
@@ -327,7 +328,7 @@ def _result(config, systems, context, counts, scheme, start, failure, status) ->
              "max_step": sim_cfg.simulator.max_step_size}
     metrics["wall_time"] = wall
     return SimResult(config=config, metrics=metrics, true_masses={k: v.tolist() for k, v in systems.true_masses.items()},
-                     stats=stats, **data)
+                     stats=stats, extra=rig_arrays(systems), **data)
 
 
 def _gains_label(config: TeleopConfig) -> str:
@@ -345,7 +346,8 @@ def save_run(result: SimResult, out_dir: str) -> dict:
     outputs.write_text(paths["config"], dump_config(result.config))
     from .kinematics import record_arrays  # + tip_l, tip_r and (with a hand target) q_target
 
-    outputs.write_npz(paths["trajectory"], {**result.arrays(), **record_arrays(result)})
+    rig = {k: v for k, v in result.extra.items() if k.startswith("rig_")}   # rig mode's control periods
+    outputs.write_npz(paths["trajectory"], {**result.arrays(), **record_arrays(result), **rig})
     outputs.write_json(paths["metrics"], {**result.metrics, "true_masses": result.true_masses, "stats": result.stats,
                                           "scenario": result.config.name, "controller": result.config.controller,
                                           "gains": _gains_label(result.config)})

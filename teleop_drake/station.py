@@ -439,3 +439,18 @@ def rig_metrics(systems: TeleopStation) -> dict:
     return {"loop": loop_metrics(logs["local"]["t"][:k], logs["local"]["x"][:k, :n], logs["remote"]["x"][:k, :n],
                                  {side: (log["t"], log["sent"], log["raw"]) for side, log in logs.items()},
                                  settings.motor.tau_max, settings.safety.ramp_s)}
+
+
+def rig_arrays(systems: TeleopStation) -> dict:
+    """Rig mode's control periods as ``trajectory.npz`` arrays: ``rig_t`` (s), and per arm (``_l``,
+    ``_r``) ``rig_x`` (the host's held estimate [q; q̇]), ``rig_sent`` (τ after the safety layer),
+    ``rig_raw`` (the controller's τ*); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    k = min(len(log["t"]) for log in logs.values())
+    out = {"rig_t": logs["local"]["t"][:k]}
+    for side, tag in (("local", "l"), ("remote", "r")):
+        for name in ("x", "sent", "raw"):
+            out[f"rig_{name}_{tag}"] = logs[side][name][:k]
+    return out

@@ -160,3 +160,20 @@ def test_gated_filter_takes_no_angle_from_an_accelerometer_reading_more_than_gra
         out[gate] = est.state()[0]
     assert out[0.15] == 0.0
     assert out[0.0] == pytest.approx(0.02 * math.pi / 2)
+
+
+def test_simulate_rig_writes_the_loop_figures_and_the_control_periods(tmp_path):
+    """``teleop-drake simulate --rig``: metrics.json's ``loop`` block and trajectory.npz's ``rig_*``
+    arrays, one row per control period, the torques sent within tau_max."""
+    import json
+
+    from teleop_drake.cli import main
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--rig", "--duration", "0.6", "--quiet", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    data = np.load(out / "trajectory.npz")
+    assert metrics["loop"]["remote"]["periods"] == 20 and len(data["rig_t"]) == 120
+    assert np.allclose(np.diff(data["rig_t"]), 0.005)
+    assert np.max(np.abs(data["rig_sent_r"])) <= 1.0 < np.max(np.abs(data["rig_raw_r"]))
+    assert metrics["stats"]["integrator"] == "runge_kutta3"
