@@ -119,3 +119,44 @@ def test_host_marks_a_device_that_fell_behind_its_own_time(stall, drift, behind)
     assert out["behind"] is behind
     if stall > period:
         assert abs(out["max_behind_ms"] - stall * 1e3) <= period * 1e3 + 1e-6
+
+
+@pytest.mark.parametrize("gate", [0.0, 0.010])
+def test_a_gated_emulated_device_waits_for_the_host(monkeypatch, gate):
+    """Enabled and then left without COMMANDs: with ``host_gate`` 10 ms the device loop stops 10 ms of its
+    own time after the last command (no watchdog trip, no physics run on it); without a gate it runs on
+    and its watchdog disables the motors after 100 ms, as the firmware's does."""
+    from teleop_drake.hardware import emulator
+
+    clock = _FakeClock()
+    monkeypatch.setattr(emulator, "time", clock)
+    dev = emulator.EmulatedDevice(name="arm")
+    dev.link.close()
+    wire = dev.link = MemoryWire()
+    dev.host_gate = gate
+    wire.to_device.append(p.encode(p.Enable(True, 800), 0) + p.encode(p.Command((0, 0)), 1))
+    start = {}
+    tick = dev.tick
+
+    def counted(now, dt):
+        tick(now, dt)
+        if dev.enabled and not start:
+            start["t"] = now
+        if now > 0.3 or clock.now > 0.5:
+            dev._stop.set()
+
+    dev.tick = counted
+    sleep = clock.sleep
+
+    def sleeping(seconds):
+        sleep(seconds)
+        if clock.now > 0.5:
+            dev._stop.set()
+
+    clock.sleep = sleeping
+    dev._serve()
+    if gate:
+        assert dev.enabled and dev.stats["watchdog_trips"] == 0
+        assert dev.clock - start["t"] == pytest.approx(gate, abs=dev.period + 1e-9)
+    else:
+        assert not dev.enabled and dev.stats["watchdog_trips"] == 1

@@ -105,6 +105,10 @@ class EmulatedDevice:
         self.arm = arm or EmulatedArm(q0=(-math.pi / 2, 0.0), seed=seed)
         self.n = self.arm.n
         self.latency = float(latency)          # one-way USB latency (s), rounded up to the device loop
+        # > 0: while enabled, the loop runs at most this far (s of its own time) past the latest COMMAND,
+        # then waits for the next one (for hardware run --pace device with an emulator that cannot keep
+        # real time; the simavr harness's --host-gate-ms).  0: the firmware's behaviour, never waits.
+        self.host_gate = 0.0
         self._out: collections.deque = collections.deque()
         self._in: collections.deque = collections.deque()
         self.period = 1.0 / sample_rate
@@ -392,9 +396,21 @@ class EmulatedDevice:
             if behind > self.period:
                 self.stats["late_ticks"] += 1
                 self.stats["max_behind_ms"] = max(self.stats["max_behind_ms"], round(behind * 1e3, 3))
+            if self._gated():
+                self.stats["gate_waits"] = self.stats.get("gate_waits", 0) + 1
+                while self._gated() and not self._stop.is_set():   # wait for the host's next command
+                    time.sleep(0.0002)
+                    self._read_commands(self.clock)
+                start = time.perf_counter() - ticks * self.period     # the wall schedule restarts from here
+                now = last = time.perf_counter()
             ticks += 1
             self.tick(clock0 + ticks * self.period, self.period)
             last = now
+
+    def _gated(self) -> bool:
+        """With ``host_gate``: enabled, and the next loop would run past the gate after the latest COMMAND."""
+        return (self.host_gate > 0 and self.enabled
+                and self.clock + self.period - self.last_command > self.host_gate + 1e-12)
 
     def start(self) -> "EmulatedDevice":
         """Serve in a daemon thread."""
