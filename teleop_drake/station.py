@@ -83,6 +83,7 @@ class TeleopStation:
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
     log_layout: dict = dc.field(default_factory=dict)   # rows of loggers["run"] per logged signal (x_l, tau_l, ...)
+    rig: dict = dc.field(default_factory=dict)   # rig mode: {side: teleop_drake.rig.RigPath}
 
 
 class DelayDirection:
@@ -174,6 +175,10 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
     if operator and not simulated:
         raise ConfigError("operator", "the operator's hand drives a simulated local arm; a hardware arm has a real one")
+    rig_mode = config.rig.enabled
+    if rig_mode and not simulated:
+        raise ConfigError("rig.enabled", "rig mode models the rig's control path around simulated arms; "
+                                         "hardware arms have their own")
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
@@ -195,8 +200,20 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
-        builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
-        builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    # what the controllers and the delay channel see: the arm's state, or in rig mode the host's held estimate
+    sensed = {side: arms[side].GetOutputPort("state") for side in SIDES}
+    rig_paths = {}
+    if rig_mode:
+        from .rig import add_rig_path
+
+        for side in SIDES:
+            rig_paths[side] = add_rig_path(builder, side, plants[side], config, controllers_[side])
+            sensed[side] = rig_paths[side].host.GetOutputPort("state")
+    else:
+        for side in SIDES:
+            builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    for side in SIDES:
+        builder.Connect(sensed[side], controllers_[side].GetInputPort("state"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
     # directions in one evaluation (teleop_drake/delay.py:DelayChannel, or with config.channel a
     # teleop_drake/packet.py:PacketChannel); what crosses (the arm states, or a controller's own
@@ -208,7 +225,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     sent, read = ("outgoing", "incoming") if spec.network is not None else (None, "delayed_position")
     delays = {}
     for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
-        source = controllers_[src].GetOutputPort(sent) if sent else arms[src].GetOutputPort("state")
+        source = controllers_[src].GetOutputPort(sent) if sent else sensed[src]
         builder.Connect(source, channel.GetInputPort(f"{name}_state"))
         builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort(read))
         delays[name] = DelayDirection(channel, name)
@@ -230,6 +247,9 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(plants["remote"].get_state_output_port(), minus_ports[0])
         builder.Connect(human_ports[1], plants["local"].get_applied_generalized_force_input_port())
         builder.Connect(minus_ports[1], plants["remote"].get_applied_generalized_force_input_port())
+        if rig_mode:      # the drive's hold cancels the applied force (teleop_drake/rig.py, RigDrive)
+            builder.Connect(human_ports[1], rig_paths["local"].drive.GetInputPort("external"))
+            builder.Connect(minus_ports[1], rig_paths["remote"].drive.GetInputPort("external"))
         forces = {"human": human, "environment": env, "tau_h": human_ports[1]}
         env_port = env_ports[1]
         if touching:
@@ -248,6 +268,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             forces["contact"] = monitor
         forces["tau_e"] = env_port
         kinks = [t for t in force_kinks(config) if t > 0]
+        if rig_mode and config.rig.hold > 0:
+            kinks = sorted(set(kinks) | {config.rig.device_phase + config.rig.hold})   # the drive lets go there
         if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
             builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
     # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
@@ -302,7 +324,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
                             gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal,
-                            log_layout=layout)
+                            log_layout=layout, rig=rig_paths)
     write_defaults(config, systems)
     return diagram, systems
 
@@ -409,3 +431,35 @@ def logged_arrays(systems: TeleopStation, context) -> dict:
     for name, direction in (("T_l", "forward"), ("T_r", "backward")):
         data[name] = np.asarray(systems.delays[direction].profile.delay(t), dtype=float).reshape(len(t))
     return data
+
+
+def rig_metrics(systems: TeleopStation) -> dict:
+    """``metrics["loop"]`` of a rig-mode run (:func:`teleop_drake.metrics.loop_metrics`, the
+    definitions of ``hardware run``: periods at tau_max after the ramp, peak asked torque, tracking MSE
+    of the host's held estimates); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    from .metrics import loop_metrics
+
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    n, host = systems.n, systems.rig["local"].host
+    k = min(len(logs["local"]["t"]), len(logs["remote"]["t"]))
+    settings = host.settings
+    return {"loop": loop_metrics(logs["local"]["t"][:k], logs["local"]["x"][:k, :n], logs["remote"]["x"][:k, :n],
+                                 {side: (log["t"], log["sent"], log["raw"]) for side, log in logs.items()},
+                                 settings.motor.tau_max, settings.safety.ramp_s)}
+
+
+def rig_arrays(systems: TeleopStation) -> dict:
+    """Rig mode's control periods as ``trajectory.npz`` arrays: ``rig_t`` (s), and per arm (``_l``,
+    ``_r``) ``rig_x`` (the host's held estimate [q; q̇]), ``rig_sent`` (τ after the safety layer),
+    ``rig_raw`` (the controller's τ*); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    k = min(len(log["t"]) for log in logs.values())
+    out = {"rig_t": logs["local"]["t"][:k]}
+    for side, tag in (("local", "l"), ("remote", "r")):
+        for name in ("x", "sent", "raw"):
+            out[f"rig_{name}_{tag}"] = logs[side][name][:k]
+    return out
