@@ -7,10 +7,11 @@
   the accelerometer bias), self-checked (stillness, the 5 deg pose check, the residual).
 * ``jog --port P --joint J --torque T --duration S``: one bounded torque pulse on joint J through
   the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s, ended early once the
-  joint moved 0.5 rad), then motors off.  The joint's motion from the IMUs (its gyro rate
-  integrated, so no angle wrap can fool it) must have the sign of T (positive torque = positive joint angle):
-  exit 0 "direction OK", exit 3 with the numbers when it moved the other way ("wrong sign") or
-  not clearly at all.
+  joint moved 0.5 rad), then motors off.  The joint's measured motion is compared with the arm
+  model's prediction with gravity, as wired and with the leads swapped (:mod:`.jog_check`), so
+  the check holds at any pose, also where gravity outweighs T: exit 0 "direction OK", exit 3 with
+  the numbers when the swapped prediction fits better ("wrong sign") or the two cannot be told
+  apart ("no clear motion").
 
 Both open the port with the same checks as ``hardware run`` (one-line error, exit 2) and always
 leave the motors disabled (ENABLE(0) on every exit, signals included).
@@ -26,6 +27,8 @@ import numpy as np
 
 from teleop_drake.signals import Deferred
 
+from .jog_check import JogModel, angle_words, gravity_verdict
+
 EXIT_FAULT = 3
 JOG_MAX_S = 2.0
 JOG_MIN_MOTION = 0.02      # rad: less than this is "no clear motion"
@@ -39,6 +42,13 @@ def _link(args, hardware_settings):
     settings = hardware_settings(args)
     cal = Calibration.load(args.calibration) if getattr(args, "calibration", None) else None
     return ArmLink(args.port, args.name, settings, cal), settings, cal
+
+
+def _arm_config(args):
+    """The arm of ``--scenario`` / ``--config`` (default scenario2's, the Table I arm)."""
+    from teleop_drake.config import load_config
+
+    return load_config(getattr(args, "config", None) or getattr(args, "scenario", None) or "scenario2").arm
 
 
 def _start(link, args, cal, echo=print) -> None:
@@ -92,19 +102,6 @@ def monitor(args, hardware_settings, error, echo=print) -> int:
     return 0
 
 
-def jog_verdict(joint: int, torque: float, moved: float, min_motion: float = JOG_MIN_MOTION) -> tuple[bool, str]:
-    """(ok, message) of a jog: the joint must move by at least ``min_motion`` rad in the direction of
-    the torque (positive torque = positive joint angle, the convention of eqs. (1)-(2))."""
-    j = joint + 1
-    if abs(moved) < min_motion:
-        return False, (f"joint {j}: no clear motion ({moved:+.4f} rad for {torque:+.3g} N m; need "
-                       f"{min_motion:g}): raise --torque, check the motor wiring and supply")
-    if np.sign(moved) != np.sign(torque):
-        return False, (f"joint {j}: WRONG SIGN: moved {moved:+.4f} rad for {torque:+.3g} N m: swap the motor "
-                       "leads (or the IMU's mount_sign if the IMU is the one mirrored)")
-    return True, f"joint {j}: direction OK: moved {moved:+.4f} rad for {torque:+.3g} N m"
-
-
 def jog(args, hardware_settings, error, echo=print) -> int:
     """``hardware jog``: one bounded torque pulse, direction checked from the IMUs (module doc)."""
     from teleop_drake.errors import ConfigError
@@ -127,6 +124,9 @@ def jog(args, hardware_settings, error, echo=print) -> int:
                                       f"got {args.torque!r}")
     j = args.joint - 1
     period = settings.period
+    model = JogModel(_arm_config(args))
+    if model.n != link.n:
+        raise ConfigError("--config", f"the arm model has {model.n} joints, the hardware {link.n} (hardware.n_links)")
     try:
         _start(link, args, cal, echo)
         link.wait_until_settled()
@@ -139,7 +139,7 @@ def jog(args, hardware_settings, error, echo=print) -> int:
     try:
         with Deferred(on_request=link.disable, escalate=False) as stop:
             echo(f"jog: joint {args.joint}, {args.torque:+g} N m for {args.duration:g} s "
-                 f"(ramp {settings.safety.ramp_s:g} s); Ctrl-C stops")
+                 f"(ramp {settings.safety.ramp_s:g} s) from {angle_words(link.state()[:link.n])}; Ctrl-C stops")
             link.enable()
             link.command_zero()
             start = time.perf_counter()
@@ -151,19 +151,21 @@ def jog(args, hardware_settings, error, echo=print) -> int:
                     time.sleep(0.0005)
                 link.poll()
                 link.check()
+                x = link.state().copy()
                 _, sent = link.command(tau, k * period)
-                x = link.state()
                 moved += float(x[link.n + j]) * period     # the joint's rate integrated: no angle wrap
-                trace.append((k * period, moved, float(sent[j])))
+                trace.append((x[:link.n], x[link.n:], np.array(sent, dtype=float)))
                 k += 1
+            link.poll()
+            x = link.state().copy()
+            trace.append((x[:link.n], x[link.n:], np.zeros(link.n)))
     except HardwareFault as exc:
         link.close()
         return error(str(exc))
     finally:
         link.close()
-    moved = trace[-1][1] if trace else 0.0
-    ok, message = jog_verdict(j, args.torque, moved)
-    sent_max = max((abs(s) for _, _, s in trace), default=0.0)
+    ok, message = gravity_verdict(model, j, args.torque, trace, period, JOG_MIN_MOTION)
+    sent_max = max((abs(s[j]) for _, _, s in trace), default=0.0)
     echo(message + f" (max |tau| sent {sent_max:.3f} N m; firmware max duty "
          + (f"{link.device_max_duty / 1000:.3f}" if link.device_max_duty is not None else "not reported") + ")")
     if stop.requested:
@@ -245,4 +247,8 @@ def register_bringup(sub, hardware_settings, error) -> None:
     jg.add_argument("--joint", type=int, required=True, help="joint number, 1 = base")
     jg.add_argument("--torque", type=float, required=True, help="N m, |T| <= tau_max (through the 0.5 s ramp)")
     jg.add_argument("--duration", type=float, default=1.0, help=f"seconds, at most {JOG_MAX_S:g} (default 1)")
+    source = jg.add_mutually_exclusive_group()
+    source.add_argument("--scenario", default=None, help="the arm model of this scenario for the gravity-aware "
+                                                         "direction check (default scenario2: Table I's arm)")
+    source.add_argument("--config", help="a scenario YAML file whose arm model to use")
     jg.set_defaults(func=lambda args: jog(args, hardware_settings, error))

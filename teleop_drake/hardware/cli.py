@@ -181,40 +181,57 @@ def _validate_calibrate(args) -> None:
         check_writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
 
 
+HANGING = -1.5707963267948966     # joint 1 straight down, the others straight: the arm at rest, hanging
+POSES = ("start", "hanging")
+
+
+def rest_pose(config, name: str, pose: str = "start") -> list:
+    """The pose an emulated arm is held at until its enable: the scenario's start (``initial.q_l`` for
+    the local arm, ``initial.q_r`` for the others) or ``hanging`` (-pi/2, 0, ...: the bring-up pose of
+    docs/hardware.md)."""
+    n = len(config.initial.q_l) if config is not None else 2
+    if pose == "hanging" or config is None:
+        return [HANGING] + [0.0] * (n - 1)
+    return list(config.initial.q_l if name == "local" else config.initial.q_r)
+
+
 def make_emulated_arms(config=None, count: int = 2, seed: int = 0, forces: bool = True,
-                       true_masses: bool = True) -> dict:
+                       true_masses: bool = True, pose: str = "start") -> dict:
     """{name: EmulatedArm} named local/remote (then arm2, ...), posed and pushed as ``config`` says.
 
     With a TeleopConfig: the simulation's arm plant (``config.arm``, any URDF/SDF), link masses
-    as the simulation draws them (same seed), start poses ``initial.q_l``/``q_r``, and
-    (``forces``) the scenario's human force on the local arm and environment force/payload on the
-    remote arm, the simulation's own force systems (eqs. (13)–(14)).  Without one: the Table I arm
-    hanging at (-pi/2, 0).
+    as the simulation draws them (same seed), rest pose :func:`rest_pose` (``start``: the scenario's
+    ``initial.q_l``/``q_r``; ``hanging``), and (``forces``) the scenario's human force on the local
+    arm and environment force/payload on the remote arm, the simulation's own force systems (eqs.
+    (13)–(14)).  Without one: the Table I arm hanging at (-pi/2, 0).
     """
     from .emulator import EmulatedArm, scenario_forces
 
+    if pose not in POSES:
+        raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
     names = ["local", "remote"][:count] + [f"arm{i}" for i in range(2, count)]
     masses = true_masses_of(config) if config is not None and true_masses else {}
     arms = {}
     for i, name in enumerate(names):
+        q0 = rest_pose(config, name, pose)
         if config is not None:
-            q0 = config.initial.q_l if name == "local" else config.initial.q_r
             external = scenario_forces(config, name) if forces and name in ("local", "remote") else None
             arms[name] = EmulatedArm(config.arm, masses=masses.get(name), q0=q0, external=external,
                                      seed=seed + 17 * i)
         else:
-            arms[name] = EmulatedArm(q0=(-1.5707963267948966, 0.0), seed=seed + 17 * i)
+            arms[name] = EmulatedArm(q0=q0, seed=seed + 17 * i)
     return arms
 
 
 def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
-                          forces: bool = True, true_masses: bool = True, latency: float = 0.0, link: str = "pty"):
+                          forces: bool = True, true_masses: bool = True, latency: float = 0.0, link: str = "pty",
+                          pose: str = "start"):
     """Emulated devices (not started) on the arms of :func:`make_emulated_arms`.
     ``faults``: one FaultConfig for all devices, or {name: FaultConfig}; ``link``: ``pty`` or
     ``tcp`` (:mod:`.device_link`)."""
     from .emulator import EmulatedDevice, FaultConfig
 
-    arms = make_emulated_arms(config, count, seed, forces, true_masses)
+    arms = make_emulated_arms(config, count, seed, forces, true_masses, pose)
     devices = []
     for i, (name, arm) in enumerate(arms.items()):
         fault = faults.get(name) if isinstance(faults, dict) else faults
@@ -230,6 +247,30 @@ def true_masses_of(config) -> dict:
     return draw_true_masses(config, make_arm_plant(config.arm))
 
 
+def emulated_devices(args, config, faults=None) -> list:
+    """The devices ``hardware emulate`` serves (not started) for its parsed ``args`` and scenario
+    ``config``: Python devices, or the firmware in simavr (``--firmware``), each arm held at
+    ``--pose`` (:func:`rest_pose`) until its enable.  RuntimeError if the harness cannot start."""
+    forces = not args.no_forces and args.pose == "start"     # hanging: the bring-up, nobody pushes
+    if args.firmware:
+        import numpy as np
+
+        from .firmware_device import make_firmware_devices
+
+        devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
+                                        forces=forces, reset_at=args.reset_at, speed=args.speed,
+                                        host_gate_ms=args.host_gate_ms, lockstep=args.lockstep, link=args.link)
+        for dev in devices:           # the harness's arms, held at the pose asked for
+            dev.arm.q0 = np.asarray(rest_pose(config, dev.name, args.pose), dtype=float)
+            dev.arm.rearm()
+        return devices
+    devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
+                                    forces=forces, latency=args.latency_ms * 1e-3, link=args.link, pose=args.pose)
+    for dev in devices:
+        dev.WATCHDOG = args.watchdog_ms * 1e-3
+    return devices
+
+
 def _emulate(args) -> int:
     from .emulator import FaultConfig
 
@@ -237,25 +278,15 @@ def _emulate(args) -> int:
     faults = FaultConfig(drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, truncate_rate=args.truncate_rate,
                          silent_after=args.silent_after, reset_at=args.reset_at)
     faults.validate()
-    config = _load_teleop_config(args) if (args.scenario or args.config) else None
+    config = _load_teleop_config(args)      # the same default scenario as ``hardware run``
     if args.realtime_priority:
         from .diagram import set_realtime_priority
 
         set_realtime_priority(args.realtime_priority)   # inherited by the device threads
-    if args.firmware:
-        from .firmware_device import make_firmware_devices
-
-        try:
-            devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
-                                            forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed,
-                                            host_gate_ms=args.host_gate_ms, lockstep=args.lockstep, link=args.link)
-        except RuntimeError as exc:
-            return _error(str(exc))
-    else:
-        devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
-                                        forces=not args.no_forces, latency=args.latency_ms * 1e-3, link=args.link)
-        for dev in devices:
-            dev.WATCHDOG = args.watchdog_ms * 1e-3
+    try:
+        devices = emulated_devices(args, config, faults)
+    except RuntimeError as exc:
+        return _error(str(exc))
     from teleop_drake.signals import Deferred
 
     started = []
@@ -269,7 +300,8 @@ def _emulate(args) -> int:
                 started.append(dev)
                 print(f"{dev.name}: {dev.path}", flush=True)
             print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "")
-                  + "; Ctrl-C to stop", flush=True)
+                  + f", {config.name} arms held {_pose_words(config, args.pose)} until enabled; Ctrl-C to stop",
+                  flush=True)
             start = time.perf_counter()
             while not stop.requested and (args.duration is None or time.perf_counter() - start < args.duration):
                 time.sleep(0.05)
@@ -287,6 +319,12 @@ def _emulate(args) -> int:
             dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
         print(f"{dev.name}: " + json.dumps({**dev.stats, "enabled_at_exit": dev.enabled}), flush=True)
     return 0
+
+
+def _pose_words(config, pose: str) -> str:
+    if pose == "hanging":
+        return "hanging (-pi/2, 0)"
+    return f"at the scenario's start (local {list(config.initial.q_l)}, remote {list(config.initial.q_r)})"
 
 
 def read_emulator_ports(stream, timeout: float = 60.0) -> dict:
@@ -315,7 +353,7 @@ def emulator_stats(text: str) -> dict:
 
 
 def _run(args) -> int:
-    from .diagram import load_calibrations, run_hardware
+    from .diagram import DRY_RUN_MOVED, load_calibrations, run_hardware
     from .serial_arm import HardwareError
 
     _validate_run(args)
@@ -356,6 +394,10 @@ def _run(args) -> int:
     if len(run.result.t):
         print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
               + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
+    for side, moved in run.stats.get("dry_run_moved", {}).items():
+        if moved > DRY_RUN_MOVED:
+            print(f"teleop-drake: warning: dry run: the {side} arm moved up to {moved:.3f} rad from its start pose: "
+                  "it was not held (hold both arms through a dry run)", file=sys.stderr)
     if run.paths:
         print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}, {run.paths.get('log', '')}")
     if run.degraded:
@@ -389,7 +431,7 @@ def _calibrate(args) -> int:
 
 def _add_scenario_args(p):
     source = p.add_mutually_exclusive_group()
-    source.add_argument("--scenario", default=None, help="scenario1 | scenario2 | payload (run: default scenario2)")
+    source.add_argument("--scenario", default=None, help="scenario1 | scenario2 | payload (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
 
 
@@ -403,6 +445,10 @@ def register(subparsers) -> None:
     em.add_argument("--devices", type=int, default=2, help="number of devices (default 2: local, remote)")
     _add_scenario_args(em)
     em.add_argument("--no-forces", action="store_true", help="no scenario forces on the emulated arms")
+    em.add_argument("--pose", choices=POSES, default="start",
+                    help="where the emulated operator holds each arm until its enable: start (default: the "
+                         "scenario's initial.q_l / q_r, what hardware run expects) or hanging (-pi/2, 0: the "
+                         "bring-up steps monitor, calibrate, jog of docs/hardware.md; no scenario forces)")
     em.add_argument("--sample-rate", type=float, default=500.0, help="SAMPLE frames per second (default 500)")
     em.add_argument("--drop-rate", type=float, default=0.0, help="fraction of sample frames dropped")
     em.add_argument("--corrupt-rate", type=float, default=0.0, help="fraction of frames with a flipped bit")

@@ -203,6 +203,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         echo("waiting for both arms to be still, estimates converged (motors off)")
         wait_until_settled([links[side] for side in SIDES])
         settle = {side: links[side].settle_report() for side in SIDES}
+        check_start_pose(links, poses, settings.safety.start_tolerance)
+        if dry_run:
+            echo(DRY_RUN_WARNING)
         echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
              + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "")
              + (", dry run: zero torque" if dry_run else "") + "); Ctrl-C stops"
@@ -284,6 +287,27 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     if crash is not None and not startup_interrupt:
         raise crash
     return run
+
+
+DRY_RUN_WARNING = ("dry run: zero torque: hold both arms at their start poses until it ends (released, a "
+                   "gravity-loaded arm falls, and the firmware's soft limits cut in)")
+DRY_RUN_MOVED = 0.1      # rad: an arm that moved more than this from its start pose in a dry run was not held
+
+
+def check_start_pose(links, poses, tolerance: float) -> None:
+    """HardwareError (one line, before any enable) unless every arm's measured joint angles lie within
+    ``tolerance`` rad of the scenario's start pose (``initial.q_l`` / ``q_r``) the controllers
+    start from: an arm elsewhere, or a calibration that reads it elsewhere, would be driven there
+    at full torque."""
+    for side, link in links.items():
+        q = np.asarray(link.state()[:link.n], dtype=float)
+        off = np.abs(q - np.asarray(poses[side], dtype=float))
+        if not np.all(off <= tolerance):
+            field = "initial.q_l" if side == "local" else "initial.q_r"
+            raise HardwareError(
+                f"{side} arm on {link.url}: not at the start pose: measured {np.round(q, 3).tolist()} rad, "
+                f"{field} = {np.round(poses[side], 3).tolist()} (off by {off.max():.3f} rad > "
+                f"safety.start_tolerance {tolerance:g}); hold it there, or check its calibration")
 
 
 def _starved_message(gap: float, settings: HardwareConfig, then: str) -> str:
@@ -376,6 +400,10 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
              "links": {side: links[side].stats() for side in SIDES},
              "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES},
              "settle": settle}
+    if dry_run:      # how far each arm left its start pose: held (as it must be), it stays there
+        starts = {"l": config.initial.q_l, "r": config.initial.q_r}
+        stats["dry_run_moved"] = {side: float(np.max(np.abs(data[f"q_{tag}"] - np.asarray(starts[tag])), initial=0.0))
+                                  for side, tag in zip(SIDES, ("l", "r"))}
     metrics["stop_reason"] = stop_reason
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)

@@ -24,7 +24,8 @@ a device that stops answering, and a reset mid-run.  Times are seconds after the
 
 The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1)
 and through the 0.5 s torque ramp after it (``OPERATOR_HOLD``, the bring-up procedure of
-docs/hardware.md), so the host can calibrate at the start pose where gravity would make the arm
+docs/hardware.md), through the whole run when it was enabled with a duty limit of 0 (``hardware
+run --dry-run``: the operator holds the arms, step 5), so the host can calibrate at the start pose where gravity would make the arm
 fall, and the arm does not sag while the torque limit ramps up.  When a run
 ends (ENABLE(0), or the device watchdog) the device re-arms: the arm is put back at q0 and held
 until the next ENABLE(1), so consecutive ``hardware run`` sessions against one emulator work.
@@ -239,7 +240,8 @@ class EmulatedDevice:
                 self.max_duty_applied = 0
                 if self.t_release is None:
                     self.t_release = now
-                    self.arm.release(OPERATOR_HOLD)
+                    # a dry run (duty limit 0) drives nothing: the operator holds the arm through it
+                    self.arm.release(math.inf if msg.limit == 0 else OPERATOR_HOLD)
                 self._send_status(p.STATUS_ENABLED, self.duty_limit)
         elif isinstance(msg, p.EStop):
             self.enabled = False

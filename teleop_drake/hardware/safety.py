@@ -19,8 +19,6 @@ the host's position limits, widened by ``cone_margin`` so the host's limit trips
 enabled (:meth:`teleop_drake.hardware.serial_arm.ArmLink.wait_until_settled`).
 """
 
-from __future__ import annotations
-
 import dataclasses as dc
 import math
 
@@ -41,6 +39,8 @@ class SafetyConfig:
     ``settle_window``: the arm must be still and the filter (54) converged for this long (s) before
     the motors are enabled: every link's gyro rate below ``settle_rate`` (rad/s) and its filtered
     angle within ``settle_angle`` (rad) of the accelerometer's; give up after ``settle_timeout``.
+    ``start_tolerance``: before the enable every joint must be within this (rad) of the scenario's
+    start pose (``initial.q_l`` / ``q_r``).
     """
 
     ramp_s: float = 0.5
@@ -52,6 +52,7 @@ class SafetyConfig:
     settle_rate: float = 0.05
     settle_angle: float = 0.02
     settle_timeout: float = 3.0
+    start_tolerance: float = 0.15
 
     def validate(self, n: int, prefix: str = "hardware.safety") -> None:
         """ValueError naming the first bad field (empty q_min / q_max take the defaults for n joints)."""
@@ -61,7 +62,7 @@ class SafetyConfig:
             self.q_max = [2.0] + [2.6] * (n - 1)
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= MIN_RAMP_S):
             raise ValueError(f"{prefix}.ramp_s: must be >= {MIN_RAMP_S} s, got {self.ramp_s!r}")
-        for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout"):
+        for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name}: must be a positive number, got {value!r}")

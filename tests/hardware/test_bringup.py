@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from teleop_drake.hardware import cli
-from teleop_drake.hardware.bringup import jog_verdict
 from teleop_drake.hardware.emulator import EmulatedArm, EmulatedDevice
 
 from .test_cli import _emulated_pair, call
@@ -74,12 +73,6 @@ def test_jog_confirms_the_direction_or_reports_a_wrong_sign(quick_config, capsys
         assert "direction OK" in out
     sent = float(re.search(r"max \|tau\| sent ([0-9.]+)", out).group(1))
     assert 0.0 < sent <= 0.3                  # the pulse, through the ramp, never above T
-
-
-def test_jog_verdicts():
-    assert jog_verdict(0, 0.3, 0.1)[0] is True
-    assert "WRONG SIGN" in jog_verdict(1, 0.3, -0.1)[1]
-    assert "no clear motion" in jog_verdict(0, -0.3, -0.001)[1]
 
 
 @pytest.mark.parametrize("argv, option", [
