@@ -119,12 +119,13 @@ def jog(args, hardware_settings, error, echo=print) -> int:
         return error(str(exc))
     if not 1 <= args.joint <= link.n:
         raise ConfigError("--joint", f"must lie in 1..{link.n}, got {args.joint}")
-    if args.torque == 0 or abs(args.torque) > settings.motor.tau_max:
-        raise ConfigError("--torque", f"must be nonzero with |T| <= tau_max = {settings.motor.tau_max:g} N m, "
-                                      f"got {args.torque!r}")
     j = args.joint - 1
+    tau_max = settings.motor.joint_tau_max(link.n)[j]
+    if args.torque == 0 or abs(args.torque) > tau_max:
+        raise ConfigError("--torque", f"must be nonzero with |T| <= tau_max = {tau_max:g} N m (joint {args.joint}), "
+                                      f"got {args.torque!r}")
     period = settings.period
-    model = JogModel(_arm_config(args))
+    model = JogModel(_arm_config(args))      # no braking curve: a pulse is bounded (<= T, <= 2 s, <= 0.5 rad)
     if model.n != link.n:
         raise ConfigError("--config", f"the arm model has {model.n} joints, the hardware {link.n} (hardware.n_links)")
     try:

@@ -68,7 +68,7 @@ def _hardware_settings(args):
         if isinstance(exc, HardwareError):
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise HardwareError(f"hardware config: {first}") from None
+        raise HardwareError(first if first.startswith("hardware config ") else f"hardware config: {first}") from None
 
 
 def _settings_from(args, HardwareConfig, load_hardware_config):
@@ -384,11 +384,12 @@ def _run(args) -> int:
     m = run.result.metrics
     safety = m["safety"]
     duty = safety["max_abs_duty"]
-    print(f"safety: max |tau| sent {safety['max_abs_tau_sent']:.3f} N m (tau_max {safety['tau_max']:g}, "
+    print(f"safety: max |tau| sent {safety['max_abs_tau_sent']:.3f} N m (tau_max {', '.join(f'{x:g}' for x in safety['tau_max'])}, "
           f"{safety['max_abs_tau_sent_first_half_ramp']:.3f} in the first half of the {safety['ramp_s']:g} s ramp), "
           f"controller asked up to {safety['max_abs_tau_cmd']:.3f}; firmware max duty "
           + (f"{duty:.3f}" if duty is not None else "not reported") + f" (limit {safety['duty_limit']:g}); "
-          f"{len(safety['limits_hit'])} soft-limit events")
+          f"{len(safety['limits_hit'])} soft-limit events (largest position overshoot "
+          f"{safety['max_position_overshoot']:.3f} rad, braked before a limit in {safety['braking_periods']} commands)")
     for hit in safety["limits_hit"][:5]:
         print("  limit: " + json.dumps(hit))
     if len(run.result.t):

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from ..signals import Deferred
+from .braking import BrakeModel
 from .estimation import Calibration
 from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
                    restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
@@ -166,6 +167,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     poses = {"local": config.initial.q_l, "remote": config.initial.q_r}
     urls = {"local": local_url, "remote": remote_url}
     links = links or {side: ArmLink(urls[side], side, settings, calibrations.get(side)) for side in SIDES}
+    for link in links.values():          # brake before the position limits, with the scenario's arm model
+        link.limiter.set_brake(BrakeModel(config.arm))
     period = settings.period
     steps = int(round(duration / period))
     stop_reason, fault = "completed", ""

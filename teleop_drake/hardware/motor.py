@@ -31,26 +31,43 @@ import numpy as np
 from .protocol import DUTY_FULL_SCALE
 
 
+FIRMWARE_DUTY_CAP = 0.8        # the firmware's DUTY_LIMIT_MAX (800 per mille): the host may not ask for more
+
+
 @dc.dataclass
 class MotorConfig:
-    """DC motor + H-bridge parameters and the limits the host and firmware enforce."""
+    """DC motor + H-bridge parameters and the limits the host and firmware enforce.
+
+    ``tau_max``: the host's torque limit (N m), one entry for all joints or one per joint (in a
+    hardware config also a plain number).  ``duty_limit``: at most the firmware's cap 0.8."""
 
     kt: float = 0.8             # N m / A at the output shaft
     ke: float = 0.8             # V s / rad at the output shaft
     resistance: float = 3.75    # ohm
     supply_voltage: float = 6.0  # V
-    tau_max: float = 1.0        # N m, host-side torque limit per joint
+    tau_max: list[float] = dc.field(default_factory=lambda: [1.0])   # N m, host-side torque limit per joint
     duty_limit: float = 0.8     # fraction of full PWM, sent with ENABLE (firmware cap 0.8; docs/hardware.md)
     back_emf_compensation: bool = True
 
-    def validate(self, prefix: str = "hardware.motor") -> None:
-        """ValueError naming the first bad field."""
-        for name in ("kt", "ke", "resistance", "supply_voltage", "tau_max"):
+    def joint_tau_max(self, n: int) -> list[float]:
+        """tau_max of each of n joints (one entry applies to all)."""
+        values = [self.tau_max] if isinstance(self.tau_max, (int, float)) else list(self.tau_max)
+        return [float(values[0])] * n if len(values) == 1 else [float(v) for v in values]
+
+    def validate(self, prefix: str = "hardware.motor", n: int | None = None) -> None:
+        """ValueError naming the first bad field (``n``: the arm's joint count, for a per-joint tau_max)."""
+        for name in ("kt", "ke", "resistance", "supply_voltage"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name}: must be a positive number, got {value!r}")
-        if not 0 < self.duty_limit <= 1:
-            raise ValueError(f"{prefix}.duty_limit: must lie in (0, 1], got {self.duty_limit!r}")
+        values = [self.tau_max] if isinstance(self.tau_max, (int, float)) else list(self.tau_max)
+        if not values or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values):
+            raise ValueError(f"{prefix}.tau_max: must be a positive number or one per joint, got {self.tau_max!r}")
+        if n is not None and len(values) not in (1, n):
+            raise ValueError(f"{prefix}.tau_max: needs 1 or {n} entries (one per joint), got {len(values)}")
+        if not (math.isfinite(self.duty_limit) and 0 < self.duty_limit <= FIRMWARE_DUTY_CAP):
+            raise ValueError(f"{prefix}.duty_limit: must lie in (0, {FIRMWARE_DUTY_CAP:g}] (the firmware's cap, "
+                             f"DUTY_LIMIT_MAX; docs/hardware.md), got {self.duty_limit!r}")
 
 
 class MotorModel:
@@ -77,13 +94,14 @@ class MotorModel:
         Non-finite inputs give zero torque (fail safe)."""
         c = self.config
         out = []
-        for t, w in zip(tau, omega):
+        limits = c.joint_tau_max(len(tau))
+        for t, w, t_max in zip(tau, omega, limits):
             t, w = float(t), float(w)
             if not math.isfinite(t):
                 t = 0.0
             if not math.isfinite(w):
                 w = 0.0
-            t = min(c.tau_max, max(-c.tau_max, t))
+            t = min(t_max, max(-t_max, t))
             volts = c.resistance * t / c.kt + (c.ke * w if c.back_emf_compensation else 0.0)
             duty = min(c.duty_limit, max(-c.duty_limit, volts / c.supply_voltage))
             out.append(int(round(duty * DUTY_FULL_SCALE)))

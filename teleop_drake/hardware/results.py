@@ -37,7 +37,10 @@ def safety_block(settings, arms: dict, links: dict, sides) -> dict:
     the enable), ``max_abs_tau_cmd`` (the controllers' raw torques); ``max_abs_duty`` per arm (fraction
     of full PWM, from the firmware's STATUS(disabled); None if the device did not report it) and
     ``device_duty_limit`` (what the device took, STATUS(enabled)); ``limits_hit``: the host's soft-limit
-    events (time, arm, joint, reason, value, limit) and the firmware's (device time, arm, links, reason).
+    events (time, arm, joint, reason, value at entry, limit, ``peak``, ``overshoot``, ``t_end``) and the
+    firmware's (device time, arm, links, reason); ``max_position_overshoot``: the largest position
+    overshoot among the host's events (rad, estimated); ``braking_periods``: commands in which a joint
+    was braked before a position limit (``safety.TorqueLimiter``).
     """
     motor, safety = settings.motor, settings.safety
     sent_all, cmd_all, first_half = [], [], []
@@ -58,11 +61,14 @@ def safety_block(settings, arms: dict, links: dict, sides) -> dict:
         hits += [{"source": "firmware", "arm": side, "t_device": e["t_us"] * 1e-6, "reason": e["reason"],
                   "mask": e["mask"]} for e in link.device_limits]
     duties = [v["max_abs_duty"] for v in per_side.values() if v["max_abs_duty"] is not None]
-    return {"tau_max": motor.tau_max, "duty_limit": motor.duty_limit, "ramp_s": safety.ramp_s,
+    host_hits = [h for h in hits if h["source"] == "host"]
+    return {"tau_max": links[sides[0]].limiter.tau_max_joint, "duty_limit": motor.duty_limit, "ramp_s": safety.ramp_s,
             "firmware_ramp_s": FIRMWARE_RAMP_S, "q_min": list(safety.q_min), "q_max": list(safety.q_max),
             "v_max": safety.v_max,
             "max_abs_tau_sent": max((_max_abs(x) for x in sent_all), default=0.0),
             "max_abs_tau_sent_first_half_ramp": max((_max_abs(x) for x in first_half), default=0.0),
             "max_abs_tau_cmd": max((_max_abs(x) for x in cmd_all), default=0.0),
             "max_abs_duty": max(duties) if duties else None,
-            "arms": per_side, "limits_hit": hits}
+            "arms": per_side, "limits_hit": hits,
+            "max_position_overshoot": max((h["overshoot"] for h in host_hits if h["reason"] == "position"), default=0.0),
+            "braking_periods": sum(links[side].limiter.braking_periods for side in sides)}

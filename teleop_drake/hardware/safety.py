@@ -9,7 +9,11 @@ sits :class:`TorqueLimiter`:
 * **soft limits** on joint position (``q_min``, ``q_max``) and speed (``v_max``): beyond one, the
   joint's torque that would push it further out is dropped (torque back towards the allowed range
   -- braking -- is kept, so the limit cannot take away the controller's damping) and the event is
-  recorded (time, joint, reason, value, limit).
+  recorded (time, joint, reason, value at entry, limit, the ``peak`` excursion and its
+  ``overshoot`` beyond the limit, ``t_end``);
+* **braking before a position limit** (with the arm's model, :mod:`.braking`): a joint whose
+  stopping distance at the deceleration its torque limit can count on (gravity and Coriolis terms
+  of eqs. (1)-(2) included) reaches the limit is braked with the full limit.
 
 The firmware enforces its own, independent layer (duty cap, ramp, link-rate limit, the direction
 cone sent with LIMITS: ``hardware/PROTOCOL.md``); :func:`firmware_limits` derives that cone from
@@ -26,6 +30,10 @@ import numpy as np
 
 MIN_RAMP_S = 0.5
 MAX_EVENTS = 1000
+NEAR = 1.0     # rad: a joint farther than this from a position limit is not braked yet
+MIN_DECEL = 1e-3   # rad/s^2
+BRAKE_TC = 0.02    # s: the braking cap brings the speed to the curve within this
+RETURN_S = 0.05    # s: a joint beyond a position limit is sent back at (its excursion) / RETURN_S
 
 
 @dc.dataclass
@@ -40,7 +48,10 @@ class SafetyConfig:
     the motors are enabled: every link's gyro rate below ``settle_rate`` (rad/s) and its filtered
     angle within ``settle_angle`` (rad) of the accelerometer's; give up after ``settle_timeout``.
     ``start_tolerance``: before the enable every joint must be within this (rad) of the scenario's
-    start pose (``initial.q_l`` / ``q_r``).
+    start pose (``initial.q_l`` / ``q_r``).  ``brake_latency``: the distance a joint runs before a
+    braking command acts is counted as its speed times this (s: a sample's age plus a control period,
+    with margin).  ``brake_decel``: the braking curve asks for at most this deceleration (rad/s^2),
+    what a 200 Hz loop on estimated states tracks (docs/hardware.md: the measured overshoot).
     """
 
     ramp_s: float = 0.5
@@ -53,6 +64,8 @@ class SafetyConfig:
     settle_angle: float = 0.02
     settle_timeout: float = 3.0
     start_tolerance: float = 0.15
+    brake_latency: float = 0.01
+    brake_decel: float = 40.0
 
     def validate(self, n: int, prefix: str = "hardware.safety") -> None:
         """ValueError naming the first bad field (empty q_min / q_max take the defaults for n joints)."""
@@ -62,7 +75,8 @@ class SafetyConfig:
             self.q_max = [2.0] + [2.6] * (n - 1)
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= MIN_RAMP_S):
             raise ValueError(f"{prefix}.ramp_s: must be >= {MIN_RAMP_S} s, got {self.ramp_s!r}")
-        for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance"):
+        for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance",
+                     "brake_latency", "brake_decel"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name}: must be a positive number, got {value!r}")
@@ -77,32 +91,50 @@ class SafetyConfig:
 
 
 class TorqueLimiter:
-    """Ramp, torque limit and soft limits of one arm (see the module doc); pure arithmetic on
-    floats, no allocation beyond the returned torque."""
+    """Ramp, torque limit and soft limits of one arm (see the module doc).
 
-    def __init__(self, tau_max: float, config: SafetyConfig, n: int):
+    ``tau_max``: one limit for all joints or one per joint.  :meth:`set_brake` gives it the arm's
+    model (:class:`~teleop_drake.hardware.braking.BrakeModel`): then the speed of a joint towards a
+    position limit is kept under the braking curve v_allow = sqrt(2 a (room - v brake_latency)), a
+    the deceleration its torque limit can count on there (gravity and velocity terms of eqs.
+    (1)-(2) included), by capping the torque towards the limit (down to braking with the full
+    limit), so the joint stops at the limit instead of passing it at speed, without bang-bang."""
+
+    def __init__(self, tau_max, config: SafetyConfig, n: int):
         config.validate(n)
-        self.tau_max = float(tau_max)
+        values = [tau_max] if isinstance(tau_max, (int, float)) else list(tau_max)
+        self.tau_max_joint = [float(values[0])] * n if len(values) == 1 else [float(v) for v in values]
+        if len(self.tau_max_joint) != n:
+            raise ValueError(f"hardware.motor.tau_max: needs 1 or {n} entries (one per joint), got {len(values)}")
+        self.tau_max = max(self.tau_max_joint)
         self.config = config
         self.n = n
         self.q_min = [float(v) for v in config.q_min]
         self.q_max = [float(v) for v in config.q_max]
         self.v_max = float(config.v_max)
         self.ramp_s = float(config.ramp_s)
+        self.brake = None                      # a BrakeModel: braking before the position limits
+        self.braking_periods = 0               # commands in which a joint was braked towards a limit
         self._t_ramp: float | None = None
-        self._active: set = set()              # (joint, reason) outside its limit now
-        self.events: list[dict] = []           # limits_hit: each entry into a limit
+        self._active: dict = {}                # (joint, reason) outside its limit now -> its event (or None)
+        self.events: list[dict] = []           # limits_hit: each entry into a limit, with its peak
         self.max_abs_tau = 0.0                 # largest |tau| let through since the start
+
+    def set_brake(self, brake) -> None:
+        """Brake before the position limits with the arm model ``brake`` (class doc)."""
+        self.brake = brake
 
     def restart(self) -> None:
         """At an enable: the ramp starts again from zero at the next command."""
         self._t_ramp = None
 
-    def limit(self, t: float) -> float:
-        """The torque limit at time t (s): tau_max * min(1, (t - ramp start) / ramp_s)."""
+    def limit(self, t: float, joint: int | None = None) -> float:
+        """The torque limit at time t (s): tau_max * min(1, (t - ramp start) / ramp_s), of ``joint``
+        (default: the largest of the joints')."""
         if self._t_ramp is None:
             return 0.0
-        return self.tau_max * min(1.0, max(0.0, (t - self._t_ramp) / self.ramp_s))
+        top = self.tau_max if joint is None else self.tau_max_joint[joint]
+        return top * min(1.0, max(0.0, (t - self._t_ramp) / self.ramp_s))
 
     def violations(self, q, v) -> list[tuple[int, str, float]]:
         """(joint, reason, value) of every soft limit the state [q; v] is outside of."""
@@ -115,38 +147,76 @@ class TorqueLimiter:
                 out.append((j, "velocity", vj))
         return out
 
+    def _outward_cap(self, j: int, qj: float, vj: float, lim: float, q, v, sign: float) -> float | None:
+        """The largest torque towards the limit on side ``sign`` (+1: q_max, -1: q_min) that joint j may
+        get now (class doc; None: no cap).  Its speed towards the limit must stay under the braking curve
+        v_allow = sqrt(2 a (room - v latency)); the cap is the torque that brings it to v_allow within
+        ``brake_latency`` (negative, i.e. braking, above the curve; at the limit, what holds it there)."""
+        room = (self.q_max[j] - qj) if sign > 0 else (qj - self.q_min[j])
+        if room > NEAR:
+            return None
+        speed = sign * vj                           # towards the limit
+        latency = self.config.brake_latency
+        kinv, free = self.brake.terms(j, q, v)
+        decel = self.brake.share * lim * kinv - max(0.0, sign * free)
+        decel = min(max(decel, MIN_DECEL), self.config.brake_decel)
+        ahead = room - max(speed, 0.0) * latency
+        # beyond the limit (room < 0): back towards it, at |room| / RETURN_S (a model error cannot make it creep out)
+        v_allow = math.sqrt(2.0 * decel * ahead) if ahead > 0 else min(0.0, room) / RETURN_S
+        # the torque that brings the speed to v_allow within BRAKE_TC, gravity and velocity terms included
+        return ((v_allow - speed) / BRAKE_TC - sign * free) / kinv
+
+    def _record(self, key, over: bool, under: bool, t: float, value: float) -> None:
+        """limits_hit bookkeeping: an entry opens an event, its peak follows the excursion."""
+        j, reason = key
+        if over or under:
+            if key not in self._active:
+                event = None
+                if len(self.events) < MAX_EVENTS:
+                    bound = (self.v_max if reason == "velocity" else self.q_max[j]) if over else \
+                        (-self.v_max if reason == "velocity" else self.q_min[j])
+                    event = {"t": float(t), "joint": j, "reason": reason, "value": value, "limit": bound,
+                             "peak": value, "overshoot": abs(value - bound)}
+                    self.events.append(event)
+                self._active[key] = event
+            event = self._active[key]
+            if event is not None and abs(value - event["limit"]) > event["overshoot"]:
+                event["peak"] = value
+                event["overshoot"] = abs(value - event["limit"])
+        elif key in self._active:
+            event = self._active.pop(key)
+            if event is not None:
+                event["t_end"] = float(t)
+
     def apply(self, t: float, tau, q, v) -> np.ndarray:
         """The torque to send at time t for the controller's ``tau`` at state [q; v]: clipped to the
-        ramped limit, and on a joint beyond a soft limit the torque that pushes it further out
-        dropped (torque back towards the allowed range, i.e. braking, is kept)."""
+        ramped limit; a joint that must brake before a position limit gets the full limit against its
+        motion; on a joint beyond a soft limit the torque that pushes it further out is dropped
+        (torque back towards the allowed range, i.e. braking, is kept)."""
         if self._t_ramp is None:
             self._t_ramp = float(t)
-        lim = self.limit(t)
+        lims = [self.limit(t, j) for j in range(self.n)]
         out = np.empty(self.n)
-        active = self._active
         for j in range(self.n):
+            lim = lims[j]
             x = float(tau[j])
             if not math.isfinite(x):
                 x = 0.0
             x = lim if x > lim else (-lim if x < -lim else x)
             qj, vj = float(q[j]), float(v[j])
+            if self.brake is not None:
+                for sign in (1.0, -1.0):
+                    cap = self._outward_cap(j, qj, vj, lim, q, v, sign)
+                    if cap is not None and sign * x > cap:
+                        x = sign * max(cap, -lim)
+                        self.braking_periods += 1
             for reason, value, over, under in (("position", qj, qj > self.q_max[j], qj < self.q_min[j]),
                                               ("velocity", vj, vj > self.v_max, vj < -self.v_max)):
-                key = (j, reason)
-                if over or under:
-                    if over and x > 0:
-                        x = 0.0
-                    elif under and x < 0:
-                        x = 0.0
-                    if key not in active:
-                        active.add(key)
-                        if len(self.events) < MAX_EVENTS:
-                            bound = (self.v_max if reason == "velocity" else self.q_max[j]) if over else \
-                                (-self.v_max if reason == "velocity" else self.q_min[j])
-                            self.events.append({"t": float(t), "joint": j, "reason": reason, "value": value,
-                                                "limit": bound})
-                elif key in active:
-                    active.discard(key)
+                if over and x > 0:
+                    x = 0.0
+                elif under and x < 0:
+                    x = 0.0
+                self._record((j, reason), over, under, t, value)
             out[j] = x
             if abs(x) > self.max_abs_tau:
                 self.max_abs_tau = abs(x)

@@ -86,7 +86,7 @@ class ArmLink(SettleCheck):
         cal = calibration or Calibration([0.0] * n, [np.pi / 2] * n, mount_sign=list(self.settings.mount_sign))
         self.estimator = ArmEstimator(n, self.settings.alpha, cal)
         self.motor = MotorModel(self.settings.motor)
-        self.limiter = TorqueLimiter(self.settings.motor.tau_max, self.settings.safety, n)
+        self.limiter = TorqueLimiter(self.settings.motor.joint_tau_max(n), self.settings.safety, n)
         self.decoder = p.FrameDecoder()
         self.port = port
         self.tx_seq = 0

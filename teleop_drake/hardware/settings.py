@@ -80,7 +80,7 @@ class HardwareConfig:
             raise ValueError(f"hardware.pace: must be 'wall' or 'device', got {self.pace!r}")
         if self.on_reset not in ("stop", "reenable"):
             raise ValueError(f"hardware.on_reset: must be 'stop' or 'reenable', got {self.on_reset!r}")
-        self.motor.validate()
+        self.motor.validate(n=self.n_links)
         self.safety.validate(self.n_links)
 
     @property
@@ -90,9 +90,8 @@ class HardwareConfig:
 
 
 def load_hardware_config(path: str) -> HardwareConfig:
-    """HardwareConfig from a YAML file (unset fields keep their defaults)."""
-    from pydrake.common.yaml import yaml_load_typed
+    """HardwareConfig from a YAML file (unset fields keep their defaults), every field checked with a
+    one-line ValueError naming the file and the field (:func:`~teleop_drake.hardware.files.load_hardware_yaml`)."""
+    from .files import load_hardware_yaml
 
-    config = yaml_load_typed(schema=HardwareConfig, filename=path)
-    config.validate()
-    return config
+    return load_hardware_yaml(path)

@@ -136,7 +136,7 @@ def test_hardware_config_yaml_with_motor_limits(tmp_path):
     path.write_text("rate: 250\nmotor:\n  tau_max: 0.5\n  duty_limit: 0.6\n")
     cfg = load_hardware_config(str(path))
     assert cfg.rate == 250
-    assert cfg.motor.tau_max == 0.5
+    assert cfg.motor.joint_tau_max(2) == [0.5, 0.5]     # one number: every joint
     assert cfg.motor.duty_limit == 0.6
     path.write_text("alpha: 1.5\n")
     with pytest.raises(ValueError, match="alpha"):

@@ -20,10 +20,9 @@ def test_inverse_within_quantisation():
 
 def test_supply_voltage_limits_torque_at_speed():
     m = MotorModel()
-    m = MotorModel(MotorConfig(duty_limit=1.0))
-    duty = m.torque_to_duty([-1.0], [-3.0])        # needs -7.1 V
-    assert duty == [-1000]
-    assert m.duty_to_torque(duty, [-3.0])[0] == pytest.approx(0.8 / 3.75 * (-6.0 + 2.4))
+    duty = m.torque_to_duty([-1.0], [-3.0])        # needs -7.1 V; the duty limit 0.8 gives -4.8 V
+    assert duty == [-800]
+    assert m.duty_to_torque(duty, [-3.0])[0] == pytest.approx(0.8 / 3.75 * (-4.8 + 2.4))
 
 
 def test_torque_limit_and_duty_limit():
@@ -50,3 +49,18 @@ def test_invalid_config_rejected():
         MotorModel(MotorConfig(tau_max=-1))
     with pytest.raises(ValueError, match="duty_limit"):
         MotorModel(MotorConfig(duty_limit=1.5))
+
+
+def test_duty_limit_above_the_firmware_cap_is_refused_by_the_host():
+    """The host checks duty_limit <= 0.8 itself (before, only the firmware's cap stopped 1.0)."""
+    with pytest.raises(ValueError, match=r"duty_limit: must lie in \(0, 0.8\]"):
+        MotorModel(MotorConfig(duty_limit=1.0))
+
+
+def test_per_joint_tau_max():
+    """tau_max: [1.0, 0.5]: each joint clipped at its own limit (before: one float for all)."""
+    m = MotorModel(MotorConfig(tau_max=[1.0, 0.5]))
+    duty = m.torque_to_duty([10.0, 10.0], [0.0, 0.0])
+    assert m.duty_to_torque(duty, [0, 0]) == pytest.approx([1.0, 0.5], abs=3e-3)
+    with pytest.raises(ValueError, match="tau_max: needs 1 or 2 entries"):
+        MotorConfig(tau_max=[1.0, 0.5, 0.2]).validate(n=2)
