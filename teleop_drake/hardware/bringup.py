@@ -36,11 +36,16 @@ JOG_MAX_MOTION = 0.5       # rad: the pulse ends once the joint moved this far (
 
 
 def _link(args, hardware_settings):
-    from .estimation import Calibration
-    from .serial_arm import ArmLink
+    from .files import load_calibration
+    from .serial_arm import ArmLink, HardwareError
 
     settings = hardware_settings(args)
-    cal = Calibration.load(args.calibration) if getattr(args, "calibration", None) else None
+    cal = None
+    if getattr(args, "calibration", None):
+        try:
+            cal = load_calibration(args.calibration, settings.n_links, args.name)[0]
+        except ValueError as exc:
+            raise HardwareError(str(exc)) from None
     return ArmLink(args.port, args.name, settings, cal), settings, cal
 
 

@@ -360,7 +360,9 @@ def _run(args) -> int:
     config = _load_teleop_config(args)
     try:
         settings = _hardware_settings(args)
-        calibrations = load_calibrations(args.calibration_local, args.calibration_remote)
+        calibrations = load_calibrations(args.calibration_local, args.calibration_remote, settings.n_links,
+                                         force=args.force,
+                                         warn=lambda m: print(f"teleop-drake: warning: {m}", file=sys.stderr))
         keys = _estop_keys() if not args.no_estop_key else None
         try:
             run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
@@ -500,6 +502,8 @@ def register(subparsers) -> None:
     run.add_argument("--hardware-config", help="YAML file with HardwareConfig fields (motor limits, alpha, ...)")
     run.add_argument("--calibration-local", help="calibration JSON from 'hardware calibrate' (else calibrate at start)")
     run.add_argument("--calibration-remote", help="calibration JSON for the remote arm")
+    run.add_argument("--force", action="store_true",
+                     help="use a calibration file kept with calibrate --force (pose disagreement > 5 deg), with a warning")
     run.add_argument("--seed", type=int, default=None, help="seed of the random delay profiles")
     run.add_argument("--out", default=os.path.join("out", "hardware"), help="output directory")
     run.add_argument("--no-plot", action="store_true", help="skip the figures")

@@ -447,13 +447,29 @@ def plot_hardware(result, out_dir: str) -> list:
     return paths
 
 
-def load_calibrations(local: str | None, remote: str | None) -> dict:
-    """{side: Calibration} from the JSON files written by ``hardware calibrate``."""
+def load_calibrations(local: str | None, remote: str | None, n_links: int = 2, force: bool = False,
+                      warn=None) -> dict:
+    """{side: Calibration} from the JSON files written by ``hardware calibrate``, every field checked
+    against an arm of ``n_links`` links (one line naming the file and the field:
+    :func:`~teleop_drake.hardware.files.load_calibration`).  A calibration kept with ``calibrate
+    --force`` whose recorded pose disagreement exceeds 5 deg is refused unless ``force`` (then
+    ``warn`` gets the numbers)."""
+    from .files import forced_disagreement, load_calibration
+
     out = {}
     for side, path in (("local", local), ("remote", remote)):
         if path:
             try:
-                out[side] = Calibration.load(path)
-            except (OSError, ValueError, TypeError) as exc:
-                raise HardwareError(f"{side} calibration file {path}: {exc}") from None
+                cal, device = load_calibration(path, n_links, side)
+            except ValueError as exc:
+                raise HardwareError(str(exc)) from None
+            bad = forced_disagreement(cal)
+            if bad and not force:
+                raise HardwareError(f"{side} calibration file {path}: residual.pose_disagreement_deg: its gravity "
+                                    f"direction disagreed with the stated pose by more than 5 deg ({bad}; kept with "
+                                    "calibrate --force): recalibrate at the right pose, or give --force to use it")
+            if bad and warn is not None:
+                warn(f"{side} calibration file {path}: used although its pose disagreement is {bad} (--force)")
+            cal.device = device
+            out[side] = cal
     return out
