@@ -62,6 +62,9 @@ def main() -> None:
         ("enable_off", p.Enable(False, 0), 6),
         ("limits_two_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0))), 9),
         ("limits_no_links", p.Limits(()), 10),
+        ("limits_four_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0), (0, 16384, 0, 65535),
+                                        (-16384, -1, 32767, 1))), 14),   # 33 bytes: the longest payload
+        ("command_four_links", p.Command((800, -800, 1, -1)), 15),
         ("estop", p.EStop(), 11),
         ("sample_two_links", p.Sample(1234567, p.FLAG_ENABLED, ((8192, -12, -33), (5793, 5793, 1640))), 7),
         ("sample_no_links", p.Sample(0, 0, ()), 8),
@@ -115,7 +118,7 @@ def main() -> None:
     f2 = p.encode(p.Sample(2, 0, ((1, 2, 3), (4, 5, 6))), 11)
     f3 = p.encode(p.Status(p.STATUS_BOOT, 0, 0, 3), 12)
     c1 = p.encode(p.Command((10, -10)), 20)
-    false_start = p.SYNC + bytes((p.MAX_PAYLOAD,))      # claims a 32-byte payload
+    false_start = p.SYNC + bytes((p.MAX_PAYLOAD,))      # claims a maximal (40-byte) payload
     streams = [
         ("back_to_back", f1 + f2 + f3),
         ("leading_garbage", bytes.fromhex("00FF13A5A5375A") + f1 + f2),

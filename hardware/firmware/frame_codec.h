@@ -22,7 +22,7 @@ extern "C" {
 #define FC_HEADER_SIZE 5u
 #define FC_CRC_SIZE 2u
 #define FC_MAX_LINKS 4u
-#define FC_MAX_PAYLOAD 32u
+#define FC_MAX_PAYLOAD 40u /* >= 1 + 8 * FC_MAX_LINKS: LIMITS for 4 links is 33 bytes */
 #define FC_MAX_FRAME (FC_HEADER_SIZE + FC_MAX_PAYLOAD + FC_CRC_SIZE)
 
 #define FC_TYPE_COMMAND 0x01u /* host->device: u8 n, i16 duty[n] (per mille) */

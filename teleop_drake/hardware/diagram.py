@@ -25,7 +25,8 @@ import numpy as np
 
 from ..signals import Deferred
 from .braking import BrakeModel
-from .estimation import Calibration
+from .preflight import DRY_RUN_WARNING, check_start_pose, load_calibrations  # noqa: F401 (re-exported)
+from .link_quality import link_quality, repeats_once
 from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
                    restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
 from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm, wait_until_settled
@@ -139,8 +140,16 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     start-up it propagates (after the disable).  ``estop_keys``: a
     :class:`~teleop_drake.hardware.keys.KeyWatch` whose key press e-stops both arms
     (``stop_reason == "estop"``).  Any other exception is re-raised after the disable and after the
-    logged part was saved.
+    logged part was saved.  A log message that repeats is printed once, then with its count at the end.
     """
+    with repeats_once(log):      # a pulled cable fails every read: each message once, then its count
+        return _run_hardware(config, local_url, remote_url, settings, duration, out_dir, calibrations, plot, links,
+                             echo, dry_run, estop_keys)
+
+
+def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, calibrations, plot, links, echo,
+                  dry_run, estop_keys) -> HardwareRun:
+    """:func:`run_hardware`'s body."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from teleop_drake.metrics import tracking_metrics
@@ -292,27 +301,6 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     return run
 
 
-DRY_RUN_WARNING = ("dry run: zero torque: hold both arms at their start poses until it ends (released, a "
-                   "gravity-loaded arm falls, and the firmware's soft limits cut in)")
-DRY_RUN_MOVED = 0.1      # rad: an arm that moved more than this from its start pose in a dry run was not held
-
-
-def check_start_pose(links, poses, tolerance: float) -> None:
-    """HardwareError (one line, before any enable) unless every arm's measured joint angles lie within
-    ``tolerance`` rad of the scenario's start pose (``initial.q_l`` / ``q_r``) the controllers
-    start from: an arm elsewhere, or a calibration that reads it elsewhere, would be driven there
-    at full torque."""
-    for side, link in links.items():
-        q = np.asarray(link.state()[:link.n], dtype=float)
-        off = np.abs(q - np.asarray(poses[side], dtype=float))
-        if not np.all(off <= tolerance):
-            field = "initial.q_l" if side == "local" else "initial.q_r"
-            raise HardwareError(
-                f"{side} arm on {link.url}: not at the start pose: measured {np.round(q, 3).tolist()} rad, "
-                f"{field} = {np.round(poses[side], 3).tolist()} (off by {off.max():.3f} rad > "
-                f"safety.start_tolerance {tolerance:g}); hold it there, or check its calibration")
-
-
 def _starved_message(gap: float, settings: HardwareConfig, then: str) -> str:
     """Why a run stopped ``starved``: the host's longest silence towards an arm, against its limit."""
     return (f"host starved of CPU: no command for {gap * 1e3:.0f} ms (limit {settings.starved_after * 1e3:g} ms, "
@@ -379,6 +367,8 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     # above only say how fast the emulated devices ran, so they do not make the run degraded
     degraded = settings.pace == "wall" and on_time is not None and on_time < settings.min_on_time
     message = ""
+    quality = link_quality({side: links[side].stats() for side in SIDES}, settings.max_lost_rate,
+                           settings.max_bad_frame_rate)
     if stop_reason == "starved":
         degraded = True
         message = f"degraded: {fault}; " + REALTIME_ADVICE
@@ -386,6 +376,9 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
         message = (f"degraded: only {on_time * 100:.1f} % of {cycle['periods']} control periods were within "
                    f"+-1 ms of {period * 1e3:g} ms (floor {settings.min_on_time * 100:g} %, --min-on-time); "
                    + REALTIME_ADVICE)
+    if quality["degraded"] and stop_reason == "completed":    # too many frames lost or damaged
+        degraded = True
+        message = (message + "; " if message else "") + quality["message"]
     if stop_reason != "completed":       # a stopped run is not judged converged/bounded
         metrics["verdict"] = stop_reason
         metrics["fault"] = fault
@@ -402,12 +395,13 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
                             "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
              "links": {side: links[side].stats() for side in SIDES},
              "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES},
-             "settle": settle}
+             "settle": settle, "link_quality": quality}
     if dry_run:      # how far each arm left its start pose: held (as it must be), it stays there
         starts = {"l": config.initial.q_l, "r": config.initial.q_r}
         stats["dry_run_moved"] = {side: float(np.max(np.abs(data[f"q_{tag}"] - np.asarray(starts[tag])), initial=0.0))
                                   for side, tag in zip(SIDES, ("l", "r"))}
     metrics["stop_reason"] = stop_reason
+    metrics["link_quality"] = quality
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)
     paths = {}
@@ -445,31 +439,3 @@ def plot_hardware(result, out_dir: str) -> list:
         paths += plot([result], [label], os.path.join(out_dir, f"{name}.png"), title=f"{title}: {what}",
                       marks=[marks])
     return paths
-
-
-def load_calibrations(local: str | None, remote: str | None, n_links: int = 2, force: bool = False,
-                      warn=None) -> dict:
-    """{side: Calibration} from the JSON files written by ``hardware calibrate``, every field checked
-    against an arm of ``n_links`` links (one line naming the file and the field:
-    :func:`~teleop_drake.hardware.files.load_calibration`).  A calibration kept with ``calibrate
-    --force`` whose recorded pose disagreement exceeds 5 deg is refused unless ``force`` (then
-    ``warn`` gets the numbers)."""
-    from .files import forced_disagreement, load_calibration
-
-    out = {}
-    for side, path in (("local", local), ("remote", remote)):
-        if path:
-            try:
-                cal, device = load_calibration(path, n_links, side)
-            except ValueError as exc:
-                raise HardwareError(str(exc)) from None
-            bad = forced_disagreement(cal)
-            if bad and not force:
-                raise HardwareError(f"{side} calibration file {path}: residual.pose_disagreement_deg: its gravity "
-                                    f"direction disagreed with the stated pose by more than 5 deg ({bad}; kept with "
-                                    "calibrate --force): recalibrate at the right pose, or give --force to use it")
-            if bad and warn is not None:
-                warn(f"{side} calibration file {path}: used although its pose disagreement is {bad} (--force)")
-            cal.device = device
-            out[side] = cal
-    return out

@@ -31,6 +31,7 @@ import numpy as np
 
 from teleop_drake.errors import ConfigError
 
+from . import protocol as p
 from .device_link import LINKS
 from .emulator import OPERATOR_HOLD
 
@@ -39,8 +40,8 @@ TICK = struct.Struct("<c2BBIQ2fQIIII2I4B")       # harness.c struct tick_msg
 STATS = struct.Struct("<c3xIIQQQQQI")            # harness.c struct stats_msg, then u32 hist[64]
 STATS_SIZE = STATS.size + 4 * 64
 HELLO_SIZE = 68
-# fc_decoder_t on the AVR (frame_codec.h; no padding): buf[39], n, then five uint32 counters
-DECODER_LAYOUT = struct.Struct("<39sBIIIII")
+# fc_decoder_t on the AVR (frame_codec.h; no padding): buf[FC_MAX_FRAME], n, then five uint32 counters
+DECODER_LAYOUT = struct.Struct(f"<{p.MAX_FRAME}sBIIIII")   # fc_decoder_t: buf[FC_MAX_FRAME], n, 5 counters
 DECODER_FIELDS = ("frames", "crc_errors", "length_errors", "payload_errors", "skipped")
 
 

@@ -31,7 +31,7 @@ SYNC = b"\xA5\x5A"
 HEADER_SIZE = 5          # sync(2) + len + type + seq
 CRC_SIZE = 2
 MAX_LINKS = 4
-MAX_PAYLOAD = 32         # >= 6 + 6 * MAX_LINKS; longer LEN bytes are rejected at once
+MAX_PAYLOAD = 40         # >= 1 + 8 * MAX_LINKS (LIMITS for 4 links: 33); longer LEN bytes are rejected at once
 MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
 
 TYPE_COMMAND = 0x01

@@ -116,7 +116,7 @@ class TorqueLimiter:
         self.brake = None                      # a BrakeModel: braking before the position limits
         self.braking_periods = 0               # commands in which a joint was braked towards a limit
         self._t_ramp: float | None = None
-        self._active: dict = {}                # (joint, reason) outside its limit now -> its event (or None)
+        self._active: dict = {}                # (joint, reason, side) outside its limit now -> its event (or None)
         self.events: list[dict] = []           # limits_hit: each entry into a limit, with its peak
         self.max_abs_tau = 0.0                 # largest |tau| let through since the start
 
@@ -168,7 +168,7 @@ class TorqueLimiter:
 
     def _record(self, key, over: bool, under: bool, t: float, value: float) -> None:
         """limits_hit bookkeeping: an entry opens an event, its peak follows the excursion."""
-        j, reason = key
+        j, reason, _ = key
         if over or under:
             if key not in self._active:
                 event = None
@@ -216,7 +216,8 @@ class TorqueLimiter:
                     x = 0.0
                 elif under and x < 0:
                     x = 0.0
-                self._record((j, reason), over, under, t, value)
+                self._record((j, reason, 1), over, False, t, value)     # each side its own event
+                self._record((j, reason, -1), False, under, t, value)
             out[j] = x
             if abs(x) > self.max_abs_tau:
                 self.max_abs_tau = abs(x)

@@ -33,7 +33,9 @@ class HardwareConfig:
     that finds it has sent no COMMAND to an arm for this long (s; default half the device's 100 ms
     watchdog, so its own disable arrives first) was starved of CPU: it disables both arms itself and ends the run ``degraded``
     (``stop_reason: starved``, exit 4) before the watchdog has to; a watchdog trip or sample timeout
-    that follows such a gap is judged the same way.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    that follows such a gap is judged the same way.  ``max_lost_rate`` / ``max_bad_frame_rate``: a run
+    that lost more than this fraction of the device's frames, or saw more than this fraction of bad
+    frames in either direction, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
     pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
@@ -52,6 +54,8 @@ class HardwareConfig:
     stream_every: int = 20
     pace: str = "wall"
     starved_after: float = 0.05
+    max_lost_rate: float = 0.01
+    max_bad_frame_rate: float = 0.001
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
     safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 
@@ -66,6 +70,12 @@ class HardwareConfig:
                              f"100 ms watchdog to act before it), got {self.starved_after!r}")
         if not (math.isfinite(self.min_on_time) and 0.0 <= self.min_on_time <= 1.0):
             raise ValueError(f"hardware.min_on_time: must lie in [0, 1], got {self.min_on_time!r}")
+        for name in ("max_lost_rate", "max_bad_frame_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ValueError(f"hardware.{name}: must lie in [0, 1], got {value!r}")
+        if not 1 <= self.n_links <= 4:
+            raise ValueError(f"hardware.n_links: must lie in 1..4 (hardware/PROTOCOL.md: n <= 4), got {self.n_links!r}")
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"hardware.realtime_priority: must lie in [0, 99], got {self.realtime_priority!r}")
         if self.baudrate <= 0:
