@@ -210,6 +210,8 @@ def _run(args) -> int:
                   "it was not held (hold both arms through a dry run)", file=sys.stderr)
     if run.paths:
         print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}, {run.paths.get('log', '')}")
+    if run.output_note:
+        print(f"teleop-drake: note: {run.output_note}", file=sys.stderr)
     if run.degraded:
         print(f"teleop-drake: {run.message}", file=sys.stderr)
     if run.stop_reason == "interrupted":

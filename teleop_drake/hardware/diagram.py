@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from ..outputs import RUN_LAYOUT, json_status, start_run
 from ..signals import Deferred
 from .braking import BrakeModel
 from .preflight import DRY_RUN_WARNING, check_start_pose, load_calibrations  # noqa: F401 (re-exported)
@@ -51,6 +52,7 @@ class HardwareRun:
     paths: dict = dc.field(default_factory=dict)
     degraded: bool = False
     message: str = ""
+    output_note: str = ""
 
 
 def deferred_sigint(on_request=None) -> Deferred:
@@ -142,9 +144,37 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     (``stop_reason == "estop"``).  Any other exception is re-raised after the disable and after the
     logged part was saved.  A log message that repeats is printed once, then with its count at the end.
     """
+    args = (config, local_url, remote_url, settings, duration)
+    rest = (calibrations, plot, links, echo, dry_run, estop_keys)
     with repeats_once(log):      # a pulled cable fails every read: each message once, then its count
-        return _run_hardware(config, local_url, remote_url, settings, duration, out_dir, calibrations, plot, links,
-                             echo, dry_run, estop_keys)
+        if not out_dir:
+            return _run_hardware(*args, None, *rest)
+        staged = _stage(out_dir)
+        try:
+            run = _run_hardware(*args, staged.path, *rest)
+        except BaseException:
+            staged.finish(False)
+            raise
+        where = staged.finish(run.stop_reason == "completed")
+        run.output_note = staged.message
+        run.paths = {key: ([os.path.join(where, os.path.basename(x)) for x in value] if isinstance(value, list)
+                           else os.path.join(where, os.path.basename(value))) for key, value in run.paths.items()}
+        return run
+
+
+#: What ``hardware run`` writes into ``--out``: the trajectory run's files and the streamed log
+HARDWARE_LAYOUT = (*RUN_LAYOUT, "log.csv")
+
+
+def _stage(out_dir: str):
+    """The output rule of the other commands (``teleop_drake.outputs``): the run is written to
+    ``OUT/partial/`` and placed at the end, so a partial rerun never replaces a complete run."""
+    from teleop_drake.errors import ConfigError
+
+    try:
+        return start_run(out_dir, HARDWARE_LAYOUT, "metrics.json", lambda d: json_status(d) == "complete")
+    except ConfigError as exc:
+        raise HardwareError(f"output directory {out_dir}: {exc}") from None
 
 
 def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, calibrations, plot, links, echo,
@@ -401,6 +431,7 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
         stats["dry_run_moved"] = {side: float(np.max(np.abs(data[f"q_{tag}"] - np.asarray(starts[tag])), initial=0.0))
                                   for side, tag in zip(SIDES, ("l", "r"))}
     metrics["stop_reason"] = stop_reason
+    metrics["status"] = "complete" if stop_reason == "completed" else stop_reason   # the output rule's mark
     metrics["link_quality"] = quality
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)

@@ -267,7 +267,7 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
 
     def poll_and_look():
         if links["remote"].enabled and links["remote"].commands == 150 and "rows" not in seen:
-            with open(tmp_path / "crash" / "log.csv") as fh:
+            with open(tmp_path / "crash" / "partial" / "log.csv") as fh:     # staged while it runs
                 seen["rows"] = len(fh.read().splitlines()) - 1
         if links["remote"].commands == 160:
             raise RuntimeError("simulated crash")
@@ -322,7 +322,7 @@ def test_termination_signals_with_realtime_priority_save_the_run(tmp_path, fast_
                                 "10", "--timeout", "30", "--hardware-config", fast_config, "--no-plot", "--out",
                                 str(out_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         end = time.monotonic() + 120
-        while _rows(out_dir / "log.csv") < 150:
+        while _rows(out_dir / "partial" / "log.csv") < 150:     # staged while it runs (teleop_drake/outputs.py)
             assert run.poll() is None, run.stderr.read()
             assert time.monotonic() < end, "the run did not log 150 periods"
             time.sleep(0.05)

@@ -153,3 +153,35 @@ def test_a_good_calibration_file_loads_with_its_device_name(tmp_path):
     cal, device = load_calibration(_cal(tmp_path, device="left-arm"), 2)
     assert device == "left-arm"
     assert cal.theta0 == [1.5708, 1.5708] and math.isclose(cal.gyro_bias[1], -0.002)
+
+
+def test_a_partial_rerun_never_replaces_a_complete_run(tmp_path, capsys):
+    """The output rule of the other commands (teleop_drake/outputs.py): before, a stopped rerun into
+    the directory of a complete run replaced it."""
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware.emulator import FaultConfig
+
+    cfg = tmp_path / "hw.yaml"
+    cfg.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n"
+                   "sample_timeout: 2.0\nstarved_after: 1.5\n")
+    out = tmp_path / "run"
+    for k, faults in enumerate((None, FaultConfig(reset_at=0.3))):
+        devices = cli.make_emulated_devices(load_config("scenario2"), faults=faults)
+        for dev in devices:
+            dev.WATCHDOG = 2.0
+            dev.start()
+        try:
+            rc = call(["hardware", "run", "--local", devices[0].path, "--remote", devices[1].path,
+                       "--duration", "1.0", "--hardware-config", str(cfg), "--no-plot", "--out", str(out)])
+        finally:
+            for dev in devices:
+                dev.stop()
+        captured = capsys.readouterr()
+        assert rc == (0 if k == 0 else 3), captured.out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "complete" and metrics["stop_reason"] == "completed"
+    partial = json.loads((out / "partial" / "metrics.json").read_text())
+    assert partial["stop_reason"] == "fault"
+    assert (out / "partial" / "log.csv").is_file()
+    assert "kept as it was" in captured.err
+    assert f"wrote {out / 'partial' / 'trajectory.npz'}" in captured.out
