@@ -85,6 +85,8 @@ def _settings_from(args, HardwareConfig, load_hardware_config):
         settings.min_on_time = args.min_on_time
     if getattr(args, "pace", None) is not None:
         settings.pace = args.pace
+    if getattr(args, "imu_log", False):
+        settings.imu_log = True
     settings.validate()
     return settings
 
@@ -276,6 +278,8 @@ def register(subparsers) -> None:
     run.add_argument("--seed", type=int, default=None, help="seed of the random delay profiles")
     run.add_argument("--out", default=os.path.join("out", "hardware"), help="output directory")
     run.add_argument("--no-plot", action="store_true", help="skip the figures")
+    run.add_argument("--imu-log", action="store_true",
+                     help="also write every raw IMU sample of both arms (device time, ax, ay, gz counts) to imu.csv")
     run.add_argument("--dry-run", action="store_true",
                      help="the whole loop with zero torque (devices enabled with a duty limit of 0)")
     run.add_argument("--pace", choices=("wall", "device"), default=None,

@@ -26,10 +26,11 @@ import numpy as np
 from ..outputs import RUN_LAYOUT, json_status, start_run
 from ..signals import Deferred
 from .braking import BrakeModel
-from .preflight import DRY_RUN_WARNING, check_start_pose, load_calibrations  # noqa: F401 (re-exported)
 from .link_quality import link_quality, repeats_once
 from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
                    restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
+from .preflight import DRY_RUN_WARNING, check_start_pose, load_calibrations  # noqa: F401 (re-exported)
+from .results import write_imu_log
 from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm, wait_until_settled
 from .settings import HardwareConfig
 
@@ -163,7 +164,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
 
 
 #: What ``hardware run`` writes into ``--out``: the trajectory run's files and the streamed log
-HARDWARE_LAYOUT = (*RUN_LAYOUT, "log.csv")
+HARDWARE_LAYOUT = (*RUN_LAYOUT, "log.csv", "imu.csv")
 
 
 def _stage(out_dir: str):
@@ -231,6 +232,9 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
         arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
         for arm in arms.values():
             arm.dry_run = dry_run
+        if settings.imu_log and out_dir:
+            for link in links.values():
+                link.imu_log = []           # written to imu.csv at the end (every SAMPLE, raw counts)
         diagram, systems = make_teleop_station(config, hardware=arms)
         simulator = Simulator(diagram)
         # The arms are discrete here; the only continuous states are the controllers' integrals
@@ -265,6 +269,7 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
             start = time.perf_counter()
             t0 = {side: links[side].device_time_us for side in SIDES}
             local, remote = arms["local"], arms["remote"]
+            forward, backward = systems.delays["forward"].profile, systems.delays["backward"].profile
             # a signal in the loop is noted and honoured at the next period: raised inside a Drake callback,
             # a KeyboardInterrupt can surface as an unrelated error (pybind11 drops it in argument conversion).
             try:
@@ -292,8 +297,11 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
                     cpu[k] = time.thread_time() - c0
                     done = k + 1
                     if stream is not None:
-                        stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
-                                     remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd)
+                        t_now = local.last_time
+                        stream.write(t_now, local.link.state(), remote.link.state(), local.last_tau,
+                                     remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd, local.link.last_duty,
+                                     remote.link.last_duty, (local.link.last_flags, remote.link.last_flags),
+                                     (float(forward.delay(t_now)), float(backward.delay(t_now))))
             except HardwareFault as exc:
                 gap = max(lk.recent_silence() for lk in links.values())
                 if (not device_paced and gap > settings.starved_after
@@ -440,6 +448,8 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
         paths = save_run(result, out_dir)
         if stream is not None:
             paths["log"] = stream.path
+        if settings.imu_log:
+            paths["imu"] = write_imu_log(links, os.path.join(out_dir, "imu.csv"))
         if plot and len(result.t) > 1:
             try:
                 paths["figures"] = plot_hardware(result, out_dir)

@@ -117,7 +117,11 @@ def unlock_memory() -> None:
 class StreamLog:
     """The run's trajectory (the signals of Figs. 13-14) streamed to ``log.csv`` while it runs:
     time, [q; qdot], the torque sent (after the safety layer) and the controller's raw torque of
-    both arms, one row per control period.  The control loop only
+    both arms, the duty counts sent (per mille), the flags byte of each arm's latest SAMPLE
+    (``flags_l``; PROTOCOL.md: bit 3 saturated, bit 4 a firmware limit), ``sat_l`` (1: the device
+    clipped the last command) and ``limited_l`` (1: the host's safety layer changed the
+    controller's torque), and the delays T_l(t), T_r(t) of eq. (9) the delay blocks applied; one row
+    per control period.  The control loop only
     appends the row's numbers to a queue; a writer thread formats and writes them every ``every``
     rows (a write to a busy disk can block for tens of milliseconds, which the 100 ms device
     watchdog must never see), so a crash, Ctrl-C or a device fault keeps what was logged up to
@@ -130,6 +134,10 @@ class StreamLog:
         cols = ["t"] + [f"{k}_{s}{j}" for s in ("l", "r") for k in ("q", "v") for j in range(n)]
         cols += [f"tau_{s}{j}" for s in ("l", "r") for j in range(n)]
         cols += [f"tau_cmd_{s}{j}" for s in ("l", "r") for j in range(n)]
+        cols += [f"duty_{s}{j}" for s in ("l", "r") for j in range(n)]
+        cols += [f"{k}_{s}" for s in ("l", "r") for k in ("flags", "sat", "limited")]
+        cols += ["T_l", "T_r"]
+        self.columns = cols
         self._fh.write(",".join(cols) + "\n")
         self._fh.flush()
         self.rows = 0
@@ -140,9 +148,15 @@ class StreamLog:
         self._thread = threading.Thread(target=self._writer, name="stream-log", daemon=True)
         self._thread.start()
 
-    def write(self, t: float, x_l, x_r, tau_l, tau_r, cmd_l, cmd_r) -> None:
-        """Queue one row (no I/O here); wake the writer every ``every`` rows."""
-        self._queue.append((t, *x_l, *x_r, *tau_l, *tau_r, *cmd_l, *cmd_r))
+    def write(self, t: float, x_l, x_r, tau_l, tau_r, cmd_l, cmd_r, duty_l=(), duty_r=(), flags=(0, 0),
+              delays=(0.0, 0.0)) -> None:
+        """Queue one row (no I/O here); wake the writer every ``every`` rows.  ``flags``: each arm's
+        latest SAMPLE flags byte."""
+        limited = [int(any(abs(a - b) > 1e-12 for a, b in zip(tau, cmd))) for tau, cmd in ((tau_l, cmd_l),
+                                                                                          (tau_r, cmd_r))]
+        self._queue.append((t, *x_l, *x_r, *tau_l, *tau_r, *cmd_l, *cmd_r, *duty_l, *duty_r,
+                            flags[0], (flags[0] >> 3) & 1, limited[0], flags[1], (flags[1] >> 3) & 1, limited[1],
+                            *delays))
         self.rows += 1
         if self.rows % self.every == 0:
             self._wake.set()

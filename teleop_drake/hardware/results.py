@@ -72,3 +72,16 @@ def safety_block(settings, arms: dict, links: dict, sides) -> dict:
             "arms": per_side, "limits_hit": hits,
             "max_position_overshoot": max((h["overshoot"] for h in host_hits if h["reason"] == "position"), default=0.0),
             "braking_periods": sum(links[side].limiter.braking_periods for side in sides)}
+
+
+def write_imu_log(links, path: str) -> str:
+    """``imu.csv`` (``--imu-log``): every SAMPLE of both arms as it arrived, ``arm, t_us`` (device clock)
+    and the raw ``ax, ay, gz`` counts of each link (PROTOCOL.md), for debugging the estimator (54)."""
+    from teleop_drake.outputs import write_text
+
+    n = max(link.n for link in links.values())
+    rows = [",".join(["arm", "t_us"] + [f"{k}{i}" for i in range(n) for k in ("ax", "ay", "gz")])]
+    for side, link in links.items():
+        rows += [side + "," + ",".join(str(int(v)) for v in row) for row in (link.imu_log or [])]
+    write_text(path, "\n".join(rows) + "\n")
+    return path

@@ -115,6 +115,8 @@ class ArmLink(SettleCheck):
         self.last_flags = 0                          # flags of the latest SAMPLE
         self._seen_enabled = False                   # a SAMPLE has shown the device enabled since ENABLE(1)
         self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
+        self.imu_log: list | None = None     # set to [] to keep (device t_us, raw ax, ay, gz per link) per sample
+        self.last_duty = [0] * n             # duty counts of the latest COMMAND
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -248,6 +250,7 @@ class ArmLink(SettleCheck):
             tau = np.zeros(n)
             self.stale_commands += 1
         duty = self.motor.torque_to_duty(tau, x[self.n:])
+        self.last_duty = duty
         self.send(p.Command(tuple(duty)))
         self._commanded()
         return duty, tau
@@ -336,6 +339,8 @@ class ArmLink(SettleCheck):
             self._settle_sample(msg.t_us)
         if self.sample_log is not None:
             self.sample_log.append((msg.t_us, *self.estimator.state()))
+        if self.imu_log is not None:
+            self.imu_log.append((msg.t_us, *(v for triple in msg.imu for v in triple)))
         self.last_sample_wall = time.perf_counter()
         if self._collect is not None:
             self._collect.append(msg.imu)

@@ -35,7 +35,8 @@ class HardwareConfig:
     (``stop_reason: starved``, exit 4) before the watchdog has to; a watchdog trip or sample timeout
     that follows such a gap is judged the same way.  ``max_lost_rate`` / ``max_bad_frame_rate``: a run
     that lost more than this fraction of the device's frames, or saw more than this fraction of bad
-    frames in either direction, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    frames in either direction, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).
+    ``imu_log``: also write every raw SAMPLE of both arms to ``imu.csv`` (``--imu-log``).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
     pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
@@ -56,6 +57,7 @@ class HardwareConfig:
     starved_after: float = 0.05
     max_lost_rate: float = 0.01
     max_bad_frame_rate: float = 0.001
+    imu_log: bool = False
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
     safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 

@@ -110,3 +110,42 @@ def test_repeated_errors_are_printed_once_with_a_count():
     texts = [r.getMessage() for r in records]
     assert sum("read from /dev/ttyACM9 failed" in t for t in texts) == 2       # the first, and the count
     assert texts[-1].endswith("(repeated 99 more times)")
+
+
+def test_log_csv_has_duty_saturation_delays_and_an_optional_raw_imu_log(tmp_path, capsys):
+    """Issue item 11: log.csv lacked the duty, the saturation flags and T_l / T_r; --imu-log writes
+    every raw SAMPLE (500 Hz per arm) to imu.csv."""
+    import csv
+
+    import numpy as np
+
+    from teleop_drake.station import delay_profiles
+
+    hw = tmp_path / "hw.yaml"
+    hw.write_text(QUICK)
+    config = load_config("scenario2")
+    devices = _pair(config)
+    try:
+        rc = call(["hardware", "run", "--local", devices[0].path, "--remote", devices[1].path, "--duration", "1.0",
+                   "--hardware-config", str(hw), "--no-plot", "--imu-log", "--out", str(tmp_path / "run")])
+    finally:
+        for dev in devices:
+            dev.stop()
+    assert rc == 0, capsys.readouterr().out
+    with open(tmp_path / "run" / "log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    for col in ("duty_l0", "duty_r1", "flags_l", "sat_l", "limited_r", "T_l", "T_r"):
+        assert col in rows[0], col
+    t = np.array([float(r["t"]) for r in rows])
+    profiles = delay_profiles(config)
+    assert np.allclose([float(r["T_l"]) for r in rows], profiles["forward"].delay(t))
+    assert np.allclose([float(r["T_r"]) for r in rows], profiles["backward"].delay(t))
+    duty = np.array([[float(r[f"duty_{s}{j}"]) for s in "lr" for j in range(2)] for r in rows])
+    assert np.abs(duty).max() > 50 and np.abs(duty).max() <= 800       # driven, within the duty limit
+    assert {r["limited_l"] for r in rows} >= {"1"}                      # the ramp limits the first commands
+    assert {r["sat_l"] for r in rows} <= {"0", "1"}
+    with open(tmp_path / "run" / "imu.csv") as fh:
+        imu = list(csv.DictReader(fh))
+    per_arm = {arm: sum(r["arm"] == arm for r in imu) for arm in ("local", "remote")}
+    assert min(per_arm.values()) > 500                                  # calibration + 1 s at 500 Hz
+    assert set(imu[0]) == {"arm", "t_us", "ax0", "ay0", "gz0", "ax1", "ay1", "gz1"}
