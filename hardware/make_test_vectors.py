@@ -65,6 +65,12 @@ def main() -> None:
         ("limits_four_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0), (0, 16384, 0, 65535),
                                         (-16384, -1, 32767, 1))), 14),   # 33 bytes: the longest payload
         ("command_four_links", p.Command((800, -800, 1, -1)), 15),
+        ("name_set", p.Name("left-arm"), 16),
+        ("name_longest", p.Name("ABCDEFGHIJKLMNOP"), 17),
+        ("name_empty", p.Name(""), 18),
+        ("identify", p.Identify(), 19),
+        ("identity_named", p.Identity(2, "right-arm"), 20),
+        ("identity_unnamed", p.Identity(2, ""), 21),
         ("estop", p.EStop(), 11),
         ("sample_two_links", p.Sample(1234567, p.FLAG_ENABLED, ((8192, -12, -33), (5793, 5793, 1640))), 7),
         ("sample_no_links", p.Sample(0, 0, ()), 8),
@@ -108,6 +114,10 @@ def main() -> None:
     lines.append(f"frame limits_len_mismatch {p.encode_frame(p.TYPE_LIMITS, 1, bytes([2]) + bytes(15)).hex().upper()}"
                  " reject payload")
     lines.append(f"frame estop_with_payload {p.encode_frame(p.TYPE_ESTOP, 1, bytes([1])).hex().upper()}"
+                 " reject payload")
+    lines.append(f"frame name_too_long {p.encode_frame(p.TYPE_NAME, 1, bytes([17]) + b'A' * 17).hex().upper()}"
+                 " reject payload")
+    lines.append(f"frame identity_len_mismatch {p.encode_frame(p.TYPE_IDENTITY, 1, bytes([2, 5]) + b'abc').hex().upper()}"
                  " reject payload")
     enable_short = p.encode_frame(p.TYPE_ENABLE, 1, bytes([1]))
     lines.append(f"frame enable_short {enable_short.hex().upper()} reject payload")

@@ -62,7 +62,7 @@ $(BUILD)/frame_codec_host.o: frame_codec.c frame_codec.h | $(BUILD)
 	$(CC) $(HOST_CFLAGS) -c frame_codec.c -o $@
 
 $(BUILD)/test_firmware_host: firmware.cpp test_firmware_host.cpp host_mock/mock.cpp host_mock/Arduino.h \
-		host_mock/Wire.h host_mock/avr/wdt.h $(BUILD)/frame_codec_host.o | $(BUILD)
+		host_mock/Wire.h host_mock/avr/wdt.h host_mock/avr/eeprom.h $(BUILD)/frame_codec_host.o | $(BUILD)
 	$(CXX_HOST) -std=c++11 -O1 -Wall -Wextra -Ihost_mock -I. firmware.cpp test_firmware_host.cpp \
 		host_mock/mock.cpp $(BUILD)/frame_codec_host.o -o $@
 

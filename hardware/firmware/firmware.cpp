@@ -17,12 +17,18 @@
  *    rate (RATE_LIMIT_COUNTS, or the tighter one of LIMITS) and on its accelerometer direction
  *    (a cone sent by the host with LIMITS) cut the motors and say which link and why
  *    (STATUS(limit)); ESTOP cuts them and refuses ENABLE(1) until ENABLE(0); STATUS(disabled)
- *    reports the largest duty applied since the last ENABLE(1).
+ *    reports the largest duty applied since the last ENABLE(1);
+ *  - thermal limit: each joint's mean square duty over THERMAL_SHIFT samples (2^14 x 2 ms = 32.8 s,
+ *    the winding's heating I^2 R at standstill, first order) above DUTY_RMS_MAX^2 caps that
+ *    joint's duty at DUTY_RMS_MAX until it falls below 0.9^2 of it (STATUS(thermal), flag THERMAL);
+ *  - identity: NAME stores a name (<= 16 bytes) in EEPROM (refused while enabled), IDENTIFY asks
+ *    for it; both are answered with IDENTITY (joint count, name), so the host can tell the arms apart.
  * Frames are encoded and decoded by frame_codec.c, the same C the host test builds.
  * Wire protocol: hardware/PROTOCOL.md.
  */
 #include <Arduino.h>
 #include <Wire.h>
+#include <avr/eeprom.h>
 #include <avr/wdt.h>
 #include <math.h>
 
@@ -44,6 +50,15 @@
 #ifndef RATE_LIMIT_COUNTS
 #define RATE_LIMIT_COUNTS 28185 /* 15 rad/s = 859 deg/s at 32.8 LSB/(deg/s): link rate soft limit (2x no-load speed) */
 #endif
+#ifndef DUTY_RMS_MAX
+#define DUTY_RMS_MAX 600 /* per mille: rms duty a winding takes continuously (0.96 A at standstill, 6 V, 3.75 ohm) */
+#endif
+#ifndef THERMAL_SHIFT
+#define THERMAL_SHIFT 14 /* the mean square's time constant: 2^14 samples = 32.8 s at 500 Hz */
+#endif
+#define THERMAL_ON ((int32_t)DUTY_RMS_MAX * DUTY_RMS_MAX * 256)        /* per mille^2, Q8 */
+#define THERMAL_OFF ((int32_t)DUTY_RMS_MAX * DUTY_RMS_MAX * 256 / 100 * 81)
+#define EEPROM_MAGIC 0x7D /* byte 0 of the identity record: a name was stored */
 #define RX_REPORT_MS 100UL
 #define N_LINKS 2
 /* the direction cone is judged only while |a| lies within 0.85..1.15 g (8192 counts per g) */
@@ -86,12 +101,16 @@ static unsigned long last_command_ms;
 static unsigned long next_sample_us;
 static uint32_t reported_rx_errors;
 static unsigned long last_rx_report_ms;
+static int32_t duty_ms_q8[N_LINKS]; /* mean square of the applied duty (per mille^2, Q8), first order */
+static uint16_t applied[N_LINKS];   /* |duty| on each bridge now */
+static uint8_t thermal_mask;        /* bit i: joint i's duty capped at DUTY_RMS_MAX */
 
 static uint8_t flags(void)
 {
     return (uint8_t)((enabled ? FC_FLAG_ENABLED : 0) | (watchdog_tripped ? FC_FLAG_WATCHDOG : 0) |
                      (imu_fault_mask ? FC_FLAG_IMU_FAULT : 0) | (saturated ? FC_FLAG_SATURATED : 0) |
-                     (limit_mask ? FC_FLAG_LIMIT : 0) | (estopped ? FC_FLAG_ESTOP : 0));
+                     (limit_mask ? FC_FLAG_LIMIT : 0) | (estopped ? FC_FLAG_ESTOP : 0) |
+                     (thermal_mask ? FC_FLAG_THERMAL : 0));
 }
 
 static void send_frame(uint8_t type, const uint8_t *payload, uint8_t len, bool droppable)
@@ -122,7 +141,9 @@ static void motor_write(uint8_t i, int16_t d)
 {
     uint16_t mag = (uint16_t)(d < 0 ? -d : d);
     if (mag > (uint16_t)duty_limit) mag = (uint16_t)duty_limit; /* never above the (capped) limit */
+    if ((thermal_mask >> i) & 1 && mag > DUTY_RMS_MAX) mag = DUTY_RMS_MAX; /* a hot winding */
     if (mag > max_duty_applied) max_duty_applied = mag;
+    applied[i] = mag;
     digitalWrite(PIN_IN_A[i], d > 0 && mag ? HIGH : LOW);
     digitalWrite(PIN_IN_B[i], d < 0 && mag ? HIGH : LOW);
     analogWrite(PIN_PWM[i], (int)(((uint32_t)mag * 255u) / FC_DUTY_FULL_SCALE));
@@ -164,6 +185,36 @@ static void disable_motors(void)
     enabled = false;
 }
 
+/* The thermal model, once per sample: each joint's mean square duty, and the cap on a hot one. */
+static void thermal_update(void)
+{
+    uint8_t i, mask = 0;
+    for (i = 0; i < N_LINKS; ++i) {
+        int32_t d2 = (int32_t)applied[i] * applied[i] * 256;
+        duty_ms_q8[i] += (d2 - duty_ms_q8[i]) / (1L << THERMAL_SHIFT);
+        if (duty_ms_q8[i] > THERMAL_ON || (((thermal_mask >> i) & 1) && duty_ms_q8[i] > THERMAL_OFF))
+            mask |= (uint8_t)(1u << i);
+    }
+    if (mask & ~thermal_mask) {
+        thermal_mask = mask;
+        send_status(FC_STATUS_THERMAL, mask);
+        for (i = 0; i < N_LINKS; ++i)
+            if (enabled && !limit_mask) motor_write(i, duty[i]); /* the cap at once */
+    }
+    thermal_mask = mask;
+}
+
+/* IDENTITY: the joint count and the name kept in EEPROM (byte 0 magic, 1 length, then the name). */
+static void send_identity(void)
+{
+    uint8_t p[2 + FC_MAX_NAME], head[2];
+    eeprom_read_block(head, (const void *)0, 2);
+    p[0] = N_LINKS;
+    p[1] = head[0] == EEPROM_MAGIC && head[1] <= FC_MAX_NAME ? head[1] : 0;
+    eeprom_read_block(p + 2, (const void *)2, p[1]);
+    send_frame(FC_TYPE_IDENTITY, p, (uint8_t)(2 + p[1]), false);
+}
+
 static void on_frame(const fc_frame_t *f, void *ctx)
 {
     uint8_t i;
@@ -201,6 +252,15 @@ static void on_frame(const fc_frame_t *f, void *ctx)
         disable_motors();
         estopped = true;
         send_status(FC_STATUS_ESTOP, 0);
+    } else if (f->type == FC_TYPE_NAME) {
+        if (!enabled) { /* an EEPROM write takes 3.4 ms a byte: never while the motors run */
+            uint8_t head[2] = {EEPROM_MAGIC, f->payload[0]};
+            eeprom_update_block(head, (void *)0, 2);
+            eeprom_update_block(f->payload + 1, (void *)2, f->payload[0]);
+        }
+        send_identity();
+    } else if (f->type == FC_TYPE_IDENTIFY) {
+        send_identity();
     } else if (f->type == FC_TYPE_LIMITS) {
         if (f->payload[0] != N_LINKS) return;
         for (i = 0; i < N_LINKS; ++i) {
@@ -300,6 +360,7 @@ static void send_sample(void)
     }
     imu_fault_mask = fault;
     check_limits(limits);
+    thermal_update();
     p[4] = flags();
     send_frame(FC_TYPE_SAMPLE, p, sizeof p, true);
 }

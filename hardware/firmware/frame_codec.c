@@ -53,6 +53,12 @@ int fc_payload_valid(uint8_t type, const uint8_t *payload, uint8_t len)
         return len >= 6 && payload[5] <= FC_MAX_LINKS && len == 6u + 6u * payload[5];
     case FC_TYPE_STATUS:
         return len == 8;
+    case FC_TYPE_NAME:
+        return len >= 1 && payload[0] <= FC_MAX_NAME && len == 1u + payload[0];
+    case FC_TYPE_IDENTIFY:
+        return len == 0;
+    case FC_TYPE_IDENTITY:
+        return len >= 2 && payload[1] <= FC_MAX_NAME && len == 2u + payload[1];
     default:
         return 0;
     }
@@ -197,6 +203,13 @@ int fc_payload_to_fields(uint8_t type, const uint8_t *payload, uint8_t len, int3
         fields[k++] = fc_get_u16(payload + 2);
         fields[k++] = (int32_t)fc_get_u32(payload + 4);
         return k;
+    case FC_TYPE_NAME:
+    case FC_TYPE_IDENTITY:
+        if (cap < len) return -1;
+        for (i = 0; i < len; ++i) fields[k++] = payload[i]; /* [n,] len, the name's bytes */
+        return k;
+    case FC_TYPE_IDENTIFY:
+        return 0;
     default:
         return -1;
     }
@@ -260,6 +273,19 @@ int fc_fields_to_payload(uint8_t type, const int32_t *f, int nf, uint8_t *p, int
         fc_put_u16(p + 2, (uint16_t)f[2]);
         fc_put_u32(p + 4, (uint32_t)f[3]);
         return 8;
+    case FC_TYPE_NAME:
+    case FC_TYPE_IDENTITY:
+        n = type == FC_TYPE_NAME ? 1 : 2; /* header bytes before the name */
+        if (nf < n || nf > cap || (n == 2 && !in_range(f[0], 0, FC_MAX_LINKS)) || !in_range(f[n - 1], 0, FC_MAX_NAME) ||
+            nf != n + f[n - 1])
+            return -1;
+        for (i = 0; i < nf; ++i) {
+            if (!in_range(f[i], 0, 255)) return -1;
+            p[i] = (uint8_t)f[i];
+        }
+        return nf;
+    case FC_TYPE_IDENTIFY:
+        return nf == 0 ? 0 : -1;
     default:
         return -1;
     }

@@ -29,8 +29,12 @@ extern "C" {
 #define FC_TYPE_ENABLE 0x02u  /* host->device: u8 enable, u16 limit (per mille) */
 #define FC_TYPE_LIMITS 0x03u  /* host->device: u8 n, n*(i16 cone_x, i16 cone_y, i16 cone_cos, u16 rate) */
 #define FC_TYPE_ESTOP 0x04u   /* host->device: no payload; motors off until ENABLE(0) */
+#define FC_TYPE_NAME 0x05u    /* host->device: u8 len, char name[len] (len <= 16): store in EEPROM */
+#define FC_TYPE_IDENTIFY 0x06u /* host->device: no payload; the device answers IDENTITY */
 #define FC_TYPE_SAMPLE 0x81u  /* device->host: u32 t_us, u8 flags, u8 n, n*(i16 ax, ay, gz) */
 #define FC_TYPE_STATUS 0x82u  /* device->host: u8 code, u8 flags, u16 detail, u32 t_us */
+#define FC_TYPE_IDENTITY 0x83u /* device->host: u8 n, u8 len, char name[len] (its EEPROM name) */
+#define FC_MAX_NAME 16u
 
 #define FC_DUTY_FULL_SCALE 1000
 
@@ -42,6 +46,7 @@ extern "C" {
 #define FC_STATUS_RX_ERRORS 6u /* detail = bad frames received so far (CRC + length + payload), mod 2^16 */
 #define FC_STATUS_LIMIT 7u     /* a soft limit cut the motors: detail bit i cone of link i, bit 4+i rate */
 #define FC_STATUS_ESTOP 8u     /* e-stop: motors off (detail 0), or ENABLE(1) refused while latched (1) */
+#define FC_STATUS_THERMAL 9u   /* rms duty above DUTY_RMS_MAX: detail bit i joint i's duty capped at it */
 
 #define FC_FLAG_ENABLED 0x01u
 #define FC_FLAG_WATCHDOG 0x02u
@@ -49,6 +54,7 @@ extern "C" {
 #define FC_FLAG_SATURATED 0x08u
 #define FC_FLAG_LIMIT 0x10u
 #define FC_FLAG_ESTOP 0x20u
+#define FC_FLAG_THERMAL 0x40u
 
 typedef struct {
     uint8_t type;

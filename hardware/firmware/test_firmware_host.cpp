@@ -12,6 +12,7 @@
 
 #include "Arduino.h"
 #include "Wire.h"
+#include "avr/eeprom.h"
 #include "frame_codec.h"
 
 void setup(void);
@@ -97,6 +98,7 @@ static void set_imu(int i, int16_t ax, int16_t ay, int16_t gz)
 int main(void)
 {
     fc_decoder_init(&host_decoder);
+    memset(mock_eeprom, 0xFF, sizeof mock_eeprom); /* a new board: EEPROM erased */
     set_imu(0, 4660, -2000, 500);
     set_imu(1, -8192, 7, -32768);
     mock_us = 1000;
@@ -352,6 +354,70 @@ int main(void)
     run_for(10000);
     CHECK(count(FC_TYPE_SAMPLE) >= 4, "samples resume");
     CHECK(host_decoder.crc_errors == 0 && host_decoder.length_errors == 0, "clean frames from the firmware");
+
+    /* identity: IDENTIFY on a new board, NAME stored in EEPROM (not while enabled) */
+    mock_imu_present[1] = true;
+    set_imu(0, 7530, -3232, 500); /* back inside link 1's cone */
+    send_enable(0, 0);
+    run_for(30000);
+    frames.clear();
+    host_send(FC_TYPE_IDENTIFY, NULL, 0);
+    run_for(3000);
+    {
+        const fc_frame_t *id = last(FC_TYPE_IDENTITY);
+        CHECK(id && id->len == 2 && id->payload[0] == 2 && id->payload[1] == 0, "IDENTITY of an unnamed board");
+    }
+    {
+        uint8_t p[1 + 8] = {8, 'l', 'e', 'f', 't', '-', 'a', 'r', 'm'};
+        host_send(FC_TYPE_NAME, p, sizeof p);
+        run_for(3000);
+        const fc_frame_t *id = last(FC_TYPE_IDENTITY);
+        CHECK(id && id->len == 10 && memcmp(id->payload + 2, "left-arm", 8) == 0, "NAME answered with the new IDENTITY");
+        CHECK(mock_eeprom[1] == 8 && memcmp(mock_eeprom + 2, "left-arm", 8) == 0, "the name is in EEPROM");
+        send_enable(1, 800);
+        run_for(2000);
+        uint8_t q[1 + 5] = {5, 'o', 't', 'h', 'e', 'r'};
+        host_send(FC_TYPE_NAME, q, sizeof q);
+        run_for(2000);
+        id = last(FC_TYPE_IDENTITY);
+        CHECK(id && id->len == 10 && memcmp(mock_eeprom + 2, "left-arm", 8) == 0, "no EEPROM write while enabled");
+        send_enable(0, 0);
+        run_for(3000);
+    }
+
+    /* thermal limit: full duty on joint 1 heats its winding model; the mean square duty reaches
+       DUTY_RMS_MAX^2 = 600^2 at t = -tau ln(1 - (600/800)^2) = 27.1 s (tau = 2^14 samples of 2 ms) */
+    {
+        const double tau = 16384 * 0.002, t_trip = -tau * log(1.0 - 0.5625);
+        run_for(200000000UL, 1000); /* 200 s = 6 tau with the motors off: the earlier tests' heat gone */
+        unsigned long start = mock_us;
+        double tripped_at = -1;
+        int pwm_after = -1;
+        frames.clear();
+        send_enable(1, 800);
+        for (int k = 0; k < 8000; ++k) { /* 40 s of commands every 5 ms */
+            send_command(800, 0);
+            run_for(5000, 250);
+            if (tripped_at < 0 && count(FC_TYPE_STATUS, FC_STATUS_THERMAL) > 0) {
+                tripped_at = (mock_us - start) * 1e-6;
+                pwm_after = -1;
+            }
+            if (tripped_at > 0 && (mock_us - start) * 1e-6 > tripped_at + 0.1) pwm_after = mock_pin_pwm[9];
+        }
+        CHECK(tripped_at > t_trip - 0.1 && tripped_at < t_trip + 0.6, "STATUS(thermal) at the model's 27.1 s (+0.5 s ramp)");
+        CHECK(pwm_after == 600 * 255 / 1000, "a hot joint's duty is capped at DUTY_RMS_MAX");
+        const fc_frame_t *st = last(FC_TYPE_SAMPLE);
+        CHECK(st && (st->payload[4] & FC_FLAG_THERMAL), "samples flag THERMAL");
+        for (int k = 0; k < 4000; ++k) { /* 20 s at zero duty: it cools below 0.9 x 600 rms */
+            send_command(0, 0);
+            run_for(5000, 250);
+        }
+        send_command(800, 0);
+        run_for(5000, 250);
+        CHECK(mock_pin_pwm[9] == 800 * 255 / 1000, "cooled: full duty again");
+        send_enable(0, 0);
+        run_for(3000);
+    }
 
     printf("%d passed, %d failed\n", passed, failed);
     return failed ? 1 : 0;

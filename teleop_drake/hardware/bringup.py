@@ -5,6 +5,8 @@
   until Ctrl-C (or ``--duration``).
 * ``calibrate --port P --pose Q... [--pose Q...]``: one pose (gyro bias, theta0) or several (also
   the accelerometer bias), self-checked (stillness, the 5 deg pose check, the residual).
+* ``name --port P [--set NAME]``: the device's identity (stored in its EEPROM), so that the arms and
+  their calibration files cannot be swapped.
 * ``jog --port P --joint J --torque T --duration S``: one bounded torque pulse on joint J through
   the safety layer (ramp, tau_max, soft limits; |T| <= tau_max, S <= 2 s, ended early once the
   joint moved 0.5 rad), then motors off.  The joint's measured motion is compared with the arm
@@ -19,6 +21,7 @@ leave the motors disabled (ENABLE(0) on every exit, signals included).
 
 from __future__ import annotations
 
+import dataclasses as dc
 import json
 import math
 import time
@@ -201,6 +204,10 @@ def calibrate(args, hardware_settings, error, echo=print) -> int:
     samples = []
     try:
         link.open()
+        link.wait_for_samples(1, settings.startup_timeout)
+        device = link.identify()
+        if device:
+            echo(f"{args.port}: device {device!r}")
         for k, pose in enumerate(poses):
             if k:
                 echo(f"move the arm to pose {k + 1} of {len(poses)}: {pose}, let go, and press Enter")
@@ -222,16 +229,51 @@ def calibrate(args, hardware_settings, error, echo=print) -> int:
         return error(f"--pose: calibration refused: {complaint} (--force keeps it)")
     if complaint:
         print(f"teleop-drake: warning: {complaint}", file=sys.stderr)
-    echo(cal.to_json())
+    data = dc.asdict(cal)
+    if device:
+        data["device"] = device        # hardware run checks it against the device on the port
+    echo(json.dumps(data, indent=2))
     echo("residual: " + json.dumps(cal.residual))
     if args.out:
-        cal.save(args.out)
+        from teleop_drake.outputs import write_text
+
+        write_text(args.out, json.dumps(data, indent=2) + "\n")
         echo(f"wrote {args.out}")
     return 0
 
 
+def name(args, hardware_settings, error, echo=print) -> int:
+    """``hardware name --port P [--set NAME]``: the device's identity (IDENTITY), or store NAME in its
+    EEPROM first (motors off); hardware/PROTOCOL.md.  Exit 2 if the device does not answer."""
+    from teleop_drake.errors import ConfigError
+
+    from .serial_arm import ArmLink, HardwareError
+
+    if args.set is not None and not (0 < len(args.set) <= 16 and args.set.isascii() and args.set.isprintable()):
+        raise ConfigError("--set", f"a device name is 1-16 printable ASCII characters, got {args.set!r}")
+    try:
+        settings = hardware_settings(args)
+        link = ArmLink(args.port, "arm", settings)
+        link.open()
+        try:
+            link.wait_for_samples(1, settings.startup_timeout)
+            got = link.identify(name=args.set)
+        finally:
+            link.close()
+    except HardwareError as exc:
+        return error(str(exc))
+    if got is None:
+        return error(f"{args.port}: the device does not answer IDENTIFY: firmware without identity? "
+                     "flash hardware/firmware (make -C hardware/firmware flash)")
+    n = link.identity.n
+    echo(f"{args.port}: device {got!r} ({n} joints)" + (" -- stored in its EEPROM" if args.set else "")
+         + ("" if got else "; unnamed: give it a name with --set"))
+    return 0
+
+
 def register_bringup(sub, hardware_settings, error) -> None:
-    """Add ``monitor`` and ``jog`` to the ``hardware`` subparsers."""
+    """Add ``monitor``, ``jog`` and ``name`` to the ``hardware`` subparsers."""
+
 
     def common(p):
         p.add_argument("--port", required=True)
@@ -258,3 +300,10 @@ def register_bringup(sub, hardware_settings, error) -> None:
                                                          "direction check (default scenario2: Table I's arm)")
     source.add_argument("--config", help="a scenario YAML file whose arm model to use")
     jg.set_defaults(func=lambda args: jog(args, hardware_settings, error))
+
+    nm = sub.add_parser("name", help="show the device's name (identity), or store one in its EEPROM")
+    nm.add_argument("--port", required=True)
+    nm.add_argument("--set", default=None, help="store this name (1-16 ASCII characters) in the device's EEPROM")
+    nm.add_argument("--baud", type=int, default=None)
+    nm.add_argument("--hardware-config", help="YAML file with HardwareConfig fields")
+    nm.set_defaults(func=lambda args: name(args, hardware_settings, error))

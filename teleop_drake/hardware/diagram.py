@@ -29,7 +29,7 @@ from .braking import BrakeModel
 from .link_quality import link_quality, repeats_once
 from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
                    restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
-from .preflight import DRY_RUN_WARNING, check_start_pose, load_calibrations  # noqa: F401 (re-exported)
+from .preflight import DRY_RUN_WARNING, check_identity, check_start_pose, load_calibrations  # noqa: F401
 from .results import write_imu_log
 from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm, wait_until_settled
 from .settings import HardwareConfig
@@ -216,7 +216,7 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
     done = 0
     context = systems = arms = simulator = stream = None
     realtime = locked = False
-    settle = {}
+    settle, identities = {}, {}
     gc_was_enabled = gc.isenabled()
     crash: BaseException | None = None
     startup_interrupt = False
@@ -224,6 +224,9 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
     try:
         for side in SIDES:
             links[side].open()
+        # which arm is on which port, before anything is calibrated or enabled
+        identities = check_identity(links, calibrations, {"local": settings.local_name,
+                                                          "remote": settings.remote_name})
         for side in SIDES:
             echo(f"{side} arm on {links[side].url}: "
                  + ("calibrating at rest" if side not in calibrations else "using the given calibration")
@@ -321,7 +324,7 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
             cleaned = True
             run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
                           compute[:done], cpu[:done], late[:done], realtime, out_dir, plot, stream,
-                          tracking_metrics, settle, dry_run, stop)
+                          tracking_metrics, settle, dry_run, stop, identities)
     except KeyboardInterrupt as exc:       # during start-up: disable, then propagate
         stop_reason, startup_interrupt, crash = "interrupted", True, exc
         cleaned = False
@@ -380,7 +383,8 @@ def _sent_at(t_log, t_cmd, tau) -> np.ndarray:
 
 
 def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
-            late, realtime, out_dir, plot, stream, tracking_metrics, settle, dry_run, stop) -> HardwareRun:
+            late, realtime, out_dir, plot, stream, tracking_metrics, settle, dry_run, stop,
+            identities=None) -> HardwareRun:
     """Metrics, loop statistics, the safety block, the degraded verdict, and the files of a run
     (also a stopped one).  ``tau_l``/``tau_r`` are the torques *sent* (after the safety layer);
     the controller's raw torques are ``tau_l_cmd``/``tau_r_cmd``."""
@@ -433,7 +437,7 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
                             "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
              "links": {side: links[side].stats() for side in SIDES},
              "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES},
-             "settle": settle, "link_quality": quality}
+             "settle": settle, "link_quality": quality, "devices": identities or {}}
     if dry_run:      # how far each arm left its start pose: held (as it must be), it stays there
         starts = {"l": config.initial.q_l, "r": config.initial.q_r}
         stats["dry_run_moved"] = {side: float(np.max(np.abs(data[f"q_{tag}"] - np.asarray(starts[tag])), initial=0.0))

@@ -90,6 +90,8 @@ class EmulatedDevice:
     RAMP = 0.5                 # the firmware's duty-limit ramp after an enable (s)
     CONE_SAMPLES = 10          # the firmware's debounce of the direction cone (samples in a row)
     RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
+    DUTY_RMS_MAX = 600         # the firmware's thermal limit: rms duty (per mille) ...
+    THERMAL_TAU = 16384 * 0.002  # ... over this time constant (s), first order
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
                  faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0,
@@ -117,6 +119,7 @@ class EmulatedDevice:
                       "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
+        self.device_name = ""              # its identity, kept across resets like the firmware's EEPROM
         self._reported_rx_errors = 0
         self._last_rx_report = -1.0
         self._boot()
@@ -138,6 +141,8 @@ class EmulatedDevice:
         self.cones = [None] * self.n                   # (cx, cy, cos) in Q14, or None
         self.cone_out = [0] * self.n                   # consecutive samples outside the cone
         self.rate_limits = [self.RATE_LIMIT_COUNTS] * self.n
+        self.duty_ms = [0.0] * self.n                  # mean square applied duty (the thermal model)
+        self.thermal_mask = 0
         self.decoder = p.FrameDecoder()
         self._reported_rx_errors = 0
         self._send_status(p.STATUS_BOOT, 0)
@@ -148,7 +153,7 @@ class EmulatedDevice:
     def _flags(self) -> int:
         return ((p.FLAG_ENABLED if self.enabled else 0) | (p.FLAG_WATCHDOG if self.watchdog_tripped else 0)
                 | (p.FLAG_SATURATED if self.saturated else 0) | (p.FLAG_LIMIT if self.limit_mask else 0)
-                | (p.FLAG_ESTOP if self.estopped else 0))
+                | (p.FLAG_ESTOP if self.estopped else 0) | (p.FLAG_THERMAL if self.thermal_mask else 0))
 
     def _since_release(self) -> float | None:
         return None if self.t_release is None else time.perf_counter() - self.t_release
@@ -250,6 +255,10 @@ class EmulatedDevice:
             self.stats["estops"] += 1
             self._send_status(p.STATUS_ESTOP, 0)
             self._disabled()
+        elif isinstance(msg, p.Name | p.Identify):
+            if isinstance(msg, p.Name) and not self.enabled:      # the firmware writes EEPROM only while disabled
+                self.device_name = msg.name
+            self._send(p.Identity(self.n, self.device_name))
         elif isinstance(msg, p.Limits):
             if len(msg.links) != self.n:
                 return
@@ -279,6 +288,23 @@ class EmulatedDevice:
         if not mask and self.limit_mask:
             self.ramp_start = now
         self.limit_mask = mask
+
+    def _thermal(self, dt: float) -> None:
+        """The firmware's thermal model: each joint's mean square applied duty; above DUTY_RMS_MAX^2 its
+        duty is capped at DUTY_RMS_MAX until it falls below 0.9^2 of it (STATUS(thermal))."""
+        on = self.DUTY_RMS_MAX ** 2
+        mask = 0
+        for i in range(self.n):
+            applied = abs(self.duty[i]) if self.enabled and not self.limit_mask else 0
+            self.duty_ms[i] += dt / self.THERMAL_TAU * (applied * applied - self.duty_ms[i])
+            if self.duty_ms[i] > on or (self.thermal_mask >> i & 1 and self.duty_ms[i] > 0.81 * on):
+                mask |= 1 << i
+        if mask & ~self.thermal_mask:
+            self._send_status(p.STATUS_THERMAL, mask)
+        self.thermal_mask = mask
+        for i in range(self.n):
+            if mask >> i & 1:
+                self.duty[i] = max(-self.DUTY_RMS_MAX, min(self.DUTY_RMS_MAX, self.duty[i]))
 
     def _feed(self, data: bytes, now: float) -> None:
         for _, msg in self.decoder.feed(data):
@@ -323,6 +349,7 @@ class EmulatedDevice:
             self.stats["watchdog_trips"] += 1
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
             self._disabled()
+        self._thermal(dt)
         # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
         driven = self.enabled and not self.limit_mask
         self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])

@@ -54,3 +54,27 @@ def load_calibrations(local: str | None, remote: str | None, n_links: int = 2, f
             cal.device = device
             out[side] = cal
     return out
+
+
+def check_identity(links, calibrations: dict, expected: dict) -> dict:
+    """{side: the name its device reports} (IDENTITY; None for a device without identity), checked
+    before any enable: against the ``device`` recorded in that side's calibration file, and against
+    ``expected`` ({side: name}, ``hardware.local_name`` / ``remote_name``; '' = any).  HardwareError
+    (one line) on a mismatch, naming the ports: after a replug /dev/ttyACM0 and 1 can trade places."""
+    names = {side: link.identify() for side, link in links.items()}
+    for side, link in links.items():
+        got = names[side]
+        other = next((s for s in names if s != side), None)
+        want = expected.get(side) or ""
+        if want and got != want:
+            swapped = other is not None and names.get(other) == want
+            raise HardwareError(
+                f"{side} arm on {link.url}: the device is {got!r}, hardware.{side}_name is {want!r}"
+                + (f" (it is on the {other} port: ports swapped? give /dev/serial/by-id/... paths, docs/hardware.md)"
+                   if swapped else "") + "; name it with hardware name --set")
+        cal = calibrations.get(side)
+        recorded = getattr(cal, "device", None)
+        if recorded and got is not None and got != recorded:
+            raise HardwareError(f"{side} arm on {link.url}: the device is {got!r}, its calibration file was made on "
+                                f"{recorded!r}: swapped ports or the other arm's calibration")
+    return names

@@ -17,8 +17,11 @@ Messages (paper Section 4.2: raw accelerometer x, y and gyro z of one MPU6050 pe
   per link, the allowed accelerometer direction (Q14 unit vector and cosine of the half-width)
   and gyro rate (counts) of the firmware's soft limits.
 * ``ESTOP``   (0x04, host->device): no payload -- motors off, ENABLE(1) refused until ENABLE(0).
+* ``NAME``    (0x05, host->device): ``u8 len, char name[len]`` (len <= 16) -- the device's identity, kept in EEPROM.
+* ``IDENTIFY`` (0x06, host->device): no payload -- the device answers IDENTITY.
 * ``SAMPLE``  (0x81, device->host): ``u32 t_us, u8 flags, u8 n, n x (i16 ax, i16 ay, i16 gz)``.
 * ``STATUS``  (0x82, device->host): ``u8 code, u8 flags, u16 detail, u32 t_us``.
+* ``IDENTITY`` (0x83, device->host): ``u8 n, u8 len, char name[len]`` -- its joint count and name.
 """
 
 from __future__ import annotations
@@ -38,8 +41,12 @@ TYPE_COMMAND = 0x01
 TYPE_ENABLE = 0x02
 TYPE_LIMITS = 0x03
 TYPE_ESTOP = 0x04
+TYPE_NAME = 0x05
+TYPE_IDENTIFY = 0x06
 TYPE_SAMPLE = 0x81
 TYPE_STATUS = 0x82
+TYPE_IDENTITY = 0x83
+MAX_NAME = 16            # bytes of a device name (ASCII), stored in the device's EEPROM
 
 DUTY_FULL_SCALE = 1000   # duty counts for 100 % PWM
 
@@ -52,9 +59,10 @@ STATUS_IMU_FAULT = 5     # an IMU did not answer on I2C (detail = bit mask of li
 STATUS_RX_ERRORS = 6     # the device's decoder counted bad frames (detail = total so far, mod 2^16)
 STATUS_LIMIT = 7         # a soft limit cut the motors (detail bit i: link i's cone, bit 4 + i: its rate)
 STATUS_ESTOP = 8         # e-stop: motors off (detail 0) or an ENABLE(1) refused while latched (1)
+STATUS_THERMAL = 9       # a joint's rms duty passed the firmware's thermal limit: its duty capped (detail = joint mask)
 STATUS_NAMES = {STATUS_BOOT: "boot", STATUS_ENABLED: "enabled", STATUS_DISABLED: "disabled",
                 STATUS_WATCHDOG: "watchdog", STATUS_IMU_FAULT: "imu-fault", STATUS_RX_ERRORS: "rx-errors",
-                STATUS_LIMIT: "limit", STATUS_ESTOP: "estop"}
+                STATUS_LIMIT: "limit", STATUS_ESTOP: "estop", STATUS_THERMAL: "thermal"}
 
 # flags bits (SAMPLE and STATUS)
 FLAG_ENABLED = 0x01
@@ -63,6 +71,7 @@ FLAG_IMU_FAULT = 0x04
 FLAG_SATURATED = 0x08
 FLAG_LIMIT = 0x10
 FLAG_ESTOP = 0x20
+FLAG_THERMAL = 0x40
 
 
 class ProtocolError(Exception):
@@ -176,7 +185,45 @@ class Status:
         return STATUS_NAMES.get(self.code, f"code-{self.code}")
 
 
-Message = Command | Enable | Limits | EStop | Sample | Status
+@dc.dataclass(frozen=True)
+class Name:
+    """Host->device: store ``name`` (ASCII, at most MAX_NAME bytes) as the device's identity (EEPROM)."""
+
+    name: str
+    TYPE = TYPE_NAME
+
+    def fields(self) -> list[int]:
+        """Canonical integers: the length, then the name's bytes."""
+        raw = self.name.encode("ascii")
+        return [len(raw), *raw]
+
+
+@dc.dataclass(frozen=True)
+class Identify:
+    """Host->device: ask for the device's IDENTITY."""
+
+    TYPE = TYPE_IDENTIFY
+
+    def fields(self) -> list[int]:
+        """Canonical integers (none)."""
+        return []
+
+
+@dc.dataclass(frozen=True)
+class Identity:
+    """Device->host: its joint count and the name stored in its EEPROM ('' if never named)."""
+
+    n: int
+    name: str
+    TYPE = TYPE_IDENTITY
+
+    def fields(self) -> list[int]:
+        """Canonical integers: n, the length, then the name's bytes."""
+        raw = self.name.encode("ascii")
+        return [self.n, len(raw), *raw]
+
+
+Message = Command | Enable | Limits | EStop | Name | Identify | Sample | Status | Identity
 
 
 @dc.dataclass(frozen=True)
@@ -215,8 +262,16 @@ def encode_payload(msg: Message) -> bytes:
             flat += [_check_range("cone", int(v), -32768, 32767) for v in quad[:3]]
             flat.append(_check_range("rate", int(quad[3]), 0, 65535))
         return struct.pack("<B" + "hhhH" * n, n, *flat)
-    if isinstance(msg, EStop):
+    if isinstance(msg, EStop | Identify):
         return b""
+    if isinstance(msg, Name | Identity):
+        try:
+            raw = msg.name.encode("ascii")
+        except UnicodeEncodeError:
+            raise ProtocolError(f"device name must be ASCII, got {msg.name!r}") from None
+        _check_range("name length", len(raw), 0, MAX_NAME)
+        head = bytes((_check_range("n", msg.n, 0, MAX_LINKS),)) if isinstance(msg, Identity) else b""
+        return head + bytes((len(raw),)) + raw
     if isinstance(msg, Sample):
         n = _check_range("n", len(msg.imu), 0, MAX_LINKS)
         flat = [_check_range("imu", int(v), -32768, 32767) for triple in msg.imu for v in triple]
@@ -260,6 +315,12 @@ def payload_valid(type_: int, payload: bytes) -> bool:
         return n >= 6 and payload[5] <= MAX_LINKS and n == 6 + 6 * payload[5]
     if type_ == TYPE_STATUS:
         return n == 8
+    if type_ == TYPE_NAME:
+        return n >= 1 and payload[0] <= MAX_NAME and n == 1 + payload[0]
+    if type_ == TYPE_IDENTIFY:
+        return n == 0
+    if type_ == TYPE_IDENTITY:
+        return n >= 2 and payload[1] <= MAX_NAME and n == 2 + payload[1]
     return False
 
 
@@ -284,6 +345,12 @@ def decode_payload(type_: int, payload: bytes) -> Message:
         t_us, flags, n = struct.unpack_from("<IBB", payload)
         flat = struct.unpack_from(f"<{3 * n}h", payload, 6)
         return Sample(t_us, flags, tuple(tuple(flat[3 * i:3 * i + 3]) for i in range(n)))
+    if type_ == TYPE_NAME:
+        return Name(payload[1:].decode("ascii", "replace"))
+    if type_ == TYPE_IDENTIFY:
+        return Identify()
+    if type_ == TYPE_IDENTITY:
+        return Identity(payload[0], payload[2:].decode("ascii", "replace"))
     code, flags, detail, t_us = struct.unpack("<BBHI", payload)
     return Status(code, flags, detail, t_us)
 
@@ -304,6 +371,12 @@ def fields_to_message(type_: int, fields: list[int]) -> Message:
         return Sample(f[0], f[1], tuple(tuple(f[3 + 3 * i:6 + 3 * i]) for i in range(n)))
     if type_ == TYPE_STATUS:
         return Status(*f[:4])
+    if type_ == TYPE_NAME:
+        return Name(bytes(f[1:1 + f[0]]).decode("ascii"))
+    if type_ == TYPE_IDENTIFY:
+        return Identify()
+    if type_ == TYPE_IDENTITY:
+        return Identity(f[0], bytes(f[2:2 + f[1]]).decode("ascii"))
     raise PayloadError(f"unknown message type 0x{type_:02X}")
 
 

@@ -52,6 +52,10 @@ class SafetyConfig:
     braking command acts is counted as its speed times this (s: a sample's age plus a control period,
     with margin).  ``brake_decel``: the braking curve asks for at most this deceleration (rad/s^2),
     what a 200 Hz loop on estimated states tracks (docs/hardware.md: the measured overshoot).
+    ``i_rms_max``, ``thermal_tau``: the motor's thermal model (I^2 t): each joint's mean square
+    current (tau / k_t)^2, filtered with time constant ``thermal_tau`` (s), may not exceed
+    ``i_rms_max``^2 (A^2); above it the joint's torque is capped at k_t i_rms_max (its continuous
+    torque) until it cools below 0.9 i_rms_max (docs/hardware.md, "Why the duty limit is 0.8").
     """
 
     ramp_s: float = 0.5
@@ -66,6 +70,8 @@ class SafetyConfig:
     start_tolerance: float = 0.15
     brake_latency: float = 0.01
     brake_decel: float = 40.0
+    i_rms_max: float = 0.9
+    thermal_tau: float = 30.0
 
     def validate(self, n: int, prefix: str = "hardware.safety") -> None:
         """ValueError naming the first bad field (empty q_min / q_max take the defaults for n joints)."""
@@ -76,7 +82,7 @@ class SafetyConfig:
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= MIN_RAMP_S):
             raise ValueError(f"{prefix}.ramp_s: must be >= {MIN_RAMP_S} s, got {self.ramp_s!r}")
         for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance",
-                     "brake_latency", "brake_decel"):
+                     "brake_latency", "brake_decel", "i_rms_max", "thermal_tau"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name}: must be a positive number, got {value!r}")
@@ -100,8 +106,13 @@ class TorqueLimiter:
     (1)-(2) included), by capping the torque towards the limit (down to braking with the full
     limit), so the joint stops at the limit instead of passing it at speed, without bang-bang."""
 
-    def __init__(self, tau_max, config: SafetyConfig, n: int):
+    def __init__(self, tau_max, config: SafetyConfig, n: int, kt: float = 0.8):
         config.validate(n)
+        self.kt = float(kt)
+        self.heat = [0.0] * n                  # each joint's mean square current (A^2), the I^2 t model
+        self.hot = [False] * n                 # capped at its continuous torque until it cools
+        self._held = [0.0] * n                 # the torque of the latest command, held until the next
+        self._t_last: float | None = None
         values = [tau_max] if isinstance(tau_max, (int, float)) else list(tau_max)
         self.tau_max_joint = [float(values[0])] * n if len(values) == 1 else [float(v) for v in values]
         if len(self.tau_max_joint) != n:
@@ -173,8 +184,8 @@ class TorqueLimiter:
             if key not in self._active:
                 event = None
                 if len(self.events) < MAX_EVENTS:
-                    bound = (self.v_max if reason == "velocity" else self.q_max[j]) if over else \
-                        (-self.v_max if reason == "velocity" else self.q_min[j])
+                    bound = {"velocity": self.v_max if over else -self.v_max, "thermal": self.config.i_rms_max,
+                             "position": self.q_max[j] if over else self.q_min[j]}[reason]
                     event = {"t": float(t), "joint": j, "reason": reason, "value": value, "limit": bound,
                              "peak": value, "overshoot": abs(value - bound)}
                     self.events.append(event)
@@ -195,7 +206,11 @@ class TorqueLimiter:
         (torque back towards the allowed range, i.e. braking, is kept)."""
         if self._t_ramp is None:
             self._t_ramp = float(t)
+        dt = 0.0 if self._t_last is None else min(0.1, max(0.0, float(t) - self._t_last))
+        self._t_last = float(t)
         lims = [self.limit(t, j) for j in range(self.n)]
+        cont = self.kt * self.config.i_rms_max             # the continuous torque of a hot winding
+        lims = [min(lim, cont) if hot else lim for lim, hot in zip(lims, self.hot)]
         out = np.empty(self.n)
         for j in range(self.n):
             lim = lims[j]
@@ -221,7 +236,20 @@ class TorqueLimiter:
             out[j] = x
             if abs(x) > self.max_abs_tau:
                 self.max_abs_tau = abs(x)
+            self._heat(j, x, dt, t)
         return out
+
+    def _heat(self, j: int, x: float, dt: float, t: float) -> None:
+        """The I^2 t model of joint j (SafetyConfig): its mean square current after the ``dt`` s the
+        previous command was held; ``x`` is held from now on."""
+        i_max2 = self.config.i_rms_max ** 2          # the torque sent last was held for the dt that passed
+        self.heat[j] += dt / self.config.thermal_tau * ((self._held[j] / self.kt) ** 2 - self.heat[j])
+        self._held[j] = x
+        if not self.hot[j] and self.heat[j] > i_max2:
+            self.hot[j] = True
+        elif self.hot[j] and self.heat[j] < 0.81 * i_max2:
+            self.hot[j] = False
+        self._record((j, "thermal", 1), self.hot[j], False, t, math.sqrt(self.heat[j]))
 
 
 def firmware_limits(config: SafetyConfig, calibration, v_max_counts_per_rad_s: float,

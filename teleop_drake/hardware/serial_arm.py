@@ -29,22 +29,15 @@ import numpy as np
 import serial
 
 from . import protocol as p
-from .estimation import ArmEstimator, Calibration, CalibrationError, calibrate_static, check_pose
+from .estimation import ArmEstimator, Calibration
 from .fdio import read_waiting
 from .motor import MotorModel
 from .safety import TorqueLimiter, firmware_limits
 from .settings import HardwareConfig
 from .settle import SettleCheck, wait_until_settled  # noqa: F401  (re-exported)
+from .startup import HardwareError, HardwareFault, Startup  # noqa: F401  (re-exported)
 
 log = logging.getLogger("teleop_drake.hardware")
-
-
-class HardwareError(RuntimeError):
-    """The hardware path cannot start or continue; the message is one line naming the port."""
-
-
-class HardwareFault(HardwareError):
-    """A fault during a run (sample timeout, device reset, device watchdog); motors were disabled."""
 
 
 def _open_reason(exc: Exception) -> str:
@@ -73,7 +66,7 @@ def open_port(url: str, baudrate: int, name: str = "arm"):
         raise HardwareError(f"{name} arm: cannot open serial port {url}: {_open_reason(exc)}") from None
 
 
-class ArmLink(SettleCheck):
+class ArmLink(SettleCheck, Startup):
     """Host end of one arm: port, decoder, estimator (eq. (54) + docs/errata.md §13), motor model, faults."""
 
     def __init__(self, url: str, name: str = "arm", settings: HardwareConfig | None = None,
@@ -86,7 +79,7 @@ class ArmLink(SettleCheck):
         cal = calibration or Calibration([0.0] * n, [np.pi / 2] * n, mount_sign=list(self.settings.mount_sign))
         self.estimator = ArmEstimator(n, self.settings.alpha, cal)
         self.motor = MotorModel(self.settings.motor)
-        self.limiter = TorqueLimiter(self.settings.motor.joint_tau_max(n), self.settings.safety, n)
+        self.limiter = TorqueLimiter(self.settings.motor.joint_tau_max(n), self.settings.safety, n, self.settings.motor.kt)
         self.decoder = p.FrameDecoder()
         self.port = port
         self.tx_seq = 0
@@ -110,6 +103,7 @@ class ArmLink(SettleCheck):
         self.device_max_duty: int | None = None     # largest duty it applied (STATUS disabled)
         self.device_limits: list[dict] = []         # its soft-limit reports (STATUS limit)
         self.device_imus: int | None = None         # IMU count of a device that does not fit this arm
+        self.identity: p.Identity | None = None     # the device's latest IDENTITY
         self._settle: dict | None = None
         self._settling = False
         self.last_flags = 0                          # flags of the latest SAMPLE
@@ -307,6 +301,9 @@ class ArmLink(SettleCheck):
                 self._track_seq(seq)
                 self._on_sample(seq, msg)
                 count += 1
+            elif isinstance(msg, p.Identity):
+                self._track_seq(seq)
+                self.identity = msg
             elif isinstance(msg, p.Status):
                 if msg.code == p.STATUS_BOOT:
                     self._last_seq = None       # sequence numbers restart after a reset
@@ -372,6 +369,9 @@ class ArmLink(SettleCheck):
             log.warning("%s arm: the firmware cut the motors: soft limit (%s)", self.name, ", ".join(reasons))
         elif msg.code == p.STATUS_ESTOP and self.enabled:
             self._set_fault("device e-stop: motors off")
+        elif msg.code == p.STATUS_THERMAL:
+            self.device_limits.append({"t_us": msg.t_us, "mask": msg.detail, "reason": "thermal: duty capped"})
+            log.warning("%s arm: the firmware's thermal limit capped the duty (joints mask 0x%X)", self.name, msg.detail)
         elif msg.code == p.STATUS_RX_ERRORS:
             self.device_rx_errors = msg.detail
             log.warning("%s arm: the device counted %d bad frames from the host", self.name, msg.detail)
@@ -407,73 +407,6 @@ class ArmLink(SettleCheck):
                 self.disable()
             finally:
                 raise HardwareFault(f"{self.name} arm on {self.url}: {self.fault}; motors disabled, run stopped")
-
-    # ---- blocking helpers (startup, calibration) ---------------------------------------------
-    def wait_for_samples(self, count: int, timeout: float) -> None:
-        """Block until ``count`` more samples arrived, else :class:`HardwareError`."""
-        start, target = time.perf_counter(), self.samples + count
-        while self.samples < target:
-            self.poll()
-            if self.device_imus is not None:
-                raise HardwareError(f"{self.name} arm: joint-count mismatch: the device on {self.url} reports "
-                                    f"{self.device_imus} IMUs (joints), the arm has {self.n}")
-            if time.perf_counter() - start > timeout:
-                raise HardwareError(f"{self.name} arm: no data from {self.url} within {timeout:g} s "
-                                    f"({self.samples} samples, {self.decoder.errors} bad frames): "
-                                    "is the device running, on this port, at the right baud rate?")
-            time.sleep(0.002)
-
-    def collect_at_rest(self, duration: float | None = None) -> np.ndarray:
-        """Raw IMU counts (samples, links, 3) over ``duration`` s of device time, motors disabled."""
-        duration = self.settings.calibration_time if duration is None else duration
-        self.disable()
-        self.wait_for_samples(1, self.settings.startup_timeout)
-        self._collect = []
-        self._collect_t = []
-        try:
-            # `duration` of device time (the samples' clock), so a slow device gives as many samples;
-            # the wall clock only guards against a device that stops sending
-            guard = time.perf_counter() + self.settings.startup_timeout + 10 * duration
-            while not (self._collect_t and (self._collect_t[-1] - self._collect_t[0]) % 2**32 >= duration * 1e6):
-                self.poll()
-                if time.perf_counter() > guard:
-                    break
-                time.sleep(0.002)
-            return np.asarray(self._collect, dtype=float)
-        finally:
-            self._collect = None
-            self._collect_t = None
-
-    def calibrate(self, pose_q, duration: float | None = None, refuse_pose: bool = True) -> Calibration:
-        """Startup calibration (eq. (54)'s inputs): gyro bias and accelerometer offsets with the arm at
-        rest in the known joint pose ``pose_q``, motors disabled.  Refused (:class:`HardwareError`,
-        with the numbers) when the arm moved or, with ``refuse_pose``, when the measured gravity
-        direction disagrees with the pose by more than 5 deg (:func:`~.estimation.check_pose`); else
-        installs and returns it (``residual`` holds the fit's numbers)."""
-        samples = self.collect_at_rest(duration)
-        try:
-            cal = calibrate_static(samples, pose_q, mount_sign=self.settings.mount_sign)
-        except CalibrationError as exc:
-            raise HardwareError(f"{self.name} arm on {self.url}: calibration failed: {exc}") from None
-        complaint = check_pose(cal.theta0)
-        if complaint and refuse_pose:
-            raise HardwareError(f"{self.name} arm on {self.url}: calibration refused at pose "
-                                f"{np.round(pose_q, 4).tolist()}: {complaint}")
-        self.estimator.calibration = cal
-        self.estimator.reset()
-        return cal
-
-    def start(self, pose_q=None, calibrate: bool = True) -> None:
-        """Open, wait for samples, calibrate at ``pose_q`` (if asked), prime the filter."""
-        self.open()
-        self.disable()
-        self.wait_for_samples(1, self.settings.startup_timeout)
-        if calibrate:
-            if pose_q is None:
-                raise ValueError("calibration needs the arm's rest pose")
-            self.calibrate(pose_q)
-        self.wait_for_samples(20, self.settings.startup_timeout)
-        self.send_limits()
 
     @property
     def device_time_us(self) -> int | None:

@@ -36,7 +36,9 @@ class HardwareConfig:
     that follows such a gap is judged the same way.  ``max_lost_rate`` / ``max_bad_frame_rate``: a run
     that lost more than this fraction of the device's frames, or saw more than this fraction of bad
     frames in either direction, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).
-    ``imu_log``: also write every raw SAMPLE of both arms to ``imu.csv`` (``--imu-log``).  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    ``imu_log``: also write every raw SAMPLE of both arms to ``imu.csv`` (``--imu-log``).
+    ``local_name`` / ``remote_name``: the device name (``hardware name --set``) the arm on
+    ``--local`` / ``--remote`` must report ('' = any): a swapped pair of ports is refused.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
     pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
@@ -58,6 +60,8 @@ class HardwareConfig:
     max_lost_rate: float = 0.01
     max_bad_frame_rate: float = 0.001
     imu_log: bool = False
+    local_name: str = ""
+    remote_name: str = ""
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
     safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 
@@ -92,6 +96,10 @@ class HardwareConfig:
             raise ValueError(f"hardware.pace: must be 'wall' or 'device', got {self.pace!r}")
         if self.on_reset not in ("stop", "reenable"):
             raise ValueError(f"hardware.on_reset: must be 'stop' or 'reenable', got {self.on_reset!r}")
+        for name in ("local_name", "remote_name"):
+            value = getattr(self, name)
+            if len(value) > 16 or not value.isascii():
+                raise ValueError(f"hardware.{name}: at most 16 ASCII characters, got {value!r}")
         self.motor.validate(n=self.n_links)
         self.safety.validate(self.n_links)
 

@@ -287,13 +287,14 @@ def test_firmware_in_the_loop_run_at_200_hz(built, tmp_path):
     # as the firmware reports it (STATUS(disabled)) and as the harness reads the PWM pins back
     safety = run.result.metrics["safety"]
     assert safety["duty_limit"] < 1.0
-    assert safety["max_abs_tau_sent"] <= safety["tau_max"]
-    assert safety["max_abs_tau_sent_first_half_ramp"] <= safety["tau_max"] / 2
+    tau_max = max(safety["tau_max"])                                  # one per joint
+    assert safety["max_abs_tau_sent"] <= tau_max
+    assert safety["max_abs_tau_sent_first_half_ramp"] <= tau_max / 2
     assert safety["max_abs_duty"] <= safety["duty_limit"]
     for side in ("local", "remote"):
         assert stats[side]["max_abs_duty"] <= 1000 * safety["duty_limit"] + 1e-3
     traj = np.load(tmp_path / "fil" / "trajectory.npz")
-    assert np.abs(traj["tau_r"]).max() <= safety["tau_max"]          # what is logged is what was sent
+    assert np.abs(traj["tau_r"]).max() <= tau_max                    # what is logged is what was sent
 
 
 def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
@@ -332,3 +333,29 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
         first = ticks[(ticks[:, 0] > t_on) & (ticks[:, 0] <= t_on + 0.25)]
         assert np.abs(first[:, 1:3]).max() <= 400 + 1e-3
         assert np.abs(ticks[:, 1:3]).max() <= 800 + 1e-3
+
+
+def test_the_firmware_keeps_its_name_in_eeprom_and_across_a_reset(built):
+    """NAME / IDENTIFY against the compiled firmware: the name goes to the AVR's EEPROM (simavr's),
+    survives a device reset, and is not written while the motors are enabled."""
+    from teleop_drake.hardware.serial_arm import ArmLink
+    from teleop_drake.hardware.settings import HardwareConfig
+
+    dev = firmware_device(built)
+    link = ArmLink(dev.path, "arm", HardwareConfig(startup_timeout=20.0))
+    try:
+        link.open()
+        link.wait_for_samples(5, 20.0)
+        assert link.identify(timeout=5.0) == ""                   # a new board: EEPROM erased
+        assert link.identify(timeout=5.0, name="fw-left") == "fw-left"
+        dev.reset()
+        wait_for(lambda: link.poll() is not None and link.resets > 0, what="the reset's STATUS(boot)")
+        link.wait_for_samples(5, 20.0)                            # booted again
+        assert link.identify(timeout=5.0) == "fw-left"            # kept across the reset
+        assert link.identity.n == 2
+        link.enable()
+        link.command_zero()
+        assert link.identify(timeout=5.0, name="other") == "fw-left"     # refused while enabled
+    finally:
+        link.close()
+        dev.stop()

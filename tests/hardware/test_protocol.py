@@ -81,7 +81,8 @@ def test_vector_stream(tokens, chunk):
 
 def test_vector_file_covers_every_message_type():
     types = {int(t[3]) for k, t in VECTORS if k == "frame" and t[2] == "ok"}
-    assert types == {p.TYPE_COMMAND, p.TYPE_ENABLE, p.TYPE_LIMITS, p.TYPE_ESTOP, p.TYPE_SAMPLE, p.TYPE_STATUS}
+    assert types == {p.TYPE_COMMAND, p.TYPE_ENABLE, p.TYPE_LIMITS, p.TYPE_ESTOP, p.TYPE_NAME, p.TYPE_IDENTIFY,
+                     p.TYPE_SAMPLE, p.TYPE_STATUS, p.TYPE_IDENTITY}
 
 
 def test_decode_frame_rejects_trailing_bytes():

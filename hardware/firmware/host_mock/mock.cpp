@@ -11,6 +11,8 @@ int mock_pin_pwm[32];
 unsigned long mock_baud;
 int mock_wdt_enabled;
 unsigned long mock_wdt_resets;
+uint8_t mock_eeprom[1024];   /* the test erases it (0xFF) before setup() */
+unsigned long mock_eeprom_writes;
 uint8_t mock_imu_regs[2][128];
 bool mock_imu_present[2] = {true, true};
 
