@@ -338,6 +338,13 @@ def _result(config, systems, context, counts, scheme, start, failure, status) ->
     diverged = failure["reason"] if failure["status"] == "complete" else ""
     metrics = tracking_metrics(data["t"], data["q_l"], data["q_r"], data["v_l"], data["v_r"], diverged)
     metrics.update(contact_metrics(systems, context))
+    if systems.plants:                   # the URDF's effort / velocity limits, warned (teleop_drake.urdf_limits)
+        from .urdf_limits import check_urdf_limits
+
+        metrics["urdf_limits"] = check_urdf_limits(next(iter(systems.plants.values())),
+                                                   {"local": data["tau_l"], "remote": data["tau_r"]},
+                                                   {"local": data["v_l"], "remote": data["v_r"]},
+                                                   model_file=config.arm.model_file)
     metrics["status"] = status
     if status != "complete":             # a run cut short is not judged converged/bounded
         metrics["verdict"] = status
