@@ -4,7 +4,7 @@
 #   make -C hardware/firmware firmware-host-test  # g++: firmware.cpp against host mocks (watchdog...)
 #   make -C hardware/firmware firmware    # avr-gcc + Debian arduino-core-avr: build/firmware.hex
 #   make -C hardware/firmware check       # both, and a flash/RAM size check of the ELF
-#   make -C hardware/firmware flash PORT=/dev/ttyACM0   # avrdude (not needed for CI)
+#   make -C hardware/firmware flash PORT=/dev/ttyACM0   # avrdude; FLASH_BAUD=57600 for old bootloaders
 #   make -C hardware/firmware harness     # gcc + libsimavr: build/simavr_harness (firmware in the loop)
 #   make -C hardware/firmware sim         # firmware.elf and the harness
 #
@@ -120,8 +120,15 @@ harness: $(BUILD)/simavr_harness
 
 sim: $(BUILD)/firmware.elf $(BUILD)/simavr_harness
 
+# avrdude (Debian package avrdude) through the board's bootloader: Optiboot at 115200 baud (Uno R3
+# and later); FLASH_BAUD=57600 for boards with the older ATmegaBOOT bootloader (Duemilanove, early
+# Nano clones).  AVRDUDE_FLAGS=-n: a dry run (sync, signature, hex parsed; nothing written), e.g.
+# against hardware/flash/stk500_stub.py.
+FLASH_BAUD ?= 115200
+AVRDUDE_FLAGS ?=
 flash: $(BUILD)/firmware.hex
-	avrdude -p $(MCU) -c arduino -P $(PORT) -b 115200 -U flash:w:$<:i
+	@command -v avrdude >/dev/null || { echo "make flash needs avrdude: apt-get install avrdude"; exit 1; }
+	avrdude $(AVRDUDE_FLAGS) -p $(MCU) -c arduino -P $(PORT) -b $(FLASH_BAUD) -U flash:w:$<:i
 
 clean:
 	rm -rf $(BUILD)
