@@ -162,19 +162,19 @@ def jog(args, hardware_settings, error, echo=print) -> int:
                 link.check()
                 x = link.state().copy()
                 _, sent = link.command(tau, k * period)
+                trace.append((x[:link.n], x[link.n:], np.array(sent, dtype=float), moved))
                 moved += float(x[link.n + j]) * period     # the joint's rate integrated: no angle wrap
-                trace.append((x[:link.n], x[link.n:], np.array(sent, dtype=float)))
                 k += 1
             link.poll()
             x = link.state().copy()
-            trace.append((x[:link.n], x[link.n:], np.zeros(link.n)))
+            trace.append((x[:link.n], x[link.n:], np.zeros(link.n), moved + float(x[link.n + j]) * period))
     except HardwareFault as exc:
         link.close()
         return error(str(exc))
     finally:
         link.close()
     ok, message = gravity_verdict(model, j, args.torque, trace, period, JOG_MIN_MOTION)
-    sent_max = max((abs(s[j]) for _, _, s in trace), default=0.0)
+    sent_max = max((abs(entry[2][j]) for entry in trace), default=0.0)
     echo(message + f" (max |tau| sent {sent_max:.3f} N m; firmware max duty "
          + (f"{link.device_max_duty / 1000:.3f}" if link.device_max_duty is not None else "not reported") + ")")
     if stop.requested:

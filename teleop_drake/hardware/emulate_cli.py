@@ -33,6 +33,9 @@ def _validate_emulate(args) -> None:
     _number(args, "host-gate-ms", nonnegative=True, at_most=90.0)
     if args.watchdog_ms != 100.0 and args.firmware:
         raise ConfigError("--watchdog-ms", "applies to the Python device; the firmware's watchdog is 100 ms")
+    if args.names and (len(args.names) != args.devices or any(not 0 < len(n) <= 16 or not n.isascii()
+                                                               for n in args.names)):
+        raise ConfigError("--names", f"one name of 1-16 ASCII characters per device ({args.devices}), got {args.names}")
     if args.firmware and not os.path.isfile(args.firmware):
         raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware sim)")
 
@@ -155,6 +158,8 @@ def _emulate(args) -> int:
                     dev.truth = []
                 dev.start()
                 started.append(dev)
+                if args.names:
+                    _store_name(dev, args.names[len(started) - 1])
                 print(f"{dev.name}: {dev.path}", flush=True)
             print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "")
                   + f", {config.name} arms held {_pose_words(config, args.pose)} until enabled; Ctrl-C to stop",
@@ -176,6 +181,22 @@ def _emulate(args) -> int:
             dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
         print(f"{dev.name}: " + json.dumps({**dev.stats, "enabled_at_exit": dev.enabled}), flush=True)
     return 0
+
+
+def _store_name(dev, name: str) -> None:
+    """Give a started device its name over its own link (NAME, as ``hardware name --set`` does): an
+    emulated board that was named before, e.g. for a calibration file that records it."""
+    from .serial_arm import ArmLink
+    from .settings import HardwareConfig
+
+    link = ArmLink(dev.path, dev.name, HardwareConfig(startup_timeout=30.0))
+    try:
+        link.open()
+        link.wait_for_samples(1, 30.0)
+        if link.identify(timeout=10.0, name=name) != name:
+            raise RuntimeError(f"{dev.name} device did not take the name {name!r}")
+    finally:
+        link.close()
 
 
 def _pose_words(config, pose: str) -> str:
@@ -219,6 +240,8 @@ def register_emulate(sub, add_scenario_args) -> None:
                     help="where the emulated operator holds each arm until its enable: start (default: the "
                          "scenario's initial.q_l / q_r, what hardware run expects) or hanging (-pi/2, 0: the "
                          "bring-up steps monitor, calibrate, jog of docs/hardware.md; no scenario forces)")
+    em.add_argument("--names", nargs="+", metavar="NAME", default=None,
+                    help="the devices' stored names (NAME / IDENTITY, hardware name): one per device, local first")
     em.add_argument("--sample-rate", type=float, default=500.0, help="SAMPLE frames per second (default 500)")
     em.add_argument("--drop-rate", type=float, default=0.0, help="fraction of sample frames dropped")
     em.add_argument("--corrupt-rate", type=float, default=0.0, help="fraction of frames with a flipped bit")

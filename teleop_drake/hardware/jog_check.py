@@ -52,17 +52,21 @@ class JogModel:
 
 def gravity_verdict(model: JogModel, joint: int, torque: float, trace, period: float,
                     min_motion: float = 0.02) -> tuple[bool, str]:
-    """(ok, message) of a jog from its ``trace``: per control period (q, v, tau_sent) measured before
-    the period's command and the torques sent in it (see the module doc)."""
+    """(ok, message) of a jog from its ``trace``: per control period (q, v, tau_sent[, moved]) measured
+    before the period's command, the torques sent in it, and optionally the joint's rate integrated
+    so far (the measured displacement; else the q difference) (see the module doc)."""
     j = joint + 1
-    start = next((k for k, (_, v, _) in enumerate(trace) if np.max(np.abs(v)) > MOVING), None)
-    if start is None or start >= len(trace) - 2:
+    moving = next((k for k, entry in enumerate(trace) if np.max(np.abs(entry[1])) > MOVING), None)
+    if moving is None or len(trace) < 2:
         return False, (f"joint {j}: no clear motion for {torque:+.3g} N m: raise --torque, check the motor "
                        "wiring and supply")
-    q0, v0, _ = trace[start]
-    q_end = trace[-1][0]
-    sent = np.array([tau for _, _, tau in trace[start:-1]])
-    moved = float(q_end[joint] - q0[joint])
+    start = min(max(0, moving - 1), len(trace) - 2)     # the last period still at rest (or held)
+    q0, v0 = trace[start][0], trace[start][1]
+    sent = np.array([entry[2] for entry in trace[start:-1]])
+    if len(trace[-1]) > 3:      # the joint's rate integrated (gyro: no lag of the filter (54), no wrap)
+        moved = float(trace[-1][3] - trace[start][3])
+    else:
+        moved = float(trace[-1][0][joint] - q0[joint])
     predicted = {}
     for sign in (1.0, -1.0):
         torques = sent.copy()
