@@ -410,7 +410,7 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     degraded = settings.pace == "wall" and on_time is not None and on_time < settings.min_on_time
     message = ""
     quality = link_quality({side: links[side].stats() for side in SIDES}, settings.max_lost_rate,
-                           settings.max_bad_frame_rate)
+                           settings.max_bad_frame_rate, settings.min_sample_share)
     if stop_reason == "starved":
         degraded = True
         message = f"degraded: {fault}; " + REALTIME_ADVICE

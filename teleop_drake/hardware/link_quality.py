@@ -4,8 +4,9 @@ repeated log lines printed once with a count.
 ``link_quality`` turns each arm's counters into rates -- frames lost on the way to the host (SEQ
 gaps) per frame the device sent, bad frames the host received (CRC, length, payload errors) per
 frame, bad frames the device received from the host (its STATUS rx-errors) per frame the host
-sent -- and judges them against ``HardwareConfig.max_lost_rate`` / ``max_bad_frame_rate``: a run
-above either is ``degraded`` (exit 4), like one that kept too few periods on time.
+sent, the samples per second of device time -- and judges them against
+``HardwareConfig.max_lost_rate`` / ``max_bad_frame_rate`` and 90 % of the 500 Hz sample rate: a
+run outside any is ``degraded`` (exit 4), like one that kept too few periods on time.
 
 :class:`RepeatFilter` sits on the ``teleop_drake.hardware`` logger during a run: a message that
 repeats (the same text with its numbers masked: a pulled cable fails every read) is printed the
@@ -22,9 +23,14 @@ def _rate(count: int, total: int) -> float:
     return float(count) / total if total > 0 else 0.0
 
 
-def link_quality(stats: dict, max_lost_rate: float, max_bad_frame_rate: float) -> dict:
+SAMPLE_RATE = 500.0    # SAMPLE frames per second of device time (the firmware's 2 ms loop)
+
+
+def link_quality(stats: dict, max_lost_rate: float, max_bad_frame_rate: float, min_sample_share: float = 0.9) -> dict:
     """{"arms": {side: rates and counts}, thresholds, "degraded", "message"} from ``{side:
-    ArmLink.stats()}`` (module doc)."""
+    ArmLink.stats()}`` (module doc); also the samples received per second of the device's own
+    clock, which must be at least ``min_sample_share`` of 500 Hz (a device that skips its loop,
+    e.g. an emulated one starved of CPU, sends fewer without a SEQ gap)."""
     arms, bad_words = {}, []
     for side, s in stats.items():
         bad_in = s["crc_errors"] + s["length_errors"] + s["payload_errors"]
@@ -34,7 +40,12 @@ def link_quality(stats: dict, max_lost_rate: float, max_bad_frame_rate: float) -
                  "bad_frame_rate": _rate(bad_in, received),
                  "device_bad_frame_rate": _rate(s["device_rx_errors"], s["frames_sent"]),
                  "lost_frames": lost, "bad_frames": bad_in, "device_bad_frames": s["device_rx_errors"]}
+        span = s.get("device_seconds", 0.0)
+        rates["sample_rate_hz"] = (s["samples"] - 1) / span if span > 1.0 else None
         arms[side] = rates
+        if rates["sample_rate_hz"] is not None and rates["sample_rate_hz"] < min_sample_share * SAMPLE_RATE:
+            bad_words.append(f"{side}: {rates['sample_rate_hz']:.0f} samples per second of device time "
+                             f"(< {min_sample_share * 100:g} % of {SAMPLE_RATE:g}: the device skipped its loop)")
         if rates["lost_rate"] > max_lost_rate:
             bad_words.append(f"{side}: {lost} frames lost ({rates['lost_rate'] * 100:.2f} % > "
                              f"{max_lost_rate * 100:g} %, hardware.max_lost_rate)")
@@ -47,6 +58,7 @@ def link_quality(stats: dict, max_lost_rate: float, max_bad_frame_rate: float) -
     message = ("degraded link: " + "; ".join(bad_words) + ": check the cable, the USB port and the "
                "ground (docs/hardware.md)") if bad_words else ""
     return {"arms": arms, "max_lost_rate": max_lost_rate, "max_bad_frame_rate": max_bad_frame_rate,
+            "min_sample_rate_hz": min_sample_share * SAMPLE_RATE,
             "degraded": bool(bad_words), "message": message}
 
 

@@ -111,6 +111,7 @@ class ArmLink(SettleCheck, Startup):
         self.sample_log: list | None = None  # set to [] to keep (device t_us, estimated [q; qdot]) per sample
         self.imu_log: list | None = None     # set to [] to keep (device t_us, raw ax, ay, gz per link) per sample
         self.last_duty = [0] * n             # duty counts of the latest COMMAND
+        self.device_elapsed_us = 0           # device time spanned by the samples received (their t_us)
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -324,6 +325,8 @@ class ArmLink(SettleCheck, Startup):
             return
         if self._last_t_us is not None and (msg.t_us - self._last_t_us) % 2**32 >= 2**31:
             self._on_reset("device clock went backwards")
+        if self._last_t_us is not None:
+            self.device_elapsed_us += (msg.t_us - self._last_t_us) % 2**32
         self._last_t_us = msg.t_us
         self.last_flags = msg.flags
         if self.enabled and msg.flags & p.FLAG_ENABLED:
@@ -425,6 +428,7 @@ class ArmLink(SettleCheck, Startup):
                 "bytes_skipped": d.skipped, "frames_sent": self.frames_sent, "commands": self.commands, "zero_torque_commands": self.stale_commands,
                 "resets": self.resets, "faults": list(self.faults), "device_rx_errors": self.device_rx_errors,
                 "max_command_gap_ms": round(self.max_command_gap * 1e3, 3),
+                "device_seconds": self.device_elapsed_us * 1e-6,
                 "statuses": [s.name for s in self.statuses]}
 
 

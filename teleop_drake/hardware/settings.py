@@ -35,7 +35,8 @@ class HardwareConfig:
     (``stop_reason: starved``, exit 4) before the watchdog has to; a watchdog trip or sample timeout
     that follows such a gap is judged the same way.  ``max_lost_rate`` / ``max_bad_frame_rate``: a run
     that lost more than this fraction of the device's frames, or saw more than this fraction of bad
-    frames in either direction, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).
+    frames in either direction, or received fewer than ``min_sample_share`` of the 500 samples per
+    second of device time, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).
     ``imu_log``: also write every raw SAMPLE of both arms to ``imu.csv`` (``--imu-log``).
     ``local_name`` / ``remote_name``: the device name (``hardware name --set``) the arm on
     ``--local`` / ``--remote`` must report ('' = any): a swapped pair of ports is refused.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
@@ -59,6 +60,7 @@ class HardwareConfig:
     starved_after: float = 0.05
     max_lost_rate: float = 0.01
     max_bad_frame_rate: float = 0.001
+    min_sample_share: float = 0.9
     imu_log: bool = False
     local_name: str = ""
     remote_name: str = ""
@@ -76,7 +78,7 @@ class HardwareConfig:
                              f"100 ms watchdog to act before it), got {self.starved_after!r}")
         if not (math.isfinite(self.min_on_time) and 0.0 <= self.min_on_time <= 1.0):
             raise ValueError(f"hardware.min_on_time: must lie in [0, 1], got {self.min_on_time!r}")
-        for name in ("max_lost_rate", "max_bad_frame_rate"):
+        for name in ("max_lost_rate", "max_bad_frame_rate", "min_sample_share"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"hardware.{name}: must lie in [0, 1], got {value!r}")

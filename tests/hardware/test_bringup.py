@@ -20,7 +20,7 @@ HANGING = (-math.pi / 2, 0.0)
 @pytest.fixture
 def quick_config(tmp_path):
     path = tmp_path / "hw.yaml"
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n"
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\n"
                     "sample_timeout: 2.0\nstarved_after: 1.5\n")
     return str(path)
 

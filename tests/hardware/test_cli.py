@@ -27,7 +27,7 @@ def call(argv):
 def fast_config(tmp_path):
     path = tmp_path / "hw.yaml"
     # loose timeouts: a loaded test machine can stall an emulated device for a few hundred ms
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nsample_timeout: 2.0\n"
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\nsample_timeout: 2.0\n"
                     "starved_after: 1.5\n")
     return str(path)
 

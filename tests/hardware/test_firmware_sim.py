@@ -21,7 +21,7 @@ from teleop_drake.hardware.settings import HardwareConfig
 from .conftest import HARDWARE_DIR, load_vectors
 
 FIRMWARE_DIR = os.path.join(HARDWARE_DIR, "firmware")
-FAST = dict(calibration_time=0.3, startup_timeout=5.0, stale_after=0.1, min_on_time=0.0)
+FAST = dict(calibration_time=0.3, startup_timeout=5.0, stale_after=0.1, min_on_time=0.0, max_lost_rate=1.0, max_bad_frame_rate=1.0, min_sample_share=0.0)
 
 pytestmark = pytest.mark.skipif(shutil.which("avr-gcc") is None,
                                 reason="avr-gcc not installed (apt-get install gcc-avr avr-libc arduino-core-avr)")

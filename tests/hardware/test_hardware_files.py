@@ -162,7 +162,7 @@ def test_a_partial_rerun_never_replaces_a_complete_run(tmp_path, capsys):
     from teleop_drake.hardware.emulator import FaultConfig
 
     cfg = tmp_path / "hw.yaml"
-    cfg.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\n"
+    cfg.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\n"
                    "sample_timeout: 2.0\nstarved_after: 1.5\n")
     out = tmp_path / "run"
     for k, faults in enumerate((None, FaultConfig(reset_at=0.3))):

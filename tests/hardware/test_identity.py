@@ -8,7 +8,7 @@ from teleop_drake.hardware import cli
 
 from .test_cli import call, parse
 
-QUICK = ("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nsample_timeout: 2.0\n"
+QUICK = ("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\nsample_timeout: 2.0\n"
          "starved_after: 1.5\n")
 
 

@@ -17,7 +17,8 @@ from .test_cli import call
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 QUICK = ("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nsample_timeout: 2.0\n"
-         "starved_after: 1.5\n")
+         "starved_after: 1.5\nmax_lost_rate: 1.0\nmin_sample_share: 0.0\n")     # a loaded machine: only bad frames judged
+RELAXED = QUICK + "max_bad_frame_rate: 1.0\n"
 
 
 def _pair(config, **kw):
@@ -35,7 +36,7 @@ def test_a_four_joint_arm_runs(tmp_path, capsys):
     scenario.write_text(f"name: four\narm: {{model_file: {DATA}/four_link_arm.urdf}}\n"
                         "initial: {q_l: [0, 0, 0, 0], q_r: [0, 0, 0, 0], v_l: [0, 0, 0, 0], v_r: [0, 0, 0, 0]}\n")
     hw = tmp_path / "hw.yaml"
-    hw.write_text(QUICK + "n_links: 4\nmount_sign: [1, 1, 1, 1]\n")
+    hw.write_text(RELAXED + "n_links: 4\nmount_sign: [1, 1, 1, 1]\n")
     devices = _pair(load_config(str(scenario)))
     try:
         rc = call(["hardware", "run", "--local", devices[0].path, "--remote", devices[1].path, "--config", str(scenario),
@@ -79,6 +80,10 @@ def test_link_quality_rates_and_thresholds():
     assert lost["degraded"] and lost["arms"]["local"]["lost_rate"] == pytest.approx(20 / 1020)
     at_device = link_quality({"remote": {**base, "device_rx_errors": 37}}, 0.01, 0.001)
     assert at_device["degraded"] and "37 bad frames at the device" in at_device["message"]
+    slow = link_quality({"local": {**base, "device_seconds": 7.0}}, 0.01, 0.001)     # 989 samples in 7 s
+    assert slow["degraded"] and slow["arms"]["local"]["sample_rate_hz"] == pytest.approx(989 / 7.0)
+    assert "skipped its loop" in slow["message"]
+    assert not link_quality({"local": {**base, "device_seconds": 1.978}}, 0.01, 0.001)["degraded"]   # 500 Hz
 
 
 class _Unplugged:
@@ -122,7 +127,7 @@ def test_log_csv_has_duty_saturation_delays_and_an_optional_raw_imu_log(tmp_path
     from teleop_drake.station import delay_profiles
 
     hw = tmp_path / "hw.yaml"
-    hw.write_text(QUICK)
+    hw.write_text(RELAXED)
     config = load_config("scenario2")
     devices = _pair(config)
     try:

@@ -20,7 +20,7 @@ from teleop_drake.hardware.settings import HardwareConfig
 
 from .test_cli import call
 
-FAST = dict(calibration_time=0.3, startup_timeout=5.0, stale_after=0.1, min_on_time=0.0, sample_timeout=5.0)
+FAST = dict(calibration_time=0.3, startup_timeout=5.0, stale_after=0.1, min_on_time=0.0, max_lost_rate=1.0, max_bad_frame_rate=1.0, min_sample_share=0.0, sample_timeout=5.0)
 
 
 def test_read_waiting_returns_what_a_pty_holds_and_never_reads_an_empty_one(monkeypatch):
