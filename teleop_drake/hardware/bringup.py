@@ -151,12 +151,15 @@ def jog(args, hardware_settings, error, echo=print) -> int:
                  f"(ramp {settings.safety.ramp_s:g} s) from {angle_words(link.state()[:link.n])}; Ctrl-C stops")
             link.enable()
             link.command_zero()
-            start = time.perf_counter()
+            t0 = link.device_time_us
             k = 0
             moved = 0.0
             while not stop.requested and k * period < args.duration and abs(moved) < JOG_MAX_MOTION:
-                target = start + k * period
-                while time.perf_counter() < target:
+                # periods on the device's clock (its SAMPLE t_us): the pulse lasts its duration for the
+                # arm even if the device runs behind the wall clock (an emulated one on a loaded machine)
+                while (link.device_time_us - t0) % 2**32 < k * period * 1e6:
+                    link.poll()
+                    link.check()
                     time.sleep(0.0005)
                 link.poll()
                 link.check()

@@ -234,7 +234,7 @@ def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, ca
             links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
         arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
         for arm in arms.values():
-            arm.dry_run = dry_run
+            arm.dry_run = arm.link.dry_run = dry_run
         if settings.imu_log and out_dir:
             for link in links.values():
                 link.imu_log = []           # written to imu.csv at the end (every SAMPLE, raw counts)

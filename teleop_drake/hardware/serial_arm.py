@@ -112,6 +112,7 @@ class ArmLink(SettleCheck, Startup):
         self.imu_log: list | None = None     # set to [] to keep (device t_us, raw ax, ay, gz per link) per sample
         self.last_duty = [0] * n             # duty counts of the latest COMMAND
         self.device_elapsed_us = 0           # device time spanned by the samples received (their t_us)
+        self.dry_run = False                 # every command zero torque (hardware run --dry-run)
         self._last_seq: int | None = None
         self._last_t_us: int | None = None
         self._collect: list | None = None
@@ -239,8 +240,10 @@ class ArmLink(SettleCheck, Startup):
         n = self.n
         healthy = (self.fault is None and self.last_sample_wall is not None
                    and now - self.last_sample_wall <= self.settings.stale_after and np.isfinite(x).all())
-        if healthy:
+        if healthy and not self.dry_run:
             tau = self.limiter.apply(t, tau, x[:n], x[n:])
+        elif self.dry_run:                  # zero torque throughout: not even the braking curve's
+            tau = np.zeros(n)
         else:
             tau = np.zeros(n)
             self.stale_commands += 1

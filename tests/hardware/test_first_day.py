@@ -151,3 +151,6 @@ def test_a_dry_run_holds_the_arms_and_warns(tmp_path, quick_config, capsys):
     finally:
         _stop(devices)
     assert "it was not held" in capsys.readouterr().err
+    fell = json.loads((tmp_path / "fall" / "metrics.json").read_text())
+    assert fell["stats"]["dry_run_moved"]["local"] > 0.5
+    assert fell["safety"]["max_abs_tau_sent"] == 0.0     # zero torque, even falling towards a limit (no braking)
