@@ -80,7 +80,7 @@ def check_fields(data: dict, schema, prefix: str, where: str) -> None:
 
 def load_hardware_yaml(path: str):
     """:class:`HardwareConfig` from a YAML file, every field checked (module doc); unset fields keep
-    their defaults.  ``motor.tau_max`` may be one number or one per joint."""
+    their defaults.  ``motor.tau_max`` and ``safety.v_max`` may be one number or one per joint."""
     import yaml
     from pydrake.common.yaml import yaml_load_typed
 
@@ -99,9 +99,10 @@ def load_hardware_yaml(path: str):
         raise ValueError(f"{where}: the file holds no fields")
     if not isinstance(data, dict):
         raise ValueError(f"{where}: must be a mapping of hardware config fields, got {type(data).__name__}")
-    motor = data.get("motor")
-    if isinstance(motor, dict) and _is_number(motor.get("tau_max")):
-        motor["tau_max"] = [motor["tau_max"]]          # one number: the limit of every joint
+    for block, key in (("motor", "tau_max"), ("safety", "v_max")):
+        section = data.get(block)
+        if isinstance(section, dict) and _is_number(section.get(key)):
+            section[key] = [section[key]]              # one number: the limit of every joint
     check_fields(data, HardwareConfig, "hardware", where)
     config = yaml_load_typed(schema=HardwareConfig, data=yaml.safe_dump(data))
     try:

@@ -64,7 +64,7 @@ def safety_block(settings, arms: dict, links: dict, sides) -> dict:
     host_hits = [h for h in hits if h["source"] == "host"]
     return {"tau_max": links[sides[0]].limiter.tau_max_joint, "duty_limit": motor.duty_limit, "ramp_s": safety.ramp_s,
             "firmware_ramp_s": FIRMWARE_RAMP_S, "q_min": list(safety.q_min), "q_max": list(safety.q_max),
-            "v_max": safety.v_max,
+            "v_max": safety.joint_v_max(len(safety.q_max)),
             "max_abs_tau_sent": max((_max_abs(x) for x in sent_all), default=0.0),
             "max_abs_tau_sent_first_half_ramp": max((_max_abs(x) for x in first_half), default=0.0),
             "max_abs_tau_cmd": max((_max_abs(x) for x in cmd_all), default=0.0),

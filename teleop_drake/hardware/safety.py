@@ -42,7 +42,7 @@ class SafetyConfig:
 
     ``ramp_s``: torque ramp at every enable (s, >= 0.5).  ``q_min``/``q_max``: soft joint-position
     limits (rad, one per joint; set them to the rig's mechanical stops minus a margin).  ``v_max``:
-    soft joint-speed limit (rad/s; the MG946R's no-load speed at 6 V is 7.5 rad/s).
+    soft joint-speed limit, one for all joints or one per joint (in a hardware config also a plain number) (rad/s; the MG946R's no-load speed at 6 V is 7.5 rad/s).
     ``cone_margin``: the firmware's direction cone is the host's range widened by this (rad).
     ``settle_window``: the arm must be still and the filter (54) converged for this long (s) before
     the motors are enabled: every link's gyro rate below ``settle_rate`` (rad/s) and its filtered
@@ -61,7 +61,7 @@ class SafetyConfig:
     ramp_s: float = 0.5
     q_min: list[float] = dc.field(default_factory=list)    # [] = -2.0 for joint 1, -2.6 for the others
     q_max: list[float] = dc.field(default_factory=list)    # [] = +2.0, +2.6
-    v_max: float = 6.0
+    v_max: list[float] = dc.field(default_factory=lambda: [6.0])   # rad/s: one for all joints, or one per joint
     cone_margin: float = 0.5
     settle_window: float = 0.3
     settle_rate: float = 0.05
@@ -73,6 +73,13 @@ class SafetyConfig:
     i_rms_max: float = 0.9
     thermal_tau: float = 30.0
 
+    def joint_v_max(self, n: int | None) -> list[float]:
+        """v_max of each of n joints (one entry applies to all; ``n`` None: the entries as given)."""
+        values = [self.v_max] if isinstance(self.v_max, (int, float)) else list(self.v_max)
+        if n is None:
+            return values
+        return [float(values[0])] * n if len(values) == 1 else [float(v) for v in values]
+
     def validate(self, n: int, prefix: str = "hardware.safety") -> None:
         """ValueError naming the first bad field (empty q_min / q_max take the defaults for n joints)."""
         if not self.q_min:
@@ -81,7 +88,11 @@ class SafetyConfig:
             self.q_max = [2.0] + [2.6] * (n - 1)
         if not (math.isfinite(self.ramp_s) and self.ramp_s >= MIN_RAMP_S):
             raise ValueError(f"{prefix}.ramp_s: must be >= {MIN_RAMP_S} s, got {self.ramp_s!r}")
-        for name in ("v_max", "settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance",
+        values = self.joint_v_max(None)
+        if not values or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values) \
+                or len(values) not in (1, n):
+            raise ValueError(f"{prefix}.v_max: must be a positive number, or one per joint ({n}), got {self.v_max!r}")
+        for name in ("settle_window", "settle_rate", "settle_angle", "settle_timeout", "start_tolerance",
                      "brake_latency", "brake_decel", "i_rms_max", "thermal_tau"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -122,7 +133,7 @@ class TorqueLimiter:
         self.n = n
         self.q_min = [float(v) for v in config.q_min]
         self.q_max = [float(v) for v in config.q_max]
-        self.v_max = float(config.v_max)
+        self.v_max_joint = config.joint_v_max(n)
         self.ramp_s = float(config.ramp_s)
         self.brake = None                      # a BrakeModel: braking before the position limits
         self.braking_periods = 0               # commands in which a joint was braked towards a limit
@@ -154,7 +165,7 @@ class TorqueLimiter:
             qj, vj = float(q[j]), float(v[j])
             if qj < self.q_min[j] or qj > self.q_max[j]:
                 out.append((j, "position", qj))
-            if abs(vj) > self.v_max:
+            if abs(vj) > self.v_max_joint[j]:
                 out.append((j, "velocity", vj))
         return out
 
@@ -184,7 +195,8 @@ class TorqueLimiter:
             if key not in self._active:
                 event = None
                 if len(self.events) < MAX_EVENTS:
-                    bound = {"velocity": self.v_max if over else -self.v_max, "thermal": self.config.i_rms_max,
+                    v_lim = self.v_max_joint[j]
+                    bound = {"velocity": v_lim if over else -v_lim, "thermal": self.config.i_rms_max,
                              "position": self.q_max[j] if over else self.q_min[j]}[reason]
                     event = {"t": float(t), "joint": j, "reason": reason, "value": value, "limit": bound,
                              "peak": value, "overshoot": abs(value - bound)}
@@ -226,7 +238,7 @@ class TorqueLimiter:
                         x = sign * max(cap, -lim)
                         self.braking_periods += 1
             for reason, value, over, under in (("position", qj, qj > self.q_max[j], qj < self.q_min[j]),
-                                              ("velocity", vj, vj > self.v_max, vj < -self.v_max)):
+                                              ("velocity", vj, vj > self.v_max_joint[j], vj < -self.v_max_joint[j])):
                 if over and x > 0:
                     x = 0.0
                 elif under and x < 0:
@@ -260,7 +272,8 @@ def firmware_limits(config: SafetyConfig, calibration, v_max_counts_per_rad_s: f
     [sum q_min, sum q_max] widened by ``cone_margin``; the accelerometer direction at theta is
     atan2(a_y, a_x) = s (theta0 - theta) (``estimation.link_angles``), so the allowed directions are a
     cone around the middle of that range (no cone when the range spans a full turn).  The rate
-    limit of link i is 2 (i + 1) v_max (its absolute rate sums i + 1 joint rates), capped by the
+    limit of link i is 2 (i + 1) v_max (its absolute rate sums i + 1 joint rates; the largest joint
+    v_max), capped by the
     firmware's own (``rate_cap_counts``).
     """
     out = []
@@ -269,7 +282,7 @@ def firmware_limits(config: SafetyConfig, calibration, v_max_counts_per_rad_s: f
         lo += config.q_min[i]
         hi += config.q_max[i]
         half = 0.5 * (hi - lo) + config.cone_margin
-        rate = min(rate_cap_counts, int(2.0 * (i + 1) * config.v_max * v_max_counts_per_rad_s))
+        rate = min(rate_cap_counts, int(2.0 * (i + 1) * max(config.joint_v_max(None)) * v_max_counts_per_rad_s))
         if half >= math.pi:
             out.append((0, 0, -16384, rate))
             continue

@@ -45,7 +45,7 @@ def test_a_safety_block_loads(tmp_path):
     path = tmp_path / "hw.yaml"
     path.write_text("safety: {v_max: 5.0, q_min: [-1.0, -1.5], q_max: [0.3, 1.5]}\n")
     config = load_hardware_config(str(path))
-    assert config.safety.v_max == 5.0
+    assert config.safety.joint_v_max(2) == [5.0, 5.0]
     assert config.safety.q_max == [0.3, 1.5]
 
 
@@ -169,3 +169,14 @@ def test_the_host_thermal_model_caps_a_joint_held_at_full_torque():
         lim.apply(40 + k * 0.005, [0.0, 0.0], q, v)
     assert not lim.hot[0]
     assert lim.apply(100.0, [1.0, 0.0], q, v)[0] == 1.0
+
+
+def test_per_joint_speed_limits():
+    """safety.v_max one per joint (a list in the hardware config; before: one float for all)."""
+    lim = TorqueLimiter(1.0, SafetyConfig(v_max=[6.0, 3.0]), 2)
+    lim.apply(-1.0, [0, 0], np.zeros(2), np.zeros(2))
+    out = lim.apply(0.0, [0.5, 0.5], np.zeros(2), np.array([4.0, 4.0]))
+    assert list(out) == [0.5, 0.0]                 # joint 2 above its 3 rad/s: no more push that way
+    assert [(e["joint"], e["limit"]) for e in lim.events] == [(1, 3.0)]
+    with pytest.raises(ValueError, match="v_max"):
+        SafetyConfig(v_max=[6.0, 3.0, 1.0]).validate(2)
