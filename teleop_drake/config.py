@@ -131,6 +131,11 @@ class SimulationConfig:
     scheme_reason: str = ""
 
 
+def _as_list(value) -> list:
+    """A per-joint setting as a list: one number (for all joints) or its entries."""
+    return [value] if _is_number(value) else list(value)
+
+
 @dc.dataclass
 class RigConfig:
     """The rig's control path in the station (``simulate --rig``; :mod:`teleop_drake.rig`, docs/rig.md).
@@ -165,10 +170,10 @@ class RigConfig:
     friction: float = 0.002
     motor: bool = True
     safety: bool = True
-    tau_max: float = MotorConfig.tau_max
+    tau_max: list[float] = dc.field(default_factory=lambda: list(MotorConfig().tau_max))   # one, or one per joint
     duty_limit: float = MotorConfig.duty_limit
     ramp_s: float = SafetyConfig.ramp_s
-    v_max: float = SafetyConfig.v_max
+    v_max: list[float] = dc.field(default_factory=lambda: list(SafetyConfig().v_max))      # one, or one per joint
     q_min: list[float] = dc.field(default_factory=list)
     q_max: list[float] = dc.field(default_factory=list)
     alpha: float = HardwareConfig.alpha
@@ -179,8 +184,8 @@ class RigConfig:
         n = 2 if n is None else n
         settings = HardwareConfig(rate=self.rate, n_links=n, alpha=self.alpha, calibration_time=self.calibration_time,
                                   mount_sign=[1] * n,
-                                  motor=MotorConfig(tau_max=self.tau_max, duty_limit=self.duty_limit),
-                                  safety=SafetyConfig(ramp_s=self.ramp_s, v_max=self.v_max, q_min=list(self.q_min),
+                                  motor=MotorConfig(tau_max=_as_list(self.tau_max), duty_limit=self.duty_limit),
+                                  safety=SafetyConfig(ramp_s=self.ramp_s, v_max=_as_list(self.v_max), q_min=list(self.q_min),
                                                       q_max=list(self.q_max)))
         try:
             settings.validate()

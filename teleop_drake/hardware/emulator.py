@@ -29,7 +29,8 @@ a device that stops answering, and a reset mid-run.  Times are seconds after the
 
 The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1)
 and through the 0.5 s torque ramp after it (``OPERATOR_HOLD``, the bring-up procedure of
-docs/hardware.md), so the host can calibrate at the start pose where gravity would make the arm
+docs/hardware.md), through the whole run when it was enabled with a duty limit of 0 (``hardware
+run --dry-run``: the operator holds the arms, step 5), so the host can calibrate at the start pose where gravity would make the arm
 fall, and the arm does not sag while the torque limit ramps up.  When a run
 ends (ENABLE(0), or the device watchdog) the device re-arms: the arm is put back at q0 and held
 until the next ENABLE(1), so consecutive ``hardware run`` sessions against one emulator work.
@@ -96,6 +97,8 @@ class EmulatedDevice:
     RAMP = 0.5                 # the firmware's duty-limit ramp after an enable (s)
     CONE_SAMPLES = 10          # the firmware's debounce of the direction cone (samples in a row)
     RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
+    DUTY_RMS_MAX = 600         # the firmware's thermal limit: rms duty (per mille) ...
+    THERMAL_TAU = 16384 * 0.002  # ... over this time constant (s), first order
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
                  faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0,
@@ -129,6 +132,7 @@ class EmulatedDevice:
                       "late_ticks": 0, "max_behind_ms": 0.0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
+        self.device_name = ""              # its identity, kept across resets like the firmware's EEPROM
         self._reported_rx_errors = 0
         self._last_rx_report = -1.0
         self._boot()
@@ -150,6 +154,8 @@ class EmulatedDevice:
         self.cones = [None] * self.n                   # (cx, cy, cos) in Q14, or None
         self.cone_out = [0] * self.n                   # consecutive samples outside the cone
         self.rate_limits = [self.RATE_LIMIT_COUNTS] * self.n
+        self.duty_ms = [0.0] * self.n                  # mean square applied duty (the thermal model)
+        self.thermal_mask = 0
         self.decoder = p.FrameDecoder()
         self._reported_rx_errors = 0
         self._send_status(p.STATUS_BOOT, 0)
@@ -160,7 +166,7 @@ class EmulatedDevice:
     def _flags(self) -> int:
         return ((p.FLAG_ENABLED if self.enabled else 0) | (p.FLAG_WATCHDOG if self.watchdog_tripped else 0)
                 | (p.FLAG_SATURATED if self.saturated else 0) | (p.FLAG_LIMIT if self.limit_mask else 0)
-                | (p.FLAG_ESTOP if self.estopped else 0))
+                | (p.FLAG_ESTOP if self.estopped else 0) | (p.FLAG_THERMAL if self.thermal_mask else 0))
 
     def _since_release(self) -> float | None:
         return None if self.t_release is None else self.clock - self.t_release
@@ -251,7 +257,8 @@ class EmulatedDevice:
                 self.max_duty_applied = 0
                 if self.t_release is None:
                     self.t_release = now
-                    self.arm.release(OPERATOR_HOLD)
+                    # a dry run (duty limit 0) drives nothing: the operator holds the arm through it
+                    self.arm.release(math.inf if msg.limit == 0 else OPERATOR_HOLD)
                 self._send_status(p.STATUS_ENABLED, self.duty_limit)
         elif isinstance(msg, p.EStop):
             self.enabled = False
@@ -260,6 +267,10 @@ class EmulatedDevice:
             self.stats["estops"] += 1
             self._send_status(p.STATUS_ESTOP, 0)
             self._disabled()
+        elif isinstance(msg, p.Name | p.Identify):
+            if isinstance(msg, p.Name) and not self.enabled:      # the firmware writes EEPROM only while disabled
+                self.device_name = msg.name
+            self._send(p.Identity(self.n, self.device_name))
         elif isinstance(msg, p.Limits):
             if len(msg.links) != self.n:
                 return
@@ -289,6 +300,23 @@ class EmulatedDevice:
         if not mask and self.limit_mask:
             self.ramp_start = now
         self.limit_mask = mask
+
+    def _thermal(self, dt: float) -> None:
+        """The firmware's thermal model: each joint's mean square applied duty; above DUTY_RMS_MAX^2 its
+        duty is capped at DUTY_RMS_MAX until it falls below 0.9^2 of it (STATUS(thermal))."""
+        on = self.DUTY_RMS_MAX ** 2
+        mask = 0
+        for i in range(self.n):
+            applied = abs(self.duty[i]) if self.enabled and not self.limit_mask else 0
+            self.duty_ms[i] += dt / self.THERMAL_TAU * (applied * applied - self.duty_ms[i])
+            if self.duty_ms[i] > on or (self.thermal_mask >> i & 1 and self.duty_ms[i] > 0.81 * on):
+                mask |= 1 << i
+        if mask & ~self.thermal_mask:
+            self._send_status(p.STATUS_THERMAL, mask)
+        self.thermal_mask = mask
+        for i in range(self.n):
+            if mask >> i & 1:
+                self.duty[i] = max(-self.DUTY_RMS_MAX, min(self.DUTY_RMS_MAX, self.duty[i]))
 
     def _feed(self, data: bytes, now: float) -> None:
         for _, msg in self.decoder.feed(data):
@@ -321,6 +349,7 @@ class EmulatedDevice:
         of the state at now.  A command acts from the first loop iteration after it arrived, never
         on the physics before it (as on the firmware)."""
         self.clock = now
+        self._thermal(dt)                # the duty in force over this dt heats the motor (and may be capped)
         driven = self.enabled and not self.limit_mask
         self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         self._read_commands(now)
