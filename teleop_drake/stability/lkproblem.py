@@ -25,6 +25,17 @@ class ChannelTerms:
     ``r_int``: eta1 = y(t) - y(t - T); ``r_int2``: eta2 = y(t - T) - y(t - h); ``y_now``: y(t) when it
     is part of the state (anchored moments, docs/theory.md §2.2), else None.  ``s_hdel``, ``r_int2``
     and ``T`` are needed by the time-varying Bessel-Legendre functionals only.
+
+    ``rate_free`` (Jensen functional only): the delay 0 <= T(t) <= h may vary at any rate (a sawtooth of
+    rate 1, a held sample, a lost packet): the channel has no S integral over [t - T, t] (its
+    derivative would carry 1 - T'), only the R double integral, whose bound needs no rate; ``tdot`` is
+    ignored and ``s_del`` may be None.  With ``r_int2`` (eta2 = y(t - T) - y(t - h)) the two windows are
+    combined by the reciprocally convex bound; with ``s_sig`` and ``s_hdel`` an S integral over the
+    constant window [t - h, t] is added (its derivative needs no rate either) (docs/theory.md §9).
+    ``r_len`` and ``r_extra`` (Jensen, any channel): the R window is [t - h, t]; eta1 spans
+    [t - T, t] with T <= ``r_len`` <= h, and each (map, length) of ``r_extra`` is y over a further
+    window of at most that length inside [t - h, t - T], so that -int R >= (1/r_len) |eta1|_R^2 +
+    sum (1/length) |map|_R^2 (Jensen on disjoint windows).
     """
 
     s_sig: np.ndarray
@@ -36,6 +47,9 @@ class ChannelTerms:
     r_int2: np.ndarray | None = None
     y_now: np.ndarray | None = None
     T: float | None = None
+    rate_free: bool = False
+    r_len: float | None = None  # Jensen: the bound on T behind eta1 (default the channel's h, the R window)
+    r_extra: tuple = ()  # Jensen: (map, length) pieces of the R window disjoint from [t - T, t] (docs/theory.md §9)
 
 
 @dc.dataclass
@@ -100,6 +114,10 @@ class LKProblem:
             if len(v.channels) != len(self.h):
                 raise ConfigError("channels", f"{len(v.channels)} channel terms for {len(self.h)} channels")
             for c, hk in zip(v.channels, self.h):
+                if c.rate_free:
+                    if self.functional.kind != "jensen":
+                        raise ConfigError("functional", "rate-free delay channels are implemented for jensen only")
+                    continue
                 if not (-1 < c.tdot < 1):
                     raise ConfigError("mu", f"delay rate must lie in (-1, 1), got {c.tdot!r}")
                 if self.constant and c.tdot != 0:

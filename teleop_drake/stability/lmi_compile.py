@@ -101,18 +101,40 @@ def _compile(problem: LKProblem, E, vertices) -> _Compiled:
             if al > 0:
                 terms.append(_Term("P", E, E, 2 * al))
             for k, (c, hk) in enumerate(zip(v.channels, h)):
+                w = math.exp(-2 * al * hk)
+                if c.rate_free:  # no S integral; R bound by Jensen (one window) or the RCC (two windows)
+                    if f"R{k}" not in variables:
+                        var(f"R{k}", c.r_sig.shape[0] // b)
+                        if c.r_int2 is not None:
+                            var(f"X{k}", c.r_sig.shape[0] // b, symmetric=False)
+                    terms += [_Term(f"R{k}", c.r_sig, c.r_sig, hk), _Term(f"R{k}", c.r_int, c.r_int, -w / hk)]
+                    if c.s_sig is not None and c.s_hdel is not None:  # S integral over the constant window [t - h, t]
+                        if f"S{k}" not in variables:
+                            var(f"S{k}", c.s_sig.shape[0] // b)
+                        terms += [_Term(f"S{k}", c.s_sig, c.s_sig), _Term(f"S{k}", c.s_hdel, c.s_hdel, -w)]
+                    if c.r_int2 is not None:
+                        terms += [_Term(f"R{k}", c.r_int2, c.r_int2, -w / hk),
+                                  _Term(f"X{k}", c.r_int, c.r_int2, -w / hk, True)]
+                    continue
                 my = c.s_sig.shape[0] // b
                 if f"S{k}" not in variables:
                     var(f"S{k}", my)
                     var(f"R{k}", c.r_sig.shape[0] // b)
-                w = math.exp(-2 * al * hk)
                 terms += [_Term(f"S{k}", c.s_sig, c.s_sig), _Term(f"S{k}", c.s_del, c.s_del, -(1 - c.tdot) * w),
-                          _Term(f"R{k}", c.r_sig, c.r_sig, hk), _Term(f"R{k}", c.r_int, c.r_int, -w / hk)]
+                          _Term(f"R{k}", c.r_sig, c.r_sig, hk),
+                          _Term(f"R{k}", c.r_int, c.r_int, -w / (hk if c.r_len is None else c.r_len))]
+                terms += [_Term(f"R{k}", m, m, -w / length) for m, length in c.r_extra]
             terms += _multiplier_terms(v, variables, b, nxi0)
             lmis.append((terms, nxi0))
         psd = [([_Term(n, np.eye(variables[n].m1), np.eye(variables[n].m1))], variables[n].m1, n == "P")
-               for n in variables]
-        return _Compiled(variables, lmis, psd, [n for n in variables if not n.startswith("lam")], fn.name)
+               for n in variables if not n.startswith("X")]
+        for n in [n for n in variables if n.startswith("X")]:  # [[R, X], [X^T, R]] >= 0 (docs/theory.md §9)
+            m = variables[n].m1
+            s1 = np.hstack([np.eye(m), np.zeros((m, m))])
+            s2 = np.hstack([np.zeros((m, m)), np.eye(m)])
+            r = "R" + n[1:]
+            psd.append(([_Term(r, s1, s1), _Term(r, s2, s2), _Term(n, s1, s2, 1.0, True)], 2 * m, False))
+        return _Compiled(variables, lmis, psd, [n for n in variables if not n.startswith(("lam", "X"))], fn.name)
 
     N = fn.order
     two = not problem.constant
@@ -249,10 +271,12 @@ def _scale_problem(problem: LKProblem, scale):
     E = dz_inv @ problem.E @ D
     vertices = []
     for v in problem.vertices:
-        chans = [ChannelTerms(c.s_sig @ D, c.s_del @ D, c.r_sig @ D, c.r_int @ D, c.tdot,
+        chans = [ChannelTerms(None if c.s_sig is None else c.s_sig @ D, None if c.s_del is None else c.s_del @ D,
+                              c.r_sig @ D, c.r_int @ D, c.tdot,
                               None if c.s_hdel is None else c.s_hdel @ D,
                               None if c.r_int2 is None else c.r_int2 @ D,
-                              None if c.y_now is None else c.y_now @ D, c.T) for c in v.channels]
+                              None if c.y_now is None else c.y_now @ D, c.T, c.rate_free, c.r_len,
+                              tuple((m @ D, length) for m, length in c.r_extra)) for c in v.channels]
         mults = [(name, L @ D, coef) for name, L, coef in v.multipliers]
         vertices.append(LKVertex(dz_inv @ v.F @ D, chans, v.label, mults))
     return E, vertices
