@@ -120,6 +120,12 @@ def cmd_check(args) -> int:
 
     fn = _check_common(args)
     inp = resolve_inputs(args)
+    if args.rig:  # the loop the rig runs: sampled, held, saturated (docs/theory.md §9)
+        from .rig_check import rig_check
+
+        doc, lines, code = rig_check(args, inp)
+        _emit(args, doc, lines)
+        return code
     strengths = _strengths(args)
     delays, unc, gains, uncertain = inp.delays, inp.unc, inp.gains, inp.uncertain
     methods = ("theorem1", "certificate", "spectrum") if args.method == "all" else (args.method,)
@@ -408,6 +414,12 @@ def register(subparsers) -> None:
                        help="with --scenario/--config: skip the scenario block (the run-level certificate)")
     check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
                        help="certificate strength (default: frozen and global)")
+    check.add_argument("--rig", action="store_true",
+                       help="judge the rig's loop instead: sampled at hardware.rate with a hold and a computation "
+                            "delay, torque within motor.tau_max (docs/theory.md §9)")
+    check.add_argument("--control-period", type=float, help="with --rig: control period (s; default 1/hardware.rate)")
+    check.add_argument("--computation-delay", type=float,
+                       help="with --rig: from a sample to its torque taking effect (s; default 0.0025)")
     check.set_defaults(func=cmd_check)
 
     margin = sub.add_parser("margin", help="largest certified h at mu, and the spectral delay margin")

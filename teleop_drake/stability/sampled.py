@@ -32,13 +32,18 @@ def rig_defaults(hardware=None) -> dict:
 
 
 def sampling_bounds(unc, uncertain: bool, arm_config=None, v_max: float | None = None) -> SamplingBounds:
-    """The :class:`.sampled_lk.SamplingBounds` of an arm: the sampled constants of :mod:`.saturation`, the
-    speed bound v_max (default the uncertainty set's) and theta_bar_max = 1 / lambda_min(Mbar)."""
+    """The :class:`.sampled_lk.SamplingBounds` of an arm from the sampled constants of :mod:`.saturation` and
+    the speed bound v = v_max (default the uncertainty set's; |q_dot| <= v on the set, docs/theory.md §9):
+    cbar(x) - cbar(x^) by the mean value theorem, |q_dot - q_dot^| <= theta_bar_max |eta_m| + L_theta
+    lam_bar_max v |eta_q| (q_dot = Mbar^-1 m), so cs_q = kappa_2 v^2 + kappa_1 v L_theta lam_bar_max v and
+    cs_m = kappa_1 v theta_bar_max, theta_bar_max = 1 / lambda_min(Mbar)."""
     eps = unc.mass_fraction if uncertain else 0.0
     ab = arm_bounds(arm_config, eps)
     v = unc.v_max if v_max is None else v_max
-    return SamplingBounds(ab.k_gbar, ab.kappa_C, v, unc.theta_nominal[1], ab.c_m if uncertain else 0.0,
-                          eps / (1 - eps) if uncertain else 0.0)
+    th_bar = unc.theta_nominal[1]
+    cs_q = ab.kappa_2 * v * v + ab.kappa_1 * v * ab.L_theta * ab.lam_bar_max * v
+    cs_m = ab.kappa_1 * v * th_bar
+    return SamplingBounds(ab.k_gbar, cs_q, cs_m, v, ab.c_m if uncertain else 0.0, eps / (1 - eps) if uncertain else 0.0)
 
 
 def rig_problem(gains: LoopGains, delays, unc, uncertain: bool, sampling: RigSampling, gravity: bool = True,

@@ -76,15 +76,16 @@ def rate_free_channel(y_dot, eta, bound: float, eta2=None) -> tuple:
 
 @dc.dataclass(frozen=True)
 class SamplingBounds:
-    """Constants of the sampled loop's norm-bounded terms (docs/theory.md §9; :mod:`.saturation` computes
-    them): ``k_gbar`` >= ||d gbar / dq||, ``kappa_C`` >= |Cbar(q, u)^T u| / |u|^2, ``v_e`` >= |q_dot| (the
-    Euclidean speed bound under which kappa_C and c_m are used), ``c_m`` >= ||Mbar' - Mbar M^-1 M'|| / |q_dot|
-    (0 for nominal masses), ``theta_bar_max`` = 1 / lambda_min(Mbar), ``eps_rel`` = eps / (1 - eps) (0: nominal)."""
+    """Constants of the sampled loop's norm-bounded terms (docs/theory.md §9; :func:`.sampled.sampling_bounds`
+    computes them): ``k_gbar`` >= ||d gbar / dq|| (gravity sampled: |gs| <= k_gbar |eta_q|); the Coriolis
+    compensation sampled, |cs| <= ``cs_q`` |eta_q| + ``cs_m`` |eta_m|; ``v_e`` >= |q_dot| (the Euclidean speed
+    bound under which cs_q, cs_m and c_m hold); ``c_m`` >= ||Mbar' - Mbar M^-1 M'|| / |q_dot| (0 for nominal
+    masses); ``eps_rel`` = eps / (1 - eps) (0: nominal)."""
 
     k_gbar: float
-    kappa_C: float
+    cs_q: float
+    cs_m: float
     v_e: float
-    theta_bar_max: float
     c_m: float = 0.0
     eps_rel: float = 0.0
 
@@ -131,14 +132,6 @@ def add_sampling(problem, gains: LoopGains, n: int, sampling: RigSampling, bound
                             y_now=_pad(c.y_now, extra), r_extra=tuple((_pad(m, extra), ln) for m, ln in c.r_extra))
                  for c in v.channels]
         mults = [(name, _pad(L, extra), coef) for name, L, coef in v.multipliers]
-        has_u = any(name == "u_l" for name, _, _ in v.multipliers)
-        u_of = {}
-        if has_u:  # the norm-bounded mismatch u_i of docs/theory.md §5.2: the blocks after XI
-            for j, side in enumerate(SIDES):
-                s = np.zeros((n, cols))
-                k = (len(IDX) + j) * n
-                s[:, k:k + n] = np.eye(n)
-                u_of[side] = s
         for side, sgn in (("l", 1.0), ("r", -1.0)):
             key = "local" if side == "l" else "remote"
             f21, f22, f23, f24 = (gains.matrix(key, k, n) for k in range(4))
@@ -162,11 +155,9 @@ def add_sampling(problem, gains: LoopGains, n: int, sampling: RigSampling, bound
             eta = np.vstack([sel(side, "eq"), sel(side, "ez"), sel(side, "em")])
             ch, _ = rate_free_channel(y_dot, eta, own)
             chans.append(ch)
-            m_now = blk(f"p_{side}") + (u_of[side] if has_u else 0.0)
             b = bounds
             mults += [(f"gs_{side}", sel(side, "eq"), b.k_gbar ** 2), (f"gs_{side}", sel(side, "gs"), -1.0),
-                      (f"cs_{side}", g, 2 * (b.kappa_C * b.v_e) ** 2),
-                      (f"cs_{side}", b.theta_bar_max * (m_now - sel(side, "em")), 2 * (b.kappa_C * b.v_e) ** 2),
+                      (f"cs_{side}", sel(side, "eq"), 2 * b.cs_q ** 2), (f"cs_{side}", sel(side, "em"), 2 * b.cs_m ** 2),
                       (f"cs_{side}", sel(side, "cs"), -1.0)]
             if uncertain:
                 root = _sqrt_psd(g[:, ip:ip + n])                          # theta_i^(1/2)

@@ -3,8 +3,9 @@ asks over a certified set, against ``motor.tau_max`` (docs/theory.md §9).
 
 The constants are maxima over a grid of the joint box (each revolute joint over one period, so the
 grid covers every configuration of the 2-link arm's periodic terms) and over the corners of the mass
-box: a sampled enclosure, labelled as such in every verdict that uses it (the rigorous interval
-enclosure of docs/theory.md §5.5 is not extended to these quantities).
+box: a sampled enclosure, each maximum multiplied by ``SAFETY`` = 1.1 (the gravity maxima by 1 / cos(spacing sqrt(n) / 2),
+the most a unit-frequency sinusoid can exceed its grid maximum) and labelled as such in every verdict that uses it
+(the rigorous interval enclosure of docs/theory.md §5.5 is not extended to these quantities).
 """
 
 from __future__ import annotations
@@ -17,31 +18,42 @@ import numpy as np
 
 from teleop_drake.errors import ConfigError
 
-GRID_POINTS = 25
+GRID_POINTS = 19
+SAFETY = 1.1  # every sampled maximum is multiplied by this (the grid misses the true maxima by ~1.5 % at 19 points)
 
 
 @dc.dataclass(frozen=True)
 class ArmBounds:
-    """Sampled constants of an arm (module docstring): ``k_gbar`` >= ||d gbar/dq||_2, ``kappa_C`` >=
-    |Cbar(q, u)^T u| / |u|^2, ``c_m`` >= ||Mbar' - Mbar M^-1 M'||_2 / |q_dot| over the mass box (0 for
-    ``eps`` = 0), ``g_max`` per joint >= |g_j(q)| of the true gravity over the mass box."""
+    """Sampled constants of an arm (module docstring), with cbar(q, u) = Cbar(q, u)^T u (quadratic in u):
+    ``k_gbar`` >= ||d gbar/dq||_2; ``kappa_C`` >= |cbar(q, u)| / |u|^2; ``kappa_1`` >= ||d cbar/du|| / |u|;
+    ``kappa_2`` >= ||d cbar/dq|| / |u|^2; ``L_theta`` >= ||sum_k e_k d(Mbar^-1)/dq_k|| over unit e;
+    ``lam_bar_max`` >= lambda_max(Mbar); ``c_m`` >= ||Mbar' - Mbar M^-1 M'||_2 / |q_dot| over the mass box
+    (0 for ``eps`` = 0); ``g_max`` per joint >= |g_j(q)| of the true gravity over the mass box."""
 
     k_gbar: float
     kappa_C: float
+    kappa_1: float
+    kappa_2: float
+    L_theta: float
+    lam_bar_max: float
     c_m: float
     g_max: tuple
     points: int
     eps: float
 
 
-def _dirs(n: int, k: int = 24):
+def _dirs(n: int, k: int = 12):
     if n == 1:
         return [np.ones(1)]
     if n == 2:
         return [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, math.pi, k, endpoint=False)]
     rng = np.random.default_rng(0)
-    d = list(np.eye(n)) + [x / np.linalg.norm(x) for x in rng.standard_normal((8 * k, n))]
-    return d
+    return list(np.eye(n)) + [x / np.linalg.norm(x) for x in rng.standard_normal((8 * k, n))]
+
+
+def _fd(f, x, step=1e-6):
+    """Central-difference Jacobian of f at x (exact up to rounding for quadratic f)."""
+    return np.column_stack([(f(x + step * e) - f(x - step * e)) / (2 * step) for e in np.eye(len(x))])
 
 
 def arm_bounds(arm_config=None, eps: float = 0.0, points: int = GRID_POINTS) -> ArmBounds:
@@ -64,33 +76,48 @@ def arm_bounds(arm_config=None, eps: float = 0.0, points: int = GRID_POINTS) -> 
         b = min(hi[j], math.pi) if math.isfinite(hi[j]) else math.pi
         axes.append(np.linspace(a, b, points))
     m0 = nominal_masses(plant)
-    nominal = NominalModel(plant)
+    nom = NominalModel(plant)
     corners = [m0 * (1 + eps * np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=len(m0))] if eps else []
     models = [NominalModel(plant, masses=m) for m in corners]
     dirs = _dirs(n)
     step = 1e-6
-    k_g = kap = c_m = 0.0
+
+    def dM(model, q):
+        return [(model.mass_matrix(q + step * e) - model.mass_matrix(q - step * e)) / (2 * step) for e in np.eye(n)]
+
+    def cbar(q, u, dMq=None):  # Cbar^T u = Mbar' u - Cbar u (Property 2)
+        dMq = dM(nom, q) if dMq is None else dMq
+        return sum(uk * dMq[k] for k, uk in enumerate(u)) @ u - nom.bias(q, u)
+
+    k_g = kap = kap1 = kap2 = L_th = lam = c_m = 0.0
     g_max = np.zeros(n)
     for q in itertools.product(*axes):
         q = np.array(q)
-        J = np.column_stack([(nominal.gravity(q + step * e) - nominal.gravity(q - step * e)) / (2 * step)
-                             for e in np.eye(n)])
-        k_g = max(k_g, float(np.linalg.norm(J, 2)))
+        k_g = max(k_g, float(np.linalg.norm(_fd(nom.gravity, q), 2)))
+        Mb = nom.mass_matrix(q)
+        lam = max(lam, float(np.linalg.eigvalsh(Mb)[-1]))
+        Mbi = np.linalg.inv(Mb)
+        dMb = dM(nom, q)
+        shifted = [(q + step * e, dM(nom, q + step * e), q - step * e, dM(nom, q - step * e)) for e in np.eye(n)]
         for u in dirs:
-            kap = max(kap, float(np.linalg.norm(nominal.coriolis_matrix(q, u).T @ u)))
-        for mdl in (models or [nominal]):
+            kap = max(kap, float(np.linalg.norm(cbar(q, u, dMb))))
+            kap1 = max(kap1, float(np.linalg.norm(_fd(lambda x: cbar(q, x, dMb), u), 2)))
+            J = np.column_stack([(cbar(a, u, da) - cbar(b, u, db)) / (2 * step) for a, da, b, db in shifted])
+            kap2 = max(kap2, float(np.linalg.norm(J, 2)))
+            L_th = max(L_th, float(np.linalg.norm(sum(uk * (Mbi @ dMb[k] @ Mbi) for k, uk in enumerate(u)), 2)))
+        for mdl in (models or [nom]):
             g_max = np.maximum(g_max, np.abs(mdl.gravity(q)))
-        if models:
-            Mb = nominal.mass_matrix(q)
-            dMb = [(nominal.mass_matrix(q + step * e) - nominal.mass_matrix(q - step * e)) / (2 * step) for e in np.eye(n)]
-            for mdl in models:
-                M = mdl.mass_matrix(q)
-                N = Mb @ np.linalg.inv(M)
-                dM = [(mdl.mass_matrix(q + step * e) - mdl.mass_matrix(q - step * e)) / (2 * step) for e in np.eye(n)]
-                for u in dirs:
-                    A = sum(uk * (dMb[k] - N @ dM[k]) for k, uk in enumerate(u))
-                    c_m = max(c_m, float(np.linalg.norm(A, 2)))
-    out = ArmBounds(k_g * (1 + 1e-6), kap, c_m, tuple(float(x) for x in g_max), points, eps)
+        for mdl in models:
+            N = Mb @ np.linalg.inv(mdl.mass_matrix(q))
+            dMt = dM(mdl, q)
+            for u in dirs:
+                A = sum(uk * (dMb[k] - N @ dMt[k]) for k, uk in enumerate(u))
+                c_m = max(c_m, float(np.linalg.norm(A, 2)))
+    f = SAFETY
+    spacing = max((ax[1] - ax[0]) if len(ax) > 1 else 0.0 for ax in axes)
+    fg = 1.0 / math.cos(min(spacing * math.sqrt(n) / 2, 1.0))  # grid maximum of a unit-frequency sinusoid
+    out = ArmBounds(f * k_g, f * kap, f * kap1, f * kap2, f * L_th, f * lam, f * c_m,
+                    tuple(fg * float(x) for x in g_max), points, eps)
     _CACHE[key] = out
     return out
 
