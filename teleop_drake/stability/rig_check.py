@@ -58,12 +58,23 @@ def check_margin(inp, sampling: RigSampling, tau_max: float, gravity: bool = Tru
            "saturation": {"judged": False, "reason": "no run to judge (give --scenario): the margin form has no start"},
            "assumptions": rig_assumptions(sampling, inp.uncertain, inp.unc.v_max)}
     if not res.certified and search:
-        ts, r2, solves = max_certified_period(inp.gains, inp.delays, inp.unc, inp.uncertain,
-                                              sampling.computation_delay, guess=sampling.control_period / 2,
-                                              gravity=gravity, arm_config=_arm(inp))
-        out["max_certified_period"] = {"control_period": ts, "computation_delay": sampling.computation_delay,
-                                       "own_age": ts + sampling.computation_delay if ts else 0.0, "solves": solves}
+        out.update(_period_search(inp.gains, inp.delays, inp.unc, inp.uncertain, sampling, gravity, _arm(inp)))
     out["seconds"] = time.perf_counter() - start
+    return out
+
+
+def _period_search(gains, delays, unc, uncertain, sampling, gravity, arm) -> dict:
+    """The binding constraint's numbers when the rig's period is not certified: the largest certified
+    control period at the configured computation delay, and (if none) the largest own-state age
+    Ts + t_c certified with t_c = 0 (the sawtooth bound the functional can take)."""
+    tc = sampling.computation_delay
+    ts, _, solves = max_certified_period(gains, delays, unc, uncertain, tc, guess=sampling.control_period / 2,
+                                         rel_tol=0.1, gravity=gravity, arm_config=arm)
+    out = {"max_certified_period": {"control_period": ts, "computation_delay": tc, "solves": solves}}
+    if ts == 0.0 and tc > 0:
+        age, _, solves2 = max_certified_period(gains, delays, unc, uncertain, 0.0, guess=min(tc, sampling.own_age / 4),
+                                               rel_tol=0.1, gravity=gravity, arm_config=arm)
+        out["max_certified_own_age"] = {"own_age": age, "computation_delay": 0.0, "solves": solves2}
     return out
 
 
@@ -141,17 +152,15 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
            "computation_delay": sampling.computation_delay, "tau_max": tau_max,
            "rate_free_delay_bounds": _bounds(sampling, delays), "v_max_candidates": cands,
            "not_covered": reasons, "outside_the_model": [ESTIMATOR_NOTE],
-           "assumptions": rig_assumptions(sampling, uncertain, best["v_max"] if best else math.nan)}
+           "assumptions": rig_assumptions(sampling, uncertain, best["v_max"] if best else v_max_search(v_grid)[0])}
     if best is None:
         out.update(covered=False, binding="no re-verified certificate of the rig's loop at any v_max searched "
                                           f"(Ts = {sampling.control_period:g} s, t_c = {sampling.computation_delay:g} s)",
                    saturation={"judged": False, "reason": "no certified set"})
         if search:
-            ts, _, solves = max_certified_period(gains, delays, compute_uncertainty(cfg.arm, v_max=v_max_search(v_grid)[0]),
-                                                 uncertain, sampling.computation_delay,
-                                                 guess=sampling.control_period / 2, gravity=gravity, arm_config=cfg.arm)
-            out["max_certified_period"] = {"control_period": ts, "computation_delay": sampling.computation_delay,
-                                           "solves": solves, "problem": "margin (no forces), first v_max"}
+            out.update(_period_search(gains, delays, compute_uncertainty(cfg.arm, v_max=v_max_search(v_grid)[0]),
+                                      uncertain, sampling, gravity, cfg.arm))
+            out["max_certified_period"]["problem"] = "margin (no forces), at the first v_max"
     else:
         tb = best["torque"]
         sat_ok = tb["peak"] <= tau_max
@@ -220,6 +229,9 @@ def rig_check(args, inp) -> tuple:
         m = r["max_certified_period"]
         lines.append(f"    largest certified control period at t_c = {tc:g} s: {m['control_period']:.4g} s "
                      f"({m['solves']} solves)")
+    if "max_certified_own_age" in r:
+        m = r["max_certified_own_age"]
+        lines.append(f"    largest certified own-state age Ts + t_c (t_c = 0): {m['own_age']:.4g} s ({m['solves']} solves)")
     lines += [f"    rig assumption: {a}" for a in r["assumptions"]]
     r["exit_code"] = code
     return r, lines, code

@@ -89,7 +89,7 @@ def max_certified_period(gains, delays, unc, uncertain: bool, computation_delay:
         return rig_problem(gains, delays, unc, uncertain, RigSampling(ts, computation_delay), gravity,
                            arm_config=arm_config)
 
-    return bisect_h(make, guess, rel_tol=rel_tol, h_min=1e-5, max_solves=14)
+    return bisect_h(make, guess, rel_tol=rel_tol, h_min=1e-5, max_solves=10)
 
 
 def _hold_step(theta: float, tau: float):

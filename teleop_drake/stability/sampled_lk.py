@@ -187,3 +187,30 @@ def _sqrt_psd(t):
     t = np.atleast_2d(np.asarray(t, dtype=float))
     w, v = np.linalg.eigh(0.5 * (t + t.T))
     return (v * np.sqrt(np.maximum(w, 0.0))) @ v.T
+
+
+def sampled_feedback_problem(A, B, K, h: float, two_windows: bool = True):
+    """The literature's sampled-data problem x' = A x + B K x(t_k), t - t_k in [0, h] (any sampling with
+    intervals <= h), by the input-delay approach (docs/theory.md §9): x' = (A + B K) x - B K eta1,
+    eta1 = x(t) - x(t_k), through :func:`rate_free_channel` on y = x.  ``two_windows``: also
+    eta2 = x(t_k) - x(t - h), an S integral of x over [t - h, t] (x(t - h) = x - eta1 - eta2) and the
+    reciprocally convex bound; else the one-window Jensen bound.  Returns an LKProblem."""
+    from .lkproblem import LKProblem
+
+    A, B, K = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, K))
+    n = A.shape[0]
+    nx = (3 if two_windows else 2) * n
+    E = np.hstack([np.eye(n), np.zeros((n, nx - n))])
+    F = np.zeros((n, nx))
+    F[:, :n] = A + B @ K
+    F[:, n:2 * n] = -B @ K
+    eta1 = np.zeros((n, nx))
+    eta1[:, n:2 * n] = np.eye(n)
+    eta2 = None
+    if two_windows:
+        eta2 = np.zeros((n, nx))
+        eta2[:, 2 * n:] = np.eye(n)
+    ch, hb = rate_free_channel(F, eta1, h, eta2)
+    if two_windows:
+        ch = dc.replace(ch, s_sig=E, s_hdel=E - eta1 - eta2)
+    return LKProblem(E=E, vertices=[LKVertex(F, [ch])], h=[hb], name="sampled-feedback")
