@@ -69,11 +69,11 @@ def _period_search(gains, delays, unc, uncertain, sampling, gravity, arm) -> dic
     Ts + t_c certified with t_c = 0 (the sawtooth bound the functional can take)."""
     tc = sampling.computation_delay
     ts, _, solves = max_certified_period(gains, delays, unc, uncertain, tc, guess=sampling.control_period / 2,
-                                         rel_tol=0.1, gravity=gravity, arm_config=arm)
+                                         rel_tol=0.2, gravity=gravity, arm_config=arm)
     out = {"max_certified_period": {"control_period": ts, "computation_delay": tc, "solves": solves}}
     if ts == 0.0 and tc > 0:
         age, _, solves2 = max_certified_period(gains, delays, unc, uncertain, 0.0, guess=min(tc, sampling.own_age / 4),
-                                               rel_tol=0.1, gravity=gravity, arm_config=arm)
+                                               rel_tol=0.2, gravity=gravity, arm_config=arm)
         out["max_certified_own_age"] = {"own_age": age, "computation_delay": 0.0, "solves": solves2}
     return out
 
