@@ -43,7 +43,6 @@ def rig_assumptions(sampling: RigSampling, uncertain: bool, v_max: float) -> lis
 def check_margin(inp, sampling: RigSampling, tau_max: float, gravity: bool = True, search: bool = True) -> dict:
     """The margin form (module docstring): verdict, margin, exact sampled radius, and the largest
     certified period when not certified."""
-    from .certificate import polygon_size  # noqa: F401  (the same vertex set as the global certificate)
     from .lmi import solve_lk
 
     start = time.perf_counter()
@@ -154,8 +153,8 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
            "not_covered": reasons, "outside_the_model": [ESTIMATOR_NOTE],
            "assumptions": rig_assumptions(sampling, uncertain, best["v_max"] if best else v_max_search(v_grid)[0])}
     if best is None:
-        out.update(covered=False, binding="no re-verified certificate of the rig's loop at any v_max searched "
-                                          f"(Ts = {sampling.control_period:g} s, t_c = {sampling.computation_delay:g} s)",
+        out.update(covered=False, binding=f"no re-verified certificate of the rig's loop at any v_max searched (Ts = "
+                                          f"{sampling.control_period:g} s, t_c = {sampling.computation_delay:g} s)",
                    saturation={"judged": False, "reason": "no certified set"})
         if search:
             out.update(_period_search(gains, delays, compute_uncertainty(cfg.arm, v_max=v_max_search(v_grid)[0]),
@@ -231,7 +230,8 @@ def rig_check(args, inp) -> tuple:
                      f"({m['solves']} solves)")
     if "max_certified_own_age" in r:
         m = r["max_certified_own_age"]
-        lines.append(f"    largest certified own-state age Ts + t_c (t_c = 0): {m['own_age']:.4g} s ({m['solves']} solves)")
+        lines.append(f"    largest certified own-state age Ts + t_c (t_c = 0): {m['own_age']:.4g} s "
+                     f"({m['solves']} solves)")
     lines += [f"    rig assumption: {a}" for a in r["assumptions"]]
     r["exit_code"] = code
     return r, lines, code

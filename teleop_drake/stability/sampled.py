@@ -10,8 +10,6 @@ constant network delays of whole periods: the spectral radius without the struct
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from teleop_drake.errors import ConfigError
@@ -127,7 +125,8 @@ def exact_map(gains: LoopGains, theta_l: float, theta_r: float, Ts: float, t_c: 
         f21, f22, f23, f24 = getattr(gains, key)
         i = base[side]
         e = e_row(side)
-        u = (f21 + f23) * np.eye(size)[i] + f24 * np.eye(size)[i + 2] + f22 * br * np.eye(size)[i + 1] + (e - np.eye(size)[i]) * f23
+        I = np.eye(size)
+        u = (f21 + f23) * I[i] + f24 * I[i + 2] + f22 * br * I[i + 1] + f23 * (e - I[i])   # - f23 q_other
         A1, b1 = _hold_step(th, t_c)
         A2, b2 = _hold_step(th, Ts - t_c)
         # [q, p] after t_c with u_prev, then Ts - t_c with u_k

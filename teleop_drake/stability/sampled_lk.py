@@ -157,7 +157,8 @@ def add_sampling(problem, gains: LoopGains, n: int, sampling: RigSampling, bound
             chans.append(ch)
             b = bounds
             mults += [(f"gs_{side}", sel(side, "eq"), b.k_gbar ** 2), (f"gs_{side}", sel(side, "gs"), -1.0),
-                      (f"cs_{side}", sel(side, "eq"), 2 * b.cs_q ** 2), (f"cs_{side}", sel(side, "em"), 2 * b.cs_m ** 2),
+                      (f"cs_{side}", sel(side, "eq"), 2 * b.cs_q ** 2),
+                      (f"cs_{side}", sel(side, "em"), 2 * b.cs_m ** 2),
                       (f"cs_{side}", sel(side, "cs"), -1.0)]
             if uncertain:
                 root = _sqrt_psd(g[:, ip:ip + n])                          # theta_i^(1/2)

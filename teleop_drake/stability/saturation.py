@@ -3,8 +3,9 @@ asks over a certified set, against ``motor.tau_max`` (docs/theory.md §9).
 
 The constants are maxima over a grid of the joint box (each revolute joint over one period, so the
 grid covers every configuration of the 2-link arm's periodic terms) and over the corners of the mass
-box: a sampled enclosure, each maximum multiplied by ``SAFETY`` = 1.1 (the gravity maxima by 1 / cos(spacing sqrt(n) / 2),
-the most a unit-frequency sinusoid can exceed its grid maximum) and labelled as such in every verdict that uses it
+box: a sampled enclosure, each maximum multiplied by ``SAFETY`` = 1.1 (the gravity maxima by
+1 / cos(spacing sqrt(n) / 2), the most a unit-frequency sinusoid can exceed its grid maximum) and labelled as
+such in every verdict that uses it
 (the rigorous interval enclosure of docs/theory.md §5.5 is not extended to these quantities).
 """
 
