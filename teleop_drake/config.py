@@ -37,7 +37,7 @@ ControllerParams.__module__ = __name__  # picklable by reference (process-pool w
 
 
 def _default_simulator() -> SimulatorConfig:
-    # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.simulate.choose_integrator).
+    # "auto": radau3 if the loop is stiff, else runge_kutta3 (teleop_drake.integrator.choose_integrator).
     # accuracy 7e-5, max step 0.3 s: with steps ending at the force tables' kinks, one AdvanceTo and
     # fresh Newton matrices every 50 steps (teleop_drake/refresh.py), the default gains stay within
     # 1e-5 rad of a tight reference in scenarios 1 and 2, random and sinusoidal delays
@@ -55,13 +55,14 @@ def _default_simulator() -> SimulatorConfig:
 DEFAULT_MAX_STEP = 0.3
 
 
-_SIMULATOR_FIELDS = ("integration_scheme", "max_step_size", "accuracy", "use_error_control", "start_time",
-                     "target_realtime_rate", "publish_every_time_step")
+#: The fields of the installed Drake's SimulatorConfig, read from its own schema (they differ between
+#: releases: 1.58 dropped ``publish_every_time_step``), so no list of ours can fall behind.
+SIMULATOR_FIELDS = tuple(field.name for field in SimulatorConfig.__fields__)
 
 
 def simulator_fields(cfg: SimulatorConfig) -> dict:
     """The fields of a Drake SimulatorConfig as a dict (it has no dataclass or pickle support)."""
-    return {k: getattr(cfg, k) for k in _SIMULATOR_FIELDS}
+    return {k: getattr(cfg, k) for k in SIMULATOR_FIELDS}
 
 
 def _rebuild_simulator_config(fields: dict) -> SimulatorConfig:
@@ -101,7 +102,7 @@ class SimulationConfig:
 
     The loop can be stiff: a velocity damping D acting through M⁻¹ (up to ≈ 1600 for Table I)
     puts a real root near −D/λ_min(M), e.g. −1440 s⁻¹ with scenario 1's D = I, −200 s⁻¹ with the
-    certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.simulate.stiffness_estimate`) and picks Drake's
+    certified gains' f22 M̄ q̇.  ``auto`` (default) estimates that rate (see :func:`teleop_drake.integrator.stiffness_estimate`) and picks Drake's
     implicit ``radau3`` above STIFF_RATE = 150 s⁻¹, else the explicit error-controlled
     ``runge_kutta3``; both run with relative ``accuracy`` (default 7e-5 with ``max_step`` 0.3 s:
     ≤ 1e-5 rad position error at the default gains in scenarios 1 and 2, docs/numerics.md) and a
@@ -287,6 +288,29 @@ def arm_dof(arm: ArmConfig) -> int:
     return make_arm_plant(arm).num_velocities()
 
 
+def _check_simulator_keys(document: dict) -> None:
+    """A ``simulation.simulator`` key that the installed Drake's SimulatorConfig lacks (a file written
+    with another Drake release, e.g. ``publish_every_time_step`` under 1.58): one line naming it."""
+    simulation = document.get("simulation")
+    simulator = simulation.get("simulator") if isinstance(simulation, dict) else None
+    if not isinstance(simulator, dict):
+        return
+    for key in simulator:
+        if key not in SIMULATOR_FIELDS:
+            raise ConfigError(f"simulation.simulator.{key}",
+                              f"not a field of this Drake's SimulatorConfig (drake {_drake_version()}: "
+                              f"{', '.join(SIMULATOR_FIELDS)}); remove it")
+
+
+def _drake_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("drake")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def load_config(name_or_path: str) -> TeleopConfig:
     """Load a scenario by name (``scenario1``, ``scenario2``, ``payload``) or from a YAML file.
 
@@ -298,7 +322,7 @@ def load_config(name_or_path: str) -> TeleopConfig:
         path = str(SCENARIOS_DIR / f"{name_or_path}.yaml")
     else:
         raise ConfigError("scenario", f"unknown scenario or file {name_or_path!r}; scenarios: {', '.join(scenario_names())}")
-    config = load_typed(TeleopConfig, path, "config")
+    config = load_typed(TeleopConfig, path, "config", check=_check_simulator_keys)
     model = config.arm.model_file
     if isinstance(model, str) and model and not model.startswith("package://"):
         base = os.path.dirname(os.path.abspath(path))
