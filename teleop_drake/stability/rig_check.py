@@ -40,14 +40,15 @@ def rig_assumptions(sampling: RigSampling, uncertain: bool, v_max: float) -> lis
             ESTIMATOR_NOTE]
 
 
-def check_margin(inp, sampling: RigSampling, tau_max: float, gravity: bool = True, search: bool = True) -> dict:
+def check_margin(inp, sampling: RigSampling, tau_max: float, gravity: bool = True, search: bool = True,
+                 solver: str = "clarabel") -> dict:
     """The margin form (module docstring): verdict, margin, exact sampled radius, and the largest
     certified period when not certified."""
     from .lmi import solve_lk
 
     start = time.perf_counter()
     prob = rig_problem(inp.gains, inp.delays, inp.unc, inp.uncertain, sampling, gravity, arm_config=_arm(inp))
-    res = solve_lk(prob)
+    res = solve_lk(prob, solver=solver)
     exact = worst_exact_radius(inp.gains, inp.unc, inp.uncertain, sampling.control_period,
                                min(sampling.computation_delay, 0.999 * sampling.control_period), inp.delays)
     out = {"form": "margin", "verdict": res.verdict, "margin": res.margin, "certified": res.certified,
@@ -147,7 +148,9 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
                 f"peak torque bound {tb['peak']:.3g} N m")
         if best is None or _rank(fig, tau_max) > _rank(best, tau_max):
             best = fig
-    out = {"form": "scenario", "control_period": sampling.control_period,
+    exact = worst_exact_radius(gains, unc0, uncertain, sampling.control_period,
+                               min(sampling.computation_delay, 0.999 * sampling.control_period), delays)
+    out = {"form": "scenario", "control_period": sampling.control_period, "exact_sampled_radius": exact,
            "computation_delay": sampling.computation_delay, "tau_max": tau_max,
            "rate_free_delay_bounds": _bounds(sampling, delays), "v_max_candidates": cands,
            "not_covered": reasons, "outside_the_model": [ESTIMATOR_NOTE],
@@ -199,6 +202,8 @@ def rig_check(args, inp) -> tuple:
         raise ConfigError("--control-period", f"must lie in (0, 0.1] s, got {period!r}")
     if not (math.isfinite(tc) and 0 <= tc <= 0.1):
         raise ConfigError("--computation-delay", f"must lie in [0, 0.1] s, got {tc!r}")
+    if str(getattr(args, "functional", "jensen")).strip().lower() != "jensen":
+        raise ConfigError("--functional", "the rig certificate is built on the jensen functional (docs/theory.md §9)")
     sampling = RigSampling(period, tc)
     if inp.config is None and getattr(args, "scenario", None):
         raise ConfigError("--scenario", "the rig's run form needs a scenario configuration")
@@ -211,14 +216,16 @@ def rig_check(args, inp) -> tuple:
         ok = r["covered"]
         sat = r["saturation"]
         lines = [f"rig loop (Ts = {period:g} s, t_c = {tc:g} s, tau_max = {d['tau_max']:g} N m): "
-                 f"{'COVERED' if ok else 'NOT covered'} - binding: {r['binding']}"]
+                 f"{'COVERED' if ok else 'NOT covered'} - binding: {r['binding']}",
+                 f"    exact sampled spectral radius of the linear loop {r['exact_sampled_radius']['radius']:.6g} "
+                 "(scalar corners; > 1: the sampled loop diverges there)"]
         if sat.get("judged"):
             lines.append(f"    peak torque bound {sat['peak_torque_bound']:.3g} N m vs tau_max {d['tau_max']:g} N m; "
                          f"run level {r['run_level']:.3g} vs certified {r['certified_level']:.3g} at v_max = "
                          f"{r['v_max']:g} rad/s")
         code = 0 if ok else 1
     else:
-        r = check_margin(inp, sampling, d["tau_max"], gravity)
+        r = check_margin(inp, sampling, d["tau_max"], gravity, solver=getattr(args, "solver", "clarabel"))
         ok = r["certified"]
         lines = [f"rig loop (Ts = {period:g} s, t_c = {tc:g} s): certificate {r['verdict']} "
                  f"(margin {r['margin']:.3g}); exact sampled spectral radius {r['exact_sampled_radius']['radius']:.6g} "
