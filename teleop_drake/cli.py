@@ -1,6 +1,7 @@
 """Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
+import errno
 import importlib
 import math
 import os
@@ -12,6 +13,10 @@ from .controllers import names as controller_names
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_OUTPUT, ConfigError
 from .outputs import OutputError
 from .signals import forwarded
+
+#: OSError numbers that mean "the output cannot be written" wherever they arise (a writer that is not
+#: one of teleop_drake.outputs' atomic ones, e.g. a figure or a stream): one line and exit 3, no traceback.
+DISK_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS}
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -44,6 +49,8 @@ def seed_value(option: str, value) -> int:
 
 #: The config field each run option sets (an error on the field then names the option too).
 OPTION_FIELDS = {"simulation.duration": "duration", "simulation.seed": "seed", "controller": "controller"}
+#: Fields under the ``channel`` option: an error on any of them names ``--channel``.
+CHANNEL_FIELD = "channel"
 
 
 def option_error(exc: ConfigError, args) -> ConfigError:
@@ -51,22 +58,55 @@ def option_error(exc: ConfigError, args) -> ConfigError:
     option = OPTION_FIELDS.get(exc.field)
     if exc.field.startswith("gains"):
         option = "gains"
+    if exc.field.split(".")[0] == CHANNEL_FIELD:
+        option = "channel"
     if option and getattr(args, option, None) is not None:
         return ConfigError(f"--{option}", str(exc))
     return exc
 
 
 def apply_run_options(config, args) -> None:
-    """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
+    """``--controller``, ``--gains``, ``--channel``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
     if getattr(args, "controller", None):
         controllers.get(args.controller, "--controller")
         config.controller = args.controller
     if getattr(args, "gains", None):
         config.gains = args.gains
+    if getattr(args, "channel", None):
+        from .channel import load_channel
+
+        load_channel(args.channel, "--channel")
+        config.channel = args.channel
     if getattr(args, "duration", None) is not None:
         config.simulation.duration = positive_float("--duration", args.duration)
     if getattr(args, "seed", None) is not None:
         config.simulation.seed = seed_value("--seed", args.seed)
+
+
+def apply_rig_options(config, args) -> None:
+    """``--rig`` and its options onto ``config.rig`` (docs/rig.md); each checked by name, and only with ``--rig``."""
+    given = [name for name, value in (("--rig-rate", args.rig_rate), ("--computation-delay", args.computation_delay),
+                                      ("--noise-seed", args.noise_seed), ("--no-estimator", args.no_estimator or None),
+                                      ("--no-imu-noise", args.no_imu_noise or None)) if value is not None]
+    if given and not args.rig:
+        raise ConfigError(given[0], "is an option of the rig loop: give it with --rig")
+    if not args.rig:
+        return
+    rig = config.rig
+    rig.enabled = True
+    if args.rig_rate is not None:
+        rig.rate = positive_float("--rig-rate", args.rig_rate)
+    if args.computation_delay is not None:
+        rig.computation_delay = positive_float("--computation-delay", args.computation_delay, allow_zero=True)
+    if args.noise_seed is not None:
+        rig.noise_seed = seed_value("--noise-seed", args.noise_seed)
+    rig.estimator = rig.estimator and not args.no_estimator
+    rig.imu_noise = rig.imu_noise and not args.no_imu_noise
+    try:
+        rig.validate()
+    except ConfigError as exc:
+        option = {"rig.rate": "--rig-rate", "rig.computation_delay": "--computation-delay"}.get(exc.field)
+        raise (ConfigError(option, str(exc).partition(": ")[2]) if option else exc) from None
 
 
 def _simulate(args) -> int:
@@ -78,6 +118,7 @@ def _simulate(args) -> int:
 
     config = load_config(args.config or args.scenario)
     apply_run_options(config, args)
+    apply_rig_options(config, args)
     if args.realtime:
         if not (args.meshcat or args.replay):
             raise ConfigError("--realtime", "paces the 3-D view: give it with --meshcat (or --replay)")
@@ -138,6 +179,12 @@ def _simulate_run(args, config, label, run, interrupt, stop) -> int:
     for k, (mse, mx) in enumerate(zip(m["mse"], m["max_abs_error"])):
         print(f"  joint {k + 1}: MSE(e) = {mse:.4g} rad², max|e| = {mx:.4g} rad, "
               f"final |e| = {m['final_abs_error'][k]:.3g} rad")
+    loop = m.get("loop")
+    if loop:
+        print("  rig loop: periods at tau_max after the ramp " + " / ".join(
+            f"{loop[s]['saturated_fraction'] * 100:.1f} %" for s in ("local", "remote")) + " (local / remote); "
+              "peak asked " + " / ".join(f"{loop[s]['peak_asked_torque']:.3g}" for s in ("local", "remote"))
+              + " N·m; MSE(e) of the estimates " + ", ".join(f"{x:.4g}" for x in loop["mse"]) + " rad²")
     print(f"  final max |q̇| = {m['final_speed_max']:.3g} rad/s; "
           f"{result.stats['sim_time']:.1f} sim s in {result.stats['wall_time']:.1f} s "
           f"({result.stats['realtime_factor']:.1f}x real time)")
@@ -177,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")
     sim.add_argument("--gains", help="IDA-PBC gain preset name or YAML file (default: the scenario's)")
+    sim.add_argument("--channel", help="continuous (default), a packet preset (lan, wan, wan-100hz, bursty) or a "
+                                       "YAML file of a Packet (docs/network.md)")
     sim.add_argument("--duration", type=float, help="simulated seconds")
     sim.add_argument("--seed", type=int, help="seed for true masses and random delays (an integer >= 0)")
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")
@@ -189,6 +238,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--realtime", action="store_true", help="pace the run to real time (with --meshcat)")
     sim.add_argument("--replay", action="store_true",
                      help="record the run and write OUT/replay.html (Meshcat's self-contained page)")
+    rig = sim.add_argument_group("rig loop (docs/rig.md)")
+    rig.add_argument("--rig", action="store_true",
+                     help="put the rig's control path in the Diagram: sampled, held controllers at the control rate, "
+                          "the IMUs and eq. (54), the safety layer and the motor model (config block rig:)")
+    rig.add_argument("--rig-rate", type=float, help="control rate in Hz (default: rig.rate, 200)")
+    rig.add_argument("--computation-delay", type=float, help="seconds from sample to command (default 0)")
+    rig.add_argument("--noise-seed", type=int, help="seed of the IMU noise (default: rig.noise_seed, 0)")
+    rig.add_argument("--no-estimator", action="store_true", help="the host gets the true state at the samples")
+    rig.add_argument("--no-imu-noise", action="store_true", help="IMUs without white noise (bias and mounting kept)")
     sim.set_defaults(func=_simulate)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -198,9 +256,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of the ``teleop-drake`` console script.
 
-    Exit codes: 0 done; 1 not certified (``stability check``); 2 bad input (one line naming the
-    field or option); 3 an output could not be written (``hardware run``: also a device fault);
-    4 a degraded hardware run (periods missed); 130 interrupted (what was computed is saved).
+    Exit codes (:mod:`teleop_drake.errors`): 0 done; 1 not certified (``stability check``); 2 bad input
+    (one line naming the field or option); 3 an output could not be written, e.g. a full disk at any
+    writer (``hardware run``: also a device fault); 4 a degraded hardware run (periods missed); 5 a
+    study with failed runs; 130 interrupted (what was computed is saved).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -218,6 +277,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:
+        if exc.errno not in DISK_ERRORS:
+            raise
+        where = exc.filename or "an output file"
+        print(f"teleop-drake: error: cannot write {where}: {exc.strerror or exc} (the files written before are kept)",
+              file=sys.stderr)
+        return EXIT_OUTPUT
     finally:
         warnings.formatwarning = default_format
 
