@@ -168,7 +168,8 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
         sat_ok = tb["peak"] <= tau_max
         covered = best["covered"] and sat_ok and not reasons
         binding = ("none (covered)" if covered else
-                   f"the speed bound: L = {best['run_level']:.3g} >= c* = {best['certified_level']:.3g}"
+                   f"the speed bound: L = {best['run_level']:.3g} >= c* = {best['certified_level']:.3g} (the torque "
+                   f"over {{V <= L}} would be <= {tb['peak']:.3g} N m, not proved)"
                    if not best["covered"] else
                    f"saturation: peak torque bound {tb['peak']:.3g} N m > tau_max = {tau_max:g} N m"
                    if not sat_ok else "parts of the configuration outside the model")
@@ -176,6 +177,7 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
                    run_level=best["run_level"], certified_level=best["certified_level"],
                    error_bound=best["error_bound"], speed_bound=best["speed_bound"], solver=best["solver"],
                    saturation={"judged": True, "within_tau_max": sat_ok, "peak_torque_bound": tb["peak"],
+                               "proved": bool(best["covered"]),  # the bound holds on {V <= L} only if L < c*
                                "tau_max": tau_max, "per_side": {k: tb[k] for k in ("l", "r")},
                                "method": "the set kept inside |tau| <= tau_max (docs/theory.md §9)"})
     out["seconds"] = time.perf_counter() - start
