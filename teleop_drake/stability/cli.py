@@ -119,7 +119,15 @@ def cmd_check(args) -> int:
     from .theorem1 import check_theorem1
 
     fn = _check_common(args)
+    if args.channel is not None and args.rig:
+        raise ConfigError("--channel", "judges the continuous controller over a packet channel; not with --rig")
     inp = resolve_inputs(args)
+    if args.channel is not None:  # a packet channel with hold and bounded bursts (docs/network.md §7)
+        from .channel_check import channel_check
+
+        doc, lines, code = channel_check(args, inp)
+        _emit(args, doc, lines)
+        return code
     if args.rig:  # the loop the rig runs: sampled, held, saturated (docs/theory.md §9)
         from .rig_check import rig_check
 
@@ -417,6 +425,8 @@ def register(subparsers) -> None:
     check.add_argument("--rig", action="store_true",
                        help="judge the rig's loop instead: sampled at hardware.rate with a hold and a computation "
                             "delay, torque within motor.tau_max (docs/theory.md §9)")
+    check.add_argument("--channel", help="a packet preset (presets/channels/) or a Packet YAML file: certify bursts "
+                       "of up to N losses for the largest N (docs/network.md §7; not with --rig)")
     check.add_argument("--control-period", type=float, help="with --rig: control period (s; default 1/hardware.rate)")
     check.add_argument("--computation-delay", type=float,
                        help="with --rig: from a sample to its torque taking effect (s; default 0.0025)")
