@@ -9,6 +9,7 @@ from teleop_drake import packet_schedule as ps
 from teleop_drake.channel import load_channel
 from teleop_drake.packet import Bernoulli, GilbertElliott
 from teleop_drake.stability import channel_check as cc
+from teleop_drake.stability.lmi import solve_lk
 
 
 def test_delay_bounds_closed_form():
@@ -99,3 +100,67 @@ def test_cli_bad_channel_is_one_line(capsys):
     assert main(["check", "--channel", "lan", "--rig"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--channel" in err[0]
+
+
+def _linear_held_run(gains, theta, fwd, bwd, Ts, steps_per_tick=4, seconds=20.0):
+    """The linear loop of docs/theory.md §1 (one joint, constant theta, no gravity): q' = theta p,
+    p' = f21 q + f22 p + f23 e + f24 z, z' = e, e = q - (the other side's held position), each side
+    receiving the other's position through its packet schedule (the exact held/lost pattern).
+    Returns |q_l - q_r| + |p_l| + |p_r| per tick."""
+    dt = Ts / steps_per_tick
+    ticks = int(seconds / Ts)
+    x = {"l": [0.3, 0.0, 0.0], "r": [-0.2, 0.0, 0.0]}
+    hist = {"l": [0.3], "r": [-0.2]}                      # positions at the send instants j Ts
+    out = []
+    for k in range(ticks):
+        held = {"r": fwd.held[k], "l": bwd.held[k]}       # forward carries q_l to r, backward q_r to l
+        for _ in range(steps_per_tick):
+            for side, other, key in (("l", "r", "local"), ("r", "l", "remote")):
+                b = held[side]
+                qo = hist[other][b] if b >= 0 else hist[other][0]
+                q, p, z = x[side]
+                f21, f22, f23, f24 = getattr(gains, key)
+                e = q - qo
+                x[side] = [q + dt * theta * p, p + dt * (f21 * q + f22 * p + f23 * e + f24 * z), z + dt * e]
+        for side in ("l", "r"):
+            hist[side].append(x[side][0])
+        out.append(abs(x["l"][0] - x["r"][0]) + abs(x["l"][1]) + abs(x["r"][1]))
+    return np.array(out)
+
+
+def test_certified_burst_decays_on_the_held_pattern():
+    """One real solve: the lan preset with 5 % Bernoulli loss, N the longest run of the drawn schedules;
+    certified there, the linear loop run on exactly those held/lost packets decays."""
+    import argparse
+
+    from teleop_drake.stability import cli
+    from teleop_drake.stability.cli_inputs import resolve_inputs
+
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["stability", "check", "--system", "nominal", "--channel", "lan"])
+    inp = resolve_inputs(args)
+    pk = load_channel("lan")
+    pk.loss = Bernoulli(p=0.05)
+    count = 20_000
+    fwd, bwd = (ps.schedule(pk.period, count, lambda t: 0.0005 + 0 * t, pk.jitter.draw, pk.loss.draw, seed=s)
+                for s in (1, 2))
+    N = max(fwd.longest_loss_run(), bwd.longest_loss_run())
+    res = solve_lk(cc.channel_problem(inp, cc.packet_bounds(pk), N))
+    assert res.certified, res.verdict
+    theta = inp.unc.theta_range(False)
+    for th in theta:
+        err = _linear_held_run(inp.gains, th, fwd, bwd, pk.period)
+        assert np.isfinite(err).all() and err[-1] < 1e-2 * err[0]
+
+
+def test_burst_beyond_the_certified_n_is_reported_not_covered(monkeypatch):
+    """A schedule whose longest run exceeds the certified N: its age exceeds A(N), and the report's
+    probability of such bursts is positive."""
+    pk = load_channel("bursty")
+    sched = ps.schedule(pk.period, 20000, lambda t: 0.02 + 0 * t, pk.jitter.draw, pk.loss.draw, seed=4)
+    monkeypatch.setattr(cc, "channel_problem", lambda inp, b, N, s=None, g=True: cc.age_bounds(b, N)[1])
+    r = cc.burst_check(None, pk, solve=lambda A: _Res(A <= 0.026 + 1e-12))        # N = 3 certified
+    assert r["N"] == 3 and sched.longest_loss_run() > 3
+    assert np.nanmax(sched.age(np.linspace(0.1, 19.9, 50000))) > r["age_bound"]
+    assert r["burst_probability_beyond"]["per_packet"] > 0 and "not covered beyond" in r["verdict"]
