@@ -31,36 +31,20 @@ import sys
 import tempfile
 
 from teleop_drake.controllers import names as controller_names
+from .cli_args import EXIT_ERROR, _error, _load_teleop_config, _number  # noqa: F401
 from .emulate_cli import (HANGING, POSES, emulated_devices, emulator_stats, make_emulated_arms,  # noqa: F401
                           make_emulated_devices, read_emulator_ports, register_emulate, rest_pose, true_masses_of)
 
-EXIT_ERROR = 2
 EXIT_FAULT = 3
 EXIT_DEGRADED = 4
 
-
-def _error(message: str) -> int:
-    print(f"teleop-drake: error: {message}", file=sys.stderr)
-    return EXIT_ERROR
-
-
-def _load_teleop_config(args):
-    from teleop_drake.config import load_config
-
-    config = load_config(args.config or args.scenario or "scenario2")
-    if getattr(args, "controller", None):
-        config.controller = args.controller
-    if getattr(args, "gains", None):
-        config.gains = args.gains
-    if getattr(args, "seed", None) is not None:
-        config.simulation.seed = args.seed
-    return config
 
 
 def _hardware_settings(args):
     """HardwareConfig from --hardware-config and the flags; HardwareError (one line) if invalid."""
     from .serial_arm import HardwareError
-    from .settings import HardwareConfig, load_hardware_config
+    from .files import load_hardware_config
+    from .settings import HardwareConfig
 
     try:
         return _settings_from(args, HardwareConfig, load_hardware_config)
@@ -89,25 +73,6 @@ def _settings_from(args, HardwareConfig, load_hardware_config):
         settings.imu_log = True
     settings.validate()
     return settings
-
-
-def _number(args, option: str, *, positive: bool = False, nonnegative: bool = False, at_most=None,
-            integer: bool = False) -> None:
-    """ConfigError naming ``--option`` unless its value (when given) is finite and in range."""
-    from teleop_drake.errors import ConfigError
-
-    value = getattr(args, option.replace("-", "_"), None)
-    if value is None:
-        return
-    flag = f"--{option}"
-    if not math.isfinite(value):
-        raise ConfigError(flag, f"must be a finite number, got {value!r}")
-    if positive and not value > 0:
-        raise ConfigError(flag, f"must be > 0, got {value!r}")
-    if nonnegative and not value >= 0:
-        raise ConfigError(flag, f"must be >= 0, got {value!r}")
-    if at_most is not None and value > at_most:
-        raise ConfigError(flag, f"must be <= {at_most}, got {value!r}")
 
 
 def check_writable_dir(path: str, option: str) -> None:

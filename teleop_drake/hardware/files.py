@@ -162,3 +162,9 @@ def forced_disagreement(calibration, tolerance_deg: float = 5.0) -> str:
     off = calibration.residual.get("pose_disagreement_deg") or []
     bad = [f"link {i + 1} {d:+.1f} deg" for i, d in enumerate(off) if abs(d) > tolerance_deg]
     return ", ".join(bad)
+
+
+def load_hardware_config(path: str):
+    """HardwareConfig from a YAML file (unset fields keep their defaults), every field checked with a
+    one-line ValueError naming the file and the field (:func:`load_hardware_yaml`)."""
+    return load_hardware_yaml(path)

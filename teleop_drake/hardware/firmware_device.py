@@ -361,7 +361,7 @@ def make_firmware_devices(elf: str, config=None, count: int = 2, seed: int = 0, 
     """Firmware-in-the-loop devices (Section 4.2) named local/remote on the same arms as
     :func:`teleop_drake.hardware.cli.make_emulated_devices` (simulation plant, true masses,
     start poses and scenario forces of ``config``)."""
-    from .cli import make_emulated_arms
+    from .emulated_arms import make_emulated_arms
 
     if not os.path.isfile(elf):
         raise ConfigError("--firmware", f"no such file: {elf} (build it: make -C hardware/firmware sim)")

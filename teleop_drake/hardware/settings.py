@@ -1,6 +1,6 @@
 """Settings of the hardware path (serial link, timing, estimator, motor limits).
 
-``HardwareConfig`` is a plain dataclass; ``load_hardware_config(path)`` reads it from YAML with
+``HardwareConfig`` is a plain dataclass; ``teleop_drake.hardware.files.load_hardware_config(path)`` reads it from YAML with
 Drake's typed loader, like the simulation's TeleopConfig.  Defaults match the firmware.
 """
 
@@ -109,11 +109,3 @@ class HardwareConfig:
     def period(self) -> float:
         """Control period 1 / rate (s)."""
         return 1.0 / self.rate
-
-
-def load_hardware_config(path: str) -> HardwareConfig:
-    """HardwareConfig from a YAML file (unset fields keep their defaults), every field checked with a
-    one-line ValueError naming the file and the field (:func:`~teleop_drake.hardware.files.load_hardware_yaml`)."""
-    from .files import load_hardware_yaml
-
-    return load_hardware_yaml(path)

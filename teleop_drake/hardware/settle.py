@@ -9,7 +9,7 @@ from .estimation import wrap_angle
 
 
 def _error(message: str):
-    from .serial_arm import HardwareError
+    from .startup import HardwareError
 
     return HardwareError(message)
 

@@ -130,7 +130,7 @@ def test_run_fault_exits_3_with_message(tmp_path, fast_config, capsys):
 
 
 def test_hardware_config_yaml_with_motor_limits(tmp_path):
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
 
     path = tmp_path / "hw.yaml"
     path.write_text("rate: 250\nmotor:\n  tau_max: 0.5\n  duty_limit: 0.6\n")
@@ -257,7 +257,7 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
     from teleop_drake.hardware.serial_arm import ArmLink
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
 
     settings = load_hardware_config(fast_config)
     devs = _emulated_pair(load_config("scenario2"))
@@ -365,7 +365,7 @@ def test_sigterm_disables_both_arms_before_anything_is_saved(tmp_path, fast_conf
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
     from teleop_drake.hardware.serial_arm import ArmLink
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
     from teleop_drake.signals import forwarded
 
     settings = load_hardware_config(fast_config)

@@ -14,7 +14,8 @@ from teleop_drake.hardware.braking import BrakeModel
 from teleop_drake.hardware.jog_check import JogModel
 from teleop_drake.hardware.motor import MotorConfig
 from teleop_drake.hardware.safety import SafetyConfig, TorqueLimiter
-from teleop_drake.hardware.settings import HardwareConfig, load_hardware_config
+from teleop_drake.hardware.files import load_hardware_config
+from teleop_drake.hardware.settings import HardwareConfig
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
