@@ -40,6 +40,7 @@ class LevelResult:
     delays: tuple = ()  # (h_l, h_r)
     solver: str = "clarabel"
     t_min: float = float("nan")
+    multipliers: dict = dc.field(default_factory=dict)  # every S-procedure multiplier lam_name, by name
 
     def functional(self, zeta, qdot_windows) -> float:
         """V = zeta^T P zeta + sum_k int_{t-T_k}^t S_k |q_dot_k|^2 + sum_k int_{t-h_k}^t (s - t + h_k) R_k |q_dot_k|^2
@@ -85,7 +86,7 @@ def _dense_row(cols, entries) -> np.ndarray:
 
 
 def level_cone_problem(problem, starts, weights, t_min: float, scale_index: int = 0, amplitude_alpha: float = 0.0,
-                       error_cap: float | None = None) -> LevelCone:
+                       error_cap: float | None = None, normal=None, supply=None) -> LevelCone:
     """The conic program of :func:`solve_level` (its docstring states the objective and constraints)."""
     import scipy.sparse as sp
 
@@ -110,9 +111,15 @@ def level_cone_problem(problem, starts, weights, t_min: float, scale_index: int 
 
     add(_dense_row(cols, [(it, -1.0)]), -t_min, ("nn", 1))  # t >= t_min
     basis = _term_columns(_Term("P", np.eye(m), np.eye(m)), Pv, 1, m)
-    for name in ("p_l", "p_r"):  # P >= e_p e_p^T
+    if normal is None:  # P >= e_p e_p^T for both momenta
+        normal = []
+        for name in ("p_l", "p_r"):
+            e = np.zeros(len(ZETA))
+            e[IDX[name]] = 1.0
+            normal.append(e)
+    for c in normal:  # P >= c c^T (c in physical coordinates of the Kronecker factor)
         e = np.zeros(m)
-        e[IDX[name]] = dz[IDX[name]]
+        e[:len(ZETA)] = np.asarray(c, dtype=float) * dz[:len(ZETA)]
         Ab = np.zeros((m * (m + 1) // 2, cols))
         Ab[:, Pv.offset:Pv.offset + Pv.size] = -basis
         add(Ab, -_svec(np.outer(e, e)), ("psd", m))
@@ -123,16 +130,25 @@ def level_cone_problem(problem, starts, weights, t_min: float, scale_index: int 
         entries = [(Pv.offset + j, Z[a_, c_] if a_ == c_ else 2 * Z[a_, c_]) for j, (a_, c_) in enumerate(Pv.basis())]
         add(_dense_row(cols, entries + [(iz, -1.0)]), 0.0, ("nn", 1))
     gam = [comp.variables[f"lam_gam_{s}"].offset for s in ("h", "e")]
+    weights = list(weights)
+    for name, w in (supply or {}).items():  # further supply terms: multiplier lam_name times its bound
+        gam.append(comp.variables[f"lam_{name}"].offset)
+        weights.append(w)
     q = np.zeros(cols)
-    if amplitude_alpha > 0:
+    amp = amplitude_alpha > 0
+    forcing = [(g, w / (2 * amplitude_alpha) if amp else w) for g, w in zip(gam, weights)]
+    if error_cap is None and amp:  # min y, y >= z, y >= sum_j w_j gamma_j / (2 alpha)
         iy = nvar + 1
         add(_dense_row(cols, [(iy, -1.0), (iz, 1.0)]), 0.0, ("nn", 1))
-        add(_dense_row(cols, [(iy, -1.0)] + [(g, w / (2 * amplitude_alpha)) for g, w in zip(gam, weights)]), 0.0,
-            ("nn", 1))
+        add(_dense_row(cols, [(iy, -1.0)] + forcing), 0.0, ("nn", 1))
         q[iy] = 1.0
     elif error_cap is not None:
         imu = nvar + 1
-        add(_dense_row(cols, [(iz, 1.0)] + [(g, w) for g, w in zip(gam, weights)]), error_cap, ("nn", 1))
+        if amp:  # each part of the amplitude level <= error_cap
+            add(_dense_row(cols, [(iz, 1.0)]), error_cap, ("nn", 1))
+            add(_dense_row(cols, forcing), error_cap, ("nn", 1))
+        else:
+            add(_dense_row(cols, [(iz, 1.0)] + forcing), error_cap, ("nn", 1))
         e = np.zeros(m)
         e[IDX["d"]] = dz[IDX["d"]]
         Ab = np.zeros((m * (m + 1) // 2, cols))  # P - mu e e^T >= 0
@@ -142,7 +158,7 @@ def level_cone_problem(problem, starts, weights, t_min: float, scale_index: int 
         q[imu] = -1.0
     else:
         q[iz] = 1.0
-        for g, w in zip(gam, weights):
+        for g, w in forcing:
             q[g] = w
     return LevelCone(sp.vstack(rows).tocsc(), np.concatenate(bs), cn, q, comp, dz, problem)
 
@@ -185,24 +201,30 @@ def read_level(cone: LevelCone, x, status: str, solver: str, t_min: float) -> Le
     ge = max(float(values["lam_gam_e"][0, 0]), 0.0)
     S = tuple(max(float(values[f"S{k}"][0, 0]), 0.0) for k in range(2))
     R = tuple(max(float(values[f"R{k}"][0, 0]), 0.0) for k in range(2))
+    mults = {k[4:]: max(float(v[0, 0]), 0.0) for k, v in values.items() if k.startswith("lam_")}
     return LevelResult(True, P_phys, gh, ge, cone.problem.alpha, worst, status, detail="re-verified in double precision",
-                       S=S, R=R, delays=tuple(cone.problem.h), solver=solver, t_min=t_min)
+                       S=S, R=R, delays=tuple(cone.problem.h), solver=solver, t_min=t_min, multipliers=mults)
 
 
 def solve_level(problem, starts, weights, t_min: float, scale_index: int = 0, amplitude_alpha: float = 0.0,
-                error_cap: float | None = None, solver_opts: dict | None = None, solver: str = "clarabel"):
+                error_cap: float | None = None, solver_opts: dict | None = None, solver: str = "clarabel",
+                normal=None, supply=None):
     """Minimise the whole-run level needed by the scenario (docs/theory.md §8) under the normalisation
     P >= e_p e_p^T for both momenta (so that c* >= v_max^2 / theta_max^2), every vertex LMI <= -t_min I,
     P >= t_min I: ``rate``: min max_k zeta0_k^T P zeta0_k + sum_j weights_j gamma_j; ``amplitude``
     (``amplitude_alpha`` > 0, weights = F_j^2): min max(max_k zeta0_k^T P zeta0_k, sum_j weights_j gamma_j /
-    (2 alpha)).  ``error_cap`` (rate form): instead, keep that level <= ``error_cap`` and maximise mu with
-    P >= mu e_d e_d^T, i.e. minimise the error bound max |d|^2 <= L / mu on the same level (docs/theory.md §8).
+    (2 alpha)).  ``error_cap``: instead, keep that level (amplitude: both of its parts) <= ``error_cap`` and
+    maximise mu with P >= mu e_d e_d^T, i.e. minimise the error bound max |d|^2 <= L / mu on the same level
+    (docs/theory.md §8).  ``normal``: vectors c (physical reduced coordinates, one Kronecker factor) for the
+    normalisation P >= c c^T in place of the momenta's, i.e. max{|c zeta|^2 : zeta^T P zeta <= L} <= L
+    (docs/theory.md §8.2).
     ``solver``: "clarabel" or "cvxopt".  The answer is re-verified (:func:`.lmi.verify`) and returned in
     physical coordinates."""
     from ._blas import single_thread_blas
     if solver not in LEVEL_SOLVERS:
         raise ConfigError("solver", f"must be one of {', '.join(LEVEL_SOLVERS)}, got {solver!r}")
-    cone = level_cone_problem(problem, starts, weights, t_min, scale_index, amplitude_alpha, error_cap)
+    cone = level_cone_problem(problem, starts, weights, t_min, scale_index, amplitude_alpha, error_cap, normal,
+                              supply)
     with single_thread_blas():
         try:
             status, x = (_clarabel if solver == "clarabel" else _cvxopt)(cone, solver_opts)

@@ -59,8 +59,9 @@ def forces_of(cfg, n: int) -> Forces:
                   tuple(map(tuple, cfg.environment.values)), **out)
 
 
-def not_covered_parts(cfg) -> list:
-    """Parts of the configuration outside the certificate's model (listed as reasons, never ignored)."""
+def not_covered_parts(cfg, form: str = "rate") -> list:
+    """Parts of the configuration outside the certificate's model (listed as reasons, never ignored); ``form``:
+    the force form judged (docs/theory.md §8, §8.2)."""
     out = []
     if cfg.payload.enabled:
         out.append("payload: a point mass switched on at t_on (a step in tau_e through the tip Jacobian)")
@@ -136,32 +137,55 @@ class ScenarioVerdict:
     certificate: object = None  # the verified LevelResult behind the figures (not in the JSON)
     solver: str = ""  # the solver whose verified answer gives the figures
     by_solver: dict = dc.field(default_factory=dict)  # both solvers' figures at the chosen v_max
+    delta_C: float = math.nan  # the Coriolis-mismatch bound at the chosen v_max (0: nominal masses)
+    alpha: float = 0.0  # amplitude form: the slow part's decay rate (docs/theory.md §8.2)
+    momentum_budget: float = math.nan  # amplitude form: the momenta's decay budget H
 
     def as_dict(self) -> dict:
-        """JSON-ready form (the fields the issue names first)."""
-        return {"covered": self.covered, "start_level": self.start_level, "certified_level": self.certified_level,
-                "v_max": self.v_max, "force_bound": self.force_bound, "error_bound": self.error_bound,
-                "speed_bound": self.speed_bound, "assumptions": list(self.assumptions),
-                "force_amplitude": self.force_amplitude, "run_level": self.run_level, "form": self.form,
-                "gamma": list(self.gamma), "rate_energy": list(self.energy), "not_covered": list(self.reasons),
-                "v_max_candidates": self.candidates, "seconds": self.seconds, "solver": self.solver,
-                "level_by_solver": self.by_solver}
+        """JSON-ready form (the fields the issue names first).  ``rate_energy``: the rate form's
+        int |tau0'|^2 per side; the amplitude form's ``force_amplitude`` is the F judged on both sides."""
+        out = {"covered": self.covered, "form": self.form, "start_level": self.start_level,
+               "certified_level": self.certified_level, "v_max": self.v_max, "delta_C": self.delta_C,
+               "force_bound": self.force_bound, "error_bound": self.error_bound,
+               "speed_bound": self.speed_bound, "assumptions": list(self.assumptions),
+               "force_amplitude": self.force_amplitude, "run_level": self.run_level,
+               "gamma": list(self.gamma), "not_covered": list(self.reasons),
+               "v_max_candidates": self.candidates, "seconds": self.seconds, "solver": self.solver,
+               "level_by_solver": self.by_solver}
+        if self.form == "amplitude":
+            out.update(alpha=self.alpha, momentum_budget=self.momentum_budget)
+        else:
+            out["rate_energy"] = list(self.energy)
+        return out
 
     def line(self) -> str:
         """The closing line of the human output."""
         word = "COVERED" if self.covered else "NOT covered"
-        return (f"scenario: {word} - start level {self.start_level:.3g}, run level {self.run_level:.3g} vs certified "
-                f"level {self.certified_level:.3g} at v_max = {self.v_max:g} rad/s; force bound {self.force_bound:.3g} "
-                f"N m (scenario {self.force_amplitude:.3g}); |q_l - q_r| <= {self.error_bound:.3g} rad, "
-                f"|q_dot| <= {self.speed_bound:.3g} rad/s" + ("" if self.covered else " (bounds not proved: outside)")
-                + self._solver_note())
+        what = ("forces by amplitude: any |tau_h0(t)|, |tau_e0(t)| <= force bound" if self.form == "amplitude" else
+                "forces by rate: the configured tables scaled")
+        extra = f", alpha = {self.alpha:g} 1/s" if self.form == "amplitude" else ""
+        return (f"scenario ({what}): {word} - start level {self.start_level:.3g}, run level {self.run_level:.3g} vs "
+                f"certified level {self.certified_level:.3g} at v_max = {self.v_max:g} rad/s (delta_C = "
+                f"{self.delta_C:.4g}{extra}); force bound {self.force_bound:.3g} N m (scenario "
+                f"{self.force_amplitude:.3g}, Euclidean); |q_l - q_r| <= {self.error_bound:.3g} rad, "
+                f"|q_dot| <= {self.speed_bound:.3g} rad/s (Euclidean)"
+                + ("" if self.covered else " (bounds not proved: outside)") + self._solver_note())
 
     def _solver_note(self) -> str:
+        """Each solver's run level at the chosen v_max, like with like: before the error-bound solve, and after
+        it where it was solved (the reported figures are the better verified answer)."""
         if not self.solver:
             return ""
-        others = [f"{s} run level {f['run_level']:.3g}" if "run_level" in f else f"{s}: no verified answer"
-                  for s, f in self.by_solver.items() if s != self.solver]
-        return f" [{self.solver}" + "".join(f"; {o}" for o in others) + "]"
+        parts = []
+        for s, f in self.by_solver.items():
+            if "run_level" not in f:
+                parts.append(f"{s}: no verified answer")
+                continue
+            txt = f"{s} run level {f['run_level']:.3g}"
+            if "tightened_run_level" in f:
+                txt += f" ({f['tightened_run_level']:.3g} after the error-bound solve)"
+            parts.append(txt)
+        return f" [figures by {self.solver}" + "".join(f"; {o}" for o in parts) + "]"
 
 
 def evaluate(level, starts_of, energy, v_max: float, theta_max: float, amp: float, speed_limited: bool = True):
@@ -236,8 +260,10 @@ def _figures_row(fig, v):
 
 
 def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
-                   v_grid=None, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
-    """Is the run as configured covered by the dissipation certificate (rate form)?  For each v_max of
+                   v_grid=None, gravity: bool = True, log=None, cross_check: bool = True,
+                   form: str = "rate") -> ScenarioVerdict:
+    """Is the run as configured covered by the dissipation certificate?  ``form`` "amplitude": forces by
+    amplitude (:func:`.amplitude_form.check_amplitude`, docs/theory.md §8.2); "rate" (described here): for each v_max of
     :func:`v_max_search` (``v_grid``, default 3 x 1.5^k up to 40 rad/s, ended by the first v_max without
     a certificate; c* grows like v_max^2, so the search maximises c*/L jointly with v_max): the enclosure at that speed (delta_C), a margin solve (Clarabel) for a feasible interior
     point, then the level problem (:func:`.level.solve_level`) with the run's starts and rate energies;
@@ -249,11 +275,19 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     from .lmi import NOT_FOUND, solve_lk
     from .uncertainty import compute_uncertainty
 
+    from .dissipativity import FORMS
+
     start = time.perf_counter()
+    if form not in FORMS:
+        raise ConfigError("--force-form", f"must be one of {', '.join(FORMS)}, got {form!r}")
     if not gains.is_scalar:
         raise ConfigError("gains", "the scenario certificate takes scalar-times-identity gains")
     delays = delays or DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu,
                                    cfg.backward_delay.mu)
+    if form == "amplitude":
+        from .amplitude_form import check_amplitude
+
+        return check_amplitude(cfg, gains, uncertain, delays, v_grid, gravity, log, cross_check)
     reasons = not_covered_parts(cfg)
     if uncertain and not gravity:
         reasons.append("the gravity mismatch g - gbar (left out of the certificate: --no-gravity)")
@@ -288,7 +322,8 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             cands.append({"v_max": v, "verdict": "; ".join(tried)})
             continue
         fig = evaluate(level, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
-        fig.update(v_max=v, level=level, solver=level.solver, _ctx=(prob, res, t_ref, theta_max))
+        fig.update(v_max=v, level=level, solver=level.solver, _ctx=(prob, res, t_ref, theta_max),
+                   delta_C=unc.delta_C if uncertain else 0.0)
         cands.append(_figures_row(fig, v))
         if log:
             log(f"v_max = {v:g}: run level {fig['run_level']:.3g} vs certified {fig['certified_level']:.3g} "
@@ -305,7 +340,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
         level2, _, tried = _level_at(prob, res, starts_of(1.0), energy, log, v, solvers=(other,))
         if level2.ok:
             fig2 = evaluate(level2, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
-            fig2.update(v_max=v, level=level2, solver=other, _ctx=best["_ctx"])
+            fig2.update(v_max=v, level=level2, solver=other, _ctx=best["_ctx"], delta_C=best["delta_C"])
             by_solver[other] = _figures_row(fig2, v)
             if _better(fig2, best):
                 best = fig2
@@ -316,22 +351,28 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
             log(f"v_max = {v:g}: cross-check by {other}: {by_solver[other]}")
     if best is not None and best["covered"] and math.isfinite(best["certified_level"]):
         # covered: spend the slack on the error bound (same level cap, P >= mu e_d e_d^T maximised), at the
-        # chosen v_max only
+        # chosen v_max only, by each solver with a covered answer (their levels compared like with like)
         prob, res, t_ref, theta_max = best["_ctx"]
         v = best["v_max"]
         cap = 0.98 * v ** 2 / theta_max ** 2
-        for mult in (0.3, 0.9):  # an interior point (pushing mu to the boundary fails the re-verification)
-            tight = solve_level(prob, starts_of(1.0), energy, mult * t_ref, scale_index=max(res.scaling, 0),
-                                error_cap=cap, solver=best["solver"])
-            if tight.ok:
-                break
-        if log:
-            log(f"v_max = {v:g}: error-bound problem {tight.detail}")
-        if tight.ok:
+        for solver in [best["solver"]] + [s_ for s_, f in by_solver.items()
+                                          if s_ != best["solver"] and f.get("covered")]:
+            for mult in (0.3, 0.9):  # an interior point (pushing mu to the boundary fails the re-verification)
+                tight = solve_level(prob, starts_of(1.0), energy, mult * t_ref, scale_index=max(res.scaling, 0),
+                                    error_cap=cap, solver=solver)
+                if tight.ok:
+                    break
+            if log:
+                log(f"v_max = {v:g}: {solver} error-bound problem {tight.detail}")
+            if not tight.ok:
+                continue
             fig2 = evaluate(tight, starts_of, energy, v, theta_max, amp, speed_limited=uncertain)
+            if solver in by_solver:
+                by_solver[solver]["tightened_run_level"] = fig2["run_level"]
+                by_solver[solver]["tightened_error_bound"] = fig2["error_bound"]
             if fig2["covered"] and fig2["error_bound"] < best["error_bound"]:
-                fig2.update(v_max=v, level=tight, solver=tight.solver)
-                cands.append({"v_max": v, "tightened_error_bound": fig2["error_bound"]})
+                fig2.update(v_max=v, level=tight, solver=tight.solver, delta_C=best["delta_C"])
+                cands.append({"v_max": v, "tightened_error_bound": fig2["error_bound"], "solver": solver})
                 best = fig2
     th = unc0.theta_range(uncertain)
     assumptions = scenario_assumptions(uncertain, delays, unc0, gravity, th, polygon_size(*th))
@@ -343,11 +384,11 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     return ScenarioVerdict(covered, best["start_level"], best["certified_level"], best["v_max"], best["force_bound"],
                            amp, best["error_bound"], best["speed_bound"], best["run_level"], best["gamma"], energy,
                            "rate", assumptions, reasons, cands, time.perf_counter() - start, best["level"],
-                           solver=best["solver"], by_solver=by_solver)
+                           solver=best["solver"], by_solver=by_solver, delta_C=best["delta_C"])
 
 
-def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
-    """What the scenario verdict rests on, as sentences (docs/theory.md §8)."""
+def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly, form: str = "rate") -> list:
+    """What the scenario verdict rests on, as sentences (docs/theory.md §8; amplitude form §8.2)."""
     out = [f"delays: 0 <= T_l(t) <= {delays.h_l:g} s, 0 <= T_r(t) <= {delays.h_r:g} s, |T_l'| <= {delays.mu_l:g}, "
            f"|T_r'| <= {delays.mu_r:g}, the history before t = 0 held at the start",
            f"nonlinear arm, exact reduced model (docs/theory.md §1, §8); inverse inertia eig M(q)^-1 in "
@@ -355,6 +396,13 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly) -> list:
            f"{npoly}-gon (n = {unc.n}: two-subspace reduction)",
            "tau0 continuous and piecewise linear (the configured table); springs S and dampers D scalar times I",
            "whole-run level L = max V(0) over the mass-box corners + gamma_h int|tau_h0'|^2 + gamma_e int|tau_e0'|^2"]
+    if form == "amplitude":
+        out[2] = ("forces by amplitude: tau_h0, tau_e0 any measurable signals (steps included) with |tau_h0(t)|, "
+                  "|tau_e0(t)| <= F (Euclidean), F the largest norm of the configured tables; springs S and dampers "
+                  "D scalar times I")
+        out[3] = ("whole-run level L = max(V(0) over the mass-box corners, (gamma_h + gamma_e) F^2 / (2 alpha)) of "
+                  "the exponentially weighted functional; the momenta bounded separately, |p_i| <= max(|p_i(0)|, "
+                  "2 (sqrt(L kappa_c) + F) / H) (docs/theory.md §8.2)")
     if uncertain:
         out.append(f"true masses within +-{100 * unc.mass_fraction:.3g} % (each body's mass and rotational inertia "
                    "together), mass and Coriolis mismatch as norm-bounded inputs; delta_C valid for |q_dot_k| <= "
