@@ -25,7 +25,7 @@ import numpy as np
 
 from .model import IDX, ZETA, LoopGains
 
-ALPHA_GRID = (0.005, 0.01, 0.02, 0.04, 0.08)  # decay rates of the slow part tried in turn (1/s)
+ALPHA_GRID = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32)  # decay rates of the slow part tried in turn (1/s)
 
 
 def drive_rows(gains: LoopGains) -> list:

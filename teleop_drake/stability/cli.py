@@ -27,6 +27,7 @@ from .cli_inputs import Inputs, _load_preset, _number_list, _precheck_yaml, reso
 METHODS = ("theorem1", "certificate", "spectrum", "all")
 STRENGTH_CHOICES = ("frozen", "global", "global-scalar", "all")
 SOLVER_CHOICES = ("clarabel", "cvxopt", "both")
+FORCE_FORMS = ("amplitude", "rate")
 
 
 def _common(p):
@@ -194,18 +195,20 @@ def cmd_check(args) -> int:
         if not gains.is_scalar:
             raise ConfigError("gains", "the scenario certificate (docs/theory.md §8) takes scalar gains")
         try:
-            v = check_scenario(inp.config, gains, uncertain, delays, gravity=_gravity(args) is None)
+            v = check_scenario(inp.config, gains, uncertain, delays, gravity=_gravity(args) is None,
+                               form=args.force_form)
         except ConfigError:
             raise
         except Exception as exc:  # a numerical failure of the run-level certificate: reported, not covered
             first = str(exc).splitlines()[0] if str(exc) else ""
-            doc["scenario"] = {"covered": False, "error": f"{type(exc).__name__}: {first}"}
+            doc["scenario"] = {"covered": False, "form": args.force_form, "error": f"{type(exc).__name__}: {first}"}
             lines.append(f"scenario: NOT covered - the run-level certificate failed numerically ({type(exc).__name__})")
         else:
             doc["scenario"] = v.as_dict()
             lines += [f"    scenario assumption: {a}" for a in v.assumptions]
             lines += [f"    scenario not covered: {r}" for r in v.reasons]
             lines.append(v.line())
+        ok = ok and bool(doc["scenario"]["covered"])  # the run was asked about: not covered is not certified
     doc["ok"] = ok
     code = 0 if ok else (2 if inconclusive else 1)
     doc["exit_code"] = code
@@ -359,21 +362,28 @@ def _synthesize_scenario(args) -> int:
     """``synthesize --scenario NAME``: gains whose run-level certificate covers the run (docs/theory.md §8).
     Nothing is written: a covered set is reported for review (it must also pass the spectrum and a
     simulation before it becomes a preset)."""
-    from teleop_drake.config import load_config, scenario_names
+    from teleop_drake.config import scenario_names
 
     from .scenario import synthesize_for_scenario
 
     if args.scenario not in scenario_names() and not os.path.isfile(args.scenario):
         raise ConfigError("--scenario", f"unknown scenario {args.scenario!r}; scenarios: {', '.join(scenario_names())}")
-    cfg = load_config(args.scenario)
+    inp = resolve_inputs(argparse.Namespace(scenario=args.scenario if args.scenario in scenario_names() else None,
+                                            config=None if args.scenario in scenario_names() else args.scenario,
+                                            gains=None, h=args.h, mu=args.mu, system=None), need_gains=False)
+    cfg = inp.config
     uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
     log = None if args.json else (lambda s: print(s, flush=True))
-    res = synthesize_for_scenario(cfg, uncertain, log=log)
-    lines = [f"best: {res['best']['gains']} c*/L = {res['best']['ratio']:.3g} "
-             f"(start level {res['best']['start_level']:.3g}, run level {res['best']['run_level']:.3g}, certified level "
-             f"{res['best']['certified_level']:.3g} at v_max = {res['best']['v_max']:g} rad/s)",
+    res = synthesize_for_scenario(cfg, uncertain, log=log, form=args.force_form, delays=inp.delays)
+    b = res["best"]
+    lines = [f"best ({args.force_form} form): {b['gains']} c*/L = {b['ratio']:.3g} "
+             f"(start level {b['start_level']:.3g}, run level {b['run_level']:.3g}, certified level "
+             f"{b['certified_level']:.3g} at v_max = {b['v_max']:g} rad/s; force bound {b['force_bound']:.3g} N m; "
+             f"abscissa {b['abscissa']:.4g} 1/s)",
              f"binding constraint: {res['binding']}",
-             f"covered sets: {', '.join(r['gains'] for r in res['covered']) or 'none'}"]
+             f"covered sets: {', '.join(r['gains'] for r in res['covered']) or 'none'}",
+             f"covered and convergent (abscissa <= {res['abscissa_limit']:g} 1/s): "
+             f"{', '.join(r['gains'] for r in res['covered_convergent']) or 'none'}"]
     _emit(args, {"scenario": args.scenario, **res}, lines)
     return 0 if res["covered"] else 1
 
@@ -406,6 +416,9 @@ def register(subparsers) -> None:
                                           "tables, S, D, mass box and delays; docs/theory.md §8)")
     check.add_argument("--no-scenario-check", dest="scenario_check", action="store_false",
                        help="with --scenario/--config: skip the scenario block (the run-level certificate)")
+    check.add_argument("--force-form", choices=FORCE_FORMS, default="amplitude",
+                       help="scenario block: forces by amplitude, any shape with |tau0| <= F (default; docs/theory.md "
+                            "§8.2), or by rate, the configured tables scaled (docs/theory.md §8)")
     check.add_argument("--strength", choices=STRENGTH_CHOICES, default="all",
                        help="certificate strength (default: frozen and global)")
     check.set_defaults(func=cmd_check)
@@ -425,7 +438,10 @@ def register(subparsers) -> None:
     syn.add_argument("--scenario", help="search gains whose run-level certificate covers this scenario (name or "
                                         "file; docs/theory.md §8); reports the best level reached and the binding "
                                         "constraint, writes nothing")
-    syn.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79)")
+    syn.add_argument("--force-form", choices=FORCE_FORMS, default="amplitude",
+                     help="with --scenario: the force form searched (default amplitude, docs/theory.md §8.2)")
+    syn.add_argument("--h", type=float, nargs="+", help="delay bounds h_l [h_r] (default 0.8 0.79; with "
+                                                        "--scenario: the scenario's)")
     syn.add_argument("--mu", type=float, nargs="+", help="delay-rate bounds mu_l [mu_r] (default 0.72 0.75)")
     syn.add_argument("--system", choices=("nominal", "uncertain", "both"), default="both")
     syn.add_argument("--out", help="output directory (default ./presets/gains under the current directory)")

@@ -404,9 +404,11 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly, form: str =
                   "the exponentially weighted functional; the momenta bounded separately, |p_i| <= max(|p_i(0)|, "
                   "2 (sqrt(L kappa_c) + F) / H) (docs/theory.md §8.2)")
     if uncertain:
+        where = ("by the momenta's bound on {V <= L} (docs/theory.md §8.2)" if form == "amplitude" else
+                 "on {V <= c*}")
         out.append(f"true masses within +-{100 * unc.mass_fraction:.3g} % (each body's mass and rotational inertia "
                    "together), mass and Coriolis mismatch as norm-bounded inputs; delta_C valid for |q_dot_k| <= "
-                   "v_max, proved on {V <= c*} (never assumed)")
+                   f"v_max, proved {where} (never assumed)")
         out.append("gravity mismatch covered as a norm-bounded input (docs/theory.md §5.4)" if gravity else
                    "NOT covered: the gravity mismatch")
     else:
@@ -416,15 +418,29 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly, form: str =
 
 SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "coupling": (-0.03,),
               "integral": (-0.3, -1.0)}
+# forces by amplitude: the momenta's budget H grows with |f22|, the integral mode speeds up with |f24|
+SYNTH_GRID_AMPLITUDE = {"position": (-10.0, -30.0), "damping": (-400.0, -800.0, -1600.0), "coupling": (-0.03,),
+                        "integral": (-1.0, -3.0)}
+ABSCISSA_LIMIT = -0.15  # a default set must converge: spectral abscissa at the delay bounds <= this (1/s)
 
 
-def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=None, log=None) -> dict:
-    """Search symmetric scalar gains whose run-level certificate covers the configured run (docs/theory.md §8):
-    every set of ``grid`` (plus the configured gains) is checked by :func:`check_scenario`; returns the
-    ranking by c*/L, the best set, and the binding constraint (start or force rates, at the speed bound)."""
+def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=None, log=None, form: str = "rate",
+                            delays: DelayBounds | None = None) -> dict:
+    """Search symmetric scalar gains whose run-level certificate (``form``) covers the configured run
+    (docs/theory.md §8, §8.2): every set of ``grid`` (default per form, plus the configured gains) is checked by
+    :func:`check_scenario` and its spectral abscissa at the delay bounds computed (:func:`.spectrum.vertex_spectra`,
+    the mass box of the run); returns the ranking (rate: by c*/L; amplitude: by the tolerated amplitude over
+    the run's), the best set, the covered ones, the covered ones with abscissa <= ``ABSCISSA_LIMIT``, and the
+    binding constraint with numbers."""
     from teleop_drake.gains import load_gains
 
-    grid = grid or SYNTH_GRID
+    from .spectrum import vertex_spectra
+    from .uncertainty import compute_uncertainty
+
+    grid = grid or (SYNTH_GRID_AMPLITUDE if form == "amplitude" else SYNTH_GRID)
+    delays = delays or DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu,
+                                   cfg.backward_delay.mu)
+    unc = compute_uncertainty(cfg.arm)
     cands = [LoopGains.from_preset(load_gains(cfg.gains))]
     for f in itertools.product(grid["position"], grid["damping"], grid["coupling"], grid["integral"]):
         g = LoopGains.symmetric(*f)
@@ -432,29 +448,49 @@ def synthesize_for_scenario(cfg, uncertain: bool, grid=None, v_grid=None, log=No
             cands.append(g)
     rows = []
     for g in cands:
-        v = check_scenario(cfg, g, uncertain, v_grid=v_grid, cross_check=False)
+        v = check_scenario(cfg, g, uncertain, delays, v_grid=v_grid, cross_check=False, form=form)
         ratio = v.certified_level / v.run_level if v.run_level and math.isfinite(v.run_level) else 0.0
         start_share = v.start_level / v.run_level if ratio else math.nan
+        ab = vertex_spectra(g, delays.h_l, delays.h_r, uncertain, unc=unc).abscissa
         rows.append({"gains": g.label(), "vector": g.vector(1).tolist(), "covered": v.covered, "ratio": ratio,
                      "start_level": v.start_level, "run_level": v.run_level, "certified_level": v.certified_level,
                      "v_max": v.v_max, "start_share_of_run_level": start_share, "seconds": v.seconds,
-                     "error_bound": v.error_bound, "speed_bound": v.speed_bound, "solver": v.solver})
+                     "error_bound": v.error_bound, "speed_bound": v.speed_bound, "solver": v.solver,
+                     "force_bound": v.force_bound, "force_amplitude": v.force_amplitude, "form": form,
+                     "alpha": v.alpha, "momentum_budget": v.momentum_budget, "delta_C": v.delta_C, "abscissa": ab})
         if log:
-            log(f"{g.label()}: {'covered' if v.covered else 'not covered'}, c*/L = {ratio:.3g}")
-    rows.sort(key=lambda r: -r["ratio"])
+            log(f"{g.label()}: {'covered' if v.covered else 'not covered'}, c*/L = {ratio:.3g}, force bound "
+                f"{v.force_bound:.3g} N m, abscissa {ab:.4g} 1/s")
+    key = (lambda r: (-r["covered"], -r["force_bound"], -r["ratio"])) if form == "amplitude" else (lambda r: -r["ratio"])
+    rows.sort(key=key)
     best = rows[0]
-    if best["ratio"]:  # the best set again, cross-checked by the second solver at its v_max
-        v = check_scenario(cfg, LoopGains.from_vector(best["vector"], 1), uncertain, v_grid=(best["v_max"],))
+    if best["ratio"] or best["force_bound"] > 0:  # the best set again, cross-checked by the second solver
+        v = check_scenario(cfg, LoopGains.from_vector(best["vector"], 1), uncertain, delays, v_grid=(best["v_max"],),
+                           form=form)
         best["solver"], best["level_by_solver"] = v.solver, v.by_solver
         if log:
             log(f"best {best['gains']}: cross-check {v.by_solver}")
+    covered = [r for r in rows if r["covered"]]
+    convergent = [r for r in covered if r["abscissa"] <= ABSCISSA_LIMIT]
+    return {"candidates": rows, "best": best, "covered": covered, "covered_convergent": convergent,
+            "abscissa_limit": ABSCISSA_LIMIT, "form": form, "binding": _binding(best, form)}
+
+
+def _binding(best: dict, form: str) -> str:
+    """The binding constraint of the best set, with its numbers (what it holds for: this functional, margin
+    floor and v_max grid)."""
     if best["covered"]:
-        binding = "none (covered)"
-    elif not best["ratio"]:
-        binding = "no verified dissipation certificate for any candidate"
-    else:
-        part = "the start" if best["start_share_of_run_level"] > 0.5 else "the force rates"
-        binding = (f"the speed bound: the run needs L = {best['run_level']:.3g}, the level on which |q_dot| <= "
-                   f"{best['v_max']:g} rad/s is proved is c* = {best['certified_level']:.3g} ({1 / best['ratio']:.3g} x "
-                   f"short), dominated by {part} ({100 * best['start_share_of_run_level']:.0f} % of L from V(0))")
-    return {"candidates": rows, "best": best, "covered": [r for r in rows if r["covered"]], "binding": binding}
+        return "none (covered)"
+    if not (best["ratio"] or best["force_bound"] > 0):
+        return "no verified dissipation certificate for any candidate"
+    if form == "amplitude":
+        return (f"the speed bound through the momenta: the slow part's level L = {best['run_level']:.3g} (alpha = "
+                f"{best['alpha']:g} 1/s) exceeds c* = {best['certified_level']:.3g}, the level up to which the momenta's "
+                f"bound (budget H = {best['momentum_budget']:.4g} 1/s) keeps |q_dot| below v_max = {best['v_max']:g} "
+                f"rad/s; tolerated amplitude {best['force_bound']:.3g} N m against the run's "
+                f"{best['force_amplitude']:.3g} (for this functional, margin floor, alpha and v_max grids)")
+    part = "the start" if best["start_share_of_run_level"] > 0.5 else "the force rates"
+    return (f"the speed bound: the run needs L = {best['run_level']:.3g}, the level on which |q_dot| <= "
+            f"{best['v_max']:g} rad/s is proved is c* = {best['certified_level']:.3g} ({1 / best['ratio']:.3g} x "
+            f"short), dominated by {part} ({100 * best['start_share_of_run_level']:.0f} % of L from V(0)); for this "
+            f"functional, margin floor and v_max grid")
