@@ -64,12 +64,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cli", action="store_true", help="with --scenario: also the CPU of the whole check command")
     ap.add_argument("--synthesize", action="store_true",
                     help="with --scenario: also the CPU of `stability synthesize --scenario` (minutes)")
+    ap.add_argument("--force-form", default="rate", choices=("rate", "amplitude"),
+                    help="with --scenario: the force form of the check (docs/theory.md §8, §8.2; default rate)")
     args = ap.parse_args(argv)
     from teleop_drake.stability.benchmark import machine_note
 
     print(machine_note())
     if args.scenario:
-        return bench_scenarios(args.scenario, args.draws, args.cli, args.synthesize, args.gains)
+        return bench_scenarios(args.scenario, args.draws, args.cli, args.synthesize, args.gains, args.force_form)
     t = time.perf_counter()
     compute_uncertainty()
     print(f"uncertainty box from the MultibodyPlant (rigorous enclosure): {time.perf_counter() - t:.2f} s")
@@ -159,7 +161,8 @@ def _with_gains(cfg, gains_text):
     return cfg
 
 
-def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_text: str = "") -> int:
+def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_text: str = "",
+                    form: str = "rate") -> int:
     """The run-level certificate per scenario against simulations (docs/theory.md §8): CPU of one
     check_scenario (target 30 s), with ``cli`` of the whole ``stability check --scenario`` command, with
     ``synth`` of ``stability synthesize --scenario`` (target 15 min)."""
@@ -180,7 +183,7 @@ def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_
         uncertain = bool(cfg.simulation.true_masses) and cfg.arm.mass_uncertainty > 0
         compute_uncertainty(cfg.arm)  # the enclosure at the default speed is shared with `check` (cached)
         t = time.process_time()
-        v = check_scenario(cfg, gains, uncertain)
+        v = check_scenario(cfg, gains, uncertain, form=form)
         cpu = time.process_time() - t
         print(f"{name}: check_scenario {cpu:.1f} s CPU (target 30 s)  {v.line()}")
         for c in v.candidates:
@@ -203,8 +206,9 @@ def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_
             c = copy.deepcopy(cfg)
             c.simulation.seed = seed
             r = simulate(c)
-            d = float(np.abs(r.q_l - r.q_r).max())
-            sp = float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max()))
+            # Euclidean figures against the Euclidean bounds (|q_l - q_r|, and |q_dot_i| per arm)
+            d = float(np.linalg.norm(r.q_l - r.q_r, axis=1).max())
+            sp = float(max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max()))
             statuses.add(r.metrics.get("status"))
             bad += int(d > v.error_bound or sp > v.speed_bound)
             dmax, vmax = max(dmax, d), max(vmax, sp)

@@ -73,8 +73,8 @@ def draws(covered):
         c.simulation.seed = seed
         c.simulation.duration = 2.0  # the forces settle at 1.7 s; the peaks of |e| and |q_dot| come earlier
         r = simulate(c)
-        out.append((r.metrics.get("status"), float(np.abs(r.q_l - r.q_r).max()),
-                    float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max())),
+        out.append((r.metrics.get("status"), float(np.linalg.norm(r.q_l - r.q_r, axis=1).max()),  # Euclidean, as
+                    float(max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max())),  # the bounds
                     float(max(r.T_l.max(), r.T_r.max()))))
     return out
 
@@ -208,7 +208,7 @@ def forced_run(covered):
 
 def test_forced_run_stays_below_v_max(forced_run, covered):
     _, r, _ = forced_run
-    assert max(np.abs(r.v_l).max(), np.abs(r.v_r).max()) < covered[1].v_max
+    assert max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max()) < covered[1].v_max
 
 
 def test_dissipation_inequality_along_the_full_station(forced_run, covered):
@@ -292,7 +292,8 @@ def scenario2_draws(scenario2_covered):
         c.simulation.seed = seed
         c.simulation.duration = 12.0
         r = simulate(c)
-        out.append((float(np.abs(r.q_l - r.q_r).max()), float(max(np.abs(r.v_l).max(), np.abs(r.v_r).max()))))
+        out.append((float(np.linalg.norm(r.q_l - r.q_r, axis=1).max()),  # Euclidean, as the bounds
+                    float(max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max()))))
     return out
 
 
