@@ -419,8 +419,8 @@ def scenario_assumptions(uncertain, delays, unc, gravity, th, npoly, form: str =
 SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "coupling": (-0.03,),
               "integral": (-0.3, -1.0)}
 # forces by amplitude: the momenta's budget H grows with |f22|, the integral mode speeds up with |f24|
-SYNTH_GRID_AMPLITUDE = {"position": (-10.0, -30.0), "damping": (-400.0, -800.0, -1600.0), "coupling": (-0.03,),
-                        "integral": (-1.0, -3.0)}
+SYNTH_GRID_AMPLITUDE = {"position": (-30.0, -100.0), "damping": (-1600.0, -3200.0), "coupling": (-0.03,),
+                        "integral": (-3.0, -10.0)}
 ABSCISSA_LIMIT = -0.15  # a default set must converge: spectral abscissa at the delay bounds <= this (1/s)
 
 

@@ -133,7 +133,9 @@ def test_config_file_sets_gains_delays_and_box(capsys, tmp_path):
     cfg = tmp_path / "run.yaml"
     cfg.write_text("gains: damped\nforward_delay: {h: 0.3, mu: 0.2}\nbackward_delay: {h: 0.25, mu: 0.1}\n"
                    "simulation: {true_masses: false}\n")
-    code, out, _ = run(["stability", "check", "--config", str(cfg), "--method", "spectrum", "--json"], capsys)
+    # the scenario block (not covered for these gains: exit 1) is not this test's point (test_amplitude_cli.py)
+    code, out, _ = run(["stability", "check", "--config", str(cfg), "--method", "spectrum", "--json",
+                        "--no-scenario-check"], capsys)
     doc = json.loads(out)
     assert doc["gains"] == "damped"
     assert doc["delays"]["h_l"] == 0.3
