@@ -79,6 +79,39 @@ def momentum_budget(f22: float, D: float, eps_rel: float, delta_C: float, theta_
     return {"H": best[0], "lam_u": math.exp(best[1][0]), "lam_w": math.exp(best[1][1])}
 
 
+def payload_bound(arm, mass: float) -> float | None:
+    """An upper bound on |J_v(q)^T (m g z)| over every configuration (the payload's torque, docs/theory.md §8.2):
+    column j of J_v is a_j x (p_tip - o_j) for a revolute joint (unit axis a_j through o_j), so
+    |J_v^T z| <= ||J_v||_F <= (sum_j r_j^2)^(1/2) with r_j = sum_{k >= j} l_k >= |p_tip - o_j|, l_k the fixed
+    distance on body k from joint k's origin to the next joint's (or the tip).  None unless the tip hangs
+    on a chain of revolute joints from the world."""
+    from teleop_drake.arm import make_arm_plant
+    from teleop_drake.forces import GRAVITY
+
+    plant = make_arm_plant(arm)
+    ctx = plant.CreateDefaultContext()
+    tip = plant.GetFrameByName(arm.tip_frame)
+    by_child = {plant.get_joint(j).child_body().index(): plant.get_joint(j) for j in plant.GetJointIndices()}
+    chain, body = [], tip.body()
+    while body.index() != plant.world_body().index():
+        joint = by_child.get(body.index())
+        if joint is None:
+            return None
+        if joint.num_velocities() == 1 and joint.type_name() != "revolute":
+            return None
+        if joint.num_velocities() not in (0, 1):
+            return None
+        chain.append(joint)
+        body = joint.parent_body()
+    chain.reverse()
+    lengths = []
+    for k, joint in enumerate(chain):  # both frames fixed on joint k's child body: their distance is constant
+        nxt = chain[k + 1].frame_on_parent() if k + 1 < len(chain) else tip
+        lengths.append(float(np.linalg.norm(nxt.CalcPose(ctx, joint.frame_on_child()).translation())))
+    radii = [sum(lengths[k:]) for k, joint in enumerate(chain) if joint.num_velocities() == 1]
+    return abs(mass) * GRAVITY * math.sqrt(sum(r * r for r in radii))
+
+
 def _momentum_norms(starts, n: int) -> float:
     """max over the starts and both arms of |p_i(0)| (Euclidean over the joints)."""
     out = 0.0
@@ -189,7 +222,11 @@ def check_amplitude(cfg, gains: LoopGains, uncertain: bool, delays, v_grid=None,
     unc0 = compute_uncertainty(cfg.arm)
     n = unc0.n
     forces = forces_of(cfg, n)
-    F = max(amplitude(forces.h_values), amplitude(forces.e_values))
+    pay = payload_bound(cfg.arm, cfg.payload.mass) if cfg.payload.hangs else 0.0
+    if pay is None:
+        reasons.append("payload: no bound on |J_v^T m g z| (the tip does not hang on a revolute chain)")
+        pay = 0.0
+    F = max(amplitude(forces.h_values), amplitude(forces.e_values) + pay)  # the payload adds to tau_e
     starts = start_states(cfg, gains, forces, "amplitude", uncertain)
     rows = drive_rows(gains)
     grid = v_max_search(v_grid) if uncertain else v_max_search(v_grid)[:1]

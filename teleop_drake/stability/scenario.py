@@ -63,7 +63,7 @@ def not_covered_parts(cfg, form: str = "rate") -> list:
     """Parts of the configuration outside the certificate's model (listed as reasons, never ignored); ``form``:
     the force form judged (docs/theory.md §8, §8.2)."""
     out = []
-    if cfg.payload.enabled:
+    if cfg.payload.enabled and form != "amplitude":  # the amplitude form takes it as a bounded input
         out.append("payload: a point mass switched on at t_on (a step in tau_e through the tip Jacobian)")
     if cfg.environment.contact.enabled:
         out.append("environment.contact: Drake point contact with a table (not a spring-damper of eq. (14))")

@@ -177,3 +177,27 @@ def test_drive_rows_are_the_momentum_rows_drive():
     z = np.random.default_rng(1).normal(size=7)
     assert c_l @ z == pytest.approx(z[IDX["s_l"]] - 0.03 * (z[IDX["d"]] + z[IDX["eta_l"]]))
     assert c_r @ z == pytest.approx(z[IDX["s_r"]] - 0.05 * (-z[IDX["d"]] + z[IDX["eta_r"]]))
+
+
+def test_payload_bound_encloses_the_payload_torque():
+    """m g |J_v(q)^T z| on 2000 random configurations (Drake's Jacobian) never exceeds the bound of the chain's
+    lengths, and for the planar 2-link arm the bound is within 0.1 % of the sampled maximum."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    from teleop_drake.arm import make_arm_plant
+    from teleop_drake.stability.amplitude_form import payload_bound
+    from teleop_drake.stability.scenario import not_covered_parts
+
+    cfg = load_config("payload")
+    bound = payload_bound(cfg.arm, cfg.payload.mass)
+    plant = make_arm_plant(cfg.arm)
+    ctx = plant.CreateDefaultContext()
+    tip, world = plant.GetFrameByName(cfg.arm.tip_frame), plant.world_frame()
+    worst = 0.0
+    for q in np.random.default_rng(0).uniform(-np.pi, np.pi, (2000, plant.num_positions())):
+        plant.SetPositions(ctx, q)
+        J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kV, tip, np.zeros(3), world, world)
+        worst = max(worst, float(np.linalg.norm(J.T @ [0.0, 0.0, cfg.payload.mass * 9.81])))
+    assert worst <= bound <= 1.001 * worst
+    assert not any(r.startswith("payload") for r in not_covered_parts(cfg, form="amplitude"))
+    assert any(r.startswith("payload") for r in not_covered_parts(cfg, form="rate"))
