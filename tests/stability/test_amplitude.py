@@ -201,3 +201,39 @@ def test_payload_bound_encloses_the_payload_torque():
     assert worst <= bound <= 1.001 * worst
     assert not any(r.startswith("payload") for r in not_covered_parts(cfg, form="amplitude"))
     assert any(r.startswith("payload") for r in not_covered_parts(cfg, form="rate"))
+
+
+AMPLITUDE_PRESET = "scenario2-amplitude"  # found by the amplitude search (docs/theory.md §8.2)
+
+
+@pytest.fixture(scope="module")
+def scenario2_amplitude():
+    """Scenario 2 as configured (0.1 rad offset, forces up to 0.632 N m) with the amplitude preset, at the
+    v_max and decay rate the search reports (22.8 rad/s, 0.08 1/s)."""
+    cfg = load_config("scenario2")
+    cfg.gains = AMPLITUDE_PRESET
+    gains = LoopGains.from_preset(load_gains(AMPLITUDE_PRESET))
+    d = DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu, cfg.backward_delay.mu)
+    return cfg, check_amplitude(cfg, gains, True, d, v_grid=(3.0 * 1.5 ** 5,), cross_check=False, alphas=(0.08,))
+
+
+def test_scenario2_is_covered_by_amplitude_with_the_preset(scenario2_amplitude):
+    _, verdict = scenario2_amplitude
+    assert verdict.covered
+    assert verdict.force_bound >= verdict.force_amplitude
+    assert verdict.speed_bound < verdict.v_max
+
+
+def test_scenario2_amplitude_draws_stay_inside_the_bounds(scenario2_amplitude):
+    """Two seeded full-station runs, cut at 12 s (the start transient and the first force ramps)."""
+    from teleop_drake.simulate import simulate
+
+    cfg, verdict = scenario2_amplitude
+    for seed in range(2):
+        c = copy.deepcopy(cfg)
+        c.simulation.seed = seed
+        c.simulation.duration = 12.0
+        r = simulate(c)
+        assert float(np.linalg.norm(r.q_l - r.q_r, axis=1).max()) <= verdict.error_bound
+        assert float(max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max())) <= \
+            verdict.speed_bound
