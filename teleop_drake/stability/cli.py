@@ -364,7 +364,7 @@ def _synthesize_scenario(args) -> int:
     simulation before it becomes a preset)."""
     from teleop_drake.config import scenario_names
 
-    from .scenario import synthesize_for_scenario
+    from .scenario_search import synthesize_for_scenario
 
     if args.scenario not in scenario_names() and not os.path.isfile(args.scenario):
         raise ConfigError("--scenario", f"unknown scenario {args.scenario!r}; scenarios: {', '.join(scenario_names())}")
