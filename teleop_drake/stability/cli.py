@@ -1,8 +1,8 @@
 """``teleop-drake stability``: check, margin, synthesize, benchmark (docs/theory.md).
 
 Exit codes of ``check``: 0 = certified (every judge run agrees: certificate re-verified in double
-precision and, with the spectrum, all non-structural roots in Re s < 0), 1 = not certified (or
-unstable), 2 = bad input (a one-line error naming the field or option) or numerically inconclusive.
+precision and, with the spectrum, all non-structural roots in Re s < 0; with ``--scenario``/``--config``
+the run covered too, docs/theory.md §8), 1 = not certified (or unstable, or the run not covered), 2 = bad input (a one-line error naming the field or option) or numerically inconclusive.
 ``margin`` and ``synthesize``: 0 = something certified / found, 1 = nothing, 2 = bad input.
 ``benchmark``: 0, or 2 on bad input.
 
