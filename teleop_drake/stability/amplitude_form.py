@@ -168,14 +168,15 @@ def evaluate_amplitude(level, rows, starts, F: float, v_max: float, theta_max: f
 
 def _better(a: dict, b: dict) -> bool:
     """Ranking of (v_max, alpha) candidates: a covered one first, among covered ones the smaller error bound,
-    among the others the larger tolerated amplitude, then the larger c*/L."""
+    among the others the larger tolerated amplitude, then the larger c*/L, then the smaller run level."""
     if a["covered"] != b["covered"]:
         return a["covered"]
     if a["covered"]:
         return a["error_bound"] < b["error_bound"]
     if a["force_bound"] != b["force_bound"]:
         return a["force_bound"] > b["force_bound"]
-    return a["certified_level"] / a["run_level"] > b["certified_level"] / b["run_level"]
+    ra, rb = a["certified_level"] / a["run_level"], b["certified_level"] / b["run_level"]
+    return ra > rb if ra != rb else a["run_level"] < b["run_level"]
 
 
 def _level_at(prob, res, rows, starts, F, alpha, solver, error_cap=None):
