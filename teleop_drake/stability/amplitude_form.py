@@ -40,11 +40,11 @@ def drive_rows(gains: LoopGains) -> list:
 
 
 def budget_at(f22: float, D: float, eps_rel: float, delta_C: float, theta, lam_u: float, lam_w: float) -> float:
-    """H(theta) = 2|f22| + 2 D theta - lam_u eps'^2 theta - f22^2 / (lam_u theta) - lam_w delta_C^2 theta^2 - 1/lam_w
-    (docs/theory.md §8.2, eq. (A2)): W' + 2 a W - g |r|^2 <= 0 holds at inverse-inertia eigenvalue theta iff
-    2 a + 1/g <= H(theta)."""
+    """H(theta) = -2 f22 + 2 D theta - lam_u eps'^2 theta - f22^2 / (lam_u theta) - lam_w delta_C^2 theta^2 - 1/lam_w
+    (docs/theory.md §8.2, eq. (A2); -2 f22 = 2|f22| for the damping gains f22 < 0): W' + 2 a W - g |r|^2 <= 0
+    holds at inverse-inertia eigenvalue theta iff 2 a + 1/g <= H(theta)."""
     t = float(theta)
-    return (2 * abs(f22) + 2 * D * t - lam_u * eps_rel ** 2 * t - f22 ** 2 / (lam_u * t)
+    return (-2 * f22 + 2 * D * t - lam_u * eps_rel ** 2 * t - f22 ** 2 / (lam_u * t)
             - lam_w * delta_C ** 2 * t * t - 1.0 / lam_w)
 
 
@@ -53,21 +53,20 @@ def momentum_budget(f22: float, D: float, eps_rel: float, delta_C: float, theta_
     S-procedure multipliers lam_u, lam_w > 0 (docs/theory.md §8.2).  H(theta) is concave in theta, so its
     minimum is at an end; any multipliers give a valid H (the search only makes it larger).  With
     a = H/4, g = 2/H: W' <= -(H/2) W + (2/H) |r|^2, hence |p| <= max(|p(0)|, 2 sup|r| / H).  Nominal masses
-    (eps' = delta_C = 0): H = 2|f22| - 2 D_-, the exact |p| <= sup|r| / |f22| of the scalar lag."""
+    (eps' = delta_C = 0): H = -2 f22 + 2 min(D theta), the exact |p| <= sup|r| / |f22| of the scalar lag when
+    D = 0.  H <= 0 proves nothing (:func:`evaluate_amplitude` then reports no speed bound)."""
     from scipy.optimize import minimize
 
     ends = (theta_min, theta_max)
     if eps_rel == 0 and delta_C == 0:
-        h = 2 * abs(f22) + 2 * min(D * t for t in ends)
+        h = -2 * f22 + 2 * min(D * t for t in ends)
         return {"H": h, "lam_u": math.inf, "lam_w": math.inf}
 
+    def lams(x):  # a multiplier whose bound is 0 is taken to infinity (its terms vanish)
+        return (1e300 if eps_rel == 0 else math.exp(x[0])), (1e300 if delta_C == 0 else math.exp(x[1]))
+
     def H(x):
-        lu, lw = math.exp(x[0]), math.exp(x[1])
-        if eps_rel == 0:
-            lu = 1e300
-        if delta_C == 0:
-            lw = 1e300
-        return min(budget_at(f22, D, eps_rel, delta_C, t, lu, lw) for t in ends)
+        return min(budget_at(f22, D, eps_rel, delta_C, t, *lams(x)) for t in ends)
 
     x0s = ([math.log(abs(f22) / (max(eps_rel, 1e-12) * math.sqrt(theta_min * theta_max))),
             math.log(1.0 / (max(delta_C, 1e-12) * theta_max))], [0.0, 0.0])
@@ -76,7 +75,8 @@ def momentum_budget(f22: float, D: float, eps_rel: float, delta_C: float, theta_
         r = minimize(lambda x: -H(x), x0, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12})
         if best is None or -r.fun > best[0]:
             best = (H(r.x), r.x)
-    return {"H": best[0], "lam_u": math.exp(best[1][0]), "lam_w": math.exp(best[1][1])}
+    lu, lw = lams(best[1])
+    return {"H": best[0], "lam_u": lu, "lam_w": lw}
 
 
 def payload_bound(arm, mass: float) -> float | None:
@@ -141,6 +141,8 @@ def evaluate_amplitude(level, rows, starts, F: float, v_max: float, theta_max: f
         return max(v0, gam * f * f / (2 * alpha))
 
     def speed(f):
+        if not H > 0:  # no decay budget: the momenta are not bounded by (A1)
+            return math.inf
         return theta_max * max(p0, 2 * (math.sqrt(run_level(f) * kap_c) + f) / H)
 
     L = run_level(F)
@@ -148,7 +150,7 @@ def evaluate_amplitude(level, rows, starts, F: float, v_max: float, theta_max: f
         c_star, f_max = math.inf, math.inf
     else:
         room = v_max * H / (2 * theta_max) - F
-        c_star = (room ** 2 / kap_c) if (room > 0 and theta_max * p0 < v_max) else 0.0
+        c_star = (room ** 2 / kap_c) if (H > 0 and room > 0 and theta_max * p0 < v_max) else 0.0
         lo, hi = 0.0, 1.0
         if speed(0.0) >= v_max:
             f_max = 0.0
