@@ -139,6 +139,12 @@ def test_nominal_budget_is_the_scalar_lag():
     assert momentum_budget(-400.0, 0.0, 0.0, 0.0, 30.0, 1500.0)["H"] == pytest.approx(800.0)
 
 
+def test_anti_damping_has_no_budget():
+    """f22 > 0 pumps the momenta: no decay budget, for nominal and uncertain masses alike."""
+    assert momentum_budget(10.0, 0.0, 0.0, 0.0, 30.0, 1500.0)["H"] < 0
+    assert momentum_budget(10.0, 0.0, 0.11, 0.03, 30.0, 1500.0)["H"] < 0
+
+
 def test_budget_is_concave_in_theta():
     b = momentum_budget(-400.0, 0.0, 0.11, 0.03, 35.0, 1584.0)
     ts = np.linspace(35.0, 1584.0, 200)
