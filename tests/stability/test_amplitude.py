@@ -110,8 +110,20 @@ def draws(below):
         r = simulate(c)
         out.append((r.metrics.get("status"), float(np.linalg.norm(r.q_l - r.q_r, axis=1).max()),
                     float(max(np.linalg.norm(r.v_l, axis=1).max(), np.linalg.norm(r.v_r, axis=1).max())),
-                    float(np.linalg.norm(np.asarray(c.human.values), axis=1).max())))
+                    float(np.linalg.norm(np.asarray(c.human.values), axis=1).max()), _momentum_peak(c, r)))
     return runs, out
+
+
+def _momentum_peak(cfg, result) -> float:
+    """max over t and both arms of |p_i| = |M_true(q_i) q_dot_i| along a run (the drawn true masses)."""
+    from teleop_drake.arm import make_arm_plant
+    from teleop_drake.nominal import NominalModel
+
+    plant = make_arm_plant(cfg.arm)
+    true = {side: NominalModel(plant, masses=np.asarray(m)) for side, m in result.true_masses.items()}
+    local, remote = (true["local"], true["remote"]) if "local" in true else [true[k] for k in sorted(true)]
+    return max(max(float(np.linalg.norm(local.mass_matrix(q) @ v)) for q, v in zip(result.q_l, result.v_l)),
+               max(float(np.linalg.norm(remote.mass_matrix(q) @ v)) for q, v in zip(result.q_r, result.v_r)))
 
 
 def test_draws_complete(draws):
@@ -124,6 +136,15 @@ def test_draws_stay_inside_the_euclidean_error_bound(draws, below):
 
 def test_draws_stay_inside_the_euclidean_speed_bound(draws, below):
     assert max(d[2] for d in draws[1]) <= below[1].speed_bound
+
+
+def test_draws_keep_the_momenta_inside_their_own_bound(draws, below):
+    """(ii) of docs/theory.md §8.2 on the station: |p_i(t)| <= max(|p_i(0)|, 2R/H) = speed_bound / theta_max."""
+    from teleop_drake.stability.uncertainty import compute_uncertainty
+
+    cfg, verdict = below
+    theta_max = compute_uncertainty(cfg.arm, v_max=verdict.v_max).theta_range(True)[1]
+    assert max(d[4] for d in draws[1]) <= verdict.speed_bound / theta_max
 
 
 def test_square_wave_is_within_the_amplitude_but_far_from_the_rate_form(draws, below):
