@@ -15,5 +15,8 @@ remote:
   integral: [-10.0]
 certificate: 'scenario certificate for scenario 2 as configured, forces by amplitude (any |tau_h0(t)|,
   |tau_e0(t)| <= F, steps included; its start, delays h = 0.8/0.79, mu = 0.72/0.75, masses +-10 %):
-  covered (teleop-drake stability check --scenario scenario2 --gains scenario2-amplitude)'
+  covered at v_max = 22.8 rad/s, alpha = 0.08 1/s, force bound 0.716 N m >= 0.632 N m, error bound
+  0.655 rad, speed bound 20.1 rad/s (teleop-drake stability check --scenario scenario2 --gains
+  scenario2-amplitude); spectral abscissa at the bounds -0.220 1/s; scenario-2 simulation 60 s converged,
+  peak torque 13.5 N m at the start (remote arm, the 0.1 rad offset times f55), <= 0.87 N m after 2 s'
 system: uncertain
