@@ -74,9 +74,15 @@ def configure_integrator(simulator: Simulator, scheme: str, sim_cfg) -> None:
 def resolve_integrator(config: TeleopConfig, systems) -> str:
     """Resolve ``integration_scheme: auto`` in ``config`` (in place) to a Drake scheme and say why in
     ``simulation.scheme_reason``: radau3 if the loop is stiff (stiffness estimate above STIFF_RATE,
-    :func:`stiffness_estimate`), else runge_kutta3.  Returns the scheme."""
+    :func:`stiffness_estimate`), else runge_kutta3; runge_kutta3 in rig mode (docs/rig.md).  Returns the scheme."""
     simulator = config.simulation.simulator
     if simulator.integration_scheme != "auto":
+        return simulator.integration_scheme
+    if getattr(systems, "rig", None):
+        simulator.integration_scheme = "runge_kutta3"
+        config.simulation.scheme_reason = (
+            "auto: rig mode, so runge_kutta3: the control law acts through the held command, and the continuous "
+            "loop keeps only the motors' back-EMF and the gearbox friction (teleop_drake/rig.py)")
         return simulator.integration_scheme
     rate = stiffness_estimate(config, systems)
     stiff = rate > STIFF_RATE

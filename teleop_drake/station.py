@@ -17,7 +17,7 @@ The Diagram's *default* context is the configured run (:func:`write_defaults`): 
 masses and the initial positions are the plants' defaults, and ``integration_scheme: auto`` is
 resolved in the config, so ``Simulator(diagram)`` + ``ApplySimulatorConfig`` is the run.
 Both delay directions are one block, "delay_channel" (:class:`teleop_drake.delay.DelayChannel`,
-one evaluation for both; ``TeleopStation.delays["forward"/"backward"]`` give each direction's
+or the packet channel that ``config.channel`` names, :mod:`teleop_drake.channel`; one evaluation for both; ``TeleopStation.delays["forward"/"backward"]`` give each direction's
 ports as a single block would), and a Demultiplexer ("delayed_split") hands each controller its
 part.  One VectorLogSink ("log") records x_l, x_r, τ_l, τ_r (τ_h, τ_e when simulated) at every
 step through a Multiplexer (rows: ``TeleopStation.log_layout``); T_l, T_r are the profiles at the
@@ -51,7 +51,7 @@ from .breakpoints import StepBreaks, force_kinks
 from .arm import arm_plant, cached, draw_masses, make_arm_plant, model_key, nominal_masses, set_masses
 from . import controllers
 from .config import TeleopConfig, size_to_arm
-from .delay import DelayChannel
+from .channel import make_channel
 from .delay_profiles import make_profile
 from .errors import ConfigError
 from .forces import ContactMonitor, add_table, force_law, hand_force, interaction_force
@@ -83,6 +83,7 @@ class TeleopStation:
     scene_graphs: dict = dc.field(default_factory=dict)
     view: object = None
     log_layout: dict = dc.field(default_factory=dict)   # rows of loggers["run"] per logged signal (x_l, tau_l, ...)
+    rig: dict = dc.field(default_factory=dict)   # rig mode: {side: teleop_drake.rig.RigPath}
 
 
 class DelayDirection:
@@ -174,6 +175,10 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         raise ConfigError("hardware", f"give a System for both sides {SIDES}, got {sorted(hardware)}")
     if operator and not simulated:
         raise ConfigError("operator", "the operator's hand drives a simulated local arm; a hardware arm has a real one")
+    rig_mode = config.rig.enabled
+    if rig_mode and not simulated:
+        raise ConfigError("rig.enabled", "rig mode models the rig's control path around simulated arms; "
+                                         "hardware arms have their own")
     contact = config.environment.contact
     touching = simulated and contact.enabled
     plants, arms, scene_graphs = {}, {}, {}
@@ -195,18 +200,34 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
     for side in SIDES:
         controllers_[side] = builder.AddNamedSystem(f"{side}_controller",
                                                    spec.make_system(config, nominal, side))
-        builder.Connect(arms[side].GetOutputPort("state"), controllers_[side].GetInputPort("state"))
-        builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    # what the controllers and the delay channel see: the arm's state, or in rig mode the host's held estimate
+    sensed = {side: arms[side].GetOutputPort("state") for side in SIDES}
+    rig_paths = {}
+    if rig_mode:
+        from .rig import add_rig_path
+
+        for side in SIDES:
+            rig_paths[side] = add_rig_path(builder, side, plants[side], config, controllers_[side])
+            sensed[side] = rig_paths[side].host.GetOutputPort("state")
+    else:
+        for side in SIDES:
+            builder.Connect(controllers_[side].GetOutputPort("torque"), arms[side].GetInputPort("actuation"))
+    for side in SIDES:
+        builder.Connect(sensed[side], controllers_[side].GetInputPort("state"))
     # forward: local -> remote (T_l); backward: remote -> local (T_r).  One block serves both
-    # directions in one evaluation (teleop_drake/delay.py:DelayChannel); a Demultiplexer hands
-    # each controller its part.
-    channel = builder.AddNamedSystem("delay_channel", DelayChannel(n, profiles))
-    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([n, n]))
+    # directions in one evaluation (teleop_drake/delay.py:DelayChannel, or with config.channel a
+    # teleop_drake/packet.py:PacketChannel); what crosses (the arm states, or a controller's own
+    # signals) is teleop_drake/channel.py's; a Demultiplexer hands each controller its part.
+    channel_system, received = make_channel(config, spec, n, profiles)
+    channel = builder.AddNamedSystem("delay_channel", channel_system)
+    delayed = builder.AddNamedSystem("delayed_split", Demultiplexer([received, received]))
     builder.Connect(channel.GetOutputPort("delayed"), delayed.get_input_port(0))
+    sent, read = ("outgoing", "incoming") if spec.network is not None else (None, "delayed_position")
     delays = {}
     for k, (name, src, dst) in enumerate((("forward", "local", "remote"), ("backward", "remote", "local"))):
-        builder.Connect(arms[src].GetOutputPort("state"), channel.GetInputPort(f"{name}_state"))
-        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort("delayed_position"))
+        source = controllers_[src].GetOutputPort(sent) if sent else sensed[src]
+        builder.Connect(source, channel.GetInputPort(f"{name}_state"))
+        builder.Connect(delayed.get_output_port(k), controllers_[dst].GetInputPort(read))
         delays[name] = DelayDirection(channel, name)
     if simulated:
         payload = (config.payload, plants["remote"], config.arm.tip_frame)
@@ -226,6 +247,9 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         builder.Connect(plants["remote"].get_state_output_port(), minus_ports[0])
         builder.Connect(human_ports[1], plants["local"].get_applied_generalized_force_input_port())
         builder.Connect(minus_ports[1], plants["remote"].get_applied_generalized_force_input_port())
+        if rig_mode:      # the drive's hold cancels the applied force (teleop_drake/rig.py, RigDrive)
+            builder.Connect(human_ports[1], rig_paths["local"].drive.GetInputPort("external"))
+            builder.Connect(minus_ports[1], rig_paths["remote"].drive.GetInputPort("external"))
         forces = {"human": human, "environment": env, "tau_h": human_ports[1]}
         env_port = env_ports[1]
         if touching:
@@ -244,6 +268,8 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
             forces["contact"] = monitor
         forces["tau_e"] = env_port
         kinks = [t for t in force_kinks(config) if t > 0]
+        if rig_mode and config.rig.hold > 0:
+            kinks = sorted(set(kinks) | {config.rig.device_phase + config.rig.hold})   # the drive lets go there
         if kinks:   # no integrator step straddles a kink of the τ0 tables (teleop_drake/breakpoints.py)
             builder.AddNamedSystem("force_breakpoints", StepBreaks(kinks))
     # One logger (VectorLogSink "log") of every logged signal through one Multiplexer: fewer systems
@@ -275,10 +301,15 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
         for side in SIDES:   # positions for the view only: off the derivative path
             splitters[side] = builder.AddNamedSystem(f"{side}_state_split", Demultiplexer([n, n]))
             builder.Connect(arms[side].GetOutputPort("state"), splitters[side].get_input_port(0))
+        ghost = delays["forward"].GetOutputPort("delayed")
+        if spec.network is not None:   # a controller's packet starts with the sender's q (teleop_drake/channel.py)
+            ghost_split = builder.AddNamedSystem("ghost_split", Demultiplexer([n, received - n]))
+            builder.Connect(ghost, ghost_split.get_input_port(0))
+            ghost = ghost_split.get_output_port(0)
         view = add_teleop_view(builder, config, meshcat, {
             "local": splitters["local"].get_output_port(0),
             "remote": splitters["remote"].get_output_port(0),
-            "ghost": delays["forward"].GetOutputPort("delayed")},
+            "ghost": ghost},
             readouts={"tau_h": forces["tau_h"], "tau_e": forces["tau_e"],
                       "T_l": delays["forward"].GetOutputPort("delay"),
                       "T_r": delays["backward"].GetOutputPort("delay")} if simulated else None)
@@ -293,7 +324,7 @@ def make_teleop_station(config: TeleopConfig, hardware: dict | None = None, mesh
                             forces=forces, loggers=loggers, true_masses=masses,
                             nominal_masses=nominal_masses(nominal_plant), nominal_plant=nominal_plant,
                             gains=preset, scene_graphs=scene_graphs, view=view, nominal=nominal,
-                            log_layout=layout)
+                            log_layout=layout, rig=rig_paths)
     write_defaults(config, systems)
     return diagram, systems
 
@@ -400,3 +431,35 @@ def logged_arrays(systems: TeleopStation, context) -> dict:
     for name, direction in (("T_l", "forward"), ("T_r", "backward")):
         data[name] = np.asarray(systems.delays[direction].profile.delay(t), dtype=float).reshape(len(t))
     return data
+
+
+def rig_metrics(systems: TeleopStation) -> dict:
+    """``metrics["loop"]`` of a rig-mode run (:func:`teleop_drake.metrics.loop_metrics`, the
+    definitions of ``hardware run``: periods at tau_max after the ramp, peak asked torque, tracking MSE
+    of the host's held estimates); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    from .metrics import loop_metrics
+
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    n, host = systems.n, systems.rig["local"].host
+    k = min(len(logs["local"]["t"]), len(logs["remote"]["t"]))
+    settings = host.settings
+    return {"loop": loop_metrics(logs["local"]["t"][:k], logs["local"]["x"][:k, :n], logs["remote"]["x"][:k, :n],
+                                 {side: (log["t"], log["sent"], log["raw"]) for side, log in logs.items()},
+                                 settings.motor.tau_max, settings.safety.ramp_s)}
+
+
+def rig_arrays(systems: TeleopStation) -> dict:
+    """Rig mode's control periods as ``trajectory.npz`` arrays: ``rig_t`` (s), and per arm (``_l``,
+    ``_r``) ``rig_x`` (the host's held estimate [q; q̇]), ``rig_sent`` (τ after the safety layer),
+    ``rig_raw`` (the controller's τ*); empty without rig mode."""
+    if not systems.rig:
+        return {}
+    logs = {side: path.host.log() for side, path in systems.rig.items()}
+    k = min(len(log["t"]) for log in logs.values())
+    out = {"rig_t": logs["local"]["t"][:k]}
+    for side, tag in (("local", "l"), ("remote", "r")):
+        for name in ("x", "sent", "raw"):
+            out[f"rig_{name}_{tag}"] = logs[side][name][:k]
+    return out
