@@ -172,7 +172,7 @@ def bench_scenarios(names, draws, cli: bool = False, synth: bool = False, gains_
 
     from teleop_drake.config import load_config
     from teleop_drake.simulate import simulate
-    from teleop_drake.stability.scenario import check_scenario
+    from teleop_drake.stability.scenario_check import check_scenario
     from teleop_drake.stability.uncertainty import compute_uncertainty
 
     for name in names:

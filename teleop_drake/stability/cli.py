@@ -196,7 +196,7 @@ def cmd_check(args) -> int:
                      f"{r.worst_vertex.theta_r:.4g})); structural zero root one per joint: {r.structural_ok}")
         ok = ok and r.abscissa < 0
     if inp.config is not None and args.scenario_check:
-        from .scenario import check_scenario
+        from .scenario_check import check_scenario
 
         if not gains.is_scalar:
             raise ConfigError("gains", "the scenario certificate (docs/theory.md §8) takes scalar gains")

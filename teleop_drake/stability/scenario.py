@@ -1,7 +1,7 @@
 """The certificate for a run as configured: its start, its tau0 tables and S, D, its mass box, its delays
 (docs/theory.md §8).
 
-:func:`check_scenario` searches the speed bound v_max (on which delta_C rests) and, for each, solves the
+:func:`check_rate_scenario` searches the speed bound v_max (on which delta_C rests) and, for each, solves the
 dissipation certificate of :mod:`.dissipativity` with the level needed by the run minimised; the
 run is *covered* when the whole-run level L is below the level c*(v_max) on which that v_max is proved.
 """
@@ -27,7 +27,7 @@ V_MAX_START, V_MAX_FACTOR, V_MAX_CAP = 3.0, 1.5, 40.0  # the default v_max searc
 
 def v_max_search(v_grid=None):
     """The v_max values tried in turn: ``v_grid`` as given, or (default) 3, 4.5, 6.75, ... (x 1.5) up to
-    40 rad/s; :func:`check_scenario` stops the default search at the first v_max whose margin problem has no
+    40 rad/s; :func:`check_rate_scenario` stops the default search at the first v_max whose margin problem has no
     certificate (delta_C grows with v_max, so a larger one has none either)."""
     if v_grid is not None:
         return tuple(float(v) for v in v_grid)
@@ -259,11 +259,10 @@ def _figures_row(fig, v):
                                                     "error_bound", "speed_bound", "force_bound", "solver")}}
 
 
-def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds | None = None,
-                   v_grid=None, gravity: bool = True, log=None, cross_check: bool = True,
-                   form: str = "rate") -> ScenarioVerdict:
-    """Is the run as configured covered by the dissipation certificate?  ``form`` "amplitude": forces by
-    amplitude (:func:`.amplitude_form.check_amplitude`, docs/theory.md §8.2); "rate" (described here): for
+def check_rate_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds,
+                        v_grid=None, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
+    """Is the run as configured covered by the dissipation certificate with the forces' rates as inputs
+    (docs/theory.md §8; :func:`.scenario_check.check_scenario` chooses the form)?  For
     each v_max of
     :func:`v_max_search` (``v_grid``, default 3 x 1.5^k up to 40 rad/s, ended by the first v_max without
     a certificate; c* grows like v_max^2, so the search maximises c*/L jointly with v_max): the enclosure at that speed (delta_C), a margin solve (Clarabel) for a feasible interior
@@ -276,19 +275,7 @@ def check_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds |
     from .lmi import NOT_FOUND, solve_lk
     from .uncertainty import compute_uncertainty
 
-    from .dissipativity import FORMS
-
     start = time.perf_counter()
-    if form not in FORMS:
-        raise ConfigError("--force-form", f"must be one of {', '.join(FORMS)}, got {form!r}")
-    if not gains.is_scalar:
-        raise ConfigError("gains", "the scenario certificate takes scalar-times-identity gains")
-    delays = delays or DelayBounds(cfg.forward_delay.h, cfg.backward_delay.h, cfg.forward_delay.mu,
-                                   cfg.backward_delay.mu)
-    if form == "amplitude":
-        from .amplitude_form import check_amplitude
-
-        return check_amplitude(cfg, gains, uncertain, delays, v_grid, gravity, log, cross_check)
     reasons = not_covered_parts(cfg)
     if uncertain and not gravity:
         reasons.append("the gravity mismatch g - gbar (left out of the certificate: --no-gravity)")

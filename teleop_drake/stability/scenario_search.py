@@ -7,7 +7,7 @@ import itertools
 import math
 
 from .model import LoopGains
-from .scenario import check_scenario
+from .scenario_check import check_scenario
 from .uncertainty import DelayBounds
 
 SYNTH_GRID = {"position": (-3.0, -10.0), "damping": (-200.0, -400.0, -800.0), "coupling": (-0.03,),

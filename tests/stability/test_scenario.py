@@ -16,7 +16,8 @@ from teleop_drake.config import load_config
 from teleop_drake.gains import load_gains
 from teleop_drake.stability.dissipativity import rate_energy
 from teleop_drake.stability.model import LoopGains
-from teleop_drake.stability.scenario import check_scenario, start_states, forces_of
+from teleop_drake.stability.scenario import forces_of, start_states
+from teleop_drake.stability.scenario_check import check_scenario
 
 HERE = os.path.dirname(__file__)
 COVERED = os.path.join(HERE, "covered_scenario.yaml")
