@@ -22,7 +22,7 @@ from teleop_drake.errors import ConfigError
 from .sampled_lk import RigSampling
 
 CONTINUOUS_OWN_AGE = 1e-4  # s: the own-state age bound that covers a continuous controller (age 0 lies in [0, it])
-MAX_BURST = 16  # the search stops here (larger bursts are not tried)
+MAX_BURST = 256  # the search stops here (larger bursts are not tried)
 
 
 @dc.dataclass(frozen=True)
