@@ -92,9 +92,17 @@ def burst_probability(loss, N: int, period: float) -> dict:
     = pi (I - D) T D (T D)^N 1; ``per_second`` = per_packet / Ts (docs/network.md §7)."""
     pi, T, L = _loss_chain(loss)
     D = np.diag(L)
-    run = D @ np.linalg.matrix_power(T @ D, N) @ np.ones(len(L))
-    return {"window": float(pi @ run), "per_packet": float(pi @ (np.eye(len(L)) - D) @ T @ run),
-            "per_second": float(pi @ (np.eye(len(L)) - D) @ T @ run) / period}
+    run, log_scale = np.ones(len(L)), 0.0           # (T D)^N 1 with rescaling: no underflow in the log
+    for _ in range(N):
+        run = T @ D @ run
+        top = float(run.max())
+        if top <= 0:
+            break
+        run, log_scale = run / top, log_scale + math.log10(top)
+    run = D @ run
+    w, b = float(pi @ run), float(pi @ (np.eye(len(L)) - D) @ T @ run)
+    return {"window": w * 10 ** log_scale, "per_packet": b * 10 ** log_scale, "per_second": b * 10 ** log_scale / period,
+            "per_packet_log10": math.log10(b) + log_scale if b > 0 else -math.inf}
 
 
 def channel_problem(inp, b: PacketBounds, N: int, sampling: RigSampling | None = None, gravity: bool = True):
@@ -162,6 +170,9 @@ def channel_lines(preset: str, r: dict) -> list:
     p = r.get("burst_probability_beyond")
     if p is not None:
         n = r["N"] if r["N"] is not None else -1
+        if p["per_packet"] == 0 and math.isfinite(p["per_packet_log10"]):
+            lines.append(f"    bursts of more than {n} losses: 10^{p['per_packet_log10']:.1f} per packet (below double "
+                         "precision)")
         lines.append(f"    bursts of more than {n} losses: {p['per_packet']:.3g} per packet ({p['per_second']:.3g} per "
                      f"second); {n + 1} consecutive losses at a given packet: {p['window']:.3g}")
     for s in r["solves"]:

@@ -41,6 +41,8 @@ def test_bernoulli_burst_probability():
     assert p["window"] == pytest.approx(0.001 ** 3)
     assert p["per_packet"] == pytest.approx(0.999 * 0.001 ** 3)
     assert p["per_second"] == pytest.approx(0.999 * 0.001 ** 3 / 0.001)
+    deep = cc.burst_probability(Bernoulli(p=0.001), 256, 0.001)           # below double precision: the log
+    assert deep["per_packet"] == 0 and deep["per_packet_log10"] == pytest.approx(257 * -3 + math.log10(0.999))
 
 
 @pytest.mark.parametrize("N", [1, 3, 6])
