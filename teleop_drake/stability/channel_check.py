@@ -102,7 +102,7 @@ def burst_probability(loss, N: int, period: float) -> dict:
     run = D @ run
     w, b = float(pi @ run), float(pi @ (np.eye(len(L)) - D) @ T @ run)
     return {"window": w * 10 ** log_scale, "per_packet": b * 10 ** log_scale, "per_second": b * 10 ** log_scale / period,
-            "per_packet_log10": math.log10(b) + log_scale if b > 0 else -math.inf}
+            "per_packet_log10": math.log10(b) + log_scale if b > 0 else None}
 
 
 def channel_problem(inp, b: PacketBounds, N: int, sampling: RigSampling | None = None, gravity: bool = True):
@@ -170,7 +170,7 @@ def channel_lines(preset: str, r: dict) -> list:
     p = r.get("burst_probability_beyond")
     if p is not None:
         n = r["N"] if r["N"] is not None else -1
-        if p["per_packet"] == 0 and math.isfinite(p["per_packet_log10"]):
+        if p["per_packet"] == 0 and p["per_packet_log10"] is not None:
             lines.append(f"    bursts of more than {n} losses: 10^{p['per_packet_log10']:.1f} per packet (below double "
                          "precision)")
         lines.append(f"    bursts of more than {n} losses: {p['per_packet']:.3g} per packet ({p['per_second']:.3g} per "
