@@ -1,4 +1,4 @@
-"""Local worker processes: a ``spawn`` process pool and stopping it at once.
+"""Local worker processes: a ``spawn`` process pool, recycled after a number of tasks, and stopping it at once.
 
 ``spawn``, not ``fork``: Drake is not fork-safe once its threads run.  Spawned workers re-import the
 caller's main module, so a script that starts a pool needs the ``if __name__ == "__main__":`` guard
@@ -42,6 +42,71 @@ def spawn_pool(workers: int | None = None, ignore_sigint: bool = False) -> cf.Pr
     return cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                   mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_init_worker, initargs=(ignore_sigint,))
+
+
+#: Tasks a local worker runs before it is replaced by a fresh process (:class:`RecyclingPool`): each
+#: station build keeps about 1.3 MB alive in the process and each run about 2.7 MB in all (pydrake keeps
+#: every Python LeafSystem added to a DiagramBuilder), so a worker grows without bound unless it is
+#: replaced; docs/studies.md gives the measurements and the cost of a replacement.
+RECYCLE_TASKS = 100
+
+
+class RecyclingPool(cf.Executor):
+    """A local process pool whose workers are replaced after ``tasks_per_worker`` tasks each, on
+    average (bounded memory per worker whatever the number of tasks; docs/studies.md).
+
+    ``concurrent.futures``' own ``max_tasks_per_child`` is not used: with ``spawn`` it deadlocks on
+    CPython 3.11.7 and 3.12.1 once a worker is replaced while tasks are queued.  Instead the pool
+    is a sequence of generations: a ``spawn_pool`` of ``workers`` processes takes the next
+    ``workers × tasks_per_worker`` submissions, then is shut down without waiting (its queued tasks
+    still run) while a fresh generation takes the following ones.  The caller bounds how many tasks
+    are queued at once (:func:`teleop_drake.study.runner.run_tasks` keeps a window), so at most two
+    generations are alive: the one finishing and the one starting.  ``tasks_per_worker=None``: one
+    generation (never recycled).
+    """
+
+    def __init__(self, workers: int | None = None, tasks_per_worker: int | None = RECYCLE_TASKS,
+                 ignore_sigint: bool = False):
+        if tasks_per_worker is not None and tasks_per_worker < 1:
+            raise ValueError(f"tasks_per_worker must be >= 1, got {tasks_per_worker}")
+        self.workers = workers or os.cpu_count() or 1
+        self.tasks_per_worker = tasks_per_worker
+        self.ignore_sigint = ignore_sigint
+        self._pools: list = []      # generations still alive, the current one last
+        self._submitted = 0         # into the current generation
+        self.generations = 0
+
+    def _current(self) -> cf.ProcessPoolExecutor:
+        limit = None if self.tasks_per_worker is None else self.workers * self.tasks_per_worker
+        if self._pools and (limit is None or self._submitted < limit):
+            return self._pools[-1][0]
+        if self._pools:
+            self._pools[-1][0].shutdown(wait=False)    # its queued tasks still run, then its workers exit
+        self._pools = [(p, procs) for p, procs in self._pools if any(w.is_alive() for w in procs.values())]
+        pool = spawn_pool(self.workers, self.ignore_sigint)
+        self._pools.append((pool, pool._processes))    # the dict object: shutdown() drops the pool's reference
+        self._submitted = 0
+        self.generations += 1
+        return pool
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Submit to the current generation (a fresh one when the current has taken its share)."""
+        pool = self._current()
+        self._submitted += 1
+        return pool.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Shut down every generation still alive."""
+        for pool, _ in self._pools:
+            pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+    @property
+    def _processes(self) -> dict:
+        """The worker processes of every generation still alive (for :func:`stop_workers`)."""
+        out = {}
+        for _, procs in self._pools:
+            out.update(procs)
+        return out
 
 
 def stop_workers(executor) -> None:

@@ -16,7 +16,7 @@ import traceback
 
 import numpy as np
 
-from ..workers import spawn_pool, stop_workers
+from ..workers import RECYCLE_TASKS, RecyclingPool, stop_workers
 
 
 #: Keys of the per-run record returned by :func:`run_task`.
@@ -75,7 +75,19 @@ def run_task(task: Task) -> dict:
     except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
         record["error"] = traceback.format_exc(limit=8)
     record["stats"].setdefault("wall_time", time.perf_counter() - start)
+    record["worker"] = worker_memory()
     return record
+
+
+def worker_memory() -> dict:
+    """This process: its pid, resident memory now and its peak so far, in MB (Linux ``/proc``; else empty)."""
+    try:
+        with open("/proc/self/status") as f:
+            fields = dict(line.split(":", 1) for line in f if ":" in line)
+        return {"pid": os.getpid(), "rss_mb": int(fields["VmRSS"].split()[0]) / 1024,
+                "peak_rss_mb": int(fields["VmHWM"].split()[0]) / 1024}
+    except (OSError, KeyError, ValueError):
+        return {}
 
 
 def _failed_record(task: Task, error: str) -> dict:
@@ -84,16 +96,19 @@ def _failed_record(task: Task, error: str) -> dict:
 
 
 @contextlib.contextmanager
-def make_executor(scheduler: str | None = None, workers: int | None = None):
+def make_executor(scheduler: str | None = None, workers: int | None = None, recycle: int | None = RECYCLE_TASKS):
     """Context manager yielding a ``concurrent.futures.Executor`` for the sweep.
 
-    ``scheduler=None``: a local ``ProcessPoolExecutor`` with ``workers`` processes (default: all
-    cores), started with ``spawn`` (Drake is not fork-safe once its threads run).  ``scheduler``
+    ``scheduler=None``: a local process pool with ``workers`` processes (default: all cores),
+    started with ``spawn`` (Drake is not fork-safe once its threads run), each replaced by a fresh
+    process after about ``recycle`` tasks (None: never; :class:`teleop_drake.workers.RecyclingPool`,
+    bounded memory per worker).  On Dask the workers' own lifetime policy does that
+    (docs/studies.md: ``dask worker --lifetime``).  ``scheduler``
     an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
     ``Client.get_executor()``; Dask is imported only here.
     """
     if scheduler is None:
-        ex = spawn_pool(workers, ignore_sigint=True)   # Ctrl-C is the parent's: it stops the workers
+        ex = RecyclingPool(workers, recycle, ignore_sigint=True)   # Ctrl-C is the parent's: it stops the workers
         try:
             yield ex
         except BaseException:
@@ -136,51 +151,84 @@ def interrupted_records(tasks, records: list | None = None) -> list:
 
 
 def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs",
-              on_record=None) -> list:
+              on_record=None, window: int | None = None) -> list:
     """Run tasks through ``executor`` (a local process pool if None); records in task order.
 
     Failures (a raising run, a dead worker, a lost future) become ``ok = False`` records.
     ``progress`` shows a tqdm bar over completed runs; ``on_record(index, record)`` is called as
-    each run finishes.  Ctrl-C cancels the pending runs, ends the workers and raises
-    :class:`Interrupted` with the finished records.
+    each run finishes.  Ctrl-C (or a KeyboardInterrupt raised by ``on_record``) cancels the pending
+    runs, ends the workers and raises :class:`Interrupted` with the finished records.
+
+    At most ``window`` tasks are submitted and unfinished at once (default :func:`submit_window`):
+    the next is submitted as one finishes, so a 10⁴-task study neither pickles all its tasks up
+    front nor floods a scheduler, and a recycling pool replaces its workers as it goes.
     """
     tasks = list(tasks)
     if not tasks:
         return []
     if executor is None:
         with make_executor() as ex:
-            return run_tasks(tasks, ex, progress, desc, on_record)
+            return run_tasks(tasks, ex, progress, desc, on_record, window)
+    window = max(1, int(window or submit_window(executor)))
     records: list = [None] * len(tasks)
     futures = {}
     bar = None
-    try:
-        for i, task in enumerate(tasks):
+    upcoming = iter(range(len(tasks)))
+
+    def top_up():
+        for i in upcoming:
             try:
-                futures[executor.submit(run_task, task)] = i
+                futures[executor.submit(run_task, tasks[i])] = i
             except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
-                records[i] = _failed_record(task, f"submit failed: {exc!r}")
+                records[i] = _failed_record(tasks[i], f"submit failed: {exc!r}")
+                finish(i)
+            if len(futures) >= window:
+                return
+
+    def finish(i):
+        if on_record is not None:
+            on_record(i, records[i])
+        if bar is not None:
+            bar.update(1)
+
+    try:
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=len(tasks), desc=desc, unit="run")
-            bar.update(sum(r is not None for r in records))
-        for future in cf.as_completed(futures):
-            i = futures[future]
-            try:
-                records[i] = future.result()
-            except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
-                records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
-            if on_record is not None:
-                on_record(i, records[i])
-            if bar is not None:
-                bar.update(1)
+        top_up()
+        while futures:
+            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            for future in done:
+                i = futures.pop(future)
+                try:
+                    records[i] = future.result()
+                except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
+                    records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
+                finish(i)
+            top_up()
     except KeyboardInterrupt:
+        for future in futures:
+            future.cancel()
         stop_workers(executor)
         raise Interrupted(interrupted_records(tasks, records)) from None
     finally:
         if bar is not None:
             bar.close()
     return records
+
+
+def submit_window(executor) -> int:
+    """How many tasks :func:`run_tasks` keeps submitted: 4 per local worker, or 4 per Dask worker
+    thread (at least 8), so no worker waits for the parent to hand it the next task."""
+    workers = getattr(executor, "workers", None) or getattr(executor, "_max_workers", None)
+    client = getattr(executor, "_client", None)
+    if client is not None:
+        try:
+            workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+        except Exception:  # noqa: BLE001 -- no scheduler info: a generous default
+            workers = 64
+    return max(8, 4 * int(workers or os.cpu_count() or 1))
 
 
 def seeds_for(n_runs: int, base_seed: int = 1000) -> list:

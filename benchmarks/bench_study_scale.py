@@ -1,0 +1,162 @@
+"""Benchmark: a Monte Carlo study at scale -- worker memory, throughput, process pool against Dask.
+
+Draws of one gain set (the study's ``certified`` set, i.e. the first certified preset) in one
+scenario (default scenario 2, 60 s, the study's Monte Carlo accuracy), through the study's own
+executor.  Every record carries its worker's pid and resident memory after the run
+(:func:`teleop_drake.study.runner.worker_memory`), so the figures are read from the records, not
+sampled: per worker, the peak resident memory after the first 100 draws and at the end, the
+growth per draw, and the throughput (draws per wall second over the whole pool run, start-up
+included).  docs/studies.md quotes what it printed.
+
+    python benchmarks/bench_study_scale.py pool --draws 1000 --workers 2 [--recycle 100 | --recycle 0]
+    python benchmarks/bench_study_scale.py dask --draws 200 --dask-workers 2 [--lifetime 120]
+    python benchmarks/bench_study_scale.py inprocess --draws 60 --duration 10   # where the memory goes
+
+``--recycle 0``: never replace a local worker.  ``dask`` starts a ``LocalCluster`` of
+``--dask-workers`` single-threaded worker processes (``--lifetime S``: each restarts after about
+S seconds, Dask's ``distributed.worker.lifetime``) and runs the same draws through ``--scheduler``'s path.
+"""
+
+import argparse
+import collections
+import copy
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def study_configs(scenario: str, duration: float | None):
+    """The study's Monte Carlo config of the ``certified`` gain set (label -> config)."""
+    from teleop_drake.study.plan import Plan, gain_sets, monte_carlo_configs
+
+    plan = Plan.make(False, 1, scenario, duration)
+    return monte_carlo_configs(plan, [g for g in gain_sets() if g.key == "certified"])
+
+
+def memory_table(records: list, first: int = 100) -> list:
+    """Per worker pid: draws run, peak RSS after its first ``first`` draws of the study and at its end (MB)."""
+    by_pid = collections.defaultdict(list)
+    for i, r in enumerate(records):
+        w = r.get("worker") or {}
+        if w:
+            by_pid[w["pid"]].append((i, w["peak_rss_mb"]))
+    rows = []
+    for pid, seq in by_pid.items():
+        early = [m for i, m in seq if i < first]
+        rows.append({"pid": pid, "draws": len(seq), "peak_first": max(early) if early else float("nan"),
+                     "peak_end": seq[-1][1]})
+    return rows
+
+
+def report(name: str, records: list, wall: float) -> None:
+    """Print throughput and worker memory of one run of the benchmark."""
+    ok = sum(r["ok"] for r in records)
+    verdicts = collections.Counter(r["metrics"].get("verdict", "failed") for r in records)
+    rows = memory_table(records)
+    print(f"{name}: {len(records)} draws ({ok} ok; {dict(verdicts)}) in {wall:.1f} s = "
+          f"{len(records) / wall:.2f} draws/s; {len(rows)} worker processes")
+    peaks = [r["peak_end"] for r in rows]
+    print(f"  worker peak RSS: max {max(peaks):.0f} MB; per worker (draws, peak after the study's first "
+          f"100 draws -> at its end): " + ", ".join(f"{r['draws']}: {r['peak_first']:.0f} -> {r['peak_end']:.0f}"
+                                                    for r in rows[:12]) + (" ..." if len(rows) > 12 else ""))
+    first_pid = (records[0].get("worker") or {}).get("pid")
+    mine = [(i, r["worker"]["rss_mb"]) for i, r in enumerate(records) if (r.get("worker") or {}).get("pid") == first_pid]
+    if len(mine) > 20:
+        (i0, m0), (i1, m1) = mine[10], mine[-1]
+        print(f"  first worker's RSS after its 11th draw {m0:.0f} MB, after its last ({len(mine)}th) {m1:.0f} MB: "
+              f"{(m1 - m0) / (len(mine) - 11):.2f} MB per draw")
+    walls = [r["stats"].get("wall_time", 0.0) for r in records]
+    print(f"  run wall time: sum {sum(walls):.1f} s, mean {sum(walls) / len(walls):.3f} s per draw")
+
+
+def run_pool(args, configs) -> tuple:
+    from teleop_drake.study.montecarlo import monte_carlo_tasks
+    from teleop_drake.study.runner import make_executor, run_tasks
+
+    tasks = monte_carlo_tasks(configs, args.draws)
+    start = time.perf_counter()
+    with make_executor(workers=args.workers, recycle=args.recycle or None) as ex:
+        records = run_tasks(tasks, ex, progress=False)
+        generations = getattr(ex, "generations", 1)
+    wall = time.perf_counter() - start
+    report(f"process pool, {args.workers} workers, recycle {args.recycle or 'never'} ({generations} generations)",
+           records, wall)
+    return records, wall
+
+
+def run_dask(args, configs) -> tuple:
+    import dask
+    from distributed import Client, LocalCluster
+
+    from teleop_drake.study.montecarlo import monte_carlo_tasks
+    from teleop_drake.study.runner import make_executor, run_tasks
+
+    settings = {"distributed.worker.lifetime.duration": f"{args.lifetime}s",
+                "distributed.worker.lifetime.stagger": f"{args.lifetime / 4:g}s",
+                "distributed.worker.lifetime.restart": True} if args.lifetime else {}
+    with dask.config.set(settings), LocalCluster(n_workers=args.dask_workers, threads_per_worker=1,
+                                                 processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        tasks = monte_carlo_tasks(configs, args.draws)
+        start = time.perf_counter()
+        with make_executor(client) as ex:
+            records = run_tasks(tasks, ex, progress=False)
+        wall = time.perf_counter() - start
+    report(f"Dask LocalCluster, {args.dask_workers} workers, lifetime {args.lifetime or 'none'} s", records, wall)
+    return records, wall
+
+
+def run_inprocess(args, configs) -> None:
+    """Where the memory goes, in this process: a fresh station per draw (the study), a build without
+    a run, and one station built once and simulated again (the reuse that would bound memory)."""
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+    from teleop_drake.config import with_gains_loaded
+    from teleop_drake.station import make_teleop_station
+    from teleop_drake.study.montecarlo import monte_carlo_tasks
+    from teleop_drake.study.runner import run_task, worker_memory
+
+    tasks = monte_carlo_tasks(configs, args.draws)
+    for mode in ("fresh station per draw", "build only", "one station, simulated again"):
+        rss, start = [], time.perf_counter()
+        if mode.startswith("one"):
+            config = copy.deepcopy(tasks[0].config)
+            loaded = with_gains_loaded(config)
+            diagram, _ = make_teleop_station(loaded)
+        for task in tasks:
+            if mode.startswith("fresh"):
+                run_task(task)
+            elif mode.startswith("build"):
+                config = copy.deepcopy(task.config)
+                config.simulation.seed = task.seed
+                make_teleop_station(with_gains_loaded(config))
+            else:
+                simulator = Simulator(diagram)
+                ApplySimulatorConfig(loaded.simulation.simulator, simulator)
+                simulator.Initialize()
+                simulator.AdvanceTo(loaded.simulation.duration)
+            rss.append(worker_memory()["rss_mb"])
+        wall = (time.perf_counter() - start) / len(tasks)
+        k = min(10, len(rss) - 1)
+        print(f"{mode}: {wall:.3f} s per draw; RSS after draw 1 / {k + 1} / {len(rss)}: {rss[0]:.0f} / {rss[k]:.0f} / "
+              f"{rss[-1]:.0f} MB, {(rss[-1] - rss[k]) / max(1, len(rss) - k - 1):.2f} MB per draw after draw {k + 1}")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("mode", choices=("pool", "dask", "inprocess"))
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--scenario", default="scenario2")
+    parser.add_argument("--duration", type=float, default=None, help="run length [s] (default the scenario's)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--recycle", type=int, default=100, help="tasks per local worker before it is replaced; 0 never")
+    parser.add_argument("--dask-workers", type=int, default=2)
+    parser.add_argument("--lifetime", type=float, default=0.0, help="Dask worker lifetime [s]; 0: none")
+    args = parser.parse_args()
+    configs = study_configs(args.scenario, args.duration)
+    {"pool": run_pool, "dask": run_dask, "inprocess": run_inprocess}[args.mode](args, configs)
+
+
+if __name__ == "__main__":
+    main()
