@@ -43,6 +43,10 @@ def _command_line(args, out_dir: str) -> str:
         parts += ["--scheduler", args.scheduler]
     if args.workers:
         parts += ["--workers", str(args.workers)]
+    if args.recycle is not None:
+        parts += ["--recycle", str(args.recycle)]
+    if args.fresh:
+        parts.append("--fresh")
     return shlex.join(parts)
 
 
@@ -51,6 +55,17 @@ def _check(args) -> None:
         raise ConfigError("--runs", f"must be >= 0, got {args.runs}")
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
+    if getattr(args, "recycle", None) is not None and args.recycle < 0:
+        raise ConfigError("--recycle", f"must be >= 0 (0: never), got {args.recycle}")
+
+
+def recycle_of(args):
+    """The ``--recycle`` option as ``make_executor``'s ``recycle`` (None: the default; 0: never)."""
+    from ..workers import RECYCLE_TASKS
+
+    if args.recycle is None:
+        return RECYCLE_TASKS
+    return args.recycle or None
 
 
 def failed_runs(outcome) -> tuple[list, int]:
@@ -93,7 +108,8 @@ def _run(args) -> int:
     outcome = reproduce(out_dir=out_dir, quick=args.quick, runs=args.runs, scheduler=args.scheduler,
                         workers=args.workers, progress=not args.quiet, command=_command_line(args, out_dir),
                         presets=args.gains, replays=not args.no_replays,
-                        formats=QUICK_FORMATS if args.quick else FULL_FORMATS)
+                        formats=QUICK_FORMATS if args.quick else FULL_FORMATS, resume=not args.fresh,
+                        recycle=recycle_of(args))
     return _summary(outcome)
 
 
@@ -108,9 +124,18 @@ def register(subparsers) -> None:
     p.add_argument("--runs", type=int, help="Monte Carlo draws per gain set (default 200, 4 with --quick)")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: local process pool")
     p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    add_scale_options(p)
     p.add_argument("--no-replays", action="store_true", help="no Meshcat replay page per Table III run")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_run)
+
+
+def add_scale_options(parser) -> None:
+    """``--recycle`` and ``--fresh``: worker recycling and the per-draw store (docs/studies.md)."""
+    parser.add_argument("--recycle", type=int, metavar="N",
+                        help="replace each local worker after about N runs (bounded memory; default 100, 0 never)")
+    parser.add_argument("--fresh", action="store_true",
+                        help="do not reuse the draws stored in OUT by an earlier (e.g. interrupted) run")
 
 
 def part_main(parts, argv=None, prog: str = "analysis", default_out: str = os.path.join("analysis", "out")) -> int:
@@ -130,6 +155,7 @@ def part_main(parts, argv=None, prog: str = "analysis", default_out: str = os.pa
         parser.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
         parser.add_argument("--mc-scenario", default="scenario2", help="Monte Carlo scenario (default scenario2)")
         parser.add_argument("--mc-duration", type=float, help="Monte Carlo run length [s] (default 60, 10 quick)")
+        add_scale_options(parser)
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -145,8 +171,10 @@ def _part(parts, args, prog, argv) -> int:
         outcome = render(args.out, state)
         print(f"re-rendered {outcome.report} from {os.path.join(args.out, RUNS_FILE)}")
         return 0
+    _check(args)
     command = shlex.join(["python", prog] + (list(argv) if argv is not None else sys.argv[1:]))
     outcome = reproduce(out_dir=args.out, quick=args.quick, runs=args.runs, scheduler=args.scheduler,
                         workers=args.workers, progress=not args.quiet, command=command, parts=tuple(parts),
-                        mc_scenario=args.mc_scenario, mc_duration=args.mc_duration)
+                        mc_scenario=args.mc_scenario, mc_duration=args.mc_duration, resume=not args.fresh,
+                        recycle=recycle_of(args))
     return _summary(outcome)

@@ -74,8 +74,12 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
                  "the others are marked interrupted"] if state.get("status") == "interrupted" else []),
               f"- wall time: total {timings.get('total', float('nan')):.1f} s (simulations {timings.get('runs', float('nan')):.1f} s, "
               f"figures {timings.get('figures', float('nan')):.1f} s); executor: {timings.get('executor', '?')}",
-              "", "Every number below comes from the simulations of this invocation, except rows marked as the paper's.",
-              ""]
+              *([f"- Monte Carlo: {state['reused_draws']} of {len(state['mc_records'])} draws reused from `draws/` "
+                 "(stored by an earlier run of the same commit and configs); the rest simulated by this invocation"]
+                if state.get("reused_draws") else []),
+              "", "Every number below comes from the simulations of this invocation"
+              + (" or the stored draws it reused" if state.get("reused_draws") else "")
+              + ", except rows marked as the paper's.", ""]
     lines += ["## Gain sets", "",
               "| label | controller | preset | gains and certificate |", "|---|---|---|---|"]
     for g in sets:

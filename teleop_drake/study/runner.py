@@ -41,6 +41,7 @@ class Task:
     decimate: int = 1
     name: str = ""
     replay: str = ""   # if set, write the run's Meshcat replay page here (drawn from its log afterwards)
+    fields: dict = dc.field(default_factory=dict)   # a sweep point's field values (columns of draws.csv)
 
 
 def run_task(task: Task) -> dict:
@@ -130,6 +131,22 @@ def make_executor(scheduler: str | None = None, workers: int | None = None, recy
             yield ex
     finally:
         client.close()
+
+
+class InlineExecutor(cf.Executor):
+    """An executor that runs each task in this process as it is submitted (tests, debugging, profiling):
+    same records as a pool, no worker processes."""
+
+    workers = 1
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Run ``fn(*args, **kwargs)`` now; a finished future (its exception, if it raised)."""
+        future = cf.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 -- carried by the future, as a pool's would be
+            future.set_exception(exc)
+        return future
 
 
 class Interrupted(Exception):
