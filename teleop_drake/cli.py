@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     "teleop_drake.stability.cli",
     "teleop_drake.hardware.cli",
     "teleop_drake.study.cli",
+    "teleop_drake.study.sweep_cli",
     "teleop_drake.teleop_cli",
 )
 

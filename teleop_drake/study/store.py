@@ -236,7 +236,7 @@ def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, de
     one is stored and returned as stored (its JSON round trip), so a resumed study's records equal
     an uninterrupted one's.  ``on_record(index, record)`` is called after each computed record is
     stored (a KeyboardInterrupt from it stops the study as Ctrl-C does: :class:`runner.Interrupted`,
-    whose ``records`` then hold the reused and finished draws).
+    whose ``records`` then hold the reused and finished draws and ``reused`` the number reused).
     """
     from .runner import Interrupted, run_tasks
 
@@ -263,7 +263,9 @@ def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, de
         for j, r in enumerate(stop.records):
             if records[missing[j]] is None:
                 records[missing[j]] = r
-        raise Interrupted(records) from None
+        stopped = Interrupted(records)
+        stopped.reused = reused
+        raise stopped from None
     for j, r in enumerate(done):
         if records[missing[j]] is None:
             records[missing[j]] = r
