@@ -67,7 +67,21 @@ def report(name: str, records: list, wall: float) -> None:
         print(f"  first worker's RSS after its 11th draw {m0:.0f} MB, after its last ({len(mine)}th) {m1:.0f} MB: "
               f"{(m1 - m0) / (len(mine) - 11):.2f} MB per draw")
     walls = [r["stats"].get("wall_time", 0.0) for r in records]
-    print(f"  run wall time: sum {sum(walls):.1f} s, mean {sum(walls) / len(walls):.3f} s per draw")
+    cpus = [(r.get("worker") or {}).get("cpu_s", float("nan")) for r in records]
+    print(f"  run wall time: sum {sum(walls):.1f} s, mean {sum(walls) / len(walls):.3f} s per draw; worker CPU time "
+          f"mean {sum(cpus) / len(cpus):.3f} s per draw (the first draw of a fresh worker: {first_draw_cpu(records):.3f} s)")
+    print(f"  machine load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+
+
+def first_draw_cpu(records: list) -> float:
+    """Mean worker CPU time of each worker process's first draw (start-up caches included)."""
+    seen, firsts = set(), []
+    for r in records:
+        w = r.get("worker") or {}
+        if w and w["pid"] not in seen:
+            seen.add(w["pid"])
+            firsts.append(w.get("cpu_s", float("nan")))
+    return sum(firsts) / len(firsts) if firsts else float("nan")
 
 
 def run_pool(args, configs) -> tuple:

@@ -21,7 +21,7 @@ def _inject_failure(monkeypatch, fail):
         return real(config, *args, **kwargs)
 
     @contextlib.contextmanager
-    def threads(scheduler=None, workers=None):
+    def threads(scheduler=None, workers=None, recycle=None):
         with cf.ThreadPoolExecutor(max_workers=1) as ex:
             yield ex
 

@@ -53,7 +53,7 @@ def run_task(task: Task) -> dict:
     """
     record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "", "replay": None,
               "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         from ..simulate import simulate
 
@@ -76,7 +76,7 @@ def run_task(task: Task) -> dict:
     except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
         record["error"] = traceback.format_exc(limit=8)
     record["stats"].setdefault("wall_time", time.perf_counter() - start)
-    record["worker"] = worker_memory()
+    record["worker"] = {**worker_memory(), "cpu_s": time.process_time() - cpu}
     return record
 
 

@@ -97,7 +97,7 @@ def check_spec(spec: SweepSpec) -> None:
         where = f"fields[{i}]"
         if not f.name:
             raise ConfigError(f"{where}.name", "needs a config field, e.g. forward_delay.h")
-        if names.count(f.name) > 1:
+        if f.name in names[:i]:
             raise ConfigError(f"{where}.name", f"{f.name!r} is swept twice")
         if spec.design == "grid":
             if not f.values:
