@@ -14,7 +14,8 @@ included).  docs/studies.md quotes what it printed.
 
 ``--recycle 0``: never replace a local worker.  ``dask`` starts a ``LocalCluster`` of
 ``--dask-workers`` single-threaded worker processes (``--lifetime S``: each restarts after about
-S seconds, Dask's ``distributed.worker.lifetime``) and runs the same draws through ``--scheduler``'s path.
+S seconds, Dask's worker ``lifetime`` / ``lifetime_restart``) and runs the same draws through ``--scheduler``'s
+path (a ``distributed.Client`` given to :func:`teleop_drake.study.runner.make_executor`).
 """
 
 import argparse
@@ -91,7 +92,14 @@ def run_pool(args, configs) -> tuple:
     tasks = monte_carlo_tasks(configs, args.draws)
     start = time.perf_counter()
     with make_executor(workers=args.workers, recycle=args.recycle or None) as ex:
-        records = run_tasks(tasks, ex, progress=False)
+        if args.store:
+            from teleop_drake.study.store import DrawStore, csv_columns, run_stored
+
+            with DrawStore(args.store, csv_columns(2), commit="benchmark") as store:
+                records, reused = run_stored(tasks, store, ex, progress=False)
+            print(f"store {args.store}: {reused} draws reused")
+        else:
+            records = run_tasks(tasks, ex, progress=False)
         generations = getattr(ex, "generations", 1)
     wall = time.perf_counter() - start
     report(f"process pool, {args.workers} workers, recycle {args.recycle or 'never'} ({generations} generations)",
@@ -100,18 +108,15 @@ def run_pool(args, configs) -> tuple:
 
 
 def run_dask(args, configs) -> tuple:
-    import dask
     from distributed import Client, LocalCluster
 
     from teleop_drake.study.montecarlo import monte_carlo_tasks
     from teleop_drake.study.runner import make_executor, run_tasks
 
-    settings = {"distributed.worker.lifetime.duration": f"{args.lifetime}s",
-                "distributed.worker.lifetime.stagger": f"{args.lifetime / 4:g}s",
-                "distributed.worker.lifetime.restart": True} if args.lifetime else {}
-    with dask.config.set(settings), LocalCluster(n_workers=args.dask_workers, threads_per_worker=1,
-                                                 processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
+    lifetime = ({"lifetime": f"{args.lifetime}s", "lifetime_stagger": f"{args.lifetime / 4:g}s",
+                 "lifetime_restart": True} if args.lifetime else {})
+    with LocalCluster(n_workers=args.dask_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      **lifetime) as cluster, Client(cluster) as client:
         tasks = monte_carlo_tasks(configs, args.draws)
         start = time.perf_counter()
         with make_executor(client) as ex:
@@ -167,6 +172,7 @@ def main():
     parser.add_argument("--recycle", type=int, default=100, help="tasks per local worker before it is replaced; 0 never")
     parser.add_argument("--dask-workers", type=int, default=2)
     parser.add_argument("--lifetime", type=float, default=0.0, help="Dask worker lifetime [s]; 0: none")
+    parser.add_argument("--store", help="pool: run the draws through a per-draw store in this directory")
     args = parser.parse_args()
     configs = study_configs(args.scenario, args.duration)
     {"pool": run_pool, "dask": run_dask, "inprocess": run_inprocess}[args.mode](args, configs)

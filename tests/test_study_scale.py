@@ -140,8 +140,10 @@ def test_the_recycled_pool_replaces_its_workers_and_keeps_the_records(tasks):
     assert [_result(r) for r in pooled] == [_result(run_task(t)) for t in short]
 
 
-def test_the_study_pipeline_reuses_its_stored_monte_carlo_draws(tmp_path, capsys):
+def test_the_study_pipeline_reuses_its_stored_monte_carlo_draws(tmp_path, capsys, monkeypatch):
     from teleop_drake.study import pipeline
+
+    monkeypatch.setattr(pipeline, "git_info", lambda: {"commit": "0" * 40, "dirty": False})   # one commit for both
 
     plan = Plan.make(False, 2, "scenario2", 1.0)
     sets = [g for g in gain_sets() if g.key in ("certified", "pd")]
