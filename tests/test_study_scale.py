@@ -38,7 +38,7 @@ def _csv_results(directory) -> list:
 
 
 def _store(directory):
-    return DrawStore(str(directory), csv_columns(2), commit="test-commit")
+    return DrawStore(str(directory), csv_columns(2), code="test-code")
 
 
 @pytest.fixture(scope="module")
@@ -119,11 +119,11 @@ def test_a_line_cut_short_by_a_kill_is_dropped_and_the_draw_computed_again(tasks
         assert all(json.loads(line)["record"]["ok"] for line in f)
 
 
-def test_a_draw_of_another_commit_is_computed_again(tasks, uninterrupted, tmp_path):
+def test_a_draw_of_other_code_is_computed_again(tasks, uninterrupted, tmp_path):
     full_dir, _ = uninterrupted
     for name in (RECORDS_FILE, CSV_FILE):
         (tmp_path / name).write_bytes((full_dir / name).read_bytes())
-    with DrawStore(str(tmp_path), csv_columns(2), commit="another-commit") as store:
+    with DrawStore(str(tmp_path), csv_columns(2), code="other-code") as store:
         _, reused = run_stored(tasks[:2], store, InlineExecutor(), progress=False)
     assert reused == 0
     with _store(tmp_path) as store:     # one row per key: the recomputed draws replaced theirs
@@ -140,10 +140,9 @@ def test_the_recycled_pool_replaces_its_workers_and_keeps_the_records(tasks):
     assert [_result(r) for r in pooled] == [_result(run_task(t)) for t in short]
 
 
-def test_the_study_pipeline_reuses_its_stored_monte_carlo_draws(tmp_path, capsys, monkeypatch):
+def test_the_study_pipeline_reuses_its_stored_monte_carlo_draws(tmp_path, capsys):
     from teleop_drake.study import pipeline
 
-    monkeypatch.setattr(pipeline, "git_info", lambda: {"commit": "0" * 40, "dirty": False})   # one commit for both
 
     plan = Plan.make(False, 2, "scenario2", 1.0)
     sets = [g for g in gain_sets() if g.key in ("certified", "pd")]

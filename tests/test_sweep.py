@@ -69,11 +69,7 @@ def test_bad_input_is_one_line_naming_the_field_before_any_run(tmp_path, capsys,
     assert not out.exists()                                   # refused before any output or run
 
 
-def test_a_small_sweep_runs_and_a_rerun_reuses_every_draw(tmp_path, capsys, monkeypatch):
-    from teleop_drake.study import pipeline
-
-    # one commit for both runs (an edit of the checkout between them would rightly invalidate the draws)
-    monkeypatch.setattr(pipeline, "git_info", lambda: {"commit": "0" * 40, "dirty": False})
+def test_a_small_sweep_runs_and_a_rerun_reuses_every_draw(tmp_path, capsys):
     path = _write(tmp_path / "s.yaml", "scenario: scenario2\nduration: 1.0\ndraws: 2\nfields:\n"
                                        "  - name: delay.h\n    values: [0.3, 0.6]\n")
     out = tmp_path / "out"

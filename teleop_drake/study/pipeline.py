@@ -75,8 +75,7 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
                 if "montecarlo" in parts and plan.mc_runs > 0 else [])
     n_study = len(tasks)
     git = git_info()      # the code that runs, taken before any output of this run is written
-    store = (DrawStore(draws_dir, csv_columns(_joints(mc_tasks[0].config)),
-                       git["commit"] + ("+dirty" if git["dirty"] else "")) if draws_dir and mc_tasks else None)
+    store = DrawStore(draws_dir, csv_columns(_joints(mc_tasks[0].config))) if draws_dir and mc_tasks else None
     hashes: dict = {}
     mc_keys = [task_key(t, hashes) for t in mc_tasks] if store is not None else []
     mc_known = [store.lookup(k["key"]) for k in mc_keys] if store is not None else [None] * len(mc_tasks)
@@ -243,7 +242,7 @@ def reproduce(out_dir: str | None = None, quick: bool = False, runs: int | None 
     Ctrl-C stops within about a second; the finished runs are rendered, marked interrupted.
     ``replays``: write a Meshcat replay page per Table III run into ``OUT/replays``.
     ``resume``: reuse the Monte Carlo draws stored in ``OUT/draws`` by an earlier (e.g. interrupted)
-    run of the same configs and commit; False starts that store afresh.  ``recycle``: tasks per local
+    run of the same configs and code; False starts that store afresh.  ``recycle``: tasks per local
     worker before it is replaced (None: never).
     """
     t0 = time.perf_counter()

@@ -75,7 +75,7 @@ def write_report(out_dir: str, state: dict, mc_summary: dict, claims: list, figs
               f"- wall time: total {timings.get('total', float('nan')):.1f} s (simulations {timings.get('runs', float('nan')):.1f} s, "
               f"figures {timings.get('figures', float('nan')):.1f} s); executor: {timings.get('executor', '?')}",
               *([f"- Monte Carlo: {state['reused_draws']} of {len(state['mc_records'])} draws reused from `draws/` "
-                 "(stored by an earlier run of the same commit and configs); the rest simulated by this invocation"]
+                 "(stored by an earlier run of the same code and configs); the rest simulated by this invocation"]
                 if state.get("reused_draws") else []),
               "", "Every number below comes from the simulations of this invocation"
               + (" or the stored draws it reused" if state.get("reused_draws") else "")

@@ -11,8 +11,9 @@ A directory (``OUT/draws`` for ``reproduce``, ``OUT`` for a sweep) holds:
 
 Each draw is keyed by (label = gain set or sweep point, scenario, seed, config hash): the hash is
 of the whole config (gains included, the seed set to 0), so changing a config invalidates exactly
-the draws made with it.  A draw computed by another commit of this package is not reused either
-(the ``commit`` column; uncommitted changes are not seen, docs/studies.md).  Only complete runs
+the draws made with it.  A draw computed by other code is not reused either: the ``code`` column is
+:func:`code_fingerprint` (the package's source and data files, Drake's and NumPy's versions), so
+any change of the code, committed or not, invalidates every draw, and a change of the docs none.  Only complete runs
 (status ``complete``: converged, bounded or diverged) are stored; a failed, stalled or interrupted
 run is computed again.  Rows are appended with one ``write`` each on a file opened for appending;
 a line cut short by a kill is dropped when the store is opened again.
@@ -32,9 +33,33 @@ from .. import outputs
 RECORDS_FILE = "draws.jsonl"
 CSV_FILE = "draws.csv"
 CONFIGS_DIR = "configs"
-KEY_COLUMNS = ("key", "label", "scenario", "seed", "config_hash", "commit")
+KEY_COLUMNS = ("key", "label", "scenario", "seed", "config_hash", "code")
 #: Columns of draws.csv that describe how a draw ran (wall time, worker), not its result.
 RUN_COLUMNS = ("wall_time", "worker_pid", "worker_peak_rss_mb")
+
+
+_FINGERPRINT: list = []
+
+
+def code_fingerprint() -> str:
+    """16 hex digits of SHA-256 over this package's files that affect a run (``*.py``, ``*.yaml``,
+    models; by relative path and content) and the versions of Drake and NumPy; computed once per process."""
+    if _FINGERPRINT:
+        return _FINGERPRINT[0]
+    import pydrake
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    digest = hashlib.sha256(f"drake {getattr(pydrake, '__version__', '?')} numpy {np.__version__}".encode())
+    for dirpath, dirs, files in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(files):
+            if name.endswith((".py", ".yaml", ".urdf", ".sdf", ".xml", ".obj")):
+                path = os.path.join(dirpath, name)
+                digest.update(os.path.relpath(path, root).encode() + b"\0")
+                with open(path, "rb") as f:
+                    digest.update(f.read() + b"\0")
+    _FINGERPRINT.append(digest.hexdigest()[:16])
+    return _FINGERPRINT[0]
 
 
 def config_hash(config) -> str:
@@ -113,12 +138,13 @@ class DrawStore:
 
     ``columns``: the draws.csv header (:func:`csv_columns`); if the file on disk has another header
     or fewer rows than ``draws.jsonl`` (a kill between the two appends), draws.csv is rewritten from
-    ``draws.jsonl`` atomically when the store opens.  ``commit``: the code's commit (draws of
-    another commit are not reused).
+    ``draws.jsonl`` atomically when the store opens.  ``code``: the code's fingerprint (default
+    :func:`code_fingerprint`; draws of other code are not reused).
     """
 
-    def __init__(self, directory: str, columns, commit: str = "unknown"):
-        self.directory, self.columns, self.commit = directory, list(columns), commit
+    def __init__(self, directory: str, columns, code: str | None = None):
+        self.directory, self.columns = directory, list(columns)
+        self.code = code or code_fingerprint()
         try:
             os.makedirs(os.path.join(directory, CONFIGS_DIR), exist_ok=True)
         except OSError as exc:
@@ -148,7 +174,7 @@ class DrawStore:
                 raise outputs.OutputError("--out", f"{path}: line {len(entries) + 1} is not a stored draw") from None
             good += len(line)
             lines += 1
-        if lines > len(entries):        # a draw recomputed (another commit): keep its last line only
+        if lines > len(entries):        # a draw recomputed (other code): keep its last line only
             outputs.write_text(path, "".join(json.dumps(e) + "\n" for e in entries.values()))
         elif good < len(data):
             with open(path, "r+b") as f:
@@ -168,9 +194,9 @@ class DrawStore:
         outputs.write_text(path, _csv_text(rows, header=True, columns=self.columns))
 
     def lookup(self, key: str):
-        """The stored record of ``key`` if it was computed by this commit, else None."""
+        """The stored record of ``key`` if it was computed by this code, else None."""
         entry = self.entries.get(key)
-        if entry is None or entry.get("commit") != self.commit:
+        if entry is None or entry.get("code") != self.code:
             return None
         return entry["record"]
 
@@ -191,7 +217,7 @@ class DrawStore:
         if not record.get("ok") or record.get("metrics", {}).get("status") != "complete":
             return False
         plain = json.loads(json.dumps(_plain({k: v for k, v in record.items() if k != "arrays"})))
-        entry = {**key_fields, "commit": self.commit, "fields": _plain(fields or {}), "record": plain}
+        entry = {**key_fields, "code": self.code, "fields": _plain(fields or {}), "record": plain}
         self._jsonl.write(json.dumps(entry) + "\n")
         self._jsonl.flush()
         self._csv.write(_csv_text([csv_row(entry, self.columns)]))

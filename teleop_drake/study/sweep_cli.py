@@ -19,10 +19,10 @@ from ..errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED
 CERTIFICATES_FILE = "certificates.json"
 
 
-def _certificates(out_dir: str, points: list, strength: str, commit: str, progress: bool) -> dict:
+def _certificates(out_dir: str, points: list, strength: str, progress: bool) -> dict:
     """The certificate's verdict per point label, computed in this process and cached in
-    ``certificates.json`` by config hash, strength and commit (a rerun does not solve them again)."""
-    from .store import config_hash
+    ``certificates.json`` by config hash, strength and code fingerprint (a rerun does not solve them again)."""
+    from .store import code_fingerprint, config_hash
     from .sweep import certificate_verdict, point_label
 
     path = os.path.join(out_dir, CERTIFICATES_FILE)
@@ -33,7 +33,7 @@ def _certificates(out_dir: str, points: list, strength: str, commit: str, progre
         cache = {}
     verdicts = {}
     for k, (point, config) in enumerate(points):
-        key = f"{config_hash(config)}|{strength}|{commit}"
+        key = f"{config_hash(config)}|{strength}|{code_fingerprint()}"
         if key not in cache:
             if progress:
                 print(f"sweep: certificate {k + 1}/{len(points)} ({point_label(point)})", flush=True)
@@ -62,7 +62,6 @@ def run_sweep(path: str, out_dir: str, scheduler=None, workers: int | None = Non
     fields = [f.name for f in spec.fields]
     judge = spec.certificate if certificate is None else certificate
     git = git_info()
-    commit = git["commit"] + ("+dirty" if git["dirty"] else "")
     t0 = time.perf_counter()
     with outputs.open_output_dir(out_dir) as out:
         if fresh:
@@ -72,7 +71,7 @@ def run_sweep(path: str, out_dir: str, scheduler=None, workers: int | None = Non
         from ..config import arm_dof
 
         status = "complete"
-        with DrawStore(out.path, csv_columns(arm_dof(points[0][1].arm), fields), commit) as store:
+        with DrawStore(out.path, csv_columns(arm_dof(points[0][1].arm), fields)) as store:
             if progress:
                 print(f"sweep: {len(points)} points × {spec.draws} draws = {len(tasks)} runs "
                       f"({'Dask scheduler ' + str(scheduler) if scheduler else 'local process pool'})", flush=True)
@@ -86,7 +85,7 @@ def run_sweep(path: str, out_dir: str, scheduler=None, workers: int | None = Non
             done = sum(1 for r in records if not r.get("interrupted")) - reused
             print(f"sweep: {reused} of {len(tasks)} draws reused from {out.path}, {done} simulated"
                   + (f", {len(tasks) - reused - done} not run (interrupted)" if status != "complete" else ""), flush=True)
-        certs = _certificates(out.path, points, spec.certificate_strength, commit, progress) \
+        certs = _certificates(out.path, points, spec.certificate_strength, progress) \
             if judge and status == "complete" else {}
         rows = point_rows([p for p, _ in points], records, certs)
         paths = {"summary_csv": os.path.join(out.path, "summary.csv"), "summary_md": os.path.join(out.path, "SUMMARY.md"),
@@ -100,7 +99,7 @@ def run_sweep(path: str, out_dir: str, scheduler=None, workers: int | None = Non
                  f"- base: {spec.scenario}, controller {points[0][1].controller}, "
                  f"{points[0][1].simulation.duration:g} s per run",
                  f"- git commit: `{git['commit']}`" + (" (with uncommitted changes)" if git["dirty"] else ""),
-                 f"- draws reused from this directory (stored by an earlier run of the same commit and configs): "
+                 f"- draws reused from this directory (stored by an earlier run of the same code and configs): "
                  f"{reused} of {len(tasks)}",
                  "- certificate: " + (f"{spec.certificate_strength} delay-dependent certificate per point "
                                       "(docs/theory.md §5; the mass box and delay bounds of the point's config)"
