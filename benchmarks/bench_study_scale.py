@@ -86,6 +86,7 @@ def first_draw_cpu(records: list) -> float:
 
 
 def run_pool(args, configs) -> tuple:
+    """The draws through the study's local pool (recycled after ``--recycle`` tasks), optionally a store."""
     from teleop_drake.study.montecarlo import monte_carlo_tasks
     from teleop_drake.study.runner import make_executor, run_tasks
 
@@ -108,6 +109,7 @@ def run_pool(args, configs) -> tuple:
 
 
 def run_dask(args, configs) -> tuple:
+    """The draws through a local Dask cluster (``--dask-workers`` single-threaded processes, ``--lifetime``)."""
     from distributed import Client, LocalCluster
 
     from teleop_drake.study.montecarlo import monte_carlo_tasks

@@ -176,9 +176,10 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
     each run finishes.  Ctrl-C (or a KeyboardInterrupt raised by ``on_record``) cancels the pending
     runs, ends the workers and raises :class:`Interrupted` with the finished records.
 
-    At most ``window`` tasks are submitted and unfinished at once (default :func:`submit_window`):
-    the next is submitted as one finishes, so a 10⁴-task study neither pickles all its tasks up
-    front nor floods a scheduler, and a recycling pool replaces its workers as it goes.
+    At most ``window`` tasks are submitted and unfinished at once (default :func:`submit_window`,
+    sized again every WINDOW_REFRESH s): the next is submitted as one finishes, so a 10⁴-task study
+    neither pickles all its tasks up front nor floods a scheduler, and a recycling pool replaces
+    its workers as it goes.
     """
     tasks = list(tasks)
     if not tasks:
@@ -186,7 +187,9 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
     if executor is None:
         with make_executor() as ex:
             return run_tasks(tasks, ex, progress, desc, on_record, window)
-    window = max(1, int(window or submit_window(executor)))
+    fixed = window
+    window = max(1, int(fixed or submit_window(executor)))
+    sized = time.monotonic()
     records: list = [None] * len(tasks)
     futures = {}
     bar = None
@@ -223,6 +226,8 @@ def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True,
                 except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
                     records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
                 finish(i)
+            if not fixed and time.monotonic() - sized > WINDOW_REFRESH:   # workers may have joined a cluster
+                window, sized = max(1, submit_window(executor)), time.monotonic()
             top_up()
     except KeyboardInterrupt:
         for future in futures:
@@ -242,10 +247,14 @@ def submit_window(executor) -> int:
     client = getattr(executor, "_client", None)
     if client is not None:
         try:
-            workers = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+            workers = sum(client.nthreads().values())
         except Exception:  # noqa: BLE001 -- no scheduler info: a generous default
             workers = 64
     return max(8, 4 * int(workers or os.cpu_count() or 1))
+
+
+#: Seconds after which :func:`run_tasks` sizes its window again (workers joining a Dask cluster).
+WINDOW_REFRESH = 10.0
 
 
 def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
