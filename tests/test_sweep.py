@@ -75,7 +75,7 @@ def test_a_small_sweep_runs_and_a_rerun_reuses_every_draw(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["sweep", path, "--out", str(out), "--workers", "1"]) == 0
     first = capsys.readouterr().out
-    assert "0 of 4 draws reused" in first and "4 simulated" in first
+    assert "0 of 4 draws reused" in first and "4 to simulate" in first
     with open(out / "draws.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert sorted(float(r["field:delay.h"]) for r in rows) == [0.3, 0.3, 0.6, 0.6]
@@ -83,7 +83,7 @@ def test_a_small_sweep_runs_and_a_rerun_reuses_every_draw(tmp_path, capsys):
     summary = (out / "summary.csv").read_text()
     assert os.path.isfile(out / "figures" / "sweep_delay_h.png")
     assert main(["sweep", path, "--out", str(out), "--workers", "1"]) == 0
-    assert "4 of 4 draws reused" in capsys.readouterr().out
+    assert "4 of 4 draws reused" in (again := capsys.readouterr().out) and "0 to simulate" in again
     assert (out / "summary.csv").read_text() == summary       # the same summary from the stored draws
 
 

@@ -255,7 +255,7 @@ def task_key(task, hashes: dict) -> dict:
 
 
 def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, desc: str = "draws",
-               on_record=None, window: int | None = None) -> tuple:
+               on_record=None, window: int | None = None, announce=None) -> tuple:
     """Run only the tasks ``store`` has no record of; store each as it finishes.
 
     Returns (records in task order, number reused).  A reused record is the stored one; a computed
@@ -263,6 +263,7 @@ def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, de
     an uninterrupted one's.  ``on_record(index, record)`` is called after each computed record is
     stored (a KeyboardInterrupt from it stops the study as Ctrl-C does: :class:`runner.Interrupted`,
     whose ``records`` then hold the reused and finished draws and ``reused`` the number reused).
+    ``announce(reused, missing)`` is called before the first run (e.g. to say how many are reused).
     """
     from .runner import Interrupted, run_tasks
 
@@ -274,6 +275,8 @@ def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, de
     missing = [i for i, r in enumerate(records) if r is None]
     for i in missing:
         store.snapshot(tasks[i].config, keys[i]["config_hash"])
+    if announce is not None:
+        announce(reused, len(missing))
 
     def keep(j, record):
         i = missing[j]

@@ -78,13 +78,14 @@ def run_sweep(path: str, out_dir: str, scheduler=None, workers: int | None = Non
             try:
                 with make_executor(scheduler, workers, RECYCLE_TASKS if recycle is None else recycle) as ex:
                     records, reused = run_stored(tasks, store, ex, progress=progress, desc="sweep",
-                                                 on_record=None)
+                                                 announce=lambda k, m: progress and print(
+                                                     f"sweep: {k} of {len(tasks)} draws reused from {out.path}, "
+                                                     f"{m} to simulate", flush=True))
             except Interrupted as stop:
                 records, status, reused = stop.records, "interrupted", stop.reused
-        if progress:
-            done = sum(1 for r in records if not r.get("interrupted")) - reused
-            print(f"sweep: {reused} of {len(tasks)} draws reused from {out.path}, {done} simulated"
-                  + (f", {len(tasks) - reused - done} not run (interrupted)" if status != "complete" else ""), flush=True)
+        if progress and status != "complete":
+            left = sum(bool(r.get("interrupted")) for r in records)
+            print(f"sweep: interrupted, {left} of {len(tasks)} draws not run (stored: the others)", flush=True)
         certs = _certificates(out.path, points, spec.certificate_strength, progress) \
             if judge and status == "complete" else {}
         rows = point_rows([p for p, _ in points], records, certs)
