@@ -74,6 +74,19 @@ def report(name: str, records: list, wall: float) -> None:
     print(f"  machine load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
+def tree_cpu() -> float:
+    """CPU seconds of this process and of its children that have ended (the pool's and the cluster's
+    worker processes, once they are reaped): the whole cost of a benchmark run, whatever the load."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def report_cpu(records: list, cpu: float) -> None:
+    """Print the CPU seconds per draw of the whole process tree (parent, scheduler, workers)."""
+    print(f"  CPU of the whole run (this process, scheduler/nannies, every worker): {cpu:.1f} s = "
+          f"{cpu / len(records):.3f} s per draw")
+
+
 def first_draw_cpu(records: list) -> float:
     """Mean worker CPU time of each worker process's first draw (start-up caches included)."""
     seen, firsts = set(), []
@@ -91,12 +104,12 @@ def run_pool(args, configs) -> tuple:
     from teleop_drake.study.runner import make_executor, run_tasks
 
     tasks = monte_carlo_tasks(configs, args.draws)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), tree_cpu()
     with make_executor(workers=args.workers, recycle=args.recycle or None) as ex:
         if args.store:
             from teleop_drake.study.store import DrawStore, csv_columns, run_stored
 
-            with DrawStore(args.store, csv_columns(2), commit="benchmark") as store:
+            with DrawStore(args.store, csv_columns(2), code="benchmark") as store:
                 records, reused = run_stored(tasks, store, ex, progress=False)
             print(f"store {args.store}: {reused} draws reused")
         else:
@@ -105,6 +118,7 @@ def run_pool(args, configs) -> tuple:
     wall = time.perf_counter() - start
     report(f"process pool, {args.workers} workers, recycle {args.recycle or 'never'} ({generations} generations)",
            records, wall)
+    report_cpu(records, tree_cpu() - cpu)
     return records, wall
 
 
@@ -115,6 +129,7 @@ def run_dask(args, configs) -> tuple:
     from teleop_drake.study.montecarlo import monte_carlo_tasks
     from teleop_drake.study.runner import make_executor, run_tasks
 
+    cpu = tree_cpu()
     lifetime = ({"lifetime": f"{args.lifetime}s", "lifetime_stagger": f"{args.lifetime / 4:g}s",
                  "lifetime_restart": True} if args.lifetime else {})
     with LocalCluster(n_workers=args.dask_workers, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -125,6 +140,7 @@ def run_dask(args, configs) -> tuple:
             records = run_tasks(tasks, ex, progress=False)
         wall = time.perf_counter() - start
     report(f"Dask LocalCluster, {args.dask_workers} workers, lifetime {args.lifetime or 'none'} s", records, wall)
+    report_cpu(records, tree_cpu() - cpu)
     return records, wall
 
 

@@ -3,9 +3,10 @@
 Each finished run is appended to ``runs.partial.pkl`` as it arrives, so an interrupted study keeps
 its finished runs; the complete state is ``runs.pkl``.  Each Monte Carlo draw is also stored in
 ``OUT/draws`` as it finishes (:mod:`teleop_drake.study.store`, outside the staging directory): a
-rerun into the same ``OUT`` computes only the draws that are missing there (``resume``).  The study is written into ``OUT/partial/``
-and moved into ``OUT`` when it is complete, or when ``OUT`` holds no complete report: an
-interrupted study never replaces a complete ``REPORT.md`` (:func:`teleop_drake.outputs.start_run`).
+rerun into the same ``OUT`` computes only the draws that are missing there (``resume``).  The
+study is written into ``OUT/partial/`` and moved into ``OUT`` when it is complete, or when ``OUT``
+holds no complete report: an interrupted study never replaces a complete ``REPORT.md``
+(:func:`teleop_drake.outputs.start_run`).
 """
 
 import datetime
