@@ -157,3 +157,16 @@ def test_the_study_pipeline_reuses_its_stored_monte_carlo_draws(tmp_path, capsys
     by_seed = {(r["label"], r["seed"]): _result(r) for r in first["mc_records"]}
     assert all(by_seed[(r["label"], r["seed"])] == _result(r) for r in second["mc_records"] if r["seed"] < 1002)
     assert len({r["seed"] for r in second["mc_records"]}) == 3
+
+
+def test_a_draw_computed_by_other_code_fails_and_is_not_stored(tasks, tmp_path):
+    from teleop_drake.study.store import same_code
+
+    record = run_task(tasks[0])
+    assert same_code(record) is record                      # this process's own code
+    foreign = {**record, "worker": {**record["worker"], "code": "0" * 16}}
+    flagged = same_code(foreign)
+    assert not flagged["ok"] and "runs other code" in flagged["error"]
+    with _store(tmp_path) as store:
+        assert not store.add({"key": "k", "label": "l", "scenario": "s", "seed": 0, "config_hash": "h"}, flagged)
+        assert store.entries == {}

@@ -21,7 +21,7 @@ from .montecarlo import monte_carlo_tasks
 from .plan import Plan, _cost, gain_sets, long_task, monte_carlo_configs, payload_tasks, table3_tasks
 from .report import TABLE2_MD, Outcome, render, write_report
 from .runner import Interrupted, interrupted_records, make_executor, run_tasks
-from .store import DrawStore, csv_columns, task_key
+from .store import DrawStore, csv_columns, same_code, task_key
 
 
 def git_info() -> dict:
@@ -97,6 +97,7 @@ def simulate_study(plan: Plan, sets: list, scheduler=None, workers: int | None =
         i = order[index]
         if store is not None and i >= n_study:
             j = to_run[i - n_study]
+            record = same_code(record)          # a worker with other code: a failed draw, not stored
             if store.add(mc_keys[j], record):
                 record = store.entries[mc_keys[j]["key"]]["record"]
             mc_known[j] = record

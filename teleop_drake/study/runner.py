@@ -76,8 +76,17 @@ def run_task(task: Task) -> dict:
     except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
         record["error"] = traceback.format_exc(limit=8)
     record["stats"].setdefault("wall_time", time.perf_counter() - start)
-    record["worker"] = {**worker_memory(), "cpu_s": time.process_time() - cpu}
+    record["worker"] = {**worker_memory(), "cpu_s": time.process_time() - cpu, "code": _code()}
     return record
+
+
+def _code() -> str:
+    from .store import code_fingerprint
+
+    try:
+        return code_fingerprint()
+    except OSError:
+        return "unknown"
 
 
 def worker_memory() -> dict:

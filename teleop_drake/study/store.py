@@ -254,6 +254,16 @@ def task_key(task, hashes: dict) -> dict:
             "seed": task.seed, "config_hash": chash}
 
 
+def same_code(record: dict) -> dict:
+    """``record``, or a failed record if the worker that computed it runs other code than this process
+    (a cluster's workers with another version of the package: its draws would mix with these)."""
+    theirs = (record.get("worker") or {}).get("code")
+    if not record.get("ok") or theirs in (None, code_fingerprint()):
+        return record
+    return {**record, "ok": False, "error": f"worker {record['worker'].get('pid')} runs other code (fingerprint "
+            f"{theirs}, this process {code_fingerprint()}): install the same version on every worker"}
+
+
 def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, desc: str = "draws",
                on_record=None, window: int | None = None, announce=None) -> tuple:
     """Run only the tasks ``store`` has no record of; store each as it finishes.
@@ -280,6 +290,7 @@ def run_stored(tasks, store: DrawStore, executor=None, progress: bool = True, de
 
     def keep(j, record):
         i = missing[j]
+        record = same_code(record)
         if store.add(keys[i], record, getattr(tasks[i], "fields", None)):
             record = store.entries[keys[i]["key"]]["record"]
         records[i] = record
