@@ -75,6 +75,7 @@ class RecyclingPool(cf.Executor):
         self._pools: list = []      # generations still alive, the current one last
         self._submitted = 0         # into the current generation
         self.generations = 0
+        self._lock = threading.Lock()   # submit() may be called from several threads (a Dask worker's)
 
     def _current(self) -> cf.ProcessPoolExecutor:
         limit = None if self.tasks_per_worker is None else self.workers * self.tasks_per_worker
@@ -91,9 +92,10 @@ class RecyclingPool(cf.Executor):
 
     def submit(self, fn, /, *args, **kwargs):
         """Submit to the current generation (a fresh one when the current has taken its share)."""
-        pool = self._current()
-        self._submitted += 1
-        return pool.submit(fn, *args, **kwargs)
+        with self._lock:
+            pool = self._current()
+            self._submitted += 1
+            return pool.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Shut down every generation still alive."""
@@ -107,6 +109,33 @@ class RecyclingPool(cf.Executor):
         for _, procs in self._pools:
             out.update(procs)
         return out
+
+
+_CHILDREN: list = []     # this Dask worker's RecyclingPool and the thread that feeds it
+
+
+def run_in_child(recycle: int | None, fn, *args):
+    """``fn(*args)`` in a child process of this (Dask worker) process, the children replaced every
+    ``recycle`` tasks (:class:`RecyclingPool`, one child per worker thread): a Dask worker itself then
+    stays small, whatever the number of tasks, with no restart of the Dask worker (docs/studies.md).
+
+    The children are started from one long-lived thread, since a child dies with the thread that
+    started it (:func:`_die_with_parent`); Dask starts its workers daemonic, and a daemonic process
+    may not start children, so the flag is lifted for this process."""
+    if not _CHILDREN:
+        me = multiprocessing.current_process()
+        if me.daemon:
+            me._config["daemon"] = False
+        threads = 1
+        try:
+            from distributed import get_worker
+
+            threads = int(get_worker().state.nthreads)
+        except (ImportError, ValueError, AttributeError):
+            pass
+        _CHILDREN.extend([RecyclingPool(threads, recycle), cf.ThreadPoolExecutor(1, "teleop-drake-children")])
+    pool, feeder = _CHILDREN
+    return feeder.submit(pool.submit, fn, *args).result().result()
 
 
 def stop_workers(executor) -> None:

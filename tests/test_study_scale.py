@@ -170,3 +170,16 @@ def test_a_draw_computed_by_other_code_fails_and_is_not_stored(tasks, tmp_path):
     with _store(tmp_path) as store:
         assert not store.add({"key": "k", "label": "l", "scenario": "s", "seed": 0, "config_hash": "h"}, flagged)
         assert store.entries == {}
+
+
+def test_on_dask_each_task_runs_in_a_recycled_child_of_its_worker():
+    import distributed   # the test extra (pyproject.toml)
+    short = monte_carlo_tasks(_configs(duration=1.0), 3)[:5]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        worker_pids = set(client.run(os.getpid).values())
+        with make_executor(client, recycle=2) as ex:
+            records = run_tasks(short, ex, progress=False)
+    pids = [r["worker"]["pid"] for r in records]
+    assert len(set(pids)) == 3 and not set(pids) & worker_pids      # children of the Dask worker, replaced
+    assert [_result(r) for r in records] == [_result(run_task(t)) for t in short]

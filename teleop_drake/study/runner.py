@@ -112,8 +112,8 @@ def make_executor(scheduler: str | None = None, workers: int | None = None, recy
     ``scheduler=None``: a local process pool with ``workers`` processes (default: all cores),
     started with ``spawn`` (Drake is not fork-safe once its threads run), each replaced by a fresh
     process after about ``recycle`` tasks (None: never; :class:`teleop_drake.workers.RecyclingPool`,
-    bounded memory per worker).  On Dask the workers' own lifetime policy does that
-    (docs/studies.md: ``dask worker --lifetime``).  ``scheduler``
+    bounded memory per worker).  On Dask each task runs in a child process of its Dask worker,
+    replaced in the same way (:class:`InChildren`).  ``scheduler``
     an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
     ``Client.get_executor()``; Dask is imported only here.
     """
@@ -132,14 +132,36 @@ def make_executor(scheduler: str | None = None, workers: int | None = None, recy
         raise RuntimeError("--scheduler needs Dask distributed: pip install 'teleop_drake[dask]'") from exc
     if isinstance(scheduler, Client):
         with scheduler.get_executor(pure=False) as ex:
-            yield ex
+            yield InChildren(ex, recycle)
         return
     client = Client(scheduler)
     try:
         with client.get_executor(pure=False) as ex:
-            yield ex
+            yield InChildren(ex, recycle)
     finally:
         client.close()
+
+
+class InChildren(cf.Executor):
+    """A Dask executor whose tasks run in child processes of the Dask workers, replaced every ``recycle``
+    tasks (:func:`teleop_drake.workers.run_in_child`; ``recycle=None``: in the Dask worker itself)."""
+
+    def __init__(self, executor, recycle: int | None):
+        self.executor, self.recycle = executor, recycle
+        self._client = getattr(executor, "_client", None)      # for submit_window
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Submit ``fn(*args)`` to run in a recycled child of a Dask worker."""
+        if self.recycle is None or kwargs:
+            return self.executor.submit(fn, *args, **kwargs)
+        from ..workers import run_in_child
+
+        return self.executor.submit(run_in_child, self.recycle, fn, *args)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Shut down the Dask executor (``wait=False`` cancels its futures; the cluster's workers keep
+        running; Dask's executor takes no ``cancel_futures``)."""
+        self.executor.shutdown(wait=wait and not cancel_futures)
 
 
 class InlineExecutor(cf.Executor):
