@@ -12,10 +12,12 @@ included).  docs/studies.md quotes what it printed.
     python benchmarks/bench_study_scale.py dask --draws 200 --dask-workers 2 [--lifetime 120]
     python benchmarks/bench_study_scale.py inprocess --draws 60 --duration 10   # where the memory goes
 
-``--recycle 0``: never replace a local worker.  ``dask`` starts a ``LocalCluster`` of
-``--dask-workers`` single-threaded worker processes (``--lifetime S``: each restarts after about
-S seconds, Dask's worker ``lifetime`` / ``lifetime_restart``) and runs the same draws through ``--scheduler``'s
-path (a ``distributed.Client`` given to :func:`teleop_drake.study.runner.make_executor`).
+``--recycle 0``: never replace a local worker (on Dask: run in the Dask worker itself).  ``dask``
+starts a ``LocalCluster`` of ``--dask-workers`` single-threaded worker processes and runs the same
+draws through ``--scheduler``'s path (a ``distributed.Client`` given to
+:func:`teleop_drake.study.runner.make_executor`: each draw in a child of its Dask worker, replaced
+every ``--recycle`` draws); ``--lifetime S`` also restarts each Dask worker after about S seconds
+(Dask's worker ``lifetime`` / ``lifetime_restart``).
 """
 
 import argparse
@@ -136,7 +138,7 @@ def run_dask(args, configs) -> tuple:
                       **lifetime) as cluster, Client(cluster) as client:
         tasks = monte_carlo_tasks(configs, args.draws)
         start = time.perf_counter()
-        with make_executor(client) as ex:
+        with make_executor(client, recycle=args.recycle or None) as ex:
             records = run_tasks(tasks, ex, progress=False)
         wall = time.perf_counter() - start
     report(f"Dask LocalCluster, {args.dask_workers} workers, lifetime {args.lifetime or 'none'} s", records, wall)
