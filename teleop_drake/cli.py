@@ -1,6 +1,7 @@
 """Command line: ``teleop-drake simulate | stability | hardware | reproduce | teleop``."""
 
 import argparse
+import errno
 import importlib
 import math
 import os
@@ -12,6 +13,10 @@ from .controllers import names as controller_names
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_OUTPUT, ConfigError
 from .outputs import OutputError
 from .signals import forwarded
+
+#: OSError numbers that mean "the output cannot be written" wherever they arise (a writer that is not
+#: one of teleop_drake.outputs' atomic ones, e.g. a figure or a stream): one line and exit 3, no traceback.
+DISK_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS}
 
 # Subcommand modules; each provides register(subparsers).
 SUBCOMMAND_MODULES = (
@@ -45,6 +50,8 @@ def seed_value(option: str, value) -> int:
 
 #: The config field each run option sets (an error on the field then names the option too).
 OPTION_FIELDS = {"simulation.duration": "duration", "simulation.seed": "seed", "controller": "controller"}
+#: Fields under the ``channel`` option: an error on any of them names ``--channel``.
+CHANNEL_FIELD = "channel"
 
 
 def option_error(exc: ConfigError, args) -> ConfigError:
@@ -52,18 +59,25 @@ def option_error(exc: ConfigError, args) -> ConfigError:
     option = OPTION_FIELDS.get(exc.field)
     if exc.field.startswith("gains"):
         option = "gains"
+    if exc.field.split(".")[0] == CHANNEL_FIELD:
+        option = "channel"
     if option and getattr(args, option, None) is not None:
         return ConfigError(f"--{option}", str(exc))
     return exc
 
 
 def apply_run_options(config, args) -> None:
-    """``--controller``, ``--gains``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
+    """``--controller``, ``--gains``, ``--channel``, ``--duration``, ``--seed`` onto a TeleopConfig, each checked by name."""
     if getattr(args, "controller", None):
         controllers.get(args.controller, "--controller")
         config.controller = args.controller
     if getattr(args, "gains", None):
         config.gains = args.gains
+    if getattr(args, "channel", None):
+        from .channel import load_channel
+
+        load_channel(args.channel, "--channel")
+        config.channel = args.channel
     if getattr(args, "duration", None) is not None:
         config.simulation.duration = positive_float("--duration", args.duration)
     if getattr(args, "seed", None) is not None:
@@ -178,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=controller_names(),
                      help="a registered controller (teleop_drake/controllers/); default: the scenario's (ida-pbc)")
     sim.add_argument("--gains", help="IDA-PBC gain preset name or YAML file (default: the scenario's)")
+    sim.add_argument("--channel", help="continuous (default), a packet preset (lan, wan, wan-100hz, bursty) or a "
+                                       "YAML file of a Packet (docs/network.md)")
     sim.add_argument("--duration", type=float, help="simulated seconds")
     sim.add_argument("--seed", type=int, help="seed for true masses and random delays (an integer >= 0)")
     sim.add_argument("--out", default=os.path.join("out", "simulate"), help="output directory")
@@ -199,9 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of the ``teleop-drake`` console script.
 
-    Exit codes: 0 done; 1 not certified (``stability check``); 2 bad input (one line naming the
-    field or option); 3 an output could not be written (``hardware run``: also a device fault);
-    4 a degraded hardware run (periods missed); 130 interrupted (what was computed is saved).
+    Exit codes (:mod:`teleop_drake.errors`): 0 done; 1 not certified (``stability check``); 2 bad input
+    (one line naming the field or option); 3 an output could not be written, e.g. a full disk at any
+    writer (``hardware run``: also a device fault); 4 a degraded hardware run (periods missed); 5 a
+    study with failed runs; 130 interrupted (what was computed is saved).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -219,6 +236,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("teleop-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:
+        if exc.errno not in DISK_ERRORS:
+            raise
+        where = exc.filename or "an output file"
+        print(f"teleop-drake: error: cannot write {where}: {exc.strerror or exc} (the files written before are kept)",
+              file=sys.stderr)
+        return EXIT_OUTPUT
     finally:
         warnings.formatwarning = default_format
 
