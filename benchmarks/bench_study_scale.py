@@ -57,6 +57,9 @@ def report(name: str, records: list, wall: float) -> None:
     ok = sum(r["ok"] for r in records)
     verdicts = collections.Counter(r["metrics"].get("verdict", "failed") for r in records)
     rows = memory_table(records)
+    failed = [r for r in records if not r["ok"]]
+    if failed:
+        print(f"{name}: {len(failed)} draws failed; the first: {failed[0]['error'].strip().splitlines()[-1][:300]}")
     print(f"{name}: {len(records)} draws ({ok} ok; {dict(verdicts)}) in {wall:.1f} s = "
           f"{len(records) / wall:.2f} draws/s; {len(rows)} worker processes")
     peaks = [r["peak_end"] for r in rows]
