@@ -29,38 +29,22 @@ import math
 import os
 import sys
 import tempfile
-import time
 
 from teleop_drake.controllers import names as controller_names
-from .device_link import LINKS
+from .cli_args import EXIT_ERROR, _error, _load_teleop_config, _number  # noqa: F401
+from .emulate_cli import (HANGING, POSES, emulated_devices, emulator_stats, make_emulated_arms,  # noqa: F401
+                          make_emulated_devices, read_emulator_ports, register_emulate, rest_pose, true_masses_of)
 
-EXIT_ERROR = 2
 EXIT_FAULT = 3
 EXIT_DEGRADED = 4
 
-
-def _error(message: str) -> int:
-    print(f"teleop-drake: error: {message}", file=sys.stderr)
-    return EXIT_ERROR
-
-
-def _load_teleop_config(args):
-    from teleop_drake.config import load_config
-
-    config = load_config(args.config or args.scenario or "scenario2")
-    if getattr(args, "controller", None):
-        config.controller = args.controller
-    if getattr(args, "gains", None):
-        config.gains = args.gains
-    if getattr(args, "seed", None) is not None:
-        config.simulation.seed = args.seed
-    return config
 
 
 def _hardware_settings(args):
     """HardwareConfig from --hardware-config and the flags; HardwareError (one line) if invalid."""
     from .serial_arm import HardwareError
-    from .settings import HardwareConfig, load_hardware_config
+    from .files import load_hardware_config
+    from .settings import HardwareConfig
 
     try:
         return _settings_from(args, HardwareConfig, load_hardware_config)
@@ -68,7 +52,7 @@ def _hardware_settings(args):
         if isinstance(exc, HardwareError):
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise HardwareError(f"hardware config: {first}") from None
+        raise HardwareError(first if first.startswith("hardware config ") else f"hardware config: {first}") from None
 
 
 def _settings_from(args, HardwareConfig, load_hardware_config):
@@ -85,27 +69,10 @@ def _settings_from(args, HardwareConfig, load_hardware_config):
         settings.min_on_time = args.min_on_time
     if getattr(args, "pace", None) is not None:
         settings.pace = args.pace
+    if getattr(args, "imu_log", False):
+        settings.imu_log = True
     settings.validate()
     return settings
-
-
-def _number(args, option: str, *, positive: bool = False, nonnegative: bool = False, at_most=None,
-            integer: bool = False) -> None:
-    """ConfigError naming ``--option`` unless its value (when given) is finite and in range."""
-    from teleop_drake.errors import ConfigError
-
-    value = getattr(args, option.replace("-", "_"), None)
-    if value is None:
-        return
-    flag = f"--{option}"
-    if not math.isfinite(value):
-        raise ConfigError(flag, f"must be a finite number, got {value!r}")
-    if positive and not value > 0:
-        raise ConfigError(flag, f"must be > 0, got {value!r}")
-    if nonnegative and not value >= 0:
-        raise ConfigError(flag, f"must be >= 0, got {value!r}")
-    if at_most is not None and value > at_most:
-        raise ConfigError(flag, f"must be <= {at_most}, got {value!r}")
 
 
 def check_writable_dir(path: str, option: str) -> None:
@@ -118,31 +85,6 @@ def check_writable_dir(path: str, option: str) -> None:
             pass
     except OSError as exc:
         raise ConfigError(option, f"cannot write to {path}: {exc.strerror or exc}") from None
-
-
-def _validate_emulate(args) -> None:
-    """Numeric options of ``hardware emulate`` (one-line ConfigError naming the option)."""
-    from teleop_drake.errors import ConfigError
-
-    if args.devices < 1:
-        raise ConfigError("--devices", f"must be >= 1, got {args.devices}")
-    if args.firmware and args.devices > 2:
-        raise ConfigError("--devices", "the firmware harness serves at most 2 devices (local, remote)")
-    _number(args, "sample-rate", positive=True)
-    _number(args, "speed", positive=True)
-    _number(args, "duration", positive=True)
-    _number(args, "latency-ms", nonnegative=True)
-    _number(args, "realtime-priority", nonnegative=True, at_most=99)
-    for option in ("drop-rate", "corrupt-rate", "truncate-rate"):
-        _number(args, option, nonnegative=True, at_most=1.0)
-    _number(args, "silent-after", nonnegative=True)
-    _number(args, "reset-at", nonnegative=True)
-    _number(args, "watchdog-ms", positive=True)
-    _number(args, "host-gate-ms", nonnegative=True, at_most=90.0)
-    if args.watchdog_ms != 100.0 and args.firmware:
-        raise ConfigError("--watchdog-ms", "applies to the Python device; the firmware's watchdog is 100 ms")
-    if args.firmware and not os.path.isfile(args.firmware):
-        raise ConfigError("--firmware", f"no such file: {args.firmware} (build it: make -C hardware/firmware sim)")
 
 
 FIRMWARE_SAMPLE_RATE = 500.0    # SAMPLE frames per second (firmware.cpp SAMPLE_PERIOD_US = 2 ms)
@@ -181,148 +123,18 @@ def _validate_calibrate(args) -> None:
         check_writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
 
 
-def make_emulated_arms(config=None, count: int = 2, seed: int = 0, forces: bool = True,
-                       true_masses: bool = True) -> dict:
-    """{name: EmulatedArm} named local/remote (then arm2, ...), posed and pushed as ``config`` says.
-
-    With a TeleopConfig: the simulation's arm plant (``config.arm``, any URDF/SDF), link masses
-    as the simulation draws them (same seed), start poses ``initial.q_l``/``q_r``, and
-    (``forces``) the scenario's human force on the local arm and environment force/payload on the
-    remote arm, the simulation's own force systems (eqs. (13)–(14)).  Without one: the Table I arm
-    hanging at (-pi/2, 0).
-    """
-    from .emulator import EmulatedArm, scenario_forces
-
-    names = ["local", "remote"][:count] + [f"arm{i}" for i in range(2, count)]
-    masses = true_masses_of(config) if config is not None and true_masses else {}
-    arms = {}
-    for i, name in enumerate(names):
-        if config is not None:
-            q0 = config.initial.q_l if name == "local" else config.initial.q_r
-            external = scenario_forces(config, name) if forces and name in ("local", "remote") else None
-            arms[name] = EmulatedArm(config.arm, masses=masses.get(name), q0=q0, external=external,
-                                     seed=seed + 17 * i)
-        else:
-            arms[name] = EmulatedArm(q0=(-1.5707963267948966, 0.0), seed=seed + 17 * i)
-    return arms
-
-
-def make_emulated_devices(config=None, count: int = 2, faults=None, seed: int = 0, sample_rate: float = 500.0,
-                          forces: bool = True, true_masses: bool = True, latency: float = 0.0, link: str = "pty"):
-    """Emulated devices (not started) on the arms of :func:`make_emulated_arms`.
-    ``faults``: one FaultConfig for all devices, or {name: FaultConfig}; ``link``: ``pty`` or
-    ``tcp`` (:mod:`.device_link`)."""
-    from .emulator import EmulatedDevice, FaultConfig
-
-    arms = make_emulated_arms(config, count, seed, forces, true_masses)
-    devices = []
-    for i, (name, arm) in enumerate(arms.items()):
-        fault = faults.get(name) if isinstance(faults, dict) else faults
-        devices.append(EmulatedDevice(arm, sample_rate, fault or FaultConfig(), seed + i, name, latency, link))
-    return devices
-
-
-def true_masses_of(config) -> dict:
-    """{side: true link masses} exactly as the simulation draws them for ``config`` (Section 4)."""
-    from teleop_drake.arm import make_arm_plant
-    from teleop_drake.station import draw_true_masses
-
-    return draw_true_masses(config, make_arm_plant(config.arm))
-
-
-def _emulate(args) -> int:
-    from .emulator import FaultConfig
-
-    _validate_emulate(args)
-    faults = FaultConfig(drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, truncate_rate=args.truncate_rate,
-                         silent_after=args.silent_after, reset_at=args.reset_at)
-    faults.validate()
-    config = _load_teleop_config(args) if (args.scenario or args.config) else None
-    if args.realtime_priority:
-        from .diagram import set_realtime_priority
-
-        set_realtime_priority(args.realtime_priority)   # inherited by the device threads
-    if args.firmware:
-        from .firmware_device import make_firmware_devices
-
-        try:
-            devices = make_firmware_devices(args.firmware, config, args.devices, seed=args.seed,
-                                            forces=not args.no_forces, reset_at=args.reset_at, speed=args.speed,
-                                            host_gate_ms=args.host_gate_ms, lockstep=args.lockstep, link=args.link)
-        except RuntimeError as exc:
-            return _error(str(exc))
-    else:
-        devices = make_emulated_devices(config, args.devices, faults, args.seed, args.sample_rate,
-                                        forces=not args.no_forces, latency=args.latency_ms * 1e-3, link=args.link)
-        for dev in devices:
-            dev.WATCHDOG = args.watchdog_ms * 1e-3
-    from teleop_drake.signals import Deferred
-
-    started = []
-    stop = Deferred(escalate=False)     # Ctrl-C, SIGTERM, SIGHUP (teleop_drake.signals): stop serving
-    try:
-        with stop:
-            for dev in devices:
-                if args.truth_dir:
-                    dev.truth = []
-                dev.start()
-                started.append(dev)
-                print(f"{dev.name}: {dev.path}", flush=True)
-            print("emulating" + (f" firmware {args.firmware} in simavr" if args.firmware else "")
-                  + "; Ctrl-C to stop", flush=True)
-            start = time.perf_counter()
-            while not stop.requested and (args.duration is None or time.perf_counter() - start < args.duration):
-                time.sleep(0.05)
-                if any(not dev.alive() for dev in started):
-                    print("teleop-drake: error: a device stopped: "
-                          + "; ".join(dev.failure() for dev in started if not dev.alive()), file=sys.stderr)
-                    break
-    finally:
-        with Deferred(escalate=False):
-            for dev in started:
-                dev.stop()
-    for dev in started:
-        if args.truth_dir:
-            os.makedirs(args.truth_dir, exist_ok=True)
-            dev.save_truth(os.path.join(args.truth_dir, f"{dev.name}_truth.npz"))
-        print(f"{dev.name}: " + json.dumps({**dev.stats, "enabled_at_exit": dev.enabled}), flush=True)
-    return 0
-
-
-def read_emulator_ports(stream, timeout: float = 60.0) -> dict:
-    """{name: port} from the lines ``hardware emulate`` prints at start (``local: /dev/pts/N``);
-    fewer than two entries if the stream ends or ``timeout`` seconds pass first."""
-    ports = {}
-    end = time.monotonic() + timeout
-    while len(ports) < 2 and time.monotonic() < end:
-        line = stream.readline()
-        if not line:
-            break
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote"):
-            ports[name] = rest.strip()
-    return ports
-
-
-def emulator_stats(text: str) -> dict:
-    """{name: stats} from the JSON lines ``hardware emulate`` prints when it stops."""
-    stats = {}
-    for line in text.splitlines():
-        name, _, rest = line.partition(": ")
-        if name in ("local", "remote") and rest.startswith("{"):
-            stats[name] = json.loads(rest)
-    return stats
-
-
 def _run(args) -> int:
     from .diagram import load_calibrations, run_hardware
+    from .preflight import DRY_RUN_MOVED
     from .serial_arm import HardwareError
 
     _validate_run(args)
     config = _load_teleop_config(args)
     try:
         settings = _hardware_settings(args)
-        calibrations = load_calibrations(args.calibration_local, args.calibration_remote)
+        calibrations = load_calibrations(args.calibration_local, args.calibration_remote, settings.n_links,
+                                         force=args.force,
+                                         warn=lambda m: print(f"teleop-drake: warning: {m}", file=sys.stderr))
         keys = _estop_keys() if not args.no_estop_key else None
         try:
             run = run_hardware(config, args.local, args.remote, settings, duration=args.duration, out_dir=args.out,
@@ -341,23 +153,32 @@ def _run(args) -> int:
               f"p99 {cyc['compute_p99'] * 1e3:.3f} ms")
     for side in ("local", "remote"):
         s = run.stats["links"][side]
-        print(f"{side}: {s['samples']} samples, {s['dropped_frames']} frames lost, "
-              f"{s['crc_errors'] + s['length_errors'] + s['payload_errors']} bad frames, resets {s['resets']}")
+        q = run.stats["link_quality"]["arms"][side]
+        print(f"{side}: {s['samples']} samples, {s['dropped_frames']} frames lost ({q['lost_rate'] * 100:.2f} %), "
+              f"{q['bad_frames']} bad frames from the device ({q['bad_frame_rate'] * 100:.2f} %), "
+              f"{q['device_bad_frames']} at the device ({q['device_bad_frame_rate'] * 100:.2f} %), resets {s['resets']}")
     m = run.result.metrics
     safety = m["safety"]
     duty = safety["max_abs_duty"]
-    print(f"safety: max |tau| sent {safety['max_abs_tau_sent']:.3f} N m (tau_max {safety['tau_max']:g}, "
+    print(f"safety: max |tau| sent {safety['max_abs_tau_sent']:.3f} N m (tau_max {', '.join(f'{x:g}' for x in safety['tau_max'])}, "
           f"{safety['max_abs_tau_sent_first_half_ramp']:.3f} in the first half of the {safety['ramp_s']:g} s ramp), "
           f"controller asked up to {safety['max_abs_tau_cmd']:.3f}; firmware max duty "
           + (f"{duty:.3f}" if duty is not None else "not reported") + f" (limit {safety['duty_limit']:g}); "
-          f"{len(safety['limits_hit'])} soft-limit events")
+          f"{len(safety['limits_hit'])} soft-limit events (largest position overshoot "
+          f"{safety['max_position_overshoot']:.3f} rad, braked before a limit in {safety['braking_periods']} commands)")
     for hit in safety["limits_hit"][:5]:
         print("  limit: " + json.dumps(hit))
     if len(run.result.t):
         print("tracking: MSE(e) = " + ", ".join(f"{x:.4g}" for x in m["mse"]) + " rad^2; max|e| = "
               + ", ".join(f"{x:.4g}" for x in m["max_abs_error"]) + " rad")
+    for side, moved in run.stats.get("dry_run_moved", {}).items():
+        if moved > DRY_RUN_MOVED:
+            print(f"teleop-drake: warning: dry run: the {side} arm moved up to {moved:.3f} rad from its start pose: "
+                  "it was not held (hold both arms through a dry run)", file=sys.stderr)
     if run.paths:
         print(f"wrote {run.paths['trajectory']}, {run.paths['metrics']}, {run.paths.get('log', '')}")
+    if run.output_note:
+        print(f"teleop-drake: note: {run.output_note}", file=sys.stderr)
     if run.degraded:
         print(f"teleop-drake: {run.message}", file=sys.stderr)
     if run.stop_reason == "interrupted":
@@ -389,7 +210,7 @@ def _calibrate(args) -> int:
 
 def _add_scenario_args(p):
     source = p.add_mutually_exclusive_group()
-    source.add_argument("--scenario", default=None, help="scenario1 | scenario2 | payload (run: default scenario2)")
+    source.add_argument("--scenario", default=None, help="scenario1 | scenario2 | payload (default scenario2)")
     source.add_argument("--config", help="a scenario YAML file (TeleopConfig schema)")
 
 
@@ -398,43 +219,7 @@ def register(subparsers) -> None:
     hw = subparsers.add_parser("hardware", help="run on real (or emulated) arms over serial ports",
                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = hw.add_subparsers(dest="hardware_command", required=True)
-
-    em = sub.add_parser("emulate", help="emulated arm devices on pseudo-terminals")
-    em.add_argument("--devices", type=int, default=2, help="number of devices (default 2: local, remote)")
-    _add_scenario_args(em)
-    em.add_argument("--no-forces", action="store_true", help="no scenario forces on the emulated arms")
-    em.add_argument("--sample-rate", type=float, default=500.0, help="SAMPLE frames per second (default 500)")
-    em.add_argument("--drop-rate", type=float, default=0.0, help="fraction of sample frames dropped")
-    em.add_argument("--corrupt-rate", type=float, default=0.0, help="fraction of frames with a flipped bit")
-    em.add_argument("--truncate-rate", type=float, default=0.0, help="fraction of frames cut short")
-    em.add_argument("--silent-after", type=float, help="stop answering S seconds after the first enable")
-    em.add_argument("--reset-at", type=float, help="reset the device S seconds after the first enable")
-    em.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
-    em.add_argument("--seed", type=int, default=0)
-    em.add_argument("--latency-ms", type=float, default=0.0,
-                    help="one-way USB latency in ms, both directions (default 0; rounded up to the 2 ms loop)")
-    em.add_argument("--truth-dir", help="on exit, write each arm's true trajectory to DIR/NAME_truth.npz")
-    em.add_argument("--realtime-priority", type=int, default=0,
-                    help="SCHED_FIFO priority for the device threads (needs root; 0 = off)")
-    em.add_argument("--firmware", help="run this firmware.elf in simavr (firmware in the loop) instead of "
-                                       "the Python device; build it with make -C hardware/firmware sim")
-    em.add_argument("--link", choices=LINKS, default="pty",
-                    help="serve each device on a pseudo-terminal (default) or on a TCP socket on "
-                         "127.0.0.1 (prints socket://127.0.0.1:PORT for --local/--remote; its delivery does not "
-                         "wait on the kernel's tty worker, which a loaded machine can starve)")
-    em.add_argument("--watchdog-ms", type=float, default=100.0,
-                    help="Python device: command watchdog in ms (default 100, the firmware's)")
-    em.add_argument("--host-gate-ms", type=float, default=0.0,
-                    help="with --firmware: while enabled, the AVR runs at most this far past the host's last byte, "
-                         "then waits for it (for hardware run --pace device on a loaded machine; default 0 = off)")
-    em.add_argument("--lockstep", action="store_true",
-                    help="with --firmware: the AVR waits for the physics after every tick (deterministic, slower; "
-                         "default: up to 4 ticks of lag)")
-    em.add_argument("--speed", type=float, default=1.0,
-                    help="with --firmware: AVR time per wall-clock second (default 1 = real time; "
-                         "below 1 = slow motion for loaded machines)")
-    em.set_defaults(func=_emulate)
-
+    register_emulate(sub, _add_scenario_args)
     run = sub.add_parser("run", help="teleoperate two serial arms in real time")
     run.add_argument("--local", required=True, help="port of the local arm (/dev/ttyACM0, a pty, a pyserial URL)")
     run.add_argument("--remote", required=True, help="port of the remote arm")
@@ -453,9 +238,13 @@ def register(subparsers) -> None:
     run.add_argument("--hardware-config", help="YAML file with HardwareConfig fields (motor limits, alpha, ...)")
     run.add_argument("--calibration-local", help="calibration JSON from 'hardware calibrate' (else calibrate at start)")
     run.add_argument("--calibration-remote", help="calibration JSON for the remote arm")
+    run.add_argument("--force", action="store_true",
+                     help="use a calibration file kept with calibrate --force (pose disagreement > 5 deg), with a warning")
     run.add_argument("--seed", type=int, default=None, help="seed of the random delay profiles")
     run.add_argument("--out", default=os.path.join("out", "hardware"), help="output directory")
     run.add_argument("--no-plot", action="store_true", help="skip the figures")
+    run.add_argument("--imu-log", action="store_true",
+                     help="also write every raw IMU sample of both arms (device time, ax, ay, gz counts) to imu.csv")
     run.add_argument("--dry-run", action="store_true",
                      help="the whole loop with zero torque (devices enabled with a duty limit of 0)")
     run.add_argument("--pace", choices=("wall", "device"), default=None,

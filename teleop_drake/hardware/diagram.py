@@ -23,10 +23,14 @@ import time
 
 import numpy as np
 
+from ..outputs import RUN_LAYOUT, json_status, start_run
 from ..signals import Deferred
-from .estimation import Calibration
+from .braking import BrakeModel
+from .link_quality import link_quality, repeats_once
 from .loop import (REALTIME_ADVICE, StreamLog, latency_histogram, lock_memory, loop_statistics,  # noqa: F401
                    restore_normal_priority, set_realtime_priority, sleep_until, unlock_memory)
+from .preflight import DRY_RUN_WARNING, check_identity, check_start_pose, load_calibrations  # noqa: F401
+from .results import write_imu_log
 from .serial_arm import ArmLink, HardwareError, HardwareFault, SerialArm, wait_until_settled
 from .settings import HardwareConfig
 
@@ -49,6 +53,7 @@ class HardwareRun:
     paths: dict = dc.field(default_factory=dict)
     degraded: bool = False
     message: str = ""
+    output_note: str = ""
 
 
 def deferred_sigint(on_request=None) -> Deferred:
@@ -138,8 +143,44 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     start-up it propagates (after the disable).  ``estop_keys``: a
     :class:`~teleop_drake.hardware.keys.KeyWatch` whose key press e-stops both arms
     (``stop_reason == "estop"``).  Any other exception is re-raised after the disable and after the
-    logged part was saved.
+    logged part was saved.  A log message that repeats is printed once, then with its count at the end.
     """
+    args = (config, local_url, remote_url, settings, duration)
+    rest = (calibrations, plot, links, echo, dry_run, estop_keys)
+    with repeats_once(log):      # a pulled cable fails every read: each message once, then its count
+        if not out_dir:
+            return _run_hardware(*args, None, *rest)
+        staged = _stage(out_dir)
+        try:
+            run = _run_hardware(*args, staged.path, *rest)
+        except BaseException:
+            staged.finish(False)
+            raise
+        where = staged.finish(run.stop_reason == "completed")
+        run.output_note = staged.message
+        run.paths = {key: ([os.path.join(where, os.path.basename(x)) for x in value] if isinstance(value, list)
+                           else os.path.join(where, os.path.basename(value))) for key, value in run.paths.items()}
+        return run
+
+
+#: What ``hardware run`` writes into ``--out``: the trajectory run's files and the streamed log
+HARDWARE_LAYOUT = (*RUN_LAYOUT, "log.csv", "imu.csv")
+
+
+def _stage(out_dir: str):
+    """The output rule of the other commands (``teleop_drake.outputs``): the run is written to
+    ``OUT/partial/`` and placed at the end, so a partial rerun never replaces a complete run."""
+    from teleop_drake.errors import ConfigError
+
+    try:
+        return start_run(out_dir, HARDWARE_LAYOUT, "metrics.json", lambda d: json_status(d) == "complete")
+    except ConfigError as exc:
+        raise HardwareError(f"output directory {out_dir}: {exc}") from None
+
+
+def _run_hardware(config, local_url, remote_url, settings, duration, out_dir, calibrations, plot, links, echo,
+                  dry_run, estop_keys) -> HardwareRun:
+    """:func:`run_hardware`'s body."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from teleop_drake.metrics import tracking_metrics
@@ -166,14 +207,17 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     poses = {"local": config.initial.q_l, "remote": config.initial.q_r}
     urls = {"local": local_url, "remote": remote_url}
     links = links or {side: ArmLink(urls[side], side, settings, calibrations.get(side)) for side in SIDES}
+    for link in links.values():          # brake before the position limits, with the scenario's arm model
+        link.limiter.set_brake(BrakeModel(config.arm))
     period = settings.period
     steps = int(round(duration / period))
     stop_reason, fault = "completed", ""
     compute, cpu, late = np.zeros(steps), np.zeros(steps), np.zeros(steps)
+    clocks = np.full((steps, 4), np.nan)     # per period: wall time and device clock (us) of each arm
     done = 0
     context = systems = arms = simulator = stream = None
     realtime = locked = False
-    settle = {}
+    settle, identities = {}, {}
     gc_was_enabled = gc.isenabled()
     crash: BaseException | None = None
     startup_interrupt = False
@@ -181,6 +225,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
     try:
         for side in SIDES:
             links[side].open()
+        # which arm is on which port, before anything is calibrated or enabled
+        identities = check_identity(links, calibrations, {"local": settings.local_name,
+                                                          "remote": settings.remote_name})
         for side in SIDES:
             echo(f"{side} arm on {links[side].url}: "
                  + ("calibrating at rest" if side not in calibrations else "using the given calibration")
@@ -188,7 +235,10 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             links[side].start(pose_q=poses[side], calibrate=side not in calibrations)
         arms = {side: SerialArm(links[side], period, max_ticks=steps + 100) for side in SIDES}
         for arm in arms.values():
-            arm.dry_run = dry_run
+            arm.dry_run = arm.link.dry_run = dry_run
+        if settings.imu_log and out_dir:
+            for link in links.values():
+                link.imu_log = []           # written to imu.csv at the end (every SAMPLE, raw counts)
         diagram, systems = make_teleop_station(config, hardware=arms)
         simulator = Simulator(diagram)
         # The arms are discrete here; the only continuous states are the controllers' integrals
@@ -203,6 +253,9 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
         echo("waiting for both arms to be still, estimates converged (motors off)")
         wait_until_settled([links[side] for side in SIDES])
         settle = {side: links[side].settle_report() for side in SIDES}
+        check_start_pose(links, poses, settings.safety.start_tolerance)
+        if dry_run:
+            echo(DRY_RUN_WARNING)
         echo(f"running {duration:g} s at {settings.rate:g} Hz ({steps} control periods"
              + (f", SCHED_FIFO {settings.realtime_priority}" if realtime else "")
              + (", dry run: zero torque" if dry_run else "") + "); Ctrl-C stops"
@@ -220,6 +273,7 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             start = time.perf_counter()
             t0 = {side: links[side].device_time_us for side in SIDES}
             local, remote = arms["local"], arms["remote"]
+            forward, backward = systems.delays["forward"].profile, systems.delays["backward"].profile
             # a signal in the loop is noted and honoured at the next period: raised inside a Drake callback,
             # a KeyboardInterrupt can surface as an unrelated error (pybind11 drops it in argument conversion).
             try:
@@ -244,11 +298,18 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
                     late[k] = t0_ - start - k * period
                     simulator.AdvanceTo((k + 1) * period)
                     compute[k] = time.perf_counter() - t0_
+                    for i, side in enumerate(SIDES):
+                        device_us = links[side].device_time_us
+                        clocks[k, 2 * i] = t0_
+                        clocks[k, 2 * i + 1] = np.nan if device_us is None else device_us
                     cpu[k] = time.thread_time() - c0
                     done = k + 1
                     if stream is not None:
-                        stream.write(local.last_time, local.link.state(), remote.link.state(), local.last_tau,
-                                     remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd)
+                        t_now = local.last_time
+                        stream.write(t_now, local.link.state(), remote.link.state(), local.last_tau,
+                                     remote.last_tau, local.last_tau_cmd, remote.last_tau_cmd, local.link.last_duty,
+                                     remote.link.last_duty, (local.link.last_flags, remote.link.last_flags),
+                                     (float(forward.delay(t_now)), float(backward.delay(t_now))))
             except HardwareFault as exc:
                 gap = max(lk.recent_silence() for lk in links.values())
                 if (not device_paced and gap > settings.starved_after
@@ -268,7 +329,8 @@ def run_hardware(config, local_url: str, remote_url: str, settings: HardwareConf
             cleaned = True
             run = _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault,
                           compute[:done], cpu[:done], late[:done], realtime, out_dir, plot, stream,
-                          tracking_metrics, settle, dry_run, stop)
+                          clocks[:done],
+                          tracking_metrics, settle, dry_run, stop, identities)
     except KeyboardInterrupt as exc:       # during start-up: disable, then propagate
         stop_reason, startup_interrupt, crash = "interrupted", True, exc
         cleaned = False
@@ -327,14 +389,15 @@ def _sent_at(t_log, t_cmd, tau) -> np.ndarray:
 
 
 def _finish(config, settings, systems, context, simulator, arms, links, stop_reason, fault, compute, cpu,
-            late, realtime, out_dir, plot, stream, tracking_metrics, settle, dry_run, stop) -> HardwareRun:
+            late, realtime, out_dir, plot, stream, clocks, tracking_metrics, settle, dry_run, stop,
+            identities=None) -> HardwareRun:
     """Metrics, loop statistics, the safety block, the degraded verdict, and the files of a run
     (also a stopped one).  ``tau_l``/``tau_r`` are the torques *sent* (after the safety layer);
     the controller's raw torques are ``tau_l_cmd``/``tau_r_cmd``."""
     from teleop_drake.simulate import save_run
     from teleop_drake.station import logged_arrays
 
-    from .results import HardwareResult, safety_block
+    from .results import HardwareResult, device_behind, loop_metrics, safety_block
 
     period = settings.period
     data = logged_arrays(systems, context)   # real forces tau_h, tau_e are not measured on this rig: zeros
@@ -352,6 +415,8 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
     # above only say how fast the emulated devices ran, so they do not make the run degraded
     degraded = settings.pace == "wall" and on_time is not None and on_time < settings.min_on_time
     message = ""
+    quality = link_quality({side: links[side].stats() for side in SIDES}, settings.max_lost_rate,
+                           settings.max_bad_frame_rate, settings.min_sample_share)
     if stop_reason == "starved":
         degraded = True
         message = f"degraded: {fault}; " + REALTIME_ADVICE
@@ -359,6 +424,9 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
         message = (f"degraded: only {on_time * 100:.1f} % of {cycle['periods']} control periods were within "
                    f"+-1 ms of {period * 1e3:g} ms (floor {settings.min_on_time * 100:g} %, --min-on-time); "
                    + REALTIME_ADVICE)
+    if quality["degraded"] and stop_reason == "completed":    # too many frames lost or damaged
+        degraded = True
+        message = (message + "; " if message else "") + quality["message"]
     if stop_reason != "completed":       # a stopped run is not judged converged/bounded
         metrics["verdict"] = stop_reason
         metrics["fault"] = fault
@@ -375,15 +443,28 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
                             "derivative_evaluations": simulator.get_integrator().get_num_derivative_evaluations()},
              "links": {side: links[side].stats() for side in SIDES},
              "calibration": {side: dc.asdict(links[side].estimator.calibration) for side in SIDES},
-             "settle": settle}
+             "settle": settle, "link_quality": quality, "devices": identities or {}}
+    if dry_run:      # how far each arm left its start pose: held (as it must be), it stays there
+        starts = {"l": config.initial.q_l, "r": config.initial.q_r}
+        stats["dry_run_moved"] = {side: float(np.max(np.abs(data[f"q_{tag}"] - np.asarray(starts[tag])), initial=0.0))
+                                  for side, tag in zip(SIDES, ("l", "r"))}
     metrics["stop_reason"] = stop_reason
+    metrics["status"] = "complete" if stop_reason == "completed" else stop_reason   # the output rule's mark
+    metrics["link_quality"] = quality
     metrics["safety"] = safety_block(settings, arms, links, SIDES)
+    behind = {side: device_behind(clocks[:, 2 * i], clocks[:, 2 * i + 1]) for i, side in enumerate(SIDES)}
+    metrics["device_behind"] = any(b["behind"] for b in behind.values())   # a device fell behind its own time
+    stats["device_clock"] = behind
+    metrics["loop"] = loop_metrics(data["t"], data["q_l"], data["q_r"], {side: arms[side].sent() for side in SIDES},
+                                   settings.motor.tau_max, settings.safety.ramp_s)
     result = HardwareResult(config=config, metrics=metrics, true_masses={}, stats=stats, extra=extra, **data)
     paths = {}
     if out_dir:
         paths = save_run(result, out_dir)
         if stream is not None:
             paths["log"] = stream.path
+        if settings.imu_log:
+            paths["imu"] = write_imu_log(links, os.path.join(out_dir, "imu.csv"))
         if plot and len(result.t) > 1:
             try:
                 paths["figures"] = plot_hardware(result, out_dir)
@@ -414,15 +495,3 @@ def plot_hardware(result, out_dir: str) -> list:
         paths += plot([result], [label], os.path.join(out_dir, f"{name}.png"), title=f"{title}: {what}",
                       marks=[marks])
     return paths
-
-
-def load_calibrations(local: str | None, remote: str | None) -> dict:
-    """{side: Calibration} from the JSON files written by ``hardware calibrate``."""
-    out = {}
-    for side, path in (("local", local), ("remote", remote)):
-        if path:
-            try:
-                out[side] = Calibration.load(path)
-            except (OSError, ValueError, TypeError) as exc:
-                raise HardwareError(f"{side} calibration file {path}: {exc}") from None
-    return out

@@ -1,6 +1,6 @@
 """Settings of the hardware path (serial link, timing, estimator, motor limits).
 
-``HardwareConfig`` is a plain dataclass; ``load_hardware_config(path)`` reads it from YAML with
+``HardwareConfig`` is a plain dataclass; ``teleop_drake.hardware.files.load_hardware_config(path)`` reads it from YAML with
 Drake's typed loader, like the simulation's TeleopConfig.  Defaults match the firmware.
 """
 
@@ -33,7 +33,13 @@ class HardwareConfig:
     that finds it has sent no COMMAND to an arm for this long (s; default half the device's 100 ms
     watchdog, so its own disable arrives first) was starved of CPU: it disables both arms itself and ends the run ``degraded``
     (``stop_reason: starved``, exit 4) before the watchdog has to; a watchdog trip or sample timeout
-    that follows such a gap is judged the same way.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
+    that follows such a gap is judged the same way.  ``max_lost_rate`` / ``max_bad_frame_rate``: a run
+    that lost more than this fraction of the device's frames, or saw more than this fraction of bad
+    frames in either direction, or received fewer than ``min_sample_share`` of the 500 samples per
+    second of device time, is ``degraded`` (:mod:`~teleop_drake.hardware.link_quality`).
+    ``imu_log``: also write every raw SAMPLE of both arms to ``imu.csv`` (``--imu-log``).
+    ``local_name`` / ``remote_name``: the device name (``hardware name --set``) the arm on
+    ``--local`` / ``--remote`` must report ('' = any): a swapped pair of ports is refused.  ``motor``: motor model and the torque / duty limits; ``safety``: ramp, soft limits and the
     pre-enable settle check (:class:`~teleop_drake.hardware.safety.SafetyConfig`).
     """
 
@@ -52,6 +58,12 @@ class HardwareConfig:
     stream_every: int = 20
     pace: str = "wall"
     starved_after: float = 0.05
+    max_lost_rate: float = 0.01
+    max_bad_frame_rate: float = 0.001
+    min_sample_share: float = 0.9
+    imu_log: bool = False
+    local_name: str = ""
+    remote_name: str = ""
     motor: MotorConfig = dc.field(default_factory=MotorConfig)
     safety: SafetyConfig = dc.field(default_factory=SafetyConfig)
 
@@ -66,6 +78,12 @@ class HardwareConfig:
                              f"100 ms watchdog to act before it), got {self.starved_after!r}")
         if not (math.isfinite(self.min_on_time) and 0.0 <= self.min_on_time <= 1.0):
             raise ValueError(f"hardware.min_on_time: must lie in [0, 1], got {self.min_on_time!r}")
+        for name in ("max_lost_rate", "max_bad_frame_rate", "min_sample_share"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ValueError(f"hardware.{name}: must lie in [0, 1], got {value!r}")
+        if not 1 <= self.n_links <= 4:
+            raise ValueError(f"hardware.n_links: must lie in 1..4 (hardware/PROTOCOL.md: n <= 4), got {self.n_links!r}")
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"hardware.realtime_priority: must lie in [0, 99], got {self.realtime_priority!r}")
         if self.baudrate <= 0:
@@ -80,19 +98,14 @@ class HardwareConfig:
             raise ValueError(f"hardware.pace: must be 'wall' or 'device', got {self.pace!r}")
         if self.on_reset not in ("stop", "reenable"):
             raise ValueError(f"hardware.on_reset: must be 'stop' or 'reenable', got {self.on_reset!r}")
-        self.motor.validate()
+        for name in ("local_name", "remote_name"):
+            value = getattr(self, name)
+            if len(value) > 16 or not value.isascii():
+                raise ValueError(f"hardware.{name}: at most 16 ASCII characters, got {value!r}")
+        self.motor.validate(n=self.n_links)
         self.safety.validate(self.n_links)
 
     @property
     def period(self) -> float:
         """Control period 1 / rate (s)."""
         return 1.0 / self.rate
-
-
-def load_hardware_config(path: str) -> HardwareConfig:
-    """HardwareConfig from a YAML file (unset fields keep their defaults)."""
-    from pydrake.common.yaml import yaml_load_typed
-
-    config = yaml_load_typed(schema=HardwareConfig, filename=path)
-    config.validate()
-    return config

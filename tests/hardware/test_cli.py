@@ -27,7 +27,7 @@ def call(argv):
 def fast_config(tmp_path):
     path = tmp_path / "hw.yaml"
     # loose timeouts: a loaded test machine can stall an emulated device for a few hundred ms
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nsample_timeout: 2.0\n"
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\nsample_timeout: 2.0\n"
                     "starved_after: 1.5\n")
     return str(path)
 
@@ -130,13 +130,13 @@ def test_run_fault_exits_3_with_message(tmp_path, fast_config, capsys):
 
 
 def test_hardware_config_yaml_with_motor_limits(tmp_path):
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
 
     path = tmp_path / "hw.yaml"
     path.write_text("rate: 250\nmotor:\n  tau_max: 0.5\n  duty_limit: 0.6\n")
     cfg = load_hardware_config(str(path))
     assert cfg.rate == 250
-    assert cfg.motor.tau_max == 0.5
+    assert cfg.motor.joint_tau_max(2) == [0.5, 0.5]     # one number: every joint
     assert cfg.motor.duty_limit == 0.6
     path.write_text("alpha: 1.5\n")
     with pytest.raises(ValueError, match="alpha"):
@@ -257,7 +257,7 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
     from teleop_drake.hardware.serial_arm import ArmLink
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
 
     settings = load_hardware_config(fast_config)
     devs = _emulated_pair(load_config("scenario2"))
@@ -267,7 +267,7 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
 
     def poll_and_look():
         if links["remote"].enabled and links["remote"].commands == 150 and "rows" not in seen:
-            with open(tmp_path / "crash" / "log.csv") as fh:
+            with open(tmp_path / "crash" / "partial" / "log.csv") as fh:     # staged while it runs
                 seen["rows"] = len(fh.read().splitlines()) - 1
         if links["remote"].commands == 160:
             raise RuntimeError("simulated crash")
@@ -322,7 +322,7 @@ def test_termination_signals_with_realtime_priority_save_the_run(tmp_path, fast_
                                 "10", "--timeout", "30", "--hardware-config", fast_config, "--no-plot", "--out",
                                 str(out_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         end = time.monotonic() + 120
-        while _rows(out_dir / "log.csv") < 150:
+        while _rows(out_dir / "partial" / "log.csv") < 150:     # staged while it runs (teleop_drake/outputs.py)
             assert run.poll() is None, run.stderr.read()
             assert time.monotonic() < end, "the run did not log 150 periods"
             time.sleep(0.05)
@@ -365,7 +365,7 @@ def test_sigterm_disables_both_arms_before_anything_is_saved(tmp_path, fast_conf
     from teleop_drake.config import load_config
     from teleop_drake.hardware.diagram import run_hardware
     from teleop_drake.hardware.serial_arm import ArmLink
-    from teleop_drake.hardware.settings import load_hardware_config
+    from teleop_drake.hardware.files import load_hardware_config
     from teleop_drake.signals import forwarded
 
     settings = load_hardware_config(fast_config)
