@@ -147,7 +147,7 @@ class RigConfig:
     IMUs and eq. (54) (false: the true state at the sample instants).  ``imu_noise``: the IMUs' white
     noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``accel_gate``: > 0, eq. (54) takes
     no accelerometer angle from a sample whose specific force is more than this (g) away from 1 g
-    (0: off, as ``hardware run``).  ``hold``: seconds the arms are
+    (0: off; the default is ``hardware run``'s).  ``hold``: seconds the arms are
     held at rest after the enable (the emulated operator through the torque ramp).  ``friction``:
     the gearbox's viscous friction (N m s/rad).  ``motor``: the duty path (motor inversion, duty counts
     and limit, the motor law on the true speed; false: the torque sent acts as it is).  ``safety``:
@@ -165,7 +165,7 @@ class RigConfig:
     estimator: bool = True
     imu_noise: bool = True
     noise_seed: int = 0
-    accel_gate: float = 0.0
+    accel_gate: float = HardwareConfig.accel_gate
     hold: float = 0.5
     friction: float = 0.002
     motor: bool = True

@@ -77,7 +77,7 @@ class ArmLink(SettleCheck, Startup):
         self.settings.validate()
         n = self.n = self.settings.n_links
         cal = calibration or Calibration([0.0] * n, [np.pi / 2] * n, mount_sign=list(self.settings.mount_sign))
-        self.estimator = ArmEstimator(n, self.settings.alpha, cal)
+        self.estimator = ArmEstimator(n, self.settings.alpha, cal, self.settings.accel_gate)
         self.motor = MotorModel(self.settings.motor)
         self.limiter = TorqueLimiter(self.settings.motor.joint_tau_max(n), self.settings.safety, n, self.settings.motor.kt)
         self.decoder = p.FrameDecoder()

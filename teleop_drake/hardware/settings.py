@@ -19,7 +19,9 @@ class HardwareConfig:
     ``rate``: control rate (Hz) of the SerialArm update.  ``baudrate``: the firmware's (250000).
     ``sample_timeout``: no sample for this long (s) -> disable, fault, stop.  ``stale_after``: no
     new sample for this long -> zero torque until samples resume.  ``startup_timeout``: wait this
-    long for the first sample after opening.  ``alpha``: eq. (54).  ``calibration_time``: seconds
+    long for the first sample after opening.  ``alpha``: eq. (54).  ``accel_gate``: > 0, eq. (54)
+    takes no accelerometer angle from a sample whose specific force is more than this (g) away from
+    1 g: the arm's own acceleration read as tilt (docs/rig.md; 0: off).  ``calibration_time``: seconds
     at rest for the startup gyro-bias / accelerometer-offset calibration.  ``mount_sign``: +1 when
     an IMU's z axis is along its joint axis.  ``on_reset``: ``stop`` (fail safe) or ``reenable``
     when the device reports a reset mid-run.  ``realtime_priority``: if > 0, run the control loop
@@ -50,6 +52,7 @@ class HardwareConfig:
     stale_after: float = 0.02
     startup_timeout: float = 3.0
     alpha: float = 0.98
+    accel_gate: float = 0.15
     calibration_time: float = 1.0
     mount_sign: list[int] = dc.field(default_factory=lambda: [1, 1])
     on_reset: str = "stop"
@@ -92,6 +95,9 @@ class HardwareConfig:
             raise ValueError(f"hardware.stream_every: must be >= 1, got {self.stream_every!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"hardware.alpha: must lie in [0, 1], got {self.alpha!r}")
+        if not (isinstance(self.accel_gate, (int, float)) and not isinstance(self.accel_gate, bool)
+                and math.isfinite(self.accel_gate) and self.accel_gate >= 0):
+            raise ValueError(f"hardware.accel_gate: must be a number >= 0 (g; 0 = off), got {self.accel_gate!r}")
         if len(self.mount_sign) != self.n_links or any(s not in (-1, 1) for s in self.mount_sign):
             raise ValueError(f"hardware.mount_sign: needs {self.n_links} entries of +-1, got {self.mount_sign!r}")
         if self.pace not in ("wall", "device"):
