@@ -91,15 +91,16 @@ class _HostPort:
 
 
 def run_lockstep(config, settings=None, seed: int = 0, device_phase: float = 0.0005, duration: float | None = None,
-                 accel_gate: float = 0.0):
+                 accel_gate: float | None = None):
     """Run ``config`` (a TeleopConfig) as ``hardware run`` does on two Python emulated devices
     (``make_emulated_devices(config, seed=seed)``), in simulated time; returns (metrics, result).
 
-    ``metrics["loop"]``: :func:`~teleop_drake.hardware.results.loop_metrics` of the run; ``result``:
+    ``metrics["loop"]``: :func:`~teleop_drake.metrics.loop_metrics` of the run; ``result``:
     the station's logged arrays (``teleop_drake.station.logged_arrays``: the estimated states, the
     controllers' torques).  Start-up as ``run_hardware``: each arm calibrated at rest at its initial
     pose, LIMITS sent, then ENABLE and a zero COMMAND to both, and one control period at a time.
-    ``accel_gate``: the host's eq. (54) gated (:class:`~teleop_drake.hardware.estimation.ArmEstimator`)."""
+    ``accel_gate``: the host's eq. (54) gate (:class:`~teleop_drake.hardware.estimation.ArmEstimator`; None:
+    the settings' ``accel_gate``, as ``hardware run`` uses it)."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from teleop_drake.metrics import tracking_metrics
@@ -127,7 +128,8 @@ def run_lockstep(config, settings=None, seed: int = 0, device_phase: float = 0.0
         dev.link = wire
         dev.path = wire.path
         links[side] = ArmLink(wire.path, side, settings, port=wire.host_port())
-        links[side].estimator.accel_gate = float(accel_gate)
+        if accel_gate is not None:
+            links[side].estimator.accel_gate = float(accel_gate)
     poses = {"local": config.initial.q_l, "remote": config.initial.q_r}
     for side in SIDES:
         wires[side].auto_tick = True
