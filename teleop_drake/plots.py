@@ -2,12 +2,16 @@
 
 Every function takes a list of runs (``SimResult`` or dicts of trajectory arrays) with labels and
 draws one panel column per run, as the paper puts each controller in its own panel.  Sizes are a
-paper's: one column (3.5 in) for one run, the full page width (7.16 in) for several; the panels of
-a row share their y axis and all share the time axis; one legend serves the figure; ``title``
-names the scenario, the seed and the gains.  ``marks`` (one :class:`Marks` per run) adds a red ×
-where a run diverged (its lines end there) and dotted lines at events (payload on, a fault).
-A start transient much larger than the rest of a velocity or torque trace is left off-scale and
-its extent written in the panel, so the rest is readable.
+paper's (:mod:`teleop_drake.figure_style`): ``size="single"`` (3.5 in) or ``"double"`` (7.16 in);
+by default one column for one run, the page width for several.  The panels of a row share their y
+axis and all share the time axis; one legend, below the panels, serves the figure.  The images carry
+no title (the caption is the paper's): ``titles=True`` adds one naming the scenario, the seed and the
+gains, for slides.  Columns of several runs are headed by the run's label.  ``marks`` (one
+:class:`Marks` per run) adds a × where a run diverged (its lines end there) and dotted lines at
+events (payload on, a fault).  A start transient much larger than the rest of a velocity or torque
+trace is left off-scale and its extent written in the panel, so the rest is readable.  Notes inside
+a panel never cover a data line (:func:`teleop_drake.figure_style.settle_notes`).  ``formats``: any
+of png, svg, pdf (PDF with its fonts embedded as TrueType).
 """
 
 import dataclasses as dc
@@ -20,14 +24,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-ONE_COLUMN = 3.5     # in: a paper's column
-TWO_COLUMNS = 7.16   # in: a two-column page's text width
+from .figure_style import (ERRORS, EVENT, JOINTS, LOCAL, NOTE, ONE_COLUMN, REMOTE, TWO_COLUMNS,  # noqa: E402,F401
+                           add_note, companion_of, figure_width, settle_notes, style_of)
+
+#: Where a run diverged: a near-black dashed line, a × at its last point and the note (drawn beside the
+#: arms' blue and vermillion, so it is neither).
+DIVERGED = "0.1"
 STYLE = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7.5,
          "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.0, "axes.grid": True,
-         "grid.alpha": 0.3, "figure.dpi": 100, "savefig.dpi": 300, "svg.fonttype": "none"}
+         "grid.alpha": 0.3, "figure.dpi": 100, "savefig.dpi": 300, "svg.fonttype": "none",
+         "pdf.fonttype": 42, "ps.fonttype": 42}
 #: A start transient is clipped when the whole trace spans more than this many times its later part.
 CLIP_RATIO = 4.0
 ERROR_LABEL = "$e_k = q_{kl} - q_{kr}$ [rad]"
+COLUMN_FONT = 6.5    # pt: the run labels heading the columns
+COLUMN_LINES = 2     # a column head longer than this many lines drops its closing parenthesis
+FORMATS = ("png", "svg", "pdf")
 
 
 @dc.dataclass
@@ -44,21 +56,34 @@ def _arrays(run) -> dict:
 
 
 def save_figure(fig, path: str, formats=("png", "svg")) -> list:
-    """Save fig as path with each extension in formats (dirs created), close it; returns the paths."""
+    """Save fig as path with each extension in formats (png, svg, pdf; dirs created), close it; returns
+    the paths.  PDF embeds its fonts as TrueType (Type 42), SVG keeps text as text."""
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown:
+        from .errors import ConfigError
+
+        raise ConfigError("formats", f"{unknown[0]!r} is not one of: {', '.join(FORMATS)}")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     base, _ = os.path.splitext(path)
     paths = []
-    for fmt in formats:
-        p = f"{base}.{fmt}"
-        fig.savefig(p, dpi=STYLE["savefig.dpi"] if fmt == "png" else None, metadata=_metadata(fmt))
-        paths.append(p)
+    with plt.rc_context({k: STYLE[k] for k in ("pdf.fonttype", "ps.fonttype", "svg.fonttype")}):
+        for fmt in formats:
+            p = f"{base}.{fmt}"
+            fig.savefig(p, dpi=STYLE["savefig.dpi"] if fmt == "png" else None, metadata=_metadata(fmt))
+            paths.append(p)
     plt.close(fig)
     return paths
 
 
 def _metadata(fmt: str):
     # no creation date in SVG/PDF: the same data give the same file
-    return {"Date": None} if fmt in ("svg", "pdf") else None
+    return {"Date": None} if fmt == "svg" else {"CreationDate": None} if fmt == "pdf" else None
+
+
+def finish(fig, path: str, formats) -> list:
+    """Place the panels' notes clear of the data (:func:`settle_notes`), then :func:`save_figure`."""
+    settle_notes(fig)
+    return save_figure(fig, path, formats)
 
 
 def wrap(text: str, width: int) -> str:
@@ -69,53 +94,65 @@ def wrap(text: str, width: int) -> str:
     return textwrap.fill(protected, width).replace("\x00", " ")
 
 
-def _grid(n_runs: int, rows: int, row_height: float = 1.25, sharey="row"):
-    width = ONE_COLUMN if n_runs == 1 else TWO_COLUMNS
+def _grid(n_runs: int, rows: int, row_height: float = 1.25, sharey="row", size=None):
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(rows, n_runs, figsize=(width, 0.9 + row_height * rows), squeeze=False,
-                                 sharex=True, sharey=sharey, layout="constrained")
+        fig, axes = plt.subplots(rows, n_runs, figsize=(figure_width(size, n_runs), 0.7 + row_height * rows),
+                                 squeeze=False, sharex=True, sharey=sharey, layout="constrained")
     return fig, axes
 
 
-def _titles(fig, axes, labels, title: str) -> None:
+def _titles(fig, axes, labels, title: str, titles: bool, marks=None) -> None:
+    """Column heads (the run labels, and where a run diverged) when there are several runs; the title
+    only with ``titles``."""
     n = len(labels)
-    width = (ONE_COLUMN if n == 1 else TWO_COLUMNS) / n
-    chars = max(14, int(width * 15))
-    for ax, label in zip(axes[0], labels):
-        if n > 1 or not title:       # one run: its label is in the figure's title
-            ax.set_title(wrap(label, chars), fontsize=STYLE["axes.titlesize"])
-    if title:
-        fig.suptitle(wrap(title, 110 if n > 1 else 50), fontsize=8.5)
+    marks = marks or [None] * n
+    if n > 1 or (titles and not title):
+        chars = max(12, int(0.95 * fig.get_size_inches()[0] / n * 72 / (0.6 * COLUMN_FONT)))
+        for ax, label, m in zip(axes[0], labels, marks):
+            head = column_head(label, chars)
+            if n > 1 and m is not None and m.diverged_at is not None:
+                head += f"\ndiverged at {m.diverged_at:.3g} s"
+            ax.set_title(head, fontsize=COLUMN_FONT)
+    if titles and title:
+        fig.suptitle(wrap(title, int(fig.get_size_inches()[0] * 15)), fontsize=8.5)
+
+
+def column_head(label: str, chars: int) -> str:
+    """The run's label wrapped to ``chars`` a line; past COLUMN_LINES lines without its closing
+    parenthesised remark ("PD+gravity (PD + gravity compensation …)" → "PD+gravity")."""
+    import re
+
+    text = wrap(label, chars)
+    while text.count("\n") >= COLUMN_LINES:
+        shorter = re.sub(r"\s*\((?:[^()]|\([^()]*\))*\)\s*$", "", label)
+        if shorter == label or not shorter:
+            break
+        label = shorter
+        text = wrap(label, chars)
+    return text
 
 
 def _legend(fig, handles, labels) -> None:
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), frameon=False)
 
 
-def _note(ax, text, xy, **kw):
-    """An annotation that the constrained layout ignores (it must not squeeze the panels)."""
-    note = ax.annotate(text, xy, **kw)
-    note.set_in_layout(False)
-    return note
-
-
 def _mark(ax, marks: Marks | None, label_events: bool = True) -> None:
     if marks is None:
         return
     for t, label in marks.events:
-        ax.axvline(t, color="0.35", ls=":", lw=0.9)
+        ax.axvline(t, color=EVENT, ls=":", lw=0.9)
         if label_events:
             lo, hi = ax.get_xlim()
             right = t > lo + 0.6 * (hi - lo)      # near the end: the label goes left of the line
-            _note(ax, label, (t, 1.0), xycoords=("data", "axes fraction"), xytext=(-2 if right else 2, -2),
-                  textcoords="offset points", va="top", ha="right" if right else "left", fontsize=6.5,
-                  color="0.25")
+            add_note(ax, label, (t, 1.0), True, xycoords=("data", "axes fraction"),
+                     xytext=(-2 if right else 2, -2), textcoords="offset points", va="top",
+                     ha="right" if right else "left", fontsize=6.5, color=NOTE)
     if marks.diverged_at is not None:
-        ax.axvline(marks.diverged_at, color="tab:red", ls="--", lw=0.8)
+        ax.axvline(marks.diverged_at, color=DIVERGED, ls=(0, (4, 2)), lw=0.8)
 
 
 def _diverged_end(ax, t, y, marks: Marks | None) -> None:
-    """A red × at the last point of a diverged run, pinned to the panel's y range when off-scale."""
+    """A × at the last point of a diverged run, pinned to the panel's y range when off-scale."""
     if marks is None or marks.diverged_at is None or len(t) == 0:
         return
     lo, hi = ax.get_ylim()
@@ -123,13 +160,15 @@ def _diverged_end(ax, t, y, marks: Marks | None) -> None:
     if not finite.any():
         return
     k = np.flatnonzero(finite)[-1]
-    ax.plot([t[k]], [np.clip(y[k], lo, hi)], marker="x", color="tab:red", ms=6, mew=1.5, clip_on=False, zorder=5)
+    ax.plot([t[k]], [np.clip(y[k], lo, hi)], marker="x", color=DIVERGED, ms=6, mew=1.5, clip_on=False, zorder=5)
 
 
-def _diverged_note(ax, marks: Marks | None) -> None:
-    if marks is not None and marks.diverged_at is not None:
-        _note(ax, f"diverged at {marks.diverged_at:.3g} s", (0.98, 0.04), xycoords="axes fraction",
-                    ha="right", va="bottom", fontsize=6.5, color="tab:red")
+def _diverged_note(ax, marks: Marks | None, several: bool = False) -> None:
+    """"diverged at … s" in the bottom panel of a single run (several runs: in the column's head)."""
+    if marks is not None and marks.diverged_at is not None and not several:
+        add_note(ax, f"diverged at {marks.diverged_at:.3g} s", (1.0, 0.0), False, xycoords="axes fraction",
+                 xytext=(-3, 3), textcoords="offset points", ha="right", va="bottom", fontsize=6.5,
+                 color=DIVERGED)
 
 
 def _limits(series, ok) -> tuple | None:
@@ -178,40 +217,44 @@ def _clip_row(axes_row, runs_t, runs_y, ok, unit: str) -> None:
             continue
         plo, phi = part[1]
         if plo < lo - pad or phi > hi + pad:
-            _note(ax, f"start off-scale:\n{plo:.2g} to {phi:.2g} {unit}", (0.98, 0.04),
-                        xycoords="axes fraction", ha="right", va="bottom", fontsize=6.5, color="0.3",
-                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+            add_note(ax, f"start off-scale: {plo:.2g} to {phi:.2g}", (1.0, 1.0), True,
+                     xycoords="axes fraction", xytext=(-3, -3), textcoords="offset points", ha="right",
+                     va="top", fontsize=6.5, color=NOTE)
 
 
-def plot_delays(run, path, formats=("png", "svg"), title: str = ""):
+def plot_delays(run, path, formats=("png", "svg"), title: str = "", titles: bool = False, size=None):
     """Fig. 3: forward T_l(t) and backward T_r(t) delays."""
     a = _arrays(run)
     with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(figsize=(ONE_COLUMN, 2.3), layout="constrained")
-        ax.plot(a["t"], a["T_l"], label="forward $T_l$ (local→remote)")
-        ax.plot(a["t"], a["T_r"], label="backward $T_r$ (remote→local)")
+        fig, ax = plt.subplots(figsize=(figure_width(size), 2.0), layout="constrained")
+        ax.plot(a["t"], a["T_l"], **style_of((LOCAL,), 0), label="forward $T_l$ (local→remote)")
+        ax.plot(a["t"], a["T_r"], **style_of((REMOTE,), 0), label="backward $T_r$ (remote→local)")
         ax.set_xlabel("time [s]"), ax.set_ylabel("delay [s]")
-        fig.legend(loc="outside lower center", ncol=1, frameon=False)
-        ax.set_title(wrap(title or "Communication delays (cf. Fig. 3)", 50))
-    return save_figure(fig, path, formats)
+        fig.legend(loc="outside lower center", ncol=1 if figure_width(size) < TWO_COLUMNS else 2, frameon=False)
+        if titles:
+            ax.set_title(wrap(title or "Communication delays (cf. Fig. 3)", int(figure_width(size) * 15)))
+    return finish(fig, path, formats)
 
 
-def plot_forces(run, path, formats=("png", "svg"), title: str = "", marks: Marks | None = None):
-    """Fig. 4: the interaction forces τ_h (human, local) and τ_e (environment, remote)."""
+def plot_forces(run, path, formats=("png", "svg"), title: str = "", marks: Marks | None = None,
+                titles: bool = False, size="double"):
+    """Fig. 4: the interaction forces τ_h (human, local) and τ_e (environment, remote), a panel each."""
     a = _arrays(run)
     n = a["tau_h"].shape[1]
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(1, 2, figsize=(TWO_COLUMNS, 2.3), sharey=True, sharex=True, layout="constrained")
+        fig, axes = plt.subplots(1, 2, figsize=(figure_width(size, 2), 2.1), sharey=True, sharex=True,
+                                 layout="constrained")
+        handles = []
         for ax, key, name in zip(axes, ("tau_h", "tau_e"), ("human $\\tau_h$ (local arm)",
                                                            "environment $\\tau_e$ (remote arm)")):
-            for j in range(n):
-                ax.plot(a["t"], a[key][:, j], label=f"joint {j + 1}")
-            ax.set_title(name), ax.set_xlabel("time [s]")
+            handles = [ax.plot(a["t"], a[key][:, j], **style_of(JOINTS, j))[0] for j in range(n)]
+            ax.set_title(name, fontsize=COLUMN_FONT), ax.set_xlabel("time [s]")
             _mark(ax, marks)
-        axes[0].set_ylabel("torque [N·m]"), axes[0].legend(loc="best")
-        if title:
-            fig.suptitle(wrap(title, 110), fontsize=8.5)
-    return save_figure(fig, path, formats)
+        axes[0].set_ylabel("torque [N·m]")
+        _legend(fig, handles, [f"joint {j + 1}" for j in range(n)])
+        if titles and title:
+            fig.suptitle(wrap(title, int(figure_width(size, 2) * 15)), fontsize=8.5)
+    return finish(fig, path, formats)
 
 
 def _ok(marks, n):
@@ -221,32 +264,30 @@ def _ok(marks, n):
 
 def _plot_both_arms(axes, arrays, marks, local: str, remote: str, n: int) -> list:
     """Rows 0..n-1: the local arm's ``local`` (solid blue) and the remote arm's ``remote`` (dashed
-    orange) per joint, one column per run, with the run's marks; returns the two legend handles."""
+    vermillion) per joint, one column per run, with the run's marks; returns the two legend handles."""
     handles = []
     for c, (a, m) in enumerate(zip(arrays, marks)):
         for j in range(n):
             ax = axes[j, c]
-            hl, = ax.plot(a["t"], a[local][:, j], color="tab:blue")
-            hr, = ax.plot(a["t"], a[remote][:, j], "--", color="tab:orange")
+            hl, = ax.plot(a["t"], a[local][:, j], **style_of((LOCAL,), 0))
+            hr, = ax.plot(a["t"], a[remote][:, j], **style_of((REMOTE,), 0))
             _mark(ax, m, j == 0)
             handles = handles or [hl, hr]
     return handles
 
 
-def plot_positions(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
+def plot_positions(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None,
+                   titles: bool = False, size=None):
     """Figs. 5/8/13: joint positions of both arms and the errors e_k = q_kl − q_kr, one column per run."""
     n = _arrays(runs[0])["q_l"].shape[1]
     marks, ok = _ok(marks, len(runs))
-    fig, axes = _grid(len(runs), n + 1)
+    fig, axes = _grid(len(runs), n + 1, size=size)
     arrays = [_arrays(r) for r in runs]
     with plt.rc_context(STYLE):
         handles = _plot_both_arms(axes, arrays, marks, "q_l", "q_r", n)
         for c, (a, m) in enumerate(zip(arrays, marks)):
             ax = axes[n, c]
-            err = []
-            for j in range(n):
-                h, = ax.plot(a["t"], a["q_l"][:, j] - a["q_r"][:, j], color=f"C{2 + j}")
-                err.append(h)
+            err = [ax.plot(a["t"], a["q_l"][:, j] - a["q_r"][:, j], **style_of(ERRORS, j))[0] for j in range(n)]
             _mark(ax, m, False)
             if c == 0:
                 handles += err
@@ -260,19 +301,20 @@ def plot_positions(runs, labels, path, formats=("png", "svg"), title: str = "", 
         for c, (a, m) in enumerate(zip(arrays, marks)):
             for j in range(n):
                 _diverged_end(axes[j, c], a["t"], a["q_r"][:, j], m)
-            _diverged_note(axes[n, c], m)
+            _diverged_note(axes[n, c], m, len(runs) > 1)
             axes[n, c].set_xlabel("time [s]")
-        _titles(fig, axes, labels, title)
+        _titles(fig, axes, labels, title, titles, marks)
         names = ["local $q_{kl}$", "remote $q_{kr}$"] + [f"$e_{j + 1}$" for j in range(n)]
         _legend(fig, handles, names)
-    return save_figure(fig, path, formats)
+    return finish(fig, path, formats)
 
 
-def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
+def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None,
+                    titles: bool = False, size=None):
     """Figs. 6/9/14: joint velocities of both arms, one column per run (a start spike left off-scale)."""
     n = _arrays(runs[0])["v_l"].shape[1]
     marks, ok = _ok(marks, len(runs))
-    fig, axes = _grid(len(runs), n)
+    fig, axes = _grid(len(runs), n, size=size)
     arrays = [_arrays(r) for r in runs]
     with plt.rc_context(STYLE):
         handles = _plot_both_arms(axes, arrays, marks, "v_l", "v_r", n)
@@ -286,29 +328,48 @@ def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "",
             for c, (a, m) in enumerate(zip(arrays, marks)):
                 _diverged_end(axes[j, c], a["t"], a["v_r"][:, j], m)
         for c, m in enumerate(marks):
-            _diverged_note(axes[-1, c], m)
+            _diverged_note(axes[-1, c], m, len(runs) > 1)
             axes[-1, c].set_xlabel("time [s]")
-        _titles(fig, axes, labels, title)
+        _titles(fig, axes, labels, title, titles, marks)
         _legend(fig, handles, ["local $\\dot q_{kl}$", "remote $\\dot q_{kr}$"])
-    return save_figure(fig, path, formats)
+    return finish(fig, path, formats)
 
 
-def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None):
-    """Figs. 7/10: control torques τ*_l, τ*_r, one column per run (a start spike left off-scale)."""
+#: Row labels of plot_torques: the controllers' torques, or (``sent=True``, a hardware run) what the
+#: arms were sent after the safety layer's clip, with the controllers' τ* beside it when it was logged.
+TORQUE_ROWS = {False: (("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$")),
+               True: (("tau_l", "local, sent"), ("tau_r", "remote, sent"))}
+
+
+def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None,
+                 titles: bool = False, size=None, sent: bool = False):
+    """Figs. 7/10: control torques τ*_l, τ*_r (eqs. (27)–(28)), one column per run (a start spike left
+    off-scale).  ``sent``: the runs are hardware runs whose ``tau_l``/``tau_r`` are the torques sent
+    (clipped by the safety layer); the controllers' τ* (``tau_l_cmd``/``tau_r_cmd``) is drawn thin and
+    dotted beside them when the run has it."""
     n = _arrays(runs[0])["tau_l"].shape[1]
     marks, ok = _ok(marks, len(runs))
-    fig, axes = _grid(len(runs), 2)
+    fig, axes = _grid(len(runs), 2, size=size)
     arrays = [_arrays(r) for r in runs]
-    handles = []
+    rows = TORQUE_ROWS[bool(sent)]
+    handles, names = [], []
     with plt.rc_context(STYLE):
         for c, (a, m) in enumerate(zip(arrays, marks)):
-            for r, key in enumerate(("tau_l", "tau_r")):
+            for r, (key, _) in enumerate(rows):
                 ax = axes[r, c]
-                hs = [ax.plot(a["t"], a[key][:, j], color=f"C{j}")[0] for j in range(n)]
+                hs = [ax.plot(a["t"], a[key][:, j], **style_of(JOINTS, j))[0] for j in range(n)]
+                ns = [f"joint {j + 1}" + (" sent (clipped)" if sent else "") for j in range(n)]
+                if sent and f"{key}_cmd" in a:
+                    hs += [ax.plot(a["t"], a[f"{key}_cmd"][:, j], **companion_of(j, len(a["t"])))[0]
+                           for j in range(n)]
+                    ns += [f"joint {j + 1} controller's $\\tau^*$" for j in range(n)]
                 _mark(ax, m, r == 0)
-                handles = handles or hs
-        for r, (key, name) in enumerate((("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$"))):
-            limits = _limits([a[key] for a in arrays], ok)
+                if not handles:
+                    handles, names = hs, ns
+        for r, (key, name) in enumerate(rows):
+            series = [np.concatenate([a[key], a[f"{key}_cmd"]]) if sent and f"{key}_cmd" in a else a[key]
+                      for a in arrays]
+            limits = _limits(series, ok)
             if limits:
                 axes[r, 0].set_ylim(*limits)
             _clip_row(axes[r], [a["t"] for a in arrays], [a[key] for a in arrays], ok, "N·m")
@@ -316,11 +377,11 @@ def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", ma
             for c, (a, m) in enumerate(zip(arrays, marks)):
                 _diverged_end(axes[r, c], a["t"], a[key][:, 0], m)
         for c, m in enumerate(marks):
-            _diverged_note(axes[-1, c], m)
+            _diverged_note(axes[-1, c], m, len(runs) > 1)
             axes[-1, c].set_xlabel("time [s]")
-        _titles(fig, axes, labels, title)
-        _legend(fig, handles, [f"joint {j + 1}" for j in range(n)])
-    return save_figure(fig, path, formats)
+        _titles(fig, axes, labels, title, titles, marks)
+        _legend(fig, handles, names)
+    return finish(fig, path, formats)
 
 
 def run_title(config, label: str) -> str:
@@ -343,19 +404,23 @@ def marks_of(run) -> Marks:
     return marks
 
 
-def plot_run(run, out_dir, label=None, formats=("png", "svg"), marks: Marks | None = None) -> list:
-    """All figures of one run into out_dir (delays, forces, positions, velocities, torques)."""
+def plot_run(run, out_dir, label=None, formats=("png", "svg"), marks: Marks | None = None,
+             titles: bool = False, size=None) -> list:
+    """All figures of one run into out_dir (delays, forces, positions, velocities, torques); ``titles``:
+    name the scenario, seed and controller in each image (for slides); ``size``: "single" or "double"."""
     label = label or "run"
     title = run_title(getattr(run, "config", None), label)
     marks = marks or marks_of(run)
-    paths = plot_delays(run, os.path.join(out_dir, "delays.png"), formats, title=f"{title}: delays (cf. Fig. 3)")
+    kw = {"titles": titles}
+    paths = plot_delays(run, os.path.join(out_dir, "delays.png"), formats, title=f"{title}: delays (cf. Fig. 3)",
+                        size=size, **kw)
     a = _arrays(run)
     if np.any(a["tau_h"]) or np.any(a["tau_e"]):
         paths += plot_forces(run, os.path.join(out_dir, "forces.png"), formats, title=f"{title}: forces (cf. Fig. 4)",
-                             marks=marks)
+                             marks=marks, size=size or "double", **kw)
     for name, plot, what in (("positions", plot_positions, "joint positions and errors"),
                              ("velocities", plot_velocities, "joint velocities"),
                              ("torques", plot_torques, "control torques")):
         paths += plot([run], [label], os.path.join(out_dir, f"{name}.png"), formats, title=f"{title}: {what}",
-                      marks=[marks])
+                      marks=[marks], size=size, **kw)
     return paths

@@ -69,7 +69,7 @@ def test_a_diverged_run_is_marked_and_does_not_set_the_shared_scale(captured):
     crosses = [line for line in axes[0, 1].lines if line.get_marker() == "x"]
     assert crosses
     assert crosses[0].get_xdata()[0] == pytest.approx(3.8)
-    assert "diverged at 3.8 s" in [t.get_text() for t in axes[2, 1].texts]
+    assert axes[0, 1].get_title().endswith("\ndiverged at 3.8 s")   # several runs: in the column's head
 
 
 def test_an_event_line_marks_when_the_payload_goes_on(captured):
@@ -108,7 +108,7 @@ def test_plot_run_titles_name_scenario_seed_and_controller(captured):
     config.simulation.seed = 7
     a = run()
     result = SimResult(config=config, metrics={}, true_masses={}, stats={}, **{k: a[k] for k in TRAJECTORY_KEYS})
-    plots.plot_run(result, "out", label="IDA-PBC (certified-robust)")
+    plots.plot_run(result, "out", label="IDA-PBC (certified-robust)", titles=True)
     titles = [fig._suptitle.get_text().replace("\n", " ") for fig in captured if fig._suptitle is not None]
     titles += [fig.axes[0].get_title().replace("\n", " ") for fig in captured]
     assert any("scenario2, seed 7: IDA-PBC (certified-robust)" in t for t in titles), titles

@@ -393,10 +393,11 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
                        degraded=degraded, message=message)
 
 
-def plot_hardware(result, out_dir: str) -> list:
-    """Figures like Figs. 13-14 (angular positions and velocities of both arms) and the torques, titled
-    with the scenario, seed and controller; a device fault that stopped the run is marked where the
-    log ends (a dotted line labelled with the fault, from ``metrics["fault"]``)."""
+def plot_hardware(result, out_dir: str, titles: bool = False, size=None) -> list:
+    """Figures like Figs. 13-14 (angular positions and velocities of both arms) and the torques sent
+    to the arms (clipped by the safety layer) beside the controllers' τ*; ``titles``: titled with the
+    scenario, seed and controller (for slides); a device fault that stopped the run is marked where
+    the log ends (a dotted line labelled with the fault, from ``metrics["fault"]``)."""
     import os
 
     from teleop_drake.plots import Marks, plot_positions, plot_torques, plot_velocities, run_title
@@ -408,11 +409,12 @@ def plot_hardware(result, out_dir: str) -> list:
     label = f"hardware, {result.config.controller}"
     title = run_title(result.config, label)
     paths = []
-    for name, plot, what in (("positions", plot_positions, "joint positions and errors"),
-                             ("velocities", plot_velocities, "joint velocities"),
-                             ("torques", plot_torques, "control torques")):
+    for name, plot, what, kw in (("positions", plot_positions, "joint positions and errors", {}),
+                                 ("velocities", plot_velocities, "joint velocities", {}),
+                                 ("torques", plot_torques, "torques sent (clipped) and the controllers' τ*",
+                                  {"sent": True})):
         paths += plot([result], [label], os.path.join(out_dir, f"{name}.png"), title=f"{title}: {what}",
-                      marks=[marks])
+                      marks=[marks], titles=titles, size=size, **kw)
     return paths
 
 

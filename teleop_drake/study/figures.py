@@ -1,7 +1,7 @@
-"""The study's figures (like the paper's Figs. 3–10 and 13–14), PNG and SVG."""
+"""The study's figures (like the paper's Figs. 3–10 and 13–14), PNG, SVG or PDF, in the styles of
+:mod:`teleop_drake.plots` (no titles unless ``titles=True``; ``size`` "single" or "double")."""
 
 import os
-import textwrap
 
 import numpy as np
 
@@ -44,13 +44,16 @@ def figure_title(scenario: str, what: str, arrays) -> str:
     return f"{SCENARIO_NAMES.get(scenario, scenario)}, seed {seed}, {length:g} s: {what}"
 
 
-def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")) -> dict:
+def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg"), titles: bool = False,
+                 size: str = "double") -> dict:
     """Figures like Figs. 3-10 (both scenarios) and 13-14 (payload); returns {name: [paths]}.
 
-    One column per controller (its gains in the column title), for a two-column page; a red × and
-    "diverged at" where a run diverged; a dotted line where the payload goes on."""
+    One column per controller (its gains at the column's head), for a two-column page by default
+    (``size``: "single" or "double"); a × and "diverged at" where a run diverged; a dotted line where
+    the payload goes on.  ``titles``: a title naming the scenario, seed and run length (for slides)."""
     from .. import plots
 
+    kw = {"titles": titles, "size": size}
     figs = {}
     labels = [g.label for g in sets]
     what = {"positions": "joint positions $q_{kl}$ (local), $q_{kr}$ (remote) and errors $e_k = q_{kl} - q_{kr}$",
@@ -66,14 +69,14 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
         longest = max(arrays, key=lambda a: a["t"][-1])
         figs[f"{scenario}_delays"] = plots.plot_delays(
             longest, os.path.join(fig_dir, f"{scenario}_delays.png"), formats,
-            title=figure_title(scenario, "delays (cf. Fig. 3)", [longest]))
+            title=figure_title(scenario, "delays (cf. Fig. 3)", [longest]), **kw)
         figs[f"{scenario}_forces"] = plots.plot_forces(
             longest, os.path.join(fig_dir, f"{scenario}_forces.png"), formats,
-            title=figure_title(scenario, "interaction forces (cf. Fig. 4)", [longest]))
+            title=figure_title(scenario, "interaction forces (cf. Fig. 4)", [longest]), **kw)
         for kind, plot in (("positions", plots.plot_positions), ("velocities", plots.plot_velocities),
                            ("torques", plots.plot_torques)):
             figs[f"{scenario}_{kind}"] = plot(list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_{kind}.png"),
-                                              formats, title=figure_title(scenario, what[kind], arrays), marks=marks)
+                                              formats, title=figure_title(scenario, what[kind], arrays), marks=marks, **kw)
     runs = [(records.get(f"payload/{g.key}"), g.label) for g in sets]
     ok = [(r, lab) for r, lab in runs if r and r["ok"]]
     if ok:
@@ -82,34 +85,39 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
         marks = [run_marks(r, payload=True) for r in recs]
         for kind, plot in (("positions", plots.plot_positions), ("velocities", plots.plot_velocities)):
             figs[f"payload_{kind}"] = plot(list(arrays), list(labs), os.path.join(fig_dir, f"payload_{kind}.png"),
-                                           formats, title=figure_title("payload", what[kind], arrays), marks=marks)
+                                           formats, title=figure_title("payload", what[kind], arrays), marks=marks,
+                                           **kw)
     lr = records.get("long/certified")
     if lr and lr["ok"]:
         figs["long_error"] = plot_long_error(lr["arrays"], LONG_SET.label,
-                                             os.path.join(fig_dir, "long_error.png"), formats)
+                                             os.path.join(fig_dir, "long_error.png"), formats, **kw)
     return figs
 
 
-def plot_long_error(arrays: dict, label: str, path: str, formats=("png", "svg")) -> list:
+def plot_long_error(arrays: dict, label: str, path: str, formats=("png", "svg"), titles: bool = False,
+                    size: str = "double") -> list:
     """max_k |e_k| on a log scale over a long scenario-2 run: the slow integral mode (docs/errata.md §8)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..plots import STYLE, TWO_COLUMNS
+    from ..figure_style import ERRORS, figure_width, style_of
+    from ..plots import STYLE, finish, wrap
 
     t = arrays["t"]
     e = np.abs(arrays["q_l"] - arrays["q_r"])
+    width = figure_width(size, 2)
     with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(figsize=(TWO_COLUMNS, 2.4), layout="constrained")
-        for k in range(e.shape[1]):
-            ax.semilogy(t, np.maximum(e[:, k], 1e-12), label=f"$|e_{k + 1}|$")
+        fig, ax = plt.subplots(figsize=(width, 2.2), layout="constrained")
+        handles = [ax.semilogy(t, np.maximum(e[:, k], 1e-12), **style_of(ERRORS, k))[0] for k in range(e.shape[1])]
         tc = integral_time_constant(arrays)
-        ax.set_title(textwrap.fill(f"{SCENARIO_NAMES['scenario2']}, seed {_seed('scenario2')}, {t[-1]:g} s: "
-                                   f"{label}; slow integral mode (fitted τ ≈ {_fmt(tc['time_constant'])} s)", 100))
+        if titles:
+            ax.set_title(wrap(f"{SCENARIO_NAMES['scenario2']}, seed {_seed('scenario2')}, {t[-1]:g} s: "
+                              f"{label}; slow integral mode (fitted τ ≈ {_fmt(tc['time_constant'])} s)",
+                              int(width * 14)))
         ax.set_xlabel("time [s]"), ax.set_ylabel("$|e_k| = |q_{kl} - q_{kr}|$ [rad]")
-        ax.grid(alpha=0.3, which="both"), ax.legend(loc="best")
-    from ..plots import save_figure
-
-    return save_figure(fig, path, formats)
+        ax.grid(alpha=0.3, which="both")
+        fig.legend(handles, [f"$|e_{k + 1}|$" for k in range(e.shape[1])], loc="outside lower center",
+                   ncol=e.shape[1], frameon=False)
+    return finish(fig, path, formats)

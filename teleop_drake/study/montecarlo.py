@@ -94,10 +94,11 @@ def summary_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
+def plot_monte_carlo(records, path, formats=("png", "svg"), titles: bool = False) -> list:
     """Monte Carlo plot: per gain set (one row), MSE(e_k) and max|e_k| of e_k = q_kl − q_kr per draw
-    (log scale; the colour is the draw's verdict, only verdicts that occur are in the legend; failed
-    runs counted in the title) -- the robustness counterpart of Table III.  Page width, shared rows."""
+    (log scale; colour and marker shape are the draw's verdict, only verdicts that occur are in the
+    legend; failed runs counted in the legend) -- the robustness counterpart of Table III.  Page
+    width, shared rows; ``titles``: a title for slides."""
     import textwrap
 
     import matplotlib
@@ -110,7 +111,9 @@ def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
     from ..plots import STYLE, TWO_COLUMNS
 
     labels = list(dict.fromkeys(r["label"] for r in records))
-    colours = (("converged", "tab:green"), ("bounded", "tab:blue"), ("diverged", "tab:red"))
+    from ..figure_style import VERDICTS
+
+    colours = tuple(VERDICTS.items())          # verdict -> (colour, marker): shape as well as colour
     metrics = (("mse", 0, "MSE($e_1$) [rad²]"), ("mse", 1, "MSE($e_2$) [rad²]"),
                ("max_abs_error", 0, "max $|e_1|$ [rad]"), ("max_abs_error", 1, "max $|e_2|$ [rad]"))
     rng = np.random.default_rng(0)
@@ -124,12 +127,12 @@ def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
                     xs = [r["metrics"][key][k] for r in ok if r["metrics"]["verdict"] == status]
                     if xs:
                         ys = i + rng.uniform(-0.18, 0.18, len(xs))
-                        ax.scatter(np.maximum(xs, 1e-12), ys, s=7, color=colour, alpha=0.6)
+                        ax.scatter(np.maximum(xs, 1e-12), ys, s=7, color=colour[0], marker=colour[1], alpha=0.6)
                 vals = [r["metrics"][key][k] for r in ok]
                 if vals:
                     ax.vlines([np.median(vals), np.percentile(vals, 95)], i - 0.3, i + 0.3,
                               colors=["k", "k"], linestyles=["-", "--"])
-            ax.set_xscale("log"), ax.set_title(title), ax.grid(alpha=0.3, which="both")
+            ax.set_xscale("log"), ax.set_xlabel(title), ax.grid(alpha=0.3, which="both")
             lo, hi = ax.get_xlim()
             if hi > lo > 0 and np.log10(hi / lo) < 1.0:   # under a decade: a linear axis reads better
                 ax.set_xscale("linear")
@@ -142,13 +145,16 @@ def plot_monte_carlo(records, path, formats=("png", "svg")) -> list:
         axes[0].set_yticklabels([textwrap.fill(lab, 30) for lab in labels], fontsize=6.5)
         axes[0].invert_yaxis()
         present = {r["metrics"].get("verdict") for r in records if r["ok"]}   # no legend entry for an empty class
-        handles = [Line2D([], [], marker="o", ls="", color=c, label=s) for s, c in colours if s in present]
+        handles = [Line2D([], [], marker=c[1], ls="", color=c[0], label=s) for s, c in colours if s in present]
         handles += [Line2D([], [], color="k", label="median"), Line2D([], [], color="k", ls="--", label="95th pct")]
-        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
         failed = sum(not r["ok"] for r in records)
+        if failed:
+            handles.append(Line2D([], [], ls="", label=f"{failed} failed runs not shown"))
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
         n = len({r["seed"] for r in records})
-        fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays); $e_k = q_{{kl}} - q_{{kr}}$"
-                     + (f"; {failed} failed runs not shown" if failed else ""), fontsize=8.5)
+        if titles:
+            fig.suptitle(f"Monte Carlo robustness: {n} draws (masses ±10 %, random delays); $e_k = q_{{kl}} - q_{{kr}}$"
+                         + (f"; {failed} failed runs not shown" if failed else ""), fontsize=8.5)
     from ..plots import save_figure
 
     return save_figure(fig, path, formats)
