@@ -109,7 +109,9 @@ class ReflectedForce(LeafSystem):
             self.meshcat.SetTransform(f"{self.path}/head", RigidTransform(RotationMatrix.MakeXRotation(np.pi),
                                                                           [0.0, 0.0, length + 0.03]), t)
         self.meshcat.SetSliderValue(READOUT, float(np.clip(magnitude, 0.0, 20.0)))
-        self.last = {"t": t, READOUT: magnitude}
+        q = self._q.Eval(context)
+        self.last = {"t": t, READOUT: magnitude if self._readout.regular("local", q) else None,
+                     **self._readout.torque_readouts("τ*_l", self._tau.Eval(context))}
         self.history.append(self.last)
 
 

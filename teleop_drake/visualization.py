@@ -47,6 +47,8 @@ DRAWN = {"local": ("local", "local", 1.0), "remote": ("remote", "remote", 1.0),
 PREFIX = "teleop"
 ARROW_SCALE = 0.08     # m of arrow per N
 ARROW_MAX = 0.3        # m
+#: A tip force is read out only where σ_min(J_v) ≥ SINGULAR_RATIO σ_max(J_v) (joint torques always).
+SINGULAR_RATIO = 0.1
 TARGET_RGB = (0.1, 0.7, 0.25)
 ENVIRONMENT_RGB = (0.85, 0.1, 0.1)
 LEGEND = (("#2970e0", "local arm (operator side)"), ("#ee7819", "remote arm"),
@@ -197,6 +199,7 @@ class TeleopReadout(LeafSystem):
         self._plants = plants
         self._contexts = {k: p.CreateDefaultContext() for k, p in plants.items()}
         self._tips = {k: p.GetFrameByName(tip_frame) for k, p in plants.items()}
+        self._task_dims = {}
         self._ports = {name: self.DeclareVectorInputPort(name, size) for name, size in
                        (("q_l", n), ("q_r", n), ("tau_h", n), ("tau_e", n), ("T_l", 1), ("T_r", 1))}
         self.readouts = {"T_l (s)": (0.0, 2.0), "T_r (s)": (0.0, 2.0),
@@ -218,6 +221,30 @@ class TeleopReadout(LeafSystem):
         self.history = []
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
+
+    def regular(self, side: str, q) -> bool:
+        """Whether the arm at q is away from a singularity: the tip Jacobian's smallest singular value
+        (of the directions the tip can move in, at the arm's home pose) is at least SINGULAR_RATIO of
+        its largest.  Nearer (the straight arm), a tip force read from torques means little."""
+        plant, context = self._plants[side], self._contexts[side]
+        if side not in self._task_dims:
+            plant.SetPositions(context, np.full(plant.num_positions(), 0.7))
+            s0 = np.linalg.svd(self._jacobian(side), compute_uv=False)
+            self._task_dims[side] = int(np.sum(s0 > 1e-9 * s0[0]))
+        plant.SetPositions(context, q)
+        s = np.linalg.svd(self._jacobian(side), compute_uv=False)
+        return bool(s[0] > 0 and s[self._task_dims[side] - 1] >= SINGULAR_RATIO * s[0])
+
+    def _jacobian(self, side: str):
+        plant, context = self._plants[side], self._contexts[side]
+        world = plant.world_frame()
+        return plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, self._tips[side],
+                                                       np.zeros(3), world, world)
+
+    def torque_readouts(self, name: str, tau) -> dict:
+        """{"<name> joint k (N·m)": τ_k}: the joint torques, the read-out that means something at a
+        singularity too."""
+        return {f"{name} joint {k + 1} (N·m)": float(x) for k, x in enumerate(np.asarray(tau, dtype=float))}
 
     def tip_force(self, side: str, q, tau) -> tuple:
         """(tip position in the arm's base frame, least-squares Cartesian force with J_vᵀ f = τ)."""
@@ -253,11 +280,13 @@ class TeleopReadout(LeafSystem):
         self._arrow("operator", p_h + VIEW_OFFSETS["local"], f_h, t)
         self._arrow("environment", p_e + VIEW_OFFSETS["remote"], f_e, t)
         numbers = {"T_l (s)": float(value["T_l"][0]), "T_r (s)": float(value["T_r"][0]),
-                   "operator force (N)": float(np.linalg.norm(f_h)),
-                   "environment force (N)": float(np.linalg.norm(f_e))}
+                   "operator force (N)": float(np.linalg.norm(f_h)) if self.regular("local", value["q_l"]) else None,
+                   "environment force (N)": float(np.linalg.norm(f_e)) if self.regular("remote", value["q_r"]) else None}
         for label, x in numbers.items():
-            lo, hi = self.readouts[label]
-            self.meshcat.SetSliderValue(label, float(np.clip(x, lo, hi)))
+            if x is not None:       # near a singularity the force read-out is left out (the page shows torques)
+                lo, hi = self.readouts[label]
+                self.meshcat.SetSliderValue(label, float(np.clip(x, lo, hi)))
+        numbers.update(self.torque_readouts("τ_h", value["tau_h"]), **self.torque_readouts("τ_e", value["tau_e"]))
         self.last = {"t": t, **numbers}
         self.history.append(self.last)
 
