@@ -24,7 +24,8 @@ def test_the_site_builds_without_a_warning_and_documents_every_module(tmp_path):
     assert "WARNING" not in done.stderr and "ERROR" not in done.stderr, done.stderr[-4000:]
     for page in ("index", "tutorial", "theory", "errata", "hardware", "numerics"):
         assert (out / f"{page}.html").exists(), page
-    modules = [m.name for m in pkgutil.walk_packages(teleop_drake.__path__, "teleop_drake.")]
+    modules = [m.name for m in pkgutil.walk_packages(teleop_drake.__path__, "teleop_drake.")
+               if not m.name.rsplit(".", 1)[1].startswith("_")]        # private modules are not API
     missing = [m for m in modules if not (out / "api" / "_generated" / f"{m}.html").exists()]
     assert not missing, missing
     page = (out / "api" / "_generated" / "teleop_drake.plots.html").read_text(encoding="utf-8")
