@@ -29,9 +29,6 @@ LOCAL = (_C["blue"], "-")
 REMOTE = (_C["vermillion"], "--")
 #: (colour, line style) per joint k (torques, forces): joint 1, 2, 3.
 JOINTS = ((_C["blue"], "-"), (_C["vermillion"], "--"), (_C["bluish_green"], "-."))
-#: Markers that tell the joints' thin dotted companion lines apart (a hardware run's controller τ*
-#: beside the torque sent): joint 1 plain, joint 2 hollow circles, joint 3 triangles.
-COMPANION_MARKERS = ("", "o", "^")
 #: (colour, line style) per tracking error e_k = q_kl − q_kr (drawn beside LOCAL and REMOTE).
 ERRORS = ((_C["black"], "-"), (_C["bluish_green"], "-."), (_C["reddish_purple"], ":"))
 #: Monte Carlo verdicts: (colour, marker).
@@ -51,14 +48,6 @@ def style_of(pairs, k: int) -> dict:
     """Line2D keywords (color, linestyle) of entry k of a (colour, line style) table."""
     colour, ls = pairs[k % len(pairs)]
     return {"color": colour, "linestyle": ls}
-
-
-def companion_of(k: int, samples: int) -> dict:
-    """Line2D keywords of joint k's thin dotted companion line over ``samples`` points (markers at ~25)."""
-    colour = JOINTS[k % len(JOINTS)][0]
-    marker = COMPANION_MARKERS[k % len(COMPANION_MARKERS)]
-    return {"color": colour, "linestyle": ":", "linewidth": 0.8, "marker": marker or "None",
-            "markersize": 2.5, "fillstyle": "none", "markevery": max(1, samples // 25)}
 
 
 def figure_width(size, n_runs: int = 1) -> float:

@@ -16,6 +16,7 @@ of png, svg, pdf (PDF with its fonts embedded as TrueType).
 
 import dataclasses as dc
 import os
+import re
 import textwrap
 
 import matplotlib
@@ -25,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .figure_style import (ERRORS, EVENT, JOINTS, LOCAL, NOTE, ONE_COLUMN, REMOTE, TWO_COLUMNS,  # noqa: E402,F401
-                           add_note, companion_of, figure_width, settle_notes, style_of)
+                           add_note, figure_width, settle_notes, style_of)
 
 #: Where a run diverged: a near-black dashed line, a × at its last point and the note (drawn beside the
 #: arms' blue and vermillion, so it is neither).
@@ -133,7 +134,14 @@ def column_head(label: str, chars: int) -> str:
 
 
 def _legend(fig, handles, labels) -> None:
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), frameon=False)
+    """One legend below the panels, in as many columns (≤ 4) as the figure's width holds."""
+    chars = max(len(re.sub(r"\$|\\\w+|[{}^_]", "", str(s))) for s in labels)
+    per_column = 0.6 * STYLE["legend.fontsize"] * chars + 30.0          # points: text, handle and gap
+    fits = max(1, int(fig.get_size_inches()[0] * 72 / per_column))
+    ncol = min(len(labels), 4, fits)
+    if ncol < len(labels) and len(labels) % ncol and len(labels) % 2 == 0 and ncol > 2:
+        ncol = 2                                                          # 4 entries: 2 × 2, not 3 + 1
+    fig.legend(handles, labels, loc="outside lower center", ncol=ncol, frameon=False)
 
 
 def _mark(ax, marks: Marks | None, label_events: bool = True) -> None:
@@ -336,40 +344,32 @@ def plot_velocities(runs, labels, path, formats=("png", "svg"), title: str = "",
 
 
 #: Row labels of plot_torques: the controllers' torques, or (``sent=True``, a hardware run) what the
-#: arms were sent after the safety layer's clip, with the controllers' τ* beside it when it was logged.
+#: arms were sent after the safety layer's clip.
 TORQUE_ROWS = {False: (("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$")),
-               True: (("tau_l", "local, sent"), ("tau_r", "remote, sent"))}
+               True: (("tau_l", "local, sent\n(clipped)"), ("tau_r", "remote, sent\n(clipped)"))}
 
 
 def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", marks=None,
                  titles: bool = False, size=None, sent: bool = False):
     """Figs. 7/10: control torques τ*_l, τ*_r (eqs. (27)–(28)), one column per run (a start spike left
     off-scale).  ``sent``: the runs are hardware runs whose ``tau_l``/``tau_r`` are the torques sent
-    (clipped by the safety layer); the controllers' τ* (``tau_l_cmd``/``tau_r_cmd``) is drawn thin and
-    dotted beside them when the run has it."""
+    (clipped by the safety layer): the rows say so, and the legend gives the range of the
+    controllers' τ* before the clip (``tau_l_cmd``/``tau_r_cmd``, when the run has them)."""
     n = _arrays(runs[0])["tau_l"].shape[1]
     marks, ok = _ok(marks, len(runs))
     fig, axes = _grid(len(runs), 2, size=size)
     arrays = [_arrays(r) for r in runs]
     rows = TORQUE_ROWS[bool(sent)]
-    handles, names = [], []
+    handles = []
     with plt.rc_context(STYLE):
         for c, (a, m) in enumerate(zip(arrays, marks)):
             for r, (key, _) in enumerate(rows):
                 ax = axes[r, c]
                 hs = [ax.plot(a["t"], a[key][:, j], **style_of(JOINTS, j))[0] for j in range(n)]
-                ns = [f"joint {j + 1}" + (" sent (clipped)" if sent else "") for j in range(n)]
-                if sent and f"{key}_cmd" in a:
-                    hs += [ax.plot(a["t"], a[f"{key}_cmd"][:, j], **companion_of(j, len(a["t"])))[0]
-                           for j in range(n)]
-                    ns += [f"joint {j + 1} controller's $\\tau^*$" for j in range(n)]
                 _mark(ax, m, r == 0)
-                if not handles:
-                    handles, names = hs, ns
+                handles = handles or hs
         for r, (key, name) in enumerate(rows):
-            series = [np.concatenate([a[key], a[f"{key}_cmd"]]) if sent and f"{key}_cmd" in a else a[key]
-                      for a in arrays]
-            limits = _limits(series, ok)
+            limits = _limits([a[key] for a in arrays], ok)
             if limits:
                 axes[r, 0].set_ylim(*limits)
             _clip_row(axes[r], [a["t"] for a in arrays], [a[key] for a in arrays], ok, "N·m")
@@ -380,6 +380,16 @@ def plot_torques(runs, labels, path, formats=("png", "svg"), title: str = "", ma
             _diverged_note(axes[-1, c], m, len(runs) > 1)
             axes[-1, c].set_xlabel("time [s]")
         _titles(fig, axes, labels, title, titles, marks)
+        names = [f"joint {j + 1}" for j in range(n)]
+        if sent:
+            from matplotlib.lines import Line2D
+
+            for key, side in (("tau_l", "local $\\tau^*_l$"), ("tau_r", "remote $\\tau^*_r$")):
+                cmd = np.concatenate([np.ravel(a[f"{key}_cmd"]) for a in arrays if f"{key}_cmd" in a] or [[]])
+                cmd = cmd[np.isfinite(cmd)]
+                if cmd.size:
+                    handles.append(Line2D([], [], ls="None"))
+                    names.append(f"{side} before the clip: {cmd.min():.2g} to {cmd.max():.2g} N·m")
         _legend(fig, handles, names)
     return finish(fig, path, formats)
 

@@ -378,3 +378,24 @@ def test_saved_files_are_a_columns_width_and_the_pdf_embeds_its_fonts(tmp_path, 
     assert b"CreationDate" not in pdf                        # the same data give the same file
     svg = open(paths[1], encoding="utf-8").read()
     assert 'width="%gin"' % width in svg or f'width="{width * 72:g}pt"' in svg
+
+
+def test_the_hardware_torque_plot_says_it_shows_the_torques_sent_and_gives_the_controllers_range(captured):
+    from teleop_drake.config import load_config
+    from teleop_drake.hardware.diagram import plot_hardware
+    from teleop_drake.hardware.results import HardwareResult
+    from teleop_drake.simulate import TRAJECTORY_KEYS
+
+    a = run(cmd=True)
+    a["tau_r_cmd"] = 3.0 * a["tau_r_cmd"]
+    result = HardwareResult(config=load_config("scenario2"), metrics={}, true_masses={}, stats={},
+                            extra={k: a[k] for k in ("tau_l_cmd", "tau_r_cmd")}, **{k: a[k] for k in TRAJECTORY_KEYS})
+    plot_hardware(result, "out")
+    torques = captured[2]
+    assert [ax.get_ylabel() for ax in torques.axes] == ["local, sent\n(clipped) [N·m]", "remote, sent\n(clipped) [N·m]"]
+    legend = [t.get_text() for t in torques.legends[0].get_texts()]
+    assert legend[:2] == ["joint 1", "joint 2"]
+    assert legend[2] == "local $\\tau^*_l$ before the clip: -0.1 to 0.1 N·m"
+    assert legend[3] == "remote $\\tau^*_r$ before the clip: -0.3 to 0.3 N·m"
+    top = max(line.get_ydata().max() for line in torques.axes[0].lines)
+    assert top == pytest.approx(0.05)                       # what is drawn is the clipped torque

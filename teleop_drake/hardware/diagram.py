@@ -395,9 +395,9 @@ def _finish(config, settings, systems, context, simulator, arms, links, stop_rea
 
 def plot_hardware(result, out_dir: str, titles: bool = False, size=None) -> list:
     """Figures like Figs. 13-14 (angular positions and velocities of both arms) and the torques sent
-    to the arms (clipped by the safety layer) beside the controllers' τ*; ``titles``: titled with the
-    scenario, seed and controller (for slides); a device fault that stopped the run is marked where
-    the log ends (a dotted line labelled with the fault, from ``metrics["fault"]``)."""
+    to the arms (clipped by the safety layer; the controllers' τ* range in the legend); ``titles``:
+    titled with the scenario, seed and controller (for slides); a device fault that stopped the run
+    is marked where the log ends (a dotted line labelled with the fault, from ``metrics["fault"]``)."""
     import os
 
     from teleop_drake.plots import Marks, plot_positions, plot_torques, plot_velocities, run_title

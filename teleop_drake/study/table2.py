@@ -93,72 +93,91 @@ def markdown(rows, delays) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def plots(rows, delays, out_dir, quick=False):
-    """Abscissa vs round-trip delay, certified (h, mu) region, abscissa over the (T_l, T_r) grid."""
+def plots(rows, delays, out_dir, quick=False, formats=("png",), titles: bool = False, size: str = "double"):
+    """Abscissa vs round-trip delay, certified (h, mu) region, abscissa over the (T_l, T_r) grid.
+
+    In the figures' styles (:mod:`teleop_drake.figure_style`): each gain set its own colour, marker
+    and line style, the legend below the panel (never over the data), ``size`` "single" or "double"
+    for the two line plots (the grids take one column), no title unless ``titles``; ``formats`` any of
+    png, svg, pdf.  Returns the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
+
+    from ..figure_style import ONE_COLUMN, SERIES, figure_width
+    from ..plots import STYLE, save_figure
+
+    width = figure_width(size, 2)
+
+    def series(k):
+        colour, marker, ls = SERIES[k % len(SERIES)]
+        return {"color": colour, "marker": marker, "linestyle": ls, "ms": 3.5}
+
+    def legend(fig, ax):
+        handles, labels = ax.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=1 if width < 5 else 2, frameon=False,
+                   fontsize=6.5)
 
     taus = np.linspace(0.0, 2.0, 9 if quick else 25)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for r in rows:
-        g = LoopGains.from_preset(load_gains(r["preset"]))
-        a = [vertex_spectra(g, t / 2, t / 2, r["system"] == "uncertain").abscissa for t in taus]
-        ax.plot(taus, a, marker="o", ms=3, label=f"{r['preset']} {r['gains']}")
-    ax.axhline(0, color="k", lw=0.8)
-    ax.axvline(delays.h_l + delays.h_r, color="gray", ls="--", lw=0.8)
-    ax.set_xlabel("constant round-trip delay T_l + T_r (s)")
-    ax.set_ylabel("spectral abscissa, non-structural (1/s)")
-    ax.set_yscale("symlog", linthresh=1e-2)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    p1 = os.path.join(out_dir, "abscissa_vs_delay.png")
-    fig.savefig(p1, dpi=120)
-    plt.close(fig)
+    paths = []
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(width, 2.4 + 0.12 * len(rows)), layout="constrained")
+        for k, r in enumerate(rows):
+            g = LoopGains.from_preset(load_gains(r["preset"]))
+            a = [vertex_spectra(g, t / 2, t / 2, r["system"] == "uncertain").abscissa for t in taus]
+            ax.plot(taus, a, label=f"{r['preset']} {r['gains']}", **series(k))
+        ax.axhline(0, color="k", lw=0.8)
+        ax.axvline(delays.h_l + delays.h_r, color="0.35", ls=":", lw=0.9)
+        ax.set_xlabel("constant round-trip delay $T_l + T_r$ [s]")
+        ax.set_ylabel("spectral abscissa, non-structural [1/s]")
+        ax.set_yscale("symlog", linthresh=1e-2)
+        legend(fig, ax)
+        if titles:
+            ax.set_title("Spectral abscissa vs constant round-trip delay")
+        paths += save_figure(fig, os.path.join(out_dir, "abscissa_vs_delay.png"), formats)
 
-    mus = np.array([0.0, 0.3, 0.6, 0.72, 0.9]) if not quick else np.array([0.0, 0.72])
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r in rows:
-        if r["frozen"] != "certified":
-            continue
-        g = LoopGains.from_preset(load_gains(r["preset"]))
-        hs = []
-        for mu in mus:
-            d, _, _ = max_certified_h(g, "frozen", DelayBounds(delays.h_l, delays.h_r, mu, mu),
-                                      r["system"] == "uncertain", rel_tol=0.05)
-            hs.append(d.h_l if d else 0.0)
-        ax.plot(mus, hs, marker="o", label=f"{r['preset']} {r['gains']}")
-    ax.axhline(delays.h_l, color="gray", ls="--", lw=0.8)
-    ax.set_xlabel("delay-rate bound mu (both directions)")
-    ax.set_ylabel("largest certified h_l (frozen-inertia)")
-    ax.set_yscale("log")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    p2 = os.path.join(out_dir, "certified_region.png")
-    fig.savefig(p2, dpi=120)
-    plt.close(fig)
-    # spectral abscissa over the (T_l, T_r) grid for each synthesised set (and the paper's)
-    from teleop_drake.stability.spectrum import abscissa_grid
+        mus = np.array([0.0, 0.3, 0.6, 0.72, 0.9]) if not quick else np.array([0.0, 0.72])
+        fig, ax = plt.subplots(figsize=(width, 2.4 + 0.12 * len(rows)), layout="constrained")
+        for k, r in enumerate(rows):
+            if r["frozen"] != "certified":
+                continue
+            g = LoopGains.from_preset(load_gains(r["preset"]))
+            hs = []
+            for mu in mus:
+                d, _, _ = max_certified_h(g, "frozen", DelayBounds(delays.h_l, delays.h_r, mu, mu),
+                                          r["system"] == "uncertain", rel_tol=0.05)
+                hs.append(d.h_l if d else 0.0)
+            ax.plot(mus, hs, label=f"{r['preset']} {r['gains']}", **series(k))
+        ax.axhline(delays.h_l, color="0.35", ls=":", lw=0.9)
+        ax.set_xlabel("delay-rate bound $\\mu$ (both directions)")
+        ax.set_ylabel("largest certified $h_l$ (frozen-inertia) [s]")
+        ax.set_yscale("log")
+        legend(fig, ax)
+        if titles:
+            ax.set_title("Certified (h, mu) region")
+        paths += save_figure(fig, os.path.join(out_dir, "certified_region.png"), formats)
+        # spectral abscissa over the (T_l, T_r) grid for each synthesised set (and the paper's)
+        from teleop_drake.stability.spectrum import abscissa_grid
 
-    paths = [p1, p2]
-    tv = np.linspace(0.0, 0.8, 5 if quick else 9)
-    for r in rows:
-        if r["preset"] in NO_GRID_PLOT:
-            continue
-        g = LoopGains.from_preset(load_gains(r["preset"]))
-        grid = abscissa_grid(g, tv, r["system"] == "uncertain")
-        fig, ax = plt.subplots(figsize=(5, 4))
-        im = ax.imshow(grid, origin="lower", extent=[tv[0], tv[-1], tv[0], tv[-1]], aspect="auto", cmap="coolwarm")
-        fig.colorbar(im, ax=ax, label="spectral abscissa (1/s)")
-        ax.set_xlabel("T_r (s)")
-        ax.set_ylabel("T_l (s)")
-        ax.set_title(f"{r['preset']} {r['gains']}", fontsize=8)
-        fig.tight_layout()
-        p = os.path.join(out_dir, f"abscissa_grid_{r['preset']}.png")
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        paths.append(p)
+        tv = np.linspace(0.0, 0.8, 5 if quick else 9)
+        for r in rows:
+            if r["preset"] in NO_GRID_PLOT:
+                continue
+            g = LoopGains.from_preset(load_gains(r["preset"]))
+            grid = np.asarray(abscissa_grid(g, tv, r["system"] == "uncertain"), dtype=float)
+            fig, ax = plt.subplots(figsize=(ONE_COLUMN, 2.6), layout="constrained")
+            lo, hi = float(np.nanmin(grid)), float(np.nanmax(grid))
+            norm = TwoSlopeNorm(0.0, lo, hi) if lo < 0 < hi else None   # the sign is the verdict: white at 0
+            im = ax.imshow(grid, origin="lower", extent=[tv[0], tv[-1], tv[0], tv[-1]], aspect="auto",
+                           cmap="RdBu_r", norm=norm)
+            fig.colorbar(im, ax=ax, label="spectral abscissa [1/s]")
+            ax.set_xlabel("$T_r$ [s]")
+            ax.set_ylabel("$T_l$ [s]")
+            if titles:
+                ax.set_title(f"{r['preset']} {r['gains']}", fontsize=7)
+            paths += save_figure(fig, os.path.join(out_dir, f"abscissa_grid_{r['preset']}.png"), formats)
     return paths
 
 
