@@ -7,9 +7,10 @@ that keep clear of the data.
   ``tests/test_figure_style.py``).
 * Widths: one column (3.5 in) or a two-column page's text width (7.16 in), ``size="single"`` or
   ``"double"``; ``None`` picks one column for one run and the page width for several.
-* Notes inside a panel (event labels, "diverged at", "start off-scale") are placed by
-  :func:`settle_notes` after the layout: the panel's y range is widened just enough that no data line
-  passes under a note's box.
+* Notes inside a panel (event labels, "start off-scale") are placed by :func:`settle_notes` after
+  the layout: the panel's y range is widened just enough that no data line passes under a note's
+  box.  A note with no place in its panel (a narrow column of a many-run figure at one column's
+  width) is left out, and listed in the figure's ``_teleop_left_out``.
 """
 
 import textwrap
@@ -211,7 +212,7 @@ def _fit(ax, note, renderer, placed=()) -> None:
                       for w in range(len(flat) - 1, longest - 1, -2)]
     heights = [other.get_window_extent(renderer).height * 72.0 / ax.figure.dpi + 1.0 for other in placed]
     shifts = np.concatenate([[0.0], np.cumsum(heights)])       # below (above) the notes placed before
-    for fontsize in (size, 0.85 * size):
+    for fontsize in (size, 0.85 * size, 0.75 * size):
         note.set_fontsize(fontsize)
         for candidate in texts:
             for shift in shifts:
@@ -220,11 +221,12 @@ def _fit(ax, note, renderer, placed=()) -> None:
                         place(candidate, anchor, other_edge, shift)
                         if fits():
                             return
+    # no place in this panel (a narrow column of a many-run figure at one column's width): the note
+    # is left out rather than drawn over the data, and the figure keeps what was left out
     note.set_text(text)
     note.set_fontsize(size)
-    note.set_horizontalalignment(ha)
-    note.set_verticalalignment(va)
-    note.xy, note.xyann, note._teleop_side = (ax_x, ax_y), (dx, dy), side
+    note.set_visible(False)
+    ax.figure._teleop_left_out = getattr(ax.figure, "_teleop_left_out", []) + [text]
 
 
 def settle_notes(fig, rounds: int = 4) -> None:
@@ -237,7 +239,8 @@ def settle_notes(fig, rounds: int = 4) -> None:
     fig.canvas.draw()
     for ax, notes in panels:
         for k, note in enumerate(notes):
-            _fit(ax, note, fig.canvas.get_renderer(), notes[:k])
+            _fit(ax, note, fig.canvas.get_renderer(), [n for n in notes[:k] if n.get_visible()])
+    panels = [(ax, [n for n in notes if n.get_visible()]) for ax, notes in panels]
     for _ in range(rounds):
         fig.canvas.draw()
         renderer = fig.canvas.get_renderer()

@@ -112,7 +112,7 @@ def _titles(fig, axes, labels, title: str, titles: bool, marks=None) -> None:
         for ax, label, m in zip(axes[0], labels, marks):
             head = column_head(label, chars)
             if n > 1 and m is not None and m.diverged_at is not None:
-                head += f"\ndiverged at {m.diverged_at:.3g} s"
+                head += "\n" + wrap(f"diverged at {m.diverged_at:.3g} s", chars)
             ax.set_title(head, fontsize=COLUMN_FONT)
     if titles and title:
         fig.suptitle(wrap(title, int(fig.get_size_inches()[0] * 15)), fontsize=8.5)

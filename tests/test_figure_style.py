@@ -293,6 +293,8 @@ def test_no_text_covers_a_line_with_every_kind_of_note(captured, size):
     plots.plot_forces(run(), "x.png", marks=marks[0], size=size)
     for fig in captured:
         assert overlaps(fig) == [], [t.get_text() for ax in fig.axes for t in ax.texts]
+        if size == "double":                  # a page's width has room for every note
+            assert not getattr(fig, "_teleop_left_out", []), fig._teleop_left_out
 
 
 def test_no_text_covers_a_line_in_the_long_run_and_monte_carlo_plots(captured):
