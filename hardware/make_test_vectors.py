@@ -62,6 +62,15 @@ def main() -> None:
         ("enable_off", p.Enable(False, 0), 6),
         ("limits_two_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0))), 9),
         ("limits_no_links", p.Limits(()), 10),
+        ("limits_four_links", p.Limits(((16384, 0, 15137, 11274), (-11585, 11585, -16384, 0), (0, 16384, 0, 65535),
+                                        (-16384, -1, 32767, 1))), 14),   # 33 bytes: the longest payload
+        ("command_four_links", p.Command((800, -800, 1, -1)), 15),
+        ("name_set", p.Name("left-arm"), 16),
+        ("name_longest", p.Name("ABCDEFGHIJKLMNOP"), 17),
+        ("name_empty", p.Name(""), 18),
+        ("identify", p.Identify(), 19),
+        ("identity_named", p.Identity(2, "right-arm"), 20),
+        ("identity_unnamed", p.Identity(2, ""), 21),
         ("estop", p.EStop(), 11),
         ("sample_two_links", p.Sample(1234567, p.FLAG_ENABLED, ((8192, -12, -33), (5793, 5793, 1640))), 7),
         ("sample_no_links", p.Sample(0, 0, ()), 8),
@@ -106,6 +115,10 @@ def main() -> None:
                  " reject payload")
     lines.append(f"frame estop_with_payload {p.encode_frame(p.TYPE_ESTOP, 1, bytes([1])).hex().upper()}"
                  " reject payload")
+    lines.append(f"frame name_too_long {p.encode_frame(p.TYPE_NAME, 1, bytes([17]) + b'A' * 17).hex().upper()}"
+                 " reject payload")
+    lines.append(f"frame identity_len_mismatch {p.encode_frame(p.TYPE_IDENTITY, 1, bytes([2, 5]) + b'abc').hex().upper()}"
+                 " reject payload")
     enable_short = p.encode_frame(p.TYPE_ENABLE, 1, bytes([1]))
     lines.append(f"frame enable_short {enable_short.hex().upper()} reject payload")
     lines.append("")
@@ -115,7 +128,7 @@ def main() -> None:
     f2 = p.encode(p.Sample(2, 0, ((1, 2, 3), (4, 5, 6))), 11)
     f3 = p.encode(p.Status(p.STATUS_BOOT, 0, 0, 3), 12)
     c1 = p.encode(p.Command((10, -10)), 20)
-    false_start = p.SYNC + bytes((p.MAX_PAYLOAD,))      # claims a 32-byte payload
+    false_start = p.SYNC + bytes((p.MAX_PAYLOAD,))      # claims a maximal (40-byte) payload
     streams = [
         ("back_to_back", f1 + f2 + f3),
         ("leading_garbage", bytes.fromhex("00FF13A5A5375A") + f1 + f2),

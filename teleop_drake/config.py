@@ -28,6 +28,9 @@ from .packet import Packet
 from .errors import ConfigError
 from .forces import ForceConfig, PayloadConfig
 from .gains import GainPreset, load_gains
+from .hardware.motor import MotorConfig
+from .hardware.safety import SafetyConfig
+from .hardware.settings import HardwareConfig
 from .typed_yaml import dump_typed, load_typed
 
 SCENARIOS_DIR = resources.files("teleop_drake") / "presets" / "scenarios"
@@ -128,6 +131,94 @@ class SimulationConfig:
     scheme_reason: str = ""
 
 
+def _as_list(value) -> list:
+    """A per-joint setting as a list: one number (for all joints) or its entries."""
+    return [value] if _is_number(value) else list(value)
+
+
+@dc.dataclass
+class RigConfig:
+    """The rig's control path in the station (``simulate --rig``; :mod:`teleop_drake.rig`, docs/rig.md).
+
+    ``enabled``: put it in the Diagram.  ``rate``: the host's control rate (Hz; ``hardware run``'s
+    default 200).  ``computation_delay``: seconds from the sample instant t_k to the command acting
+    (in [0, 1/rate)).  ``device_rate``: the firmware loop and IMU sample rate (Hz, 500);
+    ``device_phase``: its first loop after t = 0 (s, in [0, 1/device_rate)).  ``estimator``: the
+    IMUs and eq. (54) (false: the true state at the sample instants).  ``imu_noise``: the IMUs' white
+    noise (false: bias and mounting only); ``noise_seed`` seeds it.  ``accel_gate``: > 0, eq. (54) takes
+    no accelerometer angle from a sample whose specific force is more than this (g) away from 1 g
+    (0: off, as ``hardware run``).  ``hold``: seconds the arms are
+    held at rest after the enable (the emulated operator through the torque ramp).  ``friction``:
+    the gearbox's viscous friction (N m s/rad).  ``motor``: the duty path (motor inversion, duty counts
+    and limit, the motor law on the true speed; false: the torque sent acts as it is).  ``safety``:
+    the host's safety layer (false: τ* is sent unclipped; for studies of the sampling alone).  The host's settings of ``hardware run``
+    (:class:`~teleop_drake.hardware.settings.HardwareConfig`, built by :meth:`settings`): ``tau_max``,
+    ``duty_limit`` (motor), ``ramp_s``, ``v_max``, ``q_min``, ``q_max`` (safety; [] = its defaults),
+    ``alpha`` (eq. (54)), ``calibration_time``.  Every default is the emulated devices' and ``hardware run``'s.
+    """
+
+    enabled: bool = False
+    rate: float = HardwareConfig.rate
+    computation_delay: float = 0.0
+    device_rate: float = 500.0
+    device_phase: float = 0.0005
+    estimator: bool = True
+    imu_noise: bool = True
+    noise_seed: int = 0
+    accel_gate: float = 0.0
+    hold: float = 0.5
+    friction: float = 0.002
+    motor: bool = True
+    safety: bool = True
+    tau_max: list[float] = dc.field(default_factory=lambda: list(MotorConfig().tau_max))   # one, or one per joint
+    duty_limit: float = MotorConfig.duty_limit
+    ramp_s: float = SafetyConfig.ramp_s
+    v_max: list[float] = dc.field(default_factory=lambda: list(SafetyConfig().v_max))      # one, or one per joint
+    q_min: list[float] = dc.field(default_factory=list)
+    q_max: list[float] = dc.field(default_factory=list)
+    alpha: float = HardwareConfig.alpha
+    calibration_time: float = HardwareConfig.calibration_time
+
+    def settings(self, n: int | None = None) -> HardwareConfig:
+        """The host's HardwareConfig for an n-joint arm (validated: ConfigError naming the ``rig.*`` field)."""
+        n = 2 if n is None else n
+        settings = HardwareConfig(rate=self.rate, n_links=n, alpha=self.alpha, calibration_time=self.calibration_time,
+                                  mount_sign=[1] * n,
+                                  motor=MotorConfig(tau_max=_as_list(self.tau_max), duty_limit=self.duty_limit),
+                                  safety=SafetyConfig(ramp_s=self.ramp_s, v_max=_as_list(self.v_max), q_min=list(self.q_min),
+                                                      q_max=list(self.q_max)))
+        try:
+            settings.validate()
+        except ValueError as exc:
+            field, _, why = str(exc).partition(": ")
+            field = field.rpartition(".")[2]
+            raise ConfigError("rig." + field, why or str(exc)) from None
+        return settings
+
+    def validate(self, n: int | None = None) -> None:
+        """ConfigError naming the first bad ``rig.*`` field."""
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("rig.enabled", f"must be true or false, got {self.enabled!r}")
+        for name in ("rate", "device_rate"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"rig.{name}", f"must be a positive number of Hz, got {value!r}")
+        for name, value, below in (("computation_delay", self.computation_delay, 1.0 / self.rate),
+                                   ("device_phase", self.device_phase, 1.0 / self.device_rate)):
+            if not (_is_number(value) and math.isfinite(value) and 0 <= value < below):
+                raise ConfigError(f"rig.{name}", f"must lie in [0, {below:g}) s (one period), got {value!r}")
+        for name in ("hold", "friction", "accel_gate"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"rig.{name}", f"must be >= 0, got {value!r}")
+        for name in ("estimator", "imu_noise", "motor", "safety"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"rig.{name}", f"must be true or false, got {getattr(self, name)!r}")
+        if not (isinstance(self.noise_seed, int) and not isinstance(self.noise_seed, bool) and 0 <= self.noise_seed < 2**63):
+            raise ConfigError("rig.noise_seed", f"must be an integer in [0, 2^63), got {self.noise_seed!r}")
+        self.settings(n)
+
+
 def _default_human() -> ForceConfig:
     # τ_h0: the operator pushes from t = 2 s on (1 s ramp), harder between 20 s and 40 s.
     return ForceConfig(times=[0.0, 2.0, 3.0, 20.0, 21.0, 40.0, 41.0],
@@ -170,6 +261,7 @@ class TeleopConfig:
     payload: PayloadConfig = dc.field(default_factory=PayloadConfig)
     initial: InitialConfig = dc.field(default_factory=InitialConfig)
     simulation: SimulationConfig = dc.field(default_factory=SimulationConfig)
+    rig: RigConfig = dc.field(default_factory=RigConfig)
 
     def validate(self, n: int | None = None) -> None:
         """Raise ConfigError naming the first bad field; ``n`` (DOF) enables the shape checks."""
@@ -183,6 +275,7 @@ class TeleopConfig:
         load_channel(self.channel)
         self.payload.validate("payload")
         self._validate_simulation()
+        self.rig.validate(n)
         if n is None:
             return
         self.human.validate(n, "human")

@@ -17,6 +17,11 @@ Behind it runs an :class:`EmulatedArm`:
   from Drake's body accelerations) and angular velocity in the chip frame (z on the joint axis,
   x along the link), with bias, mounting error, white noise, and the firmware's full-scale ranges.
 
+The device keeps its own clock: every loop iteration steps the physics and the clock by one
+period, and a command acts from the iteration after it arrived; an emulator that falls behind the
+wall clock runs the iterations it owes late and counts them (``stats``), and the host marks the run
+(``metrics["device_behind"]``, docs/rig.md).
+
 Fault injection (:class:`FaultConfig`): dropped sample frames, a corrupted byte, truncated frames,
 a device that stops answering, and a reset mid-run.  Times are seconds after the latest release
 (ENABLE(1) of a run).  ``latency`` adds a one-way USB delay to both directions (rounded up to the
@@ -24,7 +29,8 @@ a device that stops answering, and a reset mid-run.  Times are seconds after the
 
 The arm is "held" (at rest in its start pose q0, as if the operator holds it) until ENABLE(1)
 and through the 0.5 s torque ramp after it (``OPERATOR_HOLD``, the bring-up procedure of
-docs/hardware.md), so the host can calibrate at the start pose where gravity would make the arm
+docs/hardware.md), through the whole run when it was enabled with a duty limit of 0 (``hardware
+run --dry-run``: the operator holds the arms, step 5), so the host can calibrate at the start pose where gravity would make the arm
 fall, and the arm does not sag while the torque limit ramps up.  When a run
 ends (ENABLE(0), or the device watchdog) the device re-arms: the arm is put back at q0 and held
 until the next ENABLE(1), so consecutive ``hardware run`` sessions against one emulator work.
@@ -77,10 +83,12 @@ class EmulatedDevice:
 
     ``start()`` runs it in a daemon thread; ``stop()`` ends it.  ``path`` is the port to open:
     a pty (``link="pty"``) or ``socket://127.0.0.1:PORT`` (``link="tcp"``, :mod:`.device_link`).
-    ``stats`` also time the device itself: ``max_tick_gap_ms`` (longest wall time between two
-    loop iterations: the emulated device's own lateness) and ``max_command_gap_ms`` (longest
-    time between two COMMANDs it received while enabled, or before a watchdog trip: what its
-    watchdog judges).
+    The device keeps its own time (``clock``: one period per loop iteration, the SAMPLE frames'
+    ``t_us``, the watchdog's and the ramp's time; docs/rig.md).  ``stats`` also time the device
+    itself: ``max_tick_gap_ms`` (longest wall time between two loop iterations), ``late_ticks`` and
+    ``max_behind_ms`` (iterations that started more than one period late, and the largest lateness:
+    a device behind its own time) and ``max_command_gap_ms`` (longest device time between two
+    COMMANDs it received while enabled, or before a watchdog trip: what its watchdog judges).
     """
 
     WATCHDOG = 0.1
@@ -89,6 +97,8 @@ class EmulatedDevice:
     RAMP = 0.5                 # the firmware's duty-limit ramp after an enable (s)
     CONE_SAMPLES = 10          # the firmware's debounce of the direction cone (samples in a row)
     RATE_LIMIT_COUNTS = 28185  # the firmware's link-rate soft limit (15 rad/s in gyro counts)
+    DUTY_RMS_MAX = 600         # the firmware's thermal limit: rms duty (per mille) ...
+    THERMAL_TAU = 16384 * 0.002  # ... over this time constant (s), first order
 
     def __init__(self, arm: EmulatedArm | None = None, sample_rate: float = 500.0,
                  faults: FaultConfig | None = None, seed: int = 0, name: str = "arm", latency: float = 0.0,
@@ -98,6 +108,10 @@ class EmulatedDevice:
         self.arm = arm or EmulatedArm(q0=(-math.pi / 2, 0.0), seed=seed)
         self.n = self.arm.n
         self.latency = float(latency)          # one-way USB latency (s), rounded up to the device loop
+        # > 0: while enabled, the loop runs at most this far (s of its own time) past the latest COMMAND,
+        # then waits for the next one (for hardware run --pace device with an emulator that cannot keep
+        # real time; the simavr harness's --host-gate-ms).  0: the firmware's behaviour, never waits.
+        self.host_gate = 0.0
         self._out: collections.deque = collections.deque()
         self._in: collections.deque = collections.deque()
         self.period = 1.0 / sample_rate
@@ -107,22 +121,25 @@ class EmulatedDevice:
         self.link = open_link(link)
         self.path = self.link.path
         self.decoder = p.FrameDecoder()
+        self.clock = 0.0                       # the device's own time (s): one period per loop iteration
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._reset_done = False
         self.t_release: float | None = None
         self.stats = {"samples_sent": 0, "samples_dropped": 0, "frames_corrupted": 0, "frames_truncated": 0,
                       "tx_overflow": 0, "commands": 0, "watchdog_trips": 0, "resets": 0, "enables": 0,
-                      "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0}
+                      "rearms": 0, "estops": 0, "limits": 0, "max_tick_gap_ms": 0.0, "max_command_gap_ms": 0.0,
+                      "late_ticks": 0, "max_behind_ms": 0.0}
         self.max_abs_duty = 0
         self.truth: list | None = None     # set to [] to record (t since release, q, v) every tick
+        self.device_name = ""              # its identity, kept across resets like the firmware's EEPROM
         self._reported_rx_errors = 0
         self._last_rx_report = -1.0
         self._boot()
 
     # ---- firmware state ------------------------------------------------------------------------
     def _boot(self) -> None:
-        self.boot_wall = time.perf_counter()
+        self.boot_clock = self.clock
         self.tx_seq = 0
         self.enabled = False
         self.watchdog_tripped = False
@@ -137,20 +154,22 @@ class EmulatedDevice:
         self.cones = [None] * self.n                   # (cx, cy, cos) in Q14, or None
         self.cone_out = [0] * self.n                   # consecutive samples outside the cone
         self.rate_limits = [self.RATE_LIMIT_COUNTS] * self.n
+        self.duty_ms = [0.0] * self.n                  # mean square applied duty (the thermal model)
+        self.thermal_mask = 0
         self.decoder = p.FrameDecoder()
         self._reported_rx_errors = 0
         self._send_status(p.STATUS_BOOT, 0)
 
     def _t_us(self) -> int:
-        return int((time.perf_counter() - self.boot_wall) * 1e6) % 2**32
+        return int(round((self.clock - self.boot_clock) * 1e6)) % 2**32
 
     def _flags(self) -> int:
         return ((p.FLAG_ENABLED if self.enabled else 0) | (p.FLAG_WATCHDOG if self.watchdog_tripped else 0)
                 | (p.FLAG_SATURATED if self.saturated else 0) | (p.FLAG_LIMIT if self.limit_mask else 0)
-                | (p.FLAG_ESTOP if self.estopped else 0))
+                | (p.FLAG_ESTOP if self.estopped else 0) | (p.FLAG_THERMAL if self.thermal_mask else 0))
 
     def _since_release(self) -> float | None:
-        return None if self.t_release is None else time.perf_counter() - self.t_release
+        return None if self.t_release is None else self.clock - self.t_release
 
     def _silent(self) -> bool:
         s = self._since_release()
@@ -172,7 +191,7 @@ class EmulatedDevice:
             frame = frame[:self.rng.randrange(1, len(frame))]
             self.stats["frames_truncated"] += 1
         if self.latency > 0:
-            self._out.append((time.perf_counter() + self.latency, frame))
+            self._out.append((self.clock + self.latency, frame))
         else:
             self._emit(frame)
 
@@ -201,9 +220,8 @@ class EmulatedDevice:
             self.stats["rearms"] += 1
 
     def _ramp_limit(self, now: float) -> int:
-        """The firmware's duty limit now: ramped linearly from 0 over RAMP after an enable."""
-        t = now - self.ramp_start
-        return self.duty_limit if t >= self.RAMP else int(self.duty_limit * max(t, 0.0) / self.RAMP)
+        """The firmware's duty limit now (:func:`firmware_duty_limit`)."""
+        return firmware_duty_limit(self.duty_limit, now - self.ramp_start, self.RAMP)
 
     def _on_message(self, msg, now: float) -> None:
         if isinstance(msg, p.Command):
@@ -239,7 +257,8 @@ class EmulatedDevice:
                 self.max_duty_applied = 0
                 if self.t_release is None:
                     self.t_release = now
-                    self.arm.release(OPERATOR_HOLD)
+                    # a dry run (duty limit 0) drives nothing: the operator holds the arm through it
+                    self.arm.release(math.inf if msg.limit == 0 else OPERATOR_HOLD)
                 self._send_status(p.STATUS_ENABLED, self.duty_limit)
         elif isinstance(msg, p.EStop):
             self.enabled = False
@@ -248,6 +267,10 @@ class EmulatedDevice:
             self.stats["estops"] += 1
             self._send_status(p.STATUS_ESTOP, 0)
             self._disabled()
+        elif isinstance(msg, p.Name | p.Identify):
+            if isinstance(msg, p.Name) and not self.enabled:      # the firmware writes EEPROM only while disabled
+                self.device_name = msg.name
+            self._send(p.Identity(self.n, self.device_name))
         elif isinstance(msg, p.Limits):
             if len(msg.links) != self.n:
                 return
@@ -278,6 +301,23 @@ class EmulatedDevice:
             self.ramp_start = now
         self.limit_mask = mask
 
+    def _thermal(self, dt: float) -> None:
+        """The firmware's thermal model: each joint's mean square applied duty; above DUTY_RMS_MAX^2 its
+        duty is capped at DUTY_RMS_MAX until it falls below 0.9^2 of it (STATUS(thermal))."""
+        on = self.DUTY_RMS_MAX ** 2
+        mask = 0
+        for i in range(self.n):
+            applied = abs(self.duty[i]) if self.enabled and not self.limit_mask else 0
+            self.duty_ms[i] += dt / self.THERMAL_TAU * (applied * applied - self.duty_ms[i])
+            if self.duty_ms[i] > on or (self.thermal_mask >> i & 1 and self.duty_ms[i] > 0.81 * on):
+                mask |= 1 << i
+        if mask & ~self.thermal_mask:
+            self._send_status(p.STATUS_THERMAL, mask)
+        self.thermal_mask = mask
+        for i in range(self.n):
+            if mask >> i & 1:
+                self.duty[i] = max(-self.DUTY_RMS_MAX, min(self.DUTY_RMS_MAX, self.duty[i]))
+
     def _feed(self, data: bytes, now: float) -> None:
         for _, msg in self.decoder.feed(data):
             self._on_message(msg, now)
@@ -303,7 +343,15 @@ class EmulatedDevice:
             self._send_status(p.STATUS_RX_ERRORS, min(errors, 0xFFFF))
 
     def tick(self, now: float, dt: float) -> None:
-        """One firmware loop iteration: commands, watchdog, physics over dt, one sample."""
+        """One firmware loop iteration at device time ``now``: the physics over the dt that ends now
+        with the duty in force during it (the firmware coasts a joint at duty 0: both bridge inputs
+        low), then the commands received up to now (in force from now on), the watchdog, one sample
+        of the state at now.  A command acts from the first loop iteration after it arrived, never
+        on the physics before it (as on the firmware)."""
+        self.clock = now
+        self._thermal(dt)                # the duty in force over this dt heats the motor (and may be capped)
+        driven = self.enabled and not self.limit_mask
+        self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         self._read_commands(now)
         self._deliver_in(now)
         self._report_rx_errors(now)
@@ -321,9 +369,6 @@ class EmulatedDevice:
             self.stats["watchdog_trips"] += 1
             self._send_status(p.STATUS_WATCHDOG, int(self.WATCHDOG * 1000))
             self._disabled()
-        # the firmware coasts a joint at duty 0 (both bridge inputs low), drives it otherwise
-        driven = self.enabled and not self.limit_mask
-        self.arm.step(dt, self.duty, [driven and d != 0 for d in self.duty])
         if self.truth is not None and self.t_release is not None:
             self.truth.append((self.arm.t, *self.arm.q, *self.arm.v, self._t_us() * 1e-6))
         counts = self.arm.imu_counts()
@@ -356,21 +401,45 @@ class EmulatedDevice:
         return getattr(self, "_failure", "") or (f"{self.name} device stopped" if not self.alive() else "")
 
     def _serve(self) -> None:
-        next_t = time.perf_counter()
-        last = next_t
+        """The loop keeps its own time: every iteration advances the device clock (the SAMPLE
+        frames' t_us) and the physics by exactly one period, so a stalled emulator never feeds the
+        host physics stepped over a wrong interval.  An iteration that starts late still runs, and
+        the ones it owes follow back to back (their samples arrive late, stamped with their own
+        time); ``stats`` says so: ``late_ticks`` (iterations started more than one period after
+        their due wall time), ``max_behind_ms`` (the largest such lateness) and ``max_tick_gap_ms``
+        (longest wall time between two iterations)."""
+        start = time.perf_counter()
+        last = start
+        ticks = 0
+        clock0 = self.clock
         while not self._stop.is_set():
-            next_t += self.period
-            delay = next_t - time.perf_counter()
+            due = start + (ticks + 1) * self.period
+            delay = due - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -5 * self.period:
-                next_t = time.perf_counter()   # fell far behind: resynchronise
             now = time.perf_counter()
             gap = (now - last) * 1e3
             if gap > self.stats["max_tick_gap_ms"]:
                 self.stats["max_tick_gap_ms"] = round(gap, 3)
-            self.tick(now, min(now - last, 5 * self.period))
+            behind = now - due
+            if behind > self.period:
+                self.stats["late_ticks"] += 1
+                self.stats["max_behind_ms"] = max(self.stats["max_behind_ms"], round(behind * 1e3, 3))
+            if self._gated():
+                self.stats["gate_waits"] = self.stats.get("gate_waits", 0) + 1
+                while self._gated() and not self._stop.is_set():   # wait for the host's next command
+                    time.sleep(0.0002)
+                    self._read_commands(self.clock)
+                start = time.perf_counter() - ticks * self.period     # the wall schedule restarts from here
+                now = last = time.perf_counter()
+            ticks += 1
+            self.tick(clock0 + ticks * self.period, self.period)
             last = now
+
+    def _gated(self) -> bool:
+        """With ``host_gate``: enabled, and the next loop would run past the gate after the latest COMMAND."""
+        return (self.host_gate > 0 and self.enabled
+                and self.clock + self.period - self.last_command > self.host_gate + 1e-12)
 
     def start(self) -> "EmulatedDevice":
         """Serve in a daemon thread."""
@@ -390,6 +459,12 @@ class EmulatedDevice:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def firmware_duty_limit(limit: int, since_enable: float, ramp: float) -> int:
+    """The firmware's duty limit (per mille) ``since_enable`` seconds after an enable: ramped
+    linearly from 0 to ``limit`` over ``ramp`` seconds (RAMP_MS of the firmware), then ``limit``."""
+    return limit if since_enable >= ramp else int(limit * max(since_enable, 0.0) / ramp)
 
 
 def scenario_forces(config, side: str):

@@ -27,7 +27,7 @@ def call(argv):
 def fast_config(tmp_path):
     path = tmp_path / "hw.yaml"
     # loose timeouts: a loaded test machine can stall an emulated device for a few hundred ms
-    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nsample_timeout: 2.0\n"
+    path.write_text("calibration_time: 0.3\nstartup_timeout: 2.0\nstale_after: 0.1\nmin_on_time: 0.0\nmax_lost_rate: 1.0\nmax_bad_frame_rate: 1.0\nmin_sample_share: 0.0\nsample_timeout: 2.0\n"
                     "starved_after: 1.5\n")
     return str(path)
 
@@ -136,7 +136,7 @@ def test_hardware_config_yaml_with_motor_limits(tmp_path):
     path.write_text("rate: 250\nmotor:\n  tau_max: 0.5\n  duty_limit: 0.6\n")
     cfg = load_hardware_config(str(path))
     assert cfg.rate == 250
-    assert cfg.motor.tau_max == 0.5
+    assert cfg.motor.joint_tau_max(2) == [0.5, 0.5]     # one number: every joint
     assert cfg.motor.duty_limit == 0.6
     path.write_text("alpha: 1.5\n")
     with pytest.raises(ValueError, match="alpha"):
@@ -267,7 +267,7 @@ def test_run_streams_its_log_while_running(tmp_path, fast_config):
 
     def poll_and_look():
         if links["remote"].enabled and links["remote"].commands == 150 and "rows" not in seen:
-            with open(tmp_path / "crash" / "log.csv") as fh:
+            with open(tmp_path / "crash" / "partial" / "log.csv") as fh:     # staged while it runs
                 seen["rows"] = len(fh.read().splitlines()) - 1
         if links["remote"].commands == 160:
             raise RuntimeError("simulated crash")
@@ -322,7 +322,7 @@ def test_termination_signals_with_realtime_priority_save_the_run(tmp_path, fast_
                                 "10", "--timeout", "30", "--hardware-config", fast_config, "--no-plot", "--out",
                                 str(out_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         end = time.monotonic() + 120
-        while _rows(out_dir / "log.csv") < 150:
+        while _rows(out_dir / "partial" / "log.csv") < 150:     # staged while it runs (teleop_drake/outputs.py)
             assert run.poll() is None, run.stderr.read()
             assert time.monotonic() < end, "the run did not log 150 periods"
             time.sleep(0.05)
