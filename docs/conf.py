@@ -66,11 +66,19 @@ def _plain(text: str) -> str:
     return _TRAILING_UNDERSCORE.sub(r"\\_", text)
 
 
+_AFTER_OK = set(" \t-.,:;!?\\/'\")]}>")        # what may follow (precede) inline markup in RST
+_BEFORE_OK = set(" \t-:/'\"<([{")
+
+
 def _escape(line: str) -> str:
     out, at = [], 0
     for m in _KEEP.finditer(line):
         out.append(_plain(line[at:m.start()]))
-        out.append(m.group(0))
+        before = line[m.start() - 1] if m.start() else " "
+        after = line[m.end()] if m.end() < len(line) else " "
+        # ``x``^2 or x``y``: an escaped space (which renders as nothing) keeps the markup recognised
+        out.append(("\\ " if before not in _BEFORE_OK else "") + m.group(0)
+                   + ("\\ " if after not in _AFTER_OK else ""))
         at = m.end()
     out.append(_plain(line[at:]))
     return "".join(out)
