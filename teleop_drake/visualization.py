@@ -189,7 +189,8 @@ class TeleopReadout(LeafSystem):
 
     Inputs ``q_l``, ``q_r``, ``tau_h``, ``tau_e``, ``T_l``, ``T_r``; publishes to Meshcat at
     ``period`` (and into the recording when one is running).  The tip force is the least-squares
-    f with J_vᵀ f = τ at the tip frame.
+    f with J_vᵀ f = τ at the tip frame, read out only away from a singularity (:meth:`regular`);
+    the joint torques τ_h, τ_e are read out always (the replay page shows them).
     """
 
     def __init__(self, meshcat, plants: dict, tip_frame: str, n: int, period: float = 0.1):
@@ -279,9 +280,10 @@ class TeleopReadout(LeafSystem):
         p_e, f_e = self.tip_force("remote", value["q_r"], -value["tau_e"])
         self._arrow("operator", p_h + VIEW_OFFSETS["local"], f_h, t)
         self._arrow("environment", p_e + VIEW_OFFSETS["remote"], f_e, t)
+        regular = {side: self.regular(side, value[q]) for side, q in (("local", "q_l"), ("remote", "q_r"))}
         numbers = {"T_l (s)": float(value["T_l"][0]), "T_r (s)": float(value["T_r"][0]),
-                   "operator force (N)": float(np.linalg.norm(f_h)) if self.regular("local", value["q_l"]) else None,
-                   "environment force (N)": float(np.linalg.norm(f_e)) if self.regular("remote", value["q_r"]) else None}
+                   "operator force (N)": float(np.linalg.norm(f_h)) if regular["local"] else None,
+                   "environment force (N)": float(np.linalg.norm(f_e)) if regular["remote"] else None}
         for label, x in numbers.items():
             if x is not None:       # near a singularity the force read-out is left out (the page shows torques)
                 lo, hi = self.readouts[label]

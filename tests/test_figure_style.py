@@ -394,7 +394,8 @@ def test_the_hardware_torque_plot_says_it_shows_the_torques_sent_and_gives_the_c
                             extra={k: a[k] for k in ("tau_l_cmd", "tau_r_cmd")}, **{k: a[k] for k in TRAJECTORY_KEYS})
     plot_hardware(result, "out")
     torques = captured[2]
-    assert [ax.get_ylabel() for ax in torques.axes] == ["local, sent\n(clipped) [N·m]", "remote, sent\n(clipped) [N·m]"]
+    assert [ax.get_ylabel() for ax in torques.axes] == ["local, sent\n(clipped) [N·m]",
+                                                        "remote, sent\n(clipped) [N·m]"]
     legend = [t.get_text() for t in torques.legends[0].get_texts()]
     assert legend[:2] == ["joint 1", "joint 2"]
     assert legend[2] == "local $\\tau^*_l$ before the clip: -0.1 to 0.1 N·m"

@@ -76,7 +76,8 @@ def make_figures(records: dict, sets: list, fig_dir: str, formats=("png", "svg")
         for kind, plot in (("positions", plots.plot_positions), ("velocities", plots.plot_velocities),
                            ("torques", plots.plot_torques)):
             figs[f"{scenario}_{kind}"] = plot(list(arrays), list(labs), os.path.join(fig_dir, f"{scenario}_{kind}.png"),
-                                              formats, title=figure_title(scenario, what[kind], arrays), marks=marks, **kw)
+                                              formats, title=figure_title(scenario, what[kind], arrays), marks=marks,
+                                              **kw)
     runs = [(records.get(f"payload/{g.key}"), g.label) for g in sets]
     ok = [(r, lab) for r, lab in runs if r and r["ok"]]
     if ok:
