@@ -131,7 +131,7 @@ def plots(rows, delays, out_dir, quick=False, formats=("png",), titles: bool = F
         ax.axhline(0, color="k", lw=0.8)
         ax.axvline(delays.h_l + delays.h_r, color="0.35", ls=":", lw=0.9)
         ax.set_xlabel("constant round-trip delay $T_l + T_r$ [s]")
-        ax.set_ylabel("spectral abscissa, non-structural [1/s]")
+        ax.set_ylabel("spectral abscissa\n(non-structural) [1/s]")
         ax.set_yscale("symlog", linthresh=1e-2)
         legend(fig, ax)
         if titles:
@@ -152,7 +152,7 @@ def plots(rows, delays, out_dir, quick=False, formats=("png",), titles: bool = F
             ax.plot(mus, hs, label=f"{r['preset']} {r['gains']}", **series(k))
         ax.axhline(delays.h_l, color="0.35", ls=":", lw=0.9)
         ax.set_xlabel("delay-rate bound $\\mu$ (both directions)")
-        ax.set_ylabel("largest certified $h_l$ (frozen-inertia) [s]")
+        ax.set_ylabel("largest certified $h_l$\n(frozen-inertia) [s]")
         ax.set_yscale("log")
         legend(fig, ax)
         if titles:
