@@ -88,7 +88,19 @@ def _indent(line: str) -> int:
     return len(line) - len(line.lstrip())
 
 
+_RELATIVE = re.compile(r"(:(?:mod|func|class|meth|data|attr|obj):`~?)\.(?=\w)")
+
+
+def _package_of(what, name, obj) -> str:
+    """The package a relative reference (:mod:`.cli`) in this docstring is relative to."""
+    module = name if what == "module" else getattr(obj, "__module__", None) or name.rsplit(".", 1)[0]
+    is_package = what == "module" and hasattr(obj, "__path__")
+    return module if is_package else module.rsplit(".", 1)[0]
+
+
 def _plain_text_docstring(app, what, name, obj, options, lines):
+    package = _package_of(what, name, obj)
+    lines[:] = [_RELATIVE.sub(lambda m: f"{m.group(1)}{package}.", line) for line in lines]
     in_block = False
     for k, line in enumerate(lines):
         stripped = line.strip()
