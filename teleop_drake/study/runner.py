@@ -16,7 +16,7 @@ import traceback
 
 import numpy as np
 
-from ..workers import spawn_pool, stop_workers
+from ..workers import RECYCLE_TASKS, RecyclingPool, stop_workers
 
 
 #: Keys of the per-run record returned by :func:`run_task`.
@@ -41,6 +41,7 @@ class Task:
     decimate: int = 1
     name: str = ""
     replay: str = ""   # if set, write the run's Meshcat replay page here (drawn from its log afterwards)
+    fields: dict = dc.field(default_factory=dict)   # a sweep point's field values (columns of draws.csv)
 
 
 def run_task(task: Task) -> dict:
@@ -52,7 +53,7 @@ def run_task(task: Task) -> dict:
     """
     record = {"label": task.label, "seed": task.seed, "name": task.name, "ok": False, "error": "", "replay": None,
               "metrics": {}, "stats": {}, "true_masses": {}, "arrays": None}
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         from ..simulate import simulate
 
@@ -75,7 +76,28 @@ def run_task(task: Task) -> dict:
     except Exception:  # noqa: BLE001 -- a failed run is data, not a crash of the sweep
         record["error"] = traceback.format_exc(limit=8)
     record["stats"].setdefault("wall_time", time.perf_counter() - start)
+    record["worker"] = {**worker_memory(), "cpu_s": time.process_time() - cpu, "code": _code()}
     return record
+
+
+def _code() -> str:
+    from .fingerprint import code_fingerprint
+
+    try:
+        return code_fingerprint()
+    except OSError:
+        return "unknown"
+
+
+def worker_memory() -> dict:
+    """This process: its pid, resident memory now and its peak so far, in MB (Linux ``/proc``; else empty)."""
+    try:
+        with open("/proc/self/status") as f:
+            fields = dict(line.split(":", 1) for line in f if ":" in line)
+        return {"pid": os.getpid(), "rss_mb": int(fields["VmRSS"].split()[0]) / 1024,
+                "peak_rss_mb": int(fields["VmHWM"].split()[0]) / 1024}
+    except (OSError, KeyError, ValueError):
+        return {}
 
 
 def _failed_record(task: Task, error: str) -> dict:
@@ -84,16 +106,19 @@ def _failed_record(task: Task, error: str) -> dict:
 
 
 @contextlib.contextmanager
-def make_executor(scheduler: str | None = None, workers: int | None = None):
+def make_executor(scheduler: str | None = None, workers: int | None = None, recycle: int | None = RECYCLE_TASKS):
     """Context manager yielding a ``concurrent.futures.Executor`` for the sweep.
 
-    ``scheduler=None``: a local ``ProcessPoolExecutor`` with ``workers`` processes (default: all
-    cores), started with ``spawn`` (Drake is not fork-safe once its threads run).  ``scheduler``
+    ``scheduler=None``: a local process pool with ``workers`` processes (default: all cores),
+    started with ``spawn`` (Drake is not fork-safe once its threads run), each replaced by a fresh
+    process after about ``recycle`` tasks (None: never; :class:`teleop_drake.workers.RecyclingPool`,
+    bounded memory per worker).  On Dask each task runs in a child process of its Dask worker,
+    replaced in the same way (:class:`InChildren`).  ``scheduler``
     an address (``tcp://host:8786``) or a ``distributed.Client``: the Dask cluster's
     ``Client.get_executor()``; Dask is imported only here.
     """
     if scheduler is None:
-        ex = spawn_pool(workers, ignore_sigint=True)   # Ctrl-C is the parent's: it stops the workers
+        ex = RecyclingPool(workers, recycle, ignore_sigint=True)   # Ctrl-C is the parent's: it stops the workers
         try:
             yield ex
         except BaseException:
@@ -107,14 +132,52 @@ def make_executor(scheduler: str | None = None, workers: int | None = None):
         raise RuntimeError("--scheduler needs Dask distributed: pip install 'teleop_drake[dask]'") from exc
     if isinstance(scheduler, Client):
         with scheduler.get_executor(pure=False) as ex:
-            yield ex
+            yield InChildren(ex, recycle)
         return
     client = Client(scheduler)
     try:
         with client.get_executor(pure=False) as ex:
-            yield ex
+            yield InChildren(ex, recycle)
     finally:
         client.close()
+
+
+class InChildren(cf.Executor):
+    """A Dask executor whose tasks run in child processes of the Dask workers, replaced every ``recycle``
+    tasks (:func:`teleop_drake.workers.run_in_child`; ``recycle=None``: in the Dask worker itself)."""
+
+    def __init__(self, executor, recycle: int | None):
+        self.executor, self.recycle = executor, recycle
+        self._client = getattr(executor, "_client", None)      # for submit_window
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Submit ``fn(*args)`` to run in a recycled child of a Dask worker."""
+        if self.recycle is None or kwargs:
+            return self.executor.submit(fn, *args, **kwargs)
+        from ..workers import run_in_child
+
+        return self.executor.submit(run_in_child, self.recycle, fn, *args)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Shut down the Dask executor (``wait=False`` cancels its futures; the cluster's workers keep
+        running; Dask's executor takes no ``cancel_futures``)."""
+        self.executor.shutdown(wait=wait and not cancel_futures)
+
+
+class InlineExecutor(cf.Executor):
+    """An executor that runs each task in this process as it is submitted (tests, debugging, profiling):
+    same records as a pool, no worker processes."""
+
+    workers = 1
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Run ``fn(*args, **kwargs)`` now; a finished future (its exception, if it raised)."""
+        future = cf.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 -- carried by the future, as a pool's would be
+            future.set_exception(exc)
+        return future
 
 
 class Interrupted(Exception):
@@ -136,51 +199,93 @@ def interrupted_records(tasks, records: list | None = None) -> list:
 
 
 def run_tasks(tasks, executor: cf.Executor | None = None, progress: bool = True, desc: str = "runs",
-              on_record=None) -> list:
+              on_record=None, window: int | None = None) -> list:
     """Run tasks through ``executor`` (a local process pool if None); records in task order.
 
     Failures (a raising run, a dead worker, a lost future) become ``ok = False`` records.
     ``progress`` shows a tqdm bar over completed runs; ``on_record(index, record)`` is called as
-    each run finishes.  Ctrl-C cancels the pending runs, ends the workers and raises
-    :class:`Interrupted` with the finished records.
+    each run finishes.  Ctrl-C (or a KeyboardInterrupt raised by ``on_record``) cancels the pending
+    runs, ends the workers and raises :class:`Interrupted` with the finished records.
+
+    At most ``window`` tasks are submitted and unfinished at once (default :func:`submit_window`,
+    sized again every WINDOW_REFRESH s): the next is submitted as one finishes, so a 10⁴-task study
+    neither pickles all its tasks up front nor floods a scheduler, and a recycling pool replaces
+    its workers as it goes.
     """
     tasks = list(tasks)
     if not tasks:
         return []
     if executor is None:
         with make_executor() as ex:
-            return run_tasks(tasks, ex, progress, desc, on_record)
+            return run_tasks(tasks, ex, progress, desc, on_record, window)
+    fixed = window
+    window = max(1, int(fixed or submit_window(executor)))
+    sized = time.monotonic()
     records: list = [None] * len(tasks)
     futures = {}
     bar = None
-    try:
-        for i, task in enumerate(tasks):
+    upcoming = iter(range(len(tasks)))
+
+    def top_up():
+        for i in upcoming:
             try:
-                futures[executor.submit(run_task, task)] = i
+                futures[executor.submit(run_task, tasks[i])] = i
             except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable config
-                records[i] = _failed_record(task, f"submit failed: {exc!r}")
+                records[i] = _failed_record(tasks[i], f"submit failed: {exc!r}")
+                finish(i)
+            if len(futures) >= window:
+                return
+
+    def finish(i):
+        if on_record is not None:
+            on_record(i, records[i])
+        if bar is not None:
+            bar.update(1)
+
+    try:
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=len(tasks), desc=desc, unit="run")
-            bar.update(sum(r is not None for r in records))
-        for future in cf.as_completed(futures):
-            i = futures[future]
-            try:
-                records[i] = future.result()
-            except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
-                records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
-            if on_record is not None:
-                on_record(i, records[i])
-            if bar is not None:
-                bar.update(1)
+        top_up()
+        while futures:
+            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            for future in done:
+                i = futures.pop(future)
+                try:
+                    records[i] = future.result()
+                except Exception as exc:  # noqa: BLE001 -- worker crash, cancelled, network
+                    records[i] = _failed_record(tasks[i], f"worker failure: {exc!r}")
+                finish(i)
+            if not fixed and time.monotonic() - sized > WINDOW_REFRESH:   # workers may have joined a cluster
+                window, sized = max(1, submit_window(executor)), time.monotonic()
+            top_up()
     except KeyboardInterrupt:
+        for future in futures:
+            future.cancel()
         stop_workers(executor)
         raise Interrupted(interrupted_records(tasks, records)) from None
     finally:
         if bar is not None:
             bar.close()
     return records
+
+
+def submit_window(executor) -> int:
+    """How many tasks :func:`run_tasks` keeps submitted: 4 per local worker, or 4 per Dask worker
+    thread (at least 8), so no worker waits for the parent to hand it the next task."""
+    workers = getattr(executor, "workers", None) or getattr(executor, "_max_workers", None)
+    client = getattr(executor, "_client", None)
+    if client is not None:
+        try:
+            workers = sum(client.nthreads().values())
+        except Exception:  # noqa: BLE001 -- no scheduler info: a generous default
+            workers = 64
+    return max(8, 4 * int(workers or os.cpu_count() or 1))
+
+
+#: Seconds after which :func:`run_tasks` sizes its window again (workers joining a Dask cluster).
+WINDOW_REFRESH = 10.0
 
 
 def seeds_for(n_runs: int, base_seed: int = 1000) -> list:
