@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from .sampled import (DEFAULT_COMPUTATION_DELAY, max_certified_period, rig_defaults, rig_problem, sampling_bounds,
+from .sampled import (DEFAULT_COMPUTATION_DELAY, max_certified_period, rig_defaults, rig_problem,
                       worst_exact_radius)
 from .sampled_lk import RigSampling
 from .saturation import SAFETY, arm_bounds, torque_bound
@@ -97,23 +97,13 @@ def check_scenario_rig(inp, sampling: RigSampling, tau_max: float, gravity: bool
     (:func:`.saturation.torque_bound`) is <= ``tau_max`` for every joint of both arms."""
     from teleop_drake.forces import profile_values
 
-    from .dissipativity import amplitude, rate_energy
     from .lmi import NOT_FOUND, solve_lk
-    from .scenario import _level_at, evaluate, forces_of, not_covered_parts, start_states, v_max_search
+    from .scenario import _level_at, evaluate, not_covered_parts, rate_run_inputs, v_max_search
     from .uncertainty import compute_uncertainty
 
     start = time.perf_counter()
     cfg, gains, uncertain, delays = inp.config, inp.gains, inp.uncertain, inp.delays
-    unc0 = compute_uncertainty(cfg.arm)
-    n = unc0.n
-    forces = forces_of(cfg, n)
-    energy = (rate_energy(forces.h_times, forces.h_values), rate_energy(forces.e_times, forces.e_values))
-    amp = max(amplitude(forces.h_values), amplitude(forces.e_values))
-    base = start_states(cfg, gains, forces, "rate", uncertain, scale=0.0)
-    ones = start_states(cfg, gains, forces, "rate", uncertain, scale=1.0)
-
-    def starts_of(k):
-        return [b + k * (o - b) for b, o in zip(base, ones)]
+    unc0, forces, energy, amp, starts_of = rate_run_inputs(cfg, gains, uncertain)
 
     fmax = {"l": np.max(np.abs(profile_values(forces.h_times, forces.h_values, np.asarray(forces.h_times))), axis=0),
             "r": np.max(np.abs(profile_values(forces.e_times, forces.e_values, np.asarray(forces.e_times))), axis=0)}

@@ -259,6 +259,24 @@ def _figures_row(fig, v):
                                                     "error_bound", "speed_bound", "force_bound", "solver")}}
 
 
+def rate_run_inputs(cfg, gains: LoopGains, uncertain: bool):
+    """The run's inputs to the rate form (docs/theory.md §8): (the arm's uncertainty description, the τ0
+    tables, their rate energies (E_h, E_e), the tables' amplitude, ``starts_of(k)``: the start states
+    with the tables scaled by k, linear in k)."""
+    from .uncertainty import compute_uncertainty
+
+    unc0 = compute_uncertainty(cfg.arm)
+    forces = forces_of(cfg, unc0.n)
+    energy = (rate_energy(forces.h_times, forces.h_values), rate_energy(forces.e_times, forces.e_values))
+    amp = max(amplitude(forces.h_values), amplitude(forces.e_values))
+    base = start_states(cfg, gains, forces, "rate", uncertain, scale=0.0)
+    ones = start_states(cfg, gains, forces, "rate", uncertain, scale=1.0)
+
+    def starts_of(k):
+        return [b + k * (o - b) for b, o in zip(base, ones)]
+    return unc0, forces, energy, amp, starts_of
+
+
 def check_rate_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBounds,
                         v_grid=None, gravity: bool = True, log=None, cross_check: bool = True) -> ScenarioVerdict:
     """Is the run as configured covered by the dissipation certificate with the forces' rates as inputs
@@ -279,16 +297,7 @@ def check_rate_scenario(cfg, gains: LoopGains, uncertain: bool, delays: DelayBou
     reasons = not_covered_parts(cfg)
     if uncertain and not gravity:
         reasons.append("the gravity mismatch g - gbar (left out of the certificate: --no-gravity)")
-    unc0 = compute_uncertainty(cfg.arm)
-    n = unc0.n
-    forces = forces_of(cfg, n)
-    energy = (rate_energy(forces.h_times, forces.h_values), rate_energy(forces.e_times, forces.e_values))
-    amp = max(amplitude(forces.h_values), amplitude(forces.e_values))
-    base = start_states(cfg, gains, forces, "rate", uncertain, scale=0.0)
-    ones = start_states(cfg, gains, forces, "rate", uncertain, scale=1.0)
-
-    def starts_of(k):
-        return [b + k * (o - b) for b, o in zip(base, ones)]
+    unc0, forces, energy, amp, starts_of = rate_run_inputs(cfg, gains, uncertain)
 
     grid = v_max_search(v_grid) if uncertain else v_max_search(v_grid)[:1]
     adaptive = v_grid is None
