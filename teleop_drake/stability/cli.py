@@ -107,7 +107,9 @@ def _header(inp, fn, args):
            "delays": {"h_l": d.h_l, "h_r": d.h_r, "mu_l": d.mu_l, "mu_r": d.mu_r,
                       "constant": bool(args.constant_delay)}}
     lines = [f"gains {inp.preset.name} {inp.gains.label()} (n = {inp.n} joints, {system} system from "
-             f"{inp.box_source}), h = {d.h_l:g}/{d.h_r:g}, {delay}, functional {fn.name}", inp.unc.summary()]
+             f"{inp.box_source}), h = {d.h_l:g}/{d.h_r:g}, {delay}, functional {fn.name}"]
+    if inp.unc is not None:  # None: past the enclosure's reach (stability/inner_set.py)
+        lines.append(inp.unc.summary())
     return doc, lines
 
 
@@ -122,7 +124,13 @@ def cmd_check(args) -> int:
     fn = _check_common(args)
     if args.channel is not None and args.rig:
         raise ConfigError("--channel", "judges the continuous controller over a packet channel; not with --rig")
-    inp = resolve_inputs(args)
+    inp = resolve_inputs(args, inner_ok=True)
+    if inp.unc is None:  # past the rigorous enclosure's reach: the inertia set tested from the inside
+        from .inner_set import inner_check
+
+        doc, lines, code = inner_check(args, inp, fn)
+        _emit(args, doc, lines)
+        return code
     if args.channel is not None:  # a packet channel with hold and bounded bursts (docs/network.md §7)
         from .channel_check import channel_check
 

@@ -23,6 +23,7 @@ class Inputs:
     n: int
     config_file: str = ""
     config: object = None  # the TeleopConfig of --config / --scenario, if any
+    out_of_reach: str = ""  # with ``inner_ok``: why there is no rigorous enclosure (``unc`` is then None)
 
 
 def _number_list(values, option):
@@ -112,8 +113,11 @@ def add_enclosure_options(p) -> None:
                    help="cells allowed to refine M(q)'s lower bound until positive definite (default 400000)")
 
 
-def resolve_inputs(args, need_gains: bool = True) -> Inputs:
-    """Gains, mass box, delays and arm of a stability command (module docstring), all validated."""
+def resolve_inputs(args, need_gains: bool = True, inner_ok: bool = False) -> Inputs:
+    """Gains, mass box, delays and arm of a stability command (module docstring), all validated.
+    ``inner_ok``: an arm past the rigorous enclosure's reach gives ``unc = None`` and the reason in
+    ``out_of_reach`` (``stability check`` then tests the inertia set from the inside, :mod:`.inner_set`)
+    instead of the enclosure's one-line error."""
     from teleop_drake.config import TeleopConfig, load_config
 
     from .model import LoopGains
@@ -180,10 +184,24 @@ def resolve_inputs(args, need_gains: bool = True) -> Inputs:
         uncertain, source = preset.system == "uncertain", "the preset's system metadata"
     else:
         uncertain, source = False, "default (the preset states no system; use --system)"
+    from .enclosure import EnclosureOutOfReach
+
+    reason = ""
     if cfg is not None and (cfg.arm.model_file or cfg.arm != type(cfg.arm)()):
-        unc = compute_uncertainty(cfg.arm)
+        try:
+            unc = compute_uncertainty(cfg.arm)
+        except EnclosureOutOfReach as exc:
+            if not inner_ok:
+                raise
+            unc, reason = None, str(exc)
     else:
         unc = default_uncertainty()
-    gains = LoopGains.from_preset(preset, unc.n) if preset is not None else None
-    return Inputs(preset, gains, uncertain, source, delays, unc, unc.n,
-                  getattr(args, "config", "") or getattr(args, "scenario", "") or "", cfg)
+    if unc is None:
+        from teleop_drake.config import arm_dof
+
+        n = arm_dof(cfg.arm)
+    else:
+        n = unc.n
+    gains = LoopGains.from_preset(preset, n) if preset is not None else None
+    return Inputs(preset, gains, uncertain, source, delays, unc, n,
+                  getattr(args, "config", "") or getattr(args, "scenario", "") or "", cfg, reason)

@@ -41,6 +41,11 @@ from .interval_matrix import (BoundResult, TaylorModel, _fro, _mid_rad, active_v
                               norm2_upper, norm_bounds, refine, taylor_model)
 
 
+class EnclosureOutOfReach(ConfigError):
+    """The arm is past what the symbolic enclosure derives (more than ``SYMBOLIC_MAX_DOF`` joints):
+    ``stability check`` then tests the certificate's inertia set from the inside (:mod:`.inner_set`)."""
+
+
 @dc.dataclass
 class ArmEnclosure:
     """Rigorous bounds of the arm model over the joint box and the mass box (docs/theory.md §5.5).
@@ -236,8 +241,8 @@ def arm_enclosure(plant, mass_fraction: float, v_max: float, rel_tol: float = 1e
     n = plant.num_velocities()
     m0 = nominal_masses(plant)
     if n > SYMBOLIC_MAX_DOF:
-        raise ConfigError("arm.model_file", f"no certificate verdict for a {n}-joint arm: the rigorous inertia "
-                          f"enclosure (docs/theory.md §5.5) walks the symbolic M(q), C, g, derived for at most "
+        raise EnclosureOutOfReach("arm.model_file", f"no rigorous enclosure for a {n}-joint arm: the enclosure "
+                          f"(docs/theory.md §5.5) walks the symbolic M(q), C, g, derived for at most "
                           f"{SYMBOLIC_MAX_DOF} joints, and its Coriolis bound takes 2^{len(m0) + n} mass-speed "
                           f"vertices here (docs/panda.md)")
     base, pieces = _mass_pieces(plant, m0)

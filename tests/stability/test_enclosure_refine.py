@@ -104,15 +104,6 @@ def test_bad_enclosure_options_are_refused_before_work(argv, option, capsys):
     assert code == 2 and len(err) == 1 and option in err[0]
 
 
-def test_the_panda_gets_a_one_line_reason(capsys):
-    """A 7-joint arm: no enclosure (the symbolic terms are not derived past 4 joints): exit 2 with one
-    line saying why, before any symbolic work."""
-    code = main(["stability", "check", "--scenario", "panda"])
-    err = [line for line in capsys.readouterr().err.strip().splitlines() if "WARNING:drake" not in line]
-    assert code == 2 and len(err) == 1
-    assert "no certificate verdict for a 7-joint arm" in err[0] and "arm.model_file" in err[0]
-
-
 def test_a_scenario_block_without_a_certificate_states_why():
     """No run-level certificate at any v_max: the line and the JSON say so, with no NaN in either."""
     from teleop_drake.stability.scenario import ScenarioVerdict
