@@ -12,11 +12,15 @@ mark, and the load average (``uptime``) before and after the row.
 The firmware row: before it, simavr's real-time factor is measured here (both harnesses as the run uses
 them, AVR as fast as it goes, ``--rt-seconds`` of wall time).  When it is at least ``--rt-margin`` (1.25) the
 row runs in real time (``--speed 1``, host paced on the wall clock).  Otherwise the AVR is slowed to
-``--rt-share`` (0.6) of the measured factor (``hardware emulate --speed S``), and the host is paced on the
-devices' clock (``hardware run --pace device``): the run's time base is the device clock, so the host's
-control period, delays and integral stand for the same values in the arms' time, and the host is fast
-enough in that time base; ``--host-gate-ms`` (default 7, >= one control period + one device loop) keeps a
-descheduled host from letting the AVR run ahead.  The row says which mode it used.
+``--rt-share`` (0.6) of the measured factor, at most 1 (``hardware emulate --speed S``), the physics
+answers every tick before the AVR goes on (``hardware emulate --lockstep``; ``--no-lockstep``: up to 4
+ticks of lag, which an AVR at 1.36 x real time showed in 36 % of its ticks, docs/rig.md), and the host is
+paced on the devices' clock (``hardware run --pace device``): the run's time base is the device clock, so
+the host's control period, delays and integral stand for the same values in the arms' time;
+``--host-gate-ms`` (default 7, >= one control period + one device loop) keeps a descheduled host from
+letting the AVR run ahead.  The host's own latency still counts in the arms' time (at the AVR's speed);
+the default gains have no margin for it past about 3.3 ms (docs/rig.md, "The computation delay's
+cliff").  The row says which mode it used and how stale the IMU registers were.
 
     python benchmarks/bench_rig_saturation.py [--duration 10] [--busy 2] [--rows a b c] [--json OUT]
 
@@ -89,12 +93,15 @@ def emulated_row(args, firmware: bool) -> dict:
     if firmware:
         rtf = simavr_realtime_factor(args.firmware, args.rt_seconds)
         if rtf < args.rt_margin:
-            speed = round(args.rt_share * rtf, 3)
+            speed = min(1.0, round(args.rt_share * rtf, 3))   # never faster than the arms' real time
             extra = ["--speed", repr(speed), "--host-gate-ms", repr(args.host_gate_ms)]
             run_extra = ["--pace", "device", "--timeout", "2"]
             mode = (f"simavr at {rtf:.3g} x real time here: AVR slowed to speed {speed:g}, host paced on the device "
                     f"clock (--pace device), AVR gated {args.host_gate_ms:g} ms past the host's last byte")
-        extra = ["--firmware", args.firmware] + extra
+        lockstep = args.lockstep and rtf < args.rt_margin      # on the device clock only
+        extra = ["--firmware", args.firmware] + extra + (["--lockstep"] if lockstep else [])
+        if lockstep:
+            mode += "; physics in lock-step with the AVR (--lockstep)"
     out_dir = tempfile.mkdtemp(prefix="bench_rig_sat_")
     emu = None
     try:
@@ -129,11 +136,24 @@ def emulated_row(args, firmware: bool) -> dict:
            "on_time": metrics["stats"]["cycle"].get("on_time_fraction"), "device_behind": metrics.get("device_behind"),
            "exit": run.returncode, "stop_reason": metrics.get("stop_reason"), "mode": mode, "realtime_factor": rtf,
            "out": out_dir}
-    if not firmware:
-        dev = emulator_stats(out)
-        row["device"] = {s: {k: dev[s].get(k) for k in ("max_tick_gap_ms", "late_ticks", "max_behind_ms")}
-                         for s in dev}
+    dev = emulator_stats(out)
+    keys = ("imu_lag_ticks",) if firmware else ("max_tick_gap_ms", "late_ticks", "max_behind_ms")
+    row["device"] = {s: {k: dev[s].get(k) for k in keys} for s in dev}
     return row
+
+
+def imu_lag_note(row: dict) -> str:
+    """The firmware row's IMU staleness: per arm, the share of enabled ticks whose MPU6050 registers were
+    0, 1, 2, ... ticks (2 ms each) old (harness.c ``imu_lag``)."""
+    parts = []
+    for side, dev in (row.get("device") or {}).items():
+        hist = dev.get("imu_lag_ticks")
+        if hist and sum(hist):
+            total = sum(hist)
+            worst = max(k for k, c in enumerate(hist) if c)
+            parts.append(f"{side} IMU registers >= 1 tick old in {100 * (total - hist[0]) / total:.1f} % of ticks, "
+                         f">= 2 in {100 * sum(hist[2:]) / total:.1f} %, worst {worst} ticks")
+    return "; ".join(parts)
 
 
 def _pct(x):
@@ -153,8 +173,9 @@ def print_row(name: str, row: dict, ref_mse) -> None:
     print(f"| {name} | {_pct(row['saturated'][0])} / {_pct(row['saturated'][1])} | "
           f"{' / '.join(f'{m:.3g}' for m in row['mse'])} | {ratio} | {on_time} | {behind} | "
           f"{row['load_before']:.2f} / {row['load_after']:.2f} |", flush=True)
+    lag = imu_lag_note(row)
     print(f"|   ({row['mode']}; peak asked {' / '.join(f'{p:.3g}' for p in row['peak_asked'])} N m"
-          + (f"; {row['failure']}" if row.get("failure") else "") + ") |", flush=True)
+          + (f"; {lag}" if lag else "") + (f"; {row['failure']}" if row.get("failure") else "") + ") |", flush=True)
 
 
 def main() -> int:
@@ -170,6 +191,9 @@ def main() -> int:
     ap.add_argument("--rt-margin", type=float, default=1.25, help="real time if simavr runs at least this fast")
     ap.add_argument("--rt-share", type=float, default=0.6, help="else the AVR's speed, as a share of its factor")
     ap.add_argument("--host-gate-ms", type=float, default=7.0)
+    ap.add_argument("--no-lockstep", dest="lockstep", action="store_false",
+                    help="firmware row on the device clock: let the physics lag up to 4 ticks instead of answering "
+                         "every tick before the AVR goes on (hardware emulate --lockstep, the default here)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     for name, value, lo in (("--duration", args.duration, 0.5), ("--rt-seconds", args.rt_seconds, 0.5)):

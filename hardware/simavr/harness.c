@@ -22,7 +22,7 @@
  * (deterministic; each tick then costs a round trip).  Records, all little-endian:
  *
  *   harness -> host:  'H' hello: u24 version, char pty[64]                                (68 bytes)
- *                     'T' tick:  struct tick_msg below                                     (60 bytes)
+ *                     'T' tick:  struct tick_msg below                                     (64 bytes)
  *                     'p' peek answer: u16 len, then len bytes of data space
  *                     's' stats: struct stats_msg below
  *   host -> harness:  'I' + 12 float32: per IMU ax, ay, az (g), gx, gy, gz (rad/s)
@@ -70,7 +70,7 @@
 #include "sim_elf.h"
 #include "sim_irq.h"
 
-#define HARNESS_VERSION 1u
+#define HARNESS_VERSION 2u
 #define N_IMU 2
 #define F_CPU 16000000UL
 
@@ -385,6 +385,8 @@ struct tick_msg {
     uint32_t resets;
     uint32_t mpu_reads[N_IMU];
     uint8_t watch[4];       /* the data-space bytes named by --watch (e.g. the firmware's `enabled`) */
+    uint32_t imu_lag;       /* ticks emitted whose IMU answer had not arrived (seq - imu_updates) when this
+                               tick was: how many ticks old the MPU6050 registers were (0 in lock-step) */
 };
 struct stats_msg {
     char tag;               /* 's' */
@@ -681,6 +683,7 @@ int main(int argc, char **argv)
             t.tx_dropped = tx_dropped;
             t.resets = resets;
             for (i = 0; i < n_watch; ++i) t.watch[i] = avr->data[watch_addr[i]];
+            t.imu_lag = seq - 1 - imu_updates;
             if (write_full(1, &t, sizeof t) != 0) return 0; /* host gone */
             if (seq - imu_updates > max_lag) {
                 /* the physics is more than --max-lag ticks behind: wait for it (0 = lock-step:

@@ -36,10 +36,13 @@ from .device_link import LINKS
 from .emulator import OPERATOR_HOLD
 
 F_CPU = 16_000_000
-TICK = struct.Struct("<c2BBIQ2fQIIII2I4B")       # harness.c struct tick_msg
+TICK = struct.Struct("<c2BBIQ2fQIIII2I4BI")      # harness.c struct tick_msg (version 2: imu_lag last)
 STATS = struct.Struct("<c3xIIQQQQQI")            # harness.c struct stats_msg, then u32 hist[64]
 STATS_SIZE = STATS.size + 4 * 64
 HELLO_SIZE = 68
+#: ``stats["imu_lag_ticks"][k]``: ticks with the motors enabled at which the physics' last IMU answer
+#: was k ticks old (the last bin: that many or more); harness.c's ``--max-lag`` bounds it.
+IMU_LAG_BINS = 8
 # fc_decoder_t on the AVR (frame_codec.h; no padding): buf[FC_MAX_FRAME], n, then five uint32 counters
 DECODER_LAYOUT = struct.Struct(f"<{p.MAX_FRAME}sBIIIII")   # fc_decoder_t: buf[FC_MAX_FRAME], n, 5 counters
 DECODER_FIELDS = ("frames", "crc_errors", "length_errors", "payload_errors", "skipped")
@@ -131,7 +134,7 @@ class FirmwareDevice:
         self.ticks: list | None = [] if record else None
         self._reset_done = False
         self.stats = {"ticks": 0, "enables": 0, "rearms": 0, "resets": 0, "rx_bytes": 0, "tx_bytes": 0,
-                      "tx_dropped": 0, "max_abs_duty": 0.0}
+                      "tx_dropped": 0, "max_abs_duty": 0.0, "imu_lag_ticks": [0] * (IMU_LAG_BINS + 1)}
 
     # ---- life cycle --------------------------------------------------------------------------
     def start(self) -> "FirmwareDevice":
@@ -316,7 +319,7 @@ class FirmwareDevice:
 
     def _on_tick(self, tick, last_cycle) -> None:
         (_, mode0, mode1, _state, _seq, cycle, duty0, duty1, last_rx, rx, tx, dropped, _resets,
-         _r0, _r1, en, *_watch) = tick
+         _r0, _r1, en, _w1, _w2, _w3, imu_lag) = tick
         self.last_tick = tick
         now = cycle / F_CPU
         dt = 0.0 if last_cycle is None else (cycle - last_cycle) / F_CPU
@@ -340,6 +343,8 @@ class FirmwareDevice:
                 and now - self.t_release >= self.reset_at:
             self._reset_done = True
             self.reset()
+        if enabled:  # how old the MPU6050 registers were at this tick, in ticks (0 in lock-step)
+            self.stats["imu_lag_ticks"][min(imu_lag, IMU_LAG_BINS)] += 1
         self.stats.update(ticks=self.stats["ticks"] + 1, rx_bytes=rx, tx_bytes=tx, tx_dropped=dropped,
                           max_abs_duty=max(self.stats["max_abs_duty"], abs(duty[0]), abs(duty[1])))
         if self.ticks is not None:
