@@ -333,6 +333,10 @@ def test_device_reset_mid_run_stops_the_host_cleanly(built, tmp_path):
         first = ticks[(ticks[:, 0] > t_on) & (ticks[:, 0] <= t_on + 0.25)]
         assert np.abs(first[:, 1:3]).max() <= 400 + 1e-3
         assert np.abs(ticks[:, 1:3]).max() <= 800 + 1e-3
+        # lock-step: every enabled tick's MPU6050 registers are the physics' answer to the tick before
+        # (harness.c imu_lag 0); a lag counted off by one would put them all in bin 1
+        lag = d.stats["imu_lag_ticks"]
+        assert lag[0] > 100 and sum(lag[1:]) == 0
 
 
 def test_the_firmware_keeps_its_name_in_eeprom_and_across_a_reset(built):
