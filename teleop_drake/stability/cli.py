@@ -128,7 +128,7 @@ def cmd_check(args) -> int:
     if inp.unc is None:  # past the rigorous enclosure's reach: the inertia set tested from the inside
         from .inner_set import inner_check
 
-        doc, lines, code = inner_check(args, inp, fn)
+        doc, lines, code = inner_check(args, inp, *_header(inp, fn, args))
         _emit(args, doc, lines)
         return code
     if args.channel is not None:  # a packet channel with hold and bounded bursts (docs/network.md §7)

@@ -161,14 +161,12 @@ def _reason(inp) -> str:
     return inp.out_of_reach.removeprefix("arm.model_file: ")
 
 
-def inner_check(args, inp, fn) -> tuple:
+def inner_check(args, inp, doc: dict, lines: list) -> tuple:
     """``stability check`` for an arm past the rigorous enclosure's reach (``inp.unc is None``): the
     verdict "not certified" when the sampled inertia set holds an unstable member
     (:func:`spectral_refutation`; exit 1), else the one-line reason there is no verdict (exit 2).
-    Returns (doc, lines, exit code)."""
+    ``doc``, ``lines``: the command's header (JSON, text), extended.  Returns (doc, lines, exit code)."""
     from teleop_drake.arm import make_arm_plant
-
-    from .cli import _header
 
     if args.rig or args.channel is not None:
         raise ConfigError("arm.model_file", _reason(inp))
@@ -181,7 +179,6 @@ def inner_check(args, inp, fn) -> tuple:
                           "has no unstable diagonal member at constant delays, so no verdict either way")
     q0 = np.asarray(inp.config.initial.q_l, dtype=float)
     pose = arm_pose_spectrum(inp.gains, inp.delays, plant, q0)
-    doc, lines = _header(inp, fn, args)
     doc["certificate"] = {"global": {"verdict": "not certified", "inner_set": inner.as_dict(),
                                      "refutation": ref.as_dict(), "enclosure": _reason(inp),
                                      "start_pose_abscissa": pose}}
