@@ -392,7 +392,8 @@ int main(void)
         fc_put_u16(p + 1, 900); /* above DUTY_LIMIT_MAX: taken as 800 */
         fc_put_u16(p + 3, 391);
         host_send(FC_TYPE_DUTY_CAPS, p, 5);
-        frames.clear(), send_enable(1, 800);
+        frames.clear();
+        send_enable(1, 800);
         for (int k = 0; k < 120; ++k) { /* 600 ms: past the ramp */
             send_command(700, -700);
             run_for(5000);
@@ -423,7 +424,8 @@ int main(void)
         host_send(FC_TYPE_DUTY_CAPS, p, 5);
         run_for(1000);
         CHECK(mock_pin_pwm[10] == 20 * 255 / 1000 && mock_pin_pwm[9] > 20 * 255 / 1000, "a tighter cap acts at once");
-        fc_put_u16(p + 1, 800), fc_put_u16(p + 3, 800);
+        fc_put_u16(p + 1, 800);
+        fc_put_u16(p + 3, 800);
         host_send(FC_TYPE_DUTY_CAPS, p, 5); /* the caps back at DUTY_LIMIT_MAX */
         send_enable(0, 0);
         run_for(3000);
@@ -453,8 +455,10 @@ int main(void)
         CHECK(mock_pin_pwm[9] == 0 && mock_pin_pwm[10] == 0 && st && st->payload[0] == FC_STATUS_LIMIT &&
                   fc_get_u16(st->payload + 2) == 0x10,
               "link 1 above its own rate limit: motors off, STATUS(limit) bit 4 alone");
-        set_imu(0, 7530, -3232, 500), set_imu(1, -8192, 7, -300);
-        fc_put_u16(p + 7, 0), fc_put_u16(p + 15, 0); /* back to the firmware's own limit */
+        set_imu(0, 7530, -3232, 500);
+        set_imu(1, -8192, 7, -300);
+        fc_put_u16(p + 7, 0); /* back to the firmware's own limit */
+        fc_put_u16(p + 15, 0);
         host_send(FC_TYPE_LIMITS, p, 17);
         send_enable(0, 0);
         run_for(3000);

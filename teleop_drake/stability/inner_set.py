@@ -60,14 +60,11 @@ def sampled_inverse_inertia(plant, samples: int = 2000, seed: int = 0) -> InnerR
     (docs/theory.md §5.6)."""
     if not (isinstance(samples, int) and samples >= 1):
         raise ConfigError("samples", f"must be a positive integer, got {samples!r}")
+    from .uncertainty import random_configurations
+
     ctx = plant.CreateDefaultContext()
-    n = plant.num_positions()
-    lo = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
-    hi = np.minimum(plant.GetPositionUpperLimits(), math.pi)
-    rng = np.random.default_rng(seed)
     lam_lo, lam_hi, q_lo, q_hi = math.inf, 0.0, None, None
-    for _ in range(samples):
-        q = lo + (hi - lo) * rng.random(n)
+    for q in random_configurations(plant, samples, seed):
         plant.SetPositions(ctx, q)
         ev = np.linalg.eigvalsh(plant.CalcMassMatrix(ctx))
         if ev[0] < lam_lo:

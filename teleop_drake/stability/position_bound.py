@@ -33,7 +33,7 @@ import numpy as np
 from teleop_drake.errors import ConfigError
 
 from .model import IDX
-from .saturation import SAFETY, _fd   # the sampled constants' margin and central differences
+from .saturation import SAFETY, central_jacobian   # the sampled constants' margin and central differences
 
 GRID_TOTAL = 1700  # grid points over a position box (41 per joint for 2 joints, fewer for more: the slack widens)
 
@@ -144,7 +144,7 @@ def gravity_force_bound(box_lo, box_hi, force_lo, force_hi, sign: float, arm_con
         for mdl in models:
             g = mdl.gravity(q)
             g_hi, g_lo = np.maximum(g_hi, g), np.minimum(g_lo, g)
-            grad = np.maximum(grad, np.linalg.norm(_fd(mdl.gravity, q), axis=1))     # per joint: |grad g_j|
+            grad = np.maximum(grad, np.linalg.norm(central_jacobian(mdl.gravity, q), axis=1))  # |grad g_j|
     spacing = math.sqrt(sum(((ax[1] - ax[0]) if len(ax) > 1 else 0.0) ** 2 for ax in axes)) / 2
     slack = SAFETY * grad * spacing
     f_lo, f_hi = sign * np.asarray(force_lo, float), sign * np.asarray(force_hi, float)
@@ -175,7 +175,7 @@ def gravity_mismatch_max(arm_config=None, eps: float = 0.0, points: int | None =
         q = np.array(q)
         for mdl in models:
             out = np.maximum(out, np.abs(mdl.gravity(q) - nom.gravity(q)))
-            J = _fd(lambda x, mdl=mdl: mdl.gravity(x) - nom.gravity(x), q)
+            J = central_jacobian(lambda x, mdl=mdl: mdl.gravity(x) - nom.gravity(x), q)
             grad = np.maximum(grad, np.linalg.norm(J, axis=1))     # per joint: |grad (g_j - gbar_j)|
     spacing = math.sqrt(n) * (axes[0][1] - axes[0][0]) / 2
     return [float(x + SAFETY * g * spacing) for x, g in zip(out, grad)]

@@ -52,7 +52,7 @@ def _dirs(n: int, k: int = 12):
     return list(np.eye(n)) + [x / np.linalg.norm(x) for x in rng.standard_normal((8 * k, n))]
 
 
-def _fd(f, x, step=1e-6):
+def central_jacobian(f, x, step=1e-6):
     """Central-difference Jacobian of f at x (exact up to rounding for quadratic f)."""
     return np.column_stack([(f(x + step * e) - f(x - step * e)) / (2 * step) for e in np.eye(len(x))])
 
@@ -94,7 +94,7 @@ def arm_bounds(arm_config=None, eps: float = 0.0, points: int = GRID_POINTS) -> 
     g_max = np.zeros(n)
     for q in itertools.product(*axes):
         q = np.array(q)
-        k_g = max(k_g, float(np.linalg.norm(_fd(nom.gravity, q), 2)))
+        k_g = max(k_g, float(np.linalg.norm(central_jacobian(nom.gravity, q), 2)))
         Mb = nom.mass_matrix(q)
         lam = max(lam, float(np.linalg.eigvalsh(Mb)[-1]))
         Mbi = np.linalg.inv(Mb)
@@ -102,7 +102,7 @@ def arm_bounds(arm_config=None, eps: float = 0.0, points: int = GRID_POINTS) -> 
         shifted = [(q + step * e, dM(nom, q + step * e), q - step * e, dM(nom, q - step * e)) for e in np.eye(n)]
         for u in dirs:
             kap = max(kap, float(np.linalg.norm(cbar(q, u, dMb))))
-            kap1 = max(kap1, float(np.linalg.norm(_fd(lambda x: cbar(q, x, dMb), u), 2)))
+            kap1 = max(kap1, float(np.linalg.norm(central_jacobian(lambda x: cbar(q, x, dMb), u), 2)))
             J = np.column_stack([(cbar(a, u, da) - cbar(b, u, db)) / (2 * step) for a, da, b, db in shifted])
             kap2 = max(kap2, float(np.linalg.norm(J, 2)))
             L_th = max(L_th, float(np.linalg.norm(sum(uk * (Mbi @ dMb[k] @ Mbi) for k, uk in enumerate(u)), 2)))

@@ -129,17 +129,28 @@ def _two_link_mass_matrix(q, m1, m2, l1, l2):
     return np.array([[m11, m12], [m12, l2 ** 2 * m2]])
 
 
+def clipped_limits(plant) -> tuple:
+    """The plant's position limits clipped to [-pi, pi] (lower, upper)."""
+    return (np.maximum(plant.GetPositionLowerLimits(), -math.pi),
+            np.minimum(plant.GetPositionUpperLimits(), math.pi))
+
+
+def random_configurations(plant, count: int, seed: int) -> list:
+    """``count`` configurations drawn uniformly in :func:`clipped_limits` (numpy generator ``seed``)."""
+    lower, upper = clipped_limits(plant)
+    rng = np.random.default_rng(seed)
+    return [lower + (upper - lower) * rng.random(len(lower)) for _ in range(count)]
+
+
 def _joint_grid(plant, points_per_joint: int):
     n = plant.num_positions()
-    lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
-    upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
+    lower, upper = clipped_limits(plant)
     # M(q) and C(q, v) of a serial chain do not depend on the first joint (a rigid motion of the whole
     # arm about/along the grounded joint's axis leaves the kinetic energy unchanged): q1 = 0 suffices.
     axes = [np.array([0.0])] + [np.linspace(lo, hi, points_per_joint) for lo, hi in zip(lower[1:], upper[1:])]
     if n <= 3:
         return [np.array(q) for q in itertools.product(*axes)]
-    rng = np.random.default_rng(0)
-    return [lower + (upper - lower) * rng.random(n) for _ in range(points_per_joint ** 2)]
+    return random_configurations(plant, points_per_joint ** 2, seed=0)
 
 
 METHODS = ("enclosure", "sampled")
@@ -313,14 +324,12 @@ def _gravity_gradient(plant, nominal, true_models, points_per_joint: int, step: 
     """max ||d(g_true - gbar)/dq||_2 over sampled configurations (gravity depends on every joint,
     the first included) and the mass-box corners, by central differences (docs/theory.md §5.4)."""
     n = plant.num_positions()
-    lower = np.maximum(plant.GetPositionLowerLimits(), -math.pi)
-    upper = np.minimum(plant.GetPositionUpperLimits(), math.pi)
     if n <= 2:
         k = points_per_joint
-        qs = [np.array(q) for q in itertools.product(*[np.linspace(lo, hi, k) for lo, hi in zip(lower, upper)])]
+        axes = [np.linspace(lo, hi, k) for lo, hi in zip(*clipped_limits(plant))]
+        qs = [np.array(q) for q in itertools.product(*axes)]
     else:
-        rng = np.random.default_rng(1)
-        qs = [lower + (upper - lower) * rng.random(n) for _ in range(300)]
+        qs = random_configurations(plant, 300, seed=1)
     worst = 0.0
     eye = np.eye(n)
     for q in qs:
